@@ -1,0 +1,1 @@
+"""Speed and size benchmarks, callable as ``waterline bench``."""

@@ -1,0 +1,1 @@
+"""Sensor wire formats, live transports and the MCAP record/replay edge."""

@@ -1,0 +1,1 @@
+"""The AUV half: EKF dead reckoning, keyframes, sonar CFAR and the modem sender."""

@@ -1,0 +1,118 @@
+"""Pose conventions shared by both halves: SE(2) arrays and 6-DoF sensor extrinsics.
+
+Frames follow the recording contract: body x forward, y left, z up; world x east, y north, z up.
+SE(2) poses are ``(x, y, theta)``; homogeneous matrices are 3x3 (SE(2)) or 4x4 (SE(3)).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from protocol.errors import ConfigError
+
+FloatArray = NDArray[np.float64]
+
+
+def wrap_angle(a: float | FloatArray) -> float | FloatArray:
+    """Wrap angles to [-pi, pi)."""
+    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi if isinstance(a, np.ndarray) else (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def se2_matrix(x: float, y: float, theta: float) -> FloatArray:
+    """3x3 homogeneous matrix of the SE(2) pose (x, y, theta)."""
+    c, s = math.cos(theta), math.sin(theta)
+    return np.array([[c, -s, x], [s, c, y], [0.0, 0.0, 1.0]])
+
+
+def se2_from_matrix(m: FloatArray) -> tuple[float, float, float]:
+    """(x, y, theta) of a 3x3 homogeneous matrix."""
+    return float(m[0, 2]), float(m[1, 2]), math.atan2(m[1, 0], m[0, 0])
+
+
+def se2_compose(a: tuple[float, float, float], b: tuple[float, float, float]) -> tuple[float, float, float]:
+    """a * b for SE(2) poses given as (x, y, theta)."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return (a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], float(wrap_angle(a[2] + b[2])))
+
+
+def se2_inverse(a: tuple[float, float, float]) -> tuple[float, float, float]:
+    """Inverse of an SE(2) pose (x, y, theta)."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return (-c * a[0] - s * a[1], s * a[0] - c * a[1], float(wrap_angle(-a[2])))
+
+
+def se2_between(a: tuple[float, float, float], b: tuple[float, float, float]) -> tuple[float, float, float]:
+    """a^-1 * b: pose b expressed in the frame of pose a."""
+    return se2_compose(se2_inverse(a), b)
+
+
+def transform_points_2d(pose: tuple[float, float, float], pts: FloatArray) -> FloatArray:
+    """Apply an SE(2) pose to an (N, 2) array of points."""
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    r = np.array([[c, -s], [s, c]])
+    return np.asarray(pts, dtype=np.float64) @ r.T + np.array([pose[0], pose[1]])
+
+
+def rotation_rpy(roll: float, pitch: float, yaw: float) -> FloatArray:
+    """3x3 rotation R = Rz(yaw) Ry(pitch) Rx(roll) (body to parent)."""
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+def rpy_from_rotation(r: FloatArray) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) of R = Rz Ry Rx."""
+    pitch = math.asin(max(-1.0, min(1.0, -float(r[2, 0]))))
+    return math.atan2(r[2, 1], r[2, 2]), pitch, math.atan2(r[1, 0], r[0, 0])
+
+
+@dataclass(frozen=True, slots=True)
+class Extrinsic:
+    """A sensor's pose in its robot's body frame (metres, radians), as in ``waterline.extrinsics``."""
+
+    x: float = 0.0
+    y: float = 0.0
+    z: float = 0.0
+    roll: float = 0.0
+    pitch: float = 0.0
+    yaw: float = 0.0
+
+    @classmethod
+    def parse(cls, text: str) -> Extrinsic:
+        """Parse ``"x y z roll pitch yaw"``."""
+        parts = text.split()
+        if len(parts) != 6:
+            raise ConfigError(f"extrinsic {text!r}: want 6 numbers 'x y z roll pitch yaw'")
+        try:
+            return cls(*(float(p) for p in parts))
+        except ValueError as e:
+            raise ConfigError(f"extrinsic {text!r}: {e}") from None
+
+    def format(self) -> str:
+        """The contract's text form, full precision."""
+        return " ".join(repr(float(v)) for v in (self.x, self.y, self.z, self.roll, self.pitch, self.yaw))
+
+    def rotation(self) -> FloatArray:
+        return rotation_rpy(self.roll, self.pitch, self.yaw)
+
+    def matrix(self) -> FloatArray:
+        """4x4 homogeneous sensor-to-body transform."""
+        m = np.eye(4)
+        m[:3, :3] = self.rotation()
+        m[:3, 3] = (self.x, self.y, self.z)
+        return m
+
+    def apply(self, pts: FloatArray) -> FloatArray:
+        """Sensor-frame (N, 3) points to the body frame."""
+        return np.asarray(pts, dtype=np.float64) @ self.rotation().T + np.array([self.x, self.y, self.z])

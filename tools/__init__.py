@@ -1,0 +1,1 @@
+"""The ``waterline`` command line: replay, demo, sim, eval, decode, frames, live runs."""
