@@ -1,0 +1,232 @@
+"""Replay: any number of MCAP recordings as one ``Source``, merged by ``log_time``.
+
+A complete file is read through its index. A file without a footer (a recorder that was killed) is
+streamed record by record: every complete chunk is recovered and the reader says how much it skipped.
+"""
+
+from __future__ import annotations
+
+import heapq
+import logging
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import BinaryIO
+
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.records import Channel, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+
+from drivers.record import EXTRINSICS_METADATA, ROBOTS_METADATA
+from drivers.ros2_schemas import POSE_STAMPED, RAW_PACKET, VELODYNE_PACKET, decode_dynamic, decode_raw
+from drivers.source import RawMessage, RobotInfo, Role
+from protocol.errors import RecordingError, WaterlineError
+from protocol.geometry import Extrinsic
+
+log = logging.getLogger(__name__)
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+RAW_SCHEMAS = frozenset({RAW_PACKET, VELODYNE_PACKET})
+
+
+@dataclass(frozen=True, slots=True)
+class GroundTruthPose:
+    """A ground-truth pose from ``/<robot>/ground_truth``: time (ns), position, quaternion (x, y, z, w)."""
+
+    t_ns: int
+    xyz: tuple[float, float, float]
+    quat_xyzw: tuple[float, float, float, float]
+
+
+@dataclass(slots=True)
+class FileReport:
+    """What reading one file found: complete or recovered, and how much was skipped."""
+
+    path: Path
+    complete: bool = True
+    messages: int = 0
+    skipped_bytes: int = 0
+    error: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class _Item:
+    schema: str
+    schema_text: str
+    topic: str
+    log_time: int
+    data: bytes
+
+
+def _check_file(path: Path) -> int:
+    """Size of ``path`` after checking it exists and starts with the MCAP magic."""
+    if not path.is_file():
+        raise RecordingError(f"{path}: no such file")
+    with open(path, "rb") as f:
+        head = f.read(len(MCAP_MAGIC))
+    if head != MCAP_MAGIC:
+        raise RecordingError(f"{path}: not an MCAP file (bad magic)")
+    return path.stat().st_size
+
+
+def _has_footer(f: BinaryIO, size: int) -> bool:
+    if size < 2 * len(MCAP_MAGIC) + 20:
+        return False
+    f.seek(size - len(MCAP_MAGIC))
+    ok = f.read(len(MCAP_MAGIC)) == MCAP_MAGIC
+    f.seek(0)
+    return ok
+
+
+class McapFile:
+    """One recording: its metadata, and its messages in log-time order (recovering a truncated file)."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.size = _check_file(self.path)
+        with open(self.path, "rb") as f:
+            self.complete = _has_footer(f, self.size)
+        self.report = FileReport(self.path, complete=self.complete)
+        self.metadata: dict[str, dict[str, str]] = {}
+        if self.complete:
+            try:
+                with open(self.path, "rb") as f:
+                    self.metadata = {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
+            except (McapError, ValueError, OSError) as e:  # a footer but a broken summary: stream it
+                log.debug("%s: index unreadable (%s), streaming instead", self.path, e)
+                self.complete = self.report.complete = False
+        if not self.complete:
+            for rec in self._stream_records(count=False):
+                if isinstance(rec, Metadata):
+                    self.metadata[rec.name] = dict(rec.metadata)
+                elif isinstance(rec, Message):  # the recorder writes metadata before any chunk
+                    break
+
+    def items(self, topics: Iterable[str] | None = None) -> Iterator[_Item]:
+        """Messages (optionally of some topics) in log-time order."""
+        wanted = set(topics) if topics is not None else None
+        if self.complete:
+            with open(self.path, "rb") as f:
+                reader = make_reader(f)
+                try:
+                    for schema, channel, msg in reader.iter_messages(topics=list(wanted) if wanted is not None else None, log_time_order=True):
+                        self.report.messages += 1
+                        yield _Item(schema.name if schema else "", schema.data.decode() if schema else "", channel.topic, msg.log_time, msg.data)
+                except (McapError, ValueError, OSError) as e:
+                    raise RecordingError(f"{self.path}: unreadable: {e}") from None
+            return
+        schemas: dict[int, Schema] = {}
+        channels: dict[int, Channel] = {}
+        pending: list[_Item] = []
+        for rec in self._stream_records(count=True):
+            if isinstance(rec, Schema):
+                schemas[rec.id] = rec
+            elif isinstance(rec, Channel):
+                channels[rec.id] = rec
+            elif isinstance(rec, Message):
+                ch = channels.get(rec.channel_id)
+                if ch is None or (wanted is not None and ch.topic not in wanted):
+                    continue
+                sc = schemas.get(ch.schema_id)
+                pending.append(_Item(sc.name if sc else "", sc.data.decode() if sc else "", ch.topic, rec.log_time, rec.data))
+                continue
+            # a non-message record closes a chunk's run of messages: release them in time order
+            if pending:
+                pending.sort(key=lambda it: it.log_time)
+                self.report.messages += len(pending)
+                yield from pending
+                pending = []
+        pending.sort(key=lambda it: it.log_time)
+        self.report.messages += len(pending)
+        yield from pending
+
+    def _stream_records(self, *, count: bool) -> Iterator[object]:
+        """Every complete record; stops at the first broken one, noting what was skipped."""
+        with open(self.path, "rb") as f:
+            reader = StreamReader(f, validate_crcs=True, record_size_limit=self.size)
+            good_end = 0
+            try:
+                for rec in reader.records:
+                    good_end = f.tell()
+                    yield rec
+            except Exception as e:  # noqa: BLE001 - any failure inside a torn record ends recovery
+                if count:
+                    self.report.skipped_bytes = self.size - good_end
+                    self.report.error = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
+                    log.warning(
+                        "%s: truncated or damaged after byte %d; recovered every complete chunk, skipped %d bytes",
+                        self.path, good_end, self.size - good_end,
+                    )
+
+
+def _robot_info(files: list[McapFile]) -> RobotInfo:
+    roles: dict[str, Role] = {}
+    extrinsics: dict[str, Extrinsic] = {}
+    for f in files:
+        for rid, role in f.metadata.get(ROBOTS_METADATA, {}).items():
+            if role not in ("usv", "auv"):
+                raise RecordingError(f"{f.path}: robot {rid!r} has role {role!r}, want 'usv' or 'auv'")
+            if roles.setdefault(rid, role) != role:  # type: ignore[arg-type]
+                raise RecordingError(f"{f.path}: robot {rid!r} is {role!r} here but {roles[rid]!r} elsewhere")
+        for key, text in f.metadata.get(EXTRINSICS_METADATA, {}).items():
+            try:
+                extrinsics[key] = Extrinsic.parse(text)
+            except WaterlineError as e:
+                raise RecordingError(f"{f.path}: {e}") from None
+    return RobotInfo(roles=roles, extrinsics=extrinsics)
+
+
+@dataclass
+class ReplaySource:
+    """A ``Source`` over MCAP recordings: raw units of every file merged by ``log_time``."""
+
+    paths: list[Path]
+    topics: list[str] | None = None
+    files: list[McapFile] = field(init=False)
+    info: RobotInfo = field(init=False)
+
+    def __init__(self, paths: Iterable[str | Path], topics: Iterable[str] | None = None) -> None:
+        self.paths = [Path(p) for p in paths]
+        if not self.paths:
+            raise RecordingError("no recording given")
+        self.topics = list(topics) if topics is not None else None
+        self.files = [McapFile(p) for p in self.paths]
+        self.info = _robot_info(self.files)
+
+    def __iter__(self) -> Iterator[RawMessage]:
+        streams = [self._raw(i, f) for i, f in enumerate(self.files)]
+        for _, _, msg in heapq.merge(*streams):
+            yield msg
+
+    def _raw(self, index: int, f: McapFile) -> Iterator[tuple[int, int, RawMessage]]:
+        for it in f.items(self.topics):
+            if it.schema in RAW_SCHEMAS:
+                _, data = decode_raw(it.schema, it.data)
+                yield it.log_time, index, RawMessage(it.topic, data, it.log_time)
+
+    def ground_truth(self, robot: str) -> list[GroundTruthPose]:
+        """Ground truth of ``robot`` from every file, by time. For evaluation only."""
+        out: list[GroundTruthPose] = []
+        for f in self.files:
+            for it in f.items([f"/{robot}/ground_truth"]):
+                m = decode_dynamic(POSE_STAMPED, it.schema_text, it.data)
+                p, q = m.pose.position, m.pose.orientation
+                out.append(GroundTruthPose(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, (p.x, p.y, p.z), (q.x, q.y, q.z, q.w)))
+        out.sort(key=lambda g: g.t_ns)
+        return out
+
+    def topic_counts(self) -> dict[str, int]:
+        """Messages per topic over all files (reads every file once)."""
+        counts: dict[str, int] = {}
+        for f in self.files:
+            for it in f.items():
+                counts[it.topic] = counts.get(it.topic, 0) + 1
+        return counts
+
+    @property
+    def reports(self) -> list[FileReport]:
+        return [f.report for f in self.files]
+
+    def close(self) -> None:
+        """Files are opened per pass; nothing stays open."""

@@ -1,0 +1,58 @@
+"""One YAML file holds every parameter of every stage: the sections below, each owned by its package."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from protocol.errors import ConfigError
+
+
+class RecordingConfig(BaseModel):
+    """How recorders write MCAP."""
+
+    model_config = ConfigDict(extra="forbid")
+    chunk_size: int = Field(256 * 1024, gt=0, description="Uncompressed bytes per MCAP chunk (smaller loses less on a crash).")
+    chunk_seconds: float = Field(1.0, gt=0, description="Close a chunk once it spans this much log time.")
+    fsync: bool = Field(False, description="fsync after every chunk (survives power loss, costs I/O).")
+
+
+class WaterlineConfig(BaseModel):
+    """Every parameter of waterline."""
+
+    model_config = ConfigDict(extra="forbid")
+    recording: RecordingConfig = Field(default_factory=RecordingConfig)
+
+
+def load_config(path: Path | None) -> WaterlineConfig:
+    """Load and validate a YAML config; ``None`` gives the defaults."""
+    if path is None:
+        return WaterlineConfig()
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such config file")
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as e:
+        raise ConfigError(f"{path}: not valid YAML: {str(e).splitlines()[0]}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: the top level must be a mapping of sections")
+    try:
+        return WaterlineConfig.model_validate(data)
+    except ValidationError as e:
+        first = e.errors()[0]
+        where = ".".join(str(p) for p in first["loc"])
+        raise ConfigError(f"{path}: {where}: {first['msg']} ({e.error_count()} problem(s))") from None
+
+
+def dump_config(cfg: WaterlineConfig) -> str:
+    """YAML text of a configuration."""
+    data: dict[str, Any] = cfg.model_dump(mode="json")
+    return yaml.safe_dump(data, sort_keys=False)
+
+
+def dump_defaults() -> str:
+    """YAML text of the default configuration, every parameter included."""
+    return "# waterline configuration: every parameter with its default (waterline config dump)\n" + dump_config(WaterlineConfig())
