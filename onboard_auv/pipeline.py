@@ -1,0 +1,197 @@
+"""The AUV half wired together: raw units in, modem frames out.
+
+DVL, IMU and depth units drive the EKF; every state update offers the pose to the keyframe rule; a keyframe
+takes the sonar ping nearest in time, runs CFAR, compresses the contacts and sends one keyframe message as
+fixed-size frames. The same object runs on the vehicle (live source) and in replay.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from drivers import mavlink_depth, nortek, oculus, vectornav
+from drivers.source import RawMessage, RobotInfo
+from onboard_auv.cfar import cfar_detect, contacts
+from onboard_auv.config import AuvConfig
+from onboard_auv.ekf import Ekf
+from onboard_auv.keyframes import KeyframeSelector
+from protocol.config import FrameConfig
+from protocol.contacts import encode_contacts
+from protocol.frames import fragment
+from protocol.geometry import rotation_rpy, rpy_from_rotation
+from protocol.message import KeyframeMessage, SonarGeometry, encode_message
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, slots=True)
+class Keyframe:
+    """A keyframe as the AUV made it: its message and the ping image it came from (None without sonar)."""
+
+    message: KeyframeMessage
+    n_contacts: int
+    message_bytes: int
+    frames: int
+
+
+@dataclass(slots=True)
+class AuvStats:
+    """What the AUV half counted."""
+
+    units: dict[str, int] = field(default_factory=dict)
+    rejected: dict[str, int] = field(default_factory=dict)
+    dvl_invalid: int = 0
+    keyframes: int = 0
+    keyframes_without_sonar: int = 0
+    frames_sent: int = 0
+    bytes_sent: int = 0
+    contacts: int = 0
+    timings_ms: dict[str, list[float]] = field(default_factory=dict)
+
+    def count(self, key: str, ok: bool) -> None:
+        d = self.units if ok else self.rejected
+        d[key] = d.get(key, 0) + 1
+
+    def timed(self, key: str, ms: float) -> None:
+        self.timings_ms.setdefault(key, []).append(ms)
+
+
+@dataclass(frozen=True, slots=True)
+class _Ping:
+    t: float
+    ping: oculus.OculusPing
+
+
+class AuvPipeline:
+    """One AUV: ``process(RawMessage) -> list[RawMessage]`` of ``/<robot>/modem/tx`` frames."""
+
+    def __init__(self, robot: str, robot_id: int, info: RobotInfo, cfg: AuvConfig, frame_cfg: FrameConfig) -> None:
+        self.robot = robot
+        self.robot_id = robot_id
+        self.cfg = cfg
+        self.frame_cfg = frame_cfg
+        self.dvl_extrinsic = info.extrinsic(robot, "dvl")
+        self.imu_extrinsic = info.extrinsic(robot, "imu")
+        self.sonar_extrinsic = info.extrinsic(robot, "oculus")
+        self.ekf = Ekf(cfg.ekf, dvl_rotation=self.dvl_extrinsic.rotation())
+        self.selector = KeyframeSelector(cfg.keyframes)
+        self.pings: deque[_Ping] = deque(maxlen=cfg.ping_buffer)
+        self.stats = AuvStats()
+        self.keyframes: list[Keyframe] = []
+        self._seq = 0
+        self._tx_topic = f"/{robot}/modem/tx"
+
+    def process(self, msg: RawMessage) -> list[RawMessage]:
+        """Consume one raw unit of this robot; return the modem frames it caused."""
+        t = msg.log_time * 1e-9
+        channel = msg.channel
+        if channel == "dvl/raw":
+            return self._dvl(t, msg.data)
+        if channel == "imu/raw":
+            self._imu(t, msg.data)
+        elif channel == "mavlink/raw":
+            self._depth(t, msg.data)
+        elif channel == "oculus/raw":
+            self._sonar(t, msg.data)
+        return []
+
+    def _dvl(self, t: float, data: bytes) -> list[RawMessage]:
+        bt = nortek.decode_unit(data)
+        ok = isinstance(bt, nortek.BottomTrack)
+        self.stats.count("dvl", ok)
+        if not ok:
+            return []
+        if not bt.valid:
+            self.stats.dvl_invalid += 1
+        self.ekf.update_dvl(t, np.asarray(bt.vel_xyz, dtype=np.float64), bt.valid)
+        return self._maybe_keyframe(t)
+
+    def _imu(self, t: float, data: bytes) -> None:
+        rec = vectornav.decode_unit(data)
+        att = vectornav.attitude_from(rec) if rec is not None else None
+        self.stats.count("imu", att is not None)
+        if att is None:
+            return
+        # the IMU's mounting: body attitude = sensor attitude composed with the inverse mounting rotation
+        mount = self.imu_extrinsic.rotation()
+        roll, pitch, yaw = rpy_from_rotation(rotation_rpy(att.roll, att.pitch, att.yaw) @ mount.T)
+        rates = None if att.angular_rate is None else mount @ att.angular_rate
+        self.ekf.update_attitude(t, roll, pitch, yaw, rates)
+
+    def _depth(self, t: float, data: bytes) -> None:
+        reading = mavlink_depth.decode_depth(data, self.cfg.depth)
+        if reading is None:
+            return  # other MAVLink traffic is not the depth sensor's
+        self.stats.count("depth", True)
+        self.ekf.update_depth(t, reading.depth_m + self._depth_offset())
+
+    def _depth_offset(self) -> float:
+        """Body-origin depth from the sensor's: the sensor sits ``z`` above the body origin."""
+        return self.cfg.depth_sensor_z_offset
+
+    def _sonar(self, t: float, data: bytes) -> None:
+        ping = oculus.decode_message(data)
+        ok = isinstance(ping, oculus.OculusPing)
+        self.stats.count("oculus", ok)
+        if ok:
+            self.pings.append(_Ping(t, ping))
+
+    def _maybe_keyframe(self, t: float) -> list[RawMessage]:
+        x, y, z, roll, pitch, yaw = self.ekf.pose()
+        if not self.selector.offer(t, (x, y, yaw)):
+            return []
+        return self._send_keyframe(t, (x, y, z, roll, pitch, yaw))
+
+    def _nearest_ping(self, t: float) -> _Ping | None:
+        best = min(self.pings, key=lambda p: abs(p.t - t), default=None)
+        if best is None or abs(best.t - t) > self.cfg.max_ping_dt:
+            return None
+        return best
+
+    def _send_keyframe(self, t: float, pose: tuple[float, float, float, float, float, float]) -> list[RawMessage]:
+        t0 = time.perf_counter()
+        p = self._nearest_ping(t)
+        if p is None:
+            self.stats.keyframes_without_sonar += 1
+            cells = np.zeros((0, 2), dtype=np.int64)
+            shape = (0, 0)
+            geometry = SonarGeometry(bearings_rad=np.zeros(0), range_resolution=0.0, n_ranges=0, extrinsic=self.sonar_extrinsic)
+        else:
+            mask = cfar_detect(p.ping.image, self.cfg.cfar)
+            cells = contacts(mask)
+            shape = p.ping.image.shape
+            geometry = SonarGeometry(
+                bearings_rad=p.ping.bearings_rad,
+                range_resolution=p.ping.range_resolution,
+                n_ranges=shape[0],
+                extrinsic=self.sonar_extrinsic,
+            )
+        t1 = time.perf_counter()
+        blob = encode_contacts(cells, shape)
+        msg = KeyframeMessage(
+            robot_id=self.robot_id,
+            keyframe_index=len(self.keyframes),
+            stamp=t,
+            pose=pose,
+            covariance=self.ekf.covariance_xy_yaw(),
+            contacts=blob,
+            geometry=geometry,
+        )
+        payload = encode_message(msg)
+        frames = fragment(payload, self.robot_id, self._seq, self.frame_cfg)
+        self._seq = (self._seq + 1) % (1 << 16)
+        t2 = time.perf_counter()
+        self.stats.timed("cfar", (t1 - t0) * 1e3)
+        self.stats.timed("compress_frame", (t2 - t1) * 1e3)
+        self.stats.keyframes += 1
+        self.stats.contacts += len(cells)
+        self.stats.frames_sent += len(frames)
+        self.stats.bytes_sent += sum(len(f) for f in frames)
+        self.keyframes.append(Keyframe(msg, len(cells), len(payload), len(frames)))
+        t_ns = int(round(t * 1e9))
+        return [RawMessage(self._tx_topic, f, t_ns) for f in frames]
