@@ -1,0 +1,275 @@
+"""The USV half wired together: VLP-32C packets and modem frames in, one merged estimate out.
+
+LiDAR: packets -> revolutions -> height/roll/pitch correction and waterline crop -> KISS-ICP -> keyframes with
+a 2-D slice near the waterline. AUVs: frames -> messages -> sonar points in each AUV keyframe's frame.
+Loop closure: submap descriptors propose (AUV keyframe, USV keyframe) pairs, registration without an initial
+guess (or around the merged estimate once an AUV is merged), the overlap gate, PCM per AUV, and the merged
+GTSAM graph. The same object runs live and in replay.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import gtsam
+import numpy as np
+from numpy.typing import NDArray
+
+from drivers import vectornav
+from drivers.source import RawMessage, RobotInfo
+from drivers.velodyne import RevolutionAssembler, Scan, load_calibration, default_calibration
+from onboard_auv.keyframes import KeyframeSelector
+from onboard_usv.config import UsvConfig
+from onboard_usv.descriptors import CandidateIndex, range_histogram
+from onboard_usv.graph import MergedGraph
+from onboard_usv.lidar_odometry import LidarOdometry
+from onboard_usv.lidar_preprocess import preprocess_scan, waterline_slice
+from onboard_usv.pcm import Closure as PcmClosure
+from onboard_usv.pcm import OdometryChain, pcm_select
+from onboard_usv.registration import RegistrationResult, register
+from onboard_usv.submaps import build_submap
+from protocol.config import FrameConfig
+from protocol.contacts import decode_contacts
+from protocol.errors import WaterlineError
+from protocol.frames import Reassembler
+from protocol.geometry import se2_between, se2_compose, se2_inverse
+from protocol.message import KeyframeMessage, decode_message
+
+log = logging.getLogger(__name__)
+FloatArray = NDArray[np.float64]
+Pose2 = tuple[float, float, float]
+
+
+@dataclass(slots=True)
+class UsvKeyframe:
+    index: int
+    stamp: float
+    odom: Pose2
+    slice: FloatArray
+
+
+@dataclass(slots=True)
+class AuvKeyframe:
+    index: int
+    stamp: float
+    own: Pose2
+    depth: float
+    covariance: FloatArray
+    points: FloatArray
+
+
+@dataclass(frozen=True, slots=True)
+class ClosureRecord:
+    """One registration tried: what it found and what happened to it."""
+
+    robot: str
+    auv_index: int
+    usv_index: int
+    auv_stamp: float
+    usv_stamp: float
+    pose: Pose2
+    overlap: float
+    rmse: float
+    score: float
+    gate: bool
+    guided: bool
+
+
+@dataclass(slots=True)
+class UsvStats:
+    scans: int = 0
+    usv_keyframes: int = 0
+    messages: dict[str, int] = field(default_factory=dict)
+    messages_rejected: int = 0
+    candidates: int = 0
+    registrations: int = 0
+    gate_passed: int = 0
+    pcm_kept: dict[str, int] = field(default_factory=dict)
+    timings_ms: dict[str, list[float]] = field(default_factory=dict)
+
+    def timed(self, key: str, ms: float) -> None:
+        self.timings_ms.setdefault(key, []).append(ms)
+
+
+def sonar_points(msg: KeyframeMessage) -> FloatArray:
+    """The message's contacts as 2-D points (elevation 0) in the AUV body frame, through the sonar extrinsic."""
+    cells, _ = decode_contacts(msg.contacts)
+    if len(cells) == 0 or msg.geometry.n_beams == 0:
+        return np.zeros((0, 2))
+    pts = msg.geometry.cells_to_points(cells)
+    xyz = np.column_stack([pts, np.zeros(len(pts))])
+    return msg.geometry.extrinsic.apply(xyz)[:, :2]
+
+
+class UsvPipeline:
+    """The USV: ``process(RawMessage)`` for its own sensors and ``/<usv>/modem/rx`` frames; ``estimate()``."""
+
+    def __init__(self, robot: str, info: RobotInfo, cfg: UsvConfig, frame_cfg: FrameConfig, auv_ids: Mapping[int, str]) -> None:
+        self.robot = robot
+        self.cfg = cfg
+        self.auv_ids = dict(auv_ids)
+        calib = load_calibration(cfg.lidar.calibration) if cfg.lidar.calibration else default_calibration()
+        self.assembler = RevolutionAssembler(calib, cut_azimuth_deg=cfg.lidar.cut_azimuth_deg)
+        self.lidar_extrinsic = info.extrinsic(robot, "velodyne")
+        self.imu_extrinsic = info.extrinsic(robot, "imu")
+        self.odometry = LidarOdometry(cfg.odometry)
+        self.selector = KeyframeSelector(cfg.keyframes)
+        self.reassembler = Reassembler(frame_cfg)
+        self.graph = MergedGraph(cfg.graph)
+        self.usv: list[UsvKeyframe] = []
+        self.usv_index = CandidateIndex()
+        self.auv: dict[str, list[AuvKeyframe]] = {r: [] for r in self.auv_ids.values()}
+        self.auv_index: dict[str, CandidateIndex] = {r: CandidateIndex() for r in self.auv_ids.values()}
+        self.closures: dict[str, list[tuple[ClosureRecord, RegistrationResult]]] = {r: [] for r in self.auv_ids.values()}
+        self.kept: dict[str, list[int]] = {r: [] for r in self.auv_ids.values()}
+        self.records: list[ClosureRecord] = []
+        self._tried: set[tuple[str, int, int]] = set()
+        self._roll_pitch = (0.0, 0.0)
+        self.stats = UsvStats()
+
+    # ------------------------------------------------------------------------------------------- input
+    def process(self, msg: RawMessage) -> None:
+        channel = msg.channel
+        if channel == "velodyne/packets":
+            for scan in self.assembler.feed(msg.data, msg.log_time):
+                self._scan(scan)
+        elif channel == "imu/raw":
+            rec = vectornav.decode_unit(msg.data)
+            att = vectornav.attitude_from(rec) if rec is not None else None
+            if att is not None:
+                self._roll_pitch = (att.roll, att.pitch)
+        elif channel == "modem/rx":
+            for robot_id, _seq, payload in self.reassembler.feed(msg.data, msg.log_time * 1e-9):
+                self._message(robot_id, payload)
+
+    def _scan(self, scan: Scan) -> None:
+        t0 = time.perf_counter()
+        pts = preprocess_scan(scan.points, self.lidar_extrinsic, *self._roll_pitch, self.cfg.lidar_preprocess)
+        pose4 = self.odometry.register(pts, scan)
+        t1 = time.perf_counter()
+        self.stats.timed("lidar_odometry", (t1 - t0) * 1e3)
+        self.stats.scans += 1
+        odom = (float(pose4[0, 3]), float(pose4[1, 3]), math.atan2(pose4[1, 0], pose4[0, 0]))
+        if not self.selector.offer(scan.stamp, odom):
+            return
+        kf = UsvKeyframe(len(self.usv), scan.stamp, odom, waterline_slice(pts, self.cfg.lidar_preprocess.h_max))
+        self.usv.append(kf)
+        self.stats.usv_keyframes += 1
+        self.graph.add_usv_keyframe(kf.index, kf.stamp, kf.odom)
+        desc = range_histogram(self._usv_submap(kf.index), self.cfg.candidates.n_bins, self.cfg.candidates.r_max)
+        self.usv_index.add(kf.index, desc)
+        for robot, index in self.auv_index.items():
+            if self.auv[robot]:
+                self._match_candidates(robot, [(pos, kf.index) for pos, _ in index.query(desc, self.cfg.candidates.k)])
+        self.graph.update()
+
+    def _message(self, robot_id: int, payload: bytes) -> None:
+        robot = self.auv_ids.get(robot_id)
+        try:
+            msg = decode_message(payload)
+            pts = sonar_points(msg)
+        except WaterlineError as e:
+            self.stats.messages_rejected += 1
+            log.warning("%s: rejected a keyframe message from robot id %d: %s", self.robot, robot_id, e)
+            return
+        if robot is None or msg.robot_id != robot_id:
+            self.stats.messages_rejected += 1
+            log.warning("%s: keyframe message from unknown robot id %d", self.robot, robot_id)
+            return
+        self.stats.messages[robot] = self.stats.messages.get(robot, 0) + 1
+        x, y, z, _, _, yaw = msg.pose
+        kf = AuvKeyframe(msg.keyframe_index, msg.stamp, (x, y, yaw), z, msg.covariance_matrix(), pts)
+        chain = self.auv[robot]
+        if chain and kf.index <= chain[-1].index:
+            return  # a late or repeated keyframe: the chain only grows
+        chain.append(kf)
+        self.graph.add_auv_keyframe(robot, kf.index, kf.stamp, kf.own, kf.covariance)
+        submap = self._auv_submap(robot, len(chain) - 1)
+        desc = range_histogram(submap, self.cfg.candidates.n_bins, self.cfg.candidates.r_max)
+        self.auv_index[robot].add(len(chain) - 1, desc)
+        if len(submap) >= self.cfg.registration.min_points and len(self.usv_index):
+            t0 = time.perf_counter()
+            hits = self.usv_index.query(desc, self.cfg.candidates.k)
+            self.stats.timed("candidates", (time.perf_counter() - t0) * 1e3)
+            self._match_candidates(robot, [(len(chain) - 1, j) for j, _ in hits])
+        self.graph.update()
+
+    # ------------------------------------------------------------------------------------------- submaps
+    def _usv_submap(self, j: int) -> FloatArray:
+        lo = max(0, j - self.cfg.submaps.lidar_window)
+        return build_submap([k.odom for k in self.usv[lo : j + 1]], [k.slice for k in self.usv[lo : j + 1]], j - lo, self.cfg.submaps.lidar_window, self.cfg.submaps.cell)
+
+    def _auv_submap(self, robot: str, pos: int) -> FloatArray:
+        chain = self.auv[robot]
+        lo = max(0, pos - self.cfg.submaps.sonar_window)
+        return build_submap([k.own for k in chain[lo : pos + 1]], [k.points for k in chain[lo : pos + 1]], pos - lo, self.cfg.submaps.sonar_window, self.cfg.submaps.cell)
+
+    # ------------------------------------------------------------------------------------------- closures
+    def _match_candidates(self, robot: str, pairs: list[tuple[int, int]]) -> None:
+        chain = self.auv[robot]
+        new = False
+        for pos, j in pairs:
+            key = (robot, chain[pos].index, j)
+            if key in self._tried:
+                continue
+            self._tried.add(key)
+            self.stats.candidates += 1
+            guess = self._guess(robot, chain[pos], j)
+            source = self._auv_submap(robot, pos)
+            target = self._usv_submap(j)
+            res = register(source, target, self.cfg.registration, initial_guess=guess)
+            self.stats.registrations += 1
+            self.stats.timed("registration_global", res.timings.get("global_ms", 0.0))
+            self.stats.timed("registration_refine", res.timings.get("refine_ms", 0.0))
+            rec = ClosureRecord(robot, chain[pos].index, j, chain[pos].stamp, self.usv[j].stamp, res.pose, res.overlap, res.rmse, res.score, res.success, guess is not None)
+            self.records.append(rec)
+            if res.success:
+                self.stats.gate_passed += 1
+                self.closures[robot].append((rec, res))
+                new = True
+        if new:
+            self._select(robot)
+
+    def _guess(self, robot: str, kf: AuvKeyframe, j: int) -> Pose2 | None:
+        """The merged estimate of AUV keyframe ``kf`` in USV keyframe ``j``'s frame, once the AUV is merged."""
+        if not self.graph.is_merged(robot):
+            return None
+        est = self.graph.pose(robot, kf.index)
+        usv = self.graph.pose(self.robot, j)
+        if est is None or usv is None:
+            return None
+        return se2_between(usv, est)
+
+    def _select(self, robot: str) -> None:
+        """PCM over this AUV's gated closures; the kept clique replaces its inter-robot factors."""
+        t0 = time.perf_counter()
+        cands = self.closures[robot]
+        pcm_closures = [
+            PcmClosure(self.robot, rec.usv_index, robot, rec.auv_index, gtsam.Pose2(*rec.pose), np.linalg.inv(res.information + 1e-9 * np.eye(3)))
+            for rec, res in cands
+        ]
+        chains = {self.robot: self._chain_usv(), robot: self._chain_auv(robot)}
+        if self.cfg.pcm.enabled:
+            kept = list(pcm_select(pcm_closures, chains, self.cfg.pcm).kept)
+        else:
+            kept = list(range(len(cands)))
+        self.stats.timed("pcm", (time.perf_counter() - t0) * 1e3)
+        self.kept[robot] = kept
+        self.stats.pcm_kept[robot] = len(kept)
+        if len(kept) >= self.cfg.graph.min_closures:
+            self.graph.set_inter_robot(robot, [(cands[k][0].auv_index, cands[k][0].usv_index, cands[k][0].pose, cands[k][1].information) for k in kept])
+
+    def _chain_usv(self) -> OdometryChain:
+        s = self.cfg.graph.odometry_sigmas
+        cov = np.diag(np.square(s))
+        return OdometryChain.from_poses([k.index for k in self.usv], [gtsam.Pose2(*k.odom) for k in self.usv], [cov] * (len(self.usv) - 1))
+
+    def _chain_auv(self, robot: str) -> OdometryChain:
+        chain = self.auv[robot]
+        s = self.cfg.graph.odometry_sigmas
+        cov = np.diag(np.square(s))
+        return OdometryChain.from_poses([k.index for k in chain], [gtsam.Pose2(*k.own) for k in chain], [cov] * (len(chain) - 1))

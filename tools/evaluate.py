@@ -1,0 +1,208 @@
+"""Accuracy against ground truth: MAE/RMSE after SE(2) alignment, final error, loop-closure precision/recall.
+
+Alignments: (a) ``usv_aligned`` — one SE(2) transform fitting the USV estimate to its truth, applied to every
+robot (the merged frame is the USV's); (b) ``self_aligned`` — each trajectory fitted to its own truth;
+(c) ``final_error`` — distance between the last estimated and true positions under (a) (under (b) for
+trajectories that live in their own frame: dead reckoning and single-robot baselines).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from drivers.replay import GroundTruthPose, ReplaySource
+from onboard_usv.outputs import TrajectoryPose, read_tum
+from protocol.errors import WaterlineError
+from protocol.geometry import se2_between, wrap_angle
+
+FloatArray = NDArray[np.float64]
+CLOSURE_TOLERANCE_M = 1.0
+CLOSURE_TOLERANCE_RAD = math.radians(5.0)
+
+
+@dataclass(frozen=True, slots=True)
+class ErrorStats:
+    """Position errors of one trajectory against truth (metres)."""
+
+    mae: float
+    rmse: float
+    final: float
+    n: int
+
+
+def truth_at(gt: Sequence[GroundTruthPose], stamps: FloatArray) -> FloatArray:
+    """(N, 3) x, y, yaw of ground truth linearly interpolated at ``stamps`` (seconds)."""
+    if not gt:
+        raise WaterlineError("no ground truth to evaluate against")
+    t = np.array([g.t_ns * 1e-9 for g in gt])
+    xy = np.array([g.xyz[:2] for g in gt])
+    q = np.array([g.quat_xyzw for g in gt])
+    yaw = np.unwrap(np.arctan2(2 * (q[:, 3] * q[:, 2] + q[:, 0] * q[:, 1]), 1 - 2 * (q[:, 1] ** 2 + q[:, 2] ** 2)))
+    return np.column_stack([np.interp(stamps, t, xy[:, 0]), np.interp(stamps, t, xy[:, 1]), wrap_angle(np.interp(stamps, t, yaw))])
+
+
+def fit_se2(src: FloatArray, dst: FloatArray) -> tuple[float, float, float]:
+    """Least-squares SE(2) (x, y, theta) with dst ≈ R src + t (Kabsch/Umeyama without scale)."""
+    if len(src) == 0:
+        return 0.0, 0.0, 0.0
+    ms, md = src.mean(axis=0), dst.mean(axis=0)
+    a, b = src - ms, dst - md
+    theta = math.atan2(float(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])), float(np.sum(a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1])))
+    c, s = math.cos(theta), math.sin(theta)
+    t = md - np.array([[c, -s], [s, c]]) @ ms
+    return float(t[0]), float(t[1]), theta
+
+
+def apply_se2(pose: tuple[float, float, float], xy: FloatArray) -> FloatArray:
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    return xy @ np.array([[c, -s], [s, c]]).T + np.array(pose[:2])
+
+
+def error_stats(est_xy: FloatArray, true_xy: FloatArray) -> ErrorStats:
+    d = np.linalg.norm(est_xy - true_xy, axis=1)
+    if d.size == 0:
+        return ErrorStats(math.nan, math.nan, math.nan, 0)
+    return ErrorStats(float(d.mean()), float(np.sqrt(np.mean(d**2))), float(d[-1]), int(d.size))
+
+
+def _xy(poses: Sequence[TrajectoryPose]) -> FloatArray:
+    return np.array([(p.x, p.y) for p in poses]).reshape(-1, 2)
+
+
+def _stamps(poses: Sequence[TrajectoryPose]) -> FloatArray:
+    return np.array([p.stamp for p in poses])
+
+
+def evaluate_trajectories(
+    estimates: Mapping[str, Sequence[TrajectoryPose]],
+    truth: Mapping[str, Sequence[GroundTruthPose]],
+    usv: str,
+    own_frame: Sequence[str] = (),
+) -> dict[str, dict[str, Any]]:
+    """Per-robot errors under the alignments above. ``own_frame``: robots not in the USV's frame."""
+    usv_align = (0.0, 0.0, 0.0)
+    if estimates.get(usv):
+        usv_align = fit_se2(_xy(estimates[usv]), truth_at(truth[usv], _stamps(estimates[usv]))[:, :2])
+    out: dict[str, dict[str, Any]] = {}
+    for robot, poses in estimates.items():
+        if not poses or robot not in truth:
+            continue
+        true_xy = truth_at(truth[robot], _stamps(poses))[:, :2]
+        est = _xy(poses)
+        self_align = fit_se2(est, true_xy)
+        res = {"self_aligned": asdict(error_stats(apply_se2(self_align, est), true_xy)), "in_usv_frame": robot not in own_frame}
+        if robot not in own_frame:
+            res["usv_aligned"] = asdict(error_stats(apply_se2(usv_align, est), true_xy))
+        out[robot] = res
+    return out
+
+
+def closure_truth(closures: Sequence[Mapping[str, Any]], truth: Mapping[str, Sequence[GroundTruthPose]], usv: str) -> list[bool]:
+    """Whether each closure's measured pose (AUV keyframe in the USV keyframe's frame) matches the truth."""
+    verdicts = []
+    for c in closures:
+        ta = truth_at(truth[c["robot"]], np.array([c["auv_stamp"]]))[0]
+        tu = truth_at(truth[usv], np.array([c["usv_stamp"]]))[0]
+        rel = se2_between(tuple(tu), tuple(ta))
+        dx, dy = c["pose"][0] - rel[0], c["pose"][1] - rel[1]
+        dth = abs(float(wrap_angle(c["pose"][2] - rel[2])))
+        verdicts.append(math.hypot(dx, dy) <= CLOSURE_TOLERANCE_M and dth <= CLOSURE_TOLERANCE_RAD)
+    return verdicts
+
+
+def closure_scores(closures: Sequence[Mapping[str, Any]], truth: Mapping[str, Sequence[GroundTruthPose]], usv: str) -> dict[str, Any]:
+    """Precision = correct accepted / accepted; recall = correct accepted / correct among all registrations tried."""
+    ok = closure_truth(closures, truth, usv)
+    accepted = [c.get("accepted", False) for c in closures]
+    tp = sum(1 for a, o in zip(accepted, ok, strict=True) if a and o)
+    n_acc = sum(accepted)
+    n_true = sum(ok)
+    return {
+        "tried": len(closures),
+        "accepted": n_acc,
+        "accepted_correct": tp,
+        "accepted_false": n_acc - tp,
+        "correct_tried": n_true,
+        "precision": tp / n_acc if n_acc else None,
+        "recall": tp / n_true if n_true else None,
+        "tolerance": {"metres": CLOSURE_TOLERANCE_M, "degrees": math.degrees(CLOSURE_TOLERANCE_RAD)},
+    }
+
+
+def _load_dir(out_dir: Path, sub: str, suffix: str) -> dict[str, list[TrajectoryPose]]:
+    folder = out_dir / sub
+    return {p.name[: -len(suffix)]: read_tum(p) for p in sorted(folder.glob(f"*{suffix}"))} if folder.is_dir() else {}
+
+
+def evaluate_run(out_dir: Path, missions: Sequence[Path]) -> dict[str, Any]:
+    """Evaluate a replay's output folder against the missions' ground truth; writes ``eval.json`` and plots."""
+    if not (out_dir / "trajectories").is_dir():
+        raise WaterlineError(f"{out_dir}: no trajectories/ folder (is it a replay output folder?)")
+    src = ReplaySource(missions)
+    usvs = src.info.robots("usv")
+    if len(usvs) != 1:
+        raise WaterlineError(f"want exactly one USV in the missions, found {usvs}")
+    usv = usvs[0]
+    truth = {r: src.ground_truth(r) for r in src.info.roles}
+    missing = [r for r, g in truth.items() if not g]
+    if missing:
+        raise WaterlineError(f"no ground truth for {missing} in the missions")
+    metrics = json.loads((out_dir / "metrics.json").read_text()) if (out_dir / "metrics.json").is_file() else {}
+    merged = _load_dir(out_dir, "trajectories", ".tum")
+    unmerged = [r for r in metrics.get("unmerged_auvs", [])]
+    result: dict[str, Any] = {"multi_robot": evaluate_trajectories(merged, truth, usv, own_frame=unmerged)}
+    for name in ("dead_reckoning", "single_robot"):
+        est = _load_dir(out_dir, "baselines", f".{name}.tum")
+        result[name] = evaluate_trajectories(est, truth, usv, own_frame=list(est))
+    closures = json.loads((out_dir / "closures.json").read_text()) if (out_dir / "closures.json").is_file() else []
+    result["loop_closures"] = closure_scores(closures, truth, usv)
+    (out_dir / "eval.json").write_text(json.dumps(result, indent=2) + "\n")
+    _plots(out_dir, merged, truth, usv, result)
+    return result
+
+
+def _plots(out_dir: Path, merged: Mapping[str, Sequence[TrajectoryPose]], truth: Mapping[str, Sequence[GroundTruthPose]], usv: str, result: Mapping[str, Any]) -> None:
+    """A plot per AUV like the paper's figure: truth, dead reckoning, single-robot and multi-robot."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    usv_align = fit_se2(_xy(merged[usv]), truth_at(truth[usv], _stamps(merged[usv]))[:, :2]) if merged.get(usv) else (0.0, 0.0, 0.0)
+    baselines = {n: _load_dir(out_dir, "baselines", f".{n}.tum") for n in ("dead_reckoning", "single_robot")}
+    for robot in sorted(r for r in merged if r != usv):
+        fig, ax = plt.subplots(figsize=(7, 7), dpi=110)
+        gt = np.array([g.xyz[:2] for g in truth[robot]])
+        ax.plot(gt[:, 0], gt[:, 1], "k-", lw=1.2, label="ground truth")
+        for name, style in (("dead_reckoning", "tab:orange"), ("single_robot", "tab:purple")):
+            est = baselines[name].get(robot)
+            if est:
+                xy = _xy(est)
+                al = fit_se2(xy, truth_at(truth[robot], _stamps(est))[:, :2])
+                ax.plot(*apply_se2(al, xy).T, "-", color=style, lw=1.0, label=name.replace("_", " "))
+        xy = _xy(merged[robot])
+        in_usv = result["multi_robot"].get(robot, {}).get("in_usv_frame", False)
+        al = usv_align if in_usv else fit_se2(xy, truth_at(truth[robot], _stamps(merged[robot]))[:, :2])
+        ax.plot(*apply_se2(al, xy).T, "-", color="tab:blue", lw=1.6, label="multi-robot" if in_usv else "multi-robot (not merged)")
+        ax.set_aspect("equal")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+        ax.set_title(f"{robot}: trajectories against ground truth")
+        fig.savefig(out_dir / f"eval_{robot}.png", bbox_inches="tight")
+        plt.close(fig)
+
+
+def truth_xy(truth: Mapping[str, Sequence[GroundTruthPose]]) -> dict[str, FloatArray]:
+    """Ground-truth tracks as (N, 2) arrays, for map plots."""
+    return {r: np.array([g.xyz[:2] for g in v]).reshape(-1, 2) for r, v in truth.items()}
+
+
+__all__ = ["ErrorStats", "closure_scores", "evaluate_run", "evaluate_trajectories", "fit_se2", "truth_at", "truth_xy"]
