@@ -121,6 +121,11 @@ class OculusFramer:
         """Bytes buffered while waiting for the rest of a message."""
         return len(self._buf)
 
+    def reset(self) -> None:
+        """Drop a partial message (the link was reopened), counting its bytes as skipped."""
+        self.stats.skipped_bytes += len(self._buf)
+        self._buf.clear()
+
     def feed(self, data: bytes) -> list[bytes]:
         buf = self._buf
         buf.extend(data)
