@@ -237,3 +237,14 @@ def test_mutated_records_never_raise(mutations):
     p = NortekParser()
     for r in p.feed(bytes(base)):
         json.dumps(r.as_json())
+
+
+def test_decode_command_on_the_real_captures():
+    from drivers.decode_sonar_dvl import decode_dvl, read_chunks
+
+    lines = list(decode_dvl(read_chunks(REAL / "nortek_dvl_df21_pass.bin", 7)))
+    assert len(lines) == 2 and lines[0]["serial"] == 100996 and lines[0]["valid"] is False
+    assert lines[-1]["summary"]["decoded"] == 1 and lines[-1]["summary"]["rejected"] == 0
+    for name in ("nortek_dvl_df21_badsoundspeed.bin", "nortek_dvl_df21_fail.bin"):
+        summary = list(decode_dvl(read_chunks(REAL / name)))[-1]["summary"]
+        assert summary["decoded"] == 0 and summary["rejected"] >= 1

@@ -234,3 +234,16 @@ def test_mutated_pings_never_raise(mutations):
         if isinstance(m, OculusPing):
             assert m.image.shape == (m.n_ranges, m.n_beams)
     decode_message(bytes(base))
+
+
+def test_decode_command_writes_pings(tmp_path):
+    from drivers.decode_sonar_dvl import decode_oculus, read_chunks
+
+    raw = tmp_path / "two.raw"
+    raw.write_bytes(PING + b"junk" + PING)
+    lines = list(decode_oculus(read_chunks(raw, 50000), tmp_path / "out"))
+    assert [x["ping_id"] for x in lines[:-1]] == [415323, 415323]
+    assert lines[-1]["summary"]["decoded"] == 2 and lines[-1]["summary"]["pings"] == 2
+    img = np.load(tmp_path / "out" / "ping_0001.npy")
+    assert img.shape == (703, 256) and img.dtype == np.uint8
+    json.dumps(lines, allow_nan=False)
