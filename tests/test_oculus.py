@@ -247,3 +247,18 @@ def test_decode_command_writes_pings(tmp_path):
     img = np.load(tmp_path / "out" / "ping_0001.npy")
     assert img.shape == (703, 256) and img.dtype == np.uint8
     json.dumps(lines, allow_nan=False)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 2099), st.integers(0, 255)), min_size=1, max_size=6))
+def test_mutated_real_ping_headers_never_raise(mutations):
+    base = bytearray(PING[:2100])
+    for pos, val in mutations:
+        base[pos] = val
+    data = bytes(base) + PING[2100:]
+    p = OculusParser()
+    msgs = p.feed(data)
+    assert p.stats.accepted == len(msgs) <= 1
+    for m in msgs:
+        if isinstance(m, OculusPing):
+            assert m.image_offset + m.image_size <= len(data)
