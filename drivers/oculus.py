@@ -104,6 +104,22 @@ def header_is_sane(h: OculusHeader, max_payload: int = DEFAULT_MAX_PAYLOAD) -> b
     return True
 
 
+def _ping_prefix_ok(buf: bytearray, i: int, h: OculusHeader) -> bool | None:
+    """Whether a ping's fixed part fits its own length fields (None: not all of it has arrived yet).
+
+    Checked before waiting for the payload, so a false header in garbage cannot stall the stream.
+    """
+    v2 = h.msg_version == 2
+    fixed = PING_V2_FIXED if v2 else PING_V1_FIXED
+    if len(buf) - i < fixed:
+        return None
+    if v2:
+        dsize, _, _, n_b, *_, img_off, img_size, _ = PING_V2.unpack_from(buf, i + FIRE_V2_SIZE)[10:]
+    else:
+        dsize, _, _, n_b, img_off, img_size, _ = PING_V1.unpack_from(buf, i + FIRE_V1_SIZE)[7:]
+    return dsize in SAMPLE_BYTES and fixed + 2 * n_b <= img_off and img_off + img_size <= HEADER_SIZE + h.payload_size
+
+
 class OculusFramer:
     """TCP byte stream -> complete Oculus messages (header + payload), exactly as on the wire.
 
@@ -143,13 +159,14 @@ class OculusFramer:
             if len(buf) - i < HEADER_SIZE:
                 break
             h = parse_header(buf, i)
-            if h is None or not header_is_sane(h, self.max_payload):
+            prefix = _ping_prefix_ok(buf, i, h) if h is not None and h.msg_id == MSG_SIMPLE_PING else True
+            if h is None or not header_is_sane(h, self.max_payload) or prefix is False:
                 self.stats.rejected += 1
                 self.stats.skipped_bytes += 1
                 pos = i + 1
                 continue
             end = i + HEADER_SIZE + h.payload_size
-            if len(buf) < end:
+            if len(buf) < end or prefix is None:
                 break
             out.append(bytes(buf[i:end]))
             self.stats.accepted += 1

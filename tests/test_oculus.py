@@ -262,3 +262,14 @@ def test_mutated_real_ping_headers_never_raise(mutations):
     for m in msgs:
         if isinstance(m, OculusPing):
             assert m.image_offset + m.image_size <= len(data)
+
+
+def test_false_ping_header_in_garbage_does_not_stall():
+    # A plausible header (known id, version, payload under the cap) whose fixed part is garbage must not make
+    # the framer wait for a megabyte and swallow the real ping behind it.
+    false = HEADER.pack(OCULUS_ID, 1, 0, MSG_SIMPLE_PING, 2, 1_000_000, 0) + bytes(250)
+    f = OculusFramer()
+    assert f.feed(false + PING) == [PING] and f.stats.rejected == 1
+    # Split before the fixed part is complete: the same result.
+    f = OculusFramer()
+    assert f.feed(false[:100]) == [] and f.feed(false[100:] + PING) == [PING]
