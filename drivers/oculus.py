@@ -421,12 +421,12 @@ def _decode_ping(data: bytes, h: OculusHeader) -> OculusPing | None:
     if sample == 3:
         padded = np.zeros((n_r, n_b, 4), np.uint8)
         padded[:, :, :3] = samples.reshape(n_r, n_b, 3)
-        image = padded.view("<u4").reshape(n_r, n_b)
+        wire = padded.view("<u4").reshape(n_r, n_b)
     else:
-        image = np.ascontiguousarray(samples).view(SAMPLE_DTYPES[sample]).reshape(n_r, n_b)
+        wire = np.ascontiguousarray(samples).view(SAMPLE_DTYPES[sample]).reshape(n_r, n_b)
+    image = wire.astype(wire.dtype.newbyteorder("="))  # a writable native-order copy, detached from the message
     return OculusPing(h, fire, ping_id, status, freq, temp, press, sos, float(t0), sample, res, img_off,
-                      img_size, msg_size, bearings, image.astype(image.dtype.newbyteorder("=")), gain_raw,
-                      heading, pitch, roll)
+                      img_size, msg_size, bearings, image, gain_raw, heading, pitch, roll)
 
 
 def decode_message(data: bytes) -> OculusMessage | None:
