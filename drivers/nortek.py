@@ -234,8 +234,8 @@ class BottomTrack:
     time_diff1_beam: np.ndarray
     time_diff2_beam: np.ndarray
     time_vel_est_beam: np.ndarray
-    vel_xyz: np.ndarray  # (4,) X, Y, Z1 (beams 1&3), Z2 (beams 2&4)
-    fom_xyz: np.ndarray
+    vel_xyzz: np.ndarray  # (4,) X, Y, Z1 (beams 1&3), Z2 (beams 2&4) as on the wire
+    fom_xyzz: np.ndarray
     time_diff1_xyz: np.ndarray
     time_diff2_xyz: np.ndarray
     time_vel_est_xyz: np.ndarray
@@ -258,16 +258,16 @@ class BottomTrack:
         return calendar.timegm(self.time.utctimetuple()) + self.microsec * 1e-6
 
     @property
-    def velocity(self) -> np.ndarray:
-        """(vx, vy, vz) with vz = Z1 when valid, else Z2."""
-        vz = self.vel_xyz[2] if self.z1_valid else self.vel_xyz[3]
-        return np.array([self.vel_xyz[0], self.vel_xyz[1], vz])
+    def vel_xyz(self) -> np.ndarray:
+        """(vx, vy, vz) in m/s, vz = Z1 when valid, else Z2; check :attr:`valid` before use."""
+        vz = self.vel_xyzz[2] if self.z1_valid else self.vel_xyzz[3]
+        return np.array([self.vel_xyzz[0], self.vel_xyzz[1], vz])
 
     @property
     def valid(self) -> bool:
         """X, Y and a Z velocity flagged valid and none holding the invalid marker."""
         flags = self.x_valid and self.y_valid and (self.z1_valid or self.z2_valid)
-        v = self.velocity
+        v = self.vel_xyz
         return bool(flags and np.all(np.isfinite(v)) and not np.any(np.isclose(v, INVALID_VELOCITY, rtol=0, atol=1e-3)))
 
     def as_json(self) -> dict[str, Any]:
@@ -285,7 +285,8 @@ class BottomTrack:
             "temperature": _arr(np.array([self.temperature]))[0],
             "pressure": _arr(np.array([self.pressure]))[0],
             "vel_xyz": _arr(self.vel_xyz),
-            "fom_xyz": _arr(self.fom_xyz),
+            "vel_xyzz": _arr(self.vel_xyzz),
+            "fom_xyzz": _arr(self.fom_xyzz),
             "vel_beam": _arr(self.vel_beam),
             "dist_beam": _arr(self.dist_beam),
             "fom_beam": _arr(self.fom_beam),

@@ -68,9 +68,10 @@ def test_real_pass_record():
     assert not bt.valid
     assert bt.sound_speed == 1500.0 and bt.temperature == pytest.approx(21.964, abs=1e-3)
     assert bt.pressure == pytest.approx(0.0575, abs=1e-6)
-    np.testing.assert_allclose(bt.vel_xyz, -32.768, atol=1e-5)
+    np.testing.assert_allclose(bt.vel_xyzz, -32.768, atol=1e-5)
+    assert bt.vel_xyz.shape == (3,)
     np.testing.assert_allclose(bt.vel_beam, -32.768, atol=1e-5)
-    np.testing.assert_array_equal(bt.fom_xyz, 10.0)
+    np.testing.assert_array_equal(bt.fom_xyzz, 10.0)
     np.testing.assert_array_equal(bt.dist_beam, 0.0)
     json.dumps(bt.as_json(), allow_nan=False)
 
@@ -150,7 +151,7 @@ def test_encode_df21_valid_round_trip():
     assert NortekFramer().feed(rec) == [rec]
     bt = decode_df21(rec)
     assert bt.valid and bt.serial == 4242 and bt.stamp == pytest.approx(t, abs=1e-4)
-    np.testing.assert_allclose(bt.velocity, [0.5, -0.2, 0.05], atol=1e-6)
+    np.testing.assert_allclose(bt.vel_xyz, [0.5, -0.2, 0.05], atol=1e-6)
     assert bt.beam_dist_valid == (True, True, True, False) and all(bt.beam_vel_valid)
     np.testing.assert_allclose(bt.vel_beam, [0.1, 0.2, 0.3, 0.4], atol=1e-6)
 
@@ -161,7 +162,7 @@ def test_encode_df21_invalid_matches_the_real_record():
                       sound_speed=1500.0, temperature=21.96429443359375, pressure=0.057500001043081284)
     bt, real = decode_df21(rec), decode_df21(PASS)
     assert not bt.valid and bt.status == real.status == 0x20000000 and bt.time == real.time
-    np.testing.assert_array_equal(bt.vel_xyz, real.vel_xyz)
+    np.testing.assert_array_equal(bt.vel_xyzz, real.vel_xyzz)
     np.testing.assert_array_equal(bt.fom_beam, real.fom_beam)
     # Byte for byte, the real record differs only in the checksums and in the time differences (the encoder
     # writes 0 s there), which shows the encoder's layout is the real one.
