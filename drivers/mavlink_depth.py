@@ -303,6 +303,39 @@ def tlog_depth_readings(path: str | Path, config: DepthConfig | None = None) -> 
             yield rec.timestamp_us, reading
 
 
+def decode_file_json(path: str | Path, config: DepthConfig | None = None) -> Iterator[dict[str, Any]]:
+    """``waterline decode mavlink FILE``: one JSON object per message (a ``.tlog`` with its ``timestamp_us``,
+    anything else as a raw MAVLink byte stream), depth messages with ``depth_m``, then
+    ``{"summary": {"decoded", "rejected", "skipped_bytes", "depth_readings"}}``."""
+    cfg = config or DepthConfig()
+    path = Path(path)
+    depth = 0
+
+    def one(frame: bytes, extra: dict[str, Any]) -> dict[str, Any]:
+        nonlocal depth
+        out = {**extra, **message_json(frame)}
+        reading = depth_from_frame(frame, cfg)
+        if reading is not None:
+            depth += 1
+            out["depth_m"] = reading.depth_m
+        return out
+
+    if path.suffix == ".tlog":
+        reader = TlogReader(path)
+        for rec in reader:
+            yield one(rec.frame, {"timestamp_us": rec.timestamp_us})
+        st = reader.stats
+    else:
+        framer = MavlinkFramer()
+        with path.open("rb") as f:
+            while chunk := f.read(1 << 16):
+                for frame in framer.feed(chunk):
+                    yield one(frame, {})
+        st = framer.stats
+    yield {"summary": {"decoded": st.accepted, "rejected": st.rejected, "skipped_bytes": st.skipped_bytes,
+                       "depth_readings": depth}}  # fmt: skip
+
+
 # ---------------------------------------------------------------------------------------------- live UDP
 
 

@@ -213,3 +213,35 @@ def test_live_udp_loopback() -> None:
     assert all(t >= t0 for _, t in got)
     assert link.stats.accepted == 5 and link.stats.rejected == 1
     assert [depth_from_frame(f).time_boot_ms for f, _ in got] == [1000, 1001, 1002, 1003, 1004]
+
+
+def test_decode_file_json(tmp_path: Path, wire: bytes) -> None:
+    import json
+
+    from drivers.mavlink_depth import decode_file_json
+
+    out = list(decode_file_json(TLOG))
+    summary = out[-1]["summary"]
+    assert summary["decoded"] == 35_912 and summary["rejected"] == 4 and summary["depth_readings"] == 635
+    assert sum("depth_m" in o for o in out) == 635 and "timestamp_us" in out[0]
+    json.dumps(out[:2000])
+    raw = tmp_path / "stream.bin"
+    raw.write_bytes(wire)
+    assert list(decode_file_json(raw))[-1]["summary"]["decoded"] == 3000
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 19_999), st.integers(0, 255)), min_size=1, max_size=20))
+def test_mutated_tlog_never_raises(tlog_records: list, muts: list[tuple[int, int]]) -> None:
+    import tempfile
+
+    data = bytearray(b"".join(r.timestamp_us.to_bytes(8, "big") + r.frame for r in tlog_records[:600]))
+    for i, b in muts:
+        data[i % len(data)] = b
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "m.tlog"
+        path.write_bytes(bytes(data))
+        reader = TlogReader(path)
+        recs = list(reader)
+    assert len(recs) >= 600 - 2 * len(muts) - 2
+    assert reader.stats.accepted == len(recs)

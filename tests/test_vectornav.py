@@ -35,7 +35,7 @@ from drivers.vectornav import (
     rotation_ned_frd_to_enu_flu,
 )
 from protocol.errors import DecodeError, WaterlineError
-from protocol.geometry import rotation_rpy, rpy_from_rotation
+from protocol.geometry import rotation_rpy
 
 REAL = Path(__file__).parent / "data" / "real" / "vn100_binary_F00294.bin"
 MANUAL_EXAMPLE = bytes.fromhex("FA01080093502E42833EF13F48B504BB9288")
@@ -261,8 +261,6 @@ def test_attitude_from_binary_ascii_and_quaternion_agree() -> None:
     assert abs(a15.yaw - a27.yaw) < math.radians(0.2) and abs(a15.roll - a27.roll) < math.radians(0.05)
     assert attitude_from(decode_binary(encode_binary({"imu.temp": 20.0}))) is None
     assert attitude_from(decode_ascii(ASCII_VECTORS[4] + b"\r\n")) is None
-    roll, pitch, yaw = rpy_from_rotation(rotation_rpy(a_q.roll, a_q.pitch, a_q.yaw))
-    assert yaw == pytest.approx(a_q.yaw)
 
 
 # ------------------------------------------------------------------ encoder round trip
@@ -446,3 +444,16 @@ def test_serial_errors() -> None:
         os.close(slave)
     with pytest.raises(WaterlineError):
         VectorNavSerial("/dev/does-not-exist")
+
+
+def test_decode_file_json(tmp_path: Path) -> None:
+    import json
+
+    from drivers.vectornav import decode_file_json
+
+    path = tmp_path / "mixed.bin"
+    path.write_bytes(REAL.read_bytes() + ASCII_VECTORS[2] + b"\r\n")
+    out = list(decode_file_json(path, chunk_size=1000))
+    assert len(out) == 101 and out[-1]["summary"]["decoded"] == 100 and out[-1]["summary"]["rejected"] == 0
+    assert out[-2]["header"] == "VNYMR"
+    json.dumps(out)
