@@ -1,0 +1,1 @@
+"""Bundled generic Velodyne calibrations (ROS-velodyne yaml), one per supported product."""
