@@ -1,0 +1,36 @@
+"""Tunable parameters of the USV half's LiDAR front end (composed by the lead into the one YAML config)."""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class LidarPreprocessConfig(BaseModel):
+    """Waterline correction of each LiDAR scan (paper: USV state estimation, step 1; loop closure, step 1)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    lidar_height_m: float = Field(1.0, description="Calibrated height of the LiDAR origin above the water plane (m).")
+    z_min_m: float = Field(
+        0.2, description="Keep points higher than this above the water plane (m); removes the water surface and its mirror reflections."
+    )
+    h_max_m: float = Field(2.0, description="Waterline slice for loop closure: drop points higher than this (m), then drop z.")
+    min_range_m: float = Field(1.0, ge=0.0, description="Drop points closer to the LiDAR than this (m): the vessel itself.")
+    max_range_m: float = Field(100.0, gt=0.0, description="Drop points farther from the LiDAR than this (m).")
+
+
+class LidarOdometryConfig(BaseModel):
+    """KISS-ICP settings (kiss_icp.config.KISSConfig fields); the defaults are KISS-ICP's own for 100 m range."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    max_range: float = Field(100.0, gt=0.0, description="KISS-ICP data.max_range (m).")
+    min_range: float = Field(0.0, ge=0.0, description="KISS-ICP data.min_range (m).")
+    deskew: bool = Field(True, description="KISS-ICP data.deskew: motion-compensate each scan with its per-point times.")
+    voxel_size: float = Field(1.0, gt=0.0, description="KISS-ICP mapping.voxel_size (m); KISS-ICP's default is max_range / 100.")
+    max_points_per_voxel: int = Field(20, ge=1, description="KISS-ICP mapping.max_points_per_voxel.")
+    initial_threshold: float = Field(2.0, gt=0.0, description="KISS-ICP adaptive_threshold.initial_threshold (m).")
+    min_motion_th: float = Field(0.1, ge=0.0, description="KISS-ICP adaptive_threshold.min_motion_th (m).")
+    max_num_iterations: int = Field(500, ge=1, description="KISS-ICP registration.max_num_iterations.")
+    convergence_criterion: float = Field(1e-4, gt=0.0, description="KISS-ICP registration.convergence_criterion.")
+    max_num_threads: int = Field(0, ge=0, description="KISS-ICP registration.max_num_threads (0 = all cores).")
