@@ -497,8 +497,9 @@ class RevolutionAssembler:
 
         # Scan-relative times: per block, its packet's clock minus its scan's start.
         start_us = block_start_us.reshape(-1)[starts]
-        scan_start = np.where(scan_of_block >= 0, start_us[np.maximum(scan_of_block, 0)],
-                              self._start[0] if self._start is not None else 0)
+        pending_start = self._start[0] if self._start is not None else 0.0
+        scan_start = start_us[np.maximum(scan_of_block, 0)] if len(starts) else np.zeros(n * 12)
+        scan_start = np.where(scan_of_block >= 0, scan_start, pending_start)
         offset_s = ((clock[:, None] - scan_start.reshape(n, 12)) * 1e-6).astype(np.float32)
         pts = dec.points
         pts[..., TIME] += offset_s[:, :, None]
