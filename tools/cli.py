@@ -66,6 +66,36 @@ def info(files: Annotated[list[Path], typer.Argument(help="MCAP recordings (any 
     typer.echo(json.dumps(out, indent=2))
 
 
+@app.command()
+@cli_errors
+def decode(
+    sensor: Annotated[str, typer.Argument(help="velodyne | oculus | dvl | imu | mavlink")],
+    file: Annotated[Path, typer.Argument(help="pcap (velodyne), tlog (mavlink), raw byte stream, or an MCAP recording.")],
+    out: Annotated[Path | None, typer.Option("--out", help="velodyne: scan_NNNN.npy per revolution; oculus: ping_NNNN.npy.")] = None,
+    topic: Annotated[str | None, typer.Option("--topic", help="MCAP topic (default: the first /<robot>/<sensor> topic).")] = None,
+    calibration: Annotated[Path | None, typer.Option("--calibration", help="ROS-velodyne calibration yaml (default: by product byte).")] = None,
+) -> None:
+    """Decode a capture: one JSON object per record, then a last line {"summary": {"decoded": N, "rejected": M, ...}}."""
+    from tools.decode import CHANNEL, decode_file
+
+    if sensor not in CHANNEL:
+        raise WaterlineError(f"unknown sensor {sensor!r}: want one of {', '.join(CHANNEL)}")
+    for rec in decode_file(sensor, file, out=out, topic=topic, calibration=calibration):  # type: ignore[arg-type]
+        sys.stdout.write(json.dumps(rec, default=_json_default) + "\n")
+
+
+def _json_default(o: object) -> Any:
+    import numpy as np
+
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, bytes | bytearray):
+        return o.hex()
+    return str(o)
+
+
 @config_app.command("dump")
 @cli_errors
 def config_dump(out: Annotated[Path | None, typer.Option("--out", "-o", help="Write here instead of stdout.")] = None) -> None:

@@ -1,0 +1,117 @@
+"""``waterline decode SENSOR FILE``: one JSON object per decoded record, then ``{"summary": {...}}``.
+
+Input is a raw capture (pcap for velodyne, a tlog for mavlink, a raw byte stream for the rest) or an MCAP
+recording per the contract, whose raw units of one topic are fed to the same streaming decoders.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from drivers import mavlink_depth, vectornav
+from drivers.decode_sonar_dvl import decode_dvl, decode_oculus, read_chunks
+from drivers.pcap import PcapReader
+from drivers.replay import MCAP_MAGIC, ReplaySource
+from drivers.velodyne import RevolutionAssembler, decode_position_packet, load_calibration
+from protocol.errors import WaterlineError
+
+Sensor = Literal["velodyne", "oculus", "dvl", "imu", "mavlink"]
+CHANNEL = {"velodyne": "velodyne/packets", "oculus": "oculus/raw", "dvl": "dvl/raw", "imu": "imu/raw", "mavlink": "mavlink/raw"}
+VELODYNE_DATA, VELODYNE_POSITION = 2368, 8308
+
+
+def is_mcap(path: Path) -> bool:
+    if not path.is_file():
+        raise WaterlineError(f"{path}: no such file")
+    with open(path, "rb") as f:
+        return f.read(len(MCAP_MAGIC)) == MCAP_MAGIC
+
+
+def mcap_units(path: Path, sensor: Sensor, topic: str | None) -> Iterator[tuple[bytes, int]]:
+    """(unit bytes, receive time ns) of one raw topic of a recording (default: the first ``/<robot>/<sensor>``)."""
+    src = ReplaySource([path])
+    if topic is None:
+        topics = sorted(t for t in src.topic_counts() if t.endswith("/" + CHANNEL[sensor]))
+        if not topics:
+            raise WaterlineError(f"{path}: no */{CHANNEL[sensor]} topic in this recording")
+        topic = topics[0]
+    src = ReplaySource([path], topics=[topic])
+    for msg in src:
+        yield msg.data, msg.log_time
+
+
+def decode_velodyne(packets: Iterable[tuple[bytes, int]], calibration: Path | None, out: Path | None) -> Iterator[dict[str, Any]]:
+    """Revolutions (and position packets) of a packet stream; ``out/scan_NNNN.npy`` per revolution."""
+    asm = RevolutionAssembler(calibration=load_calibration(calibration) if calibration else None)
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    scans = positions = 0
+
+    def emit(scan: Any) -> dict[str, Any]:
+        nonlocal scans
+        rec = scan.as_json()
+        if out is not None:
+            path = out / f"scan_{scans:04d}.npy"
+            np.save(path, scan.points.astype(np.float32))
+            rec["file"] = str(path)
+        scans += 1
+        return rec
+
+    for data, t_ns in packets:
+        if len(data) == 512:
+            pos = decode_position_packet(data)
+            if pos is not None:
+                positions += 1
+                yield pos.as_json()
+                continue
+        for scan in asm.feed(data, t_ns):
+            yield emit(scan)
+    for scan in asm.flush():
+        yield emit(scan)
+    s = asm.stats
+    yield {"summary": {"decoded": s.accepted, "rejected": s.rejected, "skipped_bytes": s.skipped_bytes, "scans": scans, "position_packets": positions}}
+
+
+def _stream_json(parser: Any, chunks: Iterable[bytes]) -> Iterator[dict[str, Any]]:
+    for chunk in chunks:
+        for rec in parser.feed(chunk):
+            yield rec.as_json()
+    s = parser.stats
+    yield {"summary": {"decoded": s.accepted, "rejected": s.rejected, "skipped_bytes": s.skipped_bytes}}
+
+
+def decode_file(sensor: Sensor, path: Path, *, out: Path | None = None, topic: str | None = None, calibration: Path | None = None) -> Iterator[dict[str, Any]]:
+    """Every record of ``path`` as JSON, then the summary."""
+    mcap = is_mcap(path)
+    units: Iterable[tuple[bytes, int]] | None = mcap_units(path, sensor, topic) if mcap else None
+    if sensor == "velodyne":
+        if units is None:
+            units = ((d.payload, d.timestamp_ns) for d in PcapReader(path, {VELODYNE_DATA, VELODYNE_POSITION}))
+        yield from decode_velodyne(units, calibration, out)
+        return
+    chunks = (d for d, _ in units) if units is not None else read_chunks(path)
+    if sensor == "oculus":
+        yield from decode_oculus(chunks, out)
+    elif sensor == "dvl":
+        yield from decode_dvl(chunks)
+    elif sensor == "imu":
+        yield from _stream_json(vectornav.VectorNavParser(), chunks)
+    elif not mcap and path.suffix == ".tlog":
+        yield from mavlink_depth.decode_file_json(path)
+    else:
+        framer = mavlink_depth.MavlinkFramer()
+        depth = 0
+        for chunk in chunks:
+            for frame in framer.feed(chunk):
+                rec = mavlink_depth.message_json(frame)
+                reading = mavlink_depth.depth_from_frame(frame)
+                if reading is not None:
+                    depth += 1
+                    rec["depth_m"] = reading.depth_m
+                yield rec
+        s = framer.stats
+        yield {"summary": {"decoded": s.accepted, "rejected": s.rejected, "skipped_bytes": s.skipped_bytes, "depth_readings": depth}}
