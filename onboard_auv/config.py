@@ -1,0 +1,56 @@
+"""Tunable parameters of the AUV sonar front end: CFAR detection and contact compression."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+
+class CfarConfig(BaseModel):
+    """CFAR detection run along each beam (the range axis) of the polar sonar image.
+
+    Window sizes count cells on *both* sides of the cell under test together, as in BRUCE: the defaults
+    (40 train, 10 guard) mean 20 training and 5 guard cells on each side. With these values and Pfa 0.1
+    the SOCA threshold factor is 2.749, the value quoted in the paper.
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    method: Literal["CA", "SOCA", "GOCA", "OS"] = Field(
+        "SOCA", description="CFAR variant: cell averaging, smallest-of, greatest-of, or ordered statistic."
+    )
+    train_cells: int = Field(40, ge=2, description="Training cells, both sides together (even; half on each side).")
+    guard_cells: int = Field(10, ge=0, description="Guard cells, both sides together (even; half on each side).")
+    pfa: float = Field(0.1, gt=0.0, lt=1.0, description="Design probability of false alarm per cell.")
+    rank: int = Field(10, ge=1, description="OS only: 1-based rank of the training cell used as the noise level.")
+    intensity_threshold: float = Field(
+        100.0,
+        ge=0.0,
+        description=(
+            "Cells darker than this (image sample units, 0..255 for 8-bit pings) are never contacts; 0 disables. "
+            "CFAR alone passes ~Pfa of pure speckle, so this gate is what keeps the contact set sparse."
+        ),
+    )
+
+    @model_validator(mode="after")
+    def _check_windows(self) -> CfarConfig:
+        if self.train_cells % 2 or self.guard_cells % 2:
+            raise ValueError("train_cells and guard_cells count both sides together and must be even")
+        if self.rank > self.train_cells:
+            raise ValueError(f"rank {self.rank} exceeds train_cells {self.train_cells}")
+        return self
+
+
+class CompressionConfig(BaseModel):
+    """Lossless compression of CFAR contacts for the acoustic modem (the decoder needs none of it)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    run_axis: Literal["auto", "range", "beam"] = Field(
+        "auto",
+        description=(
+            "Axis along which contact runs are taken before they are stacked into rectangles; "
+            "'auto' encodes both ways and keeps the smaller message."
+        ),
+    )
