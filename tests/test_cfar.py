@@ -1,0 +1,151 @@
+"""CFAR: threshold factors, design false-alarm rate on speckle, known targets, edges, the real Oculus ping."""
+
+from __future__ import annotations
+
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from onboard_auv.cfar import cfar_detect, contacts, goca_pfa, os_pfa, soca_pfa, threshold_factor
+from onboard_auv.config import CfarConfig
+
+METHODS = ("CA", "SOCA", "GOCA", "OS")
+REAL_PING = Path(__file__).parent / "data" / "real" / "oculus_one_ping_8bit.raw"
+
+
+def read_oculus_v1_image(path: Path) -> np.ndarray:
+    """Image of one v1 SimplePingResult message (WIRE_FORMATS 1.4 offsets), without the driver."""
+    data = path.read_bytes()
+    oculus_id, _src, _dst, msg_id, version, payload = struct.unpack_from("<5HI", data, 0)
+    assert (oculus_id, msg_id, len(data)) == (0x4F53, 0x23, 16 + payload) and version in (0, 1)  # 0/1 = v1
+    flags = data[20]
+    data_size = data[97]
+    n_ranges, n_beams, image_offset, image_size = struct.unpack_from("<HHII", data, 106)
+    assert data_size == 0 and not flags & 0x04, "fixture is 8-bit without gain rows"
+    assert image_size == n_ranges * n_beams and image_offset + image_size <= len(data)
+    return np.frombuffer(data, np.uint8, count=image_size, offset=image_offset).reshape(n_ranges, n_beams)
+
+
+def reference_cfar(img: np.ndarray, cfg: CfarConfig) -> np.ndarray:
+    """Cell-by-cell CFAR written straight from the definitions in onboard_auv.cfar (slow, small images only)."""
+    n, g = cfg.train_cells // 2, cfg.guard_cells // 2
+    out = np.zeros(img.shape, bool)
+    n_r = img.shape[0]
+    for b in range(img.shape[1]):
+        col = img[:, b].astype(np.float64)
+        for i in range(n_r):
+            lead = col[i - g - n : i - g] if i - g - n >= 0 else None
+            lag = col[i + g + 1 : i + g + n + 1] if i + g + n < n_r else None
+            if lead is None and lag is None:
+                continue
+            if lead is not None and lag is not None:
+                if cfg.method == "CA":
+                    noise = np.concatenate([lead, lag]).mean()
+                elif cfg.method == "SOCA":
+                    noise = min(lead.mean(), lag.mean())
+                elif cfg.method == "GOCA":
+                    noise = max(lead.mean(), lag.mean())
+                else:
+                    noise = np.sort(np.concatenate([lead, lag]))[cfg.rank - 1]
+                factor = threshold_factor(cfg.method, n, cfg.pfa, cfg.rank, 2)
+            else:
+                side = lead if lead is not None else lag
+                noise = np.sort(side)[(cfg.rank + 1) // 2 - 1] if cfg.method == "OS" else side.mean()
+                factor = threshold_factor(cfg.method, n, cfg.pfa, cfg.rank, 1)
+            out[i, b] = col[i] > factor * noise and col[i] >= cfg.intensity_threshold
+    return out
+
+
+def test_threshold_factors_match_the_lineage_and_their_pfa() -> None:
+    # n_per_side = 20 is BRUCE's train_cells = 40 split over both sides
+    assert threshold_factor("SOCA", 20, 0.1) == pytest.approx(2.749, abs=5e-4)
+    assert threshold_factor("CA", 20, 0.1) == pytest.approx(40 * (0.1 ** (-1 / 40) - 1))
+    assert threshold_factor("CA", 20, 0.1, sides=1) == pytest.approx(20 * (0.1 ** (-1 / 20) - 1))
+    assert soca_pfa(threshold_factor("SOCA", 20, 0.1), 20) == pytest.approx(0.1)
+    assert goca_pfa(threshold_factor("GOCA", 20, 0.1), 20) == pytest.approx(0.1)
+    assert os_pfa(threshold_factor("OS", 20, 0.1, rank=10), 40, 10) == pytest.approx(0.1)
+    assert os_pfa(threshold_factor("OS", 20, 0.1, rank=10, sides=1), 20, 5) == pytest.approx(0.1)
+    # smallest-of needs a higher factor than the full average, greatest-of a lower one
+    assert threshold_factor("GOCA", 20, 0.1) < threshold_factor("CA", 20, 0.1) < threshold_factor("SOCA", 20, 0.1)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_matches_cell_by_cell_reference_including_edges(method: str) -> None:
+    rng = np.random.default_rng(7)
+    img = rng.exponential(20.0, (90, 3))
+    img[[0, 13, 45, 89], [0, 1, 2, 1]] = 400.0
+    for n_ranges in (90, 40, 30):  # 40 and 30 are shorter than a full two-sided window
+        cfg = CfarConfig(method=method, intensity_threshold=30.0, train_cells=20, guard_cells=4, rank=6)
+        np.testing.assert_array_equal(cfar_detect(img[:n_ranges], cfg), reference_cfar(img[:n_ranges], cfg))
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_false_alarm_rate_on_exponential_speckle_is_the_design_pfa(method: str) -> None:
+    # 2000 x 256 = 512k cells: iid binomial sd of the rate is 4e-4; neighbouring decisions share windows, which
+    # inflates it a few times, so +-0.005 (5 % of Pfa) is a >4-sigma band that a wrong factor (e.g. CA's
+    # factor used for SOCA gives ~0.14) still fails. The intensity gate must be off for this check.
+    rng = np.random.default_rng(11)
+    speckle = rng.rayleigh(1.0, (2000, 256)) ** 2  # Rayleigh amplitude -> exponential intensity
+    cfg = CfarConfig(method=method, intensity_threshold=0.0)
+    assert cfar_detect(speckle, cfg).mean() == pytest.approx(cfg.pfa, abs=0.005)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_one_sided_edge_windows_keep_the_design_pfa(method: str) -> None:
+    rng = np.random.default_rng(12)
+    speckle = rng.exponential(5.0, (60, 8000)).astype(np.float32)  # rows 0-24 lag-only, 35-59 lead-only
+    mask = cfar_detect(speckle, CfarConfig(method=method, intensity_threshold=0.0))
+    assert mask[:25].mean() == pytest.approx(0.1, abs=0.005)
+    assert mask[35:].mean() == pytest.approx(0.1, abs=0.005)
+
+
+def test_rows_without_any_window_are_never_contacts() -> None:
+    img = np.ones((30, 50))
+    img[5:25] = 1000.0  # rows 5..24: neither 20-cell window (plus 5 guard) fits in 30 ranges
+    mask = cfar_detect(img, CfarConfig(intensity_threshold=0.0))
+    assert not mask[5:25].any()
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_known_targets_are_found_and_nothing_else(method: str) -> None:
+    rng = np.random.default_rng(3)
+    img = rng.exponential(10.0, (1000, 64))
+    targets = np.array([[0, 3], [1, 40], [120, 7], [500, 63], [501, 63], [777, 0], [998, 20], [999, 21]])
+    img[targets[:, 0], targets[:, 1]] = 250.0
+    found = contacts(cfar_detect(img, CfarConfig(method=method, intensity_threshold=150.0)))
+    np.testing.assert_array_equal(found, targets)  # contacts() is sorted by (range, beam)
+
+
+def test_cfar_is_scale_invariant() -> None:
+    rng = np.random.default_rng(5)
+    img = rng.exponential(1.0, (300, 40))
+    cfg = CfarConfig(intensity_threshold=0.0)
+    np.testing.assert_array_equal(cfar_detect(img, cfg), cfar_detect(img * 37.0, cfg))
+
+
+def test_contacts_of_an_empty_mask() -> None:
+    assert contacts(np.zeros((5, 7), bool)).shape == (0, 2)
+
+
+def test_config_rejects_odd_windows_and_bad_rank() -> None:
+    with pytest.raises(ValidationError):
+        CfarConfig(train_cells=41)
+    with pytest.raises(ValidationError):
+        CfarConfig(rank=41)
+    with pytest.raises(ValidationError):
+        CfarConfig(pfa=1.5)
+
+
+def test_real_oculus_ping_gives_a_plausible_contact_set() -> None:
+    img = read_oculus_v1_image(REAL_PING)
+    assert img.shape == (703, 256)
+    cells = contacts(cfar_detect(img, CfarConfig()))
+    # the ping shows a bright seabed band: a few hundred to a few thousand contacts, i.e. well under 2 %
+    assert 200 <= len(cells) <= 3600
+    values = img[cells[:, 0], cells[:, 1]]
+    assert values.min() >= 100 and values.mean() > 2.5 * img.mean()
+    # CFAR picks the leading edge of returns, not the whole bright area
+    assert len(cells) < 0.1 * np.count_nonzero(img >= 100)
