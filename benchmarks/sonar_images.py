@@ -1,0 +1,35 @@
+"""Synthetic sonar-like polar images for benchmarks and size tests: speckle plus a few structures."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+def synthetic_ping(rng: np.random.Generator, n_ranges: int = 1000, n_beams: int = 512) -> NDArray[np.uint8]:
+    """An 8-bit polar image (nRanges x nBeams): exponential speckle over a range-dependent background,
+    2-4 bright structure arcs (walls seen at a slant, a few cells thick) and 3-8 compact blobs (pilings,
+    rocks), each with acoustic shadow behind it and speckle fading on the returns themselves."""
+    r = np.arange(n_ranges, dtype=np.float64)[:, None]
+    b = np.arange(n_beams, dtype=np.float64)[None, :]
+    background = 4.0 + 12.0 * np.exp(-((r - 0.35 * n_ranges) / (0.25 * n_ranges)) ** 2)
+    echo = np.zeros((n_ranges, n_beams))
+    shadow = np.ones((n_ranges, n_beams))
+    for _ in range(rng.integers(2, 5)):
+        r0 = rng.uniform(0.15, 0.85) * n_ranges
+        slope = rng.uniform(-0.8, 0.8)
+        curve = rng.uniform(-1.5, 1.5) * n_ranges / n_beams**2
+        b_lo, b_hi = np.sort(rng.uniform(0, n_beams, 2))
+        centre = r0 + slope * (b - n_beams / 2) + curve * (b - n_beams / 2) ** 2
+        thick = rng.uniform(1.5, 4.0)
+        on = (b >= b_lo) & (b <= b_hi)
+        echo += on * rng.uniform(120, 220) * np.exp(-0.5 * ((r - centre) / thick) ** 2)
+        shadow *= np.where(on & (r > centre + 2 * thick), rng.uniform(0.2, 0.5), 1.0)
+    for _ in range(rng.integers(3, 9)):
+        rc, bc = rng.uniform(0.1, 0.95) * n_ranges, rng.uniform(0, n_beams)
+        sr, sb = rng.uniform(1.5, 5.0), rng.uniform(1.5, 6.0)
+        echo += rng.uniform(120, 230) * np.exp(-0.5 * (((r - rc) / sr) ** 2 + ((b - bc) / sb) ** 2))
+        shadow *= np.where((np.abs(b - bc) < 2 * sb) & (r > rc + 2 * sr), 0.3, 1.0)
+    fading = rng.exponential(1.0, (n_ranges, n_beams))
+    intensity = (background * shadow + echo) * fading
+    return np.clip(intensity, 0, 255).astype(np.uint8)
