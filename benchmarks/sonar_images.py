@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import struct
+from pathlib import Path
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -33,3 +36,17 @@ def synthetic_ping(rng: np.random.Generator, n_ranges: int = 1000, n_beams: int 
     fading = rng.exponential(1.0, (n_ranges, n_beams))
     intensity = (background * shadow + echo) * fading
     return np.clip(intensity, 0, 255).astype(np.uint8)
+
+
+def real_ping_image(path: str | Path) -> NDArray[np.uint8]:
+    """The 8-bit image of one Oculus v1 SimplePingResult message (16-byte header + payload), parsed with
+    struct from the WIRE_FORMATS 1.4 offsets (no gain rows), independently of the Oculus driver."""
+    data = Path(path).read_bytes()
+    oculus_id, _src, _dst, msg_id, version, payload = struct.unpack_from("<5HI", data, 0)
+    if (oculus_id, msg_id, len(data)) != (0x4F53, 0x23, 16 + payload) or version not in (0, 1):
+        raise ValueError(f"{path}: not one complete v1 SimplePingResult message")
+    flags, data_size = data[20], data[97]
+    n_ranges, n_beams, image_offset, image_size = struct.unpack_from("<HHII", data, 106)
+    if data_size != 0 or flags & 0x04 or image_size != n_ranges * n_beams or image_offset + image_size > len(data):
+        raise ValueError(f"{path}: expected an 8-bit image without gain rows")
+    return np.frombuffer(data, np.uint8, count=image_size, offset=image_offset).reshape(n_ranges, n_beams)

@@ -2,31 +2,18 @@
 
 from __future__ import annotations
 
-import struct
 from pathlib import Path
 
 import numpy as np
 import pytest
 from pydantic import ValidationError
 
+from benchmarks.sonar_images import real_ping_image
 from onboard_auv.cfar import cfar_detect, contacts, goca_pfa, os_pfa, soca_pfa, threshold_factor
 from onboard_auv.config import CfarConfig
 
 METHODS = ("CA", "SOCA", "GOCA", "OS")
 REAL_PING = Path(__file__).parent / "data" / "real" / "oculus_one_ping_8bit.raw"
-
-
-def read_oculus_v1_image(path: Path) -> np.ndarray:
-    """Image of one v1 SimplePingResult message (WIRE_FORMATS 1.4 offsets), without the driver."""
-    data = path.read_bytes()
-    oculus_id, _src, _dst, msg_id, version, payload = struct.unpack_from("<5HI", data, 0)
-    assert (oculus_id, msg_id, len(data)) == (0x4F53, 0x23, 16 + payload) and version in (0, 1)  # 0/1 = v1
-    flags = data[20]
-    data_size = data[97]
-    n_ranges, n_beams, image_offset, image_size = struct.unpack_from("<HHII", data, 106)
-    assert data_size == 0 and not flags & 0x04, "fixture is 8-bit without gain rows"
-    assert image_size == n_ranges * n_beams and image_offset + image_size <= len(data)
-    return np.frombuffer(data, np.uint8, count=image_size, offset=image_offset).reshape(n_ranges, n_beams)
 
 
 def reference_cfar(img: np.ndarray, cfg: CfarConfig) -> np.ndarray:
@@ -140,7 +127,7 @@ def test_config_rejects_odd_windows_and_bad_rank() -> None:
 
 
 def test_real_oculus_ping_gives_a_plausible_contact_set() -> None:
-    img = read_oculus_v1_image(REAL_PING)
+    img = real_ping_image(REAL_PING)
     assert img.shape == (703, 256)
     cells = contacts(cfar_detect(img, CfarConfig()))
     # the ping shows a bright seabed band: a few hundred to a few thousand contacts, i.e. well under 2 %
