@@ -30,9 +30,10 @@ FORMAT_VERSION = 1
 MAX_SIDE = 65535
 MAX_CONTACTS = 1 << 24  # decoder refuses more cells than this (16.7 M; 256 MB as int64 pairs)
 
-_PROB_BITS = 11
+_PROB_BITS = 12
 _PROB_ONE = 1 << _PROB_BITS
-_ADAPT_SHIFT = 4
+_P_MIN = 16
+_CTX_PER_LEVEL = 128  # 4 children x 4 sibling counts x 8 neighbour patterns
 _TOP = 1 << 24
 _MASK32 = 0xFFFFFFFF
 
@@ -76,7 +77,8 @@ def _canonical_cells(cells: NDArray, shape: tuple[int, int]) -> NDArray[np.int64
     c = c.astype(np.int64, copy=False)
     if c.min() < 0 or c[:, 0].max() >= shape[0] or c[:, 1].max() >= shape[1]:
         raise FrameError(f"contacts: a cell lies outside the {shape[0]}x{shape[1]} image")
-    return np.unique(c, axis=0)
+    linear = np.unique(c[:, 0] * shape[1] + c[:, 1])
+    return np.stack([linear // shape[1], linear % shape[1]], axis=1)
 
 
 # ---------------------------------------------------------------------------------------- morton order
@@ -88,84 +90,109 @@ def _interleave(r: NDArray[np.int64], b: NDArray[np.int64]) -> NDArray[np.int64]
     return key
 
 
-def _deinterleave(key: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    r = np.zeros_like(key)
-    b = np.zeros_like(key)
-    for i in range(16):
-        r |= ((key >> (2 * i + 1)) & 1) << i
-        b |= ((key >> (2 * i)) & 1) << i
-    return r, b
-
-
 def _depth(n_r: int, n_b: int) -> int:
     return max(n_r - 1, n_b - 1).bit_length()
 
 
-def _level_patterns(keys: NDArray[np.int64], depth: int) -> list[NDArray[np.int64]]:
-    """For each level from the root, the 4-bit child pattern of every occupied node, in Z order."""
-    patterns: list[NDArray[np.int64]] = []
-    level_keys = keys  # sorted Z keys of occupied nodes at the finest level
-    for _ in range(depth):
-        parents = level_keys >> 2
-        first = np.ones(len(parents), bool)
-        first[1:] = parents[1:] != parents[:-1]
-        group = np.cumsum(first) - 1
-        pattern = np.zeros(int(group[-1]) + 1, np.int64)
-        np.bitwise_or.at(pattern, group, 1 << (level_keys & 3))
-        patterns.append(pattern)
-        level_keys = parents[first]
-    return patterns[::-1]
+# ------------------------------------------------------------------------------------------ the model
+def _level_layout(
+    pr: NDArray[np.int64], pb: NDArray[np.int64], level: NDArray[np.int64] | int, n_r: int, n_b: int
+) -> tuple[NDArray[np.bool_], NDArray[np.int64], NDArray[np.int64]]:
+    """For occupied parents (pr, pb) of children at ``level`` (one level, or one per parent): which of their
+    4 children lie inside the image, each child's context before the sibling count, and each parent's last
+    valid child.
+
+    Context = (level, child index, occupied parent-level neighbours on the child's side: vertical,
+    horizontal, diagonal). The parents of a level are all known before its children are coded."""
+    level = np.broadcast_to(np.asarray(level, np.int64), pr.shape)
+    rows_lim = ((n_r - 1) >> level) + 1
+    cols_lim = ((n_b - 1) >> level) + 1
+    width, height = n_b + 3, n_r + 3  # padded so neighbours never alias across rows or levels
+
+    def lin(r: NDArray[np.int64], b: NDArray[np.int64]) -> NDArray[np.int64]:
+        return (level * height + r + 1) * width + b + 1
+
+    table = np.sort(lin(pr, pb))
+    shifts = [(sr, sb) for sr in (-1, 0, 1) for sb in (-1, 0, 1) if sr or sb]
+    query = np.stack([lin(pr + sr, pb + sb) for sr, sb in shifts])
+    hit = np.minimum(np.searchsorted(table, query), len(table) - 1)
+    near = dict(zip(shifts, (table[hit] == query).astype(np.int64)))
+    valid = np.empty((len(pr), 4), bool)
+    ctx = np.empty((len(pr), 4), np.int64)
+    for child in range(4):
+        dr, db = child >> 1, child & 1
+        sr, sb = 2 * dr - 1, 2 * db - 1
+        valid[:, child] = (2 * pr + dr < rows_lim) & (2 * pb + db < cols_lim)
+        ctx[:, child] = level * _CTX_PER_LEVEL + child * 32 + near[sr, 0] * 4 + near[0, sb] * 2 + near[sr, sb]
+    last = 3 - np.argmax(valid[:, ::-1], axis=1)
+    return valid, ctx, last
+
+
+def _p_zero(n0: NDArray[np.int64] | int, n1: NDArray[np.int64] | int) -> NDArray[np.int64] | int:
+    """Krichevsky-Trofimov estimate of P(bit = 0) from the counts seen so far in a context, 12-bit fixed point."""
+    p = ((2 * n0 + 1) << _PROB_BITS) // (2 * (n0 + n1) + 2)
+    return np.clip(p, _P_MIN, _PROB_ONE - _P_MIN) if isinstance(p, np.ndarray) else min(max(p, _P_MIN), _PROB_ONE - _P_MIN)
+
+
+def _decisions(cells: NDArray[np.int64], depth: int, n_r: int, n_b: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Every coded child bit of the quadtree in decoding order, with its context (vectorised)."""
+    keys = _interleave(cells[:, 0], cells[:, 1])
+    order = np.argsort(keys)
+    keys, r, b = keys[order], cells[order, 0], cells[order, 1]
+    patterns, rows, cols, levels = [], [], [], []
+    for level in range(depth - 1, -1, -1):
+        kc = keys >> (2 * level)
+        child_at = np.flatnonzero(np.r_[True, kc[1:] != kc[:-1]])  # first cell of each occupied child
+        kp = kc[child_at] >> 2
+        parent_at = np.flatnonzero(np.r_[True, kp[1:] != kp[:-1]])  # first child of each occupied parent
+        patterns.append(np.add.reduceat(1 << (kc[child_at] & 3), parent_at))  # distinct bits: sum == or
+        first_cell = child_at[parent_at]
+        rows.append(r[first_cell] >> (level + 1))
+        cols.append(b[first_cell] >> (level + 1))
+        levels.append(np.full(len(parent_at), level, np.int64))
+    pattern = np.concatenate(patterns)
+    valid, ctx, last = _level_layout(np.concatenate(rows), np.concatenate(cols), np.concatenate(levels), n_r, n_b)
+    bit = (pattern[:, None] >> np.arange(4)) & 1
+    ones = np.cumsum(bit, axis=1) - bit
+    coded = valid & ~((np.arange(4)[None, :] == last[:, None]) & (ones == 0))
+    return bit[coded], (ctx + ones * 8)[coded]
 
 
 # ------------------------------------------------------------------------------------------- the coder
-def _encode_tree(patterns: list[NDArray[np.int64]], n_r: int, n_b: int, depth: int) -> bytes:
-    probs = [_PROB_ONE >> 1] * (depth * 16)
+def _encode_bits(bits: NDArray[np.int64], ctxs: NDArray[np.int64]) -> bytes:
+    """Range-code the bits, each with P(0) from the counts of earlier bits in the same context."""
+    order = np.argsort(ctxs, kind="stable")
+    c_sorted, b_sorted = ctxs[order], bits[order]
+    start = np.ones(len(order), bool)
+    start[1:] = c_sorted[1:] != c_sorted[:-1]
+    group_start = np.maximum.accumulate(np.where(start, np.arange(len(order)), 0))
+    ones_before = np.cumsum(b_sorted) - b_sorted
+    n1 = ones_before - ones_before[group_start]
+    n0 = np.arange(len(order)) - group_start - n1
+    p0 = np.empty(len(order), np.int64)
+    p0[order] = _p_zero(n0, n1)
+
     out = bytearray()
     low, rng, cache, cache_size = 0, _MASK32, 0, 1
-    nodes_r, nodes_b = [0], [0]  # coordinates of the occupied nodes at the current level, Z order
-    for level in range(depth - 1, -1, -1):  # children live at `level` (0 = cells)
-        rows_lim = (n_r - 1 >> level) + 1
-        cols_lim = (n_b - 1 >> level) + 1
-        ctx_base = level * 16
-        next_r: list[int] = []
-        next_b: list[int] = []
-        for pattern, pr, pb in zip(patterns[depth - 1 - level].tolist(), nodes_r, nodes_b):
-            r0, b0 = 2 * pr, 2 * pb
-            valid = [(r0 + dr < rows_lim) and (b0 + db < cols_lim) for dr in (0, 1) for db in (0, 1)]
-            last = max(i for i in range(4) if valid[i])
-            ones = 0
-            for child in range(4):
-                if not valid[child]:
-                    continue
-                bit = (pattern >> child) & 1
-                if child == last and ones == 0:
-                    pass  # forced: an occupied node has at least one occupied child
-                else:
-                    ctx = ctx_base + 4 * child + ones
-                    p = probs[ctx]
-                    bound = (rng >> _PROB_BITS) * p
-                    if bit:
-                        low += bound
-                        rng -= bound
-                        probs[ctx] = p - (p >> _ADAPT_SHIFT)
-                    else:
-                        rng = bound
-                        probs[ctx] = p + ((_PROB_ONE - p) >> _ADAPT_SHIFT)
-                    while rng < _TOP:
-                        rng = (rng << 8) & _MASK32
-                        if low < 0xFF000000 or low > _MASK32:
-                            carry = low >> 32
-                            out.append((cache + carry) & 0xFF)
-                            out.extend(bytes([(0xFF + carry) & 0xFF]) * (cache_size - 1))
-                            cache, cache_size = (low >> 24) & 0xFF, 1
-                        else:
-                            cache_size += 1
-                        low = (low & 0x00FFFFFF) << 8
-                if bit:
-                    ones += 1
-                    next_r.append(r0 + (child >> 1))
-                    next_b.append(b0 + (child & 1))
-        nodes_r, nodes_b = next_r, next_b
+    top, mask32, shift = _TOP, _MASK32, _PROB_BITS
+    for bit, p in zip(bits.tolist(), p0.tolist()):
+        bound = (rng >> shift) * p
+        if bit:
+            low += bound
+            rng -= bound
+        else:
+            rng = bound
+        if rng < top:  # p >= _P_MIN keeps rng >= 2^16 here, so one byte always renormalises
+            rng <<= 8
+            if low < 0xFF000000 or low > mask32:
+                carry = low >> 32
+                out.append((cache + carry) & 0xFF)
+                if cache_size > 1:
+                    out.extend(bytes([(0xFF + carry) & 0xFF]) * (cache_size - 1))
+                cache, cache_size = (low >> 24) & 0xFF, 1
+            else:
+                cache_size += 1
+            low = (low & 0x00FFFFFF) << 8
     for _ in range(5):  # flush
         if low < 0xFF000000 or low > _MASK32:
             carry = low >> 32
@@ -186,47 +213,45 @@ def _decode_tree(payload: bytes, n_r: int, n_b: int, depth: int, n_cells: int) -
     code = int.from_bytes(data[1:5], "big")
     pos = 5
     rng = _MASK32
-    probs = [_PROB_ONE >> 1] * (depth * 16)
+    n0 = [0] * (depth * _CTX_PER_LEVEL)
+    n1 = [0] * (depth * _CTX_PER_LEVEL)
     nodes_r, nodes_b = [0], [0]
     for level in range(depth - 1, -1, -1):
-        rows_lim = (n_r - 1 >> level) + 1
-        cols_lim = (n_b - 1 >> level) + 1
-        ctx_base = level * 16
+        valid, ctx, last = _level_layout(np.array(nodes_r, np.int64), np.array(nodes_b, np.int64), level, n_r, n_b)
         next_r: list[int] = []
         next_b: list[int] = []
-        for pr, pb in zip(nodes_r, nodes_b):
-            r0, b0 = 2 * pr, 2 * pb
-            valid = [(r0 + dr < rows_lim) and (b0 + db < cols_lim) for dr in (0, 1) for db in (0, 1)]
-            last = max(i for i in range(4) if valid[i])
+        for pr, pb, v, cx, lst in zip(nodes_r, nodes_b, valid.tolist(), ctx.tolist(), last.tolist()):
             ones = 0
             for child in range(4):
-                if not valid[child]:
+                if not v[child]:
                     continue
-                if child == last and ones == 0:
+                if child == lst and ones == 0:
                     bit = 1
                 else:
-                    ctx = ctx_base + 4 * child + ones
-                    p = probs[ctx]
+                    c = cx[child] + 8 * ones
+                    z, o = n0[c], n1[c]
+                    p = ((2 * z + 1) << _PROB_BITS) // (2 * (z + o) + 2)
+                    p = min(max(p, _P_MIN), _PROB_ONE - _P_MIN)
                     bound = (rng >> _PROB_BITS) * p
                     if code < bound:
                         rng = bound
-                        probs[ctx] = p + ((_PROB_ONE - p) >> _ADAPT_SHIFT)
+                        n0[c] = z + 1
                         bit = 0
                     else:
                         code -= bound
                         rng -= bound
-                        probs[ctx] = p - (p >> _ADAPT_SHIFT)
+                        n1[c] = o + 1
                         bit = 1
                     while rng < _TOP:
                         if pos >= end:
                             raise FrameError("contacts blob: payload truncated (range coder ran out of bytes)")
-                        rng = (rng << 8) & _MASK32
-                        code = ((code << 8) | data[pos]) & _MASK32
+                        rng <<= 8
+                        code = (code << 8) | data[pos]
                         pos += 1
                 if bit:
                     ones += 1
-                    next_r.append(r0 + (child >> 1))
-                    next_b.append(b0 + (child & 1))
+                    next_r.append(2 * pr + (child >> 1))
+                    next_b.append(2 * pb + (child & 1))
             if len(next_r) > n_cells:
                 raise FrameError(f"contacts blob: quadtree holds more nodes than the declared {n_cells} contacts")
         nodes_r, nodes_b = next_r, next_b
@@ -250,8 +275,7 @@ def encode_contacts(cells: NDArray, shape: tuple[int, int]) -> bytes:
         _put_varint(out, value)
     if 0 < len(c) < n_r * n_b:
         depth = _depth(n_r, n_b)
-        keys = np.sort(_interleave(c[:, 0], c[:, 1]))
-        out += _encode_tree(_level_patterns(keys, depth), n_r, n_b, depth)
+        out += _encode_bits(*_decisions(c, depth, n_r, n_b))
     return bytes(out)
 
 

@@ -1,0 +1,78 @@
+"""Keyframe message sizes (kbit) side by side: raw image, JPEG q90, CFAR cells as int32 pairs, the paper's
+rectangles (int32 corners), and our lossless encoding; plus encode/decode time of our encoding.
+
+Run: python -m benchmarks.bench_message_size [--synthetic 20] [--seed 0]
+Other images (e.g. simulated missions): call ``size_rows(images)`` and ``markdown_table(rows)``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Iterable
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from benchmarks.sonar_images import real_ping_image, synthetic_ping
+from onboard_auv.cfar import cfar_detect, contacts
+from onboard_auv.config import CfarConfig
+from protocol.contact_sizes import size_table
+from protocol.contacts import decode_contacts, encode_contacts
+
+REAL_PING = Path(__file__).resolve().parents[1] / "tests" / "data" / "real" / "oculus_one_ping_8bit.raw"
+COLUMNS = ("raw_image", "jpeg", "int32_pairs", "rectangles_int32", "encoded")
+
+
+def size_rows(images: Iterable[tuple[str, NDArray]], cfg: CfarConfig | None = None) -> list[dict[str, float | str]]:
+    """One row per (name, image): CFAR with ``cfg``, then every representation's size and our codec's speed."""
+    cfg = cfg or CfarConfig()
+    rows: list[dict[str, float | str]] = []
+    for name, image in images:
+        cells = contacts(cfar_detect(image, cfg))
+        row: dict[str, float | str] = {"image": name, **size_table(image, cells)}
+        t0 = time.perf_counter()
+        blob = encode_contacts(cells, image.shape)
+        t1 = time.perf_counter()
+        decode_contacts(blob)
+        row["encode_ms"] = (t1 - t0) * 1e3
+        row["decode_ms"] = (time.perf_counter() - t1) * 1e3
+        row["bits_per_contact"] = row["encoded"] / max(1, len(cells))
+        rows.append(row)
+    return rows
+
+
+def markdown_table(rows: list[dict[str, float | str]]) -> str:
+    """Markdown table in kbit per keyframe, with mean and max rows over all images."""
+    head = ["image", "contacts", "rects+singles"] + [f"{c} kbit" for c in COLUMNS] + ["bit/contact", "enc ms", "dec ms"]
+    lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+
+    def fmt(name: str, r: dict) -> str:
+        vals = [name, f"{r['contacts']:.0f}", f"{r['rectangles']:.0f}+{r['single_cells']:.0f}"]
+        vals += [f"{r[c] / 1000:.2f}" for c in COLUMNS]
+        vals += [f"{r['bits_per_contact']:.2f}", f"{r['encode_ms']:.1f}", f"{r['decode_ms']:.1f}"]
+        return "| " + " | ".join(vals) + " |"
+
+    lines += [fmt(str(r["image"]), r) for r in rows]
+    numeric = [k for k in rows[0] if k != "image"]
+    for label, agg in (("**mean**", np.mean), ("**max**", np.max)):
+        lines.append(fmt(label, {k: float(agg([r[k] for r in rows])) for k in numeric}))
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--synthetic", type=int, default=20, help="number of synthetic 1000 x 512 pings")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    print("Real Oculus ping (tests/data/real/oculus_one_ping_8bit.raw, 703 x 256, 8-bit):\n")
+    print(markdown_table(size_rows([("real ping", real_ping_image(REAL_PING))])))
+    rng = np.random.default_rng(args.seed)
+    synthetic = [(f"synthetic {i}", synthetic_ping(rng)) for i in range(args.synthetic)]
+    print(f"\nSynthetic sonar-like pings (1000 ranges x 512 beams, seed {args.seed}):\n")
+    print(markdown_table(size_rows(synthetic)))
+
+
+if __name__ == "__main__":
+    main()
