@@ -43,14 +43,8 @@ class CfarConfig(BaseModel):
 
 
 class CompressionConfig(BaseModel):
-    """Lossless compression of CFAR contacts for the acoustic modem (the decoder needs none of it)."""
+    """Lossless contact compression (``protocol.contacts``). The format is self-describing and has no tunables
+    (the quadtree coder beat every rectangle / zlib / lzma / bz2 variant on every ping measured), so
+    this section is intentionally empty; it exists so the composed YAML config has a stable place for it."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
-
-    run_axis: Literal["auto", "range", "beam"] = Field(
-        "auto",
-        description=(
-            "Axis along which contact runs are taken before they are stacked into rectangles; "
-            "'auto' encodes both ways and keeps the smaller message."
-        ),
-    )

@@ -4,18 +4,20 @@ Blob layout (all integers unsigned LEB128 varints)::
 
     version (1 byte) | nRanges | nBeams | N (contact count) | payload
 
-``N == 0`` and ``N == nRanges * nBeams`` (the full image) have no payload. Otherwise the payload is an
-adaptive binary range code (the LZMA bit coder: 11-bit probabilities, 32-bit range, carry cache) of the
-contacts' *occupancy quadtree*: the image is padded to a 2^D x 2^D square and, level by level from the
-root, every occupied node codes which of its 4 children (range-major: (0,0) (0,1) (1,0) (1,1)) hold a contact.
-Children lying wholly outside the declared shape are not coded (they are empty), nor is the last possible
-child of a node whose other children were all empty (it must be occupied). Each child bit has its own
-adaptive probability per (level, child index, occupied siblings so far). The decoder reads exactly the
-bytes the encoder wrote.
+``N == 0`` and ``N == nRanges * nBeams`` (the full image) have no payload. Otherwise the payload is a binary
+range code (the LZMA bit coder: 32-bit range, carry cache; 12-bit probabilities) of the contacts' *occupancy
+quadtree*: the image is padded to a 2^D x 2^D square and, level by level from the root, every occupied node
+codes which of its 4 children (range-major: (0,0) (0,1) (1,0) (1,1)) hold a contact. Children wholly outside
+the declared shape are not coded (they are empty), nor is the last possible child of a node whose other
+children were all empty (it must be occupied). Each child bit is coded with P(0) estimated (Krichevsky-
+Trofimov) from the earlier bits of its context: (level, child index, occupied siblings so far, and which
+parent-level neighbours on the child's side - vertical, horizontal, diagonal - are occupied). The decoder
+reads exactly the bytes the encoder wrote, so any truncation or trailing byte is detected.
 
 Why a quadtree rather than the paper's rectangles: on CFAR output (speckled arcs and blobs) greedy maximal
-rectangles are mostly 1-3 cells, so coding rectangle corners plus sizes costs 20-40 % more than coding the
-occupancy tree directly, which captures the same 2-D clustering hierarchically. ``rectangles`` (the paper's
+rectangles are mostly 1-3 cells; their corners and sizes, delta- and Exp-Golomb-coded, cost 10 % (real
+ping) to 75 % (synthetic pings) more than this occupancy tree of the cells, which captures the same 2-D
+clustering hierarchically; zlib / lzma / bz2 of the bit-packed mask cost 45-80 % more. ``rectangles`` (the paper's
 decomposition) is kept for the size comparison in :func:`size_table`.
 """
 
@@ -34,6 +36,10 @@ _PROB_BITS = 12
 _PROB_ONE = 1 << _PROB_BITS
 _P_MIN = 16
 _CTX_PER_LEVEL = 128  # 4 children x 4 sibling counts x 8 neighbour patterns
+# Every coded bit narrows the range by >= 4096/4080 (P_MIN), so a byte carries <= ~1416 bits; every occupied
+# node codes >= 1 bit and has <= 4 children: a payload of L bytes holds < 5664 (L + 4) cells. Rejecting more
+# bounds decoding time by the blob length before any work is done.
+_MAX_CELLS_PER_BYTE = 8192
 _TOP = 1 << 24
 _MASK32 = 0xFFFFFFFF
 
@@ -301,7 +307,10 @@ def decode_contacts(blob: bytes) -> tuple[NDArray[np.int64], tuple[int, int]]:
             return np.zeros((0, 2), np.int64), shape
         rr, bb = np.divmod(np.arange(total, dtype=np.int64), n_b)
         return np.stack([rr, bb], axis=1), shape
-    rows, cols = _decode_tree(blob[pos:], n_r, n_b, _depth(n_r, n_b), n_cells)
+    payload = blob[pos:]
+    if n_cells > _MAX_CELLS_PER_BYTE * (len(payload) + 5):
+        raise FrameError(f"contacts blob: {n_cells} contacts cannot fit in a {len(payload)}-byte payload")
+    rows, cols = _decode_tree(payload, n_r, n_b, _depth(n_r, n_b), n_cells)
     cells = np.array([rows, cols], dtype=np.int64).T
     return cells[np.lexsort((cells[:, 1], cells[:, 0]))], shape
 
