@@ -1,0 +1,93 @@
+"""Configuration of pairwise consistency maximisation (PCM) and of the merged pose graph."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+Sigmas = tuple[float, float, float]
+
+
+class PcmConfig(BaseModel):
+    """Outlier rejection of loop closures by pairwise consistency maximisation."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    enabled: bool = Field(True, description="Run PCM; when false every candidate closure is kept.")
+    pairwise_confidence: float = Field(
+        0.99,
+        gt=0.0,
+        lt=1.0,
+        description="Chi-square confidence of the pairwise test; the bound is chi2(dof, confidence) with dof 3 "
+        "for SE(2) and 6 for SE(3) (lineage: 11.34 = chi2(3, 0.99)).",
+    )
+    pairwise_threshold: float | None = Field(
+        None,
+        ge=0.0,
+        description="Explicit bound on the squared Mahalanobis distance of the pairwise test "
+        "(overrides pairwise_confidence). A pair is consistent when its distance is strictly below it.",
+    )
+    odometry_check: bool = Field(
+        True, description="Check intra-robot closures against the robot's odometry chain before the pairwise test."
+    )
+    odometry_confidence: float = Field(
+        0.99, gt=0.0, lt=1.0, description="Chi-square confidence of the odometry check of intra-robot closures."
+    )
+    odometry_threshold: float | None = Field(
+        None,
+        ge=0.0,
+        description="Explicit bound on the squared Mahalanobis distance of the odometry check "
+        "(overrides odometry_confidence).",
+    )
+    min_clique_size: int = Field(
+        1, ge=1, description="A robot pair's maximum clique smaller than this is rejected as a whole."
+    )
+
+
+class GraphConfig(BaseModel):
+    """The merged GTSAM pose graph of the USV and the AUVs."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    prior_sigmas: Sigmas = Field(
+        (0.1, 0.1, 0.01), description="Prior on the anchor robot's first pose: sigma x, y (m), theta (rad)."
+    )
+    odometry_sigmas: Sigmas = Field(
+        (0.2, 0.2, 0.02), description="LiDAR-odometry between factors of the USV, per keyframe: x, y (m), theta (rad)."
+    )
+    dvl_odometry_sigmas: Sigmas = Field(
+        (0.2, 0.2, 0.02),
+        description="DVL-odometry between factors per keyframe step when the keyframes carry no covariance "
+        "(or auv_odometry_covariance is 'config'); variances scale with the keyframe-index gap.",
+    )
+    auv_odometry_covariance: Literal["keyframes", "config"] = Field(
+        "keyframes",
+        description="'keyframes': DVL-odometry covariance from the two received keyframes' covariances; "
+        "'config': from dvl_odometry_sigmas.",
+    )
+    min_odometry_sigmas: Sigmas = Field(
+        (0.01, 0.01, 0.001),
+        description="Floor on the DVL-odometry sigmas derived from keyframe covariances: x, y (m), theta (rad).",
+    )
+    registration_sigmas: Sigmas = Field(
+        (0.1, 0.1, 0.01), description="Inter-robot (registration) factors when closure_noise is 'fixed'."
+    )
+    closure_noise: Literal["fixed", "information"] = Field(
+        "fixed",
+        description="'fixed': registration_sigmas for every closure (lineage); "
+        "'information': the information matrix the registration reported.",
+    )
+    robust_kernel: Literal["none", "huber", "cauchy"] = Field(
+        "none", description="Robust kernel on loop-closure factors (odometry and prior stay Gaussian)."
+    )
+    robust_kernel_width: float = Field(1.0, gt=0.0, description="Kernel parameter k, in whitened units (sigmas).")
+    solver: Literal["isam2", "batch"] = Field(
+        "isam2", description="'isam2': incremental smoothing; 'batch': Levenberg-Marquardt over the whole graph."
+    )
+    relinearize_threshold: float = Field(0.1, gt=0.0, description="iSAM2 relinearisation threshold.")
+    relinearize_skip: int = Field(1, ge=1, description="iSAM2 checks for relinearisation every this many updates.")
+    merge_iterations: int = Field(
+        3, ge=0, description="Extra iSAM2 iterations after a robot joins the merged graph or closures change."
+    )
+    batch_max_iterations: int = Field(100, ge=1, description="Levenberg-Marquardt iteration limit (batch solver).")

@@ -1,0 +1,269 @@
+"""Pairwise consistency maximisation (PCM) of loop closures, generic over gtsam.Pose2 / gtsam.Pose3.
+
+A closure ``Z`` is the pose of keyframe ``key_b`` of robot ``b`` in the frame of keyframe ``key_a`` of robot ``a``.
+Through each robot's odometry chain (absolute poses ``P`` in its own frame) it implies the frame offset
+``W = P_a Z P_b^-1`` (robot b's frame in robot a's frame). Two closures p, q of the same robot pair are consistent
+when ``W_p^-1 W_q`` -- the conjugate of the loop ``Z_p^-1 T^a_{a_p a_q} Z_q T^b_{b_q b_p}`` -- is the identity up to
+its propagated covariance (both closures plus the odometry between their keyframes on both chains): the squared
+Mahalanobis distance is tested against a chi-square bound. Intra-robot closures (a == b) are first checked
+against the odometry chain (``W = I``), as Kimera-RPGO does. The kept set per robot pair is an exact maximum
+clique of the consistency graph. Covariances are in GTSAM's right-perturbation tangent order.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import chdtri
+
+from onboard_usv.graph_config import PcmConfig
+from onboard_usv.lie_batch import LieGroup, lie_group_of
+from onboard_usv.max_clique import maximum_clique
+from protocol.errors import WaterlineError
+
+FloatArray = np.ndarray
+
+
+class GraphError(WaterlineError):
+    """A pose-graph input is inconsistent (unknown robot or keyframe, wrong pose type, bad covariance)."""
+
+
+@dataclass(frozen=True)
+class Closure:
+    """A loop-closure candidate: ``pose`` of (robot_b, key_b) in the frame of (robot_a, key_a), with covariance."""
+
+    robot_a: str
+    key_a: int
+    robot_b: str
+    key_b: int
+    pose: object  # gtsam.Pose2 | gtsam.Pose3
+    covariance: FloatArray
+
+
+@dataclass(frozen=True)
+class OdometryChain:
+    """One robot's keyframes in its own frame with the first-order covariance of their odometry.
+
+    ``cumulative[k]`` is the covariance of keyframe k's left (world) perturbation accumulated from the first
+    keyframe, so the odometry between keyframes i and j has right covariance
+    ``Ad(P_j)^-1 |cumulative[j] - cumulative[i]| Ad(P_j)^-T``.
+    """
+
+    group: LieGroup
+    keys: np.ndarray
+    poses: FloatArray
+    cumulative: FloatArray
+
+    @classmethod
+    def from_poses(cls, keys: Sequence[int], poses: Sequence, edge_covariances: Sequence[FloatArray]) -> OdometryChain:
+        """Chain from absolute poses (ascending keys) and the covariance of each step ``keys[k] -> keys[k+1]``."""
+        if not poses:
+            raise GraphError("an odometry chain needs at least one pose")
+        group = lie_group_of(poses[0])
+        keys_arr = np.asarray(keys, dtype=np.int64)
+        if len(keys_arr) != len(poses) or len(edge_covariances) != len(poses) - 1:
+            raise GraphError("odometry chain: need one key per pose and one covariance per step")
+        if np.any(np.diff(keys_arr) <= 0):
+            raise GraphError("odometry chain keys must be strictly ascending")
+        mats = group.matrices(list(poses))
+        steps = np.asarray(edge_covariances, dtype=float).reshape(-1, group.dim, group.dim)
+        ad = group.adjoint(mats[1:])
+        world = ad @ steps @ np.swapaxes(ad, -1, -2)
+        cumulative = np.concatenate([np.zeros((1, group.dim, group.dim)), np.cumsum(world, axis=0)])
+        return cls(group, keys_arr, mats, cumulative)
+
+    @classmethod
+    def from_betweens(
+        cls, keys: Sequence[int], first_pose, betweens: Sequence, covariances: Sequence[FloatArray]
+    ) -> OdometryChain:
+        """Chain from a first pose and the odometry measurements between consecutive keys (g2o / factor form)."""
+        poses = [first_pose]
+        for b in betweens:
+            poses.append(poses[-1].compose(b))
+        return cls.from_poses(keys, poses, covariances)
+
+    def positions(self, keys: Sequence[int] | np.ndarray) -> np.ndarray:
+        """Row of each key in the chain; raises GraphError for a key not in it."""
+        keys_arr = np.asarray(keys, dtype=np.int64)
+        pos = np.searchsorted(self.keys, keys_arr)
+        pos_c = np.minimum(pos, len(self.keys) - 1)
+        if np.any(self.keys[pos_c] != keys_arr):
+            missing = keys_arr[self.keys[pos_c] != keys_arr]
+            raise GraphError(f"keyframe(s) {missing.tolist()[:5]} not in the odometry chain")
+        return pos_c
+
+    def between(self, key_i: int, key_j: int) -> tuple[object, FloatArray]:
+        """Odometry from keyframe i to keyframe j: (pose of j in i's frame, its right covariance)."""
+        i, j = self.positions([key_i, key_j])
+        t = self.group.inverse(self.poses[i]) @ self.poses[j]
+        ad_inv = self.group.adjoint(self.group.inverse(self.poses[j]))
+        d_c = _ordered_difference(self.cumulative, np.array([i]), np.array([j]))[0]
+        return self.group.pose(t), ad_inv @ d_c @ ad_inv.T
+
+
+def _ordered_difference(c: FloatArray, i: np.ndarray, j: np.ndarray) -> FloatArray:
+    """``cumulative[max] - cumulative[min]`` elementwise: covariance of the odometry between rows i and j."""
+    sign = np.where(j >= i, 1.0, -1.0)[:, None, None]
+    return sign * (c[j] - c[i])
+
+
+@dataclass(frozen=True)
+class PcmTimings:
+    """Milliseconds spent in one ``pcm_select`` call."""
+
+    consistency_ms: float
+    clique_ms: float
+    total_ms: float
+
+
+@dataclass(frozen=True)
+class PcmResult:
+    """Outcome of PCM over a list of closures (indices refer to that list)."""
+
+    kept_indices: tuple[int, ...]
+    odometry_rejected: tuple[int, ...]
+    consistency: np.ndarray  # (n, n) bool: pairwise consistent (False across robot pairs)
+    distances: FloatArray  # (n, n) squared Mahalanobis distance of each pair (inf across robot pairs)
+    odometry_distances: FloatArray  # (n,) squared distance to the odometry chain (nan for inter-robot closures)
+    pairwise_threshold: float
+    odometry_threshold: float
+    timings: PcmTimings
+
+    @property
+    def kept_mask(self) -> np.ndarray:
+        mask = np.zeros(len(self.odometry_distances), dtype=bool)
+        mask[list(self.kept_indices)] = True
+        return mask
+
+
+def chi2_bound(confidence: float, dof: int) -> float:
+    """The chi-square quantile: squared Mahalanobis bound at ``confidence`` for ``dof`` degrees of freedom."""
+    return float(chdtri(dof, 1.0 - confidence))
+
+
+@dataclass(frozen=True)
+class _Offsets:
+    """Per closure of one robot pair: frame offset W, its inverse's adjoint, closure covariance S in a's world."""
+
+    w: FloatArray
+    w_inv: FloatArray
+    ad_w_inv: FloatArray
+    s: FloatArray
+    rows_a: np.ndarray
+    rows_b: np.ndarray
+
+
+def _offsets(group: LieGroup, closures: list[Closure], chain_a: OdometryChain, chain_b: OdometryChain) -> _Offsets:
+    z = group.matrices([c.pose for c in closures])
+    cov = np.stack([np.asarray(c.covariance, dtype=float) for c in closures])
+    rows_a = chain_a.positions([c.key_a for c in closures])
+    rows_b = chain_b.positions([c.key_b for c in closures])
+    g = chain_a.poses[rows_a] @ z
+    w = g @ group.inverse(chain_b.poses[rows_b])
+    ad_g = group.adjoint(g)
+    s = ad_g @ cov @ np.swapaxes(ad_g, -1, -2)
+    w_inv = group.inverse(w)
+    return _Offsets(w, w_inv, group.adjoint(w_inv), s, rows_a, rows_b)
+
+
+def _mahalanobis_sq(r: FloatArray, cov: FloatArray) -> FloatArray:
+    return np.einsum("...i,...i->...", r, np.linalg.solve(cov, r[..., None])[..., 0])
+
+
+def _odometry_distances(group: LieGroup, off: _Offsets, chain: OdometryChain) -> FloatArray:
+    ad_w = group.adjoint(off.w)
+    d_c = _ordered_difference(chain.cumulative, off.rows_a, off.rows_b)
+    cov = off.s + ad_w @ d_c @ np.swapaxes(ad_w, -1, -2)
+    return _mahalanobis_sq(group.log(off.w), cov)
+
+
+def _pairwise_distances(
+    group: LieGroup, off: _Offsets, chain_a: OdometryChain, chain_b: OdometryChain
+) -> FloatArray:
+    n = len(off.w)
+    p, q = np.triu_indices(n, k=1)
+    r = group.log(off.w_inv[p] @ off.w[q])
+    d_a = _ordered_difference(chain_a.cumulative, off.rows_a[p], off.rows_a[q])
+    d_b = _ordered_difference(chain_b.cumulative, off.rows_b[p], off.rows_b[q])
+    ad = off.ad_w_inv[q]
+    cov = ad @ (off.s[p] + off.s[q] + d_a) @ np.swapaxes(ad, -1, -2) + d_b
+    out = np.zeros((n, n))
+    out[p, q] = out[q, p] = _mahalanobis_sq(r, cov)
+    return out
+
+
+def _normalised(c: Closure, group: LieGroup, first: str) -> Closure:
+    """The closure expressed from robot ``first`` (inverse pose, covariance of the inverse's right noise)."""
+    if c.robot_a == first:
+        return c
+    ad = group.adjoint(c.pose.matrix())
+    cov = ad @ np.asarray(c.covariance, dtype=float) @ ad.T
+    return Closure(c.robot_b, c.key_b, c.robot_a, c.key_a, c.pose.inverse(), cov)
+
+
+def pcm_select(closures: Sequence[Closure], chains: Mapping[str, OdometryChain], cfg: PcmConfig) -> PcmResult:
+    """Keep the largest pairwise-consistent subset of ``closures`` per robot pair.
+
+    ``chains`` maps every robot named in a closure to its odometry chain. Closures of different robot pairs are
+    never compared; each pair gets its own exact maximum clique (rejected whole if smaller than
+    ``cfg.min_clique_size``). With ``cfg.enabled`` false every closure is kept and nothing is computed.
+    """
+    t0 = time.perf_counter()
+    n = len(closures)
+    consistency = np.zeros((n, n), dtype=bool)
+    distances = np.full((n, n), np.inf)
+    odo = np.full(n, np.nan)
+    group = lie_group_of(closures[0].pose) if n else None
+    dof = group.dim if group else 3
+    pair_bound = cfg.pairwise_threshold if cfg.pairwise_threshold is not None else chi2_bound(cfg.pairwise_confidence, dof)
+    odo_bound = cfg.odometry_threshold if cfg.odometry_threshold is not None else chi2_bound(cfg.odometry_confidence, dof)
+    if not cfg.enabled or n == 0:
+        ms = (time.perf_counter() - t0) * 1e3
+        return PcmResult(tuple(range(n)), (), consistency, distances, odo, pair_bound, odo_bound, PcmTimings(ms, 0.0, ms))
+
+    groups: dict[tuple[str, str], list[int]] = {}
+    for idx, c in enumerate(closures):
+        if lie_group_of(c.pose) is not group:
+            raise GraphError("all closures passed to pcm_select must share one pose type")
+        for robot in (c.robot_a, c.robot_b):
+            if robot not in chains:
+                raise GraphError(f"no odometry chain for robot {robot!r}")
+        groups.setdefault(tuple(sorted((c.robot_a, c.robot_b))), []).append(idx)
+
+    odometry_rejected: list[int] = []
+    survivors: dict[tuple[str, str], np.ndarray] = {}
+    for (ra, rb), members in groups.items():
+        idx = np.asarray(members)
+        group_closures = [_normalised(closures[i], group, ra) for i in members]
+        off = _offsets(group, group_closures, chains[ra], chains[rb])
+        if ra == rb and cfg.odometry_check:
+            d = _odometry_distances(group, off, chains[ra])
+            odo[idx] = d
+            ok = d < odo_bound
+            odometry_rejected.extend(idx[~ok].tolist())
+            if not ok.all():
+                idx = idx[ok]
+                off = _Offsets(*(getattr(off, f)[ok] for f in _Offsets.__dataclass_fields__))
+        if len(idx) > 1:
+            d = _pairwise_distances(group, off, chains[ra], chains[rb])
+            distances[np.ix_(idx, idx)] = d
+            consistency[np.ix_(idx, idx)] = d < pair_bound
+            np.fill_diagonal(distances, np.inf)
+        survivors[(ra, rb)] = idx
+    t1 = time.perf_counter()
+
+    kept: list[int] = []
+    for idx in survivors.values():
+        if len(idx) == 0:
+            continue
+        clique = idx[maximum_clique(consistency[np.ix_(idx, idx)])]
+        if len(clique) >= cfg.min_clique_size:
+            kept.extend(clique.tolist())
+    t2 = time.perf_counter()
+    timings = PcmTimings((t1 - t0) * 1e3, (t2 - t1) * 1e3, (t2 - t0) * 1e3)
+    return PcmResult(
+        tuple(sorted(kept)), tuple(sorted(odometry_rejected)), consistency, distances, odo, pair_bound, odo_bound, timings
+    )
