@@ -183,6 +183,10 @@ def _odometry_distances(group: LieGroup, off: _Offsets, chain: OdometryChain) ->
 def _pairwise_distances(
     group: LieGroup, off: _Offsets, chain_a: OdometryChain, chain_b: OdometryChain
 ) -> FloatArray:
+    """(n, n) squared Mahalanobis distance of ``log(W_p^-1 W_q)`` under
+    ``Ad(W_q^-1) (S_p + S_q + odom_a) Ad(W_q^-1)^T + odom_b``, the loop's covariance moved by congruence."""
+    if group.dim == 3:
+        return _pairwise_distances_se2(off, chain_a, chain_b)
     n = len(off.w)
     p, q = np.triu_indices(n, k=1)
     r = group.log(off.w_inv[p] @ off.w[q])
@@ -193,6 +197,59 @@ def _pairwise_distances(
     out = np.zeros((n, n))
     out[p, q] = out[q, p] = _mahalanobis_sq(r, cov)
     return out
+
+
+def _sym6(m: FloatArray) -> tuple[FloatArray, ...]:
+    """The six distinct entries (00, 01, 02, 11, 12, 22) of stacked symmetric 3x3 matrices."""
+    return m[..., 0, 0], m[..., 0, 1], m[..., 0, 2], m[..., 1, 1], m[..., 1, 2], m[..., 2, 2]
+
+
+def _pairwise_distances_se2(off: _Offsets, chain_a: OdometryChain, chain_b: OdometryChain) -> FloatArray:
+    """SE(2) closed form of the same distance, on (n, n) broadcast component arrays (rows p, columns q)."""
+    col, row = (slice(None), None), (None, slice(None))
+    wx, wy = off.w[:, 0, 2], off.w[:, 1, 2]
+    c, s = off.w[:, 0, 0], off.w[:, 1, 0]
+    # Delta = W_p^-1 W_q; its rotation by angle-difference identities (one arctan2, no other transcendental)
+    dx, dy = wx[row] - wx[col], wy[row] - wy[col]
+    tx, ty = c[col] * dx + s[col] * dy, -s[col] * dx + c[col] * dy
+    sin_w = s[row] * c[col] - c[row] * s[col]
+    cos_w = c[row] * c[col] + s[row] * s[col]
+    w = np.arctan2(sin_w, cos_w)
+    small = np.abs(w) < 1e-8
+    ws = np.where(small, 1.0, w)
+    va = np.where(small, 1.0 - w * w / 6.0, sin_w / ws)
+    vb = np.where(small, 0.5 * w, (1.0 - cos_w) / ws)
+    det_v = va * va + vb * vb
+    r0, r1, r2 = (va * tx + vb * ty) / det_v, (-vb * tx + va * ty) / det_v, w
+    # X = S_p + S_q + odometry of robot a between the two closures
+    sign_a = np.where(off.rows_a[row] >= off.rows_a[col], 1.0, -1.0)
+    sign_b = np.where(off.rows_b[row] >= off.rows_b[col], 1.0, -1.0)
+    s6 = _sym6(off.s)
+    ca6, cb6 = _sym6(chain_a.cumulative[off.rows_a]), _sym6(chain_b.cumulative[off.rows_b])
+    xx, xy, xt, yy, yt, tt = (
+        sp[col] + sp[row] + sign_a * (ca[row] - ca[col]) for sp, ca in zip(s6, ca6)
+    )
+    # congruence by Ad(W_q^-1) = [[R_q^T, u], [0, 1]], u = (y', -x') with (x', y') = -R_q^T t_q
+    ux = (s * wx - c * wy)[row]
+    uy = (c * wx + s * wy)[row]
+    a00, a01, a10, a11 = c[row], s[row], -s[row], c[row]
+    rbx, rby = a00 * xt + a01 * yt, a10 * xt + a11 * yt
+    m00 = a00 * a00 * xx + 2 * a00 * a01 * xy + a01 * a01 * yy
+    m01 = a00 * a10 * xx + (a00 * a11 + a01 * a10) * xy + a01 * a11 * yy
+    m11 = a10 * a10 * xx + 2 * a10 * a11 * xy + a11 * a11 * yy
+    k00 = m00 + 2 * ux * rbx + tt * ux * ux + sign_b * (cb6[0][row] - cb6[0][col])
+    k01 = m01 + ux * rby + rbx * uy + tt * ux * uy + sign_b * (cb6[1][row] - cb6[1][col])
+    k11 = m11 + 2 * uy * rby + tt * uy * uy + sign_b * (cb6[3][row] - cb6[3][col])
+    k02 = rbx + tt * ux + sign_b * (cb6[2][row] - cb6[2][col])
+    k12 = rby + tt * uy + sign_b * (cb6[4][row] - cb6[4][col])
+    k22 = tt + sign_b * (cb6[5][row] - cb6[5][col])
+    # r^T K^-1 r with the adjugate of the symmetric 3x3 K
+    i00, i01, i02 = k11 * k22 - k12 * k12, k02 * k12 - k01 * k22, k01 * k12 - k02 * k11
+    i11, i12, i22 = k00 * k22 - k02 * k02, k01 * k02 - k00 * k12, k00 * k11 - k01 * k01
+    det = k00 * i00 + k01 * i01 + k02 * i02
+    quad = i00 * r0 * r0 + i11 * r1 * r1 + i22 * r2 * r2 + 2 * (i01 * r0 * r1 + i02 * r0 * r2 + i12 * r1 * r2)
+    out = np.triu(quad / det, k=1)
+    return out + out.T
 
 
 def _normalised(c: Closure, group: LieGroup, first: str) -> Closure:
@@ -231,7 +288,8 @@ def pcm_select(closures: Sequence[Closure], chains: Mapping[str, OdometryChain],
         for robot in (c.robot_a, c.robot_b):
             if robot not in chains:
                 raise GraphError(f"no odometry chain for robot {robot!r}")
-        groups.setdefault(tuple(sorted((c.robot_a, c.robot_b))), []).append(idx)
+        pair = (c.robot_b, c.robot_a) if (c.robot_b, c.robot_a) in groups else (c.robot_a, c.robot_b)
+        groups.setdefault(pair, []).append(idx)
 
     odometry_rejected: list[int] = []
     survivors: dict[tuple[str, str], np.ndarray] = {}
