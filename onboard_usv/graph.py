@@ -1,0 +1,424 @@
+"""The merged GTSAM SE(2) pose graph of every robot (USV LiDAR odometry, AUV DVL odometry, loop closures).
+
+One key space per robot (``gtsam.Symbol(char, keyframe_index)``). The *anchor* robot (the USV; or an AUV for the
+single-robot sonar-SLAM baseline) gets a prior on its first keyframe. Each robot's odometry is a chain of between
+factors over its keyframes *as received*, in index order (a late keyframe splits the factor it falls into). Loop
+closures between any two robots (or one robot and itself) hold the pose of (robot_b, index_b) in the frame of
+(robot_a, index_a). A robot joins the solve only once closures connect it to the anchor: it is then initialised
+into the merged frame through one of them and all its received keyframes enter the graph. Until then it keeps its
+own frame and stays out of the solve, so the system is never indeterminate. If closures are withdrawn and a robot
+loses its connection, the solver is rebuilt without it.
+"""
+
+from __future__ import annotations
+
+import bisect
+import time
+from collections.abc import Hashable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import gtsam
+import numpy as np
+
+from onboard_usv.graph_config import GraphConfig
+from onboard_usv.pcm import GraphError, OdometryChain
+
+PoseLike = gtsam.Pose2 | tuple[float, float, float] | Sequence[float]
+_SYMBOL_CHARS = "uabcdefghijklmnopqrstvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ"
+
+
+def _pose2(p: PoseLike) -> gtsam.Pose2:
+    return p if isinstance(p, gtsam.Pose2) else gtsam.Pose2(float(p[0]), float(p[1]), float(p[2]))
+
+
+@dataclass(frozen=True)
+class LoopClosure:
+    """``pose`` of keyframe (robot_b, index_b) in the frame of keyframe (robot_a, index_a).
+
+    ``information`` (3x3, GTSAM order x, y, theta) is used when GraphConfig.closure_noise is 'information'.
+    """
+
+    robot_a: str
+    index_a: int
+    robot_b: str
+    index_b: int
+    pose: gtsam.Pose2
+    information: np.ndarray | None = None
+
+    def identity(self) -> tuple:
+        info = b"" if self.information is None else np.asarray(self.information, dtype=float).tobytes()
+        return (self.robot_a, self.index_a, self.robot_b, self.index_b, self.pose.x(), self.pose.y(),
+                self.pose.theta(), info)
+
+
+@dataclass(frozen=True)
+class RobotTrajectory:
+    """One robot's keyframe estimates; ``merged`` false means they are its own dead-reckoned frame."""
+
+    robot: str
+    merged: bool
+    index: np.ndarray
+    stamp: np.ndarray
+    pose: np.ndarray  # (n, 3): x, y, theta
+
+    def rows(self) -> list[tuple[int, float, float, float, float]]:
+        """(index, stamp, x, y, theta) per keyframe."""
+        return [(int(i), float(t), float(x), float(y), float(th)) for i, t, (x, y, th) in
+                zip(self.index, self.stamp, self.pose)]
+
+
+@dataclass(frozen=True)
+class UpdateStats:
+    """What one ``update()`` did."""
+
+    elapsed_ms: float
+    factors: int
+    values: int
+    merged: tuple[str, ...]
+    rebuilt: bool
+
+
+@dataclass
+class _Robot:
+    char: str
+    step_sigmas: tuple[float, float, float]
+    indices: list[int] = field(default_factory=list)
+    stamps: dict[int, float] = field(default_factory=dict)
+    poses: dict[int, gtsam.Pose2] = field(default_factory=dict)
+    covariances: dict[int, np.ndarray | None] = field(default_factory=dict)
+
+
+class MergedGraph:
+    """Incremental (iSAM2) or batch (Levenberg-Marquardt) merged pose graph; see the module docstring."""
+
+    def __init__(self, cfg: GraphConfig | None = None, anchor: str = "usv", symbols: Mapping[str, str] | None = None):
+        self.cfg = cfg or GraphConfig()
+        self.anchor = anchor
+        self._symbols = dict(symbols or {})
+        self._robots: dict[str, _Robot] = {}
+        self._closures: dict[tuple[str, str], list[LoopClosure]] = {}
+        self._closures_dirty = False
+        self._merged: set[str] = set()
+        self._active: dict[Hashable, gtsam.NonlinearFactor] = {}
+        self._new: dict[Hashable, gtsam.NonlinearFactor] = {}
+        self._gone: set[Hashable] = set()
+        self._new_values = gtsam.Values()
+        self._chains: dict[str, OdometryChain] = {}
+        self.timings: list[float] = []
+        self._reset_solver()
+
+    # ----------------------------------------------------------------- keys and robots
+    def key(self, robot: str, index: int) -> int:
+        """The GTSAM key of a robot's keyframe."""
+        return gtsam.Symbol(self._robot(robot).char, int(index)).key()
+
+    def _robot(self, robot: str) -> _Robot:
+        if robot not in self._robots:
+            raise GraphError(f"unknown robot {robot!r}")
+        return self._robots[robot]
+
+    def _ensure_robot(self, robot: str, step_sigmas: tuple[float, float, float]) -> _Robot:
+        if robot not in self._robots:
+            used = {r.char for r in self._robots.values()}
+            char = self._symbols.get(robot) or next((c for c in _SYMBOL_CHARS if c not in used), None)
+            if char is None or char in used:
+                raise GraphError(f"no free symbol character for robot {robot!r}")
+            self._robots[robot] = _Robot(char, step_sigmas)
+        return self._robots[robot]
+
+    def robots(self) -> list[str]:
+        """Robots seen so far, in order of their first keyframe."""
+        return list(self._robots)
+
+    def is_merged(self, robot: str) -> bool:
+        """Whether the robot is in the solve (the anchor once it has a keyframe; others once connected)."""
+        return robot in self._merged
+
+    # ----------------------------------------------------------------- keyframes
+    def add_usv_keyframe(self, index: int, stamp: float, odom_pose: PoseLike) -> bool:
+        """A LiDAR-odometry keyframe of the anchor robot (its pose in the odometry frame)."""
+        robot = self._ensure_robot(self.anchor, self.cfg.odometry_sigmas)
+        return self._add_keyframe(self.anchor, robot, index, stamp, _pose2(odom_pose), None)
+
+    def add_auv_keyframe(
+        self, robot: str, index: int, stamp: float, own_pose: PoseLike, cov: np.ndarray | None = None
+    ) -> bool:
+        """A received AUV keyframe: absolute pose in the AUV's own frame and its 3x3 covariance in that frame's
+        (x, y, theta) coordinates, as the EKF reports it. Returns False for a duplicate index."""
+        state = self._ensure_robot(robot, self.cfg.dvl_odometry_sigmas)
+        c = None if cov is None else np.asarray(cov, dtype=float).reshape(3, 3)
+        return self._add_keyframe(robot, state, index, stamp, _pose2(own_pose), c)
+
+    def _add_keyframe(self, name: str, r: _Robot, index: int, stamp: float, pose: gtsam.Pose2,
+                      cov: np.ndarray | None) -> bool:
+        index = int(index)
+        if index in r.poses:
+            return False
+        pos = bisect.bisect_left(r.indices, index)
+        prev = r.indices[pos - 1] if pos > 0 else None
+        nxt = r.indices[pos] if pos < len(r.indices) else None
+        r.indices.insert(pos, index)
+        r.stamps[index], r.poses[index], r.covariances[index] = float(stamp), pose, cov
+        self._chains.pop(name, None)
+        if name == self.anchor and not self._merged:
+            self._merged.add(name)
+            self._add_value(self.key(name, index), pose)
+            noise = gtsam.noiseModel.Diagonal.Sigmas(np.array(self.cfg.prior_sigmas))
+            self._add_factor(("prior",), gtsam.PriorFactorPose2(self.key(name, index), pose, noise))
+            self._closures_dirty = True
+            return True
+        if name not in self._merged:
+            return True
+        ref = prev if prev is not None else nxt
+        self._add_value(self.key(name, index), self._estimate_pose(self.key(name, ref)).compose(
+            r.poses[ref].between(pose)))
+        if prev is not None and nxt is not None:
+            self._remove_factor(("odo", name, prev, nxt))
+        for a, b in ((prev, index), (index, nxt)):
+            if a is not None and b is not None:
+                self._add_factor(("odo", name, a, b), self._odometry_factor(name, r, a, b))
+        return True
+
+    def _step_covariance(self, r: _Robot, a: int, b: int) -> np.ndarray:
+        """Covariance of the odometry a -> b (right perturbation, GTSAM order)."""
+        ca, cb = r.covariances[a], r.covariances[b]
+        if ca is None or cb is None or self.cfg.auv_odometry_covariance == "config":
+            return np.diag(np.square(r.step_sigmas)) * abs(b - a)
+        pa, pb = r.poses[a], r.poses[b]
+        to_body = [np.diag([1.0, 1.0, 1.0]) for _ in range(2)]
+        for m, p in zip(to_body, (pa, pb)):
+            m[:2, :2] = p.rotation().matrix().T
+        sa, sb = (m @ c @ m.T for m, c in zip(to_body, (ca, cb)))
+        ad = pa.between(pb).inverse().AdjointMap()
+        rel = sb - ad @ sa @ ad.T
+        vals, vecs = np.linalg.eigh(0.5 * (rel + rel.T))
+        return vecs @ np.diag(np.maximum(vals, 0.0)) @ vecs.T + np.diag(np.square(self.cfg.min_odometry_sigmas))
+
+    def _odometry_factor(self, name: str, r: _Robot, a: int, b: int) -> gtsam.NonlinearFactor:
+        noise = gtsam.noiseModel.Gaussian.Covariance(self._step_covariance(r, a, b))
+        return gtsam.BetweenFactorPose2(self.key(name, a), self.key(name, b), r.poses[a].between(r.poses[b]), noise)
+
+    def odometry_chain(self, robot: str) -> OdometryChain:
+        """The robot's received keyframes in its own frame with the graph's odometry covariances (for PCM)."""
+        if robot not in self._chains:
+            r = self._robot(robot)
+            covs = [self._step_covariance(r, a, b) for a, b in zip(r.indices, r.indices[1:])]
+            self._chains[robot] = OdometryChain.from_poses(r.indices, [r.poses[i] for i in r.indices], covs)
+        return self._chains[robot]
+
+    # ----------------------------------------------------------------- closures
+    def add_closure(self, robot_a: str, index_a: int, robot_b: str, index_b: int, pose: PoseLike,
+                    information: np.ndarray | None = None) -> None:
+        """Add one accepted loop closure between two received keyframes (any pair of robots, or one robot)."""
+        c = LoopClosure(robot_a, int(index_a), robot_b, int(index_b), _pose2(pose), information)
+        pair = tuple(sorted((robot_a, robot_b)))
+        self.set_closures(robot_a, robot_b, [*self._closures.get(pair, []), c])
+
+    def set_closures(self, robot_a: str, robot_b: str, closures: Sequence[LoopClosure]) -> None:
+        """Replace the accepted closures between two robots (e.g. after PCM re-selects)."""
+        pair = tuple(sorted((robot_a, robot_b)))
+        for c in closures:
+            if tuple(sorted((c.robot_a, c.robot_b))) != pair:
+                raise GraphError(f"closure {c.robot_a}->{c.robot_b} given for robot pair {pair}")
+            for name, idx in ((c.robot_a, c.index_a), (c.robot_b, c.index_b)):
+                if idx not in self._robot(name).poses:
+                    raise GraphError(f"closure references keyframe {idx} of {name!r}, which was not received")
+        self._closures[pair] = list(closures)
+        self._closures_dirty = True
+
+    def add_inter_robot(self, robot: str, auv_index: int, usv_index: int, pose: PoseLike,
+                        information: np.ndarray | None = None) -> None:
+        """An accepted registration: ``pose`` of AUV keyframe auv_index in the frame of USV keyframe usv_index."""
+        self.add_closure(self.anchor, usv_index, robot, auv_index, pose, information)
+
+    def set_inter_robot(self, robot: str, closures: Sequence[tuple[int, int, PoseLike, np.ndarray | None]]) -> None:
+        """Replace the AUV's accepted inter-robot closures by (auv_index, usv_index, pose, information) tuples."""
+        self.set_closures(self.anchor, robot, [
+            LoopClosure(self.anchor, int(u), robot, int(a), _pose2(p), info) for a, u, p, info in closures])
+
+    def _closure_factor(self, c: LoopClosure) -> gtsam.NonlinearFactor:
+        if self.cfg.closure_noise == "information" and c.information is not None:
+            noise = gtsam.noiseModel.Gaussian.Information(np.asarray(c.information, dtype=float))
+        else:
+            noise = gtsam.noiseModel.Diagonal.Sigmas(np.array(self.cfg.registration_sigmas))
+        if self.cfg.robust_kernel != "none":
+            kernel = {"huber": gtsam.noiseModel.mEstimator.Huber, "cauchy": gtsam.noiseModel.mEstimator.Cauchy}
+            noise = gtsam.noiseModel.Robust.Create(kernel[self.cfg.robust_kernel].Create(self.cfg.robust_kernel_width),
+                                                   noise)
+        return gtsam.BetweenFactorPose2(self.key(c.robot_a, c.index_a), self.key(c.robot_b, c.index_b), c.pose, noise)
+
+    def _sync_closures(self) -> tuple[bool, bool]:
+        """Merge newly connected robots, diff the active closure set. Returns (changed, robot lost)."""
+        self._closures_dirty = False
+        reachable = [self.anchor] if self.anchor in self._merged else []
+        joins: list[LoopClosure] = []
+        for name in reachable:
+            for pair, closures in self._closures.items():
+                if name not in pair:
+                    continue
+                other = pair[1] if pair[0] == name else pair[0]
+                if closures and other not in reachable:
+                    reachable.append(other)
+                    joins.append(closures[0])
+        lost = self._merged - set(reachable)
+        if lost:
+            self._unmerge(lost)
+        changed = bool(lost)
+        for c in joins:
+            new = c.robot_b if c.robot_b not in self._merged else c.robot_a
+            if new in self._merged:
+                continue
+            self._merge(new, c)
+            changed = True
+        wanted = {c.identity(): c for closures in self._closures.values() for c in closures
+                  if c.robot_a in self._merged and c.robot_b in self._merged}
+        active = {k[1] for k in self._active if k[0] == "lc"} | {k[1] for k in self._new if k[0] == "lc"}
+        for ident in active - wanted.keys():
+            self._remove_factor(("lc", ident))
+            changed = True
+        for ident in wanted.keys() - active:
+            self._add_factor(("lc", ident), self._closure_factor(wanted[ident]))
+            changed = True
+        return changed, bool(lost)
+
+    def _merge(self, name: str, c: LoopClosure) -> None:
+        """Initialise robot ``name`` into the merged frame through closure c and add its keyframes and odometry."""
+        r = self._robot(name)
+        if c.robot_b == name:
+            g = self._estimate_pose(self.key(c.robot_a, c.index_a)).compose(c.pose)
+            offset = g.compose(r.poses[c.index_b].inverse())
+        else:
+            g = self._estimate_pose(self.key(c.robot_b, c.index_b)).compose(c.pose.inverse())
+            offset = g.compose(r.poses[c.index_a].inverse())
+        self._merged.add(name)
+        for i in r.indices:
+            self._add_value(self.key(name, i), offset.compose(r.poses[i]))
+        for a, b in zip(r.indices, r.indices[1:]):
+            self._add_factor(("odo", name, a, b), self._odometry_factor(name, r, a, b))
+
+    def _unmerge(self, names: set[str]) -> None:
+        self._merged -= names
+        dropped = {self.key(n, i) for n in names for i in self._robot(n).indices}
+        for k in [k for k in (*self._active, *self._new) if k[0] == "odo" and k[1] in names]:
+            self._remove_factor(k)
+        for k in [k for k in (*self._active, *self._new) if k[0] == "lc" and (k[1][0] in names or k[1][2] in names)]:
+            self._remove_factor(k)
+        keep = gtsam.Values()
+        for key in self._new_values.keys():
+            if key not in dropped:
+                keep.insert(key, self._new_values.atPose2(key))
+        self._new_values = keep
+
+    # ----------------------------------------------------------------- solver
+    def _reset_solver(self) -> None:
+        params = gtsam.ISAM2Params()
+        params.setRelinearizeThreshold(self.cfg.relinearize_threshold)
+        params.relinearizeSkip = self.cfg.relinearize_skip
+        self._isam = gtsam.ISAM2(params)
+        self._isam_index: dict[Hashable, int] = {}
+        self._estimate = gtsam.Values()
+
+    def _add_factor(self, fkey: Hashable, factor: gtsam.NonlinearFactor) -> None:
+        self._gone.discard(fkey)
+        self._new[fkey] = factor
+
+    def _remove_factor(self, fkey: Hashable) -> None:
+        if self._new.pop(fkey, None) is None and fkey in self._active:
+            self._gone.add(fkey)
+
+    def _add_value(self, key: int, pose: gtsam.Pose2) -> None:
+        self._new_values.insert(key, pose)
+
+    def _estimate_pose(self, key: int) -> gtsam.Pose2:
+        if self._new_values.exists(key):
+            return self._new_values.atPose2(key)
+        if self.cfg.solver == "batch":
+            return self._estimate.atPose2(key)
+        return self._isam.calculateEstimatePose2(key)
+
+    def update(self) -> UpdateStats:
+        """Push pending keyframes and closure changes into the solver and optimise."""
+        t0 = time.perf_counter()
+        changed, lost = self._sync_closures() if self._closures_dirty else (False, False)
+        if lost:
+            self._rebuild()
+        if self.cfg.solver == "batch":
+            self._update_batch()
+        else:
+            self._update_isam2(self.cfg.merge_iterations if changed else 0)
+        ms = (time.perf_counter() - t0) * 1e3
+        self.timings.append(ms)
+        n_values = self._estimate.size() if self.cfg.solver == "batch" else self._isam.getLinearizationPoint().size()
+        return UpdateStats(ms, len(self._active), n_values, tuple(sorted(self._merged)), lost)
+
+    def _rebuild(self) -> None:
+        """Restart the solver from the current estimate of the robots still merged (a robot was disconnected)."""
+        current = self._isam.calculateEstimate() if self.cfg.solver == "isam2" else self._estimate
+        keep = {self.key(n, i) for n in self._merged for i in self._robot(n).indices}
+        values = gtsam.Values()
+        for key in current.keys():
+            if key in keep:
+                values.insert(key, current.atPose2(key))
+        for key in self._new_values.keys():
+            if key in keep and not values.exists(key):
+                values.insert(key, self._new_values.atPose2(key))
+        pending = {k: f for k, f in self._active.items() if k not in self._gone}
+        pending.update(self._new)
+        self._active, self._new, self._gone = {}, pending, set()
+        self._new_values = values
+        self._reset_solver()
+
+    def _update_isam2(self, extra_iterations: int) -> None:
+        graph = gtsam.NonlinearFactorGraph()
+        keys = list(self._new)
+        for k in keys:
+            graph.add(self._new[k])
+        removed = [self._isam_index.pop(k) for k in self._gone]
+        if graph.size() or self._new_values.size() or removed:
+            result = self._isam.update(graph, self._new_values, removed)
+            for k, idx in zip(keys, result.getNewFactorsIndices()):
+                self._isam_index[k] = int(idx)
+            for _ in range(extra_iterations):
+                self._isam.update()
+        self._commit()
+
+    def _update_batch(self) -> None:
+        for key in self._new_values.keys():
+            self._estimate.insert(key, self._new_values.atPose2(key))
+        self._commit()
+        graph = gtsam.NonlinearFactorGraph()
+        for f in self._active.values():
+            graph.add(f)
+        if graph.size():
+            params = gtsam.LevenbergMarquardtParams()
+            params.setMaxIterations(self.cfg.batch_max_iterations)
+            self._estimate = gtsam.LevenbergMarquardtOptimizer(graph, self._estimate, params).optimize()
+
+    def _commit(self) -> None:
+        for k in self._gone:
+            self._active.pop(k, None)
+        self._active.update(self._new)
+        self._new, self._gone = {}, set()
+        self._new_values = gtsam.Values()
+
+    # ----------------------------------------------------------------- results
+    def estimate(self) -> dict[str, RobotTrajectory]:
+        """Per robot: merged-frame estimates (merged=True) or its own-frame received poses (merged=False)."""
+        values = self._estimate if self.cfg.solver == "batch" else self._isam.calculateEstimate()
+        out = {}
+        for name, r in self._robots.items():
+            merged = name in self._merged
+            poses = []
+            for i in r.indices:
+                key = self.key(name, i)
+                if merged and values.exists(key):
+                    p = values.atPose2(key)
+                elif merged and self._new_values.exists(key):
+                    p = self._new_values.atPose2(key)
+                else:
+                    p = r.poses[i]
+                poses.append((p.x(), p.y(), p.theta()))
+            out[name] = RobotTrajectory(name, merged, np.array(r.indices, dtype=np.int64),
+                                        np.array([r.stamps[i] for i in r.indices]),
+                                        np.array(poses, dtype=float).reshape(-1, 3))
+        return out

@@ -1,0 +1,191 @@
+"""Merged pose graph: merging through closures, AUVs without closures, iSAM2 vs batch, robust kernel, baseline."""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+import pytest
+
+from onboard_usv.graph import LoopClosure, MergedGraph
+from onboard_usv.graph_config import GraphConfig, PcmConfig
+from onboard_usv.pcm import Closure, GraphError, pcm_select
+
+N = 60
+OFFSET = gtsam.Pose2(40.0, -25.0, 1.1)  # AUV frame in the USV frame: unknown to the graph
+DR_SIGMA = np.array([0.02, 0.02, 0.002])  # AUV dead-reckoning noise per keyframe step
+EXACT_USV = dict(odometry_sigmas=(0.001, 0.001, 0.0001), registration_sigmas=(0.02, 0.02, 0.002))  # as simulated
+
+
+def _walk(start: gtsam.Pose2, step: gtsam.Pose2, n: int = N) -> list[gtsam.Pose2]:
+    poses = [start]
+    for _ in range(n - 1):
+        poses.append(poses[-1].compose(step))
+    return poses
+
+
+def _dead_reckoning(truth: list[gtsam.Pose2], rng: np.random.Generator, sigma: np.ndarray):
+    """Own-frame AUV poses (the truth's steps with noise, started at OFFSET^-1 * truth[0]) and their covariances
+    in own-frame (x, y, theta) coordinates, as an EKF reports them."""
+    own = [OFFSET.inverse().compose(truth[0])]
+    right = [np.diag(sigma**2)]
+    for a, b in zip(truth, truth[1:]):
+        own.append(own[-1].compose(a.between(b).compose(gtsam.Pose2(*(rng.normal(size=3) * sigma)))))
+        ad = own[-2].between(own[-1]).inverse().AdjointMap()  # the EKF linearises at its own estimate
+        right.append(ad @ right[-1] @ ad.T + np.diag(sigma**2))
+    covs = []
+    for p, c in zip(own, right):
+        m = np.eye(3)
+        m[:2, :2] = p.rotation().matrix()
+        covs.append(m @ c @ m.T)
+    return own, covs
+
+
+def _err(traj, truth: list[gtsam.Pose2]) -> float:
+    ref = np.array([[p.x(), p.y()] for p in truth])
+    return float(np.max(np.linalg.norm(traj.pose[:, :2] - ref[traj.index], axis=1)))
+
+
+def _mission(cfg: GraphConfig, closure_every: int = 4, seed: int = 0, outlier: bool = False):
+    rng = np.random.default_rng(seed)
+    usv = _walk(gtsam.Pose2(0, 0, 0), gtsam.Pose2(2.0, 0.0, 0.08))
+    auv = _walk(gtsam.Pose2(4, 2, 0.3), gtsam.Pose2(1.5, 0.0, 0.07))
+    own, covs = _dead_reckoning(auv, rng, DR_SIGMA)
+    graph = MergedGraph(cfg)
+    for k in range(N):
+        graph.add_usv_keyframe(k, 5.5 * k, usv[k])
+        graph.add_auv_keyframe("auv1", k, 5.5 * k + 0.3, own[k], covs[k])
+        if k % closure_every == closure_every - 1:
+            z = usv[k].between(auv[k]).compose(gtsam.Pose2(*(rng.normal(size=3) * [0.01, 0.01, 0.001])))
+            graph.add_inter_robot("auv1", k, k, z)
+        if outlier and k == N - 10:
+            graph.add_inter_robot("auv1", k, k - 3, gtsam.Pose2(6.0, -4.0, 0.5))
+        graph.update()
+    return graph, usv, auv, own
+
+
+def test_unknown_offset_merges_within_centimetres():
+    graph, usv, auv, own = _mission(GraphConfig(**EXACT_USV))
+    assert graph.is_merged("auv1")
+    est = graph.estimate()
+    assert est["auv1"].merged and est["usv"].merged
+    assert _err(est["usv"], usv) < 0.01
+    assert _err(est["auv1"], auv) < 0.06
+    ref = np.array([[p.x(), p.y()] for p in auv])
+    assert np.sqrt(np.mean(np.sum((est["auv1"].pose[:, :2] - ref) ** 2, axis=1))) < 0.04
+    # the dead reckoning, even aligned at the start, drifts by far more
+    aligned = [OFFSET.compose(p) for p in own]
+    drift = max(np.hypot(a.x() - b.x(), a.y() - b.y()) for a, b in zip(aligned, auv))
+    assert drift > 0.5
+    assert est["auv1"].rows()[0][:2] == (0, pytest.approx(0.3))
+
+
+def test_keyframe_covariances_give_the_dead_reckoning_step_covariance():
+    graph, *_ = _mission(GraphConfig(min_odometry_sigmas=(1e-6, 1e-6, 1e-7)), closure_every=1000)
+    _, cov = graph.odometry_chain("auv1").between(20, 21)
+    np.testing.assert_allclose(cov, np.diag(DR_SIGMA**2), atol=1e-9)
+    _, cov = graph.odometry_chain("usv").between(3, 4)
+    np.testing.assert_allclose(cov, np.diag(np.square(GraphConfig().odometry_sigmas)), atol=1e-12)
+
+
+def test_auv_without_closure_stays_out_in_its_own_frame():
+    graph = MergedGraph()
+    own = _walk(gtsam.Pose2(1, 1, 0), gtsam.Pose2(1, 0, 0.1), 10)
+    for k in range(10):
+        graph.add_usv_keyframe(k, k, (2.0 * k, 0.0, 0.0))
+        graph.add_auv_keyframe("auv2", k, k, own[k], None)
+        stats = graph.update()
+    assert not graph.is_merged("auv2") and graph.is_merged("usv")
+    assert stats.values == 10 and stats.merged == ("usv",)
+    est = graph.estimate()["auv2"]
+    assert not est.merged
+    np.testing.assert_allclose(est.pose, [[p.x(), p.y(), p.theta()] for p in own])
+
+
+def test_isam2_and_batch_agree():
+    a, *_ = _mission(GraphConfig(**EXACT_USV, solver="isam2"))
+    b, *_ = _mission(GraphConfig(**EXACT_USV, solver="batch"))
+    ea, eb = a.estimate(), b.estimate()
+    for robot in ("usv", "auv1"):
+        np.testing.assert_allclose(ea[robot].pose, eb[robot].pose, atol=2e-3)
+
+
+@pytest.mark.parametrize(("kernel", "solver"), [("huber", "isam2"), ("cauchy", "batch")])
+def test_robust_kernel_limits_an_outlier_closure(kernel, solver):
+    plain, _, auv, _ = _mission(GraphConfig(**EXACT_USV, solver=solver), outlier=True)
+    robust, _, _, _ = _mission(GraphConfig(**EXACT_USV, solver=solver, robust_kernel=kernel), outlier=True)
+    assert _err(plain.estimate()["auv1"], auv) > 1.0
+    assert _err(robust.estimate()["auv1"], auv) < 0.1
+
+
+def test_withdrawn_closures_unmerge_and_rebuild():
+    graph, _, _, own = _mission(GraphConfig(**EXACT_USV))
+    graph.set_inter_robot("auv1", [])
+    stats = graph.update()
+    assert stats.rebuilt and not graph.is_merged("auv1") and stats.values == N
+    est = graph.estimate()["auv1"]
+    np.testing.assert_allclose(est.pose[:, :2], [[p.x(), p.y()] for p in own], atol=1e-9)
+    # a keyframe arriving while unmerged, then re-merge through one closure
+    graph.add_usv_keyframe(N, 5.5 * N, (0.0, 0.0, 0.0))
+    graph.set_inter_robot("auv1", [(10, 10, gtsam.Pose2(1, 0, 0), None)])
+    assert graph.update().merged == ("auv1", "usv")
+
+
+def test_out_of_order_keyframe_splits_odometry():
+    graph = MergedGraph()
+    graph.add_usv_keyframe(0, 0.0, (0, 0, 0))
+    graph.add_usv_keyframe(2, 2.0, (2, 0, 0))
+    assert graph.update().factors == 2  # prior + odometry 0->2
+    assert graph.add_usv_keyframe(1, 1.0, (1, 0.1, 0))
+    assert not graph.add_usv_keyframe(1, 1.0, (1, 0.1, 0))  # duplicate
+    stats = graph.update()
+    assert stats.factors == 3 and stats.values == 3
+    est = graph.estimate()["usv"]
+    assert est.index.tolist() == [0, 1, 2]
+    np.testing.assert_allclose(est.pose[1], [1, 0.1, 0], atol=1e-6)
+
+
+def test_sonar_only_baseline_is_the_same_code_path():
+    rng = np.random.default_rng(3)
+    truth = _walk(gtsam.Pose2(0, 0, 0), gtsam.Pose2(1.0, 0.0, 2 * np.pi / 40), 41)  # one circle
+    own, _ = _dead_reckoning(truth, rng, np.array([0.02, 0.02, 0.01]))
+    own = [OFFSET.compose(p) for p in own]  # the baseline's frame is the AUV's own frame
+    graph = MergedGraph(GraphConfig(), anchor="auv1")
+    for k in range(41):
+        graph.add_auv_keyframe("auv1", k, float(k), own[k], None)
+    graph.update()
+    before = graph.estimate()["auv1"]
+    end_gap_before = np.hypot(*(before.pose[-1, :2] - before.pose[0, :2]))
+    graph.add_closure("auv1", 0, "auv1", 40, truth[0].between(truth[40]))
+    graph.update()
+    after = graph.estimate()["auv1"]
+    assert after.merged
+    assert end_gap_before > 0.3
+    assert np.hypot(*(after.pose[-1, :2] - after.pose[0, :2])) < 0.05
+
+
+def test_graph_chains_feed_pcm():
+    graph, usv, auv, _ = _mission(GraphConfig(**EXACT_USV), closure_every=1000)  # no closures yet
+    rng = np.random.default_rng(9)
+    cands = []
+    for k in range(0, N, 4):
+        cands.append(Closure("usv", k, "auv1", k, usv[k].between(auv[k]), np.diag([0.1, 0.1, 0.01]) ** 2))
+    for k in range(5):
+        cands.append(Closure("usv", 3 * k, "auv1", 50 - k, gtsam.Pose2(*rng.uniform(-20, 20, 2), 1.0), np.eye(3) * 0.01))
+    chains = {r: graph.odometry_chain(r) for r in ("usv", "auv1")}
+    res = pcm_select(cands, chains, PcmConfig())
+    assert list(res.kept_indices) == list(range(N // 4))
+    graph.set_inter_robot("auv1", [(c.key_b, c.key_a, c.pose, None) for c in (cands[i] for i in res.kept_indices)])
+    graph.update()
+    assert _err(graph.estimate()["auv1"], auv) < 0.3
+
+
+def test_bad_closure_inputs_raise():
+    graph = MergedGraph()
+    graph.add_usv_keyframe(0, 0.0, (0, 0, 0))
+    with pytest.raises(GraphError):
+        graph.add_inter_robot("auv9", 0, 0, (0, 0, 0))
+    graph.add_auv_keyframe("auv9", 0, 0.0, (0, 0, 0))
+    with pytest.raises(GraphError):
+        graph.add_inter_robot("auv9", 5, 0, (0, 0, 0))
+    with pytest.raises(GraphError):
+        graph.set_closures("usv", "auv9", [LoopClosure("usv", 0, "auv8", 0, gtsam.Pose2())])
