@@ -248,7 +248,7 @@ class MergedGraph:
         return gtsam.BetweenFactorPose2(self.key(c.robot_a, c.index_a), self.key(c.robot_b, c.index_b), c.pose, noise)
 
     def _sync_closures(self) -> tuple[bool, bool]:
-        """Merge newly connected robots, diff the active closure set. Returns (changed, robot lost)."""
+        """Merge newly connected robots, diff the active closure set. Returns (robot joined, robot lost)."""
         self._closures_dirty = False
         reachable = [self.anchor] if self.anchor in self._merged else []
         joins: list[LoopClosure] = []
@@ -263,23 +263,21 @@ class MergedGraph:
         lost = self._merged - set(reachable)
         if lost:
             self._unmerge(lost)
-        changed = bool(lost)
+        joined = False
         for c in joins:
             new = c.robot_b if c.robot_b not in self._merged else c.robot_a
             if new in self._merged:
                 continue
             self._merge(new, c)
-            changed = True
+            joined = True
         wanted = {c.identity(): c for closures in self._closures.values() for c in closures
                   if c.robot_a in self._merged and c.robot_b in self._merged}
-        active = {k[1] for k in self._active if k[0] == "lc"} | {k[1] for k in self._new if k[0] == "lc"}
+        active = {k[1] for k in (*self._active, *self._new) if k[0] == "lc" and k not in self._gone}
         for ident in active - wanted.keys():
             self._remove_factor(("lc", ident))
-            changed = True
         for ident in wanted.keys() - active:
             self._add_factor(("lc", ident), self._closure_factor(wanted[ident]))
-            changed = True
-        return changed, bool(lost)
+        return joined, bool(lost)
 
     def _merge(self, name: str, c: LoopClosure) -> None:
         """Initialise robot ``name`` into the merged frame through closure c and add its keyframes and odometry."""
@@ -317,6 +315,7 @@ class MergedGraph:
         self._isam = gtsam.ISAM2(params)
         self._isam_index: dict[Hashable, int] = {}
         self._estimate = gtsam.Values()
+        self._n_values = 0
 
     def _add_factor(self, fkey: Hashable, factor: gtsam.NonlinearFactor) -> None:
         self._gone.discard(fkey)
@@ -339,17 +338,16 @@ class MergedGraph:
     def update(self) -> UpdateStats:
         """Push pending keyframes and closure changes into the solver and optimise."""
         t0 = time.perf_counter()
-        changed, lost = self._sync_closures() if self._closures_dirty else (False, False)
+        joined, lost = self._sync_closures() if self._closures_dirty else (False, False)
         if lost:
             self._rebuild()
         if self.cfg.solver == "batch":
             self._update_batch()
         else:
-            self._update_isam2(self.cfg.merge_iterations if changed else 0)
+            self._update_isam2(self.cfg.merge_iterations if joined or lost else 0)
         ms = (time.perf_counter() - t0) * 1e3
         self.timings.append(ms)
-        n_values = self._estimate.size() if self.cfg.solver == "batch" else self._isam.getLinearizationPoint().size()
-        return UpdateStats(ms, len(self._active), n_values, tuple(sorted(self._merged)), lost)
+        return UpdateStats(ms, len(self._active), self._n_values, tuple(sorted(self._merged)), lost)
 
     def _rebuild(self) -> None:
         """Restart the solver from the current estimate of the robots still merged (a robot was disconnected)."""
@@ -398,6 +396,7 @@ class MergedGraph:
         for k in self._gone:
             self._active.pop(k, None)
         self._active.update(self._new)
+        self._n_values += self._new_values.size()
         self._new, self._gone = {}, set()
         self._new_values = gtsam.Values()
 

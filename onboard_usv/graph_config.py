@@ -88,6 +88,6 @@ class GraphConfig(BaseModel):
     relinearize_threshold: float = Field(0.1, gt=0.0, description="iSAM2 relinearisation threshold.")
     relinearize_skip: int = Field(1, ge=1, description="iSAM2 checks for relinearisation every this many updates.")
     merge_iterations: int = Field(
-        3, ge=0, description="Extra iSAM2 iterations after a robot joins the merged graph or closures change."
+        3, ge=0, description="Extra iSAM2 iterations after a robot joins or leaves the merged graph."
     )
     batch_max_iterations: int = Field(100, ge=1, description="Levenberg-Marquardt iteration limit (batch solver).")
