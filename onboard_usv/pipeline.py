@@ -9,6 +9,7 @@ GTSAM graph. The same object runs live and in replay.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -21,7 +22,7 @@ from numpy.typing import NDArray
 
 from drivers import vectornav
 from drivers.source import RawMessage, RobotInfo
-from drivers.velodyne import RevolutionAssembler, Scan, load_calibration, default_calibration
+from drivers.velodyne import RevolutionAssembler, Scan
 from onboard_auv.keyframes import KeyframeSelector
 from onboard_usv.config import UsvConfig
 from onboard_usv.descriptors import CandidateIndex, range_histogram
@@ -29,14 +30,14 @@ from onboard_usv.graph import MergedGraph
 from onboard_usv.lidar_odometry import LidarOdometry
 from onboard_usv.lidar_preprocess import preprocess_scan, waterline_slice
 from onboard_usv.pcm import Closure as PcmClosure
-from onboard_usv.pcm import OdometryChain, pcm_select
+from onboard_usv.pcm import pcm_select
 from onboard_usv.registration import RegistrationResult, register
 from onboard_usv.submaps import build_submap
 from protocol.config import FrameConfig
 from protocol.contacts import decode_contacts
 from protocol.errors import WaterlineError
 from protocol.frames import Reassembler
-from protocol.geometry import se2_between, se2_compose, se2_inverse
+from protocol.geometry import se2_between
 from protocol.message import KeyframeMessage, decode_message
 
 log = logging.getLogger(__name__)
@@ -112,14 +113,19 @@ class UsvPipeline:
         self.robot = robot
         self.cfg = cfg
         self.auv_ids = dict(auv_ids)
-        calib = load_calibration(cfg.lidar.calibration) if cfg.lidar.calibration else default_calibration()
-        self.assembler = RevolutionAssembler(calib, cut_azimuth_deg=cfg.lidar.cut_azimuth_deg)
+        self.assembler = RevolutionAssembler(cfg.velodyne)
         self.lidar_extrinsic = info.extrinsic(robot, "velodyne")
+        # the LiDAR's height above water is the extrinsic's z when the recording gives one
+        pre = cfg.lidar_preprocess
+        if f"{robot}.velodyne" in info.extrinsics:
+            pre = pre.model_copy(update={"lidar_height_m": self.lidar_extrinsic.z})
+        self.preprocess_cfg = pre
         self.imu_extrinsic = info.extrinsic(robot, "imu")
         self.odometry = LidarOdometry(cfg.odometry)
         self.selector = KeyframeSelector(cfg.keyframes)
         self.reassembler = Reassembler(frame_cfg)
-        self.graph = MergedGraph(cfg.graph)
+        self.graph = MergedGraph(cfg.graph, anchor=robot)
+        self._estimate: dict[str, dict[int, Pose2]] | None = None
         self.usv: list[UsvKeyframe] = []
         self.usv_index = CandidateIndex()
         self.auv: dict[str, list[AuvKeyframe]] = {r: [] for r in self.auv_ids.values()}
@@ -148,15 +154,17 @@ class UsvPipeline:
 
     def _scan(self, scan: Scan) -> None:
         t0 = time.perf_counter()
-        pts = preprocess_scan(scan.points, self.lidar_extrinsic, *self._roll_pitch, self.cfg.lidar_preprocess)
-        pose4 = self.odometry.register(pts, scan)
+        scan = self._to_body(scan)
+        scan = preprocess_scan(scan, *self._roll_pitch, self.preprocess_cfg)
+        pose4 = self.odometry.register(scan)
         t1 = time.perf_counter()
         self.stats.timed("lidar_odometry", (t1 - t0) * 1e3)
         self.stats.scans += 1
         odom = (float(pose4[0, 3]), float(pose4[1, 3]), math.atan2(pose4[1, 0], pose4[0, 0]))
-        if not self.selector.offer(scan.stamp, odom):
+        stamp = scan.stamp_ns * 1e-9
+        if not self.selector.offer(stamp, odom):
             return
-        kf = UsvKeyframe(len(self.usv), scan.stamp, odom, waterline_slice(pts, self.cfg.lidar_preprocess.h_max))
+        kf = UsvKeyframe(len(self.usv), stamp, odom, waterline_slice(scan.points, self.preprocess_cfg.h_max_m).astype(np.float64))
         self.usv.append(kf)
         self.stats.usv_keyframes += 1
         self.graph.add_usv_keyframe(kf.index, kf.stamp, kf.odom)
@@ -165,7 +173,31 @@ class UsvPipeline:
         for robot, index in self.auv_index.items():
             if self.auv[robot]:
                 self._match_candidates(robot, [(pos, kf.index) for pos, _ in index.query(desc, self.cfg.candidates.k)])
+        self._update()
+
+    def _to_body(self, scan: Scan) -> Scan:
+        """Sensor-frame points into the body frame (mounting rotation and horizontal offset; height later)."""
+        e = self.lidar_extrinsic
+        if (e.x, e.y, e.roll, e.pitch, e.yaw) == (0.0, 0.0, 0.0, 0.0, 0.0):
+            return scan
+        pts = scan.points.copy()
+        pts[:, :3] = (pts[:, :3].astype(np.float64) @ e.rotation().T + np.array([e.x, e.y, 0.0])).astype(pts.dtype)
+        return dataclasses.replace(scan, points=pts)
+
+    def _update(self) -> None:
+        t0 = time.perf_counter()
         self.graph.update()
+        self._estimate = None
+        self.stats.timed("graph_update", (time.perf_counter() - t0) * 1e3)
+
+    def estimate(self) -> dict[str, dict[int, Pose2]]:
+        """Current estimate: robot -> keyframe index -> (x, y, theta); own frame for robots not merged."""
+        if self._estimate is None:
+            self._estimate = {
+                r: {int(i): (float(p[0]), float(p[1]), float(p[2])) for i, p in zip(tr.index, tr.pose, strict=True)}
+                for r, tr in self.graph.estimate().items()
+            }
+        return self._estimate
 
     def _message(self, robot_id: int, payload: bytes) -> None:
         robot = self.auv_ids.get(robot_id)
@@ -196,7 +228,7 @@ class UsvPipeline:
             hits = self.usv_index.query(desc, self.cfg.candidates.k)
             self.stats.timed("candidates", (time.perf_counter() - t0) * 1e3)
             self._match_candidates(robot, [(len(chain) - 1, j) for j, _ in hits])
-        self.graph.update()
+        self._update()
 
     # ------------------------------------------------------------------------------------------- submaps
     def _usv_submap(self, j: int) -> FloatArray:
@@ -238,11 +270,11 @@ class UsvPipeline:
         """The merged estimate of AUV keyframe ``kf`` in USV keyframe ``j``'s frame, once the AUV is merged."""
         if not self.graph.is_merged(robot):
             return None
-        est = self.graph.pose(robot, kf.index)
-        usv = self.graph.pose(self.robot, j)
-        if est is None or usv is None:
+        est = self.estimate()
+        a, u = est.get(robot, {}).get(kf.index), est.get(self.robot, {}).get(j)
+        if a is None or u is None:
             return None
-        return se2_between(usv, est)
+        return se2_between(u, a)
 
     def _select(self, robot: str) -> None:
         """PCM over this AUV's gated closures; the kept clique replaces its inter-robot factors."""
@@ -252,24 +284,9 @@ class UsvPipeline:
             PcmClosure(self.robot, rec.usv_index, robot, rec.auv_index, gtsam.Pose2(*rec.pose), np.linalg.inv(res.information + 1e-9 * np.eye(3)))
             for rec, res in cands
         ]
-        chains = {self.robot: self._chain_usv(), robot: self._chain_auv(robot)}
-        if self.cfg.pcm.enabled:
-            kept = list(pcm_select(pcm_closures, chains, self.cfg.pcm).kept)
-        else:
-            kept = list(range(len(cands)))
+        chains = {self.robot: self.graph.odometry_chain(self.robot), robot: self.graph.odometry_chain(robot)}
+        kept = list(pcm_select(pcm_closures, chains, self.cfg.pcm).kept_indices)
         self.stats.timed("pcm", (time.perf_counter() - t0) * 1e3)
         self.kept[robot] = kept
         self.stats.pcm_kept[robot] = len(kept)
-        if len(kept) >= self.cfg.graph.min_closures:
-            self.graph.set_inter_robot(robot, [(cands[k][0].auv_index, cands[k][0].usv_index, cands[k][0].pose, cands[k][1].information) for k in kept])
-
-    def _chain_usv(self) -> OdometryChain:
-        s = self.cfg.graph.odometry_sigmas
-        cov = np.diag(np.square(s))
-        return OdometryChain.from_poses([k.index for k in self.usv], [gtsam.Pose2(*k.odom) for k in self.usv], [cov] * (len(self.usv) - 1))
-
-    def _chain_auv(self, robot: str) -> OdometryChain:
-        chain = self.auv[robot]
-        s = self.cfg.graph.odometry_sigmas
-        cov = np.diag(np.square(s))
-        return OdometryChain.from_poses([k.index for k in chain], [gtsam.Pose2(*k.own) for k in chain], [cov] * (len(chain) - 1))
+        self.graph.set_inter_robot(robot, [(cands[k][0].auv_index, cands[k][0].usv_index, cands[k][0].pose, cands[k][1].information) for k in kept])

@@ -118,12 +118,12 @@ def run_replay(paths: Sequence[Path], out_dir: Path, cfg: WaterlineConfig, progr
 
 def _write_outputs(out_dir: Path, usv: str, usv_pipe: UsvPipeline, auv_pipes: dict[str, AuvPipeline], links: dict[str, AcousticLink], src: ReplaySource, wall: float, duration: float) -> ReplayResult:
     out_dir.mkdir(parents=True, exist_ok=True)
-    est = usv_pipe.graph.estimate()
+    est = {r: tr.rows() for r, tr in usv_pipe.graph.estimate().items()}
     trajectories: dict[str, list[TrajectoryPose]] = {}
     unmerged = [r for r in auv_pipes if not usv_pipe.graph.is_merged(r)]
     depth = {r: {k.index: k.depth for k in usv_pipe.auv[r]} for r in auv_pipes}
     for robot, rows in est.items():
-        trajectories[robot] = [TrajectoryPose(stamp, x, y, -depth.get(robot, {}).get(idx, 0.0) if robot != usv else 0.0, th) for idx, stamp, x, y, th in rows]
+        trajectories[robot] = [TrajectoryPose(stamp, x, y, -depth.get(robot, {}).get(idx, 0.0), th) for idx, stamp, x, y, th in rows]
         write_tum(out_dir / "trajectories" / f"{robot}.tum", trajectories[robot])
     for robot, pipe in auv_pipes.items():
         dr = [TrajectoryPose(k.message.stamp, k.message.pose[0], k.message.pose[1], -k.message.pose[2], k.message.pose[5]) for k in pipe.keyframes]
