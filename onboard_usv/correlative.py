@@ -1,0 +1,220 @@
+"""Globally optimal 2-D correlative scan matching: branch and bound over (theta, x, y) on a likelihood grid.
+
+The objective (Olson 2009) is the sum, over source points, of a likelihood grid of the target looked up at the
+cell each transformed point falls in; the likelihood is 1 - (d / r)^2 at distance d < r from the nearest target
+point (a distance transform), quantised to uint8. Poses are a discrete set: rotations theta_i about the source
+centroid, translations on the grid's own cells. Over a node (a block of 2^m rotations x a block of 2^k by 2^k
+translations) the objective is bounded by looking the points, rotated by the block's middle rotation, up in the
+grid max-filtered over the translation block and dilated by the farthest any point can move within the rotation
+block. The bound is admissible, so best-first search returns the exact optimum of the discrete objective, the
+same pose `exhaustive_search` finds by scoring every (theta, x, y).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+from scipy import signal
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+
+@dataclass(frozen=True)
+class SearchWindow:
+    """The discrete pose set: source-centroid positions in a box (target frame) and rotations theta0 + i*step."""
+
+    centre_lo: tuple[float, float]
+    centre_hi: tuple[float, float]
+    theta0: float
+    step: float
+    n_rot: int
+
+
+@dataclass(frozen=True)
+class SearchProblem:
+    """Everything both search strategies need: the grid pyramid and the quantised rotated source points."""
+
+    cell: float
+    origin: FloatArray  # target-frame position of grid cell (0, 0)'s corner
+    centre: FloatArray  # rotation centre in the source frame (centroid of the search points)
+    angles: FloatArray  # (n_pad,) rotations; the first n_rot are the search set
+    n_rot: int
+    cells: IntArray  # (n_pad, n_pts, 2) grid cell of each rotated point, before translation
+    t_lo: IntArray  # (2,) first and last translation, in cells
+    t_hi: IntArray
+    pyramid: NDArray[np.uint8]  # (levels, H, W); level 0 is the likelihood grid
+    trans_levels: int
+    rot_levels: int
+
+    @property
+    def max_score(self) -> int:
+        return 255 * self.cells.shape[1]
+
+
+@dataclass(frozen=True)
+class SearchResult:
+    """Best discrete pose: source-to-target (x, y, theta), its score in [0, 1], and the nodes scored."""
+
+    pose: tuple[float, float, float]
+    score: float
+    raw_score: int
+    nodes: int
+
+
+def _levels(n: int) -> int:
+    return max(0, math.ceil(math.log2(max(n, 1))))
+
+
+def build_problem(
+    source: FloatArray, target: FloatArray, window: SearchWindow, cell: float, score_radius: float, trans_levels: int
+) -> SearchProblem:
+    """Likelihood grid of `target` over every cell `source` can reach inside `window`, and its bound pyramid."""
+    centre = source.mean(axis=0)
+    rel = source - centre
+    radius = float(np.sqrt((rel**2).sum(axis=1).max())) if len(rel) else 0.0
+    rot_levels = _levels(window.n_rot)
+    # keep rotation blocks no wider (in point motion) than the coarsest translation block
+    while rot_levels > 0 and radius * 2 ** (rot_levels - 1) * window.step > 2**trans_levels * cell:
+        rot_levels -= 1
+    n_pad = -(-window.n_rot // 2**rot_levels) * 2**rot_levels
+    angles = window.theta0 + window.step * np.arange(n_pad)
+    c, s = np.cos(angles)[:, None], np.sin(angles)[:, None]
+    rotated = np.stack((c * rel[:, 0] - s * rel[:, 1], s * rel[:, 0] + c * rel[:, 1]), axis=-1)
+    q = np.floor(rotated / cell).astype(np.int64)
+    levels = max(trans_levels, rot_levels)
+    rho = [math.ceil(radius * (2 ** (min(l, rot_levels) - 1) if l else 0) * window.step / cell + 1e-9) for l in range(levels + 1)]
+    pad_lo = -q.min(axis=(0, 1)) + max(rho) + 1
+    origin = np.asarray(window.centre_lo) - pad_lo * cell
+    t_lo = pad_lo.astype(np.int64)
+    t_hi = t_lo + np.floor((np.asarray(window.centre_hi) - np.asarray(window.centre_lo)) / cell).astype(np.int64)
+    shape = t_hi + 2**trans_levels + q.max(axis=(0, 1)) + max(rho) + 2
+    likelihood = _likelihood_grid(target, origin, cell, tuple(int(v) for v in shape), score_radius)
+    pyramid = np.empty((levels + 1, *likelihood.shape), dtype=np.uint8)
+    for lvl in range(levels + 1):
+        block, r = 2 ** min(lvl, trans_levels), rho[lvl]
+        size = block + 2 * r
+        if size == 1:
+            pyramid[lvl] = likelihood
+        else:
+            kernel = np.ones((size, size), np.uint8)
+            pyramid[lvl] = cv2.dilate(likelihood, kernel, anchor=(r, r), borderType=cv2.BORDER_CONSTANT, borderValue=0)
+    return SearchProblem(cell, origin, centre, angles, window.n_rot, q, t_lo, t_hi, pyramid, trans_levels, rot_levels)
+
+
+def _likelihood_grid(target: FloatArray, origin: FloatArray, cell: float, shape: tuple[int, int], radius: float) -> NDArray[np.uint8]:
+    """uint8 grid of 255 * max(0, 1 - (d / radius)^2), d the distance from a cell to the nearest target cell."""
+    pad = math.ceil(radius / cell) + 1
+    idx = np.floor((target - origin) / cell).astype(np.int64) + pad
+    full = (shape[0] + 2 * pad, shape[1] + 2 * pad)
+    ok = np.all((idx >= 0) & (idx < np.asarray(full)), axis=1)
+    free = np.full(full, 255, np.uint8)
+    free[idx[ok, 0], idx[ok, 1]] = 0
+    dist = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[pad:-pad, pad:-pad] * cell
+    return np.rint(255.0 * np.clip(1.0 - (dist / radius) ** 2, 0.0, 1.0)).astype(np.uint8)
+
+
+def _pose(problem: SearchProblem, rot: int, tx: int, ty: int) -> tuple[float, float, float]:
+    """Source-to-target pose of the discrete pose (rotation index, translation cells)."""
+    theta = float(problem.angles[rot])
+    u = problem.origin + np.array([tx, ty]) * problem.cell  # where the source centre lands
+    c, s = math.cos(theta), math.sin(theta)
+    cx, cy = problem.centre
+    return float(u[0] - (c * cx - s * cy)), float(u[1] - (s * cx + c * cy)), math.atan2(s, c)
+
+
+def _bounds(problem: SearchProblem, flat_cells: IntArray, lvl: IntArray, rot: IntArray, tx: IntArray, ty: IntArray) -> IntArray:
+    """Score (level 0) or upper bound (level > 0) of each node."""
+    _, h, w = problem.pyramid.shape
+    m = np.minimum(lvl, problem.rot_levels)
+    ref = rot + np.where(m > 0, 2 ** np.maximum(m - 1, 0), 0)
+    offset = lvl * (h * w) + tx * w + ty
+    return problem.pyramid.reshape(-1)[flat_cells[ref] + offset[:, None]].sum(axis=1, dtype=np.int64)
+
+
+def branch_and_bound(problem: SearchProblem, batch_size: int = 256) -> SearchResult:
+    """Exact maximiser of the discrete objective by best-first branch and bound, expanding nodes in batches."""
+    _, _, w = problem.pyramid.shape
+    flat_cells = problem.cells[..., 0] * w + problem.cells[..., 1]
+    top = max(problem.trans_levels, problem.rot_levels)
+    rb, tb = 2**problem.rot_levels, 2**problem.trans_levels
+    r0 = np.arange(0, problem.n_rot, rb)
+    x0 = np.arange(problem.t_lo[0], problem.t_hi[0] + 1, tb)
+    y0 = np.arange(problem.t_lo[1], problem.t_hi[1] + 1, tb)
+    rot, tx, ty = (a.ravel() for a in np.meshgrid(r0, x0, y0, indexing="ij"))
+    lvl = np.full(rot.shape, top, np.int64)
+    bound = _bounds(problem, flat_cells, lvl, rot, tx, ty)
+    nodes = len(bound)
+    best, best_node = -1, (0, int(problem.t_lo[0]), int(problem.t_lo[1]))
+    while True:
+        alive = bound > best
+        lvl, rot, tx, ty, bound = lvl[alive], rot[alive], tx[alive], ty[alive], bound[alive]
+        if len(bound) == 0:
+            break
+        if len(bound) > batch_size:
+            pick = np.zeros(len(bound), bool)
+            pick[np.argpartition(-bound, batch_size)[:batch_size]] = True
+        else:
+            pick = np.ones(len(bound), bool)
+        keep = ~pick
+        c_lvl, c_rot, c_tx, c_ty = _children(problem, lvl[pick], rot[pick], tx[pick], ty[pick])
+        c_bound = _bounds(problem, flat_cells, c_lvl, c_rot, c_tx, c_ty)
+        nodes += len(c_bound)
+        leaf = c_lvl == 0
+        if leaf.any():
+            i = int(np.argmax(np.where(leaf, c_bound, -1)))
+            if c_bound[i] > best:
+                best, best_node = int(c_bound[i]), (int(c_rot[i]), int(c_tx[i]), int(c_ty[i]))
+        inner = ~leaf
+        lvl = np.concatenate((lvl[keep], c_lvl[inner]))
+        rot = np.concatenate((rot[keep], c_rot[inner]))
+        tx = np.concatenate((tx[keep], c_tx[inner]))
+        ty = np.concatenate((ty[keep], c_ty[inner]))
+        bound = np.concatenate((bound[keep], c_bound[inner]))
+    return SearchResult(_pose(problem, *best_node), best / problem.max_score, best, nodes)
+
+
+def _children(problem: SearchProblem, lvl: IntArray, rot: IntArray, tx: IntArray, ty: IntArray) -> tuple[IntArray, ...]:
+    """Split every node one level down (rotation halves and/or translation quarters), inside the window."""
+    parts = []
+    for split_rot in (True, False):
+        for split_trans in (True, False):
+            sel = ((lvl <= problem.rot_levels) == split_rot) & ((lvl <= problem.trans_levels) == split_trans)
+            if not sel.any():
+                continue
+            child = lvl[sel] - 1
+            r_off = [0, 1] if split_rot else [0]
+            t_off = [(0, 0), (0, 1), (1, 0), (1, 1)] if split_trans else [(0, 0)]
+            r_half = 2 ** np.minimum(child, problem.rot_levels)
+            t_half = 2 ** np.minimum(child, problem.trans_levels)
+            for dr in r_off:
+                for dx, dy in t_off:
+                    parts.append((child, rot[sel] + dr * r_half, tx[sel] + dx * t_half, ty[sel] + dy * t_half))
+    c_lvl, c_rot, c_tx, c_ty = (np.concatenate(a) for a in zip(*parts))
+    ok = (c_rot < problem.n_rot) & (c_tx <= problem.t_hi[0]) & (c_ty <= problem.t_hi[1])
+    return c_lvl[ok], c_rot[ok], c_tx[ok], c_ty[ok]
+
+
+def exhaustive_search(problem: SearchProblem) -> SearchResult:
+    """Reference: score every (rotation, translation) of the same discrete set (per rotation, one FFT correlation)."""
+    grid = problem.pyramid[0].astype(np.float64)
+    nx, ny = (problem.t_hi - problem.t_lo + 1).tolist()
+    best, best_node = -1, (0, 0, 0)
+    for rot in range(problem.n_rot):
+        q = problem.cells[rot]
+        qmin = q.min(axis=0)
+        span = q.max(axis=0) - qmin + 1
+        counts = np.zeros(span)
+        np.add.at(counts, (q[:, 0] - qmin[0], q[:, 1] - qmin[1]), 1.0)
+        x0, y0 = problem.t_lo + qmin
+        window = grid[x0 : x0 + nx + span[0] - 1, y0 : y0 + ny + span[1] - 1]
+        scores = np.rint(signal.correlate(window, counts, mode="valid", method="fft"))
+        i = int(np.argmax(scores))
+        if scores.flat[i] > best:
+            ix, iy = np.unravel_index(i, scores.shape)
+            best, best_node = int(scores.flat[i]), (rot, int(problem.t_lo[0] + ix), int(problem.t_lo[1] + iy))
+    return SearchResult(_pose(problem, *best_node), best / problem.max_score, best, problem.n_rot * nx * ny)

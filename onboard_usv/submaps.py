@@ -1,0 +1,43 @@
+"""Submaps for loop closure: a window of keyframe clouds in the last keyframe's frame, voxel-downsampled."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from protocol.errors import WaterlineError
+from protocol.geometry import se2_between, transform_points_2d
+
+FloatArray = NDArray[np.float64]
+
+
+def voxel_downsample_2d(points: FloatArray, cell: float) -> FloatArray:
+    """One point per occupied square cell of side `cell`: the centroid of the points in it."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if len(pts) == 0:
+        return pts.copy()
+    if cell <= 0.0:
+        raise WaterlineError(f"voxel cell must be positive, got {cell}")
+    cells = np.floor(pts / cell).astype(np.int64)
+    cells -= cells.min(axis=0)
+    keys = cells[:, 0] * (int(cells[:, 1].max()) + 1) + cells[:, 1]
+    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+    sx = np.bincount(inverse, weights=pts[:, 0], minlength=len(counts))
+    sy = np.bincount(inverse, weights=pts[:, 1], minlength=len(counts))
+    return np.column_stack((sx, sy)) / counts[:, None]
+
+
+def build_submap(
+    poses: list[tuple[float, float, float]], clouds: list[FloatArray], i: int, window: int, cell: float
+) -> FloatArray:
+    """Keyframes max(0, i-window)..i stacked in keyframe i's frame, then voxel-downsampled to `cell`."""
+    if len(poses) != len(clouds):
+        raise WaterlineError(f"submap: {len(poses)} poses but {len(clouds)} clouds")
+    if not 0 <= i < len(poses):
+        raise WaterlineError(f"submap: keyframe {i} out of range 0..{len(poses) - 1}")
+    anchor = poses[i]
+    parts = [
+        transform_points_2d(se2_between(anchor, poses[k]), np.asarray(clouds[k], dtype=np.float64).reshape(-1, 2))
+        for k in range(max(0, i - window), i + 1)
+    ]
+    return voxel_downsample_2d(np.concatenate(parts), cell)
