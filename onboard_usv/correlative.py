@@ -44,16 +44,17 @@ class SearchProblem:
     centre: FloatArray  # rotation centre in the source frame (centroid of the search points)
     angles: FloatArray  # (n_pad,) rotations; the first n_rot are the search set
     n_rot: int
-    cells: IntArray  # (n_pad, n_pts, 2) grid cell of each rotated point, before translation
+    cells_x: IntArray  # (n_pad, n_pts) grid cell of each rotated point, before translation
+    cells_y: IntArray
     t_lo: IntArray  # (2,) first and last translation, in cells
     t_hi: IntArray
-    pyramid: NDArray[np.uint8]  # (levels, H, W); level 0 is the likelihood grid
-    trans_levels: int
-    rot_levels: int
+    ring: IntArray  # (n_pts,) radius ring of each point: rings get their own rotation dilation
+    pyramid: NDArray[np.uint8]  # (levels, rings, H, W); level 0 is the likelihood grid
+    schedule: IntArray  # (levels, 2): per level, log2 of the translation block and of the rotation block
 
     @property
     def max_score(self) -> int:
-        return 255 * self.cells.shape[1]
+        return 255 * self.cells_x.shape[1]
 
 
 @dataclass(frozen=True)
@@ -71,51 +72,90 @@ def _levels(n: int) -> int:
 
 
 def build_problem(
-    source: FloatArray, target: FloatArray, window: SearchWindow, cell: float, score_radius: float, trans_levels: int
+    source: FloatArray,
+    target: FloatArray,
+    window: SearchWindow,
+    cell: float,
+    score_radius: float,
+    trans_levels: int,
+    rings: int = 4,
 ) -> SearchProblem:
-    """Likelihood grid of `target` over every cell `source` can reach inside `window`, and its bound pyramid."""
+    """Likelihood grid of `target` over every cell `source` can reach inside `window`, and its bound pyramid.
+
+    Points are split into `rings` by distance from the centre (equal counts); each ring's grids are dilated
+    only by how far its outermost point can move within a rotation block.
+    """
     centre = source.mean(axis=0)
     rel = source - centre
-    radius = float(np.sqrt((rel**2).sum(axis=1).max())) if len(rel) else 0.0
+    dist = np.sqrt((rel**2).sum(axis=1))
+    radius = float(dist.max())
+    ring = np.minimum((np.argsort(np.argsort(dist)) * rings) // len(dist), rings - 1)
+    ring_radius = np.array([dist[ring == k].max(initial=0.0) for k in range(rings)])
     rot_levels = _levels(window.n_rot)
     # keep rotation blocks no wider (in point motion) than the coarsest translation block
     while rot_levels > 0 and radius * 2 ** (rot_levels - 1) * window.step > 2**trans_levels * cell:
         rot_levels -= 1
     n_pad = -(-window.n_rot // 2**rot_levels) * 2**rot_levels
     angles = window.theta0 + window.step * np.arange(n_pad)
-    c, s = np.cos(angles)[:, None], np.sin(angles)[:, None]
-    rotated = np.stack((c * rel[:, 0] - s * rel[:, 1], s * rel[:, 0] + c * rel[:, 1]), axis=-1)
-    q = np.floor(rotated / cell).astype(np.int64)
-    levels = max(trans_levels, rot_levels)
-    rho = [math.ceil(radius * (2 ** (min(l, rot_levels) - 1) if l else 0) * window.step / cell + 1e-9) for l in range(levels + 1)]
-    pad_lo = -q.min(axis=(0, 1)) + max(rho) + 1
+    rotated = np.exp(1j * angles)[:, None] * ((rel[:, 0] + 1j * rel[:, 1]) / cell)[None, :]
+    qx, qy = np.floor(rotated.real).astype(np.int64), np.floor(rotated.imag).astype(np.int64)
+    q_min, q_max = np.array([qx.min(), qy.min()]), np.array([qx.max(), qy.max()])
+    schedule = _schedule(trans_levels, rot_levels)
+    half_turn = np.where(schedule[:, 1] > 0, 2 ** np.maximum(schedule[:, 1] - 1, 0), 0)
+    rho = np.ceil(half_turn[:, None] * ring_radius[None, :] * window.step / cell).astype(np.int64)
+    pad_lo = -q_min + rho.max() + 1
     origin = np.asarray(window.centre_lo) - pad_lo * cell
     t_lo = pad_lo.astype(np.int64)
     t_hi = t_lo + np.floor((np.asarray(window.centre_hi) - np.asarray(window.centre_lo)) / cell).astype(np.int64)
-    shape = t_hi + 2**trans_levels + q.max(axis=(0, 1)) + max(rho) + 2
+    shape = t_hi + 2**trans_levels + q_max + rho.max() + 2
     likelihood = _likelihood_grid(target, origin, cell, tuple(int(v) for v in shape), score_radius)
-    pyramid = np.empty((levels + 1, *likelihood.shape), dtype=np.uint8)
-    for lvl in range(levels + 1):
-        block, r = 2 ** min(lvl, trans_levels), rho[lvl]
-        size = block + 2 * r
-        if size == 1:
-            pyramid[lvl] = likelihood
+    pyramid = np.empty((len(schedule), rings, *likelihood.shape), dtype=np.uint8)
+    for lvl in range(len(schedule)):
+        for k in range(rings):
+            r = int(rho[lvl, k])
+            size = 2 ** int(schedule[lvl, 0]) + 2 * r
+            same = k > 0 and rho[lvl, k - 1] == r
+            if same:
+                pyramid[lvl, k] = pyramid[lvl, k - 1]
+            elif size == 1:
+                pyramid[lvl, k] = likelihood
+            else:
+                kernel = np.ones((size, size), np.uint8)
+                pyramid[lvl, k] = cv2.dilate(likelihood, kernel, anchor=(r, r), borderType=cv2.BORDER_CONSTANT, borderValue=0)
+    return SearchProblem(cell, origin, centre, angles, window.n_rot, qx, qy, t_lo, t_hi, ring, pyramid, schedule)
+
+
+def _schedule(trans_levels: int, rot_levels: int) -> IntArray:
+    """Block sizes from the leaf up: translation and rotation halve in turn, so every step has 2 or 4 children."""
+    k = m = 0
+    steps = [(0, 0)]
+    while (k, m) != (trans_levels, rot_levels):
+        if m < rot_levels and (m <= k or k == trans_levels):
+            m += 1
         else:
-            kernel = np.ones((size, size), np.uint8)
-            pyramid[lvl] = cv2.dilate(likelihood, kernel, anchor=(r, r), borderType=cv2.BORDER_CONSTANT, borderValue=0)
-    return SearchProblem(cell, origin, centre, angles, window.n_rot, q, t_lo, t_hi, pyramid, trans_levels, rot_levels)
+            k += 1
+        steps.append((k, m))
+    return np.array(steps, dtype=np.int64)
 
 
 def _likelihood_grid(target: FloatArray, origin: FloatArray, cell: float, shape: tuple[int, int], radius: float) -> NDArray[np.uint8]:
-    """uint8 grid of 255 * max(0, 1 - (d / radius)^2), d the distance from a cell to the nearest target cell."""
-    pad = math.ceil(radius / cell) + 1
-    idx = np.floor((target - origin) / cell).astype(np.int64) + pad
-    full = (shape[0] + 2 * pad, shape[1] + 2 * pad)
+    """uint8 grid of 255 * max(0, 1 - (d / radius)^2), d the distance between cell centres to the nearest target cell.
+
+    Exact Euclidean distances within the kernel: one dilation of the occupancy by each disk of a distinct radius.
+    """
+    n = math.ceil(radius / cell)
+    idx = np.floor((target - origin) / cell).astype(np.int64) + n
+    full = (shape[0] + 2 * n, shape[1] + 2 * n)
     ok = np.all((idx >= 0) & (idx < np.asarray(full)), axis=1)
-    free = np.full(full, 255, np.uint8)
-    free[idx[ok, 0], idx[ok, 1]] = 0
-    dist = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[pad:-pad, pad:-pad] * cell
-    return np.rint(255.0 * np.clip(1.0 - (dist / radius) ** 2, 0.0, 1.0)).astype(np.uint8)
+    occupied = np.zeros(full, np.uint8)
+    occupied[idx[ok, 0], idx[ok, 1]] = 1
+    a = np.arange(-n, n + 1)
+    d2 = (a[:, None] ** 2 + a[None, :] ** 2) * cell**2
+    grid = np.zeros(full, np.uint8)
+    for v in np.unique(d2[d2 < radius**2]):
+        weight = np.uint8(round(255.0 * (1.0 - v / radius**2)))
+        np.maximum(grid, cv2.dilate(occupied, (d2 <= v).astype(np.uint8)) * weight, out=grid)
+    return grid[n : n + shape[0], n : n + shape[1]].copy()
 
 
 def _pose(problem: SearchProblem, rot: int, tx: int, ty: int) -> tuple[float, float, float]:
@@ -129,19 +169,19 @@ def _pose(problem: SearchProblem, rot: int, tx: int, ty: int) -> tuple[float, fl
 
 def _bounds(problem: SearchProblem, flat_cells: IntArray, lvl: IntArray, rot: IntArray, tx: IntArray, ty: IntArray) -> IntArray:
     """Score (level 0) or upper bound (level > 0) of each node."""
-    _, h, w = problem.pyramid.shape
-    m = np.minimum(lvl, problem.rot_levels)
+    _, rings, h, w = problem.pyramid.shape
+    m = problem.schedule[lvl, 1]
     ref = rot + np.where(m > 0, 2 ** np.maximum(m - 1, 0), 0)
-    offset = lvl * (h * w) + tx * w + ty
+    offset = lvl * (rings * h * w) + tx * w + ty
     return problem.pyramid.reshape(-1)[flat_cells[ref] + offset[:, None]].sum(axis=1, dtype=np.int64)
 
 
 def branch_and_bound(problem: SearchProblem, batch_size: int = 256) -> SearchResult:
     """Exact maximiser of the discrete objective by best-first branch and bound, expanding nodes in batches."""
-    _, _, w = problem.pyramid.shape
-    flat_cells = problem.cells[..., 0] * w + problem.cells[..., 1]
-    top = max(problem.trans_levels, problem.rot_levels)
-    rb, tb = 2**problem.rot_levels, 2**problem.trans_levels
+    _, _, h, w = problem.pyramid.shape
+    flat_cells = problem.ring * (h * w) + problem.cells_x * w + problem.cells_y
+    top = len(problem.schedule) - 1
+    tb, rb = (2 ** problem.schedule[top]).tolist()
     r0 = np.arange(0, problem.n_rot, rb)
     x0 = np.arange(problem.t_lo[0], problem.t_hi[0] + 1, tb)
     y0 = np.arange(problem.t_lo[1], problem.t_hi[1] + 1, tb)
@@ -181,16 +221,17 @@ def branch_and_bound(problem: SearchProblem, batch_size: int = 256) -> SearchRes
 def _children(problem: SearchProblem, lvl: IntArray, rot: IntArray, tx: IntArray, ty: IntArray) -> tuple[IntArray, ...]:
     """Split every node one level down (rotation halves and/or translation quarters), inside the window."""
     parts = []
-    for split_rot in (True, False):
-        for split_trans in (True, False):
-            sel = ((lvl <= problem.rot_levels) == split_rot) & ((lvl <= problem.trans_levels) == split_trans)
+    sched = problem.schedule
+    split = sched[lvl] > sched[lvl - 1]  # (n, 2): does this step halve translation / rotation
+    for split_trans in (True, False):
+        for split_rot in (True, False):
+            sel = (split[:, 0] == split_trans) & (split[:, 1] == split_rot)
             if not sel.any():
                 continue
             child = lvl[sel] - 1
             r_off = [0, 1] if split_rot else [0]
             t_off = [(0, 0), (0, 1), (1, 0), (1, 1)] if split_trans else [(0, 0)]
-            r_half = 2 ** np.minimum(child, problem.rot_levels)
-            t_half = 2 ** np.minimum(child, problem.trans_levels)
+            t_half, r_half = 2 ** sched[child, 0], 2 ** sched[child, 1]
             for dr in r_off:
                 for dx, dy in t_off:
                     parts.append((child, rot[sel] + dr * r_half, tx[sel] + dx * t_half, ty[sel] + dy * t_half))
@@ -201,11 +242,11 @@ def _children(problem: SearchProblem, lvl: IntArray, rot: IntArray, tx: IntArray
 
 def exhaustive_search(problem: SearchProblem) -> SearchResult:
     """Reference: score every (rotation, translation) of the same discrete set (per rotation, one FFT correlation)."""
-    grid = problem.pyramid[0].astype(np.float64)
+    grid = problem.pyramid[0, 0].astype(np.float64)
     nx, ny = (problem.t_hi - problem.t_lo + 1).tolist()
     best, best_node = -1, (0, 0, 0)
     for rot in range(problem.n_rot):
-        q = problem.cells[rot]
+        q = np.column_stack((problem.cells_x[rot], problem.cells_y[rot]))
         qmin = q.min(axis=0)
         span = q.max(axis=0) - qmin + 1
         counts = np.zeros(span)

@@ -47,7 +47,7 @@ class RegistrationConfig(BaseModel):
     search_radius: float = Field(5.0, gt=0.0, description="With an initial guess: translation half-window around it (m).")
     search_angle_deg: float = Field(15.0, gt=0.0, description="With an initial guess: rotation half-window around it (degrees).")
     max_global_points: int = Field(
-        400, ge=10, description="Source points used by the global search (after voxelising to `cell`; a fixed random subset beyond)."
+        300, ge=10, description="Source points used by the global search (after voxelising to `cell`; a fixed random subset beyond)."
     )
     translation_levels: int = Field(4, ge=0, description="Coarsest translation block is 2^levels cells wide.")
     batch_size: int = Field(256, ge=1, description="Branch-and-bound nodes expanded per vectorised step.")
