@@ -71,7 +71,7 @@ MAX_CONTACTS_BYTES = 1 << 20
 _CENTIDEG_PER_RAD = 18000.0 / math.pi
 _FIXED = struct.Struct("<BBId" + "f" * 13 + "H" + "f" * 6)
 _BEARINGS_RAW, _BEARINGS_DEFLATE, _BEARINGS_LZMA = 0, 1, 2
-_LZMA_FILTERS = [{"id": lzma.FILTER_LZMA2, "preset": 9}]
+_LZMA_FILTERS = [{"id": lzma.FILTER_LZMA2, "preset": 9 | lzma.PRESET_EXTREME, "dict_size": 1 << 16}]  # tables are < 8 KB
 POSE_KEYS = ("x", "y", "z", "roll", "pitch", "yaw")
 _UPPER = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))  # covariance entries on the wire
 
