@@ -1,0 +1,40 @@
+"""Parameters of the AUV dead-reckoning EKF and of the keyframe rule shared by AUVs and the USV."""
+
+from __future__ import annotations
+
+import math
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class EkfConfig(BaseModel):
+    """Noise model and input handling of ``onboard_auv.ekf.AuvEkf`` (sensor extrinsics are given separately)."""
+
+    model_config = ConfigDict(extra="forbid")
+    accel_noise: float = Field(0.1, gt=0, description="Free-particle model: white acceleration, m/s^2 per sqrt(Hz).")
+    angular_accel_noise: float = Field(0.2, gt=0, description="White angular acceleration of the Euler angles, rad/s^2 per sqrt(Hz).")
+    dvl_noise_mps: float = Field(0.02, gt=0, description="DVL bottom-track velocity noise per axis, m/s.")
+    roll_pitch_noise_rad: float = Field(0.005, gt=0, description="IMU roll and pitch noise, rad.")
+    yaw_noise_rad: float = Field(0.02, gt=0, description="IMU yaw (magnetic heading) noise, rad.")
+    rate_noise_radps: float = Field(0.005, gt=0, description="Gyro angular rate noise per axis, rad/s.")
+    depth_noise_m: float = Field(0.05, gt=0, description="Depth sensor noise, m.")
+    initial_position_std_m: float = Field(0.01, gt=0, description="The AUV's own frame starts at its first pose: position std there, m.")
+    initial_velocity_std_mps: float = Field(1.0, gt=0, description="Velocity std before the first DVL fix, m/s.")
+    max_lag_s: float = Field(
+        0.25, ge=0, description="A measurement up to this much older than the filter time is applied at the filter time; older ones are dropped."
+    )
+    dvl_gate_chi2: float | None = Field(
+        16.27, gt=0, description="Reject a DVL velocity whose innovation exceeds this chi^2 (3 dof, 0.999); None disables the gate."
+    )
+    dvl_gate_max_rejects: int = Field(
+        5, ge=1, description="After this many DVL rejections in a row the next one is applied anyway (the filter, not the DVL, is off)."
+    )
+
+
+class KeyframeConfig(BaseModel):
+    """A new keyframe when the robot moved or turned enough since the last one, at most one per interval."""
+
+    model_config = ConfigDict(extra="forbid")
+    translation_m: float = Field(3.0, gt=0, description="Delta-T_min: distance moved since the last keyframe (lineage 3 m).")
+    rotation_rad: float = Field(math.radians(30.0), gt=0, description="Delta-R_min: heading change since the last keyframe (lineage 30 deg).")
+    min_interval_s: float = Field(1.0, ge=0, description="At most one keyframe per this many seconds (lineage 1 s).")

@@ -1,0 +1,31 @@
+"""The keyframe rule shared by AUVs and the USV: moved >= Delta-T_min or turned >= Delta-R_min, at most one per interval."""
+
+from __future__ import annotations
+
+import math
+
+from onboard_auv.ekf_config import KeyframeConfig
+from protocol.geometry import wrap_angle
+
+
+class KeyframeSelector:
+    """Feed poses in time order; ``offer`` says whether this one is a keyframe (the first always is)."""
+
+    def __init__(self, cfg: KeyframeConfig) -> None:
+        self.cfg = cfg
+        self.count = 0
+        self.last: tuple[float, tuple[float, float, float]] | None = None  # (time, (x, y, theta)) of the last keyframe
+
+    def offer(self, t: float, pose: tuple[float, float, float]) -> bool:
+        """True (and remember it) if the pose at time t is a keyframe."""
+        if self.last is not None:
+            t0, (x0, y0, th0) = self.last
+            if t - t0 < self.cfg.min_interval_s:
+                return False
+            moved = math.hypot(pose[0] - x0, pose[1] - y0) >= self.cfg.translation_m
+            turned = abs(float(wrap_angle(pose[2] - th0))) >= self.cfg.rotation_rad
+            if not (moved or turned):
+                return False
+        self.last = (float(t), (float(pose[0]), float(pose[1]), float(pose[2])))
+        self.count += 1
+        return True
