@@ -201,7 +201,10 @@ class AuvEkf:
     def _wrap(self) -> None:
         self._f.x[ATT, 0] = wrap_angle(self._f.x[ATT, 0])
 
-    def _update(self, z: FloatArray, h: Measurement, r: FloatArray, angles: slice | None = None, hj: FloatArray | None = None) -> None:
+    def _update(
+        self, z: FloatArray, h: Measurement, r: FloatArray, angles: slice | None = None, hj: FloatArray | None = None
+    ) -> None:
+        """filterpy EKF update with z, h and its noise r; ``angles`` rows of the residual are wrapped."""
         def residual(a: FloatArray, b: FloatArray) -> FloatArray:
             y = a - b
             if angles is not None:

@@ -21,7 +21,7 @@ class EkfConfig(BaseModel):
     initial_position_std_m: float = Field(0.01, gt=0, description="The AUV's own frame starts at its first pose: position std there, m.")
     initial_velocity_std_mps: float = Field(1.0, gt=0, description="Velocity std before the first DVL fix, m/s.")
     max_lag_s: float = Field(
-        0.25, ge=0, description="A measurement up to this much older than the filter time is applied at the filter time; older ones are dropped."
+        0.25, ge=0, description="Inputs up to this much older than the filter time are applied at the filter time; older ones are dropped."
     )
     dvl_gate_chi2: float | None = Field(
         16.27, gt=0, description="Reject a DVL velocity whose innovation exceeds this chi^2 (3 dof, 0.999); None disables the gate."
@@ -36,5 +36,7 @@ class KeyframeConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     translation_m: float = Field(3.0, gt=0, description="Delta-T_min: distance moved since the last keyframe (lineage 3 m).")
-    rotation_rad: float = Field(math.radians(30.0), gt=0, description="Delta-R_min: heading change since the last keyframe (lineage 30 deg).")
+    rotation_rad: float = Field(
+        math.radians(30.0), gt=0, description="Delta-R_min: heading change since the last keyframe, rad (lineage 30 deg)."
+    )
     min_interval_s: float = Field(1.0, ge=0, description="At most one keyframe per this many seconds (lineage 1 s).")

@@ -116,9 +116,12 @@ class SonarGeometry:
         object.__setattr__(self, "extrinsic", _f32_extrinsic(self.extrinsic))
 
     @classmethod
-    def from_centidegrees(cls, centideg: ArrayLike, range_resolution: float, n_ranges: int, extrinsic: Extrinsic = Extrinsic()) -> SonarGeometry:
+    def from_centidegrees(
+        cls, centideg: ArrayLike, range_resolution: float, n_ranges: int, extrinsic: Extrinsic = Extrinsic()
+    ) -> SonarGeometry:
         """Build from the Oculus int16 bearing table (hundredths of a degree)."""
-        return cls(tuple((np.asarray(centideg, dtype=np.float64) / _CENTIDEG_PER_RAD).tolist()), range_resolution, n_ranges, extrinsic)
+        rad = np.asarray(centideg, dtype=np.float64) / _CENTIDEG_PER_RAD
+        return cls(tuple(rad.tolist()), range_resolution, n_ranges, extrinsic)
 
     @property
     def n_beams(self) -> int:

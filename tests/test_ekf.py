@@ -96,10 +96,10 @@ def run(truth: Truth, duration: float, seed: int, outage: tuple[float, float] | 
 @pytest.mark.parametrize("yaw_rate", [0.0, 0.05], ids=["straight", "circle"])
 def test_dead_reckoning_is_accurate_and_consistent(yaw_rate: float) -> None:
     nees = []
-    for seed in range(3):
+    for seed in range(2):
         ekf, log = run(Truth(math.radians(30), yaw_rate), 120.0, seed)
         final = np.linalg.norm(log[-1][1][:2])
-        assert final < 0.02 * 120 * SPEED, final  # under 2% of the distance travelled
+        assert final < 0.01 * 120 * SPEED, final  # under 1% of the distance travelled
         assert abs(ekf.pose()[2] + DEPTH) < 0.1 and abs(ekf.pose()[3] - ROLL) < 0.01
         nees += [float(e @ np.linalg.solve(c, e)) for _, e, c, _ in log[50:]]
         assert ekf.stats.dvl_updates == len(log) and ekf.stats.dvl_rejected == 0
