@@ -6,6 +6,9 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from drivers.mavlink_depth import DepthConfig
+from onboard_auv.ekf_config import EkfConfig, KeyframeConfig
+
 
 class CfarConfig(BaseModel):
     """CFAR detection run along each beam (the range axis) of the polar sonar image.
@@ -48,3 +51,17 @@ class CompressionConfig(BaseModel):
     this section is intentionally empty; it exists so the composed YAML config has a stable place for it."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class AuvConfig(BaseModel):
+    """Everything the AUV half runs with."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    ekf: EkfConfig = Field(default_factory=EkfConfig)
+    keyframes: KeyframeConfig = Field(default_factory=KeyframeConfig)
+    cfar: CfarConfig = Field(default_factory=CfarConfig)
+    compression: CompressionConfig = Field(default_factory=CompressionConfig)
+    depth: DepthConfig = Field(default_factory=DepthConfig)
+    max_ping_dt: float = Field(0.5, gt=0, description="A keyframe takes the ping nearest in time if it is at most this far (s); else it carries no contacts.")
+    ping_buffer: int = Field(16, ge=1, description="Recent pings kept to choose the one nearest a keyframe.")

@@ -18,11 +18,12 @@ from drivers import mavlink_depth, nortek, oculus, vectornav
 from drivers.source import RawMessage, RobotInfo
 from onboard_auv.cfar import cfar_detect, contacts
 from onboard_auv.config import AuvConfig
-from onboard_auv.ekf import Ekf
+from onboard_auv.ekf import AuvEkf
 from onboard_auv.keyframes import KeyframeSelector
 from protocol.config import FrameConfig
 from protocol.contacts import encode_contacts
 from protocol.frames import fragment
+from protocol.errors import WaterlineError
 from protocol.geometry import rotation_rpy, rpy_from_rotation
 from protocol.message import KeyframeMessage, SonarGeometry, encode_message
 
@@ -31,7 +32,7 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True, slots=True)
 class Keyframe:
-    """A keyframe as the AUV made it: its message and the ping image it came from (None without sonar)."""
+    """A keyframe as the AUV sent it: its message, contact count, encoded size and frame count."""
 
     message: KeyframeMessage
     n_contacts: int
@@ -78,7 +79,8 @@ class AuvPipeline:
         self.dvl_extrinsic = info.extrinsic(robot, "dvl")
         self.imu_extrinsic = info.extrinsic(robot, "imu")
         self.sonar_extrinsic = info.extrinsic(robot, "oculus")
-        self.ekf = Ekf(cfg.ekf, dvl_rotation=self.dvl_extrinsic.rotation())
+        self.ekf = AuvEkf(cfg.ekf, dvl_extrinsic=self.dvl_extrinsic, depth_extrinsic=info.extrinsic(robot, "depth"))
+        self._last_geometry: SonarGeometry | None = None
         self.selector = KeyframeSelector(cfg.keyframes)
         self.pings: deque[_Ping] = deque(maxlen=cfg.ping_buffer)
         self.stats = AuvStats()
@@ -102,7 +104,7 @@ class AuvPipeline:
 
     def _dvl(self, t: float, data: bytes) -> list[RawMessage]:
         bt = nortek.decode_unit(data)
-        ok = isinstance(bt, nortek.BottomTrack)
+        ok = isinstance(bt, nortek.BottomTrack | nortek.PnorVelocity) and bt.kind != "water_track"
         self.stats.count("dvl", ok)
         if not ok:
             return []
@@ -124,15 +126,15 @@ class AuvPipeline:
         self.ekf.update_attitude(t, roll, pitch, yaw, rates)
 
     def _depth(self, t: float, data: bytes) -> None:
-        reading = mavlink_depth.decode_depth(data, self.cfg.depth)
+        try:
+            reading = mavlink_depth.depth_from_frame(data, self.cfg.depth)
+        except WaterlineError:
+            self.stats.count("mavlink", False)
+            return
         if reading is None:
             return  # other MAVLink traffic is not the depth sensor's
         self.stats.count("depth", True)
-        self.ekf.update_depth(t, reading.depth_m + self._depth_offset())
-
-    def _depth_offset(self) -> float:
-        """Body-origin depth from the sensor's: the sensor sits ``z`` above the body origin."""
-        return self.cfg.depth_sensor_z_offset
+        self.ekf.update_depth(t, reading.depth_m)
 
     def _sonar(self, t: float, data: bytes) -> None:
         ping = oculus.decode_message(data)
@@ -159,18 +161,12 @@ class AuvPipeline:
         if p is None:
             self.stats.keyframes_without_sonar += 1
             cells = np.zeros((0, 2), dtype=np.int64)
-            shape = (0, 0)
-            geometry = SonarGeometry(bearings_rad=np.zeros(0), range_resolution=0.0, n_ranges=0, extrinsic=self.sonar_extrinsic)
+            geometry = self._last_geometry or SonarGeometry((0.0,), 1.0, 0, self.sonar_extrinsic)
         else:
-            mask = cfar_detect(p.ping.image, self.cfg.cfar)
-            cells = contacts(mask)
-            shape = p.ping.image.shape
-            geometry = SonarGeometry(
-                bearings_rad=p.ping.bearings_rad,
-                range_resolution=p.ping.range_resolution,
-                n_ranges=shape[0],
-                extrinsic=self.sonar_extrinsic,
-            )
+            cells = contacts(cfar_detect(p.ping.image, self.cfg.cfar))
+            geometry = SonarGeometry(tuple(p.ping.bearings_rad.tolist()), p.ping.range_resolution, p.ping.n_ranges, self.sonar_extrinsic)
+            self._last_geometry = geometry
+        shape = (geometry.n_ranges, geometry.n_beams)
         t1 = time.perf_counter()
         blob = encode_contacts(cells, shape)
         msg = KeyframeMessage(
@@ -180,7 +176,7 @@ class AuvPipeline:
             pose=pose,
             covariance=self.ekf.covariance_xy_yaw(),
             contacts=blob,
-            geometry=geometry,
+            sonar=geometry,
         )
         payload = encode_message(msg)
         frames = fragment(payload, self.robot_id, self._seq, self.frame_cfg)

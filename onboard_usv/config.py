@@ -4,6 +4,11 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from drivers.config import VelodyneConfig
+from onboard_auv.ekf_config import KeyframeConfig
+from onboard_usv.graph_config import GraphConfig, PcmConfig
+from onboard_usv.registration_config import CandidateConfig, RegistrationConfig, SubmapConfig
+
 
 class LidarPreprocessConfig(BaseModel):
     """Waterline correction of each LiDAR scan (paper: USV state estimation, step 1; loop closure, step 1)."""
@@ -34,3 +39,19 @@ class LidarOdometryConfig(BaseModel):
     max_num_iterations: int = Field(500, ge=1, description="KISS-ICP registration.max_num_iterations.")
     convergence_criterion: float = Field(1e-4, gt=0.0, description="KISS-ICP registration.convergence_criterion.")
     max_num_threads: int = Field(0, ge=0, description="KISS-ICP registration.max_num_threads (0 = all cores).")
+
+
+class UsvConfig(BaseModel):
+    """Everything the USV half runs with."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    velodyne: VelodyneConfig = Field(default_factory=VelodyneConfig)
+    lidar_preprocess: LidarPreprocessConfig = Field(default_factory=LidarPreprocessConfig)
+    odometry: LidarOdometryConfig = Field(default_factory=LidarOdometryConfig)
+    keyframes: KeyframeConfig = Field(default_factory=KeyframeConfig)
+    candidates: CandidateConfig = Field(default_factory=CandidateConfig)
+    submaps: SubmapConfig = Field(default_factory=SubmapConfig)
+    registration: RegistrationConfig = Field(default_factory=RegistrationConfig)
+    pcm: PcmConfig = Field(default_factory=PcmConfig)
+    graph: GraphConfig = Field(default_factory=GraphConfig)

@@ -99,11 +99,11 @@ class UsvStats:
 def sonar_points(msg: KeyframeMessage) -> FloatArray:
     """The message's contacts as 2-D points (elevation 0) in the AUV body frame, through the sonar extrinsic."""
     cells, _ = decode_contacts(msg.contacts)
-    if len(cells) == 0 or msg.geometry.n_beams == 0:
+    if len(cells) == 0:
         return np.zeros((0, 2))
-    pts = msg.geometry.cells_to_points(cells)
+    pts = msg.sonar.cells_to_points(cells)
     xyz = np.column_stack([pts, np.zeros(len(pts))])
-    return msg.geometry.extrinsic.apply(xyz)[:, :2]
+    return msg.sonar.extrinsic.apply(xyz)[:, :2]
 
 
 class UsvPipeline:

@@ -8,7 +8,11 @@ from typing import Any
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from onboard_auv.config import AuvConfig
+from onboard_usv.config import UsvConfig
+from protocol.config import FrameConfig
 from protocol.errors import ConfigError
+from tools.link_config import LinkConfig
 
 
 class RecordingConfig(BaseModel):
@@ -20,11 +24,31 @@ class RecordingConfig(BaseModel):
     fsync: bool = Field(False, description="fsync after every chunk (survives power loss, costs I/O).")
 
 
+class TeamConfig(BaseModel):
+    """Who is who on the acoustic link."""
+
+    model_config = ConfigDict(extra="forbid")
+    robot_ids: dict[str, int] = Field(default_factory=dict, description="Modem id per AUV (1..255); default: the number in its name, e.g. auv2 -> 2.")
+
+
+class ReplayConfig(BaseModel):
+    """How ``waterline replay`` simulates what is not in the recording."""
+
+    model_config = ConfigDict(extra="forbid")
+    link: LinkConfig = Field(default_factory=LinkConfig)
+    seed: int = Field(0, description="Seed of the simulated link's randomness.")
+
+
 class WaterlineConfig(BaseModel):
     """Every parameter of waterline."""
 
     model_config = ConfigDict(extra="forbid")
     recording: RecordingConfig = Field(default_factory=RecordingConfig)
+    team: TeamConfig = Field(default_factory=TeamConfig)
+    frames: FrameConfig = Field(default_factory=FrameConfig)
+    replay: ReplayConfig = Field(default_factory=ReplayConfig)
+    auv: AuvConfig = Field(default_factory=AuvConfig)
+    usv: UsvConfig = Field(default_factory=UsvConfig)
 
 
 def load_config(path: Path | None) -> WaterlineConfig:

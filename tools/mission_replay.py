@@ -83,8 +83,8 @@ def run_replay(paths: Sequence[Path], out_dir: Path, cfg: WaterlineConfig, progr
     ids = robot_ids(auvs, cfg.team.robot_ids)
     auv_pipes = {r: AuvPipeline(r, ids[r], src.info, cfg.auv, cfg.frames) for r in auvs}
     usv_pipe = UsvPipeline(usv, src.info, cfg.usv, cfg.frames, {i: r for r, i in ids.items()})
-    rng = np.random.default_rng(cfg.link.seed)
-    links = {r: AcousticLink(cfg.link, rng) for r in auvs}
+    rng = np.random.default_rng(cfg.replay.seed)
+    links = {r: AcousticLink(cfg.replay.link, rng) for r in auvs}
     rx_topic = f"/{usv}/modem/rx"
     t_first: float | None = None
     t_last = 0.0
@@ -179,7 +179,7 @@ def _metrics(usv: str, usv_pipe: UsvPipeline, auv_pipes: dict[str, AuvPipeline],
             "dvl_invalid": st.dvl_invalid,
             "units": st.units,
             "rejected_units": st.rejected,
-            "link": links[r].stats_dict(),
+            "link": links[r].stats.as_dict(),
             "closures_gated": len(usv_pipe.closures[r]),
             "pcm_kept": len(usv_pipe.kept[r]),
             "merged": r not in unmerged,
@@ -197,7 +197,7 @@ def _metrics(usv: str, usv_pipe: UsvPipeline, auv_pipes: dict[str, AuvPipeline],
         "pcm_kept": dict(s.pcm_kept),
         "messages_received": dict(s.messages),
         "messages_rejected": s.messages_rejected,
-        "frames": usv_pipe.reassembler.stats_dict(),
+        "frames": usv_pipe.reassembler.stats.summary(),
         "unmerged_auvs": unmerged,
         "auvs": per_auv,
         "timings": timing_summary(timings),
