@@ -1,0 +1,396 @@
+"""World model: vertical prisms (circle or convex-polygon footprint x [z_bottom, z_top]) over a flat seabed.
+
+z is up, the water surface is z = 0 and the seabed z = -depth. A prism may move back and forth along a
+straight lane (moving boats). :func:`cast_rays` intersects many rays with all prisms in closed form,
+vectorised over (ray, prism) pairs that survive an azimuth/range cull.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+from numpy.typing import NDArray
+
+from protocol.errors import ConfigError
+
+FloatArray = NDArray[np.float64]
+_EPS = 1e-12
+
+
+@dataclass(frozen=True, slots=True)
+class Circle:
+    cx: float
+    cy: float
+    r: float
+
+
+@dataclass(frozen=True, slots=True)
+class Polygon:
+    """Convex polygon; vertices (K, 2) in counter-clockwise order (checked)."""
+
+    vertices: tuple[tuple[float, float], ...]
+
+    def __post_init__(self) -> None:
+        v = np.asarray(self.vertices, dtype=np.float64)
+        if v.ndim != 2 or v.shape[0] < 3 or v.shape[1] != 2:
+            raise ConfigError(f"polygon needs >= 3 (x, y) vertices, got shape {v.shape}")
+        e = np.roll(v, -1, axis=0) - v
+        cross = e[:, 0] * np.roll(e, -1, axis=0)[:, 1] - e[:, 1] * np.roll(e, -1, axis=0)[:, 0]
+        if np.any(cross <= 0):
+            raise ConfigError("polygon must be strictly convex and counter-clockwise")
+
+    def array(self) -> FloatArray:
+        return np.asarray(self.vertices, dtype=np.float64)
+
+
+Footprint = Circle | Polygon
+
+
+@dataclass(frozen=True, slots=True)
+class Lane:
+    """Back-and-forth motion: offset(t) = direction * length * triangle(phase + speed * t / length)."""
+
+    direction: tuple[float, float]
+    length: float
+    speed: float
+    phase: float = 0.0
+
+    def offset(self, t: float | FloatArray) -> FloatArray:
+        return lane_offsets(np.asarray(self.direction), self.length, self.speed, self.phase, np.asarray(t, dtype=np.float64))
+
+
+def lane_offsets(direction: FloatArray, length: float | FloatArray, speed: float | FloatArray,
+                 phase: float | FloatArray, t: FloatArray) -> FloatArray:
+    """(..., 2) offsets of lanes at times t (broadcast)."""
+    u = np.mod(phase + speed * t / length, 2.0)
+    pos = np.where(u < 1.0, u, 2.0 - u) * length
+    return np.asarray(direction) * pos[..., None]
+
+
+@dataclass(frozen=True, slots=True)
+class Prism:
+    """One structure: footprint x [z_bottom, z_top] with the material seen by the sensors."""
+
+    kind: str
+    footprint: Footprint
+    z_bottom: float
+    z_top: float
+    reflectivity: float = 60.0
+    sonar_strength: float = 1.0
+    steel: bool = False
+    lane: Lane | None = None
+
+    def __post_init__(self) -> None:
+        if not self.z_top > self.z_bottom:
+            raise ConfigError(f"{self.kind}: z_top {self.z_top} must exceed z_bottom {self.z_bottom}")
+        if isinstance(self.footprint, Circle) and not self.footprint.r > 0:
+            raise ConfigError(f"{self.kind}: circle radius must be positive")
+
+
+@dataclass(frozen=True, slots=True)
+class Hits:
+    """Per-ray first hit: distance s (inf = none), prism index (-1 = none), unit surface normal (world)."""
+
+    s: FloatArray
+    prism: NDArray[np.int64]
+    normal: FloatArray
+
+
+@dataclass(frozen=True)
+class World:
+    """A named environment: prisms over a flat seabed at z = -depth, and its designed robot routes."""
+
+    name: str
+    seed: int
+    depth: float
+    prisms: tuple[Prism, ...]
+    bounds: tuple[float, float, float, float]  # xmin, ymin, xmax, ymax
+    usv_route: tuple[tuple[float, float], ...] = ()
+    auv_routes: tuple[tuple[tuple[float, float], ...], ...] = ()
+    meta: dict = field(default_factory=dict)
+
+    @cached_property
+    def arrays(self) -> PrismArrays:
+        return PrismArrays.build(self.prisms)
+
+    def kinds(self) -> list[str]:
+        return sorted({p.kind for p in self.prisms})
+
+    def cast(self, origins: FloatArray, dirs: FloatArray, times: FloatArray | float, max_s: FloatArray | float,
+             *, seabed: bool = False, surface: bool = False) -> Hits:
+        """First hit of each ray among the prisms (and, optionally, the seabed plane and the water surface).
+
+        Seabed hits have prism index -2, surface hits -3.
+        """
+        origins = np.asarray(origins, dtype=np.float64)
+        dirs = np.asarray(dirs, dtype=np.float64)
+        n = origins.shape[0]
+        max_s = np.broadcast_to(np.asarray(max_s, dtype=np.float64), (n,)).copy()
+        times = np.broadcast_to(np.asarray(times, dtype=np.float64), (n,))
+        planes: list[tuple[float, int]] = []
+        if seabed:
+            planes.append((-self.depth, -2))
+        if surface:
+            planes.append((0.0, -3))
+        plane_s = np.full(n, np.inf)
+        plane_id = np.full(n, -1, dtype=np.int64)
+        plane_nz = np.zeros(n)
+        for z, pid in planes:
+            s = plane_distance(origins, dirs, z)
+            better = s < plane_s
+            plane_s[better], plane_id[better] = s[better], pid
+            plane_nz[better] = -np.sign(dirs[better, 2])
+        max_s = np.minimum(max_s, plane_s)
+        hits = cast_rays(self.arrays, origins, dirs, times, max_s)
+        use_plane = (hits.prism < 0) & np.isfinite(plane_s)
+        s = np.where(use_plane, plane_s, hits.s)
+        prism = np.where(use_plane, plane_id, hits.prism)
+        normal = hits.normal.copy()
+        normal[use_plane] = 0.0
+        normal[use_plane, 2] = plane_nz[use_plane]
+        return Hits(s, prism, normal)
+
+    def footprints_at(self, t: float) -> list[Footprint]:
+        """Footprints at time t (moving prisms translated)."""
+        out: list[Footprint] = []
+        for p in self.prisms:
+            if p.lane is None:
+                out.append(p.footprint)
+                continue
+            dx, dy = p.lane.offset(t)
+            f = p.footprint
+            out.append(Circle(f.cx + dx, f.cy + dy, f.r) if isinstance(f, Circle)
+                       else Polygon(tuple((x + dx, y + dy) for x, y in f.vertices)))
+        return out
+
+    def horizontal_distance(self, xy: FloatArray, z_range: tuple[float, float], t: float = 0.0,
+                            kinds: set[str] | None = None, steel_only: bool = False,
+                            static_only: bool = False) -> FloatArray:
+        """Distance (N,) from points xy (N, 2) to the nearest footprint of prisms overlapping z_range (0 inside)."""
+        xy = np.atleast_2d(np.asarray(xy, dtype=np.float64))
+        best = np.full(xy.shape[0], np.inf)
+        for p, f in zip(self.prisms, self.footprints_at(t), strict=True):
+            if p.z_top < z_range[0] or p.z_bottom > z_range[1]:
+                continue
+            if (kinds is not None and p.kind not in kinds) or (steel_only and not p.steel) or (static_only and p.lane):
+                continue
+            best = np.minimum(best, footprint_distance(f, xy))
+        return best
+
+
+def footprint_distance(f: Footprint, xy: FloatArray) -> FloatArray:
+    """Horizontal distance (N,) from points to a footprint; 0 inside."""
+    if isinstance(f, Circle):
+        return np.maximum(np.hypot(xy[:, 0] - f.cx, xy[:, 1] - f.cy) - f.r, 0.0)
+    v = f.array()
+    a, b = v, np.roll(v, -1, axis=0)
+    ab = b - a
+    ap = xy[:, None, :] - a[None]
+    tt = np.clip(np.einsum("nkj,kj->nk", ap, ab) / np.einsum("kj,kj->k", ab, ab), 0.0, 1.0)
+    d = np.linalg.norm(ap - tt[..., None] * ab[None], axis=2).min(axis=1)
+    cross = ab[None, :, 0] * ap[..., 1] - ab[None, :, 1] * ap[..., 0]
+    return np.where(np.all(cross >= 0, axis=1), 0.0, d)
+
+
+def plane_distance(origins: FloatArray, dirs: FloatArray, z: float) -> FloatArray:
+    """Distance along each ray to the horizontal plane at height z (inf when parallel or behind)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = (z - origins[:, 2]) / dirs[:, 2]
+    return np.where(np.isfinite(s) & (s > 0), s, np.inf)
+
+
+@dataclass(frozen=True)
+class PrismArrays:
+    """Structure-of-arrays form of the prisms, polygons padded to K edges with inert zero edges."""
+
+    is_circle: NDArray[np.bool_]
+    center: FloatArray  # (M, 2) circle centre / polygon centroid
+    radius: FloatArray  # (M,) circle radius / polygon bounding radius about the centroid
+    verts: FloatArray  # (M, K, 2) padded by repeating the last vertex
+    edge_n: FloatArray  # (M, K, 2) outward unit normals (0 for padding)
+    edge_d: FloatArray  # (M, K) n.p <= d inside (0 for padding)
+    zb: FloatArray
+    zt: FloatArray
+    lane_dir: FloatArray  # (M, 2)
+    lane_len: FloatArray
+    lane_speed: FloatArray  # 0 = static
+    lane_phase: FloatArray
+
+    @classmethod
+    def build(cls, prisms: tuple[Prism, ...]) -> PrismArrays:
+        m = len(prisms)
+        k = max([len(p.footprint.vertices) for p in prisms if isinstance(p.footprint, Polygon)], default=3)
+        is_circle = np.zeros(m, dtype=bool)
+        center, radius = np.zeros((m, 2)), np.zeros(m)
+        verts, edge_n, edge_d = np.zeros((m, k, 2)), np.zeros((m, k, 2)), np.zeros((m, k))
+        lane_dir, lane_len, lane_speed, lane_phase = np.zeros((m, 2)), np.ones(m), np.zeros(m), np.zeros(m)
+        for i, p in enumerate(prisms):
+            f = p.footprint
+            if isinstance(f, Circle):
+                is_circle[i], center[i], radius[i] = True, (f.cx, f.cy), f.r
+                verts[i] = (f.cx, f.cy)
+            else:
+                v = f.array()
+                nv = len(v)
+                c = v.mean(axis=0)
+                center[i], radius[i] = c, np.linalg.norm(v - c, axis=1).max()
+                verts[i, :nv], verts[i, nv:] = v, v[-1]
+                e = np.roll(v, -1, axis=0) - v
+                n = np.stack([e[:, 1], -e[:, 0]], axis=1) / np.linalg.norm(e, axis=1)[:, None]
+                edge_n[i, :nv], edge_d[i, :nv] = n, np.einsum("kj,kj->k", n, v)
+            if p.lane is not None:
+                lane_dir[i], lane_len[i] = p.lane.direction, p.lane.length
+                lane_speed[i], lane_phase[i] = p.lane.speed, p.lane.phase
+        zb = np.array([p.z_bottom for p in prisms])
+        zt = np.array([p.z_top for p in prisms])
+        return cls(is_circle, center, radius, verts, edge_n, edge_d, zb, zt, lane_dir, lane_len, lane_speed, lane_phase)
+
+    def offsets(self, idx: NDArray[np.int64], t: FloatArray) -> FloatArray:
+        """(P, 2) footprint offsets of prisms idx at times t (zero for static prisms)."""
+        return lane_offsets(self.lane_dir[idx], self.lane_len[idx], self.lane_speed[idx], self.lane_phase[idx], t)
+
+
+def _azimuth_windows(arr: PrismArrays, ref: FloatArray, t_ref: float, margin: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Per prism: centre azimuth, half-width (pi = all) seen from ref, and a horizontal distance lower bound."""
+    off = arr.offsets(np.arange(len(arr.zb)), np.full(len(arr.zb), t_ref))
+    verts = arr.verts + off[:, None, :] - ref  # ref at the origin
+    cen = arr.center + off - ref
+    dc = np.hypot(cen[:, 0], cen[:, 1])
+    # exact distance from ref to each polygon (0 inside), circle distance otherwise
+    a, ab = verts, np.roll(verts, -1, axis=1) - verts
+    den = np.maximum(np.einsum("mkj,mkj->mk", ab, ab), _EPS)
+    tt = np.clip(-np.einsum("mkj,mkj->mk", a, ab) / den, 0.0, 1.0)
+    edge_dist = np.linalg.norm(a + tt[..., None] * ab, axis=2).min(axis=1)
+    inside = np.all(arr.edge_d + np.einsum("mkj,mj->mk", arr.edge_n, off) >= np.einsum("mkj,j->mk", arr.edge_n, ref), axis=1)
+    d_poly = np.where(inside, 0.0, edge_dist)
+    d_true = np.where(arr.is_circle, np.maximum(dc - arr.radius, 0.0), d_poly)
+    dmin = np.maximum(d_true - margin, 0.0)
+    c_ang = np.arctan2(cen[:, 1], cen[:, 0])
+    va = np.arctan2(verts[..., 1], verts[..., 0]) - c_ang[:, None]
+    poly_half = np.abs((va + np.pi) % (2 * np.pi) - np.pi).max(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        circ_half = np.arcsin(np.clip(arr.radius / np.maximum(dc, _EPS), 0.0, 1.0))
+        widen = np.arcsin(np.clip(margin / np.maximum(d_true, _EPS), 0.0, 1.0))
+    half = np.where(arr.is_circle, circ_half, poly_half) + widen
+    full = d_true <= 2.0 * margin
+    return c_ang, np.where(full, np.pi, np.minimum(half, np.pi)), dmin
+
+
+def _pairs(ray_az: FloatArray, ray_ok: NDArray[np.bool_], c_ang: FloatArray, half: FloatArray,
+           keep: NDArray[np.bool_]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """(ray, prism) index pairs whose ray azimuth lies in the prism's window."""
+    order = np.flatnonzero(ray_ok)[np.argsort(ray_az[ray_ok], kind="stable")]
+    az_sorted = ray_az[order]
+    pid = np.flatnonzero(keep)
+    lo, hi, h = c_ang[pid] - half[pid], c_ang[pid] + half[pid], half[pid]
+    full = h >= np.pi
+    lo_w = np.where(full, -np.pi, (lo + np.pi) % (2 * np.pi) - np.pi)
+    hi_w = np.where(full, np.pi, (hi + np.pi) % (2 * np.pi) - np.pi)
+    wraps = ~full & (lo_w > hi_w)
+    # ranges: [lo_w, hi_w] when not wrapping; [lo_w, pi] and [-pi, hi_w] when wrapping
+    r_pid = np.concatenate([pid, pid[wraps]])
+    r_lo = np.concatenate([lo_w, np.full(wraps.sum(), -np.pi)])
+    r_hi = np.concatenate([np.where(wraps, np.pi, hi_w), hi_w[wraps]])
+    a = np.searchsorted(az_sorted, r_lo, side="left")
+    b = np.searchsorted(az_sorted, r_hi, side="right")
+    counts = np.maximum(b - a, 0)
+    total = int(counts.sum())
+    prism_of_pair = np.repeat(r_pid, counts)
+    starts = np.repeat(a - (np.cumsum(counts) - counts), counts)
+    ray_of_pair = order[starts + np.arange(total)]
+    return ray_of_pair, prism_of_pair
+
+
+def cast_rays(arr: PrismArrays, origins: FloatArray, dirs: FloatArray, times: FloatArray, max_s: FloatArray) -> Hits:
+    """First hit (0 < s <= max_s) of each ray (origins (N, 3), unit dirs (N, 3), times (N,)) among the prisms."""
+    n = origins.shape[0]
+    best = np.full(n, np.inf)
+    prism = np.full(n, -1, dtype=np.int64)
+    normal = np.zeros((n, 3))
+    if n == 0 or len(arr.zb) == 0:
+        return Hits(best, prism, normal)
+    ref = origins[:, :2].mean(axis=0)
+    t_ref = float(times.mean())
+    spread = float(np.hypot(*(origins[:, :2] - ref).T).max())
+    dt = float(np.abs(times - t_ref).max())
+    margin = spread + arr.lane_speed * dt + 1e-6
+    c_ang, half, dmin = _azimuth_windows(arr, ref, t_ref, margin)
+    keep = dmin <= max_s.max()
+    horiz = np.hypot(dirs[:, 0], dirs[:, 1])
+    ray_az = np.arctan2(dirs[:, 1], dirs[:, 0])
+    ray_ok = max_s > 0
+    ri, pj = _pairs(ray_az, ray_ok, c_ang, half, keep)
+    reach = max_s[ri] * horiz[ri] + spread
+    sel = dmin[pj] <= reach
+    ri, pj = ri[sel], pj[sel]
+    if ri.size == 0:
+        return Hits(best, prism, normal)
+
+    o = origins[ri]
+    u = dirs[ri]
+    moving = arr.lane_speed[pj] > 0
+    if moving.any():
+        o[moving, :2] -= arr.offsets(pj[moving], times[ri[moving]])
+    # vertical slab
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z0 = (arr.zb[pj] - o[:, 2]) / u[:, 2]
+        z1 = (arr.zt[pj] - o[:, 2]) / u[:, 2]
+    flat = np.abs(u[:, 2]) < _EPS
+    inside_z = (o[:, 2] >= arr.zb[pj]) & (o[:, 2] <= arr.zt[pj])
+    zin = np.where(flat, np.where(inside_z, -np.inf, np.inf), np.minimum(z0, z1))
+    zout = np.where(flat, np.where(inside_z, np.inf, -np.inf), np.maximum(z0, z1))
+    hin = np.full(ri.size, np.inf)
+    hout = np.full(ri.size, -np.inf)
+    hn = np.zeros((ri.size, 2))
+
+    circ = arr.is_circle[pj]
+    ci = np.flatnonzero(circ)
+    if ci.size:
+        p0 = o[ci, :2] - arr.center[pj[ci]]
+        uh = u[ci, :2]
+        a = np.einsum("ij,ij->i", uh, uh)
+        b = np.einsum("ij,ij->i", p0, uh)
+        c = np.einsum("ij,ij->i", p0, p0) - arr.radius[pj[ci]] ** 2
+        disc = b * b - a * c
+        ok = (disc >= 0) & (a > _EPS)
+        sq = np.sqrt(np.where(ok, disc, 0.0))
+        a_safe = np.where(ok, a, 1.0)
+        s_in = np.where(ok, (-b - sq) / a_safe, np.inf)
+        hin[ci], hout[ci] = s_in, np.where(ok, (-b + sq) / a_safe, -np.inf)
+        vertical = a <= _EPS
+        hin[ci[vertical & (c <= 0)]], hout[ci[vertical & (c <= 0)]] = -np.inf, np.inf
+        pt = p0 + np.where(np.isfinite(s_in), s_in, 0.0)[:, None] * uh
+        hn[ci] = pt / arr.radius[pj[ci], None]
+    pi_ = np.flatnonzero(~circ)
+    if pi_.size:
+        en = arr.edge_n[pj[pi_]]  # (P, K, 2)
+        num = arr.edge_d[pj[pi_]] - np.einsum("pkj,pj->pk", en, o[pi_, :2])
+        den = np.einsum("pkj,pj->pk", en, u[pi_, :2])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = num / den
+        entering = den < -_EPS
+        exiting = den > _EPS
+        blocked = (~entering & ~exiting & (num < -1e-9)).any(axis=1)
+        s_in_k = np.where(entering, r, -np.inf)
+        kin = s_in_k.argmax(axis=1)
+        s_in = s_in_k.max(axis=1)
+        s_out = np.where(exiting, r, np.inf).min(axis=1)
+        hin[pi_] = np.where(blocked, np.inf, s_in)
+        hout[pi_] = np.where(blocked, -np.inf, s_out)
+        hn[pi_] = en[np.arange(pi_.size), kin]
+    s_enter = np.maximum(hin, zin)
+    s_exit = np.minimum(np.minimum(hout, zout), max_s[ri])
+    hit = (s_enter <= s_exit) & (s_enter > 0)
+    ri, pj, s_enter = ri[hit], pj[hit], s_enter[hit]
+    from_z = zin[hit] > hin[hit]
+    hn = hn[hit]
+    uz = u[hit, 2]
+    np.minimum.at(best, ri, s_enter)
+    win = s_enter == best[ri]
+    ri, pj, from_z, hn, uz = ri[win], pj[win], from_z[win], hn[win], uz[win]
+    prism[ri] = pj
+    normal[ri, :2] = np.where(from_z[:, None], 0.0, hn)
+    normal[ri, 2] = np.where(from_z, -np.sign(uz), 0.0)
+    return Hits(best, prism, normal)

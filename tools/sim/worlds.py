@@ -1,0 +1,174 @@
+"""The three environments of the paper, built deterministically from a seed.
+
+- ``bridge``: a channel between seawalls, crossed by two bridges on large pylons (round and box).
+- ``waterfront``: a shore seawall, three piers (decks on small pilings) and a footbridge on small pilings.
+- ``harbor``: a quay, two solid piers, floating docks on pilings, mooring dolphins and three moored ships.
+
+Each has land with buildings behind its seawalls (seen only by the LiDAR), a few moving boats, and designed
+closed routes for the USV and the AUVs (corners as waypoints; :mod:`tools.sim.trajectory` rounds them).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from protocol.errors import ConfigError
+from tools.sim.world import Circle, Lane, Polygon, Prism, World
+
+ENVIRONMENTS = ("bridge", "waterfront", "harbor")
+# materials: (LiDAR reflectivity 0-255, sonar strength)
+CONCRETE, WOOD, STEEL, PLASTIC, FIBREGLASS = (70.0, 1.0), (40.0, 0.8), (95.0, 1.2), (55.0, 0.5), (120.0, 0.7)
+
+
+def box(cx: float, cy: float, length: float, width: float, angle: float = 0.0) -> Polygon:
+    """Rectangle centred at (cx, cy), `length` along `angle` (rad)."""
+    c, s = math.cos(angle), math.sin(angle)
+    pts = [(-length / 2, -width / 2), (length / 2, -width / 2), (length / 2, width / 2), (-length / 2, width / 2)]
+    return Polygon(tuple((cx + c * x - s * y, cy + s * x + c * y) for x, y in pts))
+
+
+def rect(x0: float, y0: float, x1: float, y1: float) -> Polygon:
+    return Polygon(((x0, y0), (x1, y0), (x1, y1), (x0, y1)))
+
+
+def hull(cx: float, cy: float, length: float, beam: float, heading: float) -> Polygon:
+    """Convex ship hull footprint: a pointed bow at +length/2 along heading, a square stern."""
+    c, s = math.cos(heading), math.sin(heading)
+    half_l, half_b = length / 2, beam / 2
+    pts = [(-half_l, -half_b), (0.6 * half_l, -half_b), (half_l, 0.0), (0.6 * half_l, half_b), (-half_l, half_b)]
+    return Polygon(tuple((cx + c * x - s * y, cy + s * x + c * y) for x, y in pts))
+
+
+def _prism(kind: str, fp: Circle | Polygon, zb: float, zt: float, mat: tuple[float, float], **kw: object) -> Prism:
+    return Prism(kind, fp, zb, zt, reflectivity=mat[0], sonar_strength=mat[1], **kw)
+
+
+def _shore(rng: np.random.Generator, depth: float, y_wall: float, x0: float, x1: float, north: bool,
+           n_buildings: int, setback: tuple[float, float]) -> list[Prism]:
+    """A straight seawall (1 m thick, seabed to +2 m), the land behind it, and buildings on the land."""
+    sgn = 1.0 if north else -1.0
+    wall = rect(x0, min(y_wall, y_wall + sgn), x1, max(y_wall, y_wall + sgn))
+    land_y = (y_wall + sgn, y_wall + sgn * 40.0)
+    land = rect(x0, min(land_y), x1, max(land_y))
+    out = [_prism("seawall", wall, -depth, 2.0, CONCRETE), _prism("land", land, -depth, 1.9, (35.0, 1.0))]
+    xs = np.linspace(x0 + 12, x1 - 12, n_buildings) + rng.uniform(-4, 4, n_buildings)
+    for x in xs:
+        length, width = rng.uniform(8, 20), rng.uniform(8, 15)
+        y = y_wall + sgn * (rng.uniform(*setback) + width / 2)
+        out.append(_prism("building", box(float(x), float(y), length, width, rng.uniform(-0.2, 0.2)), 1.9,
+                          float(rng.uniform(6, 25)), (float(rng.uniform(40, 110)), 1.0)))
+    return out
+
+
+def _pier_on_pilings(rng: np.random.Generator, depth: float, xc: float, y0: float, y1: float, width: float,
+                     deck_z: tuple[float, float], rows: int, spacing: float, kind: str = "deck") -> list[Prism]:
+    """A deck on rows of small pilings; nothing but the pilings under water."""
+    out = [_prism(kind, rect(xc - width / 2, y0, xc + width / 2, y1), deck_z[0], deck_z[1], WOOD)]
+    xs = np.linspace(xc - width / 2 + 0.5, xc + width / 2 - 0.5, rows)
+    ys = np.arange(y0 + 1.0, y1 - 0.5, spacing)
+    for x in xs:
+        for y in ys:
+            out.append(_prism("piling", Circle(float(x + rng.normal(0, 0.1)), float(y + rng.normal(0, 0.1)),
+                                               float(rng.uniform(0.15, 0.3))), -depth, deck_z[0], WOOD))
+    return out
+
+
+def _boat(rng: np.random.Generator, start: tuple[float, float], direction: tuple[float, float], length: float,
+          speed: float) -> Prism:
+    d = np.asarray(direction, dtype=np.float64) / np.hypot(*direction)
+    fp = hull(start[0], start[1], float(rng.uniform(6, 9)), float(rng.uniform(2.2, 3.0)), math.atan2(d[1], d[0]))
+    return _prism("boat", fp, -0.6, 1.2, FIBREGLASS, lane=Lane((float(d[0]), float(d[1])), length, speed,
+                                                                float(rng.uniform(0, 2))))
+
+
+def bridge(seed: int) -> World:
+    rng = np.random.default_rng([seed, 1])
+    depth = float(rng.uniform(7.0, 9.0))
+    p: list[Prism] = []
+    p += _shore(rng, depth, 45.0, -110, 110, True, 6, (5, 15))
+    p += _shore(rng, depth, -45.0, -110, 110, False, 6, (5, 15))
+    x1 = -35.0 + rng.uniform(-3, 3)
+    for y in (-15.0, 15.0):
+        p.append(_prism("pylon", Circle(x1, y + rng.uniform(-1, 1), float(rng.uniform(1.5, 2.0))), -depth, 7.0, CONCRETE))
+    p.append(_prism("deck", rect(x1 - 5, -47, x1 + 5, 47), 7.0, 8.5, CONCRETE))
+    x2 = 45.0 + rng.uniform(-3, 3)
+    for y in (-22.0, 0.0, 22.0):
+        p.append(_prism("pylon", box(x2, y, 2.5, 4.0), -depth, 6.0, CONCRETE))
+    p.append(_prism("deck", rect(x2 - 4, -47, x2 + 4, 47), 6.0, 7.2, CONCRETE))
+    p.append(_boat(rng, (-100.0, -8.0), (1.0, 0.0), 200.0, float(rng.uniform(2, 3))))
+    p.append(_boat(rng, (100.0, 8.0), (-1.0, 0.0), 200.0, float(rng.uniform(1.5, 2.5))))
+    usv = ((-95.0, -32.0), (95.0, -32.0), (95.0, 32.0), (-95.0, 32.0))
+    auvs = (((-70.0, -30.0), (-70.0, 0.0), (10.0, 0.0), (10.0, -30.0)),
+            ((90.0, 30.0), (10.0, 30.0), (10.0, 8.0), (90.0, 8.0)),
+            ((-85.0, 5.0), (-85.0, 30.0), (-10.0, 30.0), (-10.0, 5.0)))
+    return World("bridge", seed, depth, tuple(p), (-110.0, -85.0, 110.0, 85.0), usv, auvs)
+
+
+def waterfront(seed: int) -> World:
+    rng = np.random.default_rng([seed, 2])
+    depth = float(rng.uniform(5.5, 7.0))
+    p: list[Prism] = []
+    p += _shore(rng, depth, 50.0, -110, 110, True, 7, (4, 14))
+    for xc in (-50.0, 0.0, 50.0):
+        p += _pier_on_pilings(rng, depth, xc + rng.uniform(-2, 2), 5.0 + rng.uniform(-3, 3), 50.0, 8.0,
+                              (1.8, 2.4), 3, float(rng.uniform(4.0, 5.0)))
+    p += _pier_on_pilings(rng, depth, -90.0, -10.0, 50.0, 2.5, (1.5, 2.0), 2, 6.0, kind="footbridge")
+    p.append(_boat(rng, (-100.0, -38.0), (1.0, 0.0), 200.0, float(rng.uniform(2, 3))))
+    p.append(_boat(rng, (100.0, -48.0), (-1.0, 0.0), 200.0, float(rng.uniform(1.5, 2.5))))
+    usv = ((-76.0, -20.0), (-76.0, 38.0), (-65.0, 38.0), (-65.0, -5.0), (-31.0, -5.0), (-31.0, 38.0),
+           (-19.0, 38.0), (-19.0, -5.0), (19.0, -5.0), (19.0, 38.0), (31.0, 38.0), (31.0, -5.0),
+           (69.0, -5.0), (69.0, 38.0), (81.0, 38.0), (81.0, -20.0))
+    auvs = (((-74.0, -12.0), (-74.0, 40.0), (-66.0, 40.0), (-66.0, -2.0), (-29.0, -2.0), (-29.0, 40.0),
+             (-21.0, 40.0), (-21.0, -12.0)),
+            ((79.0, -12.0), (79.0, 40.0), (71.0, 40.0), (71.0, -2.0), (29.0, -2.0), (29.0, 40.0),
+             (21.0, 40.0), (21.0, -12.0)),
+            ((-72.0, -25.0), (75.0, -25.0), (75.0, -12.0), (-72.0, -12.0)))
+    return World("waterfront", seed, depth, tuple(p), (-110.0, -60.0, 110.0, 90.0), usv, auvs)
+
+
+def harbor(seed: int) -> World:
+    rng = np.random.default_rng([seed, 3])
+    depth = float(rng.uniform(9.0, 11.0))
+    p: list[Prism] = []
+    p += _shore(rng, depth, 60.0, -110, 110, True, 7, (5, 15))
+    for x0 in (-50.0, 38.0):
+        p.append(_prism("pier", rect(x0, -10.0, x0 + 12.0, 60.0), -depth, 2.0, CONCRETE))
+    ships = ((-32.5, 25.0, 50.0, 10.0), (32.5, 17.5, 45.0, 10.0), (55.5, 25.0, 40.0, 9.0))
+    for cx, cy, length, beam in ships:
+        length, beam = length + rng.uniform(-4, 0), beam + rng.uniform(-1, 0)
+        draft, freeboard = float(rng.uniform(3, 5)), float(rng.uniform(3, 5))
+        heading = math.pi / 2 if rng.uniform() < 0.5 else -math.pi / 2
+        p.append(_prism("hull", hull(cx, cy, length, beam, heading), -draft, freeboard, STEEL, steel=True))
+        stern_y = cy - math.sin(heading) * length * 0.3
+        p.append(_prism("superstructure", box(cx, stern_y, length * 0.2, beam * 0.8, math.pi / 2), freeboard,
+                        freeboard + float(rng.uniform(5, 9)), STEEL, steel=True))
+    for xd in (-95.0, -75.0):
+        p.append(_prism("floating_dock", rect(xd - 1.5, 30.0, xd + 1.5, 59.5), -0.5, 0.4, PLASTIC))
+        for y in (32.0, 45.0, 58.0):
+            for dx in (-1.8, 1.8):
+                p.append(_prism("piling", Circle(xd + dx, y, 0.25), -depth, 3.0, WOOD))
+    for cx, cy in ((-35.0, -15.0), (-100.0, -20.0), (102.0, -15.0)):
+        for k in range(3):
+            a = 2 * math.pi * k / 3 + rng.uniform(0, 1)
+            p.append(_prism("piling", Circle(cx + 0.9 * math.cos(a), cy + 0.9 * math.sin(a), 0.3), -depth, 3.0, WOOD))
+    p.append(_boat(rng, (-100.0, -48.0), (1.0, 0.0), 200.0, float(rng.uniform(2, 3))))
+    p.append(_boat(rng, (0.0, -40.0), (0.0, 1.0), 80.0, float(rng.uniform(1.0, 1.5))))
+    usv = ((-12.0, -25.0), (-12.0, 45.0), (12.0, 45.0), (12.0, -20.0), (72.0, -20.0), (72.0, 45.0),
+           (90.0, 45.0), (90.0, -35.0), (-85.0, -35.0), (-85.0, 15.0), (-62.0, 15.0), (-62.0, -25.0))
+    auvs = (((-20.0, -15.0), (-20.0, 40.0), (20.0, 40.0), (20.0, -15.0)),
+            ((66.0, 40.0), (66.0, -12.0), (82.0, -12.0), (82.0, 40.0)),
+            ((-88.0, -25.0), (-88.0, 12.0), (-60.0, 12.0), (-60.0, -25.0)))
+    return World("harbor", seed, depth, tuple(p), (-110.0, -60.0, 110.0, 100.0), usv, auvs)
+
+
+BUILDERS = {"bridge": bridge, "waterfront": waterfront, "harbor": harbor}
+
+
+def build_world(env: str, seed: int) -> World:
+    """The environment `env` (one of ENVIRONMENTS) for `seed`."""
+    try:
+        return BUILDERS[env](seed)
+    except KeyError:
+        raise ConfigError(f"unknown environment {env!r}; choose one of {', '.join(ENVIRONMENTS)}") from None
