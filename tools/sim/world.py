@@ -17,6 +17,7 @@ from protocol.errors import ConfigError
 
 FloatArray = NDArray[np.float64]
 _EPS = 1e-12
+_REACH_CLASSES = np.array([4.0, 8.0, 16.0, 32.0, 64.0, np.inf])  # metres of horizontal reach
 
 
 @dataclass(frozen=True, slots=True)
@@ -119,10 +120,10 @@ class World:
         return sorted({p.kind for p in self.prisms})
 
     def cast(self, origins: FloatArray, dirs: FloatArray, times: FloatArray | float, max_s: FloatArray | float,
-             *, seabed: bool = False, surface: bool = False) -> Hits:
+             *, seabed: bool = False, surface: bool = False, min_s: FloatArray | None = None) -> Hits:
         """First hit of each ray among the prisms (and, optionally, the seabed plane and the water surface).
 
-        Seabed hits have prism index -2, surface hits -3.
+        Seabed hits have prism index -2, surface hits -3. Hits closer than min_s (N,) are ignored.
         """
         origins = np.asarray(origins, dtype=np.float64)
         dirs = np.asarray(dirs, dtype=np.float64)
@@ -143,7 +144,7 @@ class World:
             plane_s[better], plane_id[better] = s[better], pid
             plane_nz[better] = -np.sign(dirs[better, 2])
         max_s = np.minimum(max_s, plane_s)
-        hits = cast_rays(self.arrays, origins, dirs, times, max_s)
+        hits = cast_rays(self.arrays, origins, dirs, times, max_s, min_s)
         use_plane = (hits.prism < 0) & np.isfinite(plane_s)
         s = np.where(use_plane, plane_s, hits.s)
         prism = np.where(use_plane, plane_id, hits.prism)
@@ -247,6 +248,14 @@ class PrismArrays:
         zt = np.array([p.z_top for p in prisms])
         return cls(is_circle, center, radius, verts, edge_n, edge_d, zb, zt, lane_dir, lane_len, lane_speed, lane_phase)
 
+    @cached_property
+    def edge_nx(self) -> FloatArray:
+        return np.ascontiguousarray(self.edge_n[..., 0])
+
+    @cached_property
+    def edge_ny(self) -> FloatArray:
+        return np.ascontiguousarray(self.edge_n[..., 1])
+
     def offsets(self, idx: NDArray[np.int64], t: FloatArray) -> FloatArray:
         """(P, 2) footprint offsets of prisms idx at times t (zero for static prisms)."""
         return lane_offsets(self.lane_dir[idx], self.lane_len[idx], self.lane_speed[idx], self.lane_phase[idx], t)
@@ -303,8 +312,12 @@ def _pairs(ray_az: FloatArray, ray_ok: NDArray[np.bool_], c_ang: FloatArray, hal
     return ray_of_pair, prism_of_pair
 
 
-def cast_rays(arr: PrismArrays, origins: FloatArray, dirs: FloatArray, times: FloatArray, max_s: FloatArray) -> Hits:
-    """First hit (0 < s <= max_s) of each ray (origins (N, 3), unit dirs (N, 3), times (N,)) among the prisms."""
+def cast_rays(arr: PrismArrays, origins: FloatArray, dirs: FloatArray, times: FloatArray, max_s: FloatArray,
+              min_s: FloatArray | None = None) -> Hits:
+    """First hit (min_s < s <= max_s; min_s defaults to 0) of each ray among the prisms.
+
+    origins (N, 3), unit dirs (N, 3), times (N,) select the position of moving prisms.
+    """
     n = origins.shape[0]
     best = np.full(n, np.inf)
     prism = np.full(n, -1, dtype=np.int64)
@@ -321,76 +334,78 @@ def cast_rays(arr: PrismArrays, origins: FloatArray, dirs: FloatArray, times: Fl
     horiz = np.hypot(dirs[:, 0], dirs[:, 1])
     ray_az = np.arctan2(dirs[:, 1], dirs[:, 0])
     ray_ok = max_s > 0
-    ri, pj = _pairs(ray_az, ray_ok, c_ang, half, keep)
-    reach = max_s[ri] * horiz[ri] + spread
-    sel = dmin[pj] <= reach
-    ri, pj = ri[sel], pj[sel]
-    if ri.size == 0:
+    # pair rays with prisms by azimuth, separately per class of horizontal reach so that short rays
+    # (steep downward ones, stopped by the water) never meet distant prisms
+    reach = max_s * horiz + spread
+    cls = np.searchsorted(_REACH_CLASSES, reach)
+    parts = [_pairs(ray_az, ray_ok & (cls == c), c_ang, half, keep & (dmin <= _REACH_CLASSES[c]))
+             for c in np.unique(cls[ray_ok])]
+    if not parts:
         return Hits(best, prism, normal)
-
+    ri = np.concatenate([q[0] for q in parts])
+    pj = np.concatenate([q[1] for q in parts])
+    # vertical slab first: it culls most pairs (rays that leave the prism's z interval before reaching it)
     o = origins[ri]
     u = dirs[ri]
-    moving = arr.lane_speed[pj] > 0
-    if moving.any():
-        o[moving, :2] -= arr.offsets(pj[moving], times[ri[moving]])
-    # vertical slab
     with np.errstate(divide="ignore", invalid="ignore"):
         z0 = (arr.zb[pj] - o[:, 2]) / u[:, 2]
         z1 = (arr.zt[pj] - o[:, 2]) / u[:, 2]
     flat = np.abs(u[:, 2]) < _EPS
     inside_z = (o[:, 2] >= arr.zb[pj]) & (o[:, 2] <= arr.zt[pj])
     zin = np.where(flat, np.where(inside_z, -np.inf, np.inf), np.minimum(z0, z1))
-    zout = np.where(flat, np.where(inside_z, np.inf, -np.inf), np.maximum(z0, z1))
+    zout = np.minimum(np.where(flat, np.where(inside_z, np.inf, -np.inf), np.maximum(z0, z1)), max_s[ri])
+    sel = (zout >= np.maximum(zin, 0.0)) & (dmin[pj] <= zout * horiz[ri] + spread)
+    ri, pj, o, u, zin, zout = ri[sel], pj[sel], o[sel], u[sel], zin[sel], zout[sel]
+    if ri.size == 0:
+        return Hits(best, prism, normal)
+    moving = arr.lane_speed[pj] > 0
+    if moving.any():
+        o[moving, :2] -= arr.offsets(pj[moving], times[ri[moving]])
     hin = np.full(ri.size, np.inf)
     hout = np.full(ri.size, -np.inf)
-    hn = np.zeros((ri.size, 2))
+    kin = np.zeros(ri.size, dtype=np.int64)  # entering edge of a polygon
 
     circ = arr.is_circle[pj]
     ci = np.flatnonzero(circ)
     if ci.size:
-        p0 = o[ci, :2] - arr.center[pj[ci]]
-        uh = u[ci, :2]
-        a = np.einsum("ij,ij->i", uh, uh)
-        b = np.einsum("ij,ij->i", p0, uh)
-        c = np.einsum("ij,ij->i", p0, p0) - arr.radius[pj[ci]] ** 2
+        q = pj[ci]
+        px, py = o[ci, 0] - arr.center[q, 0], o[ci, 1] - arr.center[q, 1]
+        ux, uy = u[ci, 0], u[ci, 1]
+        a = ux * ux + uy * uy
+        b = px * ux + py * uy
+        c = px * px + py * py - arr.radius[q] ** 2
         disc = b * b - a * c
         ok = (disc >= 0) & (a > _EPS)
         sq = np.sqrt(np.where(ok, disc, 0.0))
         a_safe = np.where(ok, a, 1.0)
-        s_in = np.where(ok, (-b - sq) / a_safe, np.inf)
-        hin[ci], hout[ci] = s_in, np.where(ok, (-b + sq) / a_safe, -np.inf)
-        vertical = a <= _EPS
-        hin[ci[vertical & (c <= 0)]], hout[ci[vertical & (c <= 0)]] = -np.inf, np.inf
-        pt = p0 + np.where(np.isfinite(s_in), s_in, 0.0)[:, None] * uh
-        hn[ci] = pt / arr.radius[pj[ci], None]
+        hin[ci] = np.where(ok, (-b - sq) / a_safe, np.inf)
+        hout[ci] = np.where(ok, (-b + sq) / a_safe, -np.inf)
+        vertical = (a <= _EPS) & (c <= 0)
+        hin[ci[vertical]], hout[ci[vertical]] = -np.inf, np.inf
     pi_ = np.flatnonzero(~circ)
     if pi_.size:
-        en = arr.edge_n[pj[pi_]]  # (P, K, 2)
-        num = arr.edge_d[pj[pi_]] - np.einsum("pkj,pj->pk", en, o[pi_, :2])
-        den = np.einsum("pkj,pj->pk", en, u[pi_, :2])
+        q = pj[pi_]
+        nx, ny = arr.edge_nx[q], arr.edge_ny[q]  # (P, K)
+        num = arr.edge_d[q] - (nx * o[pi_, 0, None] + ny * o[pi_, 1, None])
+        den = nx * u[pi_, 0, None] + ny * u[pi_, 1, None]
         with np.errstate(divide="ignore", invalid="ignore"):
             r = num / den
-        entering = den < -_EPS
-        exiting = den > _EPS
-        blocked = (~entering & ~exiting & (num < -1e-9)).any(axis=1)
-        s_in_k = np.where(entering, r, -np.inf)
-        kin = s_in_k.argmax(axis=1)
-        s_in = s_in_k.max(axis=1)
-        s_out = np.where(exiting, r, np.inf).min(axis=1)
-        hin[pi_] = np.where(blocked, np.inf, s_in)
-        hout[pi_] = np.where(blocked, -np.inf, s_out)
-        hn[pi_] = en[np.arange(pi_.size), kin]
+        s_in_k = np.where(den < -_EPS, r, np.where((den <= _EPS) & (num < -1e-9), np.inf, -np.inf))
+        kin[pi_] = s_in_k.argmax(axis=1)
+        hin[pi_] = np.take_along_axis(s_in_k, kin[pi_, None], axis=1)[:, 0]
+        hout[pi_] = np.where(den > _EPS, r, np.inf).min(axis=1)
     s_enter = np.maximum(hin, zin)
-    s_exit = np.minimum(np.minimum(hout, zout), max_s[ri])
-    hit = (s_enter <= s_exit) & (s_enter > 0)
-    ri, pj, s_enter = ri[hit], pj[hit], s_enter[hit]
-    from_z = zin[hit] > hin[hit]
-    hn = hn[hit]
-    uz = u[hit, 2]
+    hit = (s_enter <= np.minimum(hout, zout)) & (s_enter > (0.0 if min_s is None else min_s[ri]))
+    ri, pj, s_enter, from_z, kin = ri[hit], pj[hit], s_enter[hit], (zin > hin)[hit], kin[hit]
+    o, u = o[hit], u[hit]
     np.minimum.at(best, ri, s_enter)
     win = s_enter == best[ri]
-    ri, pj, from_z, hn, uz = ri[win], pj[win], from_z[win], hn[win], uz[win]
+    ri, pj, s_enter, from_z, kin, o, u = ri[win], pj[win], s_enter[win], from_z[win], kin[win], o[win], u[win]
+    pt = o[:, :2] + s_enter[:, None] * u[:, :2] - arr.center[pj]
+    radial = pt / np.maximum(arr.radius[pj], _EPS)[:, None]
+    edge = np.stack([arr.edge_nx[pj, kin], arr.edge_ny[pj, kin]], axis=1)
+    hn = np.where(arr.is_circle[pj][:, None], radial, edge)
     prism[ri] = pj
     normal[ri, :2] = np.where(from_z[:, None], 0.0, hn)
-    normal[ri, 2] = np.where(from_z, -np.sign(uz), 0.0)
+    normal[ri, 2] = np.where(from_z, -np.sign(u[:, 2]), 0.0)
     return Hits(best, prism, normal)
