@@ -166,7 +166,7 @@ class AuvPipeline:
             cells = contacts(cfar_detect(p.ping.image, self.cfg.cfar))
             geometry = SonarGeometry(tuple(p.ping.bearings_rad.tolist()), p.ping.range_resolution, p.ping.n_ranges, self.sonar_extrinsic)
             self._last_geometry = geometry
-        shape = (geometry.n_ranges, geometry.n_beams)
+        shape = (max(geometry.n_ranges, 1), geometry.n_beams)
         t1 = time.perf_counter()
         blob = encode_contacts(cells, shape)
         msg = KeyframeMessage(

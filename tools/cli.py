@@ -25,6 +25,8 @@ app = typer.Typer(
 )
 config_app = typer.Typer(help="Inspect and write the YAML configuration.", no_args_is_help=True)
 app.add_typer(config_app, name="config")
+frame_app = typer.Typer(help="Encode keyframe messages to fixed-size modem frames, and decode them.", no_args_is_help=True)
+app.add_typer(frame_app, name="frame")
 
 
 def cli_errors(fn: F) -> F:
@@ -116,6 +118,101 @@ def config_check(path: Annotated[Path, typer.Argument(help="A waterline YAML con
     from tools.config import dump_config, load_config
 
     sys.stdout.write(dump_config(load_config(path)))
+
+
+def _register_frame_commands() -> None:
+    from tools.frame_commands import frame_decode, frame_encode
+
+    frame_app.command("encode")(cli_errors(frame_encode))
+    frame_app.command("decode")(cli_errors(frame_decode))
+
+
+_register_frame_commands()
+
+
+@app.command()
+@cli_errors
+def sim(
+    env: Annotated[str, typer.Argument(help="bridge | waterfront | harbor")],
+    out: Annotated[Path, typer.Option("--out", help="The mission recording to write.")] = Path("mission.mcap"),
+    seed: Annotated[int, typer.Option("--seed", help="Seed: the same seed gives the same mission.")] = 0,
+    duration: Annotated[float, typer.Option("--duration", help="Mission length, seconds.")] = 300.0,
+    auvs: Annotated[int, typer.Option("--auvs", help="Number of AUVs.")] = 2,
+    split: Annotated[bool, typer.Option("--split", help="One file per robot (OUT's stem + _<robot>.mcap), as each vehicle records.")] = False,
+    config: Annotated[Path | None, typer.Option("--config", help="YAML config (its sim section).")] = None,
+) -> None:
+    """Simulate a mission and write it as a raw-sensor MCAP recording with ground truth (all five wire formats)."""
+    from tools.config import load_config
+    from tools.sim.cli import sim as run_sim
+    from tools.sim.worlds import ENVIRONMENTS
+
+    if env not in ENVIRONMENTS:
+        raise WaterlineError(f"unknown environment {env!r}: want one of {', '.join(ENVIRONMENTS)}")
+    if duration <= 0 or auvs < 0:
+        raise WaterlineError("--duration must be > 0 and --auvs >= 0")
+    cfg = load_config(config)
+    for p in _with_progress(f"simulating {env}", duration, lambda cb: run_sim(env, seed, duration, auvs, out, split, cfg.sim, progress=cb)):
+        typer.echo(str(p))
+
+
+def _with_progress(label: str, total: float, job: Callable[[Callable[[float], None]], Any]) -> Any:
+    """Run ``job(progress_callback)`` under a rich progress bar over ``total`` seconds of mission time."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed:.0f}/{task.total:.0f} s"), TimeElapsedColumn(), TimeRemainingColumn(), transient=True, disable=not sys.stderr.isatty()) as bar:
+        task = bar.add_task(label, total=total)
+        return job(lambda t: bar.update(task, completed=min(t, total)))
+
+
+@app.command()
+@cli_errors
+def replay(
+    files: Annotated[list[Path], typer.Argument(help="MCAP recordings of one mission (any number, merged by log time).")],
+    out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("replay_out"),
+    config: Annotated[Path | None, typer.Option("--config", help="YAML config.")] = None,
+    link_loss: Annotated[float | None, typer.Option("--link-loss", help="Frame loss probability.")] = None,
+    link_dup: Annotated[float | None, typer.Option("--link-dup", help="Frame duplication probability.")] = None,
+    link_reorder: Annotated[float | None, typer.Option("--link-reorder", help="Frame reordering probability.")] = None,
+    link_bitflip: Annotated[float | None, typer.Option("--link-bitflip", help="Probability a frame arrives with bit errors.")] = None,
+) -> None:
+    """Run every AUV half and the USV half from raw recordings, the acoustic link simulated between them.
+
+    Writes trajectories/<robot>.tum, metrics.json, closures.json, map.png and results.mcap under OUT.
+    """
+    from tools.config import load_config
+    from tools.mission_replay import mission_duration, run_replay
+
+    cfg = load_config(config)
+    faults = {"loss": link_loss, "dup": link_dup, "reorder": link_reorder, "bitflip": link_bitflip}
+    link = cfg.replay.link.model_copy(update={k: v for k, v in faults.items() if v is not None})
+    cfg = cfg.model_copy(update={"replay": cfg.replay.model_copy(update={"link": link})})
+    res = _with_progress("replaying", mission_duration(files), lambda cb: run_replay(files, out, cfg, progress=cb))
+    typer.echo(json.dumps({"out": str(out), "realtime_factor": round(res.metrics["realtime_factor"], 2), "keyframes": res.metrics["keyframes"], "unmerged_auvs": res.unmerged}))
+
+
+@app.command("eval")
+@cli_errors
+def eval_(
+    out_dir: Annotated[Path, typer.Argument(help="A replay's output folder.")],
+    missions: Annotated[list[Path], typer.Argument(help="The mission recordings with ground truth.")],
+) -> None:
+    """MAE/RMSE against ground truth (USV-aligned, self-aligned, final error) and loop-closure precision/recall; writes eval.json and plots."""
+    from tools.evaluate import evaluate_run
+
+    typer.echo(json.dumps(evaluate_run(out_dir, missions), indent=2))
+
+
+@app.command()
+@cli_errors
+def demo(
+    out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("demo_out"),
+    config: Annotated[Path | None, typer.Option("--config", help="YAML config.")] = None,
+) -> None:
+    """Simulate the bundled default mission (deterministic), replay it end to end, evaluate, print a table per AUV."""
+    from tools.config import load_config
+    from tools.demo import run_demo
+
+    run_demo(out, load_config(config), _with_progress)
 
 
 def main() -> None:

@@ -13,6 +13,7 @@ from onboard_usv.config import UsvConfig
 from protocol.config import FrameConfig
 from protocol.errors import ConfigError
 from tools.link_config import LinkConfig
+from tools.sim.config import SimConfig
 
 
 class RecordingConfig(BaseModel):
@@ -49,6 +50,7 @@ class WaterlineConfig(BaseModel):
     replay: ReplayConfig = Field(default_factory=ReplayConfig)
     auv: AuvConfig = Field(default_factory=AuvConfig)
     usv: UsvConfig = Field(default_factory=UsvConfig)
+    sim: SimConfig = Field(default_factory=SimConfig)
 
 
 def load_config(path: Path | None) -> WaterlineConfig:

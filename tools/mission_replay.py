@@ -60,6 +60,22 @@ def robot_ids(auvs: Sequence[str], configured: dict[str, int]) -> dict[str, int]
     return ids
 
 
+def mission_duration(paths: Sequence[Path]) -> float:
+    """Seconds between the first and last message of the recordings (0 when no summary tells)."""
+    from mcap.reader import make_reader
+
+    starts, ends = [], []
+    for p in paths:
+        try:
+            with open(p, "rb") as f:
+                st = make_reader(f).get_summary().statistics  # type: ignore[union-attr]
+            starts.append(st.message_start_time)
+            ends.append(st.message_end_time)
+        except Exception:  # noqa: BLE001 - a truncated file has no summary; the bar just has no total
+            continue
+    return (max(ends) - min(starts)) * 1e-9 if starts else 0.0
+
+
 @dataclass
 class ReplayResult:
     """What a replay produced: final estimates, the pipelines (for their statistics) and where it wrote."""

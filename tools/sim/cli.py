@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 from tools.sim.config import SimConfig
@@ -10,7 +11,7 @@ from tools.sim.mission import mission_info, simulate
 
 
 def sim(env: str, seed: int = 0, duration: float = 300.0, auvs: int = 2, out: Path = Path("mission.mcap"),
-        split: bool = False, cfg: SimConfig | None = None) -> list[Path]:
+        split: bool = False, cfg: SimConfig | None = None, progress: Callable[[float], None] | None = None) -> list[Path]:
     """Simulate a mission in ENV (bridge, waterfront or harbor) and write it as a raw-sensor MCAP recording.
 
     With --split, one file per robot (OUT's stem + _<robot>.mcap), as each vehicle records on board.
@@ -30,6 +31,8 @@ def sim(env: str, seed: int = 0, duration: float = 300.0, auvs: int = 2, out: Pa
         for unit in to_raw_messages(simulate(env, seed, duration, auvs, cfg, info=info), info):
             robot = unit.robot
             rec = recs[robot if split else None]
+            if progress is not None and isinstance(unit, GroundTruth):
+                progress(unit.t_ns * 1e-9 - info.start_time_unix)
             if isinstance(unit, GroundTruth):
                 rec.write_ground_truth(unit.robot, unit.t_ns, unit.xyz, unit.quat_xyzw)
             else:

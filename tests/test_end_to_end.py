@@ -1,0 +1,58 @@
+"""A short simulated mission, end to end: sim -> contract check -> real decoders -> replay -> outputs -> eval."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from drivers.replay import ReplaySource
+from onboard_usv.outputs import read_tum
+from tests.contract.check_recording import main as check_recording
+from tools.cli import app
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def mission(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("mission") / "harbor.mcap"
+    r = runner.invoke(app, ["sim", "harbor", "--seed", "2", "--duration", "4", "--auvs", "1", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    return out
+
+
+def test_sim_mission_follows_the_contract_and_decodes(mission: Path) -> None:
+    assert check_recording([str(mission)]) == 0
+    src = ReplaySource([mission])
+    assert src.info.roles == {"usv": "usv", "auv1": "auv"}
+    counts = src.topic_counts()
+    assert counts["/usv/velodyne/packets"] > 4 * 1400
+    for sensor, topic in (("velodyne", "/usv/velodyne/packets"), ("oculus", "/auv1/oculus/raw"), ("dvl", "/auv1/dvl/raw"), ("imu", "/auv1/imu/raw"), ("mavlink", "/auv1/mavlink/raw")):
+        r = runner.invoke(app, ["decode", sensor, str(mission), "--topic", topic])
+        assert r.exit_code == 0, r.output
+        summary = json.loads(r.stdout.splitlines()[-1])["summary"]
+        assert summary["rejected"] == 0 and summary["decoded"] == counts[topic], (sensor, summary)
+
+
+def test_replay_writes_every_output_and_eval_runs(mission: Path, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    r = runner.invoke(app, ["replay", str(mission), "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    for name in ("metrics.json", "closures.json", "map.png", "results.mcap", "trajectories/usv.tum", "trajectories/auv1.tum", "baselines/auv1.dead_reckoning.tum"):
+        assert (out / name).is_file(), name
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["keyframes"]["usv"] >= 1 and metrics["scans"] >= 30
+    assert metrics["auvs"]["auv1"]["keyframes_sent"] == metrics["auvs"]["auv1"]["keyframes_received"] >= 1
+    usv = read_tum(out / "trajectories" / "usv.tum")
+    assert len(usv) == metrics["keyframes"]["usv"] and all(np.isfinite([p.x, p.y, p.yaw]).all() for p in usv)
+    r = runner.invoke(app, ["eval", str(out), str(mission)])
+    assert r.exit_code == 0, r.output
+    ev = json.loads((out / "eval.json").read_text())
+    # the USV's own LiDAR odometry over 4 s is accurate to well under a metre
+    assert ev["multi_robot"]["usv"]["usv_aligned"]["rmse"] < 0.5
+    # dead reckoning over 4 s is accurate to a few centimetres
+    assert ev["dead_reckoning"]["auv1"]["self_aligned"]["rmse"] < 0.2
