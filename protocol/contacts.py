@@ -4,15 +4,24 @@ Blob layout (all integers unsigned LEB128 varints)::
 
     version (1 byte) | nRanges | nBeams | N (contact count) | payload
 
-``N == 0`` and ``N == nRanges * nBeams`` (the full image) have no payload. Otherwise the payload is a binary
-range code (the LZMA bit coder: 32-bit range, carry cache; 12-bit probabilities) of the contacts' *occupancy
-quadtree*: the image is padded to a 2^D x 2^D square and, level by level from the root, every occupied node
-codes which of its 4 children (range-major: (0,0) (0,1) (1,0) (1,1)) hold a contact. Children wholly outside
-the declared shape are not coded (they are empty), nor is the last possible child of a node whose other
-children were all empty (it must be occupied). Each child bit is coded with P(0) estimated (Krichevsky-
-Trofimov) from the earlier bits of its context: (level, child index, occupied siblings so far, and which
-parent-level neighbours on the child's side - vertical, horizontal, diagonal - are occupied). The decoder
-reads exactly the bytes the encoder wrote, so any truncation or trailing byte is detected.
+``N == 0`` and ``N == nRanges * nBeams`` (the full image) have no payload. Otherwise the payload is an
+arithmetic code of the contacts' *occupancy quadtree*: the image is padded to a 2^D x 2^D square and, level by
+level from the root, every occupied node codes which of its 4 children (range-major: (0,0) (0,1) (1,0) (1,1))
+hold a contact. Children wholly outside the declared shape are not coded (they are empty), nor is the last
+possible child of a node whose other children were all empty (it must be occupied). Each child bit is coded
+with P(0) estimated (Krichevsky-Trofimov, 12-bit, clipped to [16, 4080]/4096) from the earlier bits of its
+context: (level, child index, occupied siblings so far, and which parent-level neighbours on the child's side -
+vertical, horizontal, diagonal - are occupied).
+
+The coder is exact within chunks of 5 coded bits and a range coder between them: at each chunk start the range
+is renormalised by whole bytes to >= 2^84 and truncated to a multiple of 4096^5, so every split
+``(range >> 12) * P(0)`` inside the chunk is exact. A chunk's sub-interval is then a pure function of its bits
+and probabilities, which numpy computes for all chunks at once; the encoder takes one Python step per chunk.
+The code is the shortest byte string (at most 33 bytes short of the renormalised length, the decoder reading
+zeros past the end) all of whose continuations lie in the final interval, the smallest such; these codes are
+prefix-free. The decoder recomputes the code from the interval it decoded and rejects any blob that is not
+exactly the encoding of what it decodes to, so any truncation of a blob, or a blob with a byte appended, is
+rejected.
 
 Why a quadtree rather than the paper's rectangles: on CFAR output (speckled arcs and blobs) greedy maximal
 rectangles are mostly 1-3 cells; their corners and sizes, delta- and Exp-Golomb-coded, cost 10 % (real
@@ -28,7 +37,7 @@ from numpy.typing import NDArray
 
 from protocol.errors import FrameError
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 MAX_SIDE = 65535
 MAX_CONTACTS = 1 << 24  # decoder refuses more cells than this (16.7 M; 256 MB as int64 pairs)
 
@@ -36,12 +45,17 @@ _PROB_BITS = 12
 _PROB_ONE = 1 << _PROB_BITS
 _P_MIN = 16
 _CTX_PER_LEVEL = 128  # 4 children x 4 sibling counts x 8 neighbour patterns
-# Every coded bit narrows the range by >= 4096/4080 (P_MIN), so a byte carries <= ~1416 bits; every occupied
-# node codes >= 1 bit and has <= 4 children: a payload of L bytes holds < 5664 (L + 4) cells. Rejecting more
-# bounds decoding time by the blob length before any work is done.
+_GROUP = 5  # coded bits whose exact sub-interval numpy computes: 4096^5 = 2^60 fits an int64
+_CHUNK = 4 * _GROUP  # coded bits per exact chunk (two doublings of groups, as Python ints)
+_CHUNK_SHIFT = _PROB_BITS * _CHUNK
+_RANGE_BITS = _CHUNK_SHIFT + 24  # range >= 2^264 at every chunk start: truncating it costs < 2^-24 per chunk
+_RANGE_MIN = 1 << _RANGE_BITS
+_WINDOW_BITS = _RANGE_BITS + 8  # the encoder's low register; bytes above it are final but for carries
+_MAX_PAD = (_RANGE_BITS + 7) // 8  # zero bytes the decoder may read past the payload (the range is < 2^272)
+# Every coded bit narrows the range by >= 4096/4080 (P_MIN), so a byte read carries <= ~1417 bits; every occupied
+# node codes >= 1 bit and has <= 4 children, and the decoder reads < L + _MAX_PAD bytes of an L-byte payload: it
+# holds < 5668 (L + _MAX_PAD) cells. Rejecting more bounds decoding time by the blob length before any work.
 _MAX_CELLS_PER_BYTE = 8192
-_TOP = 1 << 24
-_MASK32 = 0xFFFFFFFF
 
 
 # ----------------------------------------------------------------------------------------------- varints
@@ -88,12 +102,14 @@ def _canonical_cells(cells: NDArray, shape: tuple[int, int]) -> NDArray[np.int64
 
 
 # ---------------------------------------------------------------------------------------- morton order
+_SPREAD = np.zeros(256, np.int64)  # byte -> its bits at the even positions of 16 bits
+for _i in range(8):
+    _SPREAD |= ((np.arange(256) >> _i) & 1) << (2 * _i)
+
+
 def _interleave(r: NDArray[np.int64], b: NDArray[np.int64]) -> NDArray[np.int64]:
     """Z-order key: bit i of r goes to bit 2i+1, bit i of b to bit 2i (child index = 2*r_bit + b_bit)."""
-    key = np.zeros_like(r)
-    for i in range(16):
-        key |= ((r >> i) & 1) << (2 * i + 1) | ((b >> i) & 1) << (2 * i)
-    return key
+    return (_SPREAD[r & 0xFF] << 1 | _SPREAD[b & 0xFF]) | (_SPREAD[r >> 8] << 17 | _SPREAD[b >> 8] << 16)
 
 
 def _depth(n_r: int, n_b: int) -> int:
@@ -101,6 +117,19 @@ def _depth(n_r: int, n_b: int) -> int:
 
 
 # ------------------------------------------------------------------------------------------ the model
+_SHIFTS = np.array([(sr, sb) for sr in (-1, 0, 1) for sb in (-1, 0, 1) if sr or sb])  # parent-level neighbours
+_CHILD_DR, _CHILD_DB = np.arange(4) >> 1, np.arange(4) & 1
+
+
+def _shift_index(sr: int, sb: int) -> int:
+    return int(np.flatnonzero((_SHIFTS[:, 0] == sr) & (_SHIFTS[:, 1] == sb))[0])
+
+
+# for each child, the neighbours on its side: vertical, horizontal, diagonal
+_SIDE = np.array([[_shift_index(2 * dr - 1, 0), _shift_index(0, 2 * db - 1), _shift_index(2 * dr - 1, 2 * db - 1)]
+                  for dr, db in zip(_CHILD_DR, _CHILD_DB)])
+
+
 def _level_layout(
     pr: NDArray[np.int64], pb: NDArray[np.int64], level: NDArray[np.int64] | int, n_r: int, n_b: int
 ) -> tuple[NDArray[np.bool_], NDArray[np.int64], NDArray[np.int64]]:
@@ -111,25 +140,19 @@ def _level_layout(
     Context = (level, child index, occupied parent-level neighbours on the child's side: vertical,
     horizontal, diagonal). The parents of a level are all known before its children are coded."""
     level = np.broadcast_to(np.asarray(level, np.int64), pr.shape)
+    width, height = n_b + 3, n_r + 3  # padded so neighbours never alias across rows or levels
+    lin = (level * height + pr + 1) * width + pb + 1
+    order = np.argsort(lin)
+    table = lin[order]  # shifted rows of a sorted table are sorted: searchsorted runs on sorted queries
+    query = table[None, :] + (_SHIFTS[:, 0] * width + _SHIFTS[:, 1])[:, None]
+    hit = np.minimum(np.searchsorted(table, query), len(table) - 1)
+    near = np.empty(query.shape, np.int64)
+    near[:, order] = table[hit] == query
+    side = near[_SIDE]  # (4 children, 3 sides, parents)
+    ctx = (level * _CTX_PER_LEVEL)[:, None] + np.arange(4) * 32 + (side[:, 0] * 4 + side[:, 1] * 2 + side[:, 2]).T
     rows_lim = ((n_r - 1) >> level) + 1
     cols_lim = ((n_b - 1) >> level) + 1
-    width, height = n_b + 3, n_r + 3  # padded so neighbours never alias across rows or levels
-
-    def lin(r: NDArray[np.int64], b: NDArray[np.int64]) -> NDArray[np.int64]:
-        return (level * height + r + 1) * width + b + 1
-
-    table = np.sort(lin(pr, pb))
-    shifts = [(sr, sb) for sr in (-1, 0, 1) for sb in (-1, 0, 1) if sr or sb]
-    query = np.stack([lin(pr + sr, pb + sb) for sr, sb in shifts])
-    hit = np.minimum(np.searchsorted(table, query), len(table) - 1)
-    near = dict(zip(shifts, (table[hit] == query).astype(np.int64)))
-    valid = np.empty((len(pr), 4), bool)
-    ctx = np.empty((len(pr), 4), np.int64)
-    for child in range(4):
-        dr, db = child >> 1, child & 1
-        sr, sb = 2 * dr - 1, 2 * db - 1
-        valid[:, child] = (2 * pr + dr < rows_lim) & (2 * pb + db < cols_lim)
-        ctx[:, child] = level * _CTX_PER_LEVEL + child * 32 + near[sr, 0] * 4 + near[0, sb] * 2 + near[sr, sb]
+    valid = (2 * pr[:, None] + _CHILD_DR < rows_lim[:, None]) & (2 * pb[:, None] + _CHILD_DB < cols_lim[:, None])
     last = 3 - np.argmax(valid[:, ::-1], axis=1)
     return valid, ctx, last
 
@@ -141,23 +164,24 @@ def _p_zero(n0: NDArray[np.int64] | int, n1: NDArray[np.int64] | int) -> NDArray
 
 
 def _decisions(cells: NDArray[np.int64], depth: int, n_r: int, n_b: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """Every coded child bit of the quadtree in decoding order, with its context (vectorised)."""
+    """Every coded child bit of the quadtree in decoding order (root level first), with its context: all levels
+    at once, each a row of Morton keys shifted to that level (vectorised)."""
     keys = _interleave(cells[:, 0], cells[:, 1])
     order = np.argsort(keys)
     keys, r, b = keys[order], cells[order, 0], cells[order, 1]
-    patterns, rows, cols, levels = [], [], [], []
-    for level in range(depth - 1, -1, -1):
-        kc = keys >> (2 * level)
-        child_at = np.flatnonzero(np.r_[True, kc[1:] != kc[:-1]])  # first cell of each occupied child
-        kp = kc[child_at] >> 2
-        parent_at = np.flatnonzero(np.r_[True, kp[1:] != kp[:-1]])  # first child of each occupied parent
-        patterns.append(np.add.reduceat(1 << (kc[child_at] & 3), parent_at))  # distinct bits: sum == or
-        first_cell = child_at[parent_at]
-        rows.append(r[first_cell] >> (level + 1))
-        cols.append(b[first_cell] >> (level + 1))
-        levels.append(np.full(len(parent_at), level, np.int64))
-    pattern = np.concatenate(patterns)
-    valid, ctx, last = _level_layout(np.concatenate(rows), np.concatenate(cols), np.concatenate(levels), n_r, n_b)
+    level = np.arange(depth - 1, -1, -1)  # the child level of each row
+    kc = keys[None, :] >> (2 * level)[:, None]
+    new_child = np.ones(kc.shape, bool)  # first cell of each occupied child
+    new_child[:, 1:] = kc[:, 1:] != kc[:, :-1]
+    kp = kc >> 2
+    new_parent = np.ones(kp.shape, bool)  # first cell of each occupied parent
+    new_parent[:, 1:] = kp[:, 1:] != kp[:, :-1]
+    child_bit = np.where(new_child, 1 << (kc & 3), 0).ravel()
+    starts = np.flatnonzero(new_parent)  # every row starts a parent, so no sum crosses rows
+    pattern = np.add.reduceat(child_bit, starts)  # distinct bits: sum == or
+    row, col = np.divmod(starts, len(keys))
+    lev = level[row]
+    valid, ctx, last = _level_layout(r[col] >> (lev + 1), b[col] >> (lev + 1), lev, n_r, n_b)
     bit = (pattern[:, None] >> np.arange(4)) & 1
     ones = np.cumsum(bit, axis=1) - bit
     coded = valid & ~((np.arange(4)[None, :] == last[:, None]) & (ones == 0))
@@ -165,9 +189,9 @@ def _decisions(cells: NDArray[np.int64], depth: int, n_r: int, n_b: int) -> tupl
 
 
 # ------------------------------------------------------------------------------------------- the coder
-def _encode_bits(bits: NDArray[np.int64], ctxs: NDArray[np.int64]) -> bytes:
-    """Range-code the bits, each with P(0) from the counts of earlier bits in the same context."""
-    order = np.argsort(ctxs, kind="stable")
+def _adaptive_p_zero(bits: NDArray[np.int64], ctxs: NDArray[np.int64]) -> NDArray[np.int64]:
+    """P(0) of every bit from the counts of the earlier bits in its context (what the decoder will know)."""
+    order = np.argsort(ctxs.astype(np.uint16), kind="stable")  # contexts < 2^16: a fast radix sort
     c_sorted, b_sorted = ctxs[order], bits[order]
     start = np.ones(len(order), bool)
     start[1:] = c_sorted[1:] != c_sorted[:-1]
@@ -177,48 +201,73 @@ def _encode_bits(bits: NDArray[np.int64], ctxs: NDArray[np.int64]) -> bytes:
     n0 = np.arange(len(order)) - group_start - n1
     p0 = np.empty(len(order), np.int64)
     p0[order] = _p_zero(n0, n1)
+    return p0
 
-    out = bytearray()
-    low, rng, cache, cache_size = 0, _MASK32, 0, 1
-    top, mask32, shift = _TOP, _MASK32, _PROB_BITS
-    for bit, p in zip(bits.tolist(), p0.tolist()):
-        bound = (rng >> shift) * p
-        if bit:
-            low += bound
-            rng -= bound
-        else:
-            rng = bound
-        if rng < top:  # p >= _P_MIN keeps rng >= 2^16 here, so one byte always renormalises
-            rng <<= 8
-            if low < 0xFF000000 or low > mask32:
-                carry = low >> 32
-                out.append((cache + carry) & 0xFF)
-                if cache_size > 1:
-                    out.extend(bytes([(0xFF + carry) & 0xFF]) * (cache_size - 1))
-                cache, cache_size = (low >> 24) & 0xFF, 1
-            else:
-                cache_size += 1
-            low = (low & 0x00FFFFFF) << 8
-    for _ in range(5):  # flush
-        if low < 0xFF000000 or low > _MASK32:
-            carry = low >> 32
-            out.append((cache + carry) & 0xFF)
-            out.extend(bytes([(0xFF + carry) & 0xFF]) * (cache_size - 1))
-            cache, cache_size = (low >> 24) & 0xFF, 1
-        else:
-            cache_size += 1
-        low = (low & 0x00FFFFFF) << 8
-    return bytes(out[1:])  # the first byte of this coder is always 0; the decoder re-inserts it
+
+def _chunk_intervals(bits: NDArray[np.int64], p0: NDArray[np.int64]) -> tuple[list[int], list[int]]:
+    """Every chunk's exact sub-interval (low, width), in units of 4096^-_CHUNK of the chunk's range: bit 0 takes
+    the lower p0/4096 of the interval, bit 1 the rest. The last chunk is padded with certain bits (width 1)."""
+    pad = -len(bits) % _CHUNK
+    lower = np.concatenate([np.where(bits == 1, p0, 0), np.zeros(pad, np.int64)]).reshape(-1, _GROUP)
+    share = np.concatenate([np.where(bits == 1, _PROB_ONE - p0, p0), np.full(pad, _PROB_ONE, np.int64)]).reshape(-1, _GROUP)
+    low, width = np.zeros(len(lower), np.int64), np.ones(len(lower), np.int64)
+    for j in range(_GROUP):
+        low = (low << _PROB_BITS) + width * lower[:, j]
+        width = width * share[:, j]
+    low, width, n = low.astype(object), width.astype(object), _GROUP  # Python ints from here on
+    while n < _CHUNK:  # two adjacent intervals as one: the second nested in the first
+        low = (low[0::2] << (_PROB_BITS * n)) + width[0::2] * low[1::2]
+        width = width[0::2] * width[1::2]
+        n *= 2
+    return low.tolist(), width.tolist()
+
+
+def _canonical_code(low: int, rng: int, n_bytes: int) -> bytes:
+    """The code of the final interval [low, low + rng) (scale 256^-n_bytes): the fewest bytes, and no fewer than
+    n_bytes - _MAX_PAD, whose whole span (every continuation) lies in the interval; of those, the smallest value.
+    Spans inside disjoint intervals are disjoint, so the codes are prefix-free: no code is a truncation of another."""
+
+    def fits(b: int) -> bool:
+        shift = 8 * (n_bytes - b)
+        return ((-(-low >> shift)) + 1) << shift <= low + rng
+
+    b = n_bytes - max(0, (rng.bit_length() - 2) // 8)  # 2 * 256^(n_bytes - b) <= rng: always holds a span
+    while b > max(0, n_bytes - _MAX_PAD) and fits(b - 1):
+        b -= 1
+    return (-(-low >> (8 * (n_bytes - b)))).to_bytes(b, "big")
+
+
+def _encode_bits(bits: NDArray[np.int64], ctxs: NDArray[np.int64]) -> bytes:
+    """Arithmetic-code the bits, each with P(0) from the counts of earlier bits in the same context.
+
+    Chunks of _CHUNK bits are exact (their sub-intervals come from numpy); between chunks the range is
+    renormalised by whole bytes to >= 2^_RANGE_BITS and truncated to a multiple of 4096^_CHUNK."""
+    out = bytearray()  # the code's bytes above the low register (final but for carries)
+    low, rng, n_bytes = 0, 1, 0
+    for c_low, c_width in zip(*_chunk_intervals(bits, _adaptive_p_zero(bits, ctxs))):
+        if rng < _RANGE_MIN:
+            s = (_RANGE_BITS + 8 - rng.bit_length()) >> 3
+            keep = _WINDOW_BITS - 8 * s
+            out += (low >> keep).to_bytes(s, "big")
+            low = (low & ((1 << keep) - 1)) << (8 * s)
+            rng <<= 8 * s
+            n_bytes += s
+        t = rng >> _CHUNK_SHIFT
+        low += t * c_low
+        rng = t * c_width
+        if low >> _WINDOW_BITS:  # carry into the bytes already out
+            low -= 1 << _WINDOW_BITS
+            i = len(out) - 1
+            while out[i] == 0xFF:
+                out[i] = 0
+                i -= 1
+            out[i] += 1
+    return _canonical_code(int.from_bytes(out, "big") << _WINDOW_BITS | low, rng, n_bytes)
 
 
 def _decode_tree(payload: bytes, n_r: int, n_b: int, depth: int, n_cells: int) -> tuple[list[int], list[int]]:
-    data = b"\x00" + payload
-    end = len(data)
-    if end < 5:
-        raise FrameError("contacts blob: range-coded payload shorter than its 4-byte tail")
-    code = int.from_bytes(data[1:5], "big")
-    pos = 5
-    rng = _MASK32
+    limit = len(payload) + _MAX_PAD
+    pos, code, rng, left = 0, 0, 1, 0
     n0 = [0] * (depth * _CTX_PER_LEVEL)
     n1 = [0] * (depth * _CTX_PER_LEVEL)
     nodes_r, nodes_b = [0], [0]
@@ -234,6 +283,19 @@ def _decode_tree(payload: bytes, n_r: int, n_b: int, depth: int, n_cells: int) -
                 if child == lst and ones == 0:
                     bit = 1
                 else:
+                    if not left:  # a chunk starts: renormalise, truncate
+                        if rng < _RANGE_MIN:
+                            s = (_RANGE_BITS + 8 - rng.bit_length()) >> 3
+                            if pos + s > limit:
+                                raise FrameError("contacts blob: payload truncated (range coder ran out of bytes)")
+                            code = (code << 8 * s) | int.from_bytes(payload[pos : pos + s].ljust(s, b"\0"), "big")
+                            rng <<= 8 * s
+                            pos += s
+                        rng = (rng >> _CHUNK_SHIFT) << _CHUNK_SHIFT
+                        if code >= rng:
+                            raise FrameError("contacts blob: payload is not a valid range code")
+                        left = _CHUNK
+                    left -= 1
                     c = cx[child] + 8 * ones
                     z, o = n0[c], n1[c]
                     p = ((2 * z + 1) << _PROB_BITS) // (2 * (z + o) + 2)
@@ -248,12 +310,6 @@ def _decode_tree(payload: bytes, n_r: int, n_b: int, depth: int, n_cells: int) -
                         rng -= bound
                         n1[c] = o + 1
                         bit = 1
-                    while rng < _TOP:
-                        if pos >= end:
-                            raise FrameError("contacts blob: payload truncated (range coder ran out of bytes)")
-                        rng <<= 8
-                        code = (code << 8) | data[pos]
-                        pos += 1
                 if bit:
                     ones += 1
                     next_r.append(2 * pr + (child >> 1))
@@ -261,10 +317,13 @@ def _decode_tree(payload: bytes, n_r: int, n_b: int, depth: int, n_cells: int) -
             if len(next_r) > n_cells:
                 raise FrameError(f"contacts blob: quadtree holds more nodes than the declared {n_cells} contacts")
         nodes_r, nodes_b = next_r, next_b
-    if pos != end:
-        raise FrameError(f"contacts blob: {end - pos} unexpected trailing bytes after the payload")
+    if pos < len(payload):
+        raise FrameError(f"contacts blob: {len(payload) - pos} unexpected trailing bytes after the payload")
     if len(nodes_r) != n_cells:
         raise FrameError(f"contacts blob: decoded {len(nodes_r)} contacts, header declares {n_cells}")
+    low = int.from_bytes(payload.ljust(pos, b"\0"), "big") - code
+    if _canonical_code(low, rng, pos) != payload:
+        raise FrameError("contacts blob: payload is not the encoding of what it decodes to (truncated or altered)")
     return nodes_r, nodes_b
 
 
@@ -308,7 +367,7 @@ def decode_contacts(blob: bytes) -> tuple[NDArray[np.int64], tuple[int, int]]:
         rr, bb = np.divmod(np.arange(total, dtype=np.int64), n_b)
         return np.stack([rr, bb], axis=1), shape
     payload = blob[pos:]
-    if n_cells > _MAX_CELLS_PER_BYTE * (len(payload) + 5):
+    if n_cells > _MAX_CELLS_PER_BYTE * (len(payload) + _MAX_PAD):
         raise FrameError(f"contacts blob: {n_cells} contacts cannot fit in a {len(payload)}-byte payload")
     rows, cols = _decode_tree(payload, n_r, n_b, _depth(n_r, n_b), n_cells)
     cells = np.array([rows, cols], dtype=np.int64).T

@@ -13,10 +13,11 @@ from benchmarks.sonar_images import real_ping_image, synthetic_ping
 from onboard_auv.cfar import cfar_detect, contacts
 from onboard_auv.config import CfarConfig
 from protocol.contact_sizes import size_table
-from protocol.contacts import MAX_SIDE, decode_contacts, encode_contacts, rectangles
+from protocol.contacts import FORMAT_VERSION, MAX_SIDE, decode_contacts, encode_contacts, rectangles
 from protocol.errors import FrameError
 
 REAL_PING = Path(__file__).parent / "data" / "real" / "oculus_one_ping_8bit.raw"
+V = FORMAT_VERSION
 
 
 def canonical(cells: np.ndarray) -> np.ndarray:
@@ -145,7 +146,7 @@ def test_corrupted_blobs_raise_frame_error_or_decode_to_a_valid_set(data: st.Dat
 @settings(max_examples=300, deadline=None)
 @given(st.binary(max_size=64))
 def test_random_bytes_never_raise_anything_but_frame_error(tail: bytes) -> None:
-    _decodes_or_frame_error(b"\x01" + tail)
+    _decodes_or_frame_error(bytes([FORMAT_VERSION]) + tail)
     _decodes_or_frame_error(tail)
 
 
@@ -155,14 +156,14 @@ _REAL_BLOB = _real_blob()
 @pytest.mark.parametrize(
     ("header", "why"),
     [
-        (bytes([2, 10, 10, 0]), "version"),
-        (bytes([1, 10, 10, 101]), "more contacts than cells"),
-        (bytes([1, 0, 10, 0]), "zero ranges"),
-        (bytes([1, 0xFF, 0xFF, 0x04, 1, 0]), "nRanges above 65535"),
-        (bytes([1, 0xFF, 0xFF, 0x03, 0xFF, 0xFF, 0x03, 0x80, 0x80, 0x80, 0x08]), "huge count, no payload"),
-        (bytes([1, 0xFF, 0xFF, 0x03, 0xFF, 0xFF, 0x03, 0x80, 0x80, 0x80, 0x80, 0x01]), "count above the limit"),
+        (bytes([V + 1, 10, 10, 0]), "version"),
+        (bytes([V, 10, 10, 101]), "more contacts than cells"),
+        (bytes([V, 0, 10, 0]), "zero ranges"),
+        (bytes([V, 0xFF, 0xFF, 0x04, 1, 0]), "nRanges above 65535"),
+        (bytes([V, 0xFF, 0xFF, 0x03, 0xFF, 0xFF, 0x03, 0x80, 0x80, 0x80, 0x08]), "huge count, no payload"),
+        (bytes([V, 0xFF, 0xFF, 0x03, 0xFF, 0xFF, 0x03, 0x80, 0x80, 0x80, 0x80, 0x01]), "count above the limit"),
         (b"", "empty"),
-        (bytes([1, 0xE8, 0x07, 0xE8, 0x07, 0xBF, 0x84, 0x3D]) + bytes(10), "999999 contacts in a 10-byte payload"),
+        (bytes([V, 0xE8, 0x07, 0xE8, 0x07, 0xBF, 0x84, 0x3D]) + bytes(10), "999999 contacts in a 10-byte payload"),
     ],
 )
 def test_forged_headers_are_rejected(header: bytes, why: str) -> None:
