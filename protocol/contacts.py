@@ -97,7 +97,10 @@ def _canonical_cells(cells: NDArray, shape: tuple[int, int]) -> NDArray[np.int64
     c = c.astype(np.int64, copy=False)
     if c.min() < 0 or c[:, 0].max() >= shape[0] or c[:, 1].max() >= shape[1]:
         raise FrameError(f"contacts: a cell lies outside the {shape[0]}x{shape[1]} image")
-    linear = np.unique(c[:, 0] * shape[1] + c[:, 1])
+    linear = c[:, 0] * shape[1] + c[:, 1]
+    if np.all(linear[1:] > linear[:-1]):  # already sorted and unique, as CFAR output is
+        return c
+    linear = np.unique(linear)
     return np.stack([linear // shape[1], linear % shape[1]], axis=1)
 
 
@@ -117,17 +120,25 @@ def _depth(n_r: int, n_b: int) -> int:
 
 
 # ------------------------------------------------------------------------------------------ the model
-_SHIFTS = np.array([(sr, sb) for sr in (-1, 0, 1) for sb in (-1, 0, 1) if sr or sb])  # parent-level neighbours
 _CHILD_DR, _CHILD_DB = np.arange(4) >> 1, np.arange(4) & 1
+_DENSE_LIMIT = 1 << 21  # occupancy grids up to this many cells (all levels) are looked up directly
 
 
-def _shift_index(sr: int, sb: int) -> int:
-    return int(np.flatnonzero((_SHIFTS[:, 0] == sr) & (_SHIFTS[:, 1] == sb))[0])
-
-
-# for each child, the neighbours on its side: vertical, horizontal, diagonal
-_SIDE = np.array([[_shift_index(2 * dr - 1, 0), _shift_index(0, 2 * db - 1), _shift_index(2 * dr - 1, 2 * db - 1)]
-                  for dr, db in zip(_CHILD_DR, _CHILD_DB)])
+def _neighbours(pr: NDArray[np.int64], pb: NDArray[np.int64], level: NDArray[np.int64], n_r: int, n_b: int) -> NDArray[np.bool_]:
+    """occ[1 + sr, 1 + sb, i]: is the neighbour (pr + sr, pb + sb) of parent i occupied (among the given parents
+    of the same level). Each level's parent grid is padded by one cell all round, so neighbours never alias."""
+    lv = np.arange(_depth(n_r, n_b) + 1)
+    heights, widths = ((n_r - 1) >> (lv + 1)) + 3, ((n_b - 1) >> (lv + 1)) + 3
+    offsets = np.concatenate([[0], np.cumsum(heights * widths)])
+    width = widths[level]
+    lin = offsets[level] + (pr + 1) * width + pb + 1
+    query = lin + (np.arange(-1, 2)[:, None, None] * width + np.arange(-1, 2)[None, :, None])
+    if offsets[-1] <= _DENSE_LIMIT:
+        grid = np.zeros(offsets[-1], bool)
+        grid[lin] = True
+        return grid[query]
+    table = np.sort(lin)  # huge, sparse images: binary search
+    return table[np.minimum(np.searchsorted(table, query), len(table) - 1)] == query
 
 
 def _level_layout(
@@ -140,16 +151,10 @@ def _level_layout(
     Context = (level, child index, occupied parent-level neighbours on the child's side: vertical,
     horizontal, diagonal). The parents of a level are all known before its children are coded."""
     level = np.broadcast_to(np.asarray(level, np.int64), pr.shape)
-    width, height = n_b + 3, n_r + 3  # padded so neighbours never alias across rows or levels
-    lin = (level * height + pr + 1) * width + pb + 1
-    order = np.argsort(lin)
-    table = lin[order]  # shifted rows of a sorted table are sorted: searchsorted runs on sorted queries
-    query = table[None, :] + (_SHIFTS[:, 0] * width + _SHIFTS[:, 1])[:, None]
-    hit = np.minimum(np.searchsorted(table, query), len(table) - 1)
-    near = np.empty(query.shape, np.int64)
-    near[:, order] = table[hit] == query
-    side = near[_SIDE]  # (4 children, 3 sides, parents)
-    ctx = (level * _CTX_PER_LEVEL)[:, None] + np.arange(4) * 32 + (side[:, 0] * 4 + side[:, 1] * 2 + side[:, 2]).T
+    occ = _neighbours(pr, pb, level, n_r, n_b)
+    sr, sb = 2 * _CHILD_DR, 2 * _CHILD_DB  # each child's side, as an index into occ
+    near = occ[sr, 1].astype(np.int64) * 4 + occ[1, sb] * 2 + occ[sr, sb]  # (4 children, parents)
+    ctx = (level * _CTX_PER_LEVEL)[:, None] + np.arange(4) * 32 + near.T
     rows_lim = ((n_r - 1) >> level) + 1
     cols_lim = ((n_b - 1) >> level) + 1
     valid = (2 * pr[:, None] + _CHILD_DR < rows_lim[:, None]) & (2 * pb[:, None] + _CHILD_DB < cols_lim[:, None])
