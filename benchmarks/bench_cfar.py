@@ -15,6 +15,12 @@ from onboard_auv.cfar import cfar_detect
 from onboard_auv.config import CfarConfig
 
 
+def cfar_ms(image: np.ndarray, cfg: CfarConfig, repeats: int = 20) -> list[float]:
+    """ms of each of ``repeats`` cfar_detect calls on ``image``, after one warm-up (threshold factors are cached)."""
+    cfar_detect(image, cfg)
+    return [1e3 * t for t in timeit.repeat(lambda: cfar_detect(image, cfg), number=1, repeat=repeats)]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=20)
@@ -24,8 +30,7 @@ def main() -> None:
     print("| --- | --- | --- | --- |")
     for method in ("SOCA", "CA", "GOCA", "OS"):
         cfg = CfarConfig(method=method)
-        cfar_detect(image, cfg)  # warm-up (threshold factors are cached)
-        times = np.array(timeit.repeat(lambda: cfar_detect(image, cfg), number=1, repeat=args.repeats)) * 1e3
+        times = np.array(cfar_ms(image, cfg, args.repeats))
         n = int(cfar_detect(image, cfg).sum())
         print(f"| {method} | {times.min():.2f} | {np.median(times):.2f} | {n} |")
 

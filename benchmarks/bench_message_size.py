@@ -18,8 +18,11 @@ from numpy.typing import NDArray
 from benchmarks.sonar_images import real_ping_image, synthetic_ping
 from onboard_auv.cfar import cfar_detect, contacts
 from onboard_auv.config import CfarConfig
+from protocol.config import FrameConfig
 from protocol.contact_sizes import size_table
 from protocol.contacts import decode_contacts, encode_contacts
+from protocol.frames import fragment
+from protocol.message import KeyframeMessage, SonarGeometry, encode_message
 
 REAL_PING = Path(__file__).resolve().parents[1] / "tests" / "data" / "real" / "oculus_one_ping_8bit.raw"
 COLUMNS = ("raw_image", "jpeg", "int32_pairs", "rectangles_int32", "encoded")
@@ -41,6 +44,27 @@ def size_rows(images: Iterable[tuple[str, NDArray]], cfg: CfarConfig | None = No
         row["bits_per_contact"] = row["encoded"] / max(1, len(cells))
         rows.append(row)
     return rows
+
+
+def keyframe_encode_ms(images: Iterable[NDArray], repeats: int = 3, cfg: CfarConfig | None = None,
+                       frame_cfg: FrameConfig | None = None) -> tuple[list[float], list[float]]:
+    """What the AUV does per keyframe after CFAR, timed ``repeats`` times per image: (ms of ``encode_contacts``,
+    ms of that plus building the keyframe message, encoding it and cutting it into modem frames)."""
+    cfg, frame_cfg = cfg or CfarConfig(), frame_cfg or FrameConfig()
+    encode_ms, total_ms = [], []
+    for k, image in enumerate(images):
+        cells = contacts(cfar_detect(image, cfg))
+        sonar = SonarGeometry(tuple(np.linspace(-1.13, 1.13, image.shape[1]).tolist()), 0.01, image.shape[0])
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            blob = encode_contacts(cells, image.shape)
+            t1 = time.perf_counter()
+            msg = KeyframeMessage(1, k, 1.7e9 + 5.5 * k, (1.0, 2.0, -5.0, 0.0, 0.0, 0.3), ((0.1, 0.0, 0.0), (0.0, 0.1, 0.0), (0.0, 0.0, 0.01)), blob, sonar)
+            fragment(encode_message(msg), 1, k, frame_cfg)
+            t2 = time.perf_counter()
+            encode_ms.append((t1 - t0) * 1e3)
+            total_ms.append((t2 - t0) * 1e3)
+    return encode_ms, total_ms
 
 
 def markdown_table(rows: list[dict[str, float | str]]) -> str:

@@ -134,7 +134,7 @@ def _stats(ms: list[float]) -> dict[str, float]:
 
 
 def run(n_cases: int = 30, n_reference: int = 6, config: RegistrationConfig | None = None, seed: int = 0) -> list[dict[str, object]]:
-    """Run the fast path on n_cases scenes and the exhaustive reference on the first n_reference; print a table.
+    """Run the fast path on n_cases scenes and the exhaustive reference on the first n_reference.
 
     Returns one row per (path, stage): path, stage, calls, median_ms, p90_ms, max_ms, success_rate; the fast path
     also gets a row for its success on the reference subset so the two compare on the same cases.
@@ -153,12 +153,15 @@ def run(n_cases: int = 30, n_reference: int = 6, config: RegistrationConfig | No
     rows.append({"path": "branch_and_bound (reference subset)", "stage": "total", "calls": n_reference,
                  **_stats([r.timings["global_ms"] + r.timings["refine_ms"] for r in fast[:n_reference]]),
                  "success_rate": float(np.mean(sub_ok))})
-    print(f"{'path':38s} {'stage':7s} {'calls':>5s} {'median':>9s} {'p90':>9s} {'max':>9s} {'success':>8s}")
-    for row in rows:
-        print(f"{row['path']:38s} {row['stage']:7s} {row['calls']:5d} {row['median_ms']:9.1f} {row['p90_ms']:9.1f} "
-              f"{row['max_ms']:9.1f} {100 * row['success_rate']:7.0f}%")
     return rows
 
 
+def main() -> None:
+    print(f"{'path':38s} {'stage':7s} {'calls':>5s} {'median':>9s} {'p90':>9s} {'max':>9s} {'success':>8s}")
+    for row in run():
+        print(f"{row['path']:38s} {row['stage']:7s} {row['calls']:5d} {row['median_ms']:9.1f} {row['p90_ms']:9.1f} "
+              f"{row['max_ms']:9.1f} {100 * row['success_rate']:7.0f}%")
+
+
 if __name__ == "__main__":
-    run()
+    main()

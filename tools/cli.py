@@ -215,6 +215,24 @@ def demo(
     run_demo(out, load_config(config), _with_progress)
 
 
+@app.command()
+@cli_errors
+def bench(
+    quick: Annotated[bool, typer.Option("--quick", help="Small sizes: the whole suite in under 2 minutes.")] = False,
+    json_out: Annotated[Path | None, typer.Option("--json", help="Also write the rows and the machine as JSON here.")] = None,
+    only: Annotated[list[str] | None, typer.Option("--only", help="Run only this module (repeatable): velodyne, lidar, cfar, compression, candidates, registration, pcm, graph, replay.")] = None,
+) -> None:
+    """Benchmark every real-time module on this computer: calls, median / p90 / max ms, budget and margin, targets."""
+    from benchmarks.suite import format_table, machine, run_suite, write_json
+
+    rows = run_suite(quick, only, progress=lambda name: typer.echo(f"running {name} ...", err=True))
+    m = machine()
+    typer.echo(f"{m['cpu']}, {m['cores']} cores, Python {m['python']}, numpy {m['numpy']}{' (quick)' if quick else ''}\n")
+    typer.echo(format_table(rows))
+    if json_out is not None:
+        write_json(rows, json_out, quick)
+
+
 def main() -> None:
     """Console-script entry point."""
     app()

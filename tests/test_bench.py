@@ -1,0 +1,55 @@
+"""``waterline bench``: the suite runs on a subset of modules and writes rows of one shape (speed is not checked)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from benchmarks.suite import MODULES, BenchRow, format_table, run_suite, timed_row
+from protocol.errors import ConfigError
+from tools.cli import app
+
+ROW_KEYS = {"module", "case", "calls", "median_ms", "p90_ms", "max_ms", "budget_ms", "target_ms", "extra", "margin", "meets_target"}
+
+
+def test_cli_bench_quick_subset_prints_a_table_and_writes_json_rows(tmp_path: Path) -> None:
+    out = tmp_path / "bench.json"
+    r = CliRunner().invoke(app, ["bench", "--quick", "--only", "compression", "--only", "candidates", "--json", str(out)])
+    assert r.exit_code == 0, r.output
+    doc = json.loads(out.read_text())
+    assert doc["quick"] is True and doc["machine"]["cores"] >= 1 and doc["machine"]["python"]
+    rows = doc["rows"]
+    assert [row["module"] for row in rows] == ["compression", "compression+framing"] * 2 + ["candidates"]
+    for row in rows:
+        assert set(row) == ROW_KEYS
+        assert isinstance(row["calls"], int) and row["calls"] > 0
+        assert 0 < row["median_ms"] <= row["p90_ms"] <= row["max_ms"]
+        assert math.isclose(row["margin"], row["budget_ms"] / row["median_ms"])
+        assert row["meets_target"] == (None if row["target_ms"] is None else row["median_ms"] <= row["target_ms"])
+        assert f"| {row['module']} | {row['case']} | {row['calls']} |" in r.output
+    assert [row["target_ms"] for row in rows if row["module"] == "compression"] == [1.0, 1.0]
+
+
+def test_run_suite_keeps_the_order_asked_for_and_rejects_unknown_modules() -> None:
+    rows = run_suite(quick=True, only=["cfar", "compression"])
+    assert [r.module for r in rows][0] == "cfar" and {r.module for r in rows[1:]} == {"compression", "compression+framing"}
+    assert all(isinstance(r, BenchRow) for r in rows)
+    with pytest.raises(ConfigError, match="registraton"):
+        run_suite(quick=True, only=["registraton"])
+    r = CliRunner().invoke(app, ["bench", "--only", "nope"])
+    assert r.exit_code == 2 and "unknown benchmark module" in r.output
+
+
+def test_rows_from_timings_and_the_table() -> None:
+    row = timed_row("m", "case", [3.0, 1.0, 2.0, 10.0], budget_ms=100.0, target_ms=2.0, hits=3)
+    assert (row.calls, row.median_ms, row.max_ms) == (4, 2.5, 10.0)
+    assert row.p90_ms == pytest.approx(7.9)
+    assert row.margin == 40.0 and row.meets_target is False
+    assert timed_row("m", "c", [1.0], 10.0).meets_target is None
+    table = format_table([row])
+    assert table.splitlines()[2] == "| m | case | 4 | 2.5 | 7.9 | 10 | 100 | 40x | 2 MISSED | hits=3 |"
+    assert set(MODULES) == {"velodyne", "lidar", "cfar", "compression", "candidates", "registration", "pcm", "graph", "replay"}
