@@ -157,7 +157,7 @@ def replay(quick: bool) -> list[BenchRow]:
     from tools.mission_replay import run_replay
     from tools.sim.cli import sim
 
-    duration, auvs = (4.0, 1) if quick else (60.0, 2)
+    duration, auvs = (3.0, 1) if quick else (20.0, 2)
     cfg = WaterlineConfig()
     with tempfile.TemporaryDirectory(prefix="waterline-bench-") as tmp:
         t = time.perf_counter()

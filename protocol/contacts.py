@@ -249,19 +249,20 @@ def _encode_bits(bits: NDArray[np.int64], ctxs: NDArray[np.int64]) -> bytes:
     renormalised by whole bytes to >= 2^_RANGE_BITS and truncated to a multiple of 4096^_CHUNK."""
     out = bytearray()  # the code's bytes above the low register (final but for carries)
     low, rng, n_bytes = 0, 1, 0
+    range_min, renorm, window, shift = _RANGE_MIN, _RANGE_BITS + 8, _WINDOW_BITS, _CHUNK_SHIFT  # locals: a hot loop
     for c_low, c_width in zip(*_chunk_intervals(bits, _adaptive_p_zero(bits, ctxs))):
-        if rng < _RANGE_MIN:
-            s = (_RANGE_BITS + 8 - rng.bit_length()) >> 3
-            keep = _WINDOW_BITS - 8 * s
+        if rng < range_min:
+            s = (renorm - rng.bit_length()) >> 3
+            keep = window - 8 * s
             out += (low >> keep).to_bytes(s, "big")
             low = (low & ((1 << keep) - 1)) << (8 * s)
             rng <<= 8 * s
             n_bytes += s
-        t = rng >> _CHUNK_SHIFT
+        t = rng >> shift
         low += t * c_low
         rng = t * c_width
-        if low >> _WINDOW_BITS:  # carry into the bytes already out
-            low -= 1 << _WINDOW_BITS
+        if low >> window:  # carry into the bytes already out
+            low -= 1 << window
             i = len(out) - 1
             while out[i] == 0xFF:
                 out[i] = 0
