@@ -54,6 +54,7 @@ def keyframe_encode_ms(images: Iterable[NDArray], repeats: int = 3, cfg: CfarCon
     encode_ms, total_ms = [], []
     for k, image in enumerate(images):
         cells = contacts(cfar_detect(image, cfg))
+        encode_contacts(cells, image.shape)  # warm-up: the first call of a run pays for lazy imports and caches
         sonar = SonarGeometry(tuple(np.linspace(-1.13, 1.13, image.shape[1]).tolist()), 0.01, image.shape[0])
         for _ in range(repeats):
             t0 = time.perf_counter()

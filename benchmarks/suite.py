@@ -100,7 +100,7 @@ def compression(quick: bool) -> list[BenchRow]:
     from benchmarks.bench_message_size import REAL_PING, keyframe_encode_ms
     from benchmarks.sonar_images import real_ping_image, synthetic_ping
 
-    repeats = 5 if quick else 30
+    repeats = 20 if quick else 50
     rng = np.random.default_rng(0)
     rows = []
     for case, images in (("real ping 703 x 256", [real_ping_image(REAL_PING)]),
