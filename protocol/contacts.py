@@ -13,10 +13,11 @@ with P(0) estimated (Krichevsky-Trofimov, 12-bit, clipped to [16, 4080]/4096) fr
 context: (level, child index, occupied siblings so far, and which parent-level neighbours on the child's side -
 vertical, horizontal, diagonal - are occupied).
 
-The coder is exact within chunks of 5 coded bits and a range coder between them: at each chunk start the range
-is renormalised by whole bytes to >= 2^84 and truncated to a multiple of 4096^5, so every split
-``(range >> 12) * P(0)`` inside the chunk is exact. A chunk's sub-interval is then a pure function of its bits
-and probabilities, which numpy computes for all chunks at once; the encoder takes one Python step per chunk.
+The coder is exact within chunks of 20 coded bits and a range coder between them: at each chunk start the range
+is renormalised by whole bytes to >= 2^264 and truncated to a multiple of 4096^20, so every split
+``(range >> 12) * P(0)`` inside the chunk is exact (the truncation costs < 2^-24 of a bit per chunk). A chunk's
+sub-interval is then a pure function of its bits and probabilities, which numpy (groups of 5 bits, in int64)
+and Python ints (4 groups nested) compute for all chunks at once; the encoder takes one Python step per chunk.
 The code is the shortest byte string (at most 33 bytes short of the renormalised length, the decoder reading
 zeros past the end) all of whose continuations lie in the final interval, the smallest such; these codes are
 prefix-free. The decoder recomputes the code from the interval it decoded and rejects any blob that is not

@@ -13,6 +13,7 @@ from benchmarks.sonar_images import real_ping_image, synthetic_ping
 from onboard_auv.cfar import cfar_detect, contacts
 from onboard_auv.config import CfarConfig
 from protocol.contact_sizes import size_table
+import protocol.contacts as codec
 from protocol.contacts import FORMAT_VERSION, MAX_SIDE, decode_contacts, encode_contacts, rectangles
 from protocol.errors import FrameError
 
@@ -120,6 +121,22 @@ def test_every_truncation_and_any_trailing_byte_is_rejected() -> None:
                 decode_contacts(blob[:cut])
         with pytest.raises(FrameError):
             decode_contacts(blob + b"\x00")
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(contact_sets())
+def test_no_blob_is_a_truncation_of_another(case: tuple[np.ndarray, tuple[int, int]]) -> None:
+    blob = roundtrip(*case)
+    for cut in range(max(0, len(blob) - 12), len(blob)):  # the last bytes: payload truncations (and headers')
+        with pytest.raises(FrameError):
+            decode_contacts(blob[:cut])
+
+
+def test_the_sparse_neighbour_lookup_of_huge_images_codes_the_same_bits(monkeypatch: pytest.MonkeyPatch) -> None:
+    blob = _real_blob()
+    monkeypatch.setattr(codec, "_DENSE_LIMIT", 0)  # force the binary-search path used beyond 2 M grid cells
+    assert _real_blob() == blob
+    assert len(decode_contacts(blob)[0]) == 838
 
 
 def _decodes_or_frame_error(blob: bytes) -> None:
