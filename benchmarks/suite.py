@@ -67,12 +67,13 @@ def timed_row(module: str, case: str, ms: Sequence[float], budget_ms: float, tar
 def velodyne(quick: bool) -> list[BenchRow]:
     from benchmarks.bench_velodyne import measure
 
-    m = measure(n_packets=3_000 if quick else 20_000, repeats=2 if quick else 3, batch=PACKETS_PER_REVOLUTION)
+    n_packets = 3_000 if quick else 20_000
+    m = measure(n_packets=n_packets, repeats=2 if quick else 3, batch=PACKETS_PER_REVOLUTION)
     ms = m["batch_ms"]
     pps = PACKETS_PER_REVOLUTION / (1e-3 * float(np.median(ms)))
     return [timed_row("velodyne_decode", f"VLP-32C, {PACKETS_PER_REVOLUTION} packets per call", ms, SCAN_MS,
                       target_ms=1e3 * PACKETS_PER_REVOLUTION / 20_000, packets_per_s=round(pps),
-                      one_buffer_packets_per_s=round(len(ms) // len(m["decode_s"]) * PACKETS_PER_REVOLUTION / min(m["decode_s"])))]
+                      one_buffer_packets_per_s=round(n_packets / min(m["decode_s"])))]
 
 
 def lidar(quick: bool) -> list[BenchRow]:
