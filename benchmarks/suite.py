@@ -73,7 +73,10 @@ def velodyne(quick: bool) -> list[BenchRow]:
     pps = PACKETS_PER_REVOLUTION / (1e-3 * float(np.median(ms)))
     return [timed_row("velodyne_decode", f"VLP-32C, {PACKETS_PER_REVOLUTION} packets per call", ms, SCAN_MS,
                       target_ms=1e3 * PACKETS_PER_REVOLUTION / 20_000, packets_per_s=round(pps),
-                      one_buffer_packets_per_s=round(n_packets / min(m["decode_s"])))]
+                      one_buffer_packets_per_s=round(n_packets / min(m["decode_s"]))),
+            # one packet per call, as a live socket or a replay (one MCAP message per packet) feeds the USV
+            timed_row("velodyne_decode", "VLP-32C, 1 packet per call", measure(1_000, 1, 1)["batch_ms"],
+                      SCAN_MS / PACKETS_PER_REVOLUTION, target_ms=1e3 / 20_000)]
 
 
 def lidar(quick: bool) -> list[BenchRow]:
