@@ -127,9 +127,11 @@ class UsvPipeline:
         self.graph = MergedGraph(cfg.graph, anchor=robot)
         self._estimate: dict[str, dict[int, Pose2]] | None = None
         self.usv: list[UsvKeyframe] = []
-        self.usv_index = CandidateIndex()
+        self.usv_index = CandidateIndex(cfg.candidates.n_bins)
+        self._usv_submaps: dict[int, FloatArray] = {}
+        self._auv_submaps: dict[tuple[str, int], FloatArray] = {}
         self.auv: dict[str, list[AuvKeyframe]] = {r: [] for r in self.auv_ids.values()}
-        self.auv_index: dict[str, CandidateIndex] = {r: CandidateIndex() for r in self.auv_ids.values()}
+        self.auv_index: dict[str, CandidateIndex] = {r: CandidateIndex(cfg.candidates.n_bins) for r in self.auv_ids.values()}
         self.closures: dict[str, list[tuple[ClosureRecord, RegistrationResult]]] = {r: [] for r in self.auv_ids.values()}
         self.kept: dict[str, list[int]] = {r: [] for r in self.auv_ids.values()}
         self.records: list[ClosureRecord] = []
@@ -168,10 +170,10 @@ class UsvPipeline:
         self.usv.append(kf)
         self.stats.usv_keyframes += 1
         self.graph.add_usv_keyframe(kf.index, kf.stamp, kf.odom)
-        desc = range_histogram(self._usv_submap(kf.index), self.cfg.candidates.n_bins, self.cfg.candidates.r_max)
+        desc = self._descriptor(self._usv_submap(kf.index))
         self.usv_index.add(kf.index, desc)
         for robot, index in self.auv_index.items():
-            if self.auv[robot]:
+            if len(index):
                 self._match_candidates(robot, [(pos, kf.index) for pos, _ in index.query(desc, self.cfg.candidates.k)])
         self._update()
 
@@ -220,25 +222,55 @@ class UsvPipeline:
             return  # a late or repeated keyframe: the chain only grows
         chain.append(kf)
         self.graph.add_auv_keyframe(robot, kf.index, kf.stamp, kf.own, kf.covariance)
-        submap = self._auv_submap(robot, len(chain) - 1)
-        desc = range_histogram(submap, self.cfg.candidates.n_bins, self.cfg.candidates.r_max)
-        self.auv_index[robot].add(len(chain) - 1, desc)
-        if len(submap) >= self.cfg.registration.min_points and len(self.usv_index):
-            t0 = time.perf_counter()
-            hits = self.usv_index.query(desc, self.cfg.candidates.k)
-            self.stats.timed("candidates", (time.perf_counter() - t0) * 1e3)
-            self._match_candidates(robot, [(len(chain) - 1, j) for j, _ in hits])
+        pos = len(chain) - 1
+        submap = self._auv_submap(robot, pos)
+        if len(submap) < self.cfg.candidates.min_sonar_points or not len(self.usv_index):
+            return  # too little sonar structure to tell one place from another
+        desc = self._descriptor(submap)
+        self.auv_index[robot].add(pos, desc)
+        t0 = time.perf_counter()
+        hits = [j for j, _ in self.usv_index.query(desc, self.cfg.candidates.k)] + self._nearby_usv(robot, kf.index)
+        self.stats.timed("candidates", (time.perf_counter() - t0) * 1e3)
+        self._match_candidates(robot, [(pos, j) for j in dict.fromkeys(hits)])
         self._update()
 
     # ------------------------------------------------------------------------------------------- submaps
+    def _descriptor(self, submap: FloatArray) -> FloatArray:
+        return range_histogram(submap, self.cfg.candidates.n_bins, self.cfg.candidates.r_max)
+
     def _usv_submap(self, j: int) -> FloatArray:
-        lo = max(0, j - self.cfg.submaps.lidar_window)
-        return build_submap([k.odom for k in self.usv[lo : j + 1]], [k.slice for k in self.usv[lo : j + 1]], j - lo, self.cfg.submaps.lidar_window, self.cfg.submaps.cell)
+        """USV keyframes j-w_L..j in keyframe j's frame (fixed once j exists, so computed once)."""
+        sub = self._usv_submaps.get(j)
+        if sub is None:
+            lo = max(0, j - self.cfg.submaps.lidar_window)
+            kfs = self.usv[lo : j + 1]
+            sub = self._usv_submaps[j] = build_submap([k.odom for k in kfs], [k.slice for k in kfs], j - lo, self.cfg.submaps.lidar_window, self.cfg.submaps.cell)
+        return sub
 
     def _auv_submap(self, robot: str, pos: int) -> FloatArray:
-        chain = self.auv[robot]
-        lo = max(0, pos - self.cfg.submaps.sonar_window)
-        return build_submap([k.own for k in chain[lo : pos + 1]], [k.points for k in chain[lo : pos + 1]], pos - lo, self.cfg.submaps.sonar_window, self.cfg.submaps.cell)
+        """AUV keyframes i-w_s..i (by arrival) in keyframe i's own frame, computed once at arrival."""
+        sub = self._auv_submaps.get((robot, pos))
+        if sub is None:
+            chain = self.auv[robot]
+            lo = max(0, pos - self.cfg.submaps.sonar_window)
+            kfs = chain[lo : pos + 1]
+            sub = self._auv_submaps[(robot, pos)] = build_submap([k.own for k in kfs], [k.points for k in kfs], pos - lo, self.cfg.submaps.sonar_window, self.cfg.submaps.cell)
+        return sub
+
+    def _nearby_usv(self, robot: str, auv_index: int) -> list[int]:
+        """Once merged: USV keyframes whose estimate lies within ``merged_radius`` of the AUV keyframe's, nearest first."""
+        if not self.graph.is_merged(robot):
+            return []
+        est = self.estimate()
+        a = est.get(robot, {}).get(auv_index)
+        usv = est.get(self.robot, {})
+        if a is None or not usv:
+            return []
+        idx = np.fromiter(usv.keys(), dtype=np.int64)
+        xy = np.array([usv[i][:2] for i in idx])
+        d = np.hypot(xy[:, 0] - a[0], xy[:, 1] - a[1])
+        order = np.argsort(d)[: self.cfg.candidates.k]
+        return [int(idx[o]) for o in order if d[o] <= self.cfg.candidates.merged_radius]
 
     # ------------------------------------------------------------------------------------------- closures
     def _match_candidates(self, robot: str, pairs: list[tuple[int, int]]) -> None:

@@ -16,6 +16,16 @@ class CandidateConfig(BaseModel):
     max_distance: float | None = Field(
         None, gt=0.0, description="Reject candidates whose descriptor distance exceeds this (None: keep all k)."
     )
+    min_sonar_points: int = Field(
+        300, ge=1,
+        description="AUV submaps with fewer voxels are not matched: small sonar submaps fit almost anywhere in a "
+        "harbour (measured on simulated missions: below ~300 voxels of 0.25 m most gated registrations were wrong).",
+    )
+    merged_radius: float = Field(
+        30.0, gt=0.0,
+        description="Once an AUV is merged, USV keyframes whose estimate lies within this many metres of the AUV "
+        "keyframe's estimate are proposed too (nearest first, up to k).",
+    )
 
 
 class SubmapConfig(BaseModel):
