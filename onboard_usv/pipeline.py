@@ -32,13 +32,13 @@ from onboard_usv.lidar_preprocess import preprocess_scan, waterline_slice
 from onboard_usv.pcm import Closure as PcmClosure
 from onboard_usv.pcm import pcm_select
 from onboard_usv.registration import RegistrationResult, register
+from onboard_usv.sonar import sonar_points
 from onboard_usv.submaps import build_submap
 from protocol.config import FrameConfig
-from protocol.contacts import decode_contacts
 from protocol.errors import WaterlineError
 from protocol.frames import Reassembler
 from protocol.geometry import se2_between
-from protocol.message import KeyframeMessage, decode_message
+from protocol.message import decode_message
 
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
@@ -94,16 +94,6 @@ class UsvStats:
 
     def timed(self, key: str, ms: float) -> None:
         self.timings_ms.setdefault(key, []).append(ms)
-
-
-def sonar_points(msg: KeyframeMessage) -> FloatArray:
-    """The message's contacts as 2-D points (elevation 0) in the AUV body frame, through the sonar extrinsic."""
-    cells, _ = decode_contacts(msg.contacts)
-    if len(cells) == 0:
-        return np.zeros((0, 2))
-    pts = msg.sonar.cells_to_points(cells)
-    xyz = np.column_stack([pts, np.zeros(len(pts))])
-    return msg.sonar.extrinsic.apply(xyz)[:, :2]
 
 
 class UsvPipeline:

@@ -38,6 +38,7 @@ class ReplayConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
     link: LinkConfig = Field(default_factory=LinkConfig)
     seed: int = Field(0, description="Seed of the simulated link's randomness.")
+    single_robot_baseline: bool = Field(True, description="Also run single-robot sonar SLAM per AUV (baselines/<robot>.single_robot.tum).")
 
 
 class WaterlineConfig(BaseModel):

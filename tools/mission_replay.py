@@ -31,6 +31,7 @@ from onboard_usv.outputs import (
     write_tum,
 )
 from onboard_usv.pipeline import UsvPipeline
+from onboard_usv.sonar_slam import SonarSlam
 from onboard_usv.submaps import voxel_downsample_2d
 from protocol.errors import WaterlineError
 from protocol.geometry import transform_points_2d
@@ -129,10 +130,10 @@ def run_replay(paths: Sequence[Path], out_dir: Path, cfg: WaterlineConfig, progr
     usv_pipe.graph.update()
     wall = time.perf_counter() - wall0
     duration = (t_last - t_first) if t_first is not None else 0.0
-    return _write_outputs(out_dir, usv, usv_pipe, auv_pipes, links, src, wall, duration)
+    return _write_outputs(out_dir, usv, usv_pipe, auv_pipes, links, wall, duration, cfg.replay.single_robot_baseline)
 
 
-def _write_outputs(out_dir: Path, usv: str, usv_pipe: UsvPipeline, auv_pipes: dict[str, AuvPipeline], links: dict[str, AcousticLink], src: ReplaySource, wall: float, duration: float) -> ReplayResult:
+def _write_outputs(out_dir: Path, usv: str, usv_pipe: UsvPipeline, auv_pipes: dict[str, AuvPipeline], links: dict[str, AcousticLink], wall: float, duration: float, single_robot: bool) -> ReplayResult:
     out_dir.mkdir(parents=True, exist_ok=True)
     est = {r: tr.rows() for r, tr in usv_pipe.graph.estimate().items()}
     trajectories: dict[str, list[TrajectoryPose]] = {}
@@ -144,6 +145,13 @@ def _write_outputs(out_dir: Path, usv: str, usv_pipe: UsvPipeline, auv_pipes: di
     for robot, pipe in auv_pipes.items():
         dr = [TrajectoryPose(k.message.stamp, k.message.pose[0], k.message.pose[1], -k.message.pose[2], k.message.pose[5]) for k in pipe.keyframes]
         write_tum(out_dir / "baselines" / f"{robot}.dead_reckoning.tum", dr)
+        if single_robot:
+            slam = SonarSlam(robot, usv_pipe.cfg)
+            for k in pipe.keyframes:
+                slam.add(k.message)
+            depth_of = {k.message.keyframe_index: k.message.pose[2] for k in pipe.keyframes}
+            rows = slam.estimate()
+            write_tum(out_dir / "baselines" / f"{robot}.single_robot.tum", [TrajectoryPose(t, x, y, -depth_of.get(i, 0.0), th) for i, t, x, y, th in rows])
     # maps in the merged frame
     pose_of = {robot: {idx: (x, y, th) for idx, _, x, y, th in rows} for robot, rows in est.items()}
     lidar = [transform_points_2d(pose_of[usv][k.index], k.slice) for k in usv_pipe.usv if k.index in pose_of.get(usv, {})]

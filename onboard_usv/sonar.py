@@ -1,0 +1,21 @@
+"""AUV keyframe messages to sonar points: polar cells -> Cartesian 2-D points (elevation 0) in the body frame."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from protocol.contacts import decode_contacts
+from protocol.message import KeyframeMessage
+
+FloatArray = NDArray[np.float64]
+
+
+def sonar_points(msg: KeyframeMessage) -> FloatArray:
+    """The message's contacts as 2-D points (elevation 0) in the AUV body frame, through the sonar extrinsic."""
+    cells, _ = decode_contacts(msg.contacts)
+    if len(cells) == 0:
+        return np.zeros((0, 2))
+    pts = msg.sonar.cells_to_points(cells)
+    xyz = np.column_stack([pts, np.zeros(len(pts))])
+    return msg.sonar.extrinsic.apply(xyz)[:, :2]
