@@ -114,17 +114,19 @@ def plot_map(
     if len(lidar_points):
         ax.scatter(lidar_points[:, 0], lidar_points[:, 1], s=0.3, c="0.55", label="LiDAR map", rasterized=True)
     colours = plt.get_cmap("tab10")
-    for k, (robot, pts) in enumerate(sorted(sonar_points.items())):
+    robots = sorted(set(trajectories) | set(sonar_points))
+    colour = {r: colours(k % 10) for k, r in enumerate(robots)}
+    for robot, pts in sorted(sonar_points.items()):
         if len(pts):
-            ax.scatter(pts[:, 0], pts[:, 1], s=0.6, color=colours((k + 1) % 10), alpha=0.5, label=f"{robot} sonar", rasterized=True)
+            ax.scatter(pts[:, 0], pts[:, 1], s=0.6, color=colour[robot], alpha=0.5, label=f"{robot} sonar", rasterized=True)
     for c in closures:
         ax.plot([c.a[0], c.b[0]], [c.a[1], c.b[1]], color="tab:green" if c.accepted else "tab:red", lw=0.6, alpha=0.7)
-    for k, (robot, poses) in enumerate(sorted(trajectories.items())):
+    for robot, poses in sorted(trajectories.items()):
         xy = np.array([(p.x, p.y) for p in poses]) if poses else np.zeros((0, 2))
         if len(xy):
-            ax.plot(xy[:, 0], xy[:, 1], "-", color=colours(k % 10), lw=1.6, label=f"{robot} estimate")
+            ax.plot(xy[:, 0], xy[:, 1], "-", color=colour[robot], lw=1.6, label=f"{robot} estimate")
         if truth is not None and robot in truth and len(truth[robot]):
-            ax.plot(truth[robot][:, 0], truth[robot][:, 1], "--", color=colours(k % 10), lw=0.9, alpha=0.8, label=f"{robot} truth")
+            ax.plot(truth[robot][:, 0], truth[robot][:, 1], "--", color=colour[robot], lw=0.9, alpha=0.8, label=f"{robot} truth")
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")

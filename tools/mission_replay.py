@@ -175,8 +175,11 @@ def _write_outputs(out_dir: Path, usv: str, usv_pipe: UsvPipeline, auv_pipes: di
     (out_dir / "closures.json").write_text(json.dumps(closures_out, indent=1) + "\n")
     metrics = _metrics(usv, usv_pipe, auv_pipes, links, unmerged, wall, duration)
     write_metrics(out_dir / "metrics.json", metrics)
-    plot_map(out_dir / "map.png", trajectories, lidar_map, sonar_map, markers, title=f"merged estimate ({', '.join(sorted(trajectories))})")
-    write_results_mcap(out_dir / "results.mcap", trajectories, lidar_map, sonar_map, markers)
+    merged = {r: t for r, t in trajectories.items() if r not in unmerged}
+    merged_sonar = {r: p for r, p in sonar_map.items() if r not in unmerged}
+    note = f"; not merged (own frames, not drawn): {', '.join(unmerged)}" if unmerged else ""
+    plot_map(out_dir / "map.png", merged, lidar_map, merged_sonar, markers, title=f"merged estimate in the {usv} frame{note}")
+    write_results_mcap(out_dir / "results.mcap", merged, lidar_map, merged_sonar, markers)
     return ReplayResult(out_dir, usv, trajectories, unmerged, metrics)
 
 
