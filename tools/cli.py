@@ -215,6 +215,120 @@ def demo(
     run_demo(out, load_config(config), _with_progress)
 
 
+@app.command()
+@cli_errors
+def record(
+    config: Annotated[Path, typer.Option("--config", help="YAML config with a live: section naming the robot's sensors.")],
+    out: Annotated[Path, typer.Option("--out", help="The MCAP recording to write.")],
+    robot: Annotated[str, typer.Option("--robot", help="Robot id (a key of live.robots).")],
+    role: Annotated[str, typer.Option("--role", help="usv | auv")],
+    duration: Annotated[float | None, typer.Option("--duration", help="Stop after this many seconds (default: until Ctrl-C / SIGTERM).")] = None,
+    idle_timeout: Annotated[float | None, typer.Option("--idle-timeout", help="Stop after this long without any unit.")] = None,
+) -> None:
+    """Record every unit of the robot's live sensors per the recording contract; Ctrl-C / SIGTERM closes the file cleanly."""
+    from tools.live_run import load_live_config, record_live
+
+    if role not in ("usv", "auv"):
+        raise WaterlineError(f"--role {role!r}: want usv or auv")
+    cfg, live = load_live_config(config)
+    if idle_timeout is not None:
+        live = live.model_copy(update={"idle_timeout_s": idle_timeout})
+    res = record_live(cfg, live, robot, role, out, duration_s=duration, ready=_ready)  # type: ignore[arg-type]
+    typer.echo(json.dumps(res))
+
+
+def _ready(info: dict[str, Any]) -> None:
+    """Tell whoever waits (a test, a launch script) that every transport is open: one JSON line on stderr."""
+    sys.stderr.write(json.dumps({"ready": info}) + "\n")
+    sys.stderr.flush()
+
+
+auv_app = typer.Typer(help="The AUV half on the vehicle.", no_args_is_help=True)
+app.add_typer(auv_app, name="auv")
+usv_app = typer.Typer(help="The USV half on the vehicle.", no_args_is_help=True)
+app.add_typer(usv_app, name="usv")
+
+
+@auv_app.command("run")
+@cli_errors
+def auv_run(
+    config: Annotated[Path, typer.Option("--config", help="YAML config with a live: section.")],
+    robot: Annotated[str, typer.Option("--robot", help="This AUV's id (a key of live.robots).")] = "auv1",
+    record_to: Annotated[Path | None, typer.Option("--record", help="Record every unit and every sent frame here.")] = None,
+    duration: Annotated[float | None, typer.Option("--duration", help="Stop after this many seconds.")] = None,
+    idle_timeout: Annotated[float | None, typer.Option("--idle-timeout", help="Stop after this long without any unit.")] = None,
+) -> None:
+    """Live sensors -> EKF -> keyframes -> CFAR -> compression -> fixed-size frames to the modem."""
+    from tools.live_run import load_live_config, run_auv
+
+    cfg, live = load_live_config(config)
+    if idle_timeout is not None:
+        live = live.model_copy(update={"idle_timeout_s": idle_timeout})
+    typer.echo(json.dumps(run_auv(cfg, live, robot, record=record_to, duration_s=duration, ready=_ready)))
+
+
+@usv_app.command("run")
+@cli_errors
+def usv_run(
+    config: Annotated[Path, typer.Option("--config", help="YAML config with a live: section.")],
+    robot: Annotated[str, typer.Option("--robot", help="The USV's id (a key of live.robots).")] = "usv",
+    record_to: Annotated[Path | None, typer.Option("--record", help="Record every unit (modem frames included) here.")] = None,
+    out: Annotated[Path | None, typer.Option("--out", help="On exit, write the replay's outputs here.")] = None,
+    duration: Annotated[float | None, typer.Option("--duration", help="Stop after this many seconds.")] = None,
+    idle_timeout: Annotated[float | None, typer.Option("--idle-timeout", help="Stop after this long without any unit.")] = None,
+) -> None:
+    """Live VLP-32C, IMU and AUV modem frames -> LiDAR odometry, loop closures, PCM, merged graph."""
+    from tools.live_run import load_live_config, run_usv
+
+    cfg, live = load_live_config(config)
+    if idle_timeout is not None:
+        live = live.model_copy(update={"idle_timeout_s": idle_timeout})
+    typer.echo(json.dumps(run_usv(cfg, live, robot, record=record_to, out_dir=out, duration_s=duration, ready=_ready)))
+
+
+@app.command()
+@cli_errors
+def play(
+    files: Annotated[list[Path], typer.Argument(help="MCAP recordings to play (merged by log time).")],
+    speed: Annotated[float, typer.Option("--speed", help="Playback speed factor (2 = twice as fast).")] = 1.0,
+    config: Annotated[Path | None, typer.Option("--config", help="Send where this config's live: section listens (ptys linked at its serial paths).")] = None,
+    robots: Annotated[list[str] | None, typer.Option("--robot", help="Play only these robots (repeatable).")] = None,
+    host: Annotated[str, typer.Option("--host", help="Destination of UDP channels, address of TCP servers (without --config).")] = "127.0.0.1",
+    velodyne_port: Annotated[int, typer.Option("--velodyne-port")] = 2368,
+    oculus_port: Annotated[int, typer.Option("--oculus-port", help="Oculus TCP server port.")] = 52100,
+    mavlink_port: Annotated[int, typer.Option("--mavlink-port")] = 14550,
+    modem_port: Annotated[int | None, typer.Option("--modem-port", help="Send recorded modem/rx frames here (UDP).")] = None,
+    wait: Annotated[float, typer.Option("--wait", help="Wait this long for TCP clients (the sonar's) before starting the clock.")] = 10.0,
+) -> None:
+    """Send a recording's raw channels out as the real sensors would, with the original timing.
+
+    Velodyne and MAVLink over UDP, the Oculus from a TCP server, DVL and VN-100 on pseudo-terminals (their
+    /dev/pts paths are printed first, as one JSON line), then a JSON summary when done.
+    """
+    import signal
+
+    from drivers.replay import ReplaySource
+    from tools.live_run import load_live_config
+    from tools.play import Player, RobotTargets, targets_from_config
+
+    names = robots or sorted(ReplaySource(files).info.roles)
+    if config is not None:
+        live = load_live_config(config)[1]
+        targets = {r: targets_from_config(live, r) for r in names if r in live.robots}
+    else:
+        targets = {r: RobotTargets(velodyne=(host, velodyne_port), oculus=(host, oculus_port), mavlink=(host, mavlink_port), modem_rx=(host, modem_port) if modem_port else None) for r in names}
+    player = Player(files, targets, speed=speed)
+    try:
+        typer.echo(json.dumps({"endpoints": player.endpoints()}))
+        sys.stdout.flush()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: player.stop())
+        st = player.run(wait_s=wait)
+    finally:
+        player.close()
+    typer.echo(json.dumps({"sent": st.sent, "dropped": st.dropped, "max_lag_s": round(st.max_lag_s, 3)}))
+
+
 def main() -> None:
     """Console-script entry point."""
     app()

@@ -129,30 +129,42 @@ def run_replay(paths: Sequence[Path], out_dir: Path, cfg: WaterlineConfig, progr
     usv_pipe.graph.update()
     wall = time.perf_counter() - wall0
     duration = (t_last - t_first) if t_first is not None else 0.0
-    return _write_outputs(out_dir, usv, usv_pipe, auv_pipes, links, src, wall, duration)
+    return write_outputs(out_dir, usv_pipe, wall, duration, auv_pipes, links)
 
 
-def _write_outputs(out_dir: Path, usv: str, usv_pipe: UsvPipeline, auv_pipes: dict[str, AuvPipeline], links: dict[str, AcousticLink], src: ReplaySource, wall: float, duration: float) -> ReplayResult:
+def write_outputs(out_dir: Path, usv_pipe: UsvPipeline, wall: float, duration: float, auv_pipes: dict[str, AuvPipeline] | None = None, links: dict[str, AcousticLink] | None = None) -> ReplayResult:
+    """Write RECORDING.md's results of a finished USV half (replay or live) under ``out_dir``.
+
+    ``auv_pipes`` and ``links`` (replay only) add what the AUVs sent; without them the dead-reckoning baselines
+    and per-AUV metrics come from the keyframes the USV received.
+    """
+    auv_pipes, links = auv_pipes or {}, links or {}
+    usv = usv_pipe.robot
     out_dir.mkdir(parents=True, exist_ok=True)
     est = {r: tr.rows() for r, tr in usv_pipe.graph.estimate().items()}
     trajectories: dict[str, list[TrajectoryPose]] = {}
-    unmerged = [r for r in auv_pipes if not usv_pipe.graph.is_merged(r)]
-    depth = {r: {k.index: k.depth for k in usv_pipe.auv[r]} for r in auv_pipes}
+    auvs = list(usv_pipe.auv)
+    unmerged = [r for r in auvs if not usv_pipe.graph.is_merged(r)]
+    depth = {r: {k.index: k.depth for k in usv_pipe.auv[r]} for r in auvs}
     for robot, rows in est.items():
         trajectories[robot] = [TrajectoryPose(stamp, x, y, -depth.get(robot, {}).get(idx, 0.0), th) for idx, stamp, x, y, th in rows]
         write_tum(out_dir / "trajectories" / f"{robot}.tum", trajectories[robot])
-    for robot, pipe in auv_pipes.items():
-        dr = [TrajectoryPose(k.message.stamp, k.message.pose[0], k.message.pose[1], -k.message.pose[2], k.message.pose[5]) for k in pipe.keyframes]
+    for robot in auvs:
+        pipe = auv_pipes.get(robot)
+        if pipe is not None:
+            dr = [TrajectoryPose(k.message.stamp, k.message.pose[0], k.message.pose[1], -k.message.pose[2], k.message.pose[5]) for k in pipe.keyframes]
+        else:
+            dr = [TrajectoryPose(k.stamp, k.own[0], k.own[1], -k.depth, k.own[2]) for k in usv_pipe.auv[robot]]
         write_tum(out_dir / "baselines" / f"{robot}.dead_reckoning.tum", dr)
     # maps in the merged frame
     pose_of = {robot: {idx: (x, y, th) for idx, _, x, y, th in rows} for robot, rows in est.items()}
     lidar = [transform_points_2d(pose_of[usv][k.index], k.slice) for k in usv_pipe.usv if k.index in pose_of.get(usv, {})]
     lidar_map = voxel_downsample_2d(np.vstack(lidar), 0.3) if lidar else np.zeros((0, 2))
     sonar_map = {}
-    for robot in auv_pipes:
+    for robot in auvs:
         pts = [transform_points_2d(pose_of[robot][k.index], k.points) for k in usv_pipe.auv[robot] if k.index in pose_of.get(robot, {}) and len(k.points)]
         sonar_map[robot] = voxel_downsample_2d(np.vstack(pts), 0.2) if pts else np.zeros((0, 2))
-    kept = {(r, usv_pipe.closures[r][k][0].auv_index, usv_pipe.closures[r][k][0].usv_index) for r in auv_pipes for k in usv_pipe.kept[r]}
+    kept = {(r, usv_pipe.closures[r][k][0].auv_index, usv_pipe.closures[r][k][0].usv_index) for r in auvs for k in usv_pipe.kept[r]}
     closures_out = []
     markers = []
     for rec in usv_pipe.records:
@@ -165,47 +177,48 @@ def _write_outputs(out_dir: Path, usv: str, usv_pipe: UsvPipeline, auv_pipes: di
     import json
 
     (out_dir / "closures.json").write_text(json.dumps(closures_out, indent=1) + "\n")
-    metrics = _metrics(usv, usv_pipe, auv_pipes, links, unmerged, wall, duration)
+    metrics = _metrics(usv, usv_pipe, auvs, auv_pipes, links, unmerged, wall, duration)
     write_metrics(out_dir / "metrics.json", metrics)
     plot_map(out_dir / "map.png", trajectories, lidar_map, sonar_map, markers, title=f"merged estimate ({', '.join(sorted(trajectories))})")
     write_results_mcap(out_dir / "results.mcap", trajectories, lidar_map, sonar_map, markers)
     return ReplayResult(out_dir, usv, trajectories, unmerged, metrics)
 
 
-def _metrics(usv: str, usv_pipe: UsvPipeline, auv_pipes: dict[str, AuvPipeline], links: dict[str, AcousticLink], unmerged: list[str], wall: float, duration: float) -> dict[str, Any]:
+def _metrics(usv: str, usv_pipe: UsvPipeline, auvs: list[str], auv_pipes: dict[str, AuvPipeline], links: dict[str, AcousticLink], unmerged: list[str], wall: float, duration: float) -> dict[str, Any]:
     s = usv_pipe.stats
     timings = dict(s.timings_ms)
     for pipe in auv_pipes.values():
         for k, v in pipe.stats.timings_ms.items():
             timings.setdefault(k, []).extend(v)
-    per_auv = {}
-    for r, pipe in auv_pipes.items():
-        st = pipe.stats
-        sizes = [k.message_bytes * 8 for k in pipe.keyframes]
-        per_auv[r] = {
-            "keyframes_sent": st.keyframes,
-            "keyframes_received": len(usv_pipe.auv[r]),
-            "keyframes_without_sonar": st.keyframes_without_sonar,
-            "frames_sent": st.frames_sent,
-            "bytes_sent": st.bytes_sent,
-            "link_bps_mean": st.bytes_sent * 8 / duration if duration > 0 else 0.0,
-            "message_bits_mean": float(np.mean(sizes)) if sizes else 0.0,
-            "message_bits_max": float(np.max(sizes)) if sizes else 0.0,
-            "contacts_mean": st.contacts / st.keyframes if st.keyframes else 0.0,
-            "dvl_invalid": st.dvl_invalid,
-            "units": st.units,
-            "rejected_units": st.rejected,
-            "link": links[r].stats.as_dict(),
-            "closures_gated": len(usv_pipe.closures[r]),
-            "pcm_kept": len(usv_pipe.kept[r]),
-            "merged": r not in unmerged,
-        }
+    per_auv: dict[str, dict[str, Any]] = {}
+    for r in auvs:
+        per_auv[r] = {"keyframes_received": len(usv_pipe.auv[r])}
+        pipe = auv_pipes.get(r)
+        if pipe is not None:
+            st = pipe.stats
+            sizes = [k.message_bytes * 8 for k in pipe.keyframes]
+            per_auv[r] |= {
+                "keyframes_sent": st.keyframes,
+                "keyframes_without_sonar": st.keyframes_without_sonar,
+                "frames_sent": st.frames_sent,
+                "bytes_sent": st.bytes_sent,
+                "link_bps_mean": st.bytes_sent * 8 / duration if duration > 0 else 0.0,
+                "message_bits_mean": float(np.mean(sizes)) if sizes else 0.0,
+                "message_bits_max": float(np.max(sizes)) if sizes else 0.0,
+                "contacts_mean": st.contacts / st.keyframes if st.keyframes else 0.0,
+                "dvl_invalid": st.dvl_invalid,
+                "units": st.units,
+                "rejected_units": st.rejected,
+            }
+        if r in links:
+            per_auv[r]["link"] = links[r].stats.as_dict()
+        per_auv[r] |= {"closures_gated": len(usv_pipe.closures[r]), "pcm_kept": len(usv_pipe.kept[r]), "merged": r not in unmerged}
     return {
         "usv": usv,
         "duration_s": duration,
         "wall_s": wall,
         "realtime_factor": duration / wall if wall > 0 else 0.0,
-        "keyframes": {usv: s.usv_keyframes, **{r: len(usv_pipe.auv[r]) for r in auv_pipes}},
+        "keyframes": {usv: s.usv_keyframes, **{r: len(usv_pipe.auv[r]) for r in auvs}},
         "scans": s.scans,
         "candidates": s.candidates,
         "registrations_tried": s.registrations,
