@@ -25,7 +25,7 @@ from drivers.nortek import NortekFramer
 from drivers.oculus_live import OculusClient
 from drivers.serial_port import Chunk, SerialReader, TcpReader
 from drivers.source import RawMessage, RobotInfo, Role
-from drivers.stream import ParserStats
+from drivers.stream import Framer, ParserStats
 from drivers.udp import UdpReceiver
 from drivers.vectornav import VectorNavFramer, VectorNavSerial
 from protocol.errors import ConfigError, WaterlineError
@@ -70,7 +70,7 @@ def _whole(data: bytes) -> list[bytes]:
     return [data]
 
 
-def _framed(topic: str, transport: SerialReader | TcpReader, framer: Any) -> _Reader:
+def _framed(topic: str, transport: SerialReader | TcpReader, framer: Framer) -> _Reader:
     return _Reader(topic, transport.__iter__, framer.feed, transport.close, framer.stats)
 
 

@@ -183,6 +183,37 @@ def test_play_record_gives_the_same_units_byte_exact(tmp_path: Path) -> None:
     assert times == sorted(times) and abs(times[0] - time.time_ns()) < 60e9  # host receive time, in order
 
 
+def test_waterline_play_cli_and_a_killed_recorder_keeps_complete_chunks(tmp_path: Path) -> None:
+    """`waterline play --config` to a `waterline record` that is SIGKILLed: every complete chunk survives."""
+    src = tmp_path / "real.mcap"
+    sent = real_recording(src)
+    live = {"robots": {"usv": {"velodyne": {"host": "127.0.0.1", "port": free_port()},
+                               "imu": {"port": str(tmp_path / "usv_imu"), "binary_fields": [], "ascii_off": False}}}}
+    cfg = tmp_path / "live.yaml"
+    cfg.write_text(yaml.safe_dump({"live": live, "recording": {"chunk_seconds": 0.1}}))
+    play = subprocess.Popen([sys.executable, "-m", "tools.cli", "play", str(src), "--config", str(cfg), "--robot", "usv", "--speed", "2", "--hold"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert play.stdout is not None
+    endpoints = json.loads(play.stdout.readline())["endpoints"]  # printed once the ptys exist
+    assert endpoints["/usv/imu/raw"].startswith("pty /dev/pts/") and str(tmp_path / "usv_imu") in endpoints["/usv/imu/raw"]
+    rec = Cli("record", "--config", str(cfg), "--out", str(tmp_path / "usv.mcap"), "--robot", "usv", "--role", "usv")
+    rec.wait_ready()
+    play.send_signal(signal.SIGUSR1)
+    out, err = play.communicate(timeout=30)
+    assert play.returncode == 0, err
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert summary["sent"] == {"/usv/velodyne/packets": 300, "/usv/imu/raw": 50}
+    time.sleep(0.5)
+    rec.proc.kill()
+    rec.proc.wait(10)
+    rs = ReplaySource([tmp_path / "usv.mcap"])
+    assert not rs.reports[0].complete  # no summary: recovered from the chunks
+    got = units_by_topic(tmp_path / "usv.mcap")
+    for topic, units in got.items():
+        assert units == sent[topic][: len(units)], topic
+    assert len(got["/usv/velodyne/packets"]) >= 200  # chunks close every 0.1 s of log time
+
+
 def test_modem_sink_and_rx_over_a_pty_and_udp(tmp_path: Path) -> None:
     """Fixed-size frames out through ModemSink, back in as /<robot>/modem/rx units (serial realigns after lost bytes)."""
     fc = FrameConfig(frame_size=32)
@@ -283,6 +314,7 @@ def test_play_auv_run_usv_run_live_end_to_end(mission: Path, tmp_path: Path) -> 
     assert got_usv["/usv/modem/rx"] == tx
     assert got_usv["/usv/velodyne/packets"] == sent["/usv/velodyne/packets"]
     assert usv_res["messages"] == {"auv1": len(msgs)} and usv_res["scans"] >= 20
+    assert check_recording([str(tmp_path / "auv1.mcap"), str(tmp_path / "usv.mcap")]) == 0
     out = tmp_path / "out"
     for name in ("metrics.json", "closures.json", "map.png", "results.mcap", "trajectories/usv.tum", "trajectories/auv1.tum", "baselines/auv1.dead_reckoning.tum"):
         assert (out / name).is_file(), name

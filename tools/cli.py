@@ -299,6 +299,7 @@ def play(
     mavlink_port: Annotated[int, typer.Option("--mavlink-port")] = 14550,
     modem_port: Annotated[int | None, typer.Option("--modem-port", help="Send recorded modem/rx frames here (UDP).")] = None,
     wait: Annotated[float, typer.Option("--wait", help="Wait this long for TCP clients (the sonar's) before starting the clock.")] = 10.0,
+    hold: Annotated[bool, typer.Option("--hold", help="After opening every endpoint, start only on SIGUSR1 (once readers opened the ptys).")] = False,
 ) -> None:
     """Send a recording's raw channels out as the real sensors would, with the original timing.
 
@@ -306,6 +307,7 @@ def play(
     /dev/pts paths are printed first, as one JSON line), then a JSON summary when done.
     """
     import signal
+    import time
 
     from drivers.replay import ReplaySource
     from tools.live_run import load_live_config
@@ -319,10 +321,14 @@ def play(
         targets = {r: RobotTargets(velodyne=(host, velodyne_port), oculus=(host, oculus_port), mavlink=(host, mavlink_port), modem_rx=(host, modem_port) if modem_port else None) for r in names}
     player = Player(files, targets, speed=speed)
     try:
+        go = [not hold]
+        signal.signal(signal.SIGUSR1, lambda *_: go.__setitem__(0, True))
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: (player.stop(), go.__setitem__(0, True)))
         typer.echo(json.dumps({"endpoints": player.endpoints()}))
         sys.stdout.flush()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda *_: player.stop())
+        while not go[0]:
+            time.sleep(0.05)
         st = player.run(wait_s=wait)
     finally:
         player.close()

@@ -18,7 +18,7 @@ import socket
 import threading
 import time
 import tty
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
@@ -300,7 +300,9 @@ class Player:
 
     def _open(self, robot: str, t: RobotTargets, counts: dict[str, int]) -> None:
         p = f"/{robot}/"
-        has = lambda channel: counts.get(p + channel, 0) > 0  # noqa: E731
+
+        def has(channel: str) -> bool:
+            return counts.get(p + channel, 0) > 0
 
         def add(channel: str, out: _Out) -> None:
             self.outs[p + channel] = out
@@ -338,11 +340,10 @@ class Player:
         """Make :meth:`run` return soon (from any thread)."""
         self._stop.set()
 
-    def run(self, *, wait_s: float = 10.0, topics: Iterable[str] | None = None) -> PlayStats:
+    def run(self, *, wait_s: float = 10.0) -> PlayStats:
         """Send every unit at its recorded time (scaled), after waiting up to ``wait_s`` for TCP clients."""
         if not self.wait_for_clients(wait_s):
             log.warning("play: not every TCP client connected within %.1f s; starting anyway", wait_s)
-        wanted = set(topics) if topics is not None else set(self.outs)
         stats = PlayStats()
         t0: int | None = None
         wall0 = time.monotonic()
@@ -350,7 +351,7 @@ class Player:
             if self._stop.is_set():
                 break
             out = self.outs.get(msg.topic)
-            if out is None or msg.topic not in wanted:
+            if out is None:
                 continue
             if t0 is None:
                 t0, wall0 = msg.log_time, time.monotonic()
