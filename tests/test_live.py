@@ -267,7 +267,7 @@ def test_play_auv_run_usv_run_live_end_to_end(mission: Path, tmp_path: Path) -> 
     ext = {r: {k.split(".")[1]: e.format() for k, e in info.extrinsics.items() if k.startswith(r + ".")} for r in ("usv", "auv1")}
     modem_port = free_port()
     live = {
-        "idle_timeout_s": 2.5,
+        "idle_timeout_s": 1.5,
         "robots": {
             "usv": {
                 "velodyne": {"host": "127.0.0.1", "port": free_port()},

@@ -171,13 +171,14 @@ def run_usv(cfg: WaterlineConfig, live: LiveConfig, usv: str = "usv", *, record:
     except BaseException:
         source.close()
         raise
-    wall0 = time.perf_counter()
+    wall0 = 0.0
     t_first = t_last = None
     try:
         with stopping(source, duration_s):
             _announce(ready, source, auvs=ids)
             for msg in source:
-                t_first = msg.log_time if t_first is None else t_first
+                if t_first is None:
+                    t_first, wall0 = msg.log_time, time.perf_counter()
                 t_last = msg.log_time
                 if rec is not None:
                     rec.write(msg)
@@ -189,6 +190,6 @@ def run_usv(cfg: WaterlineConfig, live: LiveConfig, usv: str = "usv", *, record:
     result: dict[str, Any] = {"robot": usv, "scans": pipe.stats.scans, "messages": dict(pipe.stats.messages), "topics": source.stats()}
     if out_dir is not None:
         duration = (t_last - t_first) * 1e-9 if t_first is not None and t_last is not None else 0.0
-        res = write_outputs(out_dir, pipe, time.perf_counter() - wall0, duration)
+        res = write_outputs(out_dir, pipe, time.perf_counter() - wall0 if t_first is not None else 0.0, duration)
         result |= {"out": str(out_dir), "keyframes": res.metrics["keyframes"], "unmerged_auvs": res.unmerged}
     return result
