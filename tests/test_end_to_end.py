@@ -18,11 +18,8 @@ runner = CliRunner()
 
 
 @pytest.fixture(scope="module")
-def mission(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("mission") / "harbor.mcap"
-    r = runner.invoke(app, ["sim", "harbor", "--seed", "2", "--duration", "4", "--auvs", "1", "--out", str(out)])
-    assert r.exit_code == 0, r.output
-    return out
+def mission(short_mission: Path) -> Path:
+    return short_mission
 
 
 def test_sim_mission_follows_the_contract_and_decodes(mission: Path) -> None:

@@ -254,11 +254,8 @@ def test_modem_sink_and_rx_over_a_pty_and_udp(tmp_path: Path) -> None:
 # ---------------------------------------------------------------------------------------------- mission
 
 @pytest.fixture(scope="module")
-def mission(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("live_mission") / "harbor.mcap"
-    r = CliRunner().invoke(app, ["sim", "harbor", "--seed", "1", "--duration", "3", "--auvs", "1", "--out", str(out)])
-    assert r.exit_code == 0, r.output
-    return out
+def mission(short_mission: Path) -> Path:
+    return short_mission
 
 
 def test_play_auv_run_usv_run_live_end_to_end(mission: Path, tmp_path: Path) -> None:
