@@ -64,7 +64,7 @@ def run_ablation(out: Path, envs: Sequence[str], seed: int, duration: float, auv
                 row.append(_cell(mr.get("usv_aligned")) if mr.get("in_usv_frame") else "not merged")
             row.append(_cell(last["single_robot"].get(robot, {}).get("self_aligned")))
             row.append(_cell(last["dead_reckoning"].get(robot, {}).get("self_aligned")))
-            lc = last["loop_closures"]
+            lc = last["loop_closures"]["per_robot"].get(robot, {"accepted_correct": 0, "accepted": 0})
             row.append(f"{lc['accepted_correct']}/{lc['accepted']}")
             rows.append(row)
         src = ReplaySource([mission])
