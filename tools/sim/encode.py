@@ -6,6 +6,8 @@ log_time = host receive time; ground-truth samples become :class:`GroundTruth` r
 
 from __future__ import annotations
 
+import functools
+import itertools
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 
@@ -32,17 +34,39 @@ class GroundTruth:
     quat_xyzw: tuple[float, float, float, float]
 
 
+_CHUNK_EVENTS = 4096  # events encoded together (the LiDAR packets of a chunk in one vectorised call)
+
+
+@functools.cache
+def _distance_resolution() -> float:
+    from drivers import velodyne  # the bundled calibration is parsed once, not per packet
+
+    return velodyne.default_calibration().distance_resolution
+
+
+def _encode_lidar(events: list[SimEvent], t0_unix: float) -> list[bytes]:
+    """Wire bytes of LiDAR packet events, encoded in one ``velodyne.encode_packets`` call."""
+    from drivers import velodyne
+
+    if not events:
+        return []
+    az = np.stack([ev.data.azimuths_deg for ev in events])  # type: ignore[union-attr]
+    dist = np.stack([ev.data.distances_m for ev in events])  # type: ignore[union-attr]
+    refl = np.stack([ev.data.reflectivity for ev in events])  # type: ignore[union-attr]
+    stamp = t0_unix + np.array([ev.t_sensor for ev in events])
+    ts_us = np.array([int(round((s % 3600.0) * 1e6)) % 3_600_000_000 for s in stamp.tolist()], dtype=np.int64)
+    raw = np.rint(dist / _distance_resolution()).astype(np.uint16)
+    data = velodyne.encode_packets(np.rint(az * 100).astype(np.int64) % 36000, raw, refl, ts_us,
+                                   return_mode=0x37, product=0x28)
+    size = len(data) // len(events)
+    return [data[i * size:(i + 1) * size] for i in range(len(events))]
+
+
 def _encode(ev: SimEvent, t0_unix: float, seq: dict[str, int]) -> bytes:
-    from drivers import mavlink_depth, nortek, oculus, vectornav, velodyne
+    from drivers import mavlink_depth, nortek, oculus, vectornav
 
     d = ev.data
     stamp = t0_unix + ev.t_sensor
-    if isinstance(d, LidarPacket):
-        calib = velodyne.default_calibration()
-        raw = np.rint(d.distances_m / calib.distance_resolution).astype(np.uint16)
-        return velodyne.encode_packet(np.rint(d.azimuths_deg * 100).astype(np.int64) % 36000, raw, d.reflectivity,
-                                      int(round((stamp % 3600.0) * 1e6)) % 3_600_000_000, return_mode=0x37,
-                                      product=0x28)
     if isinstance(d, SonarPing):
         heading, pitch, roll = d.attitude_deg
         return oculus.encode_simple_ping(d.image, d.bearings_rad, d.range_resolution, ping_id=d.ping_id, version=2,
@@ -69,9 +93,14 @@ def to_raw_messages(events: Iterable[SimEvent], info: MissionInfo) -> Iterator[R
     """Wire-format recording units of the events, in their (receive-time) order."""
     seq: dict[str, int] = {}
     t0 = info.start_time_unix
-    for ev in events:
-        t_ns = int(round((t0 + ev.t) * 1e9))
-        if isinstance(ev.data, GroundTruthSample):
-            yield GroundTruth(ev.robot, t_ns, tuple(map(float, ev.data.xyz)), tuple(map(float, ev.data.quat_xyzw())))
-        else:
-            yield RawMessage(f"/{ev.robot}/{TOPICS[ev.sensor]}", _encode(ev, t0, seq), t_ns)
+    it = iter(events)
+    while chunk := list(itertools.islice(it, _CHUNK_EVENTS)):
+        lidar = [ev for ev in chunk if isinstance(ev.data, LidarPacket)]
+        lidar_bytes = iter(_encode_lidar(lidar, t0))
+        for ev in chunk:
+            t_ns = int(round((t0 + ev.t) * 1e9))
+            if isinstance(ev.data, GroundTruthSample):
+                yield GroundTruth(ev.robot, t_ns, tuple(map(float, ev.data.xyz)), tuple(map(float, ev.data.quat_xyzw())))
+                continue
+            data = next(lidar_bytes) if isinstance(ev.data, LidarPacket) else _encode(ev, t0, seq)
+            yield RawMessage(f"/{ev.robot}/{TOPICS[ev.sensor]}", data, t_ns)

@@ -9,11 +9,12 @@ azimuth beam pattern and the pulse length, multiplied by correlated exponential 
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
-from scipy.ndimage import gaussian_filter, gaussian_filter1d
 
 from protocol.geometry import Extrinsic
 from tools.sim.config import SonarSimConfig
@@ -97,19 +98,37 @@ def render_ping(world: World, origin: FloatArray, rot: FloatArray, t: float, geo
     ok = echo & (w > 0) & (lo < n_r)
     lo, hi, val = np.clip(lo[ok], 0, n_r), np.clip(hi[ok], 0, n_r), w[ok] / (hi[ok] - lo[ok])
     beam = np.repeat(np.arange(n_b), n_e)[ok]
-    diff = np.bincount(lo * n_b + beam, weights=val, minlength=(n_r + 1) * n_b)
-    diff -= np.bincount(hi * n_b + beam, weights=val, minlength=(n_r + 1) * n_b)
-    img = np.cumsum(diff.reshape(n_r + 1, n_b), axis=0)[:n_r]
+    # accumulate beam-major (n_b, n_r): the range cumsum and both blurs then run along contiguous rows
+    diff = np.bincount(beam * (n_r + 1) + lo, weights=val, minlength=n_b * (n_r + 1))
+    diff -= np.bincount(beam * (n_r + 1) + hi, weights=val, minlength=n_b * (n_r + 1))
+    img_t = np.cumsum(diff.reshape(n_b, n_r + 1), axis=1)[:, :n_r]
     beam_step = np.degrees(np.abs(np.diff(geom.bearings_rad)).mean())
-    img = gaussian_filter1d(img, cfg.horizontal_beamwidth_deg / 2.355 / beam_step, axis=1, mode="constant")
-    img = gaussian_filter1d(img, 1.0, axis=0, mode="constant")
+    img = _blur(img_t, 1.0, cfg.horizontal_beamwidth_deg / 2.355 / beam_step, cv2.BORDER_CONSTANT).T
     speckle = rng.exponential(1.0, img.shape)
     if cfg.speckle_smoothing > 0:
-        speckle = gaussian_filter(speckle, cfg.speckle_smoothing)
+        speckle = _blur(speckle, cfg.speckle_smoothing, cfg.speckle_smoothing, cv2.BORDER_REFLECT)
         speckle /= speckle.mean()
     counts = cfg.gain * img * speckle + rng.rayleigh(cfg.noise_level, img.shape)
     full, scale = (255.0, 1.0) if cfg.bits == 8 else (65535.0, 257.0)
     return np.clip(np.rint(counts * scale), 0, full).astype(np.uint8 if cfg.bits == 8 else np.uint16)
+
+
+@functools.cache
+def _gaussian_kernel(sigma: float) -> FloatArray:
+    """The normalised 1-D Gaussian of ``scipy.ndimage.gaussian_filter1d`` (truncated at 4 sigma)."""
+    radius = int(4.0 * sigma + 0.5)
+    k = np.exp(-0.5 * (np.arange(-radius, radius + 1) / sigma) ** 2)
+    return k / k.sum()
+
+
+def _blur(a: FloatArray, sigma_rows: float, sigma_cols: float, border: int) -> FloatArray:
+    """Separable Gaussian blur of a 2-D array: sigma_rows along each row (axis 1), sigma_cols along axis 0.
+
+    Equals scipy's ``gaussian_filter1d`` on both axes (``constant`` = BORDER_CONSTANT, ``reflect`` =
+    BORDER_REFLECT) up to rounding, but is several times faster.
+    """
+    return cv2.sepFilter2D(np.ascontiguousarray(a), cv2.CV_64F, _gaussian_kernel(sigma_rows),
+                           _gaussian_kernel(sigma_cols), borderType=border)
 
 
 def sonar_pings(world: World, traj: Trajectory, ext: Extrinsic, times: FloatArray, cfg: SonarSimConfig,
