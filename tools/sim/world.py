@@ -287,10 +287,10 @@ def _azimuth_windows(arr: PrismArrays, ref: FloatArray, t_ref: float, margin: Fl
     return c_ang, np.where(full, np.pi, np.minimum(half, np.pi)), dmin
 
 
-def _pairs(ray_az: FloatArray, ray_ok: NDArray[np.bool_], c_ang: FloatArray, half: FloatArray,
+def _pairs(order: NDArray[np.int64], ray_az: FloatArray, c_ang: FloatArray, half: FloatArray,
            keep: NDArray[np.bool_]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """(ray, prism) index pairs whose ray azimuth lies in the prism's window."""
-    order = np.flatnonzero(ray_ok)[np.argsort(ray_az[ray_ok], kind="stable")]
+    """(ray, prism) index pairs whose ray azimuth lies in the prism's window; `order`: the candidate rays
+    sorted by azimuth."""
     az_sorted = ray_az[order]
     pid = np.flatnonzero(keep)
     lo, hi, h = c_ang[pid] - half[pid], c_ang[pid] + half[pid], half[pid]
@@ -316,7 +316,8 @@ def cast_rays(arr: PrismArrays, origins: FloatArray, dirs: FloatArray, times: Fl
               min_s: FloatArray | None = None) -> Hits:
     """First hit (min_s < s <= max_s; min_s defaults to 0) of each ray among the prisms.
 
-    origins (N, 3), unit dirs (N, 3), times (N,) select the position of moving prisms.
+    origins (N, 3), unit dirs (N, 3), times (N,) select the position of moving prisms. Per-pair work runs
+    on 1-D gathers of the ray components, and the full ray only for pairs that survive the slab test.
     """
     n = origins.shape[0]
     best = np.full(n, np.inf)
@@ -331,36 +332,42 @@ def cast_rays(arr: PrismArrays, origins: FloatArray, dirs: FloatArray, times: Fl
     margin = spread + arr.lane_speed * dt + 1e-6
     c_ang, half, dmin = _azimuth_windows(arr, ref, t_ref, margin)
     keep = dmin <= max_s.max()
-    horiz = np.hypot(dirs[:, 0], dirs[:, 1])
-    ray_az = np.arctan2(dirs[:, 1], dirs[:, 0])
+    ox, oy, oz = (np.ascontiguousarray(origins[:, i]) for i in range(3))
+    ux, uy, uz = (np.ascontiguousarray(dirs[:, i]) for i in range(3))
+    horiz = np.hypot(ux, uy)
+    ray_az = np.arctan2(uy, ux)
     ray_ok = max_s > 0
     # pair rays with prisms by azimuth, separately per class of horizontal reach so that short rays
-    # (steep downward ones, stopped by the water) never meet distant prisms
+    # (steep downward ones, stopped by the water) never meet distant prisms; one sort serves every class
     reach = max_s * horiz + spread
     cls = np.searchsorted(_REACH_CLASSES, reach)
-    parts = [_pairs(ray_az, ray_ok & (cls == c), c_ang, half, keep & (dmin <= _REACH_CLASSES[c]))
+    order = np.argsort(ray_az, kind="stable")
+    cls_sorted = np.where(ray_ok, cls, -1)[order]
+    parts = [_pairs(order[cls_sorted == c], ray_az, c_ang, half, keep & (dmin <= _REACH_CLASSES[c]))
              for c in np.unique(cls[ray_ok])]
     if not parts:
         return Hits(best, prism, normal)
     ri = np.concatenate([q[0] for q in parts])
     pj = np.concatenate([q[1] for q in parts])
     # vertical slab first: it culls most pairs (rays that leave the prism's z interval before reaching it)
-    o = origins[ri]
-    u = dirs[ri]
+    o_z, u_z, zb, zt = oz[ri], uz[ri], arr.zb[pj], arr.zt[pj]
     with np.errstate(divide="ignore", invalid="ignore"):
-        z0 = (arr.zb[pj] - o[:, 2]) / u[:, 2]
-        z1 = (arr.zt[pj] - o[:, 2]) / u[:, 2]
-    flat = np.abs(u[:, 2]) < _EPS
-    inside_z = (o[:, 2] >= arr.zb[pj]) & (o[:, 2] <= arr.zt[pj])
+        z0 = (zb - o_z) / u_z
+        z1 = (zt - o_z) / u_z
+    flat = np.abs(u_z) < _EPS
+    inside_z = (o_z >= zb) & (o_z <= zt)
     zin = np.where(flat, np.where(inside_z, -np.inf, np.inf), np.minimum(z0, z1))
     zout = np.minimum(np.where(flat, np.where(inside_z, np.inf, -np.inf), np.maximum(z0, z1)), max_s[ri])
-    sel = (zout >= np.maximum(zin, 0.0)) & (dmin[pj] <= zout * horiz[ri] + spread)
-    ri, pj, o, u, zin, zout = ri[sel], pj[sel], o[sel], u[sel], zin[sel], zout[sel]
+    sel = np.flatnonzero((zout >= np.maximum(zin, 0.0)) & (dmin[pj] <= zout * horiz[ri] + spread))
+    ri, pj, zin, zout = ri[sel], pj[sel], zin[sel], zout[sel]
     if ri.size == 0:
         return Hits(best, prism, normal)
-    moving = arr.lane_speed[pj] > 0
-    if moving.any():
-        o[moving, :2] -= arr.offsets(pj[moving], times[ri[moving]])
+    o_x, o_y, u_x, u_y, u_z = ox[ri], oy[ri], ux[ri], uy[ri], u_z[sel]
+    moving = np.flatnonzero(arr.lane_speed[pj] > 0)
+    if moving.size:
+        off = arr.offsets(pj[moving], times[ri[moving]])
+        o_x[moving] -= off[:, 0]
+        o_y[moving] -= off[:, 1]
     hin = np.full(ri.size, np.inf)
     hout = np.full(ri.size, -np.inf)
     kin = np.zeros(ri.size, dtype=np.int64)  # entering edge of a polygon
@@ -369,10 +376,10 @@ def cast_rays(arr: PrismArrays, origins: FloatArray, dirs: FloatArray, times: Fl
     ci = np.flatnonzero(circ)
     if ci.size:
         q = pj[ci]
-        px, py = o[ci, 0] - arr.center[q, 0], o[ci, 1] - arr.center[q, 1]
-        ux, uy = u[ci, 0], u[ci, 1]
-        a = ux * ux + uy * uy
-        b = px * ux + py * uy
+        px, py = o_x[ci] - arr.center[q, 0], o_y[ci] - arr.center[q, 1]
+        cux, cuy = u_x[ci], u_y[ci]
+        a = cux * cux + cuy * cuy
+        b = px * cux + py * cuy
         c = px * px + py * py - arr.radius[q] ** 2
         disc = b * b - a * c
         ok = (disc >= 0) & (a > _EPS)
@@ -386,8 +393,8 @@ def cast_rays(arr: PrismArrays, origins: FloatArray, dirs: FloatArray, times: Fl
     if pi_.size:
         q = pj[pi_]
         nx, ny = arr.edge_nx[q], arr.edge_ny[q]  # (P, K)
-        num = arr.edge_d[q] - (nx * o[pi_, 0, None] + ny * o[pi_, 1, None])
-        den = nx * u[pi_, 0, None] + ny * u[pi_, 1, None]
+        num = arr.edge_d[q] - (nx * o_x[pi_, None] + ny * o_y[pi_, None])
+        den = nx * u_x[pi_, None] + ny * u_y[pi_, None]
         with np.errstate(divide="ignore", invalid="ignore"):
             r = num / den
         s_in_k = np.where(den < -_EPS, r, np.where((den <= _EPS) & (num < -1e-9), np.inf, -np.inf))
@@ -395,17 +402,19 @@ def cast_rays(arr: PrismArrays, origins: FloatArray, dirs: FloatArray, times: Fl
         hin[pi_] = np.take_along_axis(s_in_k, kin[pi_, None], axis=1)[:, 0]
         hout[pi_] = np.where(den > _EPS, r, np.inf).min(axis=1)
     s_enter = np.maximum(hin, zin)
-    hit = (s_enter <= np.minimum(hout, zout)) & (s_enter > (0.0 if min_s is None else min_s[ri]))
+    hit = np.flatnonzero((s_enter <= np.minimum(hout, zout)) & (s_enter > (0.0 if min_s is None else min_s[ri])))
     ri, pj, s_enter, from_z, kin = ri[hit], pj[hit], s_enter[hit], (zin > hin)[hit], kin[hit]
-    o, u = o[hit], u[hit]
+    o_x, o_y, u_x, u_y, u_z = o_x[hit], o_y[hit], u_x[hit], u_y[hit], u_z[hit]
     np.minimum.at(best, ri, s_enter)
-    win = s_enter == best[ri]
-    ri, pj, s_enter, from_z, kin, o, u = ri[win], pj[win], s_enter[win], from_z[win], kin[win], o[win], u[win]
-    pt = o[:, :2] + s_enter[:, None] * u[:, :2] - arr.center[pj]
-    radial = pt / np.maximum(arr.radius[pj], _EPS)[:, None]
-    edge = np.stack([arr.edge_nx[pj, kin], arr.edge_ny[pj, kin]], axis=1)
-    hn = np.where(arr.is_circle[pj][:, None], radial, edge)
+    win = np.flatnonzero(s_enter == best[ri])
+    ri, pj, s_enter, from_z, kin = ri[win], pj[win], s_enter[win], from_z[win], kin[win]
+    o_x, o_y, u_x, u_y, u_z = o_x[win], o_y[win], u_x[win], u_y[win], u_z[win]
+    circle = arr.is_circle[pj]
+    r_safe = np.maximum(arr.radius[pj], _EPS)
+    hx = np.where(circle, (o_x + s_enter * u_x - arr.center[pj, 0]) / r_safe, arr.edge_nx[pj, kin])
+    hy = np.where(circle, (o_y + s_enter * u_y - arr.center[pj, 1]) / r_safe, arr.edge_ny[pj, kin])
     prism[ri] = pj
-    normal[ri, :2] = np.where(from_z[:, None], 0.0, hn)
-    normal[ri, 2] = np.where(from_z, -np.sign(u[:, 2]), 0.0)
+    normal[ri, 0] = np.where(from_z, 0.0, hx)
+    normal[ri, 1] = np.where(from_z, 0.0, hy)
+    normal[ri, 2] = np.where(from_z, -np.sign(u_z), 0.0)
     return Hits(best, prism, normal)
