@@ -18,6 +18,7 @@ from protocol.errors import ConfigError
 FloatArray = NDArray[np.float64]
 _EPS = 1e-12
 _REACH_CLASSES = np.array([4.0, 8.0, 16.0, 32.0, 64.0, np.inf])  # metres of horizontal reach
+_DISTANCE_TIERS = np.array([3.0, 6.0, 12.0, 25.0, 50.0])  # prisms are intersected nearest tier first (m)
 
 
 @dataclass(frozen=True, slots=True)
@@ -312,66 +313,13 @@ def _pairs(order: NDArray[np.int64], ray_az: FloatArray, c_ang: FloatArray, half
     return ray_of_pair, prism_of_pair
 
 
-def cast_rays(arr: PrismArrays, origins: FloatArray, dirs: FloatArray, times: FloatArray, max_s: FloatArray,
-              min_s: FloatArray | None = None) -> Hits:
-    """First hit (min_s < s <= max_s; min_s defaults to 0) of each ray among the prisms.
-
-    origins (N, 3), unit dirs (N, 3), times (N,) select the position of moving prisms. Per-pair work runs
-    on 1-D gathers of the ray components, and the full ray only for pairs that survive the slab test.
-    """
-    n = origins.shape[0]
-    best = np.full(n, np.inf)
-    prism = np.full(n, -1, dtype=np.int64)
-    normal = np.zeros((n, 3))
-    if n == 0 or len(arr.zb) == 0:
-        return Hits(best, prism, normal)
-    ref = origins[:, :2].mean(axis=0)
-    t_ref = float(times.mean())
-    spread = float(np.hypot(*(origins[:, :2] - ref).T).max())
-    dt = float(np.abs(times - t_ref).max())
-    margin = spread + arr.lane_speed * dt + 1e-6
-    c_ang, half, dmin = _azimuth_windows(arr, ref, t_ref, margin)
-    keep = dmin <= max_s.max()
-    ox, oy, oz = (np.ascontiguousarray(origins[:, i]) for i in range(3))
-    ux, uy, uz = (np.ascontiguousarray(dirs[:, i]) for i in range(3))
-    horiz = np.hypot(ux, uy)
-    ray_az = np.arctan2(uy, ux)
-    ray_ok = max_s > 0
-    # pair rays with prisms by azimuth, separately per class of horizontal reach so that short rays
-    # (steep downward ones, stopped by the water) never meet distant prisms; one sort serves every class
-    reach = max_s * horiz + spread
-    cls = np.searchsorted(_REACH_CLASSES, reach)
-    order = np.argsort(ray_az, kind="stable")
-    cls_sorted = np.where(ray_ok, cls, -1)[order]
-    parts = [_pairs(order[cls_sorted == c], ray_az, c_ang, half, keep & (dmin <= _REACH_CLASSES[c]))
-             for c in np.unique(cls[ray_ok])]
-    if not parts:
-        return Hits(best, prism, normal)
-    ri = np.concatenate([q[0] for q in parts])
-    pj = np.concatenate([q[1] for q in parts])
-    # vertical slab first: it culls most pairs (rays that leave the prism's z interval before reaching it)
-    o_z, u_z, zb, zt = oz[ri], uz[ri], arr.zb[pj], arr.zt[pj]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        z0 = (zb - o_z) / u_z
-        z1 = (zt - o_z) / u_z
-    flat = np.abs(u_z) < _EPS
-    inside_z = (o_z >= zb) & (o_z <= zt)
-    zin = np.where(flat, np.where(inside_z, -np.inf, np.inf), np.minimum(z0, z1))
-    zout = np.minimum(np.where(flat, np.where(inside_z, np.inf, -np.inf), np.maximum(z0, z1)), max_s[ri])
-    sel = np.flatnonzero((zout >= np.maximum(zin, 0.0)) & (dmin[pj] <= zout * horiz[ri] + spread))
-    ri, pj, zin, zout = ri[sel], pj[sel], zin[sel], zout[sel]
-    if ri.size == 0:
-        return Hits(best, prism, normal)
-    o_x, o_y, u_x, u_y, u_z = ox[ri], oy[ri], ux[ri], uy[ri], u_z[sel]
-    moving = np.flatnonzero(arr.lane_speed[pj] > 0)
-    if moving.size:
-        off = arr.offsets(pj[moving], times[ri[moving]])
-        o_x[moving] -= off[:, 0]
-        o_y[moving] -= off[:, 1]
-    hin = np.full(ri.size, np.inf)
-    hout = np.full(ri.size, -np.inf)
-    kin = np.zeros(ri.size, dtype=np.int64)  # entering edge of a polygon
-
+def _footprint_entry(arr: PrismArrays, pj: NDArray[np.int64], o_x: FloatArray, o_y: FloatArray, u_x: FloatArray,
+                     u_y: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.int64]]:
+    """Entry and exit distances of rays into the vertical extrusions of footprints pj (entry > exit = miss),
+    and the entering edge of polygons (0 for circles)."""
+    hin = np.full(pj.size, np.inf)
+    hout = np.full(pj.size, -np.inf)
+    kin = np.zeros(pj.size, dtype=np.int64)
     circ = arr.is_circle[pj]
     ci = np.flatnonzero(circ)
     if ci.size:
@@ -401,11 +349,85 @@ def cast_rays(arr: PrismArrays, origins: FloatArray, dirs: FloatArray, times: Fl
         kin[pi_] = s_in_k.argmax(axis=1)
         hin[pi_] = np.take_along_axis(s_in_k, kin[pi_, None], axis=1)[:, 0]
         hout[pi_] = np.where(den > _EPS, r, np.inf).min(axis=1)
-    s_enter = np.maximum(hin, zin)
-    hit = np.flatnonzero((s_enter <= np.minimum(hout, zout)) & (s_enter > (0.0 if min_s is None else min_s[ri])))
-    ri, pj, s_enter, from_z, kin = ri[hit], pj[hit], s_enter[hit], (zin > hin)[hit], kin[hit]
-    o_x, o_y, u_x, u_y, u_z = o_x[hit], o_y[hit], u_x[hit], u_y[hit], u_z[hit]
-    np.minimum.at(best, ri, s_enter)
+    return hin, hout, kin
+
+
+def cast_rays(arr: PrismArrays, origins: FloatArray, dirs: FloatArray, times: FloatArray, max_s: FloatArray,
+              min_s: FloatArray | None = None) -> Hits:
+    """First hit (min_s < s <= max_s; min_s defaults to 0) of each ray among the prisms.
+
+    origins (N, 3), unit dirs (N, 3), times (N,) select the position of moving prisms. Per-pair work runs
+    on 1-D gathers of the ray components, and the full ray only for pairs that survive the slab test.
+    """
+    n = origins.shape[0]
+    best = np.full(n, np.inf)
+    prism = np.full(n, -1, dtype=np.int64)
+    normal = np.zeros((n, 3))
+    if n == 0 or len(arr.zb) == 0:
+        return Hits(best, prism, normal)
+    ref = origins[:, :2].mean(axis=0)
+    t_ref = float(times.mean())
+    spread = float(np.hypot(*(origins[:, :2] - ref).T).max())
+    dt = float(np.abs(times - t_ref).max())
+    margin = spread + arr.lane_speed * dt + 1e-6
+    c_ang, half, dmin = _azimuth_windows(arr, ref, t_ref, margin)
+    keep = dmin <= max_s.max()
+    ox, oy, oz = (np.ascontiguousarray(origins[:, i]) for i in range(3))
+    ux, uy, uz = (np.ascontiguousarray(dirs[:, i]) for i in range(3))
+    horiz = np.hypot(ux, uy)
+    ray_az = np.arctan2(uy, ux)
+    ray_ok = max_s > 0
+    # pair rays with prisms by azimuth, separately per class of horizontal reach so that short rays
+    # (steep downward ones, stopped by the water) never meet distant prisms, and per vertical direction so
+    # that rising rays never meet prisms below all origins, nor falling ones prisms above them
+    reach = max_s * horiz + spread
+    n_reach = len(_REACH_CLASSES)
+    cls = np.searchsorted(_REACH_CLASSES, reach) + n_reach * (uz > 0)
+    vertical_ok = (arr.zb <= oz.max(), arr.zt >= oz.min())  # falling, rising
+    order = np.argsort(ray_az, kind="stable")  # one sort serves every class
+    cls_sorted = np.where(ray_ok, cls, -1)[order]
+    parts = [_pairs(order[cls_sorted == c], ray_az, c_ang, half,
+                    keep & (dmin <= _REACH_CLASSES[c % n_reach]) & vertical_ok[c // n_reach])
+             for c in np.unique(cls[ray_ok])]
+    if not parts:
+        return Hits(best, prism, normal)
+    ri = np.concatenate([q[0] for q in parts])
+    pj = np.concatenate([q[1] for q in parts])
+    # vertical slab first: it culls most pairs (rays that leave the prism's z interval before reaching it)
+    o_z, u_z, zb, zt = oz[ri], uz[ri], arr.zb[pj], arr.zt[pj]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z0 = (zb - o_z) / u_z
+        z1 = (zt - o_z) / u_z
+    flat = np.abs(u_z) < _EPS
+    inside_z = (o_z >= zb) & (o_z <= zt)
+    zin = np.where(flat, np.where(inside_z, -np.inf, np.inf), np.minimum(z0, z1))
+    zout = np.minimum(np.where(flat, np.where(inside_z, np.inf, -np.inf), np.maximum(z0, z1)), max_s[ri])
+    sel = np.flatnonzero((zout >= np.maximum(zin, 0.0)) & (dmin[pj] <= zout * horiz[ri] + spread))
+    ri, pj, zin, zout = ri[sel], pj[sel], zin[sel], zout[sel]
+    if ri.size == 0:
+        return Hits(best, prism, normal)
+    u_z = u_z[sel]
+    # intersect nearest prisms first: a pair cannot beat a hit already closer than its prism's distance bound
+    tier = np.searchsorted(_DISTANCE_TIERS, dmin[pj])
+    found = []
+    for t in np.unique(tier):
+        idx = np.flatnonzero(tier == t)
+        idx = idx[best[ri[idx]] >= dmin[pj[idx]]]
+        r_i, p_j = ri[idx], pj[idx]
+        o_x, o_y = ox[r_i], oy[r_i]
+        moving = np.flatnonzero(arr.lane_speed[p_j] > 0)
+        if moving.size:
+            off = arr.offsets(p_j[moving], times[r_i[moving]])
+            o_x[moving] -= off[:, 0]
+            o_y[moving] -= off[:, 1]
+        hin, hout, kin = _footprint_entry(arr, p_j, o_x, o_y, ux[r_i], uy[r_i])
+        s_enter = np.maximum(hin, zin[idx])
+        hit = np.flatnonzero((s_enter <= np.minimum(hout, zout[idx]))
+                             & (s_enter > (0.0 if min_s is None else min_s[r_i])))
+        np.minimum.at(best, r_i[hit], s_enter[hit])
+        found.append((idx[hit], s_enter[hit], (zin[idx] > hin)[hit], kin[hit], o_x[hit], o_y[hit]))
+    h, s_enter, from_z, kin, o_x, o_y = (np.concatenate(c) for c in zip(*found))
+    ri, pj, u_x, u_y, u_z = ri[h], pj[h], ux[ri[h]], uy[ri[h]], u_z[h]
     win = np.flatnonzero(s_enter == best[ri])
     ri, pj, s_enter, from_z, kin = ri[win], pj[win], s_enter[win], from_z[win], kin[win]
     o_x, o_y, u_x, u_y, u_z = o_x[win], o_y[win], u_x[win], u_y[win], u_z[win]
