@@ -107,7 +107,7 @@ def lidar_packets(world: World, traj: Trajectory, ext: Extrinsic, beams: BeamMod
         az = np.mod(azimuth0_deg + rate * t_block, 360.0)
         d_sensor = beams.directions(az.ravel(), rate)  # (P*12, 32, 3)
         pos, rot = sensor_poses(traj, ext, t_block.ravel())
-        d_world = np.einsum("bij,bkj->bki", rot, d_sensor).reshape(-1, 3)
+        d_world = (d_sensor @ rot.transpose(0, 2, 1)).reshape(-1, 3)  # R d per ray (batched matmul, not einsum)
         origins = np.repeat(pos, LASERS, axis=0)
         times = (t_pkt[:, None, None] + offsets[None]).reshape(-1)
         dist, refl = render_rays(world, origins, d_world, times, cfg, rng)

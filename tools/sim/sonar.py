@@ -103,7 +103,7 @@ def render_ping(world: World, origin: FloatArray, rot: FloatArray, t: float, geo
     diff -= np.bincount(beam * (n_r + 1) + hi, weights=val, minlength=n_b * (n_r + 1))
     img_t = np.cumsum(diff.reshape(n_b, n_r + 1), axis=1)[:, :n_r]
     beam_step = np.degrees(np.abs(np.diff(geom.bearings_rad)).mean())
-    img = _blur(img_t, 1.0, cfg.horizontal_beamwidth_deg / 2.355 / beam_step, cv2.BORDER_CONSTANT).T
+    img = np.ascontiguousarray(_blur(img_t, 1.0, cfg.horizontal_beamwidth_deg / 2.355 / beam_step, cv2.BORDER_CONSTANT).T)
     speckle = rng.exponential(1.0, img.shape)
     if cfg.speckle_smoothing > 0:
         speckle = _blur(speckle, cfg.speckle_smoothing, cfg.speckle_smoothing, cv2.BORDER_REFLECT)

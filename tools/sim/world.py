@@ -388,7 +388,7 @@ def cast_rays(arr: PrismArrays, origins: FloatArray, dirs: FloatArray, times: Fl
     cls_sorted = np.where(ray_ok, cls, -1)[order]
     parts = [_pairs(order[cls_sorted == c], ray_az, c_ang, half,
                     keep & (dmin <= _REACH_CLASSES[c % n_reach]) & vertical_ok[c // n_reach])
-             for c in np.unique(cls[ray_ok])]
+             for c in np.flatnonzero(np.bincount(cls[ray_ok], minlength=1))]
     if not parts:
         return Hits(best, prism, normal)
     ri = np.concatenate([q[0] for q in parts])
@@ -410,7 +410,7 @@ def cast_rays(arr: PrismArrays, origins: FloatArray, dirs: FloatArray, times: Fl
     # intersect nearest prisms first: a pair cannot beat a hit already closer than its prism's distance bound
     tier = np.searchsorted(_DISTANCE_TIERS, dmin[pj])
     found = []
-    for t in np.unique(tier):
+    for t in np.flatnonzero(np.bincount(tier)):
         idx = np.flatnonzero(tier == t)
         idx = idx[best[ri[idx]] >= dmin[pj[idx]]]
         r_i, p_j = ri[idx], pj[idx]
