@@ -314,12 +314,10 @@ def _pairs(order: NDArray[np.int64], ray_az: FloatArray, c_ang: FloatArray, half
 
 
 def _footprint_entry(arr: PrismArrays, pj: NDArray[np.int64], o_x: FloatArray, o_y: FloatArray, u_x: FloatArray,
-                     u_y: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.int64]]:
-    """Entry and exit distances of rays into the vertical extrusions of footprints pj (entry > exit = miss),
-    and the entering edge of polygons (0 for circles)."""
+                     u_y: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Entry and exit distances of rays into the vertical extrusions of footprints pj (entry > exit = miss)."""
     hin = np.full(pj.size, np.inf)
     hout = np.full(pj.size, -np.inf)
-    kin = np.zeros(pj.size, dtype=np.int64)
     circ = arr.is_circle[pj]
     ci = np.flatnonzero(circ)
     if ci.size:
@@ -338,18 +336,30 @@ def _footprint_entry(arr: PrismArrays, pj: NDArray[np.int64], o_x: FloatArray, o
         vertical = (a <= _EPS) & (c <= 0)
         hin[ci[vertical]], hout[ci[vertical]] = -np.inf, np.inf
     pi_ = np.flatnonzero(~circ)
-    if pi_.size:
-        q = pj[pi_]
-        nx, ny = arr.edge_nx[q], arr.edge_ny[q]  # (P, K)
-        num = arr.edge_d[q] - (nx * o_x[pi_, None] + ny * o_y[pi_, None])
-        den = nx * u_x[pi_, None] + ny * u_y[pi_, None]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            r = num / den
-        s_in_k = np.where(den < -_EPS, r, np.where((den <= _EPS) & (num < -1e-9), np.inf, -np.inf))
-        kin[pi_] = s_in_k.argmax(axis=1)
-        hin[pi_] = np.take_along_axis(s_in_k, kin[pi_, None], axis=1)[:, 0]
-        hout[pi_] = np.where(den > _EPS, r, np.inf).min(axis=1)
-    return hin, hout, kin
+    if pi_.size:  # Cyrus-Beck: entry = last entering edge, exit = first leaving edge; masked reductions
+        num, den, r = _edge_terms(arr, pj[pi_], o_x[pi_], o_y[pi_], u_x[pi_], u_y[pi_])
+        outside_parallel = ((num < -1e-9) & (den >= -_EPS) & (den <= _EPS)).any(axis=1)
+        hin[pi_] = np.where(outside_parallel, np.inf,
+                            np.maximum.reduce(r, axis=1, where=den < -_EPS, initial=-np.inf))
+        hout[pi_] = np.minimum.reduce(r, axis=1, where=den > _EPS, initial=np.inf)
+    return hin, hout
+
+
+def _edge_terms(arr: PrismArrays, q: NDArray[np.int64], o_x: FloatArray, o_y: FloatArray, u_x: FloatArray,
+                u_y: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(P, K) per polygon edge: n.p - d sign-flipped (num), n.u (den) and the crossing distance num / den."""
+    nx, ny = arr.edge_nx[q], arr.edge_ny[q]
+    num = arr.edge_d[q] - (nx * o_x[:, None] + ny * o_y[:, None])
+    den = nx * u_x[:, None] + ny * u_y[:, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return num, den, num / den
+
+
+def _entering_edge(arr: PrismArrays, q: NDArray[np.int64], o_x: FloatArray, o_y: FloatArray, u_x: FloatArray,
+                   u_y: FloatArray) -> NDArray[np.int64]:
+    """Index of the edge through which each ray enters polygon q (the first edge attaining the entry distance)."""
+    num, den, r = _edge_terms(arr, q, o_x, o_y, u_x, u_y)
+    return np.where(den < -_EPS, r, np.where((den <= _EPS) & (num < -1e-9), np.inf, -np.inf)).argmax(axis=1)
 
 
 def cast_rays(arr: PrismArrays, origins: FloatArray, dirs: FloatArray, times: FloatArray, max_s: FloatArray,
@@ -420,18 +430,21 @@ def cast_rays(arr: PrismArrays, origins: FloatArray, dirs: FloatArray, times: Fl
             off = arr.offsets(p_j[moving], times[r_i[moving]])
             o_x[moving] -= off[:, 0]
             o_y[moving] -= off[:, 1]
-        hin, hout, kin = _footprint_entry(arr, p_j, o_x, o_y, ux[r_i], uy[r_i])
+        hin, hout = _footprint_entry(arr, p_j, o_x, o_y, ux[r_i], uy[r_i])
         s_enter = np.maximum(hin, zin[idx])
         hit = np.flatnonzero((s_enter <= np.minimum(hout, zout[idx]))
                              & (s_enter > (0.0 if min_s is None else min_s[r_i])))
         np.minimum.at(best, r_i[hit], s_enter[hit])
-        found.append((idx[hit], s_enter[hit], (zin[idx] > hin)[hit], kin[hit], o_x[hit], o_y[hit]))
-    h, s_enter, from_z, kin, o_x, o_y = (np.concatenate(c) for c in zip(*found))
+        found.append((idx[hit], s_enter[hit], (zin[idx] > hin)[hit], o_x[hit], o_y[hit]))
+    h, s_enter, from_z, o_x, o_y = (np.concatenate(c) for c in zip(*found))
     ri, pj, u_x, u_y, u_z = ri[h], pj[h], ux[ri[h]], uy[ri[h]], u_z[h]
     win = np.flatnonzero(s_enter == best[ri])
-    ri, pj, s_enter, from_z, kin = ri[win], pj[win], s_enter[win], from_z[win], kin[win]
+    ri, pj, s_enter, from_z = ri[win], pj[win], s_enter[win], from_z[win]
     o_x, o_y, u_x, u_y, u_z = o_x[win], o_y[win], u_x[win], u_y[win], u_z[win]
     circle = arr.is_circle[pj]
+    kin = np.zeros(ri.size, dtype=np.int64)
+    poly = np.flatnonzero(~circle)
+    kin[poly] = _entering_edge(arr, pj[poly], o_x[poly], o_y[poly], u_x[poly], u_y[poly])
     r_safe = np.maximum(arr.radius[pj], _EPS)
     hx = np.where(circle, (o_x + s_enter * u_x - arr.center[pj, 0]) / r_safe, arr.edge_nx[pj, kin])
     hy = np.where(circle, (o_y + s_enter * u_y - arr.center[pj, 1]) / r_safe, arr.edge_ny[pj, kin])
