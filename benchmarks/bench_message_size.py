@@ -1,7 +1,7 @@
 """Keyframe message sizes (kbit) side by side: raw image, JPEG q90, CFAR cells as int32 pairs, the paper's
 rectangles (int32 corners), and our lossless encoding; plus encode/decode time of our encoding.
 
-Run: python -m benchmarks.bench_message_size [--synthetic 20] [--seed 0]
+Run: python -m benchmarks.bench_message_size [--synthetic 20] [--seed 0] [--intensity-threshold T]
 Other images (e.g. simulated missions): call ``size_rows(images)`` and ``markdown_table(rows)``.
 """
 
@@ -65,13 +65,17 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--synthetic", type=int, default=20, help="number of synthetic 1000 x 512 pings")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--intensity-threshold", type=float, default=None, help="override the CFAR default")
     args = parser.parse_args()
+    cfg = CfarConfig() if args.intensity_threshold is None else CfarConfig(intensity_threshold=args.intensity_threshold)
+    print(f"CFAR: {cfg.method}, train {cfg.train_cells}, guard {cfg.guard_cells}, Pfa {cfg.pfa}, "
+          f"intensity >= {cfg.intensity_threshold:g}\n")
     print("Real Oculus ping (tests/data/real/oculus_one_ping_8bit.raw, 703 x 256, 8-bit):\n")
-    print(markdown_table(size_rows([("real ping", real_ping_image(REAL_PING))])))
+    print(markdown_table(size_rows([("real ping", real_ping_image(REAL_PING))], cfg)))
     rng = np.random.default_rng(args.seed)
     synthetic = [(f"synthetic {i}", synthetic_ping(rng)) for i in range(args.synthetic)]
     print(f"\nSynthetic sonar-like pings (1000 ranges x 512 beams, seed {args.seed}):\n")
-    print(markdown_table(size_rows(synthetic)))
+    print(markdown_table(size_rows(synthetic, cfg)))
 
 
 if __name__ == "__main__":

@@ -236,7 +236,7 @@ def _decode_tree(payload: bytes, n_r: int, n_b: int, depth: int, n_cells: int) -
                 else:
                     c = cx[child] + 8 * ones
                     z, o = n0[c], n1[c]
-                    p = ((2 * z + 1) << _PROB_BITS) // (2 * (z + o) + 2)
+                    p = ((2 * z + 1) << _PROB_BITS) // (2 * (z + o) + 2)  # _p_zero, inlined for speed
                     p = min(max(p, _P_MIN), _PROB_ONE - _P_MIN)
                     bound = (rng >> _PROB_BITS) * p
                     if code < bound:

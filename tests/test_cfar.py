@@ -64,7 +64,7 @@ def test_matches_cell_by_cell_reference_including_edges(method: str) -> None:
     rng = np.random.default_rng(7)
     img = rng.exponential(20.0, (90, 3))
     img[[0, 13, 45, 89], [0, 1, 2, 1]] = 400.0
-    for n_ranges in (90, 40, 30):  # 40 and 30 are shorter than a full two-sided window
+    for n_ranges in (90, 40, 20):  # 40: short two-sided band; 20: rows 8-11 have no window at all
         cfg = CfarConfig(method=method, intensity_threshold=30.0, train_cells=20, guard_cells=4, rank=6)
         np.testing.assert_array_equal(cfar_detect(img[:n_ranges], cfg), reference_cfar(img[:n_ranges], cfg))
 
