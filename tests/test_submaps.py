@@ -1,0 +1,58 @@
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from onboard_usv.submaps import build_submap, voxel_downsample_2d
+from protocol.errors import WaterlineError
+from protocol.geometry import se2_inverse, transform_points_2d
+
+
+def test_voxel_centroids():
+    pts = np.array([[0.1, 0.1], [0.3, 0.2], [1.2, 0.1], [-0.1, -0.1]])
+    out = voxel_downsample_2d(pts, 0.5)
+    got = sorted(map(tuple, np.round(out, 9)))
+    assert got == sorted([(0.2, 0.15), (1.2, 0.1), (-0.1, -0.1)])
+
+
+def test_voxel_empty_and_bad_cell():
+    assert voxel_downsample_2d(np.empty((0, 2)), 0.25).shape == (0, 2)
+    with pytest.raises(WaterlineError):
+        voxel_downsample_2d(np.ones((3, 2)), 0.0)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), n=st.integers(1, 500), cell=st.floats(0.05, 3.0))
+def test_voxel_is_the_centroid_of_every_occupied_cell(seed, n, cell):
+    pts = np.random.default_rng(seed).normal(0, 5, (n, 2))
+    groups: dict[tuple[int, int], list[np.ndarray]] = {}
+    for p, c in zip(pts, np.floor(pts / cell).astype(int)):
+        groups.setdefault((int(c[0]), int(c[1])), []).append(p)
+    want = np.array(sorted(tuple(np.mean(g, axis=0)) for g in groups.values()))
+    got = np.array(sorted(map(tuple, voxel_downsample_2d(pts, cell))))
+    np.testing.assert_allclose(got, want, atol=1e-9)
+
+
+def test_submap_expresses_the_window_in_the_last_keyframe_frame():
+    rng = np.random.default_rng(3)
+    world = rng.uniform(-30, 30, (600, 2))
+    poses = [(2.0 * k, 0.5 * k, 0.2 * k) for k in range(6)]
+    # each keyframe sees a slice of the world in its own frame
+    clouds = [transform_points_2d(se2_inverse(p), world[100 * k : 100 * (k + 1)]) for k, p in enumerate(poses)]
+    sub = build_submap(poses, clouds, i=4, window=2, cell=1e-3)
+    want = transform_points_2d(se2_inverse(poses[4]), world[200:500])
+    np.testing.assert_allclose(np.sort(sub, axis=0), np.sort(want, axis=0), atol=1e-9)
+    # the window is clipped at the first keyframe
+    assert len(build_submap(poses, clouds, i=1, window=5, cell=1e-3)) == 200
+
+
+def test_submap_voxelises_and_checks_its_arguments():
+    poses = [(0.0, 0.0, 0.0), (1.0, 0.0, math.pi / 2)]
+    clouds = [np.zeros((5, 2)), np.zeros((5, 2))]
+    assert len(build_submap(poses, clouds, 1, 1, 0.25)) == 2
+    with pytest.raises(WaterlineError):
+        build_submap(poses, clouds, 2, 1, 0.25)
+    with pytest.raises(WaterlineError):
+        build_submap(poses, clouds[:1], 0, 1, 0.25)
