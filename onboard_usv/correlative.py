@@ -167,77 +167,80 @@ def _pose(problem: SearchProblem, rot: int, tx: int, ty: int) -> tuple[float, fl
     return float(u[0] - (c * cx - s * cy)), float(u[1] - (s * cx + c * cy)), math.atan2(s, c)
 
 
-def _bounds(problem: SearchProblem, flat_cells: IntArray, lvl: IntArray, rot: IntArray, tx: IntArray, ty: IntArray) -> IntArray:
-    """Score (level 0) or upper bound (level > 0) of each node."""
+def flat_offsets(problem: SearchProblem) -> IntArray:
+    """(n_pad, n_pts) offset of each rotated point into one level of the pyramid (its ring's grid)."""
+    _, _, h, w = problem.pyramid.shape
+    return problem.ring * (h * w) + problem.cells_x * w + problem.cells_y
+
+
+def _bounds(problem: SearchProblem, flat: IntArray, nodes: IntArray) -> IntArray:
+    """Score (level 0) or upper bound (level > 0) of each node (rows of level, rotation, tx, ty)."""
     _, rings, h, w = problem.pyramid.shape
+    lvl, rot, tx, ty = nodes.T
     m = problem.schedule[lvl, 1]
-    ref = rot + np.where(m > 0, 2 ** np.maximum(m - 1, 0), 0)
+    ref = rot + np.where(m > 0, 1 << np.maximum(m - 1, 0), 0)
     offset = lvl * (rings * h * w) + tx * w + ty
-    return problem.pyramid.reshape(-1)[flat_cells[ref] + offset[:, None]].sum(axis=1, dtype=np.int64)
+    idx = flat[ref]
+    idx += offset[:, None]
+    return problem.pyramid.reshape(-1)[idx].sum(axis=1, dtype=np.int32)
 
 
 def branch_and_bound(problem: SearchProblem, batch_size: int = 256) -> SearchResult:
     """Exact maximiser of the discrete objective by best-first branch and bound, expanding nodes in batches."""
-    _, _, h, w = problem.pyramid.shape
-    flat_cells = problem.ring * (h * w) + problem.cells_x * w + problem.cells_y
+    flat = flat_offsets(problem)
     top = len(problem.schedule) - 1
     tb, rb = (2 ** problem.schedule[top]).tolist()
     r0 = np.arange(0, problem.n_rot, rb)
     x0 = np.arange(problem.t_lo[0], problem.t_hi[0] + 1, tb)
     y0 = np.arange(problem.t_lo[1], problem.t_hi[1] + 1, tb)
-    rot, tx, ty = (a.ravel() for a in np.meshgrid(r0, x0, y0, indexing="ij"))
-    lvl = np.full(rot.shape, top, np.int64)
-    bound = _bounds(problem, flat_cells, lvl, rot, tx, ty)
-    nodes = len(bound)
-    best, best_node = -1, (0, int(problem.t_lo[0]), int(problem.t_lo[1]))
+    grid = np.meshgrid(np.full(1, top), r0, x0, y0, indexing="ij")
+    nodes = np.column_stack([g.ravel() for g in grid]).astype(np.int64)
+    bound = _bounds(problem, flat, nodes)
+    scored = len(bound)
+    best, best_node = -1, np.array([0, 0, problem.t_lo[0], problem.t_lo[1]])
     while True:
         alive = bound > best
-        lvl, rot, tx, ty, bound = lvl[alive], rot[alive], tx[alive], ty[alive], bound[alive]
+        nodes, bound = nodes[alive], bound[alive]
         if len(bound) == 0:
             break
-        if len(bound) > batch_size:
-            pick = np.zeros(len(bound), bool)
-            pick[np.argpartition(-bound, batch_size)[:batch_size]] = True
-        else:
-            pick = np.ones(len(bound), bool)
-        keep = ~pick
-        c_lvl, c_rot, c_tx, c_ty = _children(problem, lvl[pick], rot[pick], tx[pick], ty[pick])
-        c_bound = _bounds(problem, flat_cells, c_lvl, c_rot, c_tx, c_ty)
-        nodes += len(c_bound)
-        leaf = c_lvl == 0
+        pick = np.zeros(len(bound), bool)
+        pick[np.argpartition(-bound, batch_size)[:batch_size] if len(bound) > batch_size else slice(None)] = True
+        children = _children(problem, nodes[pick])
+        c_bound = _bounds(problem, flat, children)
+        scored += len(c_bound)
+        leaf = children[:, 0] == 0
         if leaf.any():
             i = int(np.argmax(np.where(leaf, c_bound, -1)))
             if c_bound[i] > best:
-                best, best_node = int(c_bound[i]), (int(c_rot[i]), int(c_tx[i]), int(c_ty[i]))
+                best, best_node = int(c_bound[i]), children[i]
         inner = ~leaf
-        lvl = np.concatenate((lvl[keep], c_lvl[inner]))
-        rot = np.concatenate((rot[keep], c_rot[inner]))
-        tx = np.concatenate((tx[keep], c_tx[inner]))
-        ty = np.concatenate((ty[keep], c_ty[inner]))
-        bound = np.concatenate((bound[keep], c_bound[inner]))
-    return SearchResult(_pose(problem, *best_node), best / problem.max_score, best, nodes)
+        nodes = np.concatenate((nodes[~pick], children[inner]))
+        bound = np.concatenate((bound[~pick], c_bound[inner]))
+    _, rot, tx, ty = best_node.tolist()
+    return SearchResult(_pose(problem, rot, tx, ty), best / problem.max_score, best, scored)
 
 
-def _children(problem: SearchProblem, lvl: IntArray, rot: IntArray, tx: IntArray, ty: IntArray) -> tuple[IntArray, ...]:
+def _children(problem: SearchProblem, nodes: IntArray) -> IntArray:
     """Split every node one level down (rotation halves and/or translation quarters), inside the window."""
-    parts = []
     sched = problem.schedule
-    split = sched[lvl] > sched[lvl - 1]  # (n, 2): does this step halve translation / rotation
+    lvl = nodes[:, 0]
+    split = sched[lvl] > sched[lvl - 1]  # does this step halve translation / rotation
+    parts = []
     for split_trans in (True, False):
         for split_rot in (True, False):
             sel = (split[:, 0] == split_trans) & (split[:, 1] == split_rot)
             if not sel.any():
                 continue
-            child = lvl[sel] - 1
-            r_off = [0, 1] if split_rot else [0]
-            t_off = [(0, 0), (0, 1), (1, 0), (1, 1)] if split_trans else [(0, 0)]
-            t_half, r_half = 2 ** sched[child, 0], 2 ** sched[child, 1]
-            for dr in r_off:
-                for dx, dy in t_off:
-                    parts.append((child, rot[sel] + dr * r_half, tx[sel] + dx * t_half, ty[sel] + dy * t_half))
-    c_lvl, c_rot, c_tx, c_ty = (np.concatenate(a) for a in zip(*parts))
-    ok = (c_rot < problem.n_rot) & (c_tx <= problem.t_hi[0]) & (c_ty <= problem.t_hi[1])
-    return c_lvl[ok], c_rot[ok], c_tx[ok], c_ty[ok]
+            parent = nodes[sel]
+            child = parent[:, 0] - 1
+            t_half, r_half = 1 << sched[child, 0], 1 << sched[child, 1]
+            steps = [(dr, dx, dy) for dr in ((0, 1) if split_rot else (0,))
+                     for dx, dy in (((0, 0), (0, 1), (1, 0), (1, 1)) if split_trans else ((0, 0),))]
+            for dr, dx, dy in steps:
+                parts.append(np.column_stack((child, parent[:, 1] + dr * r_half, parent[:, 2] + dx * t_half, parent[:, 3] + dy * t_half)))
+    out = np.concatenate(parts)
+    ok = (out[:, 1] < problem.n_rot) & (out[:, 2] <= problem.t_hi[0]) & (out[:, 3] <= problem.t_hi[1])
+    return out[ok]
 
 
 def exhaustive_search(problem: SearchProblem) -> SearchResult:

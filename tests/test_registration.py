@@ -69,17 +69,16 @@ def test_every_bound_covers_the_leaves_below_it():
     problem = correlative.build_problem(
         pts, case.target, search_window(pts, case.target, CFG, None), CFG.cell, CFG.score_radius, CFG.translation_levels
     )
-    _, _, h, w = problem.pyramid.shape
-    flat = problem.ring * (h * w) + problem.cells_x * w + problem.cells_y
+    flat = correlative.flat_offsets(problem)
     rng = np.random.default_rng(0)
     for lvl, (k, m) in enumerate(problem.schedule.tolist()):
         rot = rng.integers(0, problem.n_rot, 30) // 2**m * 2**m
         tx = rng.integers(problem.t_lo[0], problem.t_hi[0] + 1, 30)
         ty = rng.integers(problem.t_lo[1], problem.t_hi[1] + 1, 30)
-        bounds = correlative._bounds(problem, flat, np.full(30, lvl), rot, tx, ty)
+        bounds = correlative._bounds(problem, flat, np.column_stack((np.full(30, lvl), rot, tx, ty)))
         for b, r0, x0, y0 in zip(bounds, rot, tx, ty):
             r, x, y = (a.ravel() for a in np.meshgrid(np.arange(r0, r0 + 2**m), np.arange(x0, x0 + 2**k), np.arange(y0, y0 + 2**k), indexing="ij"))
-            leaves = correlative._bounds(problem, flat, np.zeros(len(r), np.int64), r, x, y)
+            leaves = correlative._bounds(problem, flat, np.column_stack((np.zeros(len(r), np.int64), r, x, y)))
             assert b >= leaves.max()
 
 
