@@ -134,29 +134,35 @@ def _stats(ms: list[float]) -> dict[str, float]:
 
 
 def run(n_cases: int = 30, n_reference: int = 6, config: RegistrationConfig | None = None, seed: int = 0) -> list[dict[str, object]]:
-    """Run the fast path on n_cases scenes and the exhaustive reference on the first n_reference; print a table.
+    """Registration per candidate: branch and bound on n_cases scenes, the exhaustive reference on the first
+    n_reference and on every scene branch and bound got wrong; print a table and return its rows.
 
-    Returns one row per (path, stage): path, stage, calls, median_ms, p90_ms, max_ms, success_rate; the fast path
-    also gets a row for its success on the reference subset so the two compare on the same cases.
+    Each row: module, calls, median_ms, p90_ms, max_ms (wall clock), success_rate (accepted and within
+    0.2 m / 1 deg of the truth) and false_accept_rate (accepted but wrong). "total" rows are global + refine.
     """
     cfg = config or RegistrationConfig()
     cases = [make_case(seed + i) for i in range(n_cases)]
-    rows: list[dict[str, object]] = []
+    register(cases[0].source, cases[0].target, cfg)  # warm-up: first-call allocations and imports
     fast = [register(c.source, c.target, cfg) for c in cases]
-    slow = [register(c.source, c.target, cfg, method="exhaustive") for c in cases[:n_reference]]
-    for path, results, subset in (("branch_and_bound", fast, cases), ("exhaustive", slow, cases[:n_reference])):
+    # the reference runs on the first n_reference cases and on every case the fast path got wrong
+    ref = sorted(set(range(min(n_reference, n_cases))) | {i for i, (r, c) in enumerate(zip(fast, cases)) if not is_correct(r, c.truth)})
+    slow = [register(cases[i].source, cases[i].target, cfg, method="exhaustive") for i in ref]
+    rows: list[dict[str, object]] = []
+    for path, results, subset in (
+        ("branch_and_bound", fast, cases),
+        ("branch_and_bound, reference cases", [fast[i] for i in ref], [cases[i] for i in ref]),
+        ("exhaustive", slow, [cases[i] for i in ref]),
+    ):
         ok = [is_correct(r, c.truth) for r, c in zip(results, subset)]
+        wrong = [r.success and not good for r, good in zip(results, ok)]
         for stage in ("global", "refine", "total"):
             ms = [r.timings["global_ms"] + r.timings["refine_ms"] if stage == "total" else r.timings[f"{stage}_ms"] for r in results]
-            rows.append({"path": path, "stage": stage, "calls": len(results), **_stats(ms), "success_rate": float(np.mean(ok))})
-    sub_ok = [is_correct(r, c.truth) for r, c in zip(fast[:n_reference], cases[:n_reference])]
-    rows.append({"path": "branch_and_bound (reference subset)", "stage": "total", "calls": n_reference,
-                 **_stats([r.timings["global_ms"] + r.timings["refine_ms"] for r in fast[:n_reference]]),
-                 "success_rate": float(np.mean(sub_ok))})
-    print(f"{'path':38s} {'stage':7s} {'calls':>5s} {'median':>9s} {'p90':>9s} {'max':>9s} {'success':>8s}")
+            rows.append({"module": f"registration {stage} ({path})", "calls": len(results), **_stats(ms),
+                         "success_rate": float(np.mean(ok)), "false_accept_rate": float(np.mean(wrong))})
+    print(f"{'module':52s} {'calls':>5s} {'median':>8s} {'p90':>8s} {'max':>8s} {'success':>8s} {'false+':>7s}")
     for row in rows:
-        print(f"{row['path']:38s} {row['stage']:7s} {row['calls']:5d} {row['median_ms']:9.1f} {row['p90_ms']:9.1f} "
-              f"{row['max_ms']:9.1f} {100 * row['success_rate']:7.0f}%")
+        print(f"{row['module']:52s} {row['calls']:5d} {row['median_ms']:8.1f} {row['p90_ms']:8.1f} {row['max_ms']:8.1f} "
+              f"{100 * row['success_rate']:7.0f}% {100 * row['false_accept_rate']:6.0f}%")
     return rows
 
 

@@ -20,8 +20,12 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import signal
 
+from protocol.errors import WaterlineError
+
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+
+MAX_PYRAMID_CELLS = 2**28  # keeps the pyramid under 256 MB and its offsets within int32
 
 
 @dataclass(frozen=True)
@@ -108,6 +112,8 @@ def build_problem(
     t_lo = pad_lo.astype(np.int64)
     t_hi = t_lo + np.floor((np.asarray(window.centre_hi) - np.asarray(window.centre_lo)) / cell).astype(np.int64)
     shape = t_hi + 2**trans_levels + q_max + rho.max() + 2
+    if int(np.prod(shape)) * len(schedule) * rings > MAX_PYRAMID_CELLS:
+        raise WaterlineError(f"registration search grid {shape[0]}x{shape[1]} at {cell} m is too large: raise the cell or narrow the window")
     likelihood = _likelihood_grid(target, origin, cell, tuple(int(v) for v in shape), score_radius)
     pyramid = np.empty((len(schedule), rings, *likelihood.shape), dtype=np.uint8)
     for lvl in range(len(schedule)):
@@ -167,25 +173,25 @@ def _pose(problem: SearchProblem, rot: int, tx: int, ty: int) -> tuple[float, fl
     return float(u[0] - (c * cx - s * cy)), float(u[1] - (s * cx + c * cy)), math.atan2(s, c)
 
 
-def flat_offsets(problem: SearchProblem) -> IntArray:
+def flat_offsets(problem: SearchProblem) -> NDArray[np.int32]:
     """(n_pad, n_pts) offset of each rotated point into one level of the pyramid (its ring's grid)."""
     _, _, h, w = problem.pyramid.shape
-    return problem.ring * (h * w) + problem.cells_x * w + problem.cells_y
+    return (problem.ring * (h * w) + problem.cells_x * w + problem.cells_y).astype(np.int32)
 
 
-def _bounds(problem: SearchProblem, flat: IntArray, nodes: IntArray) -> IntArray:
+def _bounds(problem: SearchProblem, flat: NDArray[np.int32], nodes: IntArray) -> NDArray[np.int32]:
     """Score (level 0) or upper bound (level > 0) of each node (rows of level, rotation, tx, ty)."""
     _, rings, h, w = problem.pyramid.shape
     lvl, rot, tx, ty = nodes.T
     m = problem.schedule[lvl, 1]
     ref = rot + np.where(m > 0, 1 << np.maximum(m - 1, 0), 0)
-    offset = lvl * (rings * h * w) + tx * w + ty
-    idx = flat[ref]
+    offset = (lvl * (rings * h * w) + tx * w + ty).astype(np.int32)
+    idx = np.take(flat, ref, axis=0)
     idx += offset[:, None]
-    return problem.pyramid.reshape(-1)[idx].sum(axis=1, dtype=np.int32)
+    return np.take(problem.pyramid.reshape(-1), idx, mode="clip").sum(axis=1, dtype=np.int32)
 
 
-def branch_and_bound(problem: SearchProblem, batch_size: int = 256) -> SearchResult:
+def branch_and_bound(problem: SearchProblem, batch_size: int = 512) -> SearchResult:
     """Exact maximiser of the discrete objective by best-first branch and bound, expanding nodes in batches."""
     flat = flat_offsets(problem)
     top = len(problem.schedule) - 1

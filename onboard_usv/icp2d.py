@@ -31,9 +31,9 @@ class TargetModel:
         _, idx = tree.query(pts, k=k)
         nb = pts[idx.reshape(len(pts), k)]
         d = nb - nb.mean(axis=1, keepdims=True)
-        cov = np.einsum("nki,nkj->nij", d, d)
-        _, vecs = np.linalg.eigh(cov)
-        return cls(pts, tree, vecs[:, :, 0])
+        sxx, syy, sxy = (d[..., 0] ** 2).sum(1), (d[..., 1] ** 2).sum(1), (d[..., 0] * d[..., 1]).sum(1)
+        major = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # principal axis of the 2x2 scatter; the normal is across it
+        return cls(pts, tree, np.column_stack((-np.sin(major), np.cos(major))))
 
 
 @dataclass(frozen=True)

@@ -109,3 +109,10 @@ def test_degenerate_inputs():
     assert not few.success and few.n_points == 0
     with pytest.raises(WaterlineError):
         register(np.full((50, 2), np.nan), np.zeros((50, 2)), CFG)
+
+
+def test_a_search_grid_too_large_is_refused():
+    rng = np.random.default_rng(0)
+    target = rng.uniform(-50_000, 50_000, (100, 2))
+    with pytest.raises(WaterlineError, match="too large"):
+        register(rng.uniform(-10, 10, (100, 2)), target, CFG)
