@@ -2,11 +2,11 @@
 
 The objective (Olson 2009) is the sum, over source points, of a likelihood grid of the target looked up at the
 cell each transformed point falls in; the likelihood is 1 - (d / r)^2 at distance d < r from the nearest target
-point (a distance transform), quantised to uint8. Poses are a discrete set: rotations theta_i about the source
+point, quantised to uint8. Poses are a discrete set: rotations theta_i about the source
 centroid, translations on the grid's own cells. Over a node (a block of 2^m rotations x a block of 2^k by 2^k
 translations) the objective is bounded by looking the points, rotated by the block's middle rotation, up in the
-grid max-filtered over the translation block and dilated by the farthest any point can move within the rotation
-block. The bound is admissible, so best-first search returns the exact optimum of the discrete objective, the
+grid max-filtered over the translation block and dilated by the farthest the point can move within the rotation
+block (points are grouped in rings by radius, each ring with its own dilation). The bound is admissible, so best-first search returns the exact optimum of the discrete objective, the
 same pose `exhaustive_search` finds by scoring every (theta, x, y).
 """
 
@@ -106,7 +106,8 @@ def build_problem(
     q_min, q_max = np.array([qx.min(), qy.min()]), np.array([qx.max(), qy.max()])
     schedule = _schedule(trans_levels, rot_levels)
     half_turn = np.where(schedule[:, 1] > 0, 2 ** np.maximum(schedule[:, 1] - 1, 0), 0)
-    rho = np.ceil(half_turn[:, None] * ring_radius[None, :] * window.step / cell).astype(np.int64)
+    # how many cells a ring's outermost point can move within half a rotation block (chord <= arc)
+    rho = np.ceil(half_turn[:, None] * ring_radius[None, :] * window.step / cell * (1.0 + 1e-9)).astype(np.int64)
     pad_lo = -q_min + rho.max() + 1
     origin = np.asarray(window.centre_lo) - pad_lo * cell
     t_lo = pad_lo.astype(np.int64)

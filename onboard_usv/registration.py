@@ -105,7 +105,7 @@ def register(
     t0 = time.perf_counter()
     pts = search_points(src, cfg)
     window = search_window(pts, tgt, cfg, initial_guess)
-    problem = build_problem(pts, tgt, window, cfg.cell, cfg.score_radius, cfg.translation_levels)
+    problem = build_problem(pts, tgt, window, cfg.cell, cfg.score_radius, cfg.translation_levels, cfg.rotation_rings)
     found = branch_and_bound(problem, cfg.batch_size) if method == "branch_and_bound" else exhaustive_search(problem)
     t1 = time.perf_counter()
 

@@ -50,6 +50,7 @@ class RegistrationConfig(BaseModel):
         300, ge=10, description="Source points used by the global search (after voxelising to `cell`; a fixed random subset beyond)."
     )
     translation_levels: int = Field(4, ge=0, description="Coarsest translation block is 2^levels cells wide.")
+    rotation_rings: int = Field(4, ge=1, description="Radius rings of source points, each bounded with its own rotation dilation.")
     batch_size: int = Field(512, ge=1, description="Branch-and-bound nodes expanded per vectorised step.")
     icp_max_iterations: int = Field(30, ge=1, description="ICP (point-to-line, Gauss-Newton) iteration cap.")
     icp_tolerance: float = Field(1e-4, gt=0.0, description="ICP stops when the update is below this (m and rad).")
