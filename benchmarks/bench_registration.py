@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 from onboard_usv.registration import RegistrationResult, register
 from onboard_usv.registration_config import RegistrationConfig
 from onboard_usv.submaps import voxel_downsample_2d
-from protocol.geometry import se2_inverse, transform_points_2d, wrap_angle
+from protocol.geometry import se2_compose, se2_inverse, transform_points_2d, wrap_angle
 
 FloatArray = NDArray[np.float64]
 
@@ -144,14 +144,18 @@ def run(n_cases: int = 30, n_reference: int = 6, config: RegistrationConfig | No
     cases = [make_case(seed + i) for i in range(n_cases)]
     register(cases[0].source, cases[0].target, cfg)  # warm-up: first-call allocations and imports
     fast = [register(c.source, c.target, cfg) for c in cases]
+    rng = np.random.default_rng(seed)
+    guesses = [se2_compose(c.truth, (*rng.uniform(-2.0, 2.0, 2), math.radians(rng.uniform(-5.0, 5.0)))) for c in cases]
+    guided = [register(c.source, c.target, cfg, initial_guess=g) for c, g in zip(cases, guesses)]
     # the reference runs on the first n_reference cases and on every case the fast path got wrong
     ref = sorted(set(range(min(n_reference, n_cases))) | {i for i, (r, c) in enumerate(zip(fast, cases)) if not is_correct(r, c.truth)})
     slow = [register(cases[i].source, cases[i].target, cfg, method="exhaustive") for i in ref]
     rows: list[dict[str, object]] = []
     for path, results, subset in (
-        ("branch_and_bound", fast, cases),
-        ("branch_and_bound, reference cases", [fast[i] for i in ref], [cases[i] for i in ref]),
-        ("exhaustive", slow, [cases[i] for i in ref]),
+        ("bnb", fast, cases),
+        ("bnb, guess 2 m/5 deg", guided, cases),
+        ("bnb, reference cases", [fast[i] for i in ref], [cases[i] for i in ref]),
+        ("exhaustive, reference cases", slow, [cases[i] for i in ref]),
     ):
         ok = [is_correct(r, c.truth) for r, c in zip(results, subset)]
         wrong = [r.success and not good for r, good in zip(results, ok)]
@@ -159,9 +163,9 @@ def run(n_cases: int = 30, n_reference: int = 6, config: RegistrationConfig | No
             ms = [r.timings["global_ms"] + r.timings["refine_ms"] if stage == "total" else r.timings[f"{stage}_ms"] for r in results]
             rows.append({"module": f"registration {stage} ({path})", "calls": len(results), **_stats(ms),
                          "success_rate": float(np.mean(ok)), "false_accept_rate": float(np.mean(wrong))})
-    print(f"{'module':52s} {'calls':>5s} {'median':>8s} {'p90':>8s} {'max':>8s} {'success':>8s} {'false+':>7s}")
+    print(f"{'module':50s} {'calls':>5s} {'median':>8s} {'p90':>8s} {'max':>8s} {'success':>8s} {'false+':>7s}")
     for row in rows:
-        print(f"{row['module']:52s} {row['calls']:5d} {row['median_ms']:8.1f} {row['p90_ms']:8.1f} {row['max_ms']:8.1f} "
+        print(f"{row['module']:50s} {row['calls']:5d} {row['median_ms']:8.1f} {row['p90_ms']:8.1f} {row['max_ms']:8.1f} "
               f"{100 * row['success_rate']:7.0f}% {100 * row['false_accept_rate']:6.0f}%")
     return rows
 
