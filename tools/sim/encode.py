@@ -46,11 +46,11 @@ def _encode(ev: SimEvent, t0_unix: float, seq: dict[str, int]) -> bytes:
     if isinstance(d, SonarPing):
         heading, pitch, roll = d.attitude_deg
         return oculus.encode_simple_ping(d.image, d.bearings_rad, d.range_resolution, ping_id=d.ping_id, version=2,
-                                         range_m=d.range_m, gain_percent=50.0, frequency=750e3, master_mode=1,
-                                         speed_of_sound=1500.0, ping_start_time=ev.t_sensor + BOOT_OFFSET_S,
+                                         range_m=d.range_m, gain_percent=d.gain_percent, frequency=d.frequency_hz,
+                                         master_mode=1, speed_of_sound=d.speed_of_sound, ping_start_time=ev.t_sensor + BOOT_OFFSET_S,
                                          heading=heading, pitch=pitch, roll=roll)
     if isinstance(d, DvlMeasurement):
-        return nortek.encode_df21(serial=100996, stamp_unix=stamp, vel_xyz=d.vel_xyz, valid=d.valid,
+        return nortek.encode_df21(serial=d.serial, stamp_unix=stamp, vel_xyz=d.vel_xyz, valid=d.valid,
                                   dist_beam=d.dist_beam, fom=d.fom, sound_speed=d.sound_speed,
                                   temperature=d.temperature, pressure=d.pressure_dbar)
     if isinstance(d, ImuMeasurement):

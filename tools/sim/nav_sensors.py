@@ -36,6 +36,7 @@ class DvlMeasurement:
     sound_speed: float
     temperature: float
     pressure_dbar: float
+    serial: int
 
 
 @dataclass(frozen=True, slots=True)
@@ -103,7 +104,7 @@ def dvl_measurements(world: World, traj: Trajectory, ext: Extrinsic, times: Floa
             float(times[i]), vel[i] if ok else np.full(3, NORTEK_INVALID_VELOCITY), ok,
             dist[i] if ok else np.zeros(4),
             cfg.noise_mps if ok else 10.0, cfg.sound_speed, cfg.temperature_c,
-            float(depth[i] * 1025.0 * GRAVITY / 1e4)))
+            float(depth[i] * 1025.0 * GRAVITY / 1e4), cfg.serial))
     return out
 
 

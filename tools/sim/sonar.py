@@ -50,6 +50,9 @@ class SonarPing:
     range_resolution: float
     range_m: float
     attitude_deg: tuple[float, float, float]  # heading, pitch, roll as the sonar's own AHRS would report
+    gain_percent: float
+    frequency_hz: float
+    speed_of_sound: float
 
 
 def fan_directions(geom: SonarGeometry, cfg: SonarSimConfig, rng: np.random.Generator
@@ -124,5 +127,5 @@ def sonar_pings(world: World, traj: Trajectory, ext: Extrinsic, times: FloatArra
         heading = (90.0 - np.degrees(rpy[i, 2])) % 360.0
         att = (float(heading), float(-np.degrees(rpy[i, 1])), float(np.degrees(rpy[i, 0])))
         out.append(SonarPing(float(t), first_ping_id + i, img, geom.bearings_rad, geom.range_resolution,
-                             cfg.range_m, att))
+                             cfg.range_m, att, cfg.gain_percent, cfg.frequency_hz, cfg.speed_of_sound))
     return out

@@ -115,9 +115,9 @@ class Wave:
 
     @classmethod
     def random(cls, rng: np.random.Generator, amp: float, freq: float) -> Wave:
-        """A primary component at ~freq plus a weaker, slower and a faster one."""
+        """A primary component at ~freq plus a weaker, slower and a faster one; |value| <= amp."""
         fr = freq * np.array([1.0, 0.63, 1.41]) * rng.uniform(0.9, 1.1, 3)
-        return cls(tuple(amp * np.array([1.0, 0.4, 0.25])), tuple(fr), tuple(rng.uniform(0, 2 * np.pi, 3)))
+        return cls(tuple(amp * np.array([1.0, 0.4, 0.25]) / 1.65), tuple(fr), tuple(rng.uniform(0, 2 * np.pi, 3)))
 
 
 @dataclass(frozen=True)
@@ -195,7 +195,7 @@ def auv_trajectory(world: World, index: int, rng: np.random.Generator, cfg: Moti
     depth = float(rng.uniform(*cfg.auv_depth_m))
     wander = min(cfg.auv_depth_wander_m, depth - cfg.auv_depth_m[0] + 0.05, cfg.auv_depth_m[1] - depth + 0.05)
     return Trajectory(
-        f"auv{index + 1}", path, cfg.auv_speed_mps, path.length * (0.37 * lap + rng.uniform(0, 0.2)),
+        f"auv{index + 1}", path, cfg.auv_speed_mps, path.length * (0.37 * lap + 0.3 * (index % len(routes)) + rng.uniform(0, 0.1)),
         Wave.random(rng, 0.05 * cfg.auv_speed_mps * 30 / (2 * np.pi), 1 / 30),
         -depth, Wave.random(rng, max(wander, 0.0), 1 / 90),
         Wave.random(rng, deg(cfg.auv_attitude_wobble_deg), 0.1),
