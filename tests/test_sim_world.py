@@ -79,7 +79,7 @@ def test_environments_deterministic_and_distinct(env: str) -> None:
     assert a.prisms != c.prisms
     xmin, ymin, xmax, ymax = a.bounds
     assert 150 <= xmax - xmin <= 250 and 6 <= a.depth <= 11 or env == "waterfront" and 5.5 <= a.depth <= 7
-    assert {"seawall", "land", "building", "boat"} <= set(a.kinds())
+    assert {"seawall", "building", "boat"} <= set(a.kinds())
     expected = {"bridge": {"pylon", "deck"}, "waterfront": {"piling", "deck", "footbridge"},
                 "harbor": {"pier", "floating_dock", "piling", "hull", "superstructure"}}[env]
     assert expected <= set(a.kinds())

@@ -18,6 +18,7 @@ from protocol.errors import ConfigError
 FloatArray = NDArray[np.float64]
 _EPS = 1e-12
 _REACH_CLASSES = np.array([4.0, 8.0, 16.0, 32.0, 64.0, np.inf])  # metres of horizontal reach
+_TAN_CLASSES = np.array([-np.inf, 0.004, 0.008, 0.016, 0.032, 0.064, 0.128, 0.256])  # lower bounds of tan(elevation)
 
 
 @dataclass(frozen=True, slots=True)
@@ -249,6 +250,25 @@ class PrismArrays:
         return cls(is_circle, center, radius, verts, edge_n, edge_d, zb, zt, lane_dir, lane_len, lane_speed, lane_phase)
 
     @cached_property
+    def n_edges(self) -> NDArray[np.int64]:
+        """Edges of each polygon (its unpadded vertex count); 0 for circles."""
+        real = np.any(self.edge_n != 0.0, axis=2)
+        return np.where(self.is_circle, 0, real.sum(axis=1))
+
+    @cached_property
+    def edge_nx_t(self) -> FloatArray:
+        """(K, M) edge normal x, one contiguous row per edge slot."""
+        return np.ascontiguousarray(self.edge_n[..., 0].T)
+
+    @cached_property
+    def edge_ny_t(self) -> FloatArray:
+        return np.ascontiguousarray(self.edge_n[..., 1].T)
+
+    @cached_property
+    def edge_d_t(self) -> FloatArray:
+        return np.ascontiguousarray(self.edge_d.T)
+
+    @cached_property
     def edge_nx(self) -> FloatArray:
         return np.ascontiguousarray(self.edge_n[..., 0])
 
@@ -334,12 +354,23 @@ def cast_rays(arr: PrismArrays, origins: FloatArray, dirs: FloatArray, times: Fl
     horiz = np.hypot(dirs[:, 0], dirs[:, 1])
     ray_az = np.arctan2(dirs[:, 1], dirs[:, 0])
     ray_ok = max_s > 0
-    # pair rays with prisms by azimuth, separately per class of horizontal reach so that short rays
-    # (steep downward ones, stopped by the water) never meet distant prisms
+    # pair rays with prisms by azimuth, separately per class: downward rays by horizontal reach (so that
+    # steep ones, stopped by the water or the seabed, never meet distant prisms), upward rays by climb
+    # (a ray climbing at tan(e) >= tau passes over a prism of top zt beyond (zt - z0) / tau)
     reach = max_s * horiz + spread
-    cls = np.searchsorted(_REACH_CLASSES, reach)
-    parts = [_pairs(ray_az, ray_ok & (cls == c), c_ang, half, keep & (dmin <= _REACH_CLASSES[c]))
-             for c in np.unique(cls[ray_ok])]
+    tan_e = dirs[:, 2] / np.maximum(horiz, _EPS)
+    up = tan_e > _TAN_CLASSES[1]
+    n_reach = len(_REACH_CLASSES)
+    cls = np.where(up, n_reach + np.searchsorted(_TAN_CLASSES, tan_e, side="right") - 1,
+                   np.searchsorted(_REACH_CLASSES, reach))
+    z_lo, z_hi = float(origins[:, 2].min()), float(origins[:, 2].max())
+    parts = []
+    for c in np.unique(cls[ray_ok]):
+        if c < n_reach:
+            keep_c = keep & (dmin <= _REACH_CLASSES[c]) & (arr.zb < z_hi)
+        else:
+            keep_c = keep & (arr.zt > z_lo) & (dmin <= (arr.zt - z_lo) / _TAN_CLASSES[c - n_reach])
+        parts.append(_pairs(ray_az, ray_ok & (cls == c), c_ang, half, keep_c))
     if not parts:
         return Hits(best, prism, normal)
     ri = np.concatenate([q[0] for q in parts])
@@ -383,17 +414,26 @@ def cast_rays(arr: PrismArrays, origins: FloatArray, dirs: FloatArray, times: Fl
         vertical = (a <= _EPS) & (c <= 0)
         hin[ci[vertical]], hout[ci[vertical]] = -np.inf, np.inf
     pi_ = np.flatnonzero(~circ)
-    if pi_.size:
+    if pi_.size:  # convex polygons: clip the ray's horizontal line by each edge's half-plane
         q = pj[pi_]
-        nx, ny = arr.edge_nx[q], arr.edge_ny[q]  # (P, K)
-        num = arr.edge_d[q] - (nx * o[pi_, 0, None] + ny * o[pi_, 1, None])
-        den = nx * u[pi_, 0, None] + ny * u[pi_, 1, None]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            r = num / den
-        s_in_k = np.where(den < -_EPS, r, np.where((den <= _EPS) & (num < -1e-9), np.inf, -np.inf))
-        kin[pi_] = s_in_k.argmax(axis=1)
-        hin[pi_] = np.take_along_axis(s_in_k, kin[pi_, None], axis=1)[:, 0]
-        hout[pi_] = np.where(den > _EPS, r, np.inf).min(axis=1)
+        ox, oy, ux, uy = o[pi_, 0], o[pi_, 1], u[pi_, 0], u[pi_, 1]
+        s_in = np.full(pi_.size, -np.inf)
+        s_out = np.full(pi_.size, np.inf)
+        k_in = np.zeros(pi_.size, dtype=np.int64)
+        n_edges = arr.n_edges[q]
+        for j in range(int(n_edges.max())):
+            nx, ny, d = arr.edge_nx_t[j][q], arr.edge_ny_t[j][q], arr.edge_d_t[j][q]
+            num = d - nx * ox - ny * oy
+            den = nx * ux + ny * uy
+            with np.errstate(divide="ignore", invalid="ignore"):
+                r = num / den
+            entering, exiting = den < -_EPS, den > _EPS
+            # a parallel edge with the origin outside its half-plane blocks the whole line
+            cand = np.where(entering, r, np.where(exiting | (num >= -1e-9), -np.inf, np.inf))
+            k_in[cand > s_in] = j
+            s_in = np.maximum(s_in, cand)
+            s_out = np.minimum(s_out, np.where(exiting, r, np.inf))
+        hin[pi_], hout[pi_], kin[pi_] = s_in, s_out, k_in
     s_enter = np.maximum(hin, zin)
     hit = (s_enter <= np.minimum(hout, zout)) & (s_enter > (0.0 if min_s is None else min_s[ri]))
     ri, pj, s_enter, from_z, kin = ri[hit], pj[hit], s_enter[hit], (zin > hin)[hit], kin[hit]

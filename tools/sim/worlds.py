@@ -47,17 +47,17 @@ def _prism(kind: str, fp: Circle | Polygon, zb: float, zt: float, mat: tuple[flo
 
 def _shore(rng: np.random.Generator, depth: float, y_wall: float, x0: float, x1: float, north: bool,
            n_buildings: int, setback: tuple[float, float]) -> list[Prism]:
-    """A straight seawall (1 m thick, seabed to +2 m), the land behind it, and buildings on the land."""
+    """A straight seawall (1 m thick, seabed to +2 m) and buildings on the land behind it."""
     sgn = 1.0 if north else -1.0
     wall = rect(x0, min(y_wall, y_wall + sgn), x1, max(y_wall, y_wall + sgn))
-    land_y = (y_wall + sgn, y_wall + sgn * 40.0)
-    land = rect(x0, min(land_y), x1, max(land_y))
-    out = [_prism("seawall", wall, -depth, 2.0, CONCRETE), _prism("land", land, -depth, 1.9, (35.0, 1.0))]
+    # the ground behind the wall is flush with its top: below the LiDAR (~1.8 m) and hidden by the wall from
+    # the water, so only the wall and the buildings on the land are modelled
+    out = [_prism("seawall", wall, -depth, 2.0, CONCRETE)]
     xs = np.linspace(x0 + 12, x1 - 12, n_buildings) + rng.uniform(-4, 4, n_buildings)
     for x in xs:
         length, width = rng.uniform(8, 20), rng.uniform(8, 15)
         y = y_wall + sgn * (rng.uniform(*setback) + width / 2)
-        out.append(_prism("building", box(float(x), float(y), length, width, rng.uniform(-0.2, 0.2)), 1.9,
+        out.append(_prism("building", box(float(x), float(y), length, width, rng.uniform(-0.2, 0.2)), 2.0,
                           float(rng.uniform(6, 25)), (float(rng.uniform(40, 110)), 1.0)))
     return out
 
