@@ -129,13 +129,10 @@ def registration(quick: bool) -> list[BenchRow]:
     from onboard_usv.registration_config import CandidateConfig
 
     budget = KEYFRAME_MS / CandidateConfig().k
-    rows = []
-    for r in run(n_cases=3 if quick else 30, n_reference=1 if quick else 4):
-        stage = str(r["stage"])
-        rows.append(BenchRow("registration", f"{r['path']}: {stage}", int(r["calls"]), float(r["median_ms"]), float(r["p90_ms"]),
-                             float(r["max_ms"]), budget, 40.0 if stage == "total" and r["path"] == "branch_and_bound" else None,
-                             {"success_rate": round(float(r["success_rate"]), 3)}))
-    return rows
+    return [BenchRow("registration", str(r["module"]).removeprefix("registration "), int(r["calls"]), float(r["median_ms"]),
+                     float(r["p90_ms"]), float(r["max_ms"]), budget, 40.0 if r["module"] == "registration total (bnb)" else None,
+                     {"success_rate": round(float(r["success_rate"]), 3), "false_accept_rate": round(float(r["false_accept_rate"]), 3)})
+            for r in run(n_cases=3 if quick else 30, n_reference=1 if quick else 4)]
 
 
 def pcm(quick: bool) -> list[BenchRow]:

@@ -16,6 +16,16 @@ class CandidateConfig(BaseModel):
     max_distance: float | None = Field(
         None, gt=0.0, description="Reject candidates whose descriptor distance exceeds this (None: keep all k)."
     )
+    min_sonar_points: int = Field(
+        300, ge=1,
+        description="AUV submaps with fewer voxels are not matched: small sonar submaps fit almost anywhere in a "
+        "harbour (measured on simulated missions: below ~300 voxels of 0.25 m most gated registrations were wrong).",
+    )
+    merged_radius: float = Field(
+        30.0, gt=0.0,
+        description="Once an AUV is merged, USV keyframes whose estimate lies within this many metres of the AUV "
+        "keyframe's estimate are proposed too (nearest first, up to k).",
+    )
 
 
 class SubmapConfig(BaseModel):
@@ -50,7 +60,8 @@ class RegistrationConfig(BaseModel):
         300, ge=10, description="Source points used by the global search (after voxelising to `cell`; a fixed random subset beyond)."
     )
     translation_levels: int = Field(4, ge=0, description="Coarsest translation block is 2^levels cells wide.")
-    batch_size: int = Field(256, ge=1, description="Branch-and-bound nodes expanded per vectorised step.")
+    rotation_rings: int = Field(4, ge=1, description="Radius rings of source points, each bounded with its own rotation dilation.")
+    batch_size: int = Field(512, ge=1, description="Branch-and-bound nodes expanded per vectorised step.")
     icp_max_iterations: int = Field(30, ge=1, description="ICP (point-to-line, Gauss-Newton) iteration cap.")
     icp_tolerance: float = Field(1e-4, gt=0.0, description="ICP stops when the update is below this (m and rad).")
     max_correspondence_distance: float = Field(1.0, gt=0.0, description="ICP ignores pairs farther apart than this (m).")

@@ -8,6 +8,7 @@ from typing import Any
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from drivers.live_config import LiveConfig
 from onboard_auv.config import AuvConfig
 from onboard_usv.config import UsvConfig
 from protocol.config import FrameConfig
@@ -38,6 +39,7 @@ class ReplayConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
     link: LinkConfig = Field(default_factory=LinkConfig)
     seed: int = Field(0, description="Seed of the simulated link's randomness.")
+    single_robot_baseline: bool = Field(True, description="Also run single-robot sonar SLAM per AUV (baselines/<robot>.single_robot.tum).")
 
 
 class WaterlineConfig(BaseModel):
@@ -51,6 +53,7 @@ class WaterlineConfig(BaseModel):
     auv: AuvConfig = Field(default_factory=AuvConfig)
     usv: UsvConfig = Field(default_factory=UsvConfig)
     sim: SimConfig = Field(default_factory=SimConfig)
+    live: LiveConfig = Field(default_factory=LiveConfig)
 
 
 def load_config(path: Path | None) -> WaterlineConfig:

@@ -47,17 +47,17 @@ def _prism(kind: str, fp: Circle | Polygon, zb: float, zt: float, mat: tuple[flo
 
 def _shore(rng: np.random.Generator, depth: float, y_wall: float, x0: float, x1: float, north: bool,
            n_buildings: int, setback: tuple[float, float]) -> list[Prism]:
-    """A straight seawall (1 m thick, seabed to +2 m), the land behind it, and buildings on the land."""
+    """A straight seawall (1 m thick, seabed to +2 m) and buildings on the land behind it."""
     sgn = 1.0 if north else -1.0
     wall = rect(x0, min(y_wall, y_wall + sgn), x1, max(y_wall, y_wall + sgn))
-    land_y = (y_wall + sgn, y_wall + sgn * 40.0)
-    land = rect(x0, min(land_y), x1, max(land_y))
-    out = [_prism("seawall", wall, -depth, 2.0, CONCRETE), _prism("land", land, -depth, 1.9, (35.0, 1.0))]
+    # the ground behind the wall is flush with its top: below the LiDAR (~1.8 m) and hidden by the wall from
+    # the water, so only the wall and the buildings on the land are modelled
+    out = [_prism("seawall", wall, -depth, 2.0, CONCRETE)]
     xs = np.linspace(x0 + 12, x1 - 12, n_buildings) + rng.uniform(-4, 4, n_buildings)
     for x in xs:
         length, width = rng.uniform(8, 20), rng.uniform(8, 15)
         y = y_wall + sgn * (rng.uniform(*setback) + width / 2)
-        out.append(_prism("building", box(float(x), float(y), length, width, rng.uniform(-0.2, 0.2)), 1.9,
+        out.append(_prism("building", box(float(x), float(y), length, width, rng.uniform(-0.2, 0.2)), 2.0,
                           float(rng.uniform(6, 25)), (float(rng.uniform(40, 110)), 1.0)))
     return out
 
@@ -100,9 +100,9 @@ def bridge(seed: int) -> World:
     p.append(_boat(rng, (-100.0, -8.0), (1.0, 0.0), 200.0, float(rng.uniform(2, 3))))
     p.append(_boat(rng, (100.0, 8.0), (-1.0, 0.0), 200.0, float(rng.uniform(1.5, 2.5))))
     usv = ((-95.0, -32.0), (95.0, -32.0), (95.0, 32.0), (-95.0, 32.0))
-    auvs = (((-70.0, -30.0), (-70.0, 0.0), (10.0, 0.0), (10.0, -30.0)),
+    auvs = (((-70.0, -33.0), (-70.0, 0.0), (10.0, 0.0), (10.0, -33.0)),
             ((90.0, 30.0), (10.0, 30.0), (10.0, 8.0), (90.0, 8.0)),
-            ((-85.0, 5.0), (-85.0, 30.0), (-10.0, 30.0), (-10.0, 5.0)))
+            ((-85.0, 5.0), (-85.0, 33.0), (-10.0, 33.0), (-10.0, 5.0)))
     return World("bridge", seed, depth, tuple(p), (-110.0, -85.0, 110.0, 85.0), usv, auvs)
 
 
@@ -124,7 +124,7 @@ def waterfront(seed: int) -> World:
              (-21.0, 40.0), (-21.0, -12.0)),
             ((79.0, -12.0), (79.0, 40.0), (71.0, 40.0), (71.0, -2.0), (29.0, -2.0), (29.0, 40.0),
              (21.0, 40.0), (21.0, -12.0)),
-            ((-72.0, -25.0), (75.0, -25.0), (75.0, -12.0), (-72.0, -12.0)))
+            ((-72.0, -12.0), (75.0, -12.0), (75.0, -3.0), (-72.0, -3.0)))
     return World("waterfront", seed, depth, tuple(p), (-110.0, -60.0, 110.0, 90.0), usv, auvs)
 
 
@@ -149,7 +149,7 @@ def harbor(seed: int) -> World:
         for y in (32.0, 45.0, 58.0):
             for dx in (-1.8, 1.8):
                 p.append(_prism("piling", Circle(xd + dx, y, 0.25), -depth, 3.0, WOOD))
-    for cx, cy in ((-35.0, -15.0), (-100.0, -20.0), (102.0, -15.0)):
+    for cx, cy in ((-35.0, -15.0), (-100.0, -20.0), (95.0, -15.0)):
         for k in range(3):
             a = 2 * math.pi * k / 3 + rng.uniform(0, 1)
             p.append(_prism("piling", Circle(cx + 0.9 * math.cos(a), cy + 0.9 * math.sin(a), 0.3), -depth, 3.0, WOOD))
@@ -158,7 +158,7 @@ def harbor(seed: int) -> World:
     usv = ((-12.0, -25.0), (-12.0, 45.0), (12.0, 45.0), (12.0, -20.0), (72.0, -20.0), (72.0, 45.0),
            (90.0, 45.0), (90.0, -35.0), (-85.0, -35.0), (-85.0, 15.0), (-62.0, 15.0), (-62.0, -25.0))
     auvs = (((-20.0, -15.0), (-20.0, 40.0), (20.0, 40.0), (20.0, -15.0)),
-            ((66.0, 40.0), (66.0, -12.0), (82.0, -12.0), (82.0, 40.0)),
+            ((66.0, 48.0), (66.0, -12.0), (82.0, -12.0), (82.0, 48.0)),
             ((-88.0, -25.0), (-88.0, 12.0), (-60.0, 12.0), (-60.0, -25.0)))
     return World("harbor", seed, depth, tuple(p), (-110.0, -60.0, 110.0, 100.0), usv, auvs)
 
