@@ -33,7 +33,7 @@ from scipy.spatial.transform import Rotation
 
 from drivers.stream import ParserStats
 from protocol.errors import DecodeError, WaterlineError
-from protocol.geometry import rpy_from_rotation, wrap_angle
+from protocol.geometry import Extrinsic, rotation_rpy, rpy_from_rotation, wrap_angle
 
 SYNC = 0xFA
 MAX_ASCII = 256  # longest accepted ASCII sentence, bytes
@@ -534,6 +534,16 @@ def attitude_from(record: VnBinary | VnAscii) -> Attitude | None:
         angular_rate=None if w is None else rates_frd_to_flu(w),
         time_startup_s=None if t is None else t * 1e-9,
     )
+
+
+def body_attitude(att: Attitude, mount: Extrinsic) -> Attitude:
+    """The vehicle body's attitude from the IMU's, given the IMU's mounting in the body frame."""
+    if (mount.roll, mount.pitch, mount.yaw) == (0.0, 0.0, 0.0):
+        return att
+    r = mount.rotation()
+    roll, pitch, yaw = rpy_from_rotation(rotation_rpy(att.roll, att.pitch, att.yaw) @ r.T)
+    rate = None if att.angular_rate is None else r @ att.angular_rate
+    return Attitude(yaw, pitch, roll, angular_rate=rate, time_startup_s=att.time_startup_s)
 
 
 # ---------------------------------------------------------------------------------------------- commands

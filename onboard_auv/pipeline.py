@@ -24,7 +24,6 @@ from protocol.config import FrameConfig
 from protocol.contacts import encode_contacts
 from protocol.frames import fragment
 from protocol.errors import WaterlineError
-from protocol.geometry import rotation_rpy, rpy_from_rotation
 from protocol.message import KeyframeMessage, SonarGeometry, encode_message
 
 log = logging.getLogger(__name__)
@@ -119,11 +118,8 @@ class AuvPipeline:
         self.stats.count("imu", att is not None)
         if att is None:
             return
-        # the IMU's mounting: body attitude = sensor attitude composed with the inverse mounting rotation
-        mount = self.imu_extrinsic.rotation()
-        roll, pitch, yaw = rpy_from_rotation(rotation_rpy(att.roll, att.pitch, att.yaw) @ mount.T)
-        rates = None if att.angular_rate is None else mount @ att.angular_rate
-        self.ekf.update_attitude(t, roll, pitch, yaw, rates)
+        body = vectornav.body_attitude(att, self.imu_extrinsic)
+        self.ekf.update_attitude(t, body.roll, body.pitch, body.yaw, body.angular_rate)
 
     def _depth(self, t: float, data: bytes) -> None:
         try:

@@ -47,6 +47,12 @@ class UsvConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     velodyne: VelodyneConfig = Field(default_factory=VelodyneConfig)
+    heading_gate_deg: float | None = Field(
+        20.0, gt=0,
+        description="Reject a registration whose rotation disagrees with the two compasses (the AUV's north-aligned "
+        "own frame vs the USV's IMU yaw) by more than this; the search itself stays global. None disables.",
+    )
+    velodyne_batch: int = Field(32, ge=1, description="VLP packets decoded together (vectorised); 32 packets are ~21 ms of data.")
     lidar_preprocess: LidarPreprocessConfig = Field(default_factory=LidarPreprocessConfig)
     odometry: LidarOdometryConfig = Field(default_factory=LidarOdometryConfig)
     keyframes: KeyframeConfig = Field(default_factory=KeyframeConfig)

@@ -37,7 +37,7 @@ from onboard_usv.submaps import build_submap
 from protocol.config import FrameConfig
 from protocol.errors import WaterlineError
 from protocol.frames import Reassembler
-from protocol.geometry import se2_between
+from protocol.geometry import se2_between, wrap_angle
 from protocol.message import decode_message
 
 log = logging.getLogger(__name__)
@@ -51,6 +51,7 @@ class UsvKeyframe:
     stamp: float
     odom: Pose2
     slice: FloatArray
+    heading: float | None  # compass yaw (ENU) of the body at the keyframe, when the USV has an IMU
 
 
 @dataclass(slots=True)
@@ -127,22 +128,42 @@ class UsvPipeline:
         self.records: list[ClosureRecord] = []
         self._tried: set[tuple[str, int, int]] = set()
         self._roll_pitch = (0.0, 0.0)
+        self._heading: float | None = None
+        self._packets: list[bytes] = []
+        self._packet_times: list[int] = []
         self.stats = UsvStats()
 
     # ------------------------------------------------------------------------------------------- input
     def process(self, msg: RawMessage) -> None:
         channel = msg.channel
         if channel == "velodyne/packets":
-            for scan in self.assembler.feed(msg.data, msg.log_time):
-                self._scan(scan)
+            # packets are decoded in small batches (vectorised); a batch spans ~20 ms of a 100 ms revolution
+            self._packets.append(msg.data)
+            self._packet_times.append(msg.log_time)
+            if len(self._packets) >= self.cfg.velodyne_batch:
+                self._decode_packets()
         elif channel == "imu/raw":
             rec = vectornav.decode_unit(msg.data)
             att = vectornav.attitude_from(rec) if rec is not None else None
             if att is not None:
-                self._roll_pitch = (att.roll, att.pitch)
+                body = vectornav.body_attitude(att, self.imu_extrinsic)
+                self._roll_pitch = (body.roll, body.pitch)
+                self._heading = body.yaw
         elif channel == "modem/rx":
             for robot_id, _seq, payload in self.reassembler.feed(msg.data, msg.log_time * 1e-9):
                 self._message(robot_id, payload)
+
+    def _decode_packets(self) -> None:
+        packets, times = self._packets, self._packet_times
+        self._packets, self._packet_times = [], []
+        for scan in self.assembler.feed_many(packets, times):
+            self._scan(scan)
+
+    def finish(self) -> None:
+        """End of input: decode buffered packets and solve once more."""
+        if self._packets:
+            self._decode_packets()
+        self._update()
 
     def _scan(self, scan: Scan) -> None:
         t0 = time.perf_counter()
@@ -156,7 +177,7 @@ class UsvPipeline:
         stamp = scan.stamp_ns * 1e-9
         if not self.selector.offer(stamp, odom):
             return
-        kf = UsvKeyframe(len(self.usv), stamp, odom, waterline_slice(scan.points, self.preprocess_cfg.h_max_m).astype(np.float64))
+        kf = UsvKeyframe(len(self.usv), stamp, odom, waterline_slice(scan.points, self.preprocess_cfg.h_max_m).astype(np.float64), self._heading)
         self.usv.append(kf)
         self.stats.usv_keyframes += 1
         self.graph.add_usv_keyframe(kf.index, kf.stamp, kf.odom)
@@ -279,14 +300,23 @@ class UsvPipeline:
             self.stats.registrations += 1
             self.stats.timed("registration_global", res.timings.get("global_ms", 0.0))
             self.stats.timed("registration_refine", res.timings.get("refine_ms", 0.0))
-            rec = ClosureRecord(robot, chain[pos].index, j, chain[pos].stamp, self.usv[j].stamp, res.pose, res.overlap, res.rmse, res.score, res.success, guess is not None)
+            gate = res.success and self._heading_agrees(chain[pos], self.usv[j], res.pose[2])
+            rec = ClosureRecord(robot, chain[pos].index, j, chain[pos].stamp, self.usv[j].stamp, res.pose, res.overlap, res.rmse, res.score, gate, guess is not None)
             self.records.append(rec)
-            if res.success:
+            if gate:
                 self.stats.gate_passed += 1
                 self.closures[robot].append((rec, res))
                 new = True
         if new:
             self._select(robot)
+
+    def _heading_agrees(self, auv: AuvKeyframe, usv: UsvKeyframe, theta: float) -> bool:
+        """Whether a closure's rotation matches the two compasses: the AUV's own frame is north-aligned (its
+        EKF yaw is the VN-100's), so the AUV's heading relative to the USV's is known to a few degrees."""
+        gate = self.cfg.heading_gate_deg
+        if gate is None or usv.heading is None:
+            return True
+        return abs(float(wrap_angle(theta - (auv.own[2] - usv.heading)))) <= math.radians(gate)
 
     def _guess(self, robot: str, kf: AuvKeyframe, j: int) -> Pose2 | None:
         """The merged estimate of AUV keyframe ``kf`` in USV keyframe ``j``'s frame, once the AUV is merged."""

@@ -166,7 +166,7 @@ def run_usv(cfg: WaterlineConfig, live: LiveConfig, usv: str = "usv", *, record:
     finally:
         if rec is not None:
             rec.close()
-    pipe.graph.update()
+    pipe.finish()
     result: dict[str, Any] = {"robot": usv, "scans": pipe.stats.scans, "messages": dict(pipe.stats.messages), "topics": source.stats()}
     if out_dir is not None:
         duration = (t_last - t_first) * 1e-9 if t_first is not None and t_last is not None else 0.0

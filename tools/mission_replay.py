@@ -127,7 +127,7 @@ def run_replay(paths: Sequence[Path], out_dir: Path, cfg: WaterlineConfig, progr
         if progress is not None:
             progress(t - t_first)
     deliver(float("inf"))
-    usv_pipe.graph.update()
+    usv_pipe.finish()
     wall = time.perf_counter() - wall0
     duration = (t_last - t_first) if t_first is not None else 0.0
     return write_outputs(out_dir, usv_pipe, wall, duration, auv_pipes, links, single_robot=cfg.replay.single_robot_baseline)
