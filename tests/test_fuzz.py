@@ -7,7 +7,10 @@ tests get those; all get a memory bound and a hang guard. Targets and strategies
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import tracemalloc
+from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -88,3 +91,12 @@ def test_an_undocumented_exception_escapes() -> None:
 
     with pytest.raises(KeyError):
         run_target(replace(TARGETS["message"], run=boom), b"")
+
+
+def test_atheris_harness_lists_seeds_and_reruns_without_atheris(tmp_path: Path) -> None:
+    harness = Path(__file__).parent / "fuzz" / "fuzz_decoders.py"
+    listed = subprocess.run([sys.executable, str(harness), "--list"], capture_output=True, text=True, check=True)
+    assert listed.stdout.split() == sorted(TARGETS)
+    subprocess.run([sys.executable, str(harness), "frames", "--seed", str(tmp_path)], check=True)
+    rerun = subprocess.run([sys.executable, str(harness), "frames", "--run", str(tmp_path / "seed")], capture_output=True, text=True)
+    assert rerun.returncode == 0 and rerun.stdout.strip().endswith(": ok")
