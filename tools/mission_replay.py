@@ -85,6 +85,9 @@ class ReplayResult:
     trajectories: dict[str, list[TrajectoryPose]]
     unmerged: list[str]
     metrics: dict[str, Any]
+    usv_pipe: UsvPipeline
+    auv_pipes: dict[str, AuvPipeline]
+    links: dict[str, AcousticLink]
 
 
 def run_replay(paths: Sequence[Path], out_dir: Path, cfg: WaterlineConfig, progress: Progress | None = None) -> ReplayResult:
@@ -169,7 +172,7 @@ def _write_outputs(out_dir: Path, usv: str, usv_pipe: UsvPipeline, auv_pipes: di
     write_metrics(out_dir / "metrics.json", metrics)
     plot_map(out_dir / "map.png", trajectories, lidar_map, sonar_map, markers, title=f"merged estimate ({', '.join(sorted(trajectories))})")
     write_results_mcap(out_dir / "results.mcap", trajectories, lidar_map, sonar_map, markers)
-    return ReplayResult(out_dir, usv, trajectories, unmerged, metrics)
+    return ReplayResult(out_dir, usv, trajectories, unmerged, metrics, usv_pipe, auv_pipes, links)
 
 
 def _metrics(usv: str, usv_pipe: UsvPipeline, auv_pipes: dict[str, AuvPipeline], links: dict[str, AcousticLink], unmerged: list[str], wall: float, duration: float) -> dict[str, Any]:
