@@ -22,9 +22,9 @@ from onboard_auv.ekf import AuvEkf
 from onboard_auv.keyframes import KeyframeSelector
 from protocol.config import FrameConfig
 from protocol.contacts import encode_contacts
-from protocol.frames import fragment
+from protocol.frames import fragment, initial_sequence
 from protocol.errors import WaterlineError
-from protocol.geometry import rotation_rpy, rpy_from_rotation
+from protocol.geometry import rotation_rpy, rpy_from_rotation, wrap_angle
 from protocol.message import KeyframeMessage, SonarGeometry, encode_message
 
 log = logging.getLogger(__name__)
@@ -47,6 +47,10 @@ class AuvStats:
     units: dict[str, int] = field(default_factory=dict)
     rejected: dict[str, int] = field(default_factory=dict)
     dvl_invalid: int = 0
+    dvl_lock_losses: int = 0  # valid -> invalid bottom-track transitions
+    dvl_longest_outage_s: float = 0.0  # longest run without bottom lock (closed runs)
+    imu_yaw_jumps: int = 0  # heading steps above ``yaw_jump_rad`` between consecutive IMU samples
+    blank_pings: int = 0  # pings whose image is all zeros
     keyframes: int = 0
     keyframes_without_sonar: int = 0
     frames_sent: int = 0
@@ -85,7 +89,10 @@ class AuvPipeline:
         self.pings: deque[_Ping] = deque(maxlen=cfg.ping_buffer)
         self.stats = AuvStats()
         self.keyframes: list[Keyframe] = []
-        self._seq = 0
+        self._seq: int | None = None  # from the first keyframe's time, so it stays ahead across reboots
+        self._lock_lost_at: float | None = None
+        self._last_yaw: float | None = None
+        self._blank_run = 0
         self._tx_topic = f"/{robot}/modem/tx"
 
     def process(self, msg: RawMessage) -> list[RawMessage]:
@@ -108,10 +115,24 @@ class AuvPipeline:
         self.stats.count("dvl", ok)
         if not ok:
             return []
-        if not bt.valid:
-            self.stats.dvl_invalid += 1
+        self._track_lock(t, bool(bt.valid))
         self.ekf.update_dvl(t, np.asarray(bt.vel_xyz, dtype=np.float64), bt.valid)
         return self._maybe_keyframe(t)
+
+    def _track_lock(self, t: float, valid: bool) -> None:
+        """Count bottom-lock losses and their durations; log when lock is lost and regained."""
+        st = self.stats
+        if not valid:
+            st.dvl_invalid += 1
+            if self._lock_lost_at is None:
+                self._lock_lost_at = t
+                st.dvl_lock_losses += 1
+                log.warning("%s: DVL lost bottom lock at t=%.3f; dead reckoning on the IMU and depth only", self.robot, t)
+        elif self._lock_lost_at is not None:
+            outage = t - self._lock_lost_at
+            st.dvl_longest_outage_s = max(st.dvl_longest_outage_s, outage)
+            self._lock_lost_at = None
+            log.warning("%s: DVL regained bottom lock at t=%.3f after %.1f s", self.robot, t, outage)
 
     def _imu(self, t: float, data: bytes) -> None:
         rec = vectornav.decode_unit(data)
@@ -123,6 +144,10 @@ class AuvPipeline:
         mount = self.imu_extrinsic.rotation()
         roll, pitch, yaw = rpy_from_rotation(rotation_rpy(att.roll, att.pitch, att.yaw) @ mount.T)
         rates = None if att.angular_rate is None else mount @ att.angular_rate
+        if self._last_yaw is not None and abs(float(wrap_angle(yaw - self._last_yaw))) > self.cfg.yaw_jump_rad:
+            self.stats.imu_yaw_jumps += 1
+            log.warning("%s: IMU heading jumped by %.1f deg at t=%.3f", self.robot, float(np.degrees(wrap_angle(yaw - self._last_yaw))), t)
+        self._last_yaw = yaw
         self.ekf.update_attitude(t, roll, pitch, yaw, rates)
 
     def _depth(self, t: float, data: bytes) -> None:
@@ -140,8 +165,17 @@ class AuvPipeline:
         ping = oculus.decode_message(data)
         ok = isinstance(ping, oculus.OculusPing)
         self.stats.count("oculus", ok)
-        if ok:
-            self.pings.append(_Ping(t, ping))
+        if not ok:
+            return
+        if not ping.image.any():
+            self.stats.blank_pings += 1
+            if self._blank_run == 0:
+                log.warning("%s: blank sonar ping at t=%.3f (all-zero image): no contacts until the sonar returns data", self.robot, t)
+            self._blank_run += 1
+        elif self._blank_run:
+            log.warning("%s: sonar data back at t=%.3f after %d blank pings", self.robot, t, self._blank_run)
+            self._blank_run = 0
+        self.pings.append(_Ping(t, ping))
 
     def _maybe_keyframe(self, t: float) -> list[RawMessage]:
         x, y, z, roll, pitch, yaw = self.ekf.pose()
@@ -179,8 +213,9 @@ class AuvPipeline:
             sonar=geometry,
         )
         payload = encode_message(msg)
-        frames = fragment(payload, self.robot_id, self._seq, self.frame_cfg)
-        self._seq = (self._seq + 1) % (1 << 16)
+        seq = initial_sequence(t) if self._seq is None else self._seq
+        frames = fragment(payload, self.robot_id, seq, self.frame_cfg)
+        self._seq = (seq + 1) & 0xFFFFFFFF
         t2 = time.perf_counter()
         self.stats.timed("cfar", (t1 - t0) * 1e3)
         self.stats.timed("compress_frame", (t2 - t1) * 1e3)

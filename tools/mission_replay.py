@@ -129,6 +129,7 @@ def run_replay(paths: Sequence[Path], out_dir: Path, cfg: WaterlineConfig, progr
         if progress is not None:
             progress(t - t_first)
     deliver(float("inf"))
+    usv_pipe.reassembler.finish()  # messages still missing fragments now count as incomplete
     usv_pipe.graph.update()
     wall = time.perf_counter() - wall0
     duration = (t_last - t_first) if t_first is not None else 0.0
@@ -196,6 +197,11 @@ def _metrics(usv: str, usv_pipe: UsvPipeline, auv_pipes: dict[str, AuvPipeline],
             "message_bits_max": float(np.max(sizes)) if sizes else 0.0,
             "contacts_mean": st.contacts / st.keyframes if st.keyframes else 0.0,
             "dvl_invalid": st.dvl_invalid,
+            "dvl_lock_losses": st.dvl_lock_losses,
+            "dvl_longest_outage_s": st.dvl_longest_outage_s,
+            "imu_yaw_jumps": st.imu_yaw_jumps,
+            "blank_pings": st.blank_pings,
+            "ekf": pipe.ekf.stats.as_dict(),
             "units": st.units,
             "rejected_units": st.rejected,
             "link": links[r].stats.as_dict(),
@@ -216,7 +222,7 @@ def _metrics(usv: str, usv_pipe: UsvPipeline, auv_pipes: dict[str, AuvPipeline],
         "pcm_kept": dict(s.pcm_kept),
         "messages_received": dict(s.messages),
         "messages_rejected": s.messages_rejected,
-        "frames": usv_pipe.reassembler.stats.summary(),
+        "frames": {**usv_pipe.reassembler.stats.summary(), **usv_pipe.reassembler.stats.as_dict()},
         "unmerged_auvs": unmerged,
         "auvs": per_auv,
         "timings": timing_summary(timings),
