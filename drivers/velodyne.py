@@ -17,6 +17,7 @@ packet decodes the same whatever arrives before or after it.
 from __future__ import annotations
 
 import importlib.resources
+import logging
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,6 +30,8 @@ from numpy.typing import NDArray
 from drivers.config import VelodyneConfig
 from drivers.stream import ParserStats
 from protocol.errors import ConfigError, DecodeError
+
+log = logging.getLogger(__name__)
 
 DATA_PORT = 2368
 POSITION_PORT = 8308
@@ -404,6 +407,8 @@ class RevolutionAssembler:
         self._pending: list[NDArray[np.float32]] = []
         self._start: tuple[float, int, int, int, int] | None = None  # (start µs, stamp ns, sensor µs, product, mode)
         self._blocks = 0
+        self.missing_packets = 0  # packets inferred lost from steps of the sensor clock (see ``_count_gaps``)
+        self._period_us: int | None = None
 
     def feed(self, packet: bytes, receive_time_ns: int) -> list[Scan]:
         """Consume one packet; return the revolutions it completed."""
@@ -457,9 +462,25 @@ class RevolutionAssembler:
             base = int(ts_us[0])
         else:
             base = self._clock_us
+        first = 1 if self._clock_us is None else 0
+        self._count_gaps(step[first:], jump[first:])
         clock = base + np.cumsum(step)
         self._clock_us, self._last_ts_us, self._last_recv_ns = int(clock[-1]), int(ts_us[-1]), int(recv_ns[-1])
         return clock
+
+    def _count_gaps(self, step: NDArray[np.int64], jump: NDArray[np.bool_]) -> None:
+        """Packets leave at a fixed period; the smallest positive clock step seen is taken as it, and a step of
+        k periods means k - 1 packets were lost (dropped by the network, the host or a full socket buffer)."""
+        pos = step[step > 0]
+        if pos.size:
+            self._period_us = int(pos.min()) if self._period_us is None else min(self._period_us, int(pos.min()))
+        if not self._period_us or jump.any():
+            return
+        lost = np.rint(step / self._period_us).astype(np.int64) - 1
+        n = int(lost[step > 1.5 * self._period_us].sum())
+        if n:
+            self.missing_packets += n
+            log.log(logging.WARNING if n >= 10 else logging.DEBUG, "Velodyne: %d packet(s) missing (%d so far)", n, self.missing_packets)
 
     def _assemble(self, dec: DecodedPackets, recv_ns: NDArray[np.int64]) -> list[Scan]:
         cfg = self.config
