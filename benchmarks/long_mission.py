@@ -1,0 +1,104 @@
+"""Long-mission memory: simulate a mission (default 1 h, 1 USV + 4 AUVs), replay it, sample memory as it goes.
+
+Run:
+    python -m benchmarks.long_mission                                   # 1 h, 4 AUVs (many hours of simulation)
+    python -m benchmarks.long_mission --duration 60 --auvs 4 --out /tmp/m60.mcap
+    python -m benchmarks.long_mission --mcap /tmp/m60.mcap [--tracemalloc]   # replay an existing recording
+
+Prints, every ``--every`` mission seconds, the process RSS (and Python-traced memory with --tracemalloc) and
+the keyframes so far; at the end peak RSS (``resource.getrusage``), the growth of RSS over the replay and the
+growth per keyframe. The simulator renders every VLP-32C packet, so it runs well below real time: budget
+simulation time accordingly, or simulate once and replay the file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import time
+import tracemalloc
+from pathlib import Path
+from tempfile import TemporaryDirectory
+
+from tools.config import WaterlineConfig
+
+
+def rss_mb() -> float:
+    """Current resident set size (Linux /proc)."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def replay_with_sampling(mcap: Path, out: Path, every_s: float, traced: bool) -> dict[str, float]:
+    """Replay ``mcap`` and sample memory every ``every_s`` mission seconds; returns the summary numbers."""
+    from tools.mission_replay import run_replay
+
+    samples: list[tuple[float, float, float]] = []  # (mission s, RSS MB, traced MB); the first is before any keyframe
+    next_t = [0.0]
+
+    def progress(t: float) -> None:
+        if t >= next_t[0]:
+            next_t[0] += every_s
+            tr = tracemalloc.get_traced_memory()[0] / 2**20 if traced else float("nan")
+            samples.append((t, rss_mb(), tr))
+            print(f"t={t:8.1f} s  rss={samples[-1][1]:8.1f} MB  traced={tr:8.1f} MB", flush=True)
+
+    if traced:
+        tracemalloc.start()
+    t0 = time.perf_counter()
+    res = run_replay([mcap], out, WaterlineConfig(), progress=progress)
+    end_rss = rss_mb()  # after writing the outputs (matplotlib, MCAP results): reported apart
+    wall = time.perf_counter() - t0
+    traced_peak = tracemalloc.get_traced_memory()[1] / 2**20 if traced else float("nan")
+    if traced:
+        tracemalloc.stop()
+    kf = sum(res.metrics["keyframes"].values())
+    first, last = samples[0], samples[-1]  # the last sample is taken in the replay loop, before the outputs
+    growth = last[1] - first[1]
+    return {
+        "mission_s": res.metrics["duration_s"],
+        "wall_s": wall,
+        "keyframes": kf,
+        "peak_rss_mb": peak_rss_mb(),
+        "rss_growth_mb": growth,
+        "rss_after_outputs_mb": end_rss,
+        "rss_growth_kb_per_keyframe": growth * 1024 / max(kf, 1),
+        "traced_peak_mb": traced_peak,
+        "traced_growth_kb_per_keyframe": (last[2] - first[2]) * 1024 / max(kf, 1) if traced else float("nan"),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description="Long-mission memory benchmark (see the module docstring).")
+    ap.add_argument("--duration", type=float, default=3600.0, help="mission seconds to simulate")
+    ap.add_argument("--auvs", type=int, default=4)
+    ap.add_argument("--env", default="harbor")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", type=Path, default=None, help="keep the simulated recording here")
+    ap.add_argument("--mcap", type=Path, default=None, help="replay this recording instead of simulating")
+    ap.add_argument("--every", type=float, default=10.0, help="sample every this many mission seconds")
+    ap.add_argument("--tracemalloc", action="store_true", help="also trace Python allocations (about 10x slower)")
+    args = ap.parse_args()
+    with TemporaryDirectory() as tmp:
+        mcap = args.mcap
+        if mcap is None:
+            from tools.sim.cli import sim
+
+            mcap = args.out or Path(tmp) / "mission.mcap"
+            t0 = time.perf_counter()
+            sim(args.env, args.seed, args.duration, args.auvs, mcap)
+            print(f"simulated {args.duration:.0f} s, {args.auvs} AUVs in {time.perf_counter() - t0:.0f} s -> {mcap} "
+                  f"({mcap.stat().st_size / 2**20:.1f} MB)", flush=True)
+        summary = replay_with_sampling(mcap, Path(tmp) / "replay", args.every, args.tracemalloc)
+    for k, v in summary.items():
+        print(f"{k:32s} {v:12.2f}")
+
+
+if __name__ == "__main__":
+    main()
