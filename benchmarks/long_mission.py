@@ -20,6 +20,8 @@ import tracemalloc
 from pathlib import Path
 from tempfile import TemporaryDirectory
 
+import numpy as np
+
 from tools.config import WaterlineConfig
 
 
@@ -61,6 +63,10 @@ def replay_with_sampling(mcap: Path, out: Path, every_s: float, traced: bool) ->
     kf = sum(res.metrics["keyframes"].values())
     first, last = samples[0], samples[-1]  # the last sample is taken in the replay loop, before the outputs
     growth = last[1] - first[1]
+    # steady state: a line through the samples after the first fifth (start-up: libraries, first maps, caches)
+    steady = [x for x in samples if x[0] >= 0.2 * last[0]]
+    slope = float(np.polyfit([x[0] for x in steady], [x[1] for x in steady], 1)[0]) if len(steady) >= 2 else float("nan")
+    kf_per_s = kf / max(res.metrics["duration_s"], 1e-9)
     return {
         "mission_s": res.metrics["duration_s"],
         "wall_s": wall,
@@ -69,6 +75,8 @@ def replay_with_sampling(mcap: Path, out: Path, every_s: float, traced: bool) ->
         "rss_growth_mb": growth,
         "rss_after_outputs_mb": end_rss,
         "rss_growth_kb_per_keyframe": growth * 1024 / max(kf, 1),
+        "steady_rss_mb_per_min": slope * 60,
+        "steady_rss_kb_per_keyframe": slope * 1024 / kf_per_s if kf_per_s else float("nan"),
         "traced_peak_mb": traced_peak,
         "traced_growth_kb_per_keyframe": (last[2] - first[2]) * 1024 / max(kf, 1) if traced else float("nan"),
     }
