@@ -13,7 +13,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import BinaryIO
 
-from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
@@ -93,7 +92,7 @@ class McapFile:
             try:
                 with open(self.path, "rb") as f:
                     self.metadata = {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
-            except (McapError, ValueError, OSError) as e:  # a footer but a broken summary: stream it
+            except Exception as e:  # noqa: BLE001 - a footer but a broken summary (any library error): stream it
                 log.debug("%s: index unreadable (%s), streaming instead", self.path, e)
                 self.complete = self.report.complete = False
         if not self.complete:
@@ -113,8 +112,8 @@ class McapFile:
                     for schema, channel, msg in reader.iter_messages(topics=list(wanted) if wanted is not None else None, log_time_order=True):
                         self.report.messages += 1
                         yield _Item(schema.name if schema else "", schema.data.decode() if schema else "", channel.topic, msg.log_time, msg.data)
-                except (McapError, ValueError, OSError) as e:
-                    raise RecordingError(f"{self.path}: unreadable: {e}") from None
+                except Exception as e:  # noqa: BLE001 - zstd, struct and memory errors of a damaged chunk alike
+                    raise RecordingError(f"{self.path}: damaged chunk: {type(e).__name__}: {e}") from None
             return
         schemas: dict[int, Schema] = {}
         channels: dict[int, Channel] = {}

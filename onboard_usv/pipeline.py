@@ -160,9 +160,10 @@ class UsvPipeline:
             self._scan(scan)
 
     def finish(self) -> None:
-        """End of input: decode buffered packets and solve once more."""
+        """End of input: decode buffered packets, count messages still missing fragments, solve once more."""
         if self._packets:
             self._decode_packets()
+        self.reassembler.finish()
         self._update()
 
     def _scan(self, scan: Scan) -> None:

@@ -173,3 +173,14 @@ def test_cli_bad_input_is_one_line_exit_2(tmp_path: Path, content: bytes | None)
     else:  # magic only: an empty truncated recording; recovered (nothing) with a warning
         assert r.returncode == 0, r.stderr
         assert "truncated" in r.stderr
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in (Path(__file__).parent / "fuzz" / "findings" / "mcap").iterdir()))
+def test_damaged_files_found_by_fuzzing_give_recording_errors(name: str) -> None:
+    path = Path(__file__).parent / "fuzz" / "findings" / "mcap" / name
+    try:
+        src = ReplaySource([path])
+        for _ in src:
+            pass
+    except RecordingError:
+        pass  # a clear error naming the file; anything else escaping fails the test

@@ -86,6 +86,9 @@ class ReplayResult:
     trajectories: dict[str, list[TrajectoryPose]]
     unmerged: list[str]
     metrics: dict[str, Any]
+    usv_pipe: UsvPipeline
+    auv_pipes: dict[str, AuvPipeline]
+    links: dict[str, AcousticLink]
 
 
 def run_replay(paths: Sequence[Path], out_dir: Path, cfg: WaterlineConfig, progress: Progress | None = None) -> ReplayResult:
@@ -202,7 +205,7 @@ def write_outputs(
     note = f"; not merged (own frames, not drawn): {', '.join(unmerged)}" if unmerged else ""
     plot_map(out_dir / "map.png", merged, lidar_map, merged_sonar, markers, title=f"merged estimate in the {usv} frame{note}")
     write_results_mcap(out_dir / "results.mcap", merged, lidar_map, merged_sonar, markers)
-    return ReplayResult(out_dir, usv, trajectories, unmerged, metrics)
+    return ReplayResult(out_dir, usv, trajectories, unmerged, metrics, usv_pipe, auv_pipes, links)
 
 
 def _metrics(usv: str, usv_pipe: UsvPipeline, auvs: list[str], auv_pipes: dict[str, AuvPipeline], links: dict[str, AcousticLink], unmerged: list[str], wall: float, duration: float) -> dict[str, Any]:
@@ -228,6 +231,11 @@ def _metrics(usv: str, usv_pipe: UsvPipeline, auvs: list[str], auv_pipes: dict[s
                 "message_bits_max": float(np.max(sizes)) if sizes else 0.0,
                 "contacts_mean": st.contacts / st.keyframes if st.keyframes else 0.0,
                 "dvl_invalid": st.dvl_invalid,
+                "dvl_lock_losses": st.dvl_lock_losses,
+                "dvl_longest_outage_s": st.dvl_longest_outage_s,
+                "imu_yaw_jumps": st.imu_yaw_jumps,
+                "blank_pings": st.blank_pings,
+                "ekf": pipe.ekf.stats.as_dict(),
                 "units": st.units,
                 "rejected_units": st.rejected,
             }
@@ -247,7 +255,7 @@ def _metrics(usv: str, usv_pipe: UsvPipeline, auvs: list[str], auv_pipes: dict[s
         "pcm_kept": dict(s.pcm_kept),
         "messages_received": dict(s.messages),
         "messages_rejected": s.messages_rejected,
-        "frames": usv_pipe.reassembler.stats.summary(),
+        "frames": {**usv_pipe.reassembler.stats.summary(), **usv_pipe.reassembler.stats.as_dict()},
         "unmerged_auvs": unmerged,
         "auvs": per_auv,
         "timings": timing_summary(timings),
