@@ -59,5 +59,8 @@ class UsvConfig(BaseModel):
     candidates: CandidateConfig = Field(default_factory=CandidateConfig)
     submaps: SubmapConfig = Field(default_factory=SubmapConfig)
     registration: RegistrationConfig = Field(default_factory=RegistrationConfig)
-    pcm: PcmConfig = Field(default_factory=PcmConfig)
+    pcm: PcmConfig = Field(
+        default_factory=lambda: PcmConfig(min_clique_size=3),
+        description="PCM of inter-robot closures; an AUV merges only on a clique of at least min_clique_size (3).",
+    )
     graph: GraphConfig = Field(default_factory=GraphConfig)

@@ -71,5 +71,9 @@ class RegistrationConfig(BaseModel):
         0.05, gt=0.0, description="Floor on the residual standard deviation that scales the information matrix (m)."
     )
     overlap_radius: float = Field(1.0, gt=0.0, description="O_s counts source points with a target neighbour this close (m).")
-    overlap_min: float = Field(0.55, ge=0.0, le=1.0, description="O_min: registrations with O_s below this fail (lineage: 0.55).")
+    overlap_min: float = Field(
+        0.95, ge=0.0, le=1.0,
+        description="O_min: registrations with O_s below this fail. Lineage: 0.55; on simulated harbour missions wrong "
+        "matches (repeated piers) reached O_s 0.94 while correct ones have O_s ~1, so waterline gates at 0.95.",
+    )
     min_points: int = Field(10, ge=3, description="Fewer source or target points than this: no registration.")
