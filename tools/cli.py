@@ -252,13 +252,11 @@ def record(
     idle_timeout: Annotated[float | None, typer.Option("--idle-timeout", help="Stop after this long without any unit.")] = None,
 ) -> None:
     """Record every unit of the robot's live sensors per the recording contract; Ctrl-C / SIGTERM closes the file cleanly."""
-    from tools.live_run import load_live_config, record_live
+    from tools.live_run import record_live
 
     if role not in ("usv", "auv"):
         raise WaterlineError(f"--role {role!r}: want usv or auv")
-    cfg, live = load_live_config(config)
-    if idle_timeout is not None:
-        live = live.model_copy(update={"idle_timeout_s": idle_timeout})
+    cfg, live = _live_config(config, idle_timeout)
     res = record_live(cfg, live, robot, role, out, duration_s=duration, ready=_ready)  # type: ignore[arg-type]
     typer.echo(json.dumps(res))
 
@@ -267,6 +265,16 @@ def _ready(info: dict[str, Any]) -> None:
     """Tell whoever waits (a test, a launch script) that every transport is open: one JSON line on stderr."""
     sys.stderr.write(json.dumps({"ready": info}) + "\n")
     sys.stderr.flush()
+
+
+def _live_config(config: Path, idle_timeout: float | None) -> tuple[Any, Any]:
+    """The config and its live: section, with --idle-timeout applied."""
+    from tools.live_run import load_live_config
+
+    cfg, live = load_live_config(config)
+    if idle_timeout is not None:
+        live = live.model_copy(update={"idle_timeout_s": idle_timeout})
+    return cfg, live
 
 
 auv_app = typer.Typer(help="The AUV half on the vehicle.", no_args_is_help=True)
@@ -285,11 +293,9 @@ def auv_run(
     idle_timeout: Annotated[float | None, typer.Option("--idle-timeout", help="Stop after this long without any unit.")] = None,
 ) -> None:
     """Live sensors -> EKF -> keyframes -> CFAR -> compression -> fixed-size frames to the modem."""
-    from tools.live_run import load_live_config, run_auv
+    from tools.live_run import run_auv
 
-    cfg, live = load_live_config(config)
-    if idle_timeout is not None:
-        live = live.model_copy(update={"idle_timeout_s": idle_timeout})
+    cfg, live = _live_config(config, idle_timeout)
     typer.echo(json.dumps(run_auv(cfg, live, robot, record=record_to, duration_s=duration, ready=_ready)))
 
 
@@ -304,11 +310,9 @@ def usv_run(
     idle_timeout: Annotated[float | None, typer.Option("--idle-timeout", help="Stop after this long without any unit.")] = None,
 ) -> None:
     """Live VLP-32C, IMU and AUV modem frames -> LiDAR odometry, loop closures, PCM, merged graph."""
-    from tools.live_run import load_live_config, run_usv
+    from tools.live_run import run_usv
 
-    cfg, live = load_live_config(config)
-    if idle_timeout is not None:
-        live = live.model_copy(update={"idle_timeout_s": idle_timeout})
+    cfg, live = _live_config(config, idle_timeout)
     typer.echo(json.dumps(run_usv(cfg, live, robot, record=record_to, out_dir=out, duration_s=duration, ready=_ready)))
 
 
