@@ -87,6 +87,7 @@ class UsvStats:
     usv_keyframes: int = 0
     messages: dict[str, int] = field(default_factory=dict)
     messages_rejected: int = 0
+    keyframes_dropped: dict[str, int] = field(default_factory=dict)
     candidates: int = 0
     registrations: int = 0
     gate_passed: int = 0
@@ -231,7 +232,11 @@ class UsvPipeline:
         kf = AuvKeyframe(msg.keyframe_index, msg.stamp, (x, y, yaw), z, msg.covariance_matrix(), pts)
         chain = self.auv[robot]
         if chain and kf.index <= chain[-1].index:
-            return  # a late or repeated keyframe: the chain only grows
+            # the chain only grows: a late keyframe, or an AUV that restarted its counter (and its frame)
+            self.stats.keyframes_dropped[robot] = self.stats.keyframes_dropped.get(robot, 0) + 1
+            log.warning("%s: dropped keyframe %d of %s (the chain is at %d%s)", self.robot, kf.index, robot, chain[-1].index,
+                        "; the AUV restarted?" if kf.stamp > chain[-1].stamp else "")
+            return
         chain.append(kf)
         self.graph.add_auv_keyframe(robot, kf.index, kf.stamp, kf.own, kf.covariance)
         pos = len(chain) - 1

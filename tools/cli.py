@@ -308,12 +308,13 @@ def usv_run(
     out: Annotated[Path | None, typer.Option("--out", help="On exit, write the replay's outputs here.")] = None,
     duration: Annotated[float | None, typer.Option("--duration", help="Stop after this many seconds.")] = None,
     idle_timeout: Annotated[float | None, typer.Option("--idle-timeout", help="Stop after this long without any unit.")] = None,
+    resume: Annotated[list[Path] | None, typer.Option("--resume", help="Recording(s) of an earlier, killed run of this USV: replayed first, then live goes on.")] = None,
 ) -> None:
     """Live VLP-32C, IMU and AUV modem frames -> LiDAR odometry, loop closures, PCM, merged graph."""
     from tools.live_run import run_usv
 
     cfg, live = _live_config(config, idle_timeout)
-    typer.echo(json.dumps(run_usv(cfg, live, robot, record=record_to, out_dir=out, duration_s=duration, ready=_ready)))
+    typer.echo(json.dumps(run_usv(cfg, live, robot, record=record_to, out_dir=out, duration_s=duration, ready=_ready, resume=resume or ())))
 
 
 @app.command()

@@ -11,7 +11,7 @@ import logging
 import signal
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -20,8 +20,10 @@ from drivers.live import LiveSource
 from drivers.live_config import LiveConfig
 from drivers.modem import ModemSink
 from drivers.record import Recorder
+from drivers.replay import ReplaySource
 from drivers.source import RobotInfo, Role
 from protocol.errors import ConfigError
+from onboard_usv.pipeline import UsvPipeline
 from tools.config import WaterlineConfig, load_config
 
 log = logging.getLogger(__name__)
@@ -136,9 +138,21 @@ def team_auvs(cfg: WaterlineConfig, live: LiveConfig, usv: str) -> list[str]:
     return sorted(cfg.team.robot_ids) if cfg.team.robot_ids else sorted(r for r in live.robots if r != usv)
 
 
-def run_usv(cfg: WaterlineConfig, live: LiveConfig, usv: str = "usv", *, record: Path | None = None, out_dir: Path | None = None, duration_s: float | None = None, ready: Ready | None = None) -> dict[str, Any]:
-    """The USV half live: LiDAR, IMU and modem frames -> ``UsvPipeline``; on exit the replay's outputs."""
-    from onboard_usv.pipeline import UsvPipeline
+def resume_from(pipe: UsvPipeline, recordings: Sequence[Path]) -> int:
+    """Bring a fresh USV pipeline back to where a killed run was: feed it the units of its own recordings
+    (VLP packets, IMU, received modem frames), exactly as the live run processed them. Returns the count."""
+    n = 0
+    for msg in ReplaySource(recordings):
+        if msg.robot == pipe.robot:
+            pipe.process(msg)
+            n += 1
+    log.info("%s: resumed from %d recorded units", pipe.robot, n)
+    return n
+
+
+def run_usv(cfg: WaterlineConfig, live: LiveConfig, usv: str = "usv", *, record: Path | None = None, out_dir: Path | None = None, duration_s: float | None = None, ready: Ready | None = None, resume: Sequence[Path] = ()) -> dict[str, Any]:
+    """The USV half live: LiDAR, IMU and modem frames -> ``UsvPipeline``; on exit the replay's outputs.
+    ``resume``: the USV's own recordings of an earlier run that was killed; replayed first, then live goes on."""
     from tools.mission_replay import robot_ids, write_outputs
 
     auvs = team_auvs(cfg, live, usv)
@@ -147,6 +161,7 @@ def run_usv(cfg: WaterlineConfig, live: LiveConfig, usv: str = "usv", *, record:
     try:
         info = RobotInfo({usv: "usv", **{a: "auv" for a in auvs}}, source.info.extrinsics)
         pipe = UsvPipeline(usv, info, cfg.usv, cfg.frames, {i: r for r, i in ids.items()})
+        resumed = resume_from(pipe, resume) if resume else 0
         rec = _recorder(record, source.info, cfg)
     except BaseException:
         source.close()
@@ -167,7 +182,7 @@ def run_usv(cfg: WaterlineConfig, live: LiveConfig, usv: str = "usv", *, record:
         if rec is not None:
             rec.close()
     pipe.finish()
-    result: dict[str, Any] = {"robot": usv, "scans": pipe.stats.scans, "messages": dict(pipe.stats.messages), "topics": source.stats()}
+    result: dict[str, Any] = {"robot": usv, "resumed_units": resumed, "scans": pipe.stats.scans, "messages": dict(pipe.stats.messages), "topics": source.stats()}
     if out_dir is not None:
         duration = (t_last - t_first) * 1e-9 if t_first is not None and t_last is not None else 0.0
         res = write_outputs(out_dir, pipe, time.perf_counter() - wall0 if t_first is not None else 0.0, duration)

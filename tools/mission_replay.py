@@ -255,6 +255,7 @@ def _metrics(usv: str, usv_pipe: UsvPipeline, auvs: list[str], auv_pipes: dict[s
         "pcm_kept": dict(s.pcm_kept),
         "messages_received": dict(s.messages),
         "messages_rejected": s.messages_rejected,
+        "keyframes_dropped": dict(s.keyframes_dropped),
         "frames": {**usv_pipe.reassembler.stats.summary(), **usv_pipe.reassembler.stats.as_dict()},
         "unmerged_auvs": unmerged,
         "auvs": per_auv,
