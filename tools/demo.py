@@ -16,7 +16,7 @@ from tools.evaluate import evaluate_run
 from tools.mission_replay import mission_duration, run_replay
 from tools.sim.cli import sim
 
-DEFAULT_MISSION = {"env": "harbor", "seed": 1, "duration": 45.0, "auvs": 2}
+DEFAULT_MISSION = {"env": "bridge", "seed": 0, "duration": 150.0, "auvs": 2}
 Runner = Callable[[str, float, Callable[[Callable[[float], None]], Any]], Any]
 
 
