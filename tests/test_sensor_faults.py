@@ -155,6 +155,7 @@ def test_dropped_lidar_packets_are_counted_and_the_usv_continues(real_dir, caplo
         for (t, d), k in zip(packets, keep, strict=True):
             if k:
                 usv.process(RawMessage("/usv/velodyne/packets", d, t))
+        usv.finish()  # end of input: packets still in the decode batch are decoded
     lost = usv.assembler.missing_packets - clean.missing_packets  # the capture itself has gaps between scans
     assert abs(lost - dropped_inside) <= 3 + 0.05 * dropped_inside
     assert usv.assembler.stats.accepted == len(kept) and usv.assembler.stats.rejected == 0
