@@ -140,7 +140,9 @@ def run(n_cases: int = 30, n_reference: int = 6, config: RegistrationConfig | No
     Each row: module, calls, median_ms, p90_ms, max_ms (wall clock), success_rate (accepted and within
     0.2 m / 1 deg of the truth) and false_accept_rate (accepted but wrong). "total" rows are global + refine.
     """
-    cfg = config or RegistrationConfig()
+    # the scenes carry 20-30 % outliers on purpose, so they are gated at the lineage O_min of 0.55 (the pipeline's
+    # default of 0.95 is tuned against repeated-pier aliasing in simulated missions, where contacts are clean)
+    cfg = config or RegistrationConfig(overlap_min=0.55)
     cases = [make_case(seed + i) for i in range(n_cases)]
     register(cases[0].source, cases[0].target, cfg)  # warm-up: first-call allocations and imports
     fast = [register(c.source, c.target, cfg) for c in cases]
