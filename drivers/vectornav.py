@@ -22,7 +22,6 @@ import struct
 import time
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from functools import lru_cache, reduce
 from operator import xor
 from typing import Any
@@ -450,18 +449,6 @@ class VectorNavParser:
             except DecodeError:
                 self._undecodable += 1
         return out
-
-
-def decode_file_json(path: str | Path, *, chunk_size: int = 1 << 16) -> Iterator[dict[str, Any]]:
-    """``waterline decode imu FILE``: one JSON object per record of a raw VN-100 byte stream, then
-    ``{"summary": {"decoded", "rejected", "skipped_bytes"}}``."""
-    parser = VectorNavParser()
-    with Path(path).open("rb") as f:
-        while chunk := f.read(chunk_size):
-            for rec in parser.feed(chunk):
-                yield rec.as_json()
-    s = parser.stats
-    yield {"summary": {"decoded": s.accepted, "rejected": s.rejected, "skipped_bytes": s.skipped_bytes}}
 
 
 # ---------------------------------------------------------------------------------------------- attitude

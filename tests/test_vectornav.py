@@ -449,11 +449,11 @@ def test_serial_errors() -> None:
 def test_decode_file_json(tmp_path: Path) -> None:
     import json
 
-    from drivers.vectornav import decode_file_json
+    from tools.decode import decode_file
 
     path = tmp_path / "mixed.bin"
     path.write_bytes(REAL.read_bytes() + ASCII_VECTORS[2] + b"\r\n")
-    out = list(decode_file_json(path, chunk_size=1000))
+    out = list(decode_file("imu", path))
     assert len(out) == 101 and out[-1]["summary"]["decoded"] == 100 and out[-1]["summary"]["rejected"] == 0
     assert out[-2]["header"] == "VNYMR"
     json.dumps(out)
