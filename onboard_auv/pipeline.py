@@ -211,7 +211,7 @@ class AuvPipeline:
         )
         payload = encode_message(msg)
         seq = initial_sequence(t) if self._seq is None else self._seq
-        frames = fragment(payload, self.robot_id, seq, self.frame_cfg)
+        frames = fragment(payload, self.robot_id, seq, self.frame_cfg) * self.frame_cfg.repeats
         self._seq = (seq + 1) & 0xFFFFFFFF
         t2 = time.perf_counter()
         self.stats.timed("cfar", (t1 - t0) * 1e3)

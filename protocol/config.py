@@ -20,6 +20,11 @@ class FrameConfig(BaseModel):
         description="Bytes per frame. 64 fits one EvoLogics instant message (<= 64 B) and a WHOI Micromodem PSK "
         "frame (64 B; 4 per 256-B frame) at 25% overhead with a 4-byte tag; use 32 for Micromodem FH-FSK.",
     )
+    repeats: int = Field(
+        1, ge=1, le=8,
+        description="Send each message's frames this many times (the AUV never hears back, so repetition is its only "
+        "defence against loss); the USV combines intact copies of the same fragment and counts the rest as duplicates.",
+    )
     key: SecretStr | None = Field(None, description="Per-team key (UTF-8, >= 8 characters) for the HMAC-SHA256 frame tag.")
     authenticate: bool | None = Field(None, description="Tag and verify frames; None means: on exactly when a key is set.")
     tag_length: int = Field(4, ge=4, le=15, description="Bytes of the truncated HMAC-SHA256 tag (forgery odds 2^-8n per try).")
