@@ -22,7 +22,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from drivers.stream import ParserStats
+from drivers.stream import BAD, NEED, NOT, OK, ParserStats, scan_units
 from protocol.errors import DecodeError, WaterlineError
 
 STX_V1 = 0xFE
@@ -98,33 +98,16 @@ class MavlinkFramer:
         self._validator = _Validator()
 
     def feed(self, data: bytes) -> list[bytes]:
-        buf = self._buf
-        buf += data
-        out: list[bytes] = []
-        st = self.stats
-        pos = 0
-        while True:
-            m = _STX_RE.search(buf, pos)
-            if m is None:
-                st.skipped_bytes += len(buf) - pos
-                pos = len(buf)
-                break
-            st.skipped_bytes += m.start() - pos
-            pos = m.start()
-            n = _frame_length(buf, pos)
-            if n == 0 or (n > 0 and len(buf) < pos + n):
-                break
-            frame = bytes(buf[pos : pos + n]) if n > 0 else b""
-            if n > 0 and self._validator.decode(frame) is not None:
-                out.append(frame)
-                st.accepted += 1
-                pos += n
-                continue
-            st.rejected += n > 0
-            st.skipped_bytes += 1
-            pos += 1
-        del buf[:pos]
-        return out
+        self._buf += data
+        return scan_units(self._buf, _STX_RE, self._unit_at, self.stats)
+
+    def _unit_at(self, buf: bytearray, pos: int) -> tuple[int, int]:
+        n = _frame_length(buf, pos)
+        if n < 0:
+            return NOT, 0  # not a plausible header: skip the marker without counting a reject
+        if n == 0 or len(buf) < pos + n:
+            return NEED, 0
+        return (OK if self._validator.decode(bytes(buf[pos : pos + n])) is not None else BAD), n
 
 
 # ---------------------------------------------------------------------------------------------- depth

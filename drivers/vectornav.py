@@ -30,7 +30,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 from scipy.spatial.transform import Rotation
 
-from drivers.stream import ParserStats
+from drivers.stream import BAD, NEED, NOT, OK, ParserStats, scan_units
 from protocol.errors import DecodeError, WaterlineError
 from protocol.geometry import Extrinsic, rotation_rpy, rpy_from_rotation, wrap_angle
 
@@ -155,7 +155,6 @@ def _header_layout(buf: bytes | bytearray, pos: int) -> tuple[int, _Layout | Non
 
 # ---------------------------------------------------------------------------------------------- framing
 
-_NEED, _OK, _BAD, _NOT = range(4)
 _SYNC_RE = re.compile(rb"[\xfa$]")
 _PRINTABLE_RE = re.compile(rb"[\x20-\x7e]*")
 
@@ -186,65 +185,44 @@ class VectorNavFramer:
         self._buf = bytearray()
 
     def feed(self, data: bytes) -> list[bytes]:
-        buf = self._buf
-        buf += data
-        out: list[bytes] = []
-        pos = 0
-        st = self.stats
-        while True:
-            m = _SYNC_RE.search(buf, pos)
-            if m is None:
-                st.skipped_bytes += len(buf) - pos
-                pos = len(buf)
-                break
-            st.skipped_bytes += m.start() - pos
-            pos = m.start()
-            status, n = self._binary_at(buf, pos) if buf[pos] == SYNC else self._ascii_at(buf, pos)
-            if status == _NEED:
-                break
-            if status == _OK:
-                out.append(bytes(buf[pos : pos + n]))
-                st.accepted += 1
-                pos += n
-                continue
-            st.rejected += status == _BAD
-            st.skipped_bytes += 1
-            pos += 1
-        del buf[:pos]
-        return out
+        self._buf += data
+        return scan_units(self._buf, _SYNC_RE, self._unit_at, self.stats)
+
+    def _unit_at(self, buf: bytearray, pos: int) -> tuple[int, int]:
+        return self._binary_at(buf, pos) if buf[pos] == SYNC else self._ascii_at(buf, pos)
 
     @staticmethod
     def _binary_at(buf: bytearray, pos: int) -> tuple[int, int]:
         hlen, layout = _header_layout(buf, pos)
         if hlen == 0:
-            return _NEED, 0
+            return NEED, 0
         if layout is None:
-            return _NOT, 0
+            return NOT, 0
         n = hlen + layout.codec.size + 2
         if len(buf) < pos + n:
-            return _NEED, 0
-        return (_OK if crc16(memoryview(buf)[pos + 1 : pos + n]) == 0 else _BAD), n
+            return NEED, 0
+        return (OK if crc16(memoryview(buf)[pos + 1 : pos + n]) == 0 else BAD), n
 
     @staticmethod
     def _ascii_at(buf: bytearray, pos: int) -> tuple[int, int]:
         head = bytes(buf[pos : pos + 3])
         if head != b"$VN":
-            return (_NEED if b"$VN".startswith(head) else _NOT), 0
+            return (NEED if b"$VN".startswith(head) else NOT), 0
         end = min(len(buf), pos + MAX_ASCII)
         stop = _PRINTABLE_RE.match(buf, pos, end).end()  # type: ignore[union-attr]
         if stop == end:
-            return (_NEED if end < pos + MAX_ASCII else _BAD), 0
+            return (NEED if end < pos + MAX_ASCII else BAD), 0
         if buf[stop] == 0x0D:
             if stop + 1 == len(buf):
-                return _NEED, 0
+                return NEED, 0
             if buf[stop + 1] != 0x0A:
-                return _BAD, 0
+                return BAD, 0
             n = stop + 2 - pos
         elif buf[stop] == 0x0A:
             n = stop + 1 - pos
         else:
-            return _BAD, 0
-        return (_OK if _check_ascii(buf[pos:stop]) else _BAD), n
+            return BAD, 0
+        return (OK if _check_ascii(buf[pos:stop]) else BAD), n
 
 
 # ---------------------------------------------------------------------------------------------- binary
