@@ -53,3 +53,19 @@ def test_replay_writes_every_output_and_eval_runs(mission: Path, tmp_path: Path)
     assert ev["multi_robot"]["usv"]["usv_aligned"]["rmse"] < 0.5
     # dead reckoning over 4 s is accurate to a few centimetres
     assert ev["dead_reckoning"]["auv1"]["self_aligned"]["rmse"] < 0.2
+
+
+def test_split_mission_one_file_per_robot_replays_as_one(tmp_path: Path) -> None:
+    out = tmp_path / "m.mcap"
+    r = runner.invoke(app, ["sim", "waterfront", "--seed", "4", "--duration", "2", "--auvs", "1", "--out", str(out), "--split"])
+    assert r.exit_code == 0, r.output
+    files = [tmp_path / "m_usv.mcap", tmp_path / "m_auv1.mcap"]
+    assert all(f.is_file() for f in files) and check_recording([str(f) for f in files]) == 0
+    assert ReplaySource([files[0]]).info.roles == {"usv": "usv"}
+    src = ReplaySource(files)
+    assert src.info.roles == {"usv": "usv", "auv1": "auv"}
+    times = [m.log_time for m in src]
+    assert times == sorted(times) and len(times) > 2800
+    r = runner.invoke(app, ["replay", *map(str, files), "--out", str(tmp_path / "run")])
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "run" / "trajectories" / "usv.tum").is_file()
