@@ -22,17 +22,6 @@ def wrap_angle(a: float | FloatArray) -> float | FloatArray:
     return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi if isinstance(a, np.ndarray) else (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def se2_matrix(x: float, y: float, theta: float) -> FloatArray:
-    """3x3 homogeneous matrix of the SE(2) pose (x, y, theta)."""
-    c, s = math.cos(theta), math.sin(theta)
-    return np.array([[c, -s, x], [s, c, y], [0.0, 0.0, 1.0]])
-
-
-def se2_from_matrix(m: FloatArray) -> tuple[float, float, float]:
-    """(x, y, theta) of a 3x3 homogeneous matrix."""
-    return float(m[0, 2]), float(m[1, 2]), math.atan2(m[1, 0], m[0, 0])
-
-
 def se2_compose(a: tuple[float, float, float], b: tuple[float, float, float]) -> tuple[float, float, float]:
     """a * b for SE(2) poses given as (x, y, theta)."""
     c, s = math.cos(a[2]), math.sin(a[2])

@@ -16,12 +16,11 @@ from drivers import mavlink_depth, vectornav
 from drivers.decode_sonar_dvl import decode_dvl, decode_oculus, read_chunks
 from drivers.pcap import PcapReader
 from drivers.replay import MCAP_MAGIC, ReplaySource
-from drivers.velodyne import RevolutionAssembler, decode_position_packet, load_calibration
+from drivers.velodyne import DATA_PORT, POSITION_PACKET_SIZE, POSITION_PORT, RevolutionAssembler, decode_position_packet, load_calibration
 from protocol.errors import WaterlineError
 
 Sensor = Literal["velodyne", "oculus", "dvl", "imu", "mavlink"]
 CHANNEL = {"velodyne": "velodyne/packets", "oculus": "oculus/raw", "dvl": "dvl/raw", "imu": "imu/raw", "mavlink": "mavlink/raw"}
-VELODYNE_DATA, VELODYNE_POSITION = 2368, 8308
 
 
 def is_mcap(path: Path) -> bool:
@@ -62,7 +61,7 @@ def decode_velodyne(packets: Iterable[tuple[bytes, int]], calibration: Path | No
         return rec
 
     for data, t_ns in packets:
-        if len(data) == 512:
+        if len(data) == POSITION_PACKET_SIZE:
             pos = decode_position_packet(data)
             if pos is not None:
                 positions += 1
@@ -90,7 +89,7 @@ def decode_file(sensor: Sensor, path: Path, *, out: Path | None = None, topic: s
     units: Iterable[tuple[bytes, int]] | None = mcap_units(path, sensor, topic) if mcap else None
     if sensor == "velodyne":
         if units is None:
-            units = ((d.payload, d.timestamp_ns) for d in PcapReader(path, {VELODYNE_DATA, VELODYNE_POSITION}))
+            units = ((d.payload, d.timestamp_ns) for d in PcapReader(path, {DATA_PORT, POSITION_PORT}))
         yield from decode_velodyne(units, calibration, out)
         return
     chunks = (d for d, _ in units) if units is not None else read_chunks(path)

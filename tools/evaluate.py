@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from drivers.replay import GroundTruthPose, ReplaySource
 from onboard_usv.outputs import TrajectoryPose, read_tum
 from protocol.errors import WaterlineError
-from protocol.geometry import se2_between, wrap_angle
+from protocol.geometry import se2_between, transform_points_2d, wrap_angle
 
 FloatArray = NDArray[np.float64]
 CLOSURE_TOLERANCE_M = 1.0
@@ -61,11 +61,6 @@ def fit_se2(src: FloatArray, dst: FloatArray) -> tuple[float, float, float]:
     return float(t[0]), float(t[1]), theta
 
 
-def apply_se2(pose: tuple[float, float, float], xy: FloatArray) -> FloatArray:
-    c, s = math.cos(pose[2]), math.sin(pose[2])
-    return xy @ np.array([[c, -s], [s, c]]).T + np.array(pose[:2])
-
-
 def error_stats(est_xy: FloatArray, true_xy: FloatArray) -> ErrorStats:
     d = np.linalg.norm(est_xy - true_xy, axis=1)
     if d.size == 0:
@@ -98,9 +93,9 @@ def evaluate_trajectories(
         true_xy = truth_at(truth[robot], _stamps(poses))[:, :2]
         est = _xy(poses)
         self_align = fit_se2(est, true_xy)
-        res = {"self_aligned": asdict(error_stats(apply_se2(self_align, est), true_xy)), "in_usv_frame": robot not in own_frame}
+        res = {"self_aligned": asdict(error_stats(transform_points_2d(self_align, est), true_xy)), "in_usv_frame": robot not in own_frame}
         if robot not in own_frame:
-            res["usv_aligned"] = asdict(error_stats(apply_se2(usv_align, est), true_xy))
+            res["usv_aligned"] = asdict(error_stats(transform_points_2d(usv_align, est), true_xy))
         out[robot] = res
     return out
 
@@ -190,22 +185,14 @@ def _plots(out_dir: Path, merged: Mapping[str, Sequence[TrajectoryPose]], truth:
             if est:
                 xy = _xy(est)
                 al = fit_se2(xy, truth_at(truth[robot], _stamps(est))[:, :2])
-                ax.plot(*apply_se2(al, xy).T, "-", color=style, lw=1.0, label=name.replace("_", " "))
+                ax.plot(*transform_points_2d(al, xy).T, "-", color=style, lw=1.0, label=name.replace("_", " "))
         xy = _xy(merged[robot])
         in_usv = result["multi_robot"].get(robot, {}).get("in_usv_frame", False)
         al = usv_align if in_usv else fit_se2(xy, truth_at(truth[robot], _stamps(merged[robot]))[:, :2])
-        ax.plot(*apply_se2(al, xy).T, "-", color="tab:blue", lw=1.6, label="multi-robot" if in_usv else "multi-robot (not merged)")
+        ax.plot(*transform_points_2d(al, xy).T, "-", color="tab:blue", lw=1.6, label="multi-robot" if in_usv else "multi-robot (not merged)")
         ax.set_aspect("equal")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
         ax.set_title(f"{robot}: trajectories against ground truth")
         fig.savefig(out_dir / f"eval_{robot}.png", bbox_inches="tight")
         plt.close(fig)
-
-
-def truth_xy(truth: Mapping[str, Sequence[GroundTruthPose]]) -> dict[str, FloatArray]:
-    """Ground-truth tracks as (N, 2) arrays, for map plots."""
-    return {r: np.array([g.xyz[:2] for g in v]).reshape(-1, 2) for r, v in truth.items()}
-
-
-__all__ = ["ErrorStats", "closure_scores", "evaluate_run", "evaluate_trajectories", "fit_se2", "truth_at", "truth_xy"]

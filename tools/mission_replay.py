@@ -8,6 +8,7 @@ run) are not replayed: the link is simulated afresh. Ground truth is never read 
 
 from __future__ import annotations
 
+import json
 import logging
 import re
 import time
@@ -195,8 +196,6 @@ def write_outputs(
         b = pose_of.get(usv, {}).get(rec.usv_index)
         if rec.gate and a is not None and b is not None and rec.robot not in unmerged:
             markers.append(ClosureMarker(a[:2], b[:2], accepted))
-    import json
-
     (out_dir / "closures.json").write_text(json.dumps(closures_out, indent=1) + "\n")
     metrics = _metrics(usv, usv_pipe, auvs, auv_pipes, links, unmerged, wall, duration)
     write_metrics(out_dir / "metrics.json", metrics)
