@@ -13,6 +13,7 @@ import dataclasses
 import logging
 import math
 import time
+from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
@@ -33,7 +34,7 @@ from onboard_usv.pcm import Closure as PcmClosure
 from onboard_usv.pcm import pcm_select
 from onboard_usv.registration import RegistrationResult, register
 from onboard_usv.sonar import sonar_points
-from onboard_usv.submaps import build_submap
+from onboard_usv.submaps import build_submap, voxel_downsample_2d
 from protocol.config import FrameConfig
 from protocol.errors import WaterlineError
 from protocol.frames import Reassembler
@@ -50,7 +51,7 @@ class UsvKeyframe:
     index: int
     stamp: float
     odom: Pose2
-    slice: FloatArray
+    map_points: FloatArray  # the waterline slice voxel-downsampled to the submap cell, kept for the map
     heading: float | None  # compass yaw (ENU) of the body at the keyframe, when the USV has an IMU
 
 
@@ -121,6 +122,8 @@ class UsvPipeline:
         self.usv: list[UsvKeyframe] = []
         self.usv_index = CandidateIndex(cfg.candidates.n_bins)
         self._usv_submaps: dict[int, FloatArray] = {}
+        # full-resolution slices of the newest keyframes only: what the next LiDAR submap needs
+        self._recent_slices: deque[FloatArray] = deque(maxlen=cfg.submaps.lidar_window + 1)
         self._auv_submaps: dict[tuple[str, int], FloatArray] = {}
         self.auv: dict[str, list[AuvKeyframe]] = {r: [] for r in self.auv_ids.values()}
         self.auv_index: dict[str, CandidateIndex] = {r: CandidateIndex(cfg.candidates.n_bins) for r in self.auv_ids.values()}
@@ -179,11 +182,13 @@ class UsvPipeline:
         stamp = scan.stamp_ns * 1e-9
         if not self.selector.offer(stamp, odom):
             return
-        kf = UsvKeyframe(len(self.usv), stamp, odom, waterline_slice(scan.points, self.preprocess_cfg.h_max_m).astype(np.float64), self._heading)
+        cut = waterline_slice(scan.points, self.preprocess_cfg.h_max_m).astype(np.float64)
+        kf = UsvKeyframe(len(self.usv), stamp, odom, voxel_downsample_2d(cut, self.cfg.submaps.cell), self._heading)
         self.usv.append(kf)
+        self._recent_slices.append(cut)
         self.stats.usv_keyframes += 1
         self.graph.add_usv_keyframe(kf.index, kf.stamp, kf.odom)
-        desc = self._descriptor(self._usv_submap(kf.index))
+        desc = self._descriptor(self._new_usv_submap())
         self.usv_index.add(kf.index, desc)
         for robot, index in self.auv_index.items():
             if len(index):
@@ -255,13 +260,13 @@ class UsvPipeline:
     def _descriptor(self, submap: FloatArray) -> FloatArray:
         return range_histogram(submap, self.cfg.candidates.n_bins, self.cfg.candidates.r_max)
 
-    def _usv_submap(self, j: int) -> FloatArray:
-        """USV keyframes j-w_L..j in keyframe j's frame (fixed once j exists, so computed once)."""
-        sub = self._usv_submaps.get(j)
-        if sub is None:
-            lo = max(0, j - self.cfg.submaps.lidar_window)
-            kfs = self.usv[lo : j + 1]
-            sub = self._usv_submaps[j] = build_submap([k.odom for k in kfs], [k.slice for k in kfs], j - lo, self.cfg.submaps.lidar_window, self.cfg.submaps.cell)
+    def _new_usv_submap(self) -> FloatArray:
+        """The newest USV keyframe j's submap: keyframes j-w_L..j in its frame. Fixed once j exists, so it is
+        built once, from the full-resolution slices of the window (older slices are not kept)."""
+        j = len(self.usv) - 1
+        slices = list(self._recent_slices)
+        poses = [k.odom for k in self.usv[j + 1 - len(slices) :]]
+        sub = self._usv_submaps[j] = build_submap(poses, slices, len(slices) - 1, self.cfg.submaps.lidar_window, self.cfg.submaps.cell)
         return sub
 
     def _auv_submap(self, robot: str, pos: int) -> FloatArray:
@@ -301,7 +306,7 @@ class UsvPipeline:
             self.stats.candidates += 1
             guess = self._guess(robot, chain[pos], j)
             source = self._auv_submap(robot, pos)
-            target = self._usv_submap(j)
+            target = self._usv_submaps[j]
             res = register(source, target, self.cfg.registration, initial_guess=guess)
             self.stats.registrations += 1
             self.stats.timed("registration_global", res.timings.get("global_ms", 0.0))

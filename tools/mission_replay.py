@@ -180,7 +180,7 @@ def write_outputs(
             write_tum(out_dir / "baselines" / f"{robot}.single_robot.tum", [TrajectoryPose(t, x, y, -depth_of.get(i, 0.0), th) for i, t, x, y, th in rows])
     # maps in the merged frame
     pose_of = {robot: {idx: (x, y, th) for idx, _, x, y, th in rows} for robot, rows in est.items()}
-    lidar = [transform_points_2d(pose_of[usv][k.index], k.slice) for k in usv_pipe.usv if k.index in pose_of.get(usv, {})]
+    lidar = [transform_points_2d(pose_of[usv][k.index], k.map_points) for k in usv_pipe.usv if k.index in pose_of.get(usv, {})]
     lidar_map = voxel_downsample_2d(np.vstack(lidar), 0.3) if lidar else np.zeros((0, 2))
     sonar_map = {}
     for robot in auvs:
