@@ -105,6 +105,16 @@ def test_sonar_peak_at_piling_range_and_bearing() -> None:
     assert sea[:, b - 1:b + 2].mean() < 0.5 * sea[:, b + 20:b + 40].mean()
 
 
+def test_sonar_ping_without_any_echo_is_noise_not_an_error() -> None:
+    """A sonar looking up at the surface sees nothing (found by a 1-hour mission: no echo made an int image)."""
+    cfg = SonarSimConfig(noise_level=1.0)
+    geom = SonarGeometry.from_config(cfg)
+    rot = rotation_rpy(0.0, math.radians(-80.0), 0.0)  # nose up
+    img = render_ping(_piling_world(-20.0, 0.0), np.array([0.0, 0.0, -1.0]), rot, 0.0, geom, cfg, np.random.default_rng(0))
+    assert img.shape == (750, 512) and img.dtype == np.uint8
+    assert 0 < img.mean() < 10  # receiver noise only
+
+
 def test_sonar_bearings_nonuniform_within_fan() -> None:
     geom = SonarGeometry.from_config(SonarSimConfig())
     step = np.diff(geom.bearings_rad)

@@ -102,7 +102,8 @@ def render_ping(world: World, origin: FloatArray, rot: FloatArray, t: float, geo
     lo, hi, val = np.clip(lo[ok], 0, n_r), np.clip(hi[ok], 0, n_r), w[ok] / (hi[ok] - lo[ok])
     beam = np.repeat(np.arange(n_b), n_e)[ok]
     # accumulate beam-major (n_b, n_r): the range cumsum and both blurs then run along contiguous rows
-    diff = np.bincount(beam * (n_r + 1) + lo, weights=val, minlength=n_b * (n_r + 1))
+    # (np.bincount of no echoes at all returns integers whatever the weights: keep the image float)
+    diff = np.bincount(beam * (n_r + 1) + lo, weights=val, minlength=n_b * (n_r + 1)).astype(np.float64, copy=False)
     diff -= np.bincount(beam * (n_r + 1) + hi, weights=val, minlength=n_b * (n_r + 1))
     img_t = np.cumsum(diff.reshape(n_b, n_r + 1), axis=1)[:, :n_r]
     beam_step = np.degrees(np.abs(np.diff(geom.bearings_rad)).mean())
