@@ -33,6 +33,7 @@ from onboard_usv.lidar_preprocess import preprocess_scan, waterline_slice
 from onboard_usv.pcm import Closure as PcmClosure
 from onboard_usv.pcm import pcm_select
 from onboard_usv.registration import RegistrationResult, register
+from onboard_usv.segments import base_robot, segment_name
 from onboard_usv.sonar import sonar_points
 from onboard_usv.submaps import build_submap, voxel_downsample_2d
 from protocol.config import FrameConfig
@@ -89,6 +90,7 @@ class UsvStats:
     messages: dict[str, int] = field(default_factory=dict)
     messages_rejected: int = 0
     keyframes_dropped: dict[str, int] = field(default_factory=dict)
+    auv_restarts: dict[str, int] = field(default_factory=dict)
     candidates: int = 0
     registrations: int = 0
     gate_passed: int = 0
@@ -125,10 +127,14 @@ class UsvPipeline:
         # full-resolution slices of the newest keyframes only: what the next LiDAR submap needs
         self._recent_slices: deque[FloatArray] = deque(maxlen=cfg.submaps.lidar_window + 1)
         self._auv_submaps: dict[tuple[str, int], FloatArray] = {}
-        self.auv: dict[str, list[AuvKeyframe]] = {r: [] for r in self.auv_ids.values()}
-        self.auv_index: dict[str, CandidateIndex] = {r: CandidateIndex(cfg.candidates.n_bins) for r in self.auv_ids.values()}
-        self.closures: dict[str, list[tuple[ClosureRecord, RegistrationResult]]] = {r: [] for r in self.auv_ids.values()}
-        self.kept: dict[str, list[int]] = {r: [] for r in self.auv_ids.values()}
+        # per AUV trajectory segment (onboard_usv.segments): the AUV's name until it restarts, then <robot>.boot<k>
+        self.auv: dict[str, list[AuvKeyframe]] = {}
+        self.auv_index: dict[str, CandidateIndex] = {}
+        self.closures: dict[str, list[tuple[ClosureRecord, RegistrationResult]]] = {}
+        self.kept: dict[str, list[int]] = {}
+        self._segment: dict[str, str] = {}  # AUV -> its current segment
+        for r in self.auv_ids.values():
+            self._start_segment(r)
         self.records: list[ClosureRecord] = []
         self._tried: set[tuple[str, int, int]] = set()
         self._roll_pitch = (0.0, 0.0)
@@ -235,26 +241,43 @@ class UsvPipeline:
         self.stats.messages[robot] = self.stats.messages.get(robot, 0) + 1
         x, y, z, _, _, yaw = msg.pose
         kf = AuvKeyframe(msg.keyframe_index, msg.stamp, (x, y, yaw), z, msg.covariance_matrix(), pts)
-        chain = self.auv[robot]
-        if chain and kf.index <= chain[-1].index:
-            # the chain only grows: a late keyframe, or an AUV that restarted its counter (and its frame)
+        seg = self._segment[robot]
+        chain = self.auv[seg]
+        if chain and kf.stamp <= chain[-1].stamp:
+            # the chain only grows in time: a late (reordered or re-sent) keyframe
             self.stats.keyframes_dropped[robot] = self.stats.keyframes_dropped.get(robot, 0) + 1
-            log.warning("%s: dropped keyframe %d of %s (the chain is at %d%s)", self.robot, kf.index, robot, chain[-1].index,
-                        "; the AUV restarted?" if kf.stamp > chain[-1].stamp else "")
+            log.warning("%s: dropped late keyframe %d of %s (the chain is at %d)", self.robot, kf.index, seg, chain[-1].index)
             return
+        if chain and kf.index <= chain[-1].index:
+            # newer but counted from the start again: the AUV restarted, with a new own frame
+            seg = self._start_segment(robot)
+            self.stats.auv_restarts[robot] = self.stats.auv_restarts.get(robot, 0) + 1
+            log.warning("%s: %s restarted (keyframe %d after %d): its keyframes now form segment %s, in its own frame until "
+                        "it merges", self.robot, robot, kf.index, chain[-1].index, seg)
+            chain = self.auv[seg]
         chain.append(kf)
-        self.graph.add_auv_keyframe(robot, kf.index, kf.stamp, kf.own, kf.covariance)
+        self.graph.add_auv_keyframe(seg, kf.index, kf.stamp, kf.own, kf.covariance)
         pos = len(chain) - 1
-        submap = self._auv_submap(robot, pos)
+        submap = self._auv_submap(seg, pos)
         if len(submap) < self.cfg.candidates.min_sonar_points or not len(self.usv_index):
             return  # too little sonar structure to tell one place from another
         desc = self._descriptor(submap)
-        self.auv_index[robot].add(pos, desc)
+        self.auv_index[seg].add(pos, desc)
         t0 = time.perf_counter()
-        hits = [j for j, _ in self.usv_index.query(desc, self.cfg.candidates.k)] + self._nearby_usv(robot, kf.index)
+        hits = [j for j, _ in self.usv_index.query(desc, self.cfg.candidates.k)] + self._nearby_usv(seg, kf.index)
         self.stats.timed("candidates", (time.perf_counter() - t0) * 1e3)
-        self._match_candidates(robot, [(pos, j) for j in dict.fromkeys(hits)])
+        self._match_candidates(seg, [(pos, j) for j in dict.fromkeys(hits)])
         self._update()
+
+    def _start_segment(self, robot: str) -> str:
+        """A new trajectory segment of AUV ``robot``: a chain, candidate index and closures of its own."""
+        seg = segment_name(robot, sum(1 for s in self.auv if base_robot(s) == robot))
+        self.auv[seg] = []
+        self.auv_index[seg] = CandidateIndex(self.cfg.candidates.n_bins)
+        self.closures[seg] = []
+        self.kept[seg] = []
+        self._segment[robot] = seg
+        return seg
 
     # ------------------------------------------------------------------------------------------- submaps
     def _descriptor(self, submap: FloatArray) -> FloatArray:

@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 
 from drivers.replay import GroundTruthPose, ReplaySource
 from onboard_usv.outputs import TrajectoryPose, read_tum
+from onboard_usv.segments import base_robot
 from protocol.errors import WaterlineError
 from protocol.geometry import se2_between, transform_points_2d, wrap_angle
 
@@ -152,6 +153,8 @@ def evaluate_run(out_dir: Path, missions: Sequence[Path]) -> dict[str, Any]:
         raise WaterlineError(f"no ground truth for {missing} in the missions")
     metrics = json.loads((out_dir / "metrics.json").read_text()) if (out_dir / "metrics.json").is_file() else {}
     merged = _load_dir(out_dir, "trajectories", ".tum")
+    # a restarted AUV's later segments (<robot>.boot<k>) are scored against that AUV's ground truth
+    truth |= {name: truth[base_robot(name)] for name in merged if name not in truth and base_robot(name) in truth}
     unmerged = [r for r in metrics.get("unmerged_auvs", [])]
     result: dict[str, Any] = {"multi_robot": evaluate_trajectories(merged, truth, usv, own_frame=unmerged)}
     for name in ("dead_reckoning", "single_robot"):
