@@ -1,6 +1,6 @@
 """Each AUV's error with a lossy acoustic link against its lossless value (issue 8's long variant).
 
-    python -m benchmarks.link_faults MISSION.mcap [--out DIR] [--repeats N] [--loss 0.3 --dup 0.1 --reorder 0.1 --bitflip 0.1]
+    python -m benchmarks.link_faults MISSION.mcap [--out DIR] [--parity R] [--repeats N] [--loss 0.3 --dup 0.1 --reorder 0.1 --bitflip 0.1]
 
 Replays the mission twice (lossless, then with the faults), evaluates both against ground truth and prints per
 AUV the RMSE in the USV frame, the ratio (target <= 1.5) and what the link dropped.
@@ -17,11 +17,11 @@ from tools.evaluate import evaluate_run
 from tools.mission_replay import run_replay
 
 
-def compare(mission: Path, out: Path, faults: dict[str, float], repeats: int = 1) -> list[dict[str, object]]:
+def compare(mission: Path, out: Path, faults: dict[str, float], frames: dict[str, float] | None = None) -> list[dict[str, object]]:
     """Rows per AUV: lossless and lossy RMSE (USV frame, None when not merged), ratio, link counts.
-    ``repeats``: each message's frames are sent this many times in both runs (``frames.repeats``)."""
+    ``frames``: ``frames`` config overrides for both runs (e.g. ``parity``, ``repeats``); defaults otherwise."""
     base = WaterlineConfig()
-    base = base.model_copy(update={"frames": base.frames.model_copy(update={"repeats": repeats})})
+    base = base.model_copy(update={"frames": base.frames.model_copy(update=frames or {})})
     lossy = base.model_copy(update={"replay": base.replay.model_copy(update={"link": base.replay.link.model_copy(update=faults)})})
     runs = {}
     for name, cfg in (("lossless", base), ("lossy", lossy)):
@@ -43,11 +43,13 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("mission", type=Path)
     p.add_argument("--out", type=Path, default=Path("link_faults_out"))
-    p.add_argument("--repeats", type=int, default=1, help="frames.repeats in both runs")
+    p.add_argument("--parity", type=float, default=None, help="frames.parity in both runs (default: the config default)")
+    p.add_argument("--repeats", type=int, default=None, help="frames.repeats in both runs (default: the config default)")
     for k, v in (("loss", 0.3), ("dup", 0.1), ("reorder", 0.1), ("bitflip", 0.1)):
         p.add_argument(f"--{k}", type=float, default=v)
     a = p.parse_args()
-    rows = compare(a.mission, a.out, {"loss": a.loss, "dup": a.dup, "reorder": a.reorder, "bitflip": a.bitflip}, a.repeats)
+    frames = {k: v for k, v in (("parity", a.parity), ("repeats", a.repeats)) if v is not None}
+    rows = compare(a.mission, a.out, {"loss": a.loss, "dup": a.dup, "reorder": a.reorder, "bitflip": a.bitflip}, frames)
     print("| AUV | RMSE lossless (m) | RMSE lossy (m) | ratio | keyframes sent / received | frames lost / corrupted |")
     print("| --- | --- | --- | --- | --- | --- |")
     for r in rows:

@@ -20,6 +20,12 @@ class FrameConfig(BaseModel):
         description="Bytes per frame. 64 fits one EvoLogics instant message (<= 64 B) and a WHOI Micromodem PSK "
         "frame (64 B; 4 per 256-B frame) at 25% overhead with a 4-byte tag; use 32 for Micromodem FH-FSK.",
     )
+    parity: float = Field(
+        1.0, ge=0.0, le=8.0,
+        description="Erasure coding: a message of k fragments also gets ceil(parity * k) Reed-Solomon parity fragments, "
+        "and any k of them rebuild it (0 = none). The AUV never hears back, so this is its defence against frame loss: "
+        "1.0 doubles the frames and, with 37 % of frames lost, delivers ~88 % of 5-fragment messages.",
+    )
     repeats: int = Field(
         1, ge=1, le=8,
         description="Send each message's frames this many times (the AUV never hears back, so repetition is its only "

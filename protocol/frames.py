@@ -7,13 +7,18 @@ Frame layout (``FrameConfig.frame_size`` = N bytes, little-endian)::
     2      u32  message sequence number
     6      u8   fragment index (0-based)
     7      u8   fragment count (1..255)
-    8      u16  payload length
+    8      u16  version 1: this fragment's payload length; version 2: the whole message's length (with its CRC-32)
     10     payload, zero-padded
     N-2-t  t-byte tag: HMAC-SHA256(team key, bytes 0 .. N-3-t) truncated to t bytes
     N-2    u16  CRC-16/CCITT-FALSE of bytes 0 .. N-3
 
 Overhead per frame: 12 bytes, plus the tag (4 bytes by default) when authenticated: 16 of 64 bytes.
 The message is sent with its CRC-32 appended (4 bytes, split across the fragments like the rest).
+
+Version 2 frames carry an erasure-coded message (``FrameConfig.parity`` > 0, ``protocol.fec``): the message is
+cut into k = ceil(length / payload capacity) full-size data fragments (the last zero-padded), followed by
+count - k Reed-Solomon parity fragments; any k of the count fragments rebuild it. Version 1 frames (no parity)
+are what ``parity: 0`` sends, and both are always accepted.
 
 Why CRC-16 per frame: it detects every 1-, 2- and 3-bit error and every burst of up to 16 bits in frames up
 to 4 KB, and keeps 2 more bytes for payload in a 32- or 64-byte frame; a corrupted frame slipping past it
@@ -43,8 +48,10 @@ from dataclasses import asdict, dataclass, field
 
 from protocol.config import CRC_BYTES, HEADER_BYTES, FrameConfig
 from protocol.errors import FrameError
+from protocol.fec import encode_parity, parity_count, recover
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 1  # plain fragments
+FEC_FORMAT_VERSION = 2  # erasure-coded fragments
 MAX_FRAGMENTS = 255
 MESSAGE_CRC_BYTES = 4
 _HEADER = struct.Struct("<BBIBBH")
@@ -61,9 +68,14 @@ def initial_sequence(unix_time_s: float) -> int:
     return int(unix_time_s) & 0xFFFFFFFF
 
 
+def data_fragments_max(cfg: FrameConfig) -> int:
+    """Most data fragments a message may have so that they and their parity fit in 255 frames."""
+    return max(k for k in range(1, MAX_FRAGMENTS + 1) if k + parity_count(k, cfg.parity) <= MAX_FRAGMENTS)
+
+
 def max_message_bytes(cfg: FrameConfig) -> int:
     """Largest message ``fragment`` accepts at this configuration."""
-    return MAX_FRAGMENTS * cfg.payload_capacity - MESSAGE_CRC_BYTES
+    return data_fragments_max(cfg) * cfg.payload_capacity - MESSAGE_CRC_BYTES
 
 
 def _tag(key: bytes, body: bytes, n: int) -> bytes:
@@ -84,9 +96,14 @@ def fragment(message_bytes: bytes, robot_id: int, seq: int, cfg: FrameConfig) ->
     data = bytes(message_bytes) + zlib.crc32(message_bytes).to_bytes(MESSAGE_CRC_BYTES, "little")
     cap, t, key = cfg.payload_capacity, cfg.tag_bytes, cfg.key_bytes()
     chunks = [data[i : i + cap] for i in range(0, len(data), cap)]
+    m = parity_count(len(chunks), cfg.parity)
+    if m:
+        chunks[-1] = chunks[-1].ljust(cap, b"\0")
+        chunks += encode_parity(chunks, m)
     frames = []
     for i, chunk in enumerate(chunks):
-        body = _HEADER.pack(FORMAT_VERSION << 4 | t, robot_id, seq, i, len(chunks), len(chunk)) + chunk
+        version, length = (FEC_FORMAT_VERSION, len(data)) if m else (FORMAT_VERSION, len(chunk))
+        body = _HEADER.pack(version << 4 | t, robot_id, seq, i, len(chunks), length) + chunk
         body += bytes(cfg.frame_size - CRC_BYTES - t - len(body))
         if key is not None:
             body += _tag(key, body, t)
@@ -142,7 +159,21 @@ class FrameStats:
 class _Partial:
     count: int
     first_s: float
+    length: int | None  # erasure-coded (version 2): the message length; plain: None
+    capacity: int  # payload bytes per fragment
     parts: dict[int, bytes] = field(default_factory=dict)
+
+    @property
+    def needed(self) -> int:
+        """Fragments that complete the message: all of them, or any k data-fragments' worth when erasure-coded."""
+        return self.count if self.length is None else -(-self.length // self.capacity)
+
+    def message(self) -> bytes:
+        """The message bytes (with CRC-32) from the ``needed`` fragments held."""
+        if self.length is None:
+            return b"".join(self.parts[i] for i in range(self.count))
+        k = self.needed
+        return b"".join(recover(self.parts, k, self.count - k))[: self.length]
 
 
 @dataclass(slots=True)
@@ -200,8 +231,8 @@ class Reassembler:
             st.rejected_crc += 1
             return []
         vt, robot, seq, index, count, length = _HEADER.unpack_from(frame)
-        t = vt & 0x0F
-        if vt >> 4 != FORMAT_VERSION:
+        t, version = vt & 0x0F, vt >> 4
+        if version not in (FORMAT_VERSION, FEC_FORMAT_VERSION):
             st.rejected_format += 1
             return []
         if self._key is not None:
@@ -209,7 +240,10 @@ class Reassembler:
             if t != self.cfg.tag_length or not hmac.compare_digest(frame[end : n - CRC_BYTES], _tag(self._key, frame[:end], t)):
                 st.rejected_auth += 1
                 return []
-        if not (1 <= count and index < count and length <= n - HEADER_BYTES - t - CRC_BYTES and (t == 0 or t >= 4)):
+        cap = n - HEADER_BYTES - t - CRC_BYTES
+        coded = version == FEC_FORMAT_VERSION
+        fits = (1 <= -(-length // cap) <= count) if coded else length <= cap
+        if not (1 <= count and index < count and fits and (t == 0 or t >= 4)):
             st.rejected_format += 1
             return []
         robot_state = self._robots.setdefault(robot, _RobotState(self.cfg.replay_window))
@@ -221,15 +255,15 @@ class Reassembler:
         if seq in robot_state.delivered_set:
             st.duplicates += 1
             return []
-        payload = frame[HEADER_BYTES : HEADER_BYTES + length]
+        payload = frame[HEADER_BYTES : HEADER_BYTES + (cap if coded else length)]
         key = (robot, seq)
         part = self._partials.get(key)
         if part is None:
             if len(self._partials) >= self.cfg.max_pending_messages:
                 self._partials.popitem(last=False)
                 st.evicted += 1
-            part = self._partials[key] = _Partial(count, now_s)
-        elif part.count != count:
+            part = self._partials[key] = _Partial(count, now_s, length if coded else None, cap)
+        elif part.count != count or part.length != (length if coded else None):
             st.conflicts += 1
             return []
         self._partials.move_to_end(key)
@@ -242,10 +276,13 @@ class Reassembler:
             return []
         part.parts[index] = payload
         st.accepted += 1
-        if len(part.parts) < part.count:
+        if len(part.parts) < part.needed:
             return []
         del self._partials[key]
-        data = b"".join(part.parts[i] for i in range(part.count))
+        try:
+            data = part.message()
+        except FrameError:
+            data = b""  # parity that does not decode: counted as a failed message below
         body, crc = data[:-MESSAGE_CRC_BYTES], data[-MESSAGE_CRC_BYTES:]
         if len(data) < MESSAGE_CRC_BYTES or zlib.crc32(body) != int.from_bytes(crc, "little"):
             st.rejected_message += 1

@@ -129,6 +129,17 @@ def _frames(data: bytes) -> None:
         frames.infer_frame_size(data)
 
 
+def _coded_frames(data: bytes) -> None:
+    """Erasure-coded frames with their CRC-16 recomputed, so that mutated headers and parity reach reassembly."""
+    cfg = FrameConfig(frame_size=64)
+    r = frames.Reassembler(cfg)
+    for i, f in enumerate(frames.split_frames(data, cfg.frame_size)):
+        if len(f) == cfg.frame_size:
+            f = f[:-2] + frames.frame_crc(f[:-2]).to_bytes(2, "little")
+        r.feed(f, float(i))
+    assert r.pending <= cfg.max_pending_messages
+
+
 def _message(data: bytes) -> None:
     message.decode_message(data)
 
@@ -185,6 +196,7 @@ TARGETS: dict[str, Target] = {
         Target("pcap", _pcap, lambda: _read("vlp32c_nebula_5scans.pcap", 24 + 3 * 1264), allowed=(DecodeError,), length_fields=((32, "<I"), (36, "<I"))),
         Target("mcap", _mcap, _mcap_seed, allowed=(RecordingError,), length_fields=((9, "<Q"), (30, "<I"))),
         Target("frames", _frames, lambda: b"".join(frames.fragment(example_message(), 3, 77, FrameConfig(frame_size=64))), length_fields=((7, "B"), (8, "<H")), adversarial_bytes=1 << 18),
+        Target("coded_frames", _coded_frames, lambda: b"".join(frames.fragment(example_message(), 3, 77, FrameConfig(frame_size=64, parity=1.0))), length_fields=((7, "B"), (8, "<H")), adversarial_bytes=1 << 18),
         Target("message", _message, example_message, allowed=(FrameError,), length_fields=((1, "B"), (2, "B"), (3, "<H"))),
         Target("contacts", _contacts, lambda: contacts.encode_contacts([[1, 2], [3, 4], [3, 5], [40, 7]], (100, 16)), allowed=(FrameError,), length_fields=((1, "B"), (2, "B"), (3, "B"))),
         Target("bearings", _bearings, lambda: message.encode_bearings(message.centidegrees([-0.4, -0.1, 0.2, 0.5])), allowed=(FrameError,), length_fields=((0, "B"), (1, "B"))),

@@ -34,16 +34,19 @@ def test_rebooted_auv_starts_a_new_segment_and_late_frames_of_the_old_one_are_dr
     before = AuvPipeline("auv1", 1, src.info, auv_cfg, base.frames)
     after = AuvPipeline("auv1", 1, src.info, auv_cfg, base.frames)  # the same vehicle after a reboot
     units: list[RawMessage] = []
-    old_frames: list[RawMessage] = []
+    old_messages: list[list[RawMessage]] = []  # the frames of each keyframe message sent before the reboot
     for m in msgs:
         if m.robot == "usv":
             units.append(m)
         elif m.robot == "auv1":
             frames = (before if m.log_time < reboot_at else after).process(m)
             rx = [RawMessage("/usv/modem/rx", f.data, f.log_time + 200_000_000) for f in frames]
-            (old_frames if m.log_time < reboot_at else units).extend(rx)
-    late = old_frames.pop()  # the old segment's last keyframe reaches the USV only after the reboot
-    units += old_frames + [RawMessage(late.topic, late.data, reboot_at + 2_500_000_000)]
+            if m.log_time >= reboot_at:
+                units += rx
+            elif rx:
+                old_messages.append(rx)
+    late = old_messages.pop()  # the old segment's last keyframe reaches the USV only after the reboot
+    units += [f for rx in old_messages for f in rx] + [RawMessage(f.topic, f.data, reboot_at + 2_500_000_000) for f in late]
     units.sort(key=lambda m: m.log_time)
     n_before, n_after = len(before.keyframes), len(after.keyframes)
     assert n_before >= 2 and n_after >= 2, (n_before, n_after)

@@ -35,7 +35,8 @@ EXAMPLE = Path(__file__).parents[1] / "tools" / "examples" / "keyframe_message.j
 
 
 def cfg(size: int = 64, key: str | None = None, **kw: object) -> FrameConfig:
-    return FrameConfig(frame_size=size, key=key, **kw)
+    """Plain (version 1) frames unless ``parity`` is given; erasure-coded frames are tests/test_fec.py's."""
+    return FrameConfig(frame_size=size, key=key, **({"parity": 0.0} | kw))
 
 
 def test_clean_round_trip_and_layout() -> None:
@@ -248,7 +249,9 @@ def test_cli_round_trip(tmp_path: Path, capsys: pytest.CaptureFixture[str], monk
 
     frame_decode(out, None, KEY)
     lines = _lines(capsys)
-    assert lines[-1] == {"summary": {"frames": enc["frames"], "accepted": enc["frames"], "rejected": 0, "messages": 2, "incomplete": 0}}
+    # erasure-coded by default (parity 1.0): the data fragments come first and complete each message, so its
+    # parity fragments are surplus (counted as duplicates)
+    assert lines[-1] == {"summary": {"frames": enc["frames"], "accepted": enc["frames"] // 2, "rejected": enc["frames"] // 2, "messages": 2, "incomplete": 0}}
     assert [d["seq"] for d in lines[:-1]] == [42, 7]
     for want, got in zip([doc, second], lines[:-1], strict=True):
         assert got["contacts"] == want["contacts"] and got["keyframe_index"] == want["keyframe_index"]
@@ -266,7 +269,8 @@ def test_cli_round_trip(tmp_path: Path, capsys: pytest.CaptureFixture[str], monk
     out.write_bytes(bytes(data[: len(data) - 32]))  # and lose the last frame of message 7
     frame_decode(out, 32, KEY, cells=False)
     lines = _lines(capsys)
-    assert lines[-1]["summary"] == {"frames": enc["frames"] - 1, "accepted": enc["frames"] - 2, "rejected": 1, "messages": 0, "incomplete": 2}
+    # the parity fragments make up for both: each message still completes from as many frames as it has data
+    assert lines[-1]["summary"] == {"frames": enc["frames"] - 1, "accepted": enc["frames"] // 2, "rejected": enc["frames"] - 1 - enc["frames"] // 2, "messages": 2, "incomplete": 0}
 
     frame_encode(src, 64, out, None)
     capsys.readouterr()

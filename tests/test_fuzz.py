@@ -21,7 +21,7 @@ from tests.fuzz_strategies import TARGETS, Hang, absurd_lengths, adversarial_meg
 HANG_S = 20.0  # per input: a hang guard, orders of magnitude above a normal run (see watchdog)
 FUZZ = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 # no mutated-capture test elsewhere ("mcap" covers the damaged-chunk findings in tests/fuzz/findings/mcap)
-NEEDS_MUTATION = ["pcap", "bearings", "frames", "message", "velodyne", "mcap"]
+NEEDS_MUTATION = ["pcap", "bearings", "frames", "coded_frames", "message", "velodyne", "mcap"]
 NEEDS_RANDOM = ["tlog", "mcap", "bearings"]  # no random-bytes test elsewhere
 
 

@@ -1,4 +1,4 @@
-"""Repeated frames: the AUV's only defence against loss, since it never hears back."""
+"""Repetition and erasure coding: the AUV's defences against loss, since it never hears back."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ from tools.link import AcousticLink
 from tools.link_config import LinkConfig
 
 
-def _delivered(repeats: int, seed: int = 3) -> tuple[int, int]:
-    cfg = FrameConfig(frame_size=64, repeats=repeats)
+def _delivered(repeats: int, seed: int = 3, parity: float = 0.0) -> tuple[int, int]:
+    cfg = FrameConfig(frame_size=64, repeats=repeats, parity=parity)
     link = AcousticLink(LinkConfig(loss=0.3, dup=0.1, reorder=0.1, bitflip=0.1, bandwidth_bps=1e6), np.random.default_rng(seed))
     rx = Reassembler(cfg)
     rng = np.random.default_rng(seed)
@@ -33,3 +33,9 @@ def test_repeats_recover_messages_under_30_percent_loss_and_never_accept_a_wrong
     assert once < 0.3 * 200  # 4-5 frames per message at 30 % loss and 10 % corruption: most are lost
     assert four > 0.8 * 200 and four > 3 * once
     assert dups > 0
+
+
+def test_parity_beats_repetition_at_the_same_bandwidth() -> None:
+    twice, _ = _delivered(2)  # two copies of 4-6 frames
+    coded, _ = _delivered(1, parity=1.0)  # the same number of frames: k data + k parity
+    assert coded > 0.75 * 200 and coded > 1.4 * twice, (coded, twice)
