@@ -258,12 +258,13 @@ def mission(short_mission: Path) -> Path:
     return short_mission
 
 
-def test_play_auv_run_usv_run_live_end_to_end(mission: Path, tmp_path: Path) -> None:
-    """play -> `auv run` (frames to a UDP modem) -> `usv run` (VLP UDP + modem UDP) -> the replay's outputs."""
+def mission_live(mission: Path, tmp_path: Path) -> dict[str, Any]:
+    """The ``live:`` section for the mission's USV and AUV over loopback: VLP on UDP, Oculus on TCP, DVL and
+    IMUs on ptys, MAVLink on UDP, the AUV's modem frames to the USV's UDP modem port; the mission's extrinsics."""
     info = ReplaySource([mission]).info
     ext = {r: {k.split(".")[1]: e.format() for k, e in info.extrinsics.items() if k.startswith(r + ".")} for r in ("usv", "auv1")}
     modem_port = free_port()
-    live = {
+    return {
         "idle_timeout_s": 1.5,
         "robots": {
             "usv": {
@@ -282,6 +283,11 @@ def test_play_auv_run_usv_run_live_end_to_end(mission: Path, tmp_path: Path) -> 
             },
         },
     }
+
+
+def test_play_auv_run_usv_run_live_end_to_end(mission: Path, tmp_path: Path) -> None:
+    """play -> `auv run` (frames to a UDP modem) -> `usv run` (VLP UDP + modem UDP) -> the replay's outputs."""
+    live = mission_live(mission, tmp_path)
     cfg = write_config(tmp_path / "live.yaml", live)
     lc = LiveConfig.model_validate(live)
     player = Player([mission], {r: targets_from_config(lc, r) for r in ("usv", "auv1")})
