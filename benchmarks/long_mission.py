@@ -4,6 +4,7 @@ Run:
     python -m benchmarks.long_mission                                   # 1 h, 4 AUVs (many hours of simulation)
     python -m benchmarks.long_mission --duration 60 --auvs 4 --out /tmp/m60.mcap
     python -m benchmarks.long_mission --mcap /tmp/m60.mcap [--tracemalloc]   # replay an existing recording
+    python -m benchmarks.long_mission --mcap GROWING.mcap --follow 120         # replay while `waterline sim` writes it
 
 Prints, every ``--every`` mission seconds, the process RSS (and Python-traced memory with --tracemalloc) and
 the keyframes so far; at the end peak RSS (``resource.getrusage``), the growth of RSS over the replay and the
@@ -37,7 +38,7 @@ def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def replay_with_sampling(mcap: Path, out: Path, every_s: float, traced: bool) -> dict[str, float]:
+def replay_with_sampling(mcap: Path, out: Path, every_s: float, traced: bool, follow_s: float = 0.0) -> dict[str, float]:
     """Replay ``mcap`` and sample memory every ``every_s`` mission seconds; returns the summary numbers."""
     from tools.mission_replay import run_replay
 
@@ -54,7 +55,9 @@ def replay_with_sampling(mcap: Path, out: Path, every_s: float, traced: bool) ->
     if traced:
         tracemalloc.start()
     t0 = time.perf_counter()
-    res = run_replay([mcap], out, WaterlineConfig(), progress=progress)
+    cfg = WaterlineConfig()
+    cfg = cfg.model_copy(update={"replay": cfg.replay.model_copy(update={"follow_s": follow_s})})
+    res = run_replay([mcap], out, cfg, progress=progress)
     end_rss = rss_mb()  # after writing the outputs (matplotlib, MCAP results): reported apart
     wall = time.perf_counter() - t0
     traced_peak = tracemalloc.get_traced_memory()[1] / 2**20 if traced else float("nan")
@@ -92,6 +95,7 @@ def main() -> None:
     ap.add_argument("--mcap", type=Path, default=None, help="replay this recording instead of simulating")
     ap.add_argument("--every", type=float, default=10.0, help="sample every this many mission seconds")
     ap.add_argument("--tracemalloc", action="store_true", help="also trace Python allocations (about 10x slower)")
+    ap.add_argument("--follow", type=float, default=0.0, help="--mcap is still being written: follow it (idle seconds)")
     args = ap.parse_args()
     with TemporaryDirectory() as tmp:
         mcap = args.mcap
@@ -103,7 +107,7 @@ def main() -> None:
             sim(args.env, args.seed, args.duration, args.auvs, mcap)
             print(f"simulated {args.duration:.0f} s, {args.auvs} AUVs in {time.perf_counter() - t0:.0f} s -> {mcap} "
                   f"({mcap.stat().st_size / 2**20:.1f} MB)", flush=True)
-        summary = replay_with_sampling(mcap, Path(tmp) / "replay", args.every, args.tracemalloc)
+        summary = replay_with_sampling(mcap, Path(tmp) / "replay", args.every, args.tracemalloc, args.follow)
     for k, v in summary.items():
         print(f"{k:32s} {v:12.2f}")
 

@@ -2,12 +2,16 @@
 
 A complete file is read through its index. A file without a footer (a recorder that was killed) is
 streamed record by record: every complete chunk is recovered and the reader says how much it skipped.
+With ``follow_s`` > 0, a footer-less file is taken to be still growing (a recorder or simulator writing it):
+the reader waits for each chunk, and ends at the footer or once the file has not grown for ``follow_s`` seconds.
 """
 
 from __future__ import annotations
 
 import heapq
 import logging
+import os
+import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -78,11 +82,29 @@ def _has_footer(f: BinaryIO, size: int) -> bool:
     return ok
 
 
+class _GrowingFile:
+    """A file still being written: ``read(n)`` waits for its n bytes until the file stops growing for ``idle_s``."""
+
+    def __init__(self, f: BinaryIO, idle_s: float, poll_s: float = 0.2) -> None:
+        self._f, self._idle_s, self._poll_s = f, idle_s, poll_s
+
+    def read(self, n: int = -1) -> bytes:
+        buf = self._f.read(n)
+        idle = 0.0
+        while 0 <= n and len(buf) < n and idle < self._idle_s:
+            time.sleep(self._poll_s)
+            more = self._f.read(n - len(buf))
+            buf += more
+            idle = 0.0 if more else idle + self._poll_s
+        return buf
+
+
 class McapFile:
     """One recording: its metadata, and its messages in log-time order (recovering a truncated file)."""
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, follow_s: float = 0.0) -> None:
         self.path = Path(path)
+        self.follow_s = follow_s
         self.size = _check_file(self.path)
         with open(self.path, "rb") as f:
             self.complete = _has_footer(f, self.size)
@@ -143,7 +165,8 @@ class McapFile:
     def _stream_records(self, *, count: bool) -> Iterator[object]:
         """Every complete record; stops at the first broken one, noting what was skipped."""
         with open(self.path, "rb") as f:
-            reader = StreamReader(f, validate_crcs=True, record_size_limit=self.size)
+            stream = _GrowingFile(f, self.follow_s) if self.follow_s > 0 else f
+            reader = StreamReader(stream, validate_crcs=True, record_size_limit=4 << 30 if self.follow_s > 0 else self.size)
             good_end = 0
             try:
                 for rec in reader.records:
@@ -151,6 +174,7 @@ class McapFile:
                     yield rec
             except Exception as e:  # noqa: BLE001 - any failure inside a torn record ends recovery
                 if count:
+                    self.size = os.fstat(f.fileno()).st_size  # a followed file grew while it was read
                     self.report.skipped_bytes = self.size - good_end
                     self.report.error = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
                     log.warning(
@@ -185,12 +209,12 @@ class ReplaySource:
     files: list[McapFile] = field(init=False)
     info: RobotInfo = field(init=False)
 
-    def __init__(self, paths: Iterable[str | Path], topics: Iterable[str] | None = None) -> None:
+    def __init__(self, paths: Iterable[str | Path], topics: Iterable[str] | None = None, follow_s: float = 0.0) -> None:
         self.paths = [Path(p) for p in paths]
         if not self.paths:
             raise RecordingError("no recording given")
         self.topics = list(topics) if topics is not None else None
-        self.files = [McapFile(p) for p in self.paths]
+        self.files = [McapFile(p, follow_s) for p in self.paths]
         self.info = _robot_info(self.files)
 
     def __iter__(self) -> Iterator[RawMessage]:

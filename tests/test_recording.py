@@ -184,3 +184,44 @@ def test_damaged_files_found_by_fuzzing_give_recording_errors(name: str) -> None
             pass
     except RecordingError:
         pass  # a clear error naming the file; anything else escaping fails the test
+
+
+def test_follow_reads_a_file_while_it_is_written_and_ends_at_its_footer(tmp_path: Path) -> None:
+    import threading
+
+    msgs = _messages(3000)
+    path = tmp_path / "growing.mcap"
+    rec = Recorder(path, ROBOTS, chunk_size=64 * 1024)
+    started = threading.Event()
+
+    def write() -> None:
+        for i in range(0, len(msgs), 500):
+            for m in msgs[i : i + 500]:
+                rec.write(m)
+            started.set()
+            time.sleep(0.3)
+        rec.close()
+
+    writer = threading.Thread(target=write)
+    writer.start()
+    started.wait(10)
+    t0 = time.monotonic()
+    src = ReplaySource([path], follow_s=5.0)  # opened while the writer is still at work
+    got = list(src)
+    writer.join()
+    assert got == msgs
+    assert time.monotonic() - t0 < 4.0  # it ended at the footer, not on the idle timeout
+
+
+def test_follow_ends_a_file_that_stopped_growing_after_the_idle_time(tmp_path: Path) -> None:
+    msgs = _messages(3000)
+    path = tmp_path / "killed.mcap"
+    _write(path, msgs, chunk_size=64 * 1024)
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])  # a writer that died mid-chunk
+    t0 = time.monotonic()
+    src = ReplaySource([path], follow_s=0.6)
+    got = list(src)
+    assert time.monotonic() - t0 >= 0.6
+    assert 0 < len(got) < len(msgs) and got == msgs[: len(got)]
+    assert src.reports[0].skipped_bytes > 0

@@ -174,6 +174,7 @@ def replay(
     link_dup: Annotated[float | None, typer.Option("--link-dup", help="Frame duplication probability.")] = None,
     link_reorder: Annotated[float | None, typer.Option("--link-reorder", help="Frame reordering probability.")] = None,
     link_bitflip: Annotated[float | None, typer.Option("--link-bitflip", help="Probability a frame arrives with bit errors.")] = None,
+    follow: Annotated[float | None, typer.Option("--follow", help="Files are still being written: wait for new chunks; end at the footer or after this many seconds without growth.")] = None,
 ) -> None:
     """Run every AUV half and the USV half from raw recordings, the acoustic link simulated between them.
 
@@ -185,7 +186,8 @@ def replay(
     cfg = load_config(config)
     faults = {"loss": link_loss, "dup": link_dup, "reorder": link_reorder, "bitflip": link_bitflip}
     link = cfg.replay.link.model_copy(update={k: v for k, v in faults.items() if v is not None})
-    cfg = cfg.model_copy(update={"replay": cfg.replay.model_copy(update={"link": link})})
+    follow_s = cfg.replay.follow_s if follow is None else follow
+    cfg = cfg.model_copy(update={"replay": cfg.replay.model_copy(update={"link": link, "follow_s": follow_s})})
     res = _with_progress("replaying", mission_duration(files), lambda cb: run_replay(files, out, cfg, progress=cb))
     typer.echo(json.dumps({"out": str(out), "realtime_factor": round(res.metrics["realtime_factor"], 2), "keyframes": res.metrics["keyframes"], "unmerged_auvs": res.unmerged}))
 

@@ -40,6 +40,11 @@ class ReplayConfig(BaseModel):
     link: LinkConfig = Field(default_factory=LinkConfig)
     seed: int = Field(0, description="Seed of the simulated link's randomness.")
     single_robot_baseline: bool = Field(True, description="Also run single-robot sonar SLAM per AUV (baselines/<robot>.single_robot.tum).")
+    follow_s: float = Field(
+        0.0, ge=0.0,
+        description="Replay recordings that are still being written (a recorder or `waterline sim` at work): wait for "
+        "each new chunk, and end at the footer or once a file has not grown for this many seconds (0 = off).",
+    )
 
 
 class WaterlineConfig(BaseModel):

@@ -95,7 +95,7 @@ class ReplayResult:
 def run_replay(paths: Sequence[Path], out_dir: Path, cfg: WaterlineConfig, progress: Progress | None = None) -> ReplayResult:
     """Run the whole mission and write RECORDING.md's results under ``out_dir``."""
     wall0 = time.perf_counter()
-    src = ReplaySource(paths)
+    src = ReplaySource(paths, follow_s=cfg.replay.follow_s)
     usvs = src.info.robots("usv")
     if len(usvs) != 1:
         raise WaterlineError(f"a replay needs exactly one USV in waterline.robots, found {usvs or 'none'}")
