@@ -17,10 +17,12 @@ from tools.evaluate import evaluate_run
 from tools.mission_replay import run_replay
 
 
-def compare(mission: Path, out: Path, faults: dict[str, float], frames: dict[str, float] | None = None) -> list[dict[str, object]]:
+def compare(mission: Path, out: Path, faults: dict[str, float], frames: dict[str, float] | None = None,
+            base: WaterlineConfig | None = None) -> list[dict[str, object]]:
     """Rows per AUV: lossless and lossy RMSE (USV frame, None when not merged), ratio, link counts.
-    ``frames``: ``frames`` config overrides for both runs (e.g. ``parity``, ``repeats``); defaults otherwise."""
-    base = WaterlineConfig()
+    ``frames``: ``frames`` config overrides for both runs (e.g. ``parity``, ``repeats``); ``base``: the config
+    of both runs before that (defaults)."""
+    base = base or WaterlineConfig()
     base = base.model_copy(update={"frames": base.frames.model_copy(update=frames or {})})
     lossy = base.model_copy(update={"replay": base.replay.model_copy(update={"link": base.replay.link.model_copy(update=faults)})})
     runs = {}
