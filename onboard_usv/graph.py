@@ -126,6 +126,10 @@ class MergedGraph:
             self._robots[robot] = _Robot(char, step_sigmas)
         return self._robots[robot]
 
+    def factor_count(self) -> int:
+        """Factors in the graph (priors, odometry and closures), pending ones included."""
+        return len(self._active) + len(self._new) - len(self._gone)
+
     def robots(self) -> list[str]:
         """Robots seen so far, in order of their first keyframe."""
         return list(self._robots)

@@ -13,8 +13,8 @@ import dataclasses
 import logging
 import math
 import time
-from collections import deque
-from collections.abc import Mapping
+from collections import OrderedDict, deque
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
 import gtsam
@@ -126,7 +126,8 @@ class UsvPipeline:
         self._usv_submaps: dict[int, FloatArray] = {}
         # full-resolution slices of the newest keyframes only: what the next LiDAR submap needs
         self._recent_slices: deque[FloatArray] = deque(maxlen=cfg.submaps.lidar_window + 1)
-        self._auv_submaps: dict[tuple[str, int], FloatArray] = {}
+        # AUV submaps are rebuilt exactly from the chain when needed again: only the recently used ones are kept
+        self._auv_submaps: OrderedDict[tuple[str, int], FloatArray] = OrderedDict()
         # per AUV trajectory segment (onboard_usv.segments): the AUV's name until it restarts, then <robot>.boot<k>
         self.auv: dict[str, list[AuvKeyframe]] = {}
         self.auv_index: dict[str, CandidateIndex] = {}
@@ -293,14 +294,33 @@ class UsvPipeline:
         return sub
 
     def _auv_submap(self, robot: str, pos: int) -> FloatArray:
-        """AUV keyframes i-w_s..i (by arrival) in keyframe i's own frame, computed once at arrival."""
-        sub = self._auv_submaps.get((robot, pos))
+        """AUV keyframes i-w_s..i (by arrival) in keyframe i's own frame (the chain only grows, so a rebuilt
+        submap is the same); the ``submaps.sonar_cache`` most recently used are kept."""
+        key = (robot, pos)
+        sub = self._auv_submaps.get(key)
         if sub is None:
             chain = self.auv[robot]
             lo = max(0, pos - self.cfg.submaps.sonar_window)
             kfs = chain[lo : pos + 1]
-            sub = self._auv_submaps[(robot, pos)] = build_submap([k.own for k in kfs], [k.points for k in kfs], pos - lo, self.cfg.submaps.sonar_window, self.cfg.submaps.cell)
+            sub = self._auv_submaps[key] = build_submap([k.own for k in kfs], [k.points for k in kfs], pos - lo, self.cfg.submaps.sonar_window, self.cfg.submaps.cell)
+            if len(self._auv_submaps) > self.cfg.submaps.sonar_cache:
+                self._auv_submaps.popitem(last=False)
+        else:
+            self._auv_submaps.move_to_end(key)
         return sub
+
+    def held_bytes(self) -> dict[str, int]:
+        """Bytes of point data the USV holds, by store: what grows with the keyframes besides the graph."""
+        def nbytes(arrays: Iterable[FloatArray]) -> int:
+            return int(sum(a.nbytes for a in arrays))
+
+        return {
+            "usv_submaps": nbytes(self._usv_submaps.values()),
+            "usv_map_points": nbytes(k.map_points for k in self.usv),
+            "usv_recent_slices": nbytes(self._recent_slices),
+            "auv_points": nbytes(k.points for chain in self.auv.values() for k in chain),
+            "auv_submap_cache": nbytes(self._auv_submaps.values()),
+        }
 
     def _nearby_usv(self, robot: str, auv_index: int) -> list[int]:
         """Once merged: USV keyframes whose estimate lies within ``merged_radius`` of the AUV keyframe's, nearest first."""

@@ -36,6 +36,10 @@ class SubmapConfig(BaseModel):
     sonar_window: int = Field(30, ge=0, description="w_s: AUV keyframes i-w_s..i form the sonar submap (paper: 30-50).")
     lidar_window: int = Field(3, ge=0, description="w_L: USV keyframes j-w_L..j form the LiDAR submap (lineage: 3).")
     cell: float = Field(0.25, gt=0.0, description="Voxel size in metres shared by both submaps (lineage: 0.25 m).")
+    sonar_cache: int = Field(
+        512, ge=1, description="AUV submaps kept in memory for re-matching; older ones are rebuilt from their keyframes "
+        "when a candidate needs them (the same result, ~1 ms). Bounds memory on long missions.",
+    )
 
 
 class RegistrationConfig(BaseModel):

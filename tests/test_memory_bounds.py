@@ -10,6 +10,8 @@ from pathlib import Path
 import numpy as np
 
 from drivers.replay import ReplaySource
+from drivers.source import RawMessage
+from onboard_auv.pipeline import AuvPipeline
 from onboard_usv.pipeline import UsvPipeline
 from tools.config import WaterlineConfig
 
@@ -40,3 +42,22 @@ def test_usv_keeps_voxelised_slices_and_only_a_window_of_full_ones(short_mission
         assert len(np.unique(cells, axis=0)) == len(kf.map_points)  # one point per occupied cell
         kept += len(kf.map_points)
     assert kept < 0.5 * sum(full_sizes)  # a real reduction over the full slices
+
+
+def test_auv_submaps_beyond_the_cache_are_rebuilt_identically(short_mission: Path) -> None:
+    cfg = WaterlineConfig()
+    auv_cfg = cfg.auv.model_copy(update={"keyframes": cfg.auv.keyframes.model_copy(update={"translation_m": 0.3, "min_interval_s": 0.3})})
+    src = ReplaySource([short_mission])
+    auv = AuvPipeline("auv1", 1, src.info, auv_cfg, cfg.frames)
+    frames = [f for m in src if m.robot == "auv1" for f in auv.process(m)]
+    small = cfg.usv.model_copy(update={"submaps": cfg.usv.submaps.model_copy(update={"sonar_cache": 2})})
+    pipes = {n: UsvPipeline("usv", src.info, c, cfg.frames, {1: "auv1"}) for n, c in (("small", small), ("large", cfg.usv))}
+    for pipe in pipes.values():
+        for f in frames:
+            pipe.process(RawMessage("/usv/modem/rx", f.data, f.log_time))
+    n = len(pipes["small"].auv["auv1"])
+    assert n >= 6 and len(pipes["small"]._auv_submaps) == 2 and len(pipes["large"]._auv_submaps) == n
+    for pos in range(n):  # evicted ones come back the same
+        np.testing.assert_array_equal(pipes["small"]._auv_submap("auv1", pos), pipes["large"]._auv_submap("auv1", pos))
+    held = pipes["small"].held_bytes()
+    assert held["auv_submap_cache"] < pipes["large"].held_bytes()["auv_submap_cache"] and held["auv_points"] > 0

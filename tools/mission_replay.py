@@ -256,6 +256,7 @@ def _metrics(usv: str, usv_pipe: UsvPipeline, auvs: list[str], auv_pipes: dict[s
         "messages_rejected": s.messages_rejected,
         "keyframes_dropped": dict(s.keyframes_dropped),
         "auv_restarts": dict(s.auv_restarts),
+        "held_mb": {k: v / 2**20 for k, v in usv_pipe.held_bytes().items()},
         "frames": {**usv_pipe.reassembler.stats.summary(), **usv_pipe.reassembler.stats.as_dict()},
         "unmerged_auvs": unmerged,
         "auvs": per_auv,
