@@ -34,20 +34,25 @@ def bench_ekf(seconds: float = 60.0) -> dict[str, float]:
     return {"ekf_inputs": n, "ekf_us_per_input": 1e6 * dt / n}
 
 
-def bench_frames(size: int = 64, n_msgs: int = 2000, msg_bytes: int = 700) -> dict[str, float]:
-    """Fragment and reassemble authenticated messages."""
-    cfg = FrameConfig(frame_size=size, key="benchmark-key")
+def bench_frames(size: int = 64, n_msgs: int = 500, msg_bytes: int = 250, parity: float = 1.0, loss: float = 0.0) -> dict[str, float]:
+    """Fragment and reassemble authenticated, erasure-coded messages; ``loss``: share of each message's frames
+    dropped (the first ones, data fragments, so that the parity has to rebuild them), at most its parity."""
+    cfg = FrameConfig(frame_size=size, key="benchmark-key", parity=parity)
     rng = np.random.default_rng(1)
     msgs = [rng.integers(0, 256, msg_bytes, dtype=np.uint8).tobytes() for _ in range(n_msgs)]
     t0 = time.perf_counter()
-    frames = [f for seq, m in enumerate(msgs) for f in fragment(m, 1, seq, cfg)]
+    per_msg = [fragment(m, 1, seq, cfg) for seq, m in enumerate(msgs)]
     t1 = time.perf_counter()
+    frames = [f for fs in per_msg for f in fs[int(loss * len(fs)):]]
     r = Reassembler(cfg)
-    got = sum(len(r.feed(f, 0.0)) for f in frames)
     t2 = time.perf_counter()
+    got = sum(len(r.feed(f, 0.0)) for f in frames)
+    t3 = time.perf_counter()
     assert got == n_msgs
-    return {"frames": len(frames), "fragment_us_per_frame": 1e6 * (t1 - t0) / len(frames), "reassemble_us_per_frame": 1e6 * (t2 - t1) / len(frames)}
+    return {"frames_per_message": len(per_msg[0]), "fragment_ms_per_message": 1e3 * (t1 - t0) / n_msgs,
+            "reassemble_ms_per_message": 1e3 * (t3 - t2) / n_msgs}
 
 
 if __name__ == "__main__":
-    print(json.dumps(bench_ekf() | bench_frames(), indent=2))
+    rows = {f"parity {p}, {int(100 * loss)} % of frames lost": bench_frames(parity=p, loss=loss) for p, loss in ((0.0, 0.0), (1.0, 0.0), (1.0, 0.3), (1.0, 0.5))}
+    print(json.dumps(bench_ekf() | rows, indent=2))

@@ -293,3 +293,13 @@ def test_whole_message_crc_is_crc32() -> None:
     c = cfg(256)
     f = fragment(b"hello", 0, 0, c)[0]
     assert f[10:19] == b"hello" + zlib.crc32(b"hello").to_bytes(4, "little")
+
+
+def test_cli_parity_option(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    counts = {}
+    for parity in (0.0, 1.0):
+        frame_encode(EXAMPLE, 64, tmp_path / f"p{parity}.bin", None, parity)
+        counts[parity] = _lines(capsys)[-1]["frames"]
+        frame_decode(tmp_path / f"p{parity}.bin", 64, None)
+        assert _lines(capsys)[-1]["summary"]["messages"] == 1
+    assert counts[1.0] == 2 * counts[0.0]

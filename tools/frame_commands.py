@@ -17,9 +17,9 @@ from protocol.message import decode_message, encode_message, message_from_json, 
 KEY_ENV = "WATERLINE_FRAME_KEY"
 
 
-def _frame_config(frame_size: int, key: str | None) -> FrameConfig:
+def _frame_config(frame_size: int, key: str | None, parity: float | None = None) -> FrameConfig:
     try:
-        return FrameConfig(frame_size=frame_size, key=key)
+        return FrameConfig(frame_size=frame_size, key=key, **({} if parity is None else {"parity": parity}))
     except ValidationError as e:
         first = e.errors()[0]
         raise ConfigError(f"frame config: {'.'.join(str(p) for p in first['loc']) or 'value'}: {first['msg']}") from None
@@ -30,9 +30,10 @@ def frame_encode(
     frame_size: Annotated[int, typer.Option("--frame-size", help="Bytes per modem frame.")] = 64,
     out: Annotated[Path, typer.Option("--out", "-o", help="Write the concatenated frames here.")] = Path("frames.bin"),
     key: Annotated[str | None, typer.Option("--key", envvar=KEY_ENV, help="Team key: authenticate frames (HMAC tag).")] = None,
+    parity: Annotated[float | None, typer.Option("--parity", help="Reed-Solomon parity fragments per data fragment (default 1.0; 0 = plain frames).")] = None,
 ) -> None:
     """Fragment keyframe messages into fixed-size modem frames; the sequence is "seq" if given, else the keyframe index."""
-    cfg = _frame_config(frame_size, key)
+    cfg = _frame_config(frame_size, key, parity)
     try:
         doc: Any = json.loads(msg_json.read_text())
     except (OSError, UnicodeDecodeError) as e:
