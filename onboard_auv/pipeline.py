@@ -196,6 +196,8 @@ class AuvPipeline:
         else:
             cells = contacts(cfar_detect(p.ping.image, self.cfg.cfar))
             geometry = SonarGeometry(tuple(p.ping.bearings_rad.tolist()), p.ping.range_resolution, p.ping.n_ranges, self.sonar_extrinsic)
+            if geometry == self._last_geometry:
+                geometry = self._last_geometry  # one shared bearing table while the sonar's setup stays the same
             self._last_geometry = geometry
         shape = (max(geometry.n_ranges, 1), geometry.n_beams)
         t1 = time.perf_counter()

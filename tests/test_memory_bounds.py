@@ -61,3 +61,15 @@ def test_auv_submaps_beyond_the_cache_are_rebuilt_identically(short_mission: Pat
         np.testing.assert_array_equal(pipes["small"]._auv_submap("auv1", pos), pipes["large"]._auv_submap("auv1", pos))
     held = pipes["small"].held_bytes()
     assert held["auv_submap_cache"] < pipes["large"].held_bytes()["auv_submap_cache"] and held["auv_points"] > 0
+
+
+def test_auv_keyframes_share_one_bearing_table_while_the_sonar_setup_is_unchanged(short_mission: Path) -> None:
+    cfg = WaterlineConfig()
+    auv_cfg = cfg.auv.model_copy(update={"keyframes": cfg.auv.keyframes.model_copy(update={"translation_m": 0.3, "min_interval_s": 0.3})})
+    src = ReplaySource([short_mission])
+    auv = AuvPipeline("auv1", 1, src.info, auv_cfg, cfg.frames)
+    for m in src:
+        if m.robot == "auv1":
+            auv.process(m)
+    with_sonar = [k.message.sonar for k in auv.keyframes if k.message.sonar.n_ranges]
+    assert len(with_sonar) >= 4 and len({id(g) for g in with_sonar}) == 1
