@@ -27,8 +27,8 @@ def maximum_clique(adjacency: np.ndarray) -> list[int]:
     best: list[int] = [0]
     clique: list[int] = []
 
-    def expand(candidates: int) -> None:
-        nonlocal best
+    def coloured(candidates: int) -> list[list[int] | int]:
+        """A search frame: the candidates in greedy-colour order with their colours, the next index, the set."""
         vertices: list[int] = []
         colours: list[int] = []
         uncoloured, colour = candidates, 0
@@ -42,18 +42,29 @@ def maximum_clique(adjacency: np.ndarray) -> list[int]:
                 uncoloured ^= low
                 vertices.append(v)
                 colours.append(colour)
-        for k in range(len(vertices) - 1, -1, -1):
-            if len(clique) + colours[k] <= len(best):
-                return
-            v = vertices[k]
-            clique.append(v)
-            rest = candidates & nbr[v]
-            if rest:
-                expand(rest)
-            elif len(clique) > len(best):
-                best = clique.copy()
-            clique.pop()
-            candidates &= ~(1 << v)
+        return [vertices, colours, len(vertices) - 1, candidates]
 
-    expand((1 << n) - 1)
+    # depth-first with an explicit stack (a clique can be thousands of closures deep on a long mission)
+    stack = [coloured((1 << n) - 1)]
+    while stack:
+        frame = stack[-1]
+        vertices, colours, k, candidates = frame  # type: ignore[misc]
+        if k < 0 or len(clique) + colours[k] <= len(best):
+            stack.pop()  # this branch is exhausted or bounded: back to the parent's next vertex
+            if stack:
+                parent = stack[-1]
+                parent[3] &= ~(1 << clique.pop())  # type: ignore[operator]
+                parent[2] -= 1  # type: ignore[operator]
+            continue
+        v = vertices[k]
+        clique.append(v)
+        rest = candidates & nbr[v]
+        if rest:
+            stack.append(coloured(rest))
+            continue
+        if len(clique) > len(best):
+            best = clique.copy()
+        clique.pop()
+        frame[3] = candidates & ~(1 << v)
+        frame[2] = k - 1
     return sorted(int(order[v]) for v in best)

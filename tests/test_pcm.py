@@ -248,3 +248,12 @@ def test_maximum_clique_finds_planted_clique_among_hundreds():
     planted = rng.choice(n, 60, replace=False)
     adj[np.ix_(planted, planted)] = True
     assert maximum_clique(adj) == sorted(planted.tolist())
+
+
+def test_maximum_clique_thousands_deep_does_not_recurse() -> None:
+    """A long mission's PCM can hold a clique of thousands of consistent closures (a 1-hour run hit Python's
+    recursion limit at ~1000): the search is iterative."""
+    n = 2500
+    adj = np.ones((n, n), dtype=bool)
+    adj[0, 1:] = adj[1:, 0] = False  # vertex 0 is an outlier
+    assert maximum_clique(adj) == list(range(1, n))
