@@ -110,10 +110,15 @@ class McapFile:
             self.complete = _has_footer(f, self.size)
         self.report = FileReport(self.path, complete=self.complete)
         self.metadata: dict[str, dict[str, str]] = {}
+        self._ordered = False  # complete, and its chunks follow each other in log time: stream it whole
         if self.complete:
             try:
                 with open(self.path, "rb") as f:
-                    self.metadata = {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
+                    reader = make_reader(f)
+                    self.metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+                    summary = reader.get_summary()
+                    chunks = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset) if summary else []
+                    self._ordered = all(a.message_end_time <= b.message_start_time for a, b in zip(chunks, chunks[1:]))
             except Exception as e:  # noqa: BLE001 - a footer but a broken summary (any library error): stream it
                 log.debug("%s: index unreadable (%s), streaming instead", self.path, e)
                 self.complete = self.report.complete = False
@@ -125,9 +130,13 @@ class McapFile:
                     break
 
     def items(self, topics: Iterable[str] | None = None) -> Iterator[_Item]:
-        """Messages (optionally of some topics) in log-time order."""
+        """Messages (optionally of some topics) in log-time order.
+
+        Some topics of a complete file: through its index (only the chunks holding them are read). All of a complete
+        file whose chunks are in time order (any waterline recording): streamed, holding one chunk at a time rather
+        than the index (about 100 MB for a 16 GB, 1-hour mission). Otherwise the index orders the messages."""
         wanted = set(topics) if topics is not None else None
-        if self.complete:
+        if self.complete and not (self._ordered and wanted is None):
             with open(self.path, "rb") as f:
                 reader = make_reader(f)
                 try:

@@ -225,3 +225,20 @@ def test_follow_ends_a_file_that_stopped_growing_after_the_idle_time(tmp_path: P
     assert time.monotonic() - t0 >= 0.6
     assert 0 < len(got) < len(msgs) and got == msgs[: len(got)]
     assert src.reports[0].skipped_bytes > 0
+
+
+def test_complete_files_stream_when_ordered_and_use_the_index_when_chunks_overlap(tmp_path: Path) -> None:
+    from drivers.replay import McapFile
+
+    msgs = _messages(2000)
+    with Recorder(tmp_path / "ordered.mcap", ROBOTS, chunk_size=32 * 1024) as rec:
+        for m in msgs:
+            rec.write(m)
+    assert McapFile(tmp_path / "ordered.mcap")._ordered
+    assert list(ReplaySource([tmp_path / "ordered.mcap"])) == msgs
+    # the second half written first: chunks overlap in time, so the index puts the messages in order
+    half = len(msgs) // 2
+    _write(tmp_path / "overlap.mcap", msgs[half:] + msgs[:half], chunk_size=32 * 1024)
+    assert not McapFile(tmp_path / "overlap.mcap")._ordered
+    got = list(ReplaySource([tmp_path / "overlap.mcap"]))
+    assert [m.log_time for m in got] == sorted(m.log_time for m in msgs) and sorted(got, key=lambda m: m.log_time) == msgs
