@@ -100,10 +100,10 @@ def fragment(message_bytes: bytes, robot_id: int, seq: int, cfg: FrameConfig) ->
     if m:
         chunks[-1] = chunks[-1].ljust(cap, b"\0")
         chunks += encode_parity(chunks, m)
+    version = FEC_FORMAT_VERSION if m else FORMAT_VERSION
     frames = []
     for i, chunk in enumerate(chunks):
-        version, length = (FEC_FORMAT_VERSION, len(data)) if m else (FORMAT_VERSION, len(chunk))
-        body = _HEADER.pack(version << 4 | t, robot_id, seq, i, len(chunks), length) + chunk
+        body = _HEADER.pack(version << 4 | t, robot_id, seq, i, len(chunks), len(data) if m else len(chunk)) + chunk
         body += bytes(cfg.frame_size - CRC_BYTES - t - len(body))
         if key is not None:
             body += _tag(key, body, t)

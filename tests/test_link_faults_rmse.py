@@ -9,10 +9,9 @@ from pathlib import Path
 import pytest
 
 from benchmarks.link_faults import compare
+from tests.test_mission_faults import FAULTS
 from tools.config import WaterlineConfig
 from tools.sim.cli import sim
-
-FAULTS = {"loss": 0.3, "dup": 0.1, "reorder": 0.1, "bitflip": 0.1}
 
 
 @pytest.fixture(scope="module")
