@@ -84,7 +84,7 @@ def replay_with_sampling(mcap: Path, out: Path, every_s: float, traced: bool, fo
         "traced_growth_kb_per_keyframe": (last[2] - first[2]) * 1024 / max(kf, 1) if traced else float("nan"),
         **{f"held_{k}_mb": v for k, v in res.metrics["held_mb"].items()},
         "usv_keyframes": res.metrics["keyframes"][res.usv],
-        "graph_factors": float(res.usv_pipe.graph.factor_count()),
+        "graph_factors": float(res.result.factor_count),
     }
 
 

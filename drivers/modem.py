@@ -70,7 +70,10 @@ class ModemSink:
             self._dest = (cfg.send_host, cfg.send_port)
 
     def write(self, msg: RawMessage) -> None:
-        """Send one frame (``msg.data`` must be exactly ``frame_size`` bytes)."""
+        """Send one ``modem/tx`` frame (``msg.data`` must be exactly ``frame_size`` bytes); other units are not
+        the modem's and are ignored."""
+        if msg.channel != "modem/tx":
+            return
         if len(msg.data) != self.frame_size:
             raise ConfigError(f"modem frame of {len(msg.data)} bytes, the link carries {self.frame_size}")
         if self._serial is not None:

@@ -7,7 +7,8 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from drivers.mavlink_depth import DepthConfig
-from onboard_auv.ekf_config import EkfConfig, KeyframeConfig
+from onboard_auv.ekf_config import EkfConfig
+from protocol.keyframes import KeyframeConfig
 
 
 class CfarConfig(BaseModel):

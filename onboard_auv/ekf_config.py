@@ -30,13 +30,3 @@ class EkfConfig(BaseModel):
         5, ge=1, description="After this many DVL rejections in a row the next one is applied anyway (the filter, not the DVL, is off)."
     )
 
-
-class KeyframeConfig(BaseModel):
-    """A new keyframe when the robot moved or turned enough since the last one, at most one per interval."""
-
-    model_config = ConfigDict(extra="forbid")
-    translation_m: float = Field(3.0, gt=0, description="Delta-T_min: distance moved since the last keyframe (lineage 3 m).")
-    rotation_rad: float = Field(
-        math.radians(30.0), gt=0, description="Delta-R_min: heading change since the last keyframe, rad (lineage 30 deg)."
-    )
-    min_interval_s: float = Field(1.0, ge=0, description="At most one keyframe per this many seconds (lineage 1 s).")

@@ -19,7 +19,7 @@ from drivers.source import RawMessage, RobotInfo
 from onboard_auv.cfar import cfar_detect, contacts
 from onboard_auv.config import AuvConfig
 from onboard_auv.ekf import AuvEkf
-from onboard_auv.keyframes import KeyframeSelector
+from protocol.keyframes import KeyframeSelector
 from protocol.config import FrameConfig
 from protocol.contacts import encode_contacts
 from protocol.frames import fragment, initial_sequence
@@ -108,6 +108,9 @@ class AuvPipeline:
         elif channel == "oculus/raw":
             self._sonar(t, msg.data)
         return []
+
+    def finish(self) -> None:
+        """End of input: every keyframe was sent as it was made, nothing is buffered."""
 
     def _dvl(self, t: float, data: bytes) -> list[RawMessage]:
         bt = nortek.decode_unit(data)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pydantic import BaseModel, ConfigDict, Field
 
 from drivers.config import VelodyneConfig
-from onboard_auv.ekf_config import KeyframeConfig
+from protocol.keyframes import KeyframeConfig
 from onboard_usv.graph_config import GraphConfig, PcmConfig
 from onboard_usv.registration_config import CandidateConfig, RegistrationConfig, SubmapConfig
 

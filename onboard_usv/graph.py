@@ -105,6 +105,7 @@ class MergedGraph:
         self._new_values = gtsam.Values()
         self._chains: dict[str, OdometryChain] = {}
         self.timings: list[float] = []
+        self._cached: dict[str, RobotTrajectory] | None = None
         self._reset_solver()
 
     # ----------------------------------------------------------------- keys and robots
@@ -138,6 +139,10 @@ class MergedGraph:
         """Whether the robot is in the solve (the anchor once it has a keyframe; others once connected)."""
         return robot in self._merged
 
+    def same_frame(self, robot_a: str, robot_b: str) -> bool:
+        """Whether the two robots' estimates are in one frame (both merged, or one robot)."""
+        return robot_a == robot_b or (robot_a in self._merged and robot_b in self._merged)
+
     # ----------------------------------------------------------------- keyframes
     def add_usv_keyframe(self, index: int, stamp: float, odom_pose: PoseLike) -> bool:
         """A LiDAR-odometry keyframe of the anchor robot (its pose in the odometry frame)."""
@@ -164,6 +169,7 @@ class MergedGraph:
         r.indices.insert(pos, index)
         r.stamps[index], r.poses[index], r.covariances[index] = float(stamp), pose, cov
         self._chains.pop(name, None)
+        self._cached = None
         if name == self.anchor and not self._merged:
             self._merged.add(name)
             self._add_value(self.key(name, index), pose)
@@ -351,6 +357,7 @@ class MergedGraph:
             self._update_isam2(self.cfg.merge_iterations if joined or lost else 0)
         ms = (time.perf_counter() - t0) * 1e3
         self.timings.append(ms)
+        self._cached = None
         return UpdateStats(ms, len(self._active), self._n_values, tuple(sorted(self._merged)), lost)
 
     def _rebuild(self) -> None:
@@ -406,7 +413,29 @@ class MergedGraph:
 
     # ----------------------------------------------------------------- results
     def estimate(self) -> dict[str, RobotTrajectory]:
-        """Per robot: merged-frame estimates (merged=True) or its own-frame received poses (merged=False)."""
+        """Per robot: merged-frame estimates (merged=True) or its own-frame received poses (merged=False).
+        Computed once per ``update()`` (or new keyframe) and shared until the next."""
+        if self._cached is None:
+            self._cached = self._compute_estimate()
+        return self._cached
+
+    def pose(self, robot: str, index: int) -> tuple[float, float, float] | None:
+        """One keyframe's estimate (merged frame, or the robot's own), None if it was not received."""
+        tr = self.estimate().get(robot)
+        if tr is None:
+            return None
+        row = int(np.searchsorted(tr.index, index))
+        if row >= len(tr.index) or tr.index[row] != index:
+            return None
+        x, y, th = tr.pose[row]
+        return (float(x), float(y), float(th))
+
+    def positions(self, robot: str, indices: Sequence[int]) -> np.ndarray:
+        """(n, 2) estimated positions of the robot's received keyframes ``indices``."""
+        tr = self.estimate()[robot]
+        return tr.pose[np.searchsorted(tr.index, np.asarray(indices, dtype=np.int64)), :2]
+
+    def _compute_estimate(self) -> dict[str, RobotTrajectory]:
         values = self._estimate if self.cfg.solver == "batch" else self._isam.calculateEstimate()
         out = {}
         for name, r in self._robots.items():

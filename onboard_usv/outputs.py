@@ -45,10 +45,10 @@ class ClosureMarker:
     accepted: bool
 
 
-def write_tum(path: Path, poses: Sequence[TrajectoryPose]) -> None:
-    """``t x y z qx qy qz qw`` per line, full precision (repr of floats)."""
+def write_tum(path: Path, poses: Sequence[TrajectoryPose], comment: str | None = None) -> None:
+    """``t x y z qx qy qz qw`` per line, full precision (repr of floats), after an optional ``#`` comment line."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    lines = []
+    lines = [] if comment is None else [comment if comment.startswith("#") else f"# {comment}"]
     for p in poses:
         qz, qw = math.sin(p.yaw / 2.0), math.cos(p.yaw / 2.0)
         lines.append(" ".join(repr(float(v)) for v in (p.stamp, p.x, p.y, p.z, 0.0, 0.0, qz, qw)))

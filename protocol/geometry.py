@@ -15,6 +15,7 @@ from numpy.typing import NDArray
 from protocol.errors import ConfigError
 
 FloatArray = NDArray[np.float64]
+Pose2 = tuple[float, float, float]  # SE(2) (x, y, theta), metres and radians
 
 
 def wrap_angle(a: float | FloatArray) -> float | FloatArray:

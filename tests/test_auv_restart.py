@@ -14,7 +14,8 @@ from onboard_usv.pipeline import UsvPipeline
 from onboard_usv.segments import base_robot, segment_name
 from tools.config import WaterlineConfig
 from tools.evaluate import evaluate_run
-from tools.mission_replay import write_outputs
+from tools.run_loop import RunStats
+from tools.run_outputs import write_outputs
 
 
 def test_segment_names_round_trip() -> None:
@@ -56,18 +57,18 @@ def test_rebooted_auv_starts_a_new_segment_and_late_frames_of_the_old_one_are_dr
     for m in units:
         pipe.process(m)
     pipe.finish()
-    assert pipe.stats.auv_restarts == {"auv1": 1}
-    assert pipe.stats.keyframes_dropped == {"auv1": 1}  # the late keyframe of the old segment, not the new ones
-    assert [k.index for k in pipe.auv["auv1"]] == list(range(n_before - 1))
-    assert [k.index for k in pipe.auv["auv1.boot1"]] == list(range(n_after))
+    assert pipe.auvs.stats.auv_restarts == {"auv1": 1}
+    assert pipe.auvs.stats.keyframes_dropped == {"auv1": 1}  # the late keyframe of the old segment, not the new ones
+    assert [k.index for k in pipe.auvs.chains["auv1"]] == list(range(n_before - 1))
+    assert [k.index for k in pipe.auvs.chains["auv1.boot1"]] == list(range(n_after))
     # the new segment is its own robot in the graph: its own frame, not chained to the old segment
     est = pipe.graph.estimate()
     assert {"usv", "auv1", "auv1.boot1"} <= set(est)
-    own = np.array([k.own for k in pipe.auv["auv1.boot1"]])
+    own = np.array([k.own for k in pipe.auvs.chains["auv1.boot1"]])
     np.testing.assert_allclose(est["auv1.boot1"].pose[:, :2], own[:, :2], atol=1e-6)
 
     out = tmp_path / "out"
-    write_outputs(out, pipe, 1.0, 4.0, single_robot=False)
+    write_outputs(out, pipe.result(), RunStats(units=len(units), first_ns=units[0].log_time, last_ns=units[-1].log_time, wall_s=1.0), base)
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["auv_restarts"] == {"auv1": 1}
     assert metrics["keyframes"]["auv1.boot1"] == n_after

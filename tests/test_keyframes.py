@@ -6,8 +6,8 @@ import math
 
 import numpy as np
 
-from onboard_auv.ekf_config import KeyframeConfig
-from onboard_auv.keyframes import KeyframeSelector
+from protocol.keyframes import KeyframeConfig
+from protocol.keyframes import KeyframeSelector
 
 
 def test_lineage_defaults() -> None:

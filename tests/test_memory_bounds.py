@@ -25,19 +25,20 @@ def test_usv_keeps_voxelised_slices_and_only_a_window_of_full_ones(short_mission
     full_sizes = []
     for msg in src:
         if msg.robot == "usv":
-            before = pipe.stats.usv_keyframes
+            before = len(pipe.lidar.keyframes)
             pipe.process(msg)
-            if pipe.stats.usv_keyframes > before:
-                full_sizes.append(len(pipe._recent_slices[-1]))
+            if len(pipe.lidar.keyframes) > before:
+                full_sizes.append(len(pipe.lidar._recent_slices[-1]))
     pipe.finish()
     window = usv_cfg.submaps.lidar_window
-    n = pipe.stats.usv_keyframes
+    n = len(pipe.lidar.keyframes)
     assert n >= window + 4, n
-    assert len(pipe._recent_slices) == window + 1  # the window, not every keyframe
-    assert sorted(pipe._usv_submaps) == list(range(n))  # every keyframe's submap was built (a match target)
+    assert len(pipe.lidar._recent_slices) == window + 1  # the window, not every keyframe
+    assert all(kf.submap.ndim == 2 and kf.submap.shape[1] == 2 for kf in pipe.lidar.keyframes)  # each keyframe has its submap (a match target)
+    assert sum(len(kf.submap) for kf in pipe.lidar.keyframes) > 0
     cell = usv_cfg.submaps.cell
     kept = 0
-    for kf in pipe.usv:
+    for kf in pipe.lidar.keyframes:
         cells = np.floor(kf.map_points / cell).astype(np.int64)
         assert len(np.unique(cells, axis=0)) == len(kf.map_points)  # one point per occupied cell
         kept += len(kf.map_points)
@@ -55,10 +56,10 @@ def test_auv_submaps_beyond_the_cache_are_rebuilt_identically(short_mission: Pat
     for pipe in pipes.values():
         for f in frames:
             pipe.process(RawMessage("/usv/modem/rx", f.data, f.log_time))
-    n = len(pipes["small"].auv["auv1"])
-    assert n >= 6 and len(pipes["small"]._auv_submaps) == 2 and len(pipes["large"]._auv_submaps) == n
+    n = len(pipes["small"].auvs.chains["auv1"])
+    assert n >= 6 and len(pipes["small"].auvs._submaps) == 2 and len(pipes["large"].auvs._submaps) == n
     for pos in range(n):  # evicted ones come back the same
-        np.testing.assert_array_equal(pipes["small"]._auv_submap("auv1", pos), pipes["large"]._auv_submap("auv1", pos))
+        np.testing.assert_array_equal(pipes["small"].auvs.submap("auv1", pos), pipes["large"].auvs.submap("auv1", pos))
     held = pipes["small"].held_bytes()
     assert held["auv_submap_cache"] < pipes["large"].held_bytes()["auv_submap_cache"] and held["auv_points"] > 0
 

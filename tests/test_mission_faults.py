@@ -17,7 +17,8 @@ import pytest
 
 from drivers.replay import ReplaySource
 from drivers.source import RawMessage
-from onboard_usv.pipeline import UsvPipeline, sonar_points
+from onboard_usv.pipeline import UsvPipeline
+from onboard_usv.sonar import sonar_points
 from protocol.config import FrameConfig
 from protocol.frames import fragment
 from protocol.message import decode_message, encode_message
@@ -57,7 +58,7 @@ def faulty(mission: Path, tmp_path_factory: pytest.TempPathFactory) -> ReplayRes
 def test_lossy_link_with_a_key_completes_and_accepts_only_what_was_sent(faulty: ReplayResult) -> None:
     (robot, auv), = faulty.auv_pipes.items()
     sent = {k.message.keyframe_index: decode_message(encode_message(k.message)) for k in auv.keyframes}
-    got = faulty.usv_pipe.auv[robot]
+    got = faulty.result.auv_keyframes[robot]
     assert len(sent) >= 8 and 1 <= len(got) < len(sent)  # 30 % frame loss loses most multi-frame messages
     for kf in got:  # every accepted keyframe is exactly one the AUV sent (pose, covariance, contacts)
         m = sent[kf.index]
@@ -73,7 +74,7 @@ def test_lossy_link_with_a_key_completes_and_accepts_only_what_was_sent(faulty: 
     assert frames["rejected_auth"] == frames["rejected_message"] == 0
     assert frames["accepted"] + frames["rejected"] == frames["frames"] and frames["duplicates"] > 0
     assert frames["messages"] == faulty.metrics["messages_received"][robot] + faulty.metrics["messages_rejected"]
-    assert frames["incomplete"] > 0 and faulty.usv_pipe.reassembler.pending == 0  # counted at the end of the run
+    assert frames["incomplete"] > 0 and faulty.result.frames_pending == 0  # counted at the end of the run
     assert (faulty.out_dir / "metrics.json").is_file()
 
 
@@ -89,13 +90,13 @@ def test_usv_with_a_key_rejects_and_counts_strangers_frames(mission: Path, fault
             for f in fragment(p, robot_id, 1000 + seq, sender):
                 usv.process(RawMessage(f"/{faulty.usv}/modem/rx", f, 10**18 + n))
                 n += 1
-    st = usv.reassembler.stats
+    st = usv.auvs.reassembler.stats
     assert n > 0 and st.rejected_auth == n and st.accepted == st.messages == 0
-    assert usv.auv[robot] == []
+    assert usv.auvs.chains[robot] == []
     # the right key still gets in after the strangers
     for f in fragment(payloads[0], robot_id, 5000, FrameConfig(key=KEY)):
         usv.process(RawMessage(f"/{faulty.usv}/modem/rx", f, 10**18 + n))
-    assert [k.index for k in usv.auv[robot]] == [0] and st.messages == 1
+    assert [k.index for k in usv.auvs.chains[robot]] == [0] and st.messages == 1
 
 
 def test_sigkill_of_waterline_replay_leaves_the_input_intact(mission: Path, tmp_path: Path) -> None:

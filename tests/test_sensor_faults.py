@@ -127,10 +127,10 @@ def test_silent_auv_comes_back_and_the_usv_keeps_its_chain() -> None:
     usv = UsvPipeline("usv", RobotInfo({"usv": "usv", "auv1": "auv"}), UsvConfig(), FrameConfig(), {1: "auv1"})
     for f in frames:  # delivered at their send time + 1 s
         usv.process(RawMessage("/usv/modem/rx", f.data, f.log_time + 10**9))
-    chain = usv.auv["auv1"]
+    chain = usv.auvs.chains["auv1"]
     assert [k.index for k in chain] == [k.message.keyframe_index for k in pipe.keyframes]
     assert any(b.stamp - a.stamp > 100.0 for a, b in zip(chain, chain[1:]))
-    assert usv.reassembler.stats.messages == len(pipe.keyframes) and usv.stats.messages_rejected == 0
+    assert usv.auvs.reassembler.stats.messages == len(pipe.keyframes) and usv.auvs.stats.messages_rejected == 0
     assert usv.graph.odometry_chain("auv1") is not None
 
 
@@ -156,8 +156,8 @@ def test_dropped_lidar_packets_are_counted_and_the_usv_continues(real_dir, caplo
             if k:
                 usv.process(RawMessage("/usv/velodyne/packets", d, t))
         usv.finish()  # end of input: packets still in the decode batch are decoded
-    lost = usv.assembler.missing_packets - clean.missing_packets  # the capture itself has gaps between scans
+    lost = usv.lidar.assembler.missing_packets - clean.missing_packets  # the capture itself has gaps between scans
     assert abs(lost - dropped_inside) <= 3 + 0.05 * dropped_inside
-    assert usv.assembler.stats.accepted == len(kept) and usv.assembler.stats.rejected == 0
-    assert usv.stats.scans >= n_clean - 2 and usv.stats.usv_keyframes >= 1
+    assert usv.lidar.assembler.stats.accepted == len(kept) and usv.lidar.assembler.stats.rejected == 0
+    assert usv.lidar.scans >= n_clean - 2 and len(usv.lidar.keyframes) >= 1
     assert any("packet(s) missing" in r.message for r in caplog.records)

@@ -47,6 +47,14 @@ class ReplayConfig(BaseModel):
     )
 
 
+class OutputsConfig(BaseModel):
+    """What the results written under an output folder look like."""
+
+    model_config = ConfigDict(extra="forbid")
+    lidar_map_voxel_m: float = Field(0.3, gt=0, description="Voxel size of the merged LiDAR map in map.png and results.mcap (m).")
+    sonar_map_voxel_m: float = Field(0.2, gt=0, description="Voxel size of each AUV's sonar map in map.png and results.mcap (m).")
+
+
 class WaterlineConfig(BaseModel):
     """Every parameter of waterline."""
 
@@ -55,6 +63,7 @@ class WaterlineConfig(BaseModel):
     team: TeamConfig = Field(default_factory=TeamConfig)
     frames: FrameConfig = Field(default_factory=FrameConfig)
     replay: ReplayConfig = Field(default_factory=ReplayConfig)
+    outputs: OutputsConfig = Field(default_factory=OutputsConfig)
     auv: AuvConfig = Field(default_factory=AuvConfig)
     usv: UsvConfig = Field(default_factory=UsvConfig)
     sim: SimConfig = Field(default_factory=SimConfig)

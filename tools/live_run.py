@@ -10,7 +10,6 @@ import contextlib
 import logging
 import signal
 import threading
-import time
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from types import FrameType
@@ -21,10 +20,13 @@ from drivers.live_config import LiveConfig
 from drivers.modem import ModemSink
 from drivers.record import Recorder
 from drivers.replay import ReplaySource
-from drivers.source import RobotInfo, Role
+from drivers.source import RobotInfo, Role, Sink
 from protocol.errors import ConfigError
 from onboard_usv.pipeline import UsvPipeline
 from tools.config import WaterlineConfig, load_config
+from tools.run_loop import run
+from tools.run_outputs import write_outputs
+from tools.team import robot_ids
 
 log = logging.getLogger(__name__)
 LIVE_SECTION = "live"
@@ -65,11 +67,17 @@ def stopping(source: LiveSource, duration_s: float | None) -> Iterator[None]:
         source.close()
 
 
-def _recorder(path: Path | None, info: RobotInfo, cfg: WaterlineConfig) -> Recorder | None:
+def _recorder(path: Path | None, info: RobotInfo, cfg: WaterlineConfig) -> list[Sink]:
+    """A recorder of every unit to ``path`` (none without a path)."""
     if path is None:
-        return None
+        return []
     r = cfg.recording
-    return Recorder(path, info.roles, info.extrinsics, chunk_size=r.chunk_size, chunk_seconds=r.chunk_seconds, fsync=r.fsync)
+    return [Recorder(path, info.roles, info.extrinsics, chunk_size=r.chunk_size, chunk_seconds=r.chunk_seconds, fsync=r.fsync)]
+
+
+def _close(sinks: Sequence[Sink]) -> None:
+    for s in sinks:
+        s.close()
 
 
 def _announce(ready: Ready | None, source: LiveSource, **extra: Any) -> None:
@@ -80,55 +88,40 @@ def _announce(ready: Ready | None, source: LiveSource, **extra: Any) -> None:
 def record_live(cfg: WaterlineConfig, live: LiveConfig, robot: str, role: Role, out: Path, *, duration_s: float | None = None, ready: Ready | None = None) -> dict[str, Any]:
     """Record every unit of ``robot``'s configured sensors to ``out`` until stopped; the source's statistics."""
     source = LiveSource(live, {robot: role}, cfg.frames.frame_size)
-    rec = _recorder(out, source.info, cfg)
-    assert rec is not None
+    sinks = _recorder(out, source.info, cfg)
     try:
         with stopping(source, duration_s):
             _announce(ready, source, out=str(out))
-            for msg in source:
-                rec.write(msg)
+            stats = run(source, {}, sinks)
     finally:
-        rec.close()
-    return {"out": str(out), "messages": rec.messages, "topics": source.stats()}
+        _close(sinks)
+    return {"out": str(out), "messages": stats.units, "topics": source.stats()}
 
 
 def run_auv(cfg: WaterlineConfig, live: LiveConfig, robot: str, *, record: Path | None = None, duration_s: float | None = None, ready: Ready | None = None) -> dict[str, Any]:
     """The AUV half live: sensors -> ``AuvPipeline`` -> frames to the modem; everything recorded."""
     from onboard_auv.pipeline import AuvPipeline
-    from tools.mission_replay import robot_ids
 
     rc = live.robot(robot)
     source = LiveSource(live, {robot: "auv"}, cfg.frames.frame_size)
-    sink = None
+    sinks: list[Sink] = []
     try:
         if rc.modem is not None and (rc.modem.transport == "serial" or rc.modem.send_port is not None):
-            sink = ModemSink(rc.modem, cfg.frames.frame_size)
+            sinks.append(ModemSink(rc.modem, cfg.frames.frame_size))
         else:
             log.warning("%s: no modem to send on: frames are only recorded", robot)
         pipe = AuvPipeline(robot, robot_ids([robot], cfg.team.robot_ids)[robot], source.info, cfg.auv, cfg.frames)
-        rec = _recorder(record, source.info, cfg)
+        sinks += _recorder(record, source.info, cfg)
     except BaseException:
         source.close()
-        if sink is not None:
-            sink.close()
+        _close(sinks)
         raise
     try:
         with stopping(source, duration_s):
             _announce(ready, source, robot=robot)
-            for msg in source:
-                frames = pipe.process(msg)
-                if rec is not None:
-                    rec.write(msg)
-                for f in frames:
-                    if sink is not None:
-                        sink.write(f)
-                    if rec is not None:
-                        rec.write(f)
+            run(source, {robot: pipe}, sinks)
     finally:
-        if rec is not None:
-            rec.close()
-        if sink is not None:
-            sink.close()
+        _close(sinks)
     st = pipe.stats
     return {"robot": robot, "keyframes": st.keyframes, "frames_sent": st.frames_sent, "units": st.units, "rejected": st.rejected, "topics": source.stats()}
 
@@ -153,8 +146,6 @@ def resume_from(pipe: UsvPipeline, recordings: Sequence[Path]) -> int:
 def run_usv(cfg: WaterlineConfig, live: LiveConfig, usv: str = "usv", *, record: Path | None = None, out_dir: Path | None = None, duration_s: float | None = None, ready: Ready | None = None, resume: Sequence[Path] = ()) -> dict[str, Any]:
     """The USV half live: LiDAR, IMU and modem frames -> ``UsvPipeline``; on exit the replay's outputs.
     ``resume``: the USV's own recordings of an earlier run that was killed; replayed first, then live goes on."""
-    from tools.mission_replay import robot_ids, write_outputs
-
     auvs = team_auvs(cfg, live, usv)
     ids = robot_ids(auvs, cfg.team.robot_ids)
     source = LiveSource(live, {usv: "usv"}, cfg.frames.frame_size)
@@ -162,29 +153,19 @@ def run_usv(cfg: WaterlineConfig, live: LiveConfig, usv: str = "usv", *, record:
         info = RobotInfo({usv: "usv", **{a: "auv" for a in auvs}}, source.info.extrinsics)
         pipe = UsvPipeline(usv, info, cfg.usv, cfg.frames, {i: r for r, i in ids.items()})
         resumed = resume_from(pipe, resume) if resume else 0
-        rec = _recorder(record, source.info, cfg)
+        sinks = _recorder(record, source.info, cfg)
     except BaseException:
         source.close()
         raise
-    wall0 = 0.0
-    t_first = t_last = None
     try:
         with stopping(source, duration_s):
             _announce(ready, source, auvs=ids)
-            for msg in source:
-                if t_first is None:
-                    t_first, wall0 = msg.log_time, time.perf_counter()
-                t_last = msg.log_time
-                if rec is not None:
-                    rec.write(msg)
-                pipe.process(msg)
+            stats = run(source, {usv: pipe}, sinks)
     finally:
-        if rec is not None:
-            rec.close()
-    pipe.finish()
-    result: dict[str, Any] = {"robot": usv, "resumed_units": resumed, "scans": pipe.stats.scans, "messages": dict(pipe.stats.messages), "topics": source.stats()}
+        _close(sinks)
+    res = pipe.result()
+    result: dict[str, Any] = {"robot": usv, "resumed_units": resumed, "scans": res.scans, "messages": dict(res.chains.messages), "topics": source.stats()}
     if out_dir is not None:
-        duration = (t_last - t_first) * 1e-9 if t_first is not None and t_last is not None else 0.0
-        res = write_outputs(out_dir, pipe, time.perf_counter() - wall0 if t_first is not None else 0.0, duration)
-        result |= {"out": str(out_dir), "keyframes": res.metrics["keyframes"], "unmerged_auvs": res.unmerged}
+        out = write_outputs(out_dir, res, stats, cfg)
+        result |= {"out": str(out_dir), "keyframes": out.metrics["keyframes"], "unmerged_auvs": out.unmerged}
     return result

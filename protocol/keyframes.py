@@ -4,8 +4,20 @@ from __future__ import annotations
 
 import math
 
-from onboard_auv.ekf_config import KeyframeConfig
+from pydantic import BaseModel, ConfigDict, Field
+
 from protocol.geometry import wrap_angle
+
+
+class KeyframeConfig(BaseModel):
+    """A new keyframe when the robot moved or turned enough since the last one, at most one per interval."""
+
+    model_config = ConfigDict(extra="forbid")
+    translation_m: float = Field(3.0, gt=0, description="Delta-T_min: distance moved since the last keyframe (lineage 3 m).")
+    rotation_rad: float = Field(
+        math.radians(30.0), gt=0, description="Delta-R_min: heading change since the last keyframe, rad (lineage 30 deg)."
+    )
+    min_interval_s: float = Field(1.0, ge=0, description="At most one keyframe per this many seconds (lineage 1 s).")
 
 
 class KeyframeSelector:

@@ -1,0 +1,150 @@
+"""The USV's LiDAR front end: VLP-32C packets and VN-100 attitude in, keyframes with their LiDAR submaps out.
+
+packets -> revolutions -> body frame -> levelled, waterline-cropped scans -> KISS-ICP -> keyframes, each with a
+2-D slice near the waterline; the newest keyframe's submap stacks the slices of the ``submaps.lidar_window``
+keyframes before it. The LiDAR's height above the water is its extrinsic's z: a USV's body origin lies on the
+water plane (docs/RECORDING.md).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import time
+from collections import deque
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+from drivers import vectornav
+from drivers.source import RawMessage, RobotInfo
+from drivers.velodyne import RevolutionAssembler, Scan
+from onboard_usv.config import LidarPreprocessConfig, UsvConfig
+from onboard_usv.lidar_odometry import LidarOdometry
+from onboard_usv.lidar_preprocess import preprocess_scan, waterline_slice
+from onboard_usv.submaps import build_submap, voxel_downsample_2d
+from protocol.geometry import Extrinsic, FloatArray, Pose2
+from protocol.keyframes import KeyframeSelector
+from protocol.timings import Timings
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(slots=True)
+class UsvKeyframe:
+    """One LiDAR keyframe: its odometry pose, the voxelised waterline slice kept for the map, the compass yaw
+    (ENU) of the body when the USV has an IMU, and the submap loop closure matches against."""
+
+    index: int
+    stamp: float
+    odom: Pose2
+    map_points: FloatArray
+    heading: float | None
+    submap: FloatArray
+
+
+def lidar_preprocess_config(robot: str, info: RobotInfo, cfg: LidarPreprocessConfig) -> LidarPreprocessConfig:
+    """The pre-processing config with the LiDAR's height above water taken from the recording's extrinsic.
+
+    The body origin of a USV lies on the water plane, so the extrinsic's z is the height; a configured
+    ``lidar_height_m`` is only used without an extrinsic, and a disagreeing one is reported.
+    """
+    key = f"{robot}.velodyne"
+    if key not in info.extrinsics:
+        return cfg
+    z = info.extrinsics[key].z
+    if "lidar_height_m" in cfg.model_fields_set and not math.isclose(cfg.lidar_height_m, z, abs_tol=1e-3):
+        log.warning("%s: lidar_preprocess.lidar_height_m is %.3f m but the %s extrinsic puts the LiDAR %.3f m above the "
+                    "water plane (the USV's body origin); using the extrinsic", robot, cfg.lidar_height_m, key, z)
+    return cfg.model_copy(update={"lidar_height_m": z})
+
+
+def to_body(scan: Scan, e: Extrinsic) -> Scan:
+    """Sensor-frame points into the body frame (mounting rotation and horizontal offset; the height is applied
+    by levelling)."""
+    if (e.x, e.y, e.roll, e.pitch, e.yaw) == (0.0, 0.0, 0.0, 0.0, 0.0):
+        return scan
+    pts = scan.points.copy()
+    pts[:, :3] = (pts[:, :3].astype(np.float64) @ e.rotation().T + np.array([e.x, e.y, 0.0])).astype(pts.dtype)
+    return dataclasses.replace(scan, points=pts)
+
+
+class LidarFrontEnd:
+    """``feed`` the USV's ``velodyne/packets`` and ``imu/raw`` units; it returns the keyframes they complete."""
+
+    def __init__(self, robot: str, info: RobotInfo, cfg: UsvConfig, timings: Timings) -> None:
+        self.cfg = cfg
+        self.timings = timings
+        self.assembler = RevolutionAssembler(cfg.velodyne)
+        self.lidar_extrinsic = info.extrinsic(robot, "velodyne")
+        self.imu_extrinsic = info.extrinsic(robot, "imu")
+        self.preprocess_cfg = lidar_preprocess_config(robot, info, cfg.lidar_preprocess)
+        self.odometry = LidarOdometry(cfg.odometry)
+        self.selector = KeyframeSelector(cfg.keyframes)
+        self.keyframes: list[UsvKeyframe] = []
+        self.scans = 0
+        # full-resolution slices of the newest keyframes only: what the next submap needs
+        self._recent_slices: deque[FloatArray] = deque(maxlen=cfg.submaps.lidar_window + 1)
+        self._roll_pitch = (0.0, 0.0)
+        self._heading: float | None = None
+        self._packets: list[bytes] = []
+        self._packet_times: list[int] = []
+
+    def feed(self, msg: RawMessage) -> list[UsvKeyframe]:
+        channel = msg.channel
+        if channel == "velodyne/packets":
+            # packets are decoded in small batches (vectorised); a batch spans ~20 ms of a 100 ms revolution
+            self._packets.append(msg.data)
+            self._packet_times.append(msg.log_time)
+            if len(self._packets) >= self.cfg.velodyne_batch:
+                return self._decode_packets()
+        elif channel == "imu/raw":
+            rec = vectornav.decode_unit(msg.data)
+            att = vectornav.attitude_from(rec) if rec is not None else None
+            if att is not None:
+                body = vectornav.body_attitude(att, self.imu_extrinsic)
+                self._roll_pitch = (body.roll, body.pitch)
+                self._heading = body.yaw
+        return []
+
+    def finish(self) -> list[UsvKeyframe]:
+        """End of input: the keyframes of the packets still buffered."""
+        return self._decode_packets() if self._packets else []
+
+    def _decode_packets(self) -> list[UsvKeyframe]:
+        packets, times = self._packets, self._packet_times
+        self._packets, self._packet_times = [], []
+        return [kf for scan in self.assembler.feed_many(packets, times) if (kf := self._scan(scan)) is not None]
+
+    def _scan(self, scan: Scan) -> UsvKeyframe | None:
+        t0 = time.perf_counter()
+        scan = preprocess_scan(to_body(scan, self.lidar_extrinsic), *self._roll_pitch, self.preprocess_cfg)
+        pose4 = self.odometry.register(scan)
+        self.timings.add("lidar_odometry", (time.perf_counter() - t0) * 1e3)
+        self.scans += 1
+        odom = (float(pose4[0, 3]), float(pose4[1, 3]), math.atan2(pose4[1, 0], pose4[0, 0]))
+        stamp = scan.stamp_ns * 1e-9
+        if not self.selector.offer(stamp, odom):
+            return None
+        cut = waterline_slice(scan.points, self.preprocess_cfg.h_max_m).astype(np.float64)
+        self._recent_slices.append(cut)
+        slices = list(self._recent_slices)
+        poses = [k.odom for k in self.keyframes[len(self.keyframes) + 1 - len(slices) :]] + [odom]
+        cell = self.cfg.submaps.cell
+        submap = build_submap(poses, slices, len(slices) - 1, self.cfg.submaps.lidar_window, cell)
+        kf = UsvKeyframe(len(self.keyframes), stamp, odom, voxel_downsample_2d(cut, cell), self._heading, submap)
+        self.keyframes.append(kf)
+        return kf
+
+    def held_bytes(self) -> dict[str, int]:
+        """Bytes of point data held, by store."""
+        def nbytes(arrays: Iterable[FloatArray]) -> int:
+            return int(sum(a.nbytes for a in arrays))
+
+        return {
+            "usv_submaps": nbytes(k.submap for k in self.keyframes),
+            "usv_map_points": nbytes(k.map_points for k in self.keyframes),
+            "usv_recent_slices": nbytes(self._recent_slices),
+        }

@@ -1,0 +1,203 @@
+"""Loop closure between a target robot's places and source robots' places, into one merged graph.
+
+candidates (range-histogram descriptors, and places near the current estimate once the two frames are joined)
+-> registration (global without a guess; around the estimate once joined) -> gates (the registration's own,
+then the compass heading) -> PCM per robot pair -> the graph's closures. The USV runs it with its LiDAR
+keyframes as targets and the AUV segments as sources; the single-robot sonar SLAM baseline runs it with one
+AUV as both (closures of a robot with itself, proposed by the estimate only).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+from onboard_usv.config import UsvConfig
+from onboard_usv.descriptors import CandidateIndex, range_histogram
+from onboard_usv.graph import LoopClosure, MergedGraph
+from onboard_usv.pcm import Closure as PcmClosure
+from onboard_usv.pcm import pcm_select
+from onboard_usv.registration import RegistrationResult, register
+from protocol.geometry import FloatArray, Pose2, se2_between, wrap_angle
+from protocol.timings import Timings
+
+SubmapOf = Callable[[str, int], FloatArray]
+
+
+@dataclass(frozen=True, slots=True)
+class Place:
+    """A keyframe a closure can attach to: robot (or AUV segment), keyframe index, stamp (s), and the compass yaw
+    (rad, ENU) of its submap's frame when known (an AUV's own frame is north-aligned, so its own yaw)."""
+
+    robot: str
+    index: int
+    stamp: float
+    heading: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class Attempt:
+    """One registration tried: the source place's pose in the target place's frame, its quality, and whether it
+    passed the gates (then PCM decides whether it is kept)."""
+
+    source: Place
+    target: Place
+    pose: Pose2
+    overlap: float
+    rmse: float
+    score: float
+    gate: bool
+    guided: bool
+
+
+@dataclass(slots=True)
+class CloserStats:
+    candidates: int = 0
+    registrations: int = 0
+    gate_passed: int = 0
+
+
+class LoopCloser:
+    """``add_target`` / ``add_source`` per new place; each returns whether the graph's closures changed."""
+
+    def __init__(self, target_robot: str, cfg: UsvConfig, graph: MergedGraph, submap_of: SubmapOf, timings: Timings,
+                 *, use_descriptors: bool = True, exclude_window: int = 0) -> None:
+        self.target_robot = target_robot
+        self.cfg = cfg
+        self.graph = graph
+        self.submap_of = submap_of
+        self.timings = timings
+        self.use_descriptors = use_descriptors
+        self.exclude_window = exclude_window  # self-closures: target places this close in the chain are skipped
+        self.places: dict[str, list[Place]] = {target_robot: []}
+        self._target_index = CandidateIndex(cfg.candidates.n_bins)
+        self.index: dict[str, CandidateIndex] = {}  # per source robot
+        self.attempts: list[Attempt] = []
+        self.gated: dict[str, list[tuple[Attempt, RegistrationResult]]] = {}
+        self.kept: dict[str, list[Attempt]] = {}
+        self.stats = CloserStats()
+        self._tried: set[tuple[str, int, int]] = set()
+
+    def add_robot(self, robot: str) -> None:
+        """A source robot (or AUV segment; or the target robot itself, for self-closures): its closures and index."""
+        self.places.setdefault(robot, [])
+        if robot != self.target_robot:
+            self.index[robot] = CandidateIndex(self.cfg.candidates.n_bins)
+        self.gated.setdefault(robot, [])
+        self.kept.setdefault(robot, [])
+
+    def _descriptor(self, submap: FloatArray) -> FloatArray:
+        return range_histogram(submap, self.cfg.candidates.n_bins, self.cfg.candidates.r_max)
+
+    def _query(self, index: CandidateIndex, desc: FloatArray) -> list[int]:
+        return [p for p, _ in index.query(desc, self.cfg.candidates.k, self.cfg.candidates.max_distance)]
+
+    def add_target(self, place: Place) -> bool:
+        """A new place of the target robot (its submap is ``submap_of(target_robot, pos)``), matched against every
+        source robot's places by descriptor."""
+        targets = self.places[self.target_robot]
+        targets.append(place)
+        if not self.use_descriptors:
+            return False
+        pos = len(targets) - 1
+        desc = self._descriptor(self.submap_of(self.target_robot, pos))
+        self._target_index.add(pos, desc)
+        changed = False
+        for robot, index in self.index.items():
+            if len(index):
+                changed |= self._match(robot, [(p, pos) for p in self._query(index, desc)])
+        return changed
+
+    def add_source(self, place: Place) -> bool:
+        """A new place of a source robot: proposed targets by descriptor and, once the frames are joined, by the
+        estimate. A place of the target robot itself is both (self-closures)."""
+        places = self.places[place.robot]
+        places.append(place)
+        pos = len(places) - 1
+        submap = self.submap_of(place.robot, pos)
+        if len(submap) < self.cfg.candidates.min_sonar_points:
+            return False  # too little structure to tell one place from another
+        with self.timings.time("candidates"):
+            hits: list[int] = []
+            if self.use_descriptors and len(self._target_index):
+                desc = self._descriptor(submap)
+                self.index[place.robot].add(pos, desc)
+                hits = self._query(self._target_index, desc)
+            hits += self._nearby(place, pos)
+        return self._match(place.robot, [(pos, t) for t in dict.fromkeys(hits)])
+
+    def _nearby(self, place: Place, pos: int) -> list[int]:
+        """Once the source and target frames are joined: target places within ``merged_radius`` of the place's
+        estimate, nearest first (up to k). For self-closures, places of the recent window and submaps too small
+        to match are skipped."""
+        if not self.graph.same_frame(place.robot, self.target_robot):
+            return []
+        a = self.graph.pose(place.robot, place.index)
+        targets = self.places[self.target_robot]
+        if place.robot == self.target_robot:
+            small = self.cfg.candidates.min_sonar_points
+            cands = [t for t in range(max(0, pos - self.exclude_window)) if len(self.submap_of(place.robot, t)) >= small]
+        else:
+            cands = list(range(len(targets)))
+        if a is None or not cands:
+            return []
+        xy = self.graph.positions(self.target_robot, [targets[t].index for t in cands])
+        d = np.hypot(xy[:, 0] - a[0], xy[:, 1] - a[1])
+        order = np.argsort(d, kind="stable")[: self.cfg.candidates.k]
+        return [cands[int(o)] for o in order if d[o] <= self.cfg.candidates.merged_radius]
+
+    def _match(self, robot: str, pairs: list[tuple[int, int]]) -> bool:
+        new = False
+        for spos, tpos in pairs:
+            src, tgt = self.places[robot][spos], self.places[self.target_robot][tpos]
+            key = (robot, src.index, tgt.index)
+            if key in self._tried:
+                continue
+            self._tried.add(key)
+            self.stats.candidates += 1
+            guess = self._guess(src, tgt)
+            res = register(self.submap_of(robot, spos), self.submap_of(self.target_robot, tpos), self.cfg.registration,
+                           initial_guess=guess)
+            self.stats.registrations += 1
+            self.timings.add("registration_global", res.timings.get("global_ms", 0.0))
+            self.timings.add("registration_refine", res.timings.get("refine_ms", 0.0))
+            gate = res.success and self._heading_agrees(src, tgt, res.pose[2])
+            att = Attempt(src, tgt, res.pose, res.overlap, res.rmse, res.score, gate, guess is not None)
+            self.attempts.append(att)
+            if gate:
+                self.stats.gate_passed += 1
+                self.gated[robot].append((att, res))
+                new = True
+        return self._select(robot) if new else False
+
+    def _heading_agrees(self, src: Place, tgt: Place, theta: float) -> bool:
+        """Whether a closure's rotation matches the two compasses (each place's submap frame has a known yaw)."""
+        gate = self.cfg.heading_gate_deg
+        if gate is None or src.heading is None or tgt.heading is None:
+            return True
+        return abs(float(wrap_angle(theta - (src.heading - tgt.heading)))) <= math.radians(gate)
+
+    def _guess(self, src: Place, tgt: Place) -> Pose2 | None:
+        """The source place in the target place's frame from the current estimate, once their frames are joined."""
+        if not self.graph.same_frame(src.robot, tgt.robot):
+            return None
+        a, t = self.graph.pose(src.robot, src.index), self.graph.pose(tgt.robot, tgt.index)
+        return None if a is None or t is None else se2_between(t, a)
+
+    def _select(self, robot: str) -> bool:
+        """PCM over this robot's gated closures; the kept clique replaces the pair's closures in the graph."""
+        with self.timings.time("pcm"):
+            cands = self.gated[robot]
+            pcm = [PcmClosure(self.target_robot, a.target.index, robot, a.source.index, gtsam.Pose2(*a.pose),
+                              np.linalg.inv(res.information + 1e-9 * np.eye(3))) for a, res in cands]
+            chains = {r: self.graph.odometry_chain(r) for r in (self.target_robot, robot)}
+            kept = list(pcm_select(pcm, chains, self.cfg.pcm).kept_indices)
+        self.kept[robot] = [cands[k][0] for k in kept]
+        self.graph.set_closures(self.target_robot, robot, [
+            LoopClosure(self.target_robot, cands[k][0].target.index, robot, cands[k][0].source.index,
+                        gtsam.Pose2(*cands[k][0].pose), cands[k][1].information) for k in kept])
+        return True

@@ -1,0 +1,177 @@
+"""What a finished USV half writes under its output folder (replay or live): docs/RECORDING.md "Results".
+
+``trajectories/<robot>.tum`` (merged frame; an AUV that never merged stays in its own frame and its file says so
+in a comment line), ``baselines/<robot>.{dead_reckoning,single_robot}.tum``, ``closures.json``, ``metrics.json``,
+``map.png`` and ``results.mcap``.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from onboard_auv.pipeline import AuvPipeline
+from onboard_usv.outputs import ClosureMarker, TrajectoryPose, plot_map, timing_summary, write_metrics, write_results_mcap, write_tum
+from onboard_usv.pipeline import UsvResult
+from onboard_usv.sonar_slam import SonarSlam
+from onboard_usv.submaps import voxel_downsample_2d
+from protocol.geometry import transform_points_2d
+from tools.config import WaterlineConfig
+from tools.run_loop import RunStats
+
+
+@dataclass
+class ReplayResult:
+    """What a run produced: the USV half's result, the AUV halves (replay only), the metrics, where it wrote."""
+
+    out_dir: Path
+    usv: str
+    result: UsvResult
+    trajectories: dict[str, list[TrajectoryPose]]
+    unmerged: list[str]
+    metrics: dict[str, Any]
+    auv_pipes: dict[str, AuvPipeline]
+
+
+def _frame_comment(robot: str, merged: bool, usv: str) -> str:
+    return f"# waterline: {robot} in the merged frame ({usv})" if merged else f"# waterline: {robot} in its own frame (not merged)"
+
+
+def write_outputs(out_dir: Path, res: UsvResult, run: RunStats, cfg: WaterlineConfig,
+                  auv_pipes: Mapping[str, AuvPipeline] | None = None, link_stats: Mapping[str, dict[str, int]] | None = None) -> ReplayResult:
+    """Write the results of a finished USV half under ``out_dir``.
+
+    ``auv_pipes`` and ``link_stats`` (replay only) add what the AUVs sent; without them the dead-reckoning
+    baselines and per-AUV metrics come from the keyframes the USV received. The single-robot sonar SLAM baseline
+    (``replay.single_robot_baseline``) needs each AUV's own keyframe messages, so it runs in replay only.
+    """
+    auv_pipes, link_stats = dict(auv_pipes or {}), dict(link_stats or {})
+    usv = res.usv
+    out_dir.mkdir(parents=True, exist_ok=True)
+    auvs = list(res.auv_keyframes)
+    unmerged = [r for r in auvs if r not in res.merged]
+    depth = {r: {k.index: k.depth for k in res.auv_keyframes[r]} for r in auvs}
+    trajectories: dict[str, list[TrajectoryPose]] = {}
+    for robot, tr in res.estimate.items():
+        d = depth.get(robot, {})
+        trajectories[robot] = [TrajectoryPose(float(t), float(x), float(y), -d.get(int(i), 0.0), float(th))
+                               for i, t, (x, y, th) in zip(tr.index, tr.stamp, tr.pose, strict=True)]
+        write_tum(out_dir / "trajectories" / f"{robot}.tum", trajectories[robot], _frame_comment(robot, robot in res.merged, usv))
+    for robot in auvs:
+        pipe = auv_pipes.get(robot)
+        if pipe is not None:
+            msgs = [k.message for k in pipe.keyframes]
+            dr = [TrajectoryPose(m.stamp, m.pose[0], m.pose[1], -m.pose[2], m.pose[5]) for m in msgs]
+        else:
+            dr = [TrajectoryPose(k.stamp, k.own[0], k.own[1], -k.depth, k.own[2]) for k in res.auv_keyframes[robot]]
+        write_tum(out_dir / "baselines" / f"{robot}.dead_reckoning.tum", dr)
+        if cfg.replay.single_robot_baseline and pipe is not None:
+            write_tum(out_dir / "baselines" / f"{robot}.single_robot.tum", _single_robot(robot, pipe, cfg))
+    pose_of = {r: {int(i): (float(x), float(y), float(th)) for i, (x, y, th) in zip(tr.index, tr.pose, strict=True)}
+               for r, tr in res.estimate.items()}
+    o = cfg.outputs
+    lidar = [transform_points_2d(pose_of[usv][k.index], k.map_points) for k in res.usv_keyframes if k.index in pose_of.get(usv, {})]
+    lidar_map = voxel_downsample_2d(np.vstack(lidar), o.lidar_map_voxel_m) if lidar else np.zeros((0, 2))
+    sonar_map = {}
+    for robot in auvs:
+        pts = [transform_points_2d(pose_of[robot][k.index], k.points) for k in res.auv_keyframes[robot] if k.index in pose_of.get(robot, {}) and len(k.points)]
+        sonar_map[robot] = voxel_downsample_2d(np.vstack(pts), o.sonar_map_voxel_m) if pts else np.zeros((0, 2))
+    kept = {(a.source.robot, a.source.index, a.target.index) for r in auvs for a in res.kept[r]}
+    closures_out, markers = [], []
+    for att in res.attempts:
+        src, tgt = att.source, att.target
+        accepted = (src.robot, src.index, tgt.index) in kept and src.robot in res.merged
+        closures_out.append({"robot": src.robot, "auv_index": src.index, "usv_index": tgt.index, "auv_stamp": src.stamp,
+                             "usv_stamp": tgt.stamp, "pose": list(att.pose), "overlap": att.overlap, "rmse": att.rmse,
+                             "score": att.score, "gate": att.gate, "guided": att.guided, "accepted": accepted})
+        a, b = pose_of.get(src.robot, {}).get(src.index), pose_of.get(usv, {}).get(tgt.index)
+        if att.gate and a is not None and b is not None and src.robot in res.merged:
+            markers.append(ClosureMarker(a[:2], b[:2], accepted))
+    (out_dir / "closures.json").write_text(json.dumps(closures_out, indent=1) + "\n")
+    metrics = _metrics(res, auv_pipes, link_stats, unmerged, run)
+    write_metrics(out_dir / "metrics.json", metrics)
+    merged = {r: t for r, t in trajectories.items() if r not in unmerged}
+    merged_sonar = {r: p for r, p in sonar_map.items() if r not in unmerged}
+    note = f"; not merged (own frames, not drawn): {', '.join(unmerged)}" if unmerged else ""
+    plot_map(out_dir / "map.png", merged, lidar_map, merged_sonar, markers, title=f"merged estimate in the {usv} frame{note}")
+    write_results_mcap(out_dir / "results.mcap", merged, lidar_map, merged_sonar, markers)
+    return ReplayResult(out_dir, usv, res, trajectories, unmerged, metrics, auv_pipes)
+
+
+def _single_robot(robot: str, pipe: AuvPipeline, cfg: WaterlineConfig) -> list[TrajectoryPose]:
+    slam = SonarSlam(robot, cfg.usv)
+    for k in pipe.keyframes:
+        slam.add(k.message)
+    tr = slam.estimate()
+    if tr is None:
+        return []
+    depth_of = {k.message.keyframe_index: k.message.pose[2] for k in pipe.keyframes}
+    return [TrajectoryPose(float(t), float(x), float(y), -depth_of.get(int(i), 0.0), float(th))
+            for i, t, (x, y, th) in zip(tr.index, tr.stamp, tr.pose, strict=True)]
+
+
+def _auv_metrics(pipe: AuvPipeline, duration_s: float) -> dict[str, Any]:
+    st = pipe.stats
+    sizes = [k.message_bytes * 8 for k in pipe.keyframes]
+    return {
+        "keyframes_sent": st.keyframes,
+        "keyframes_without_sonar": st.keyframes_without_sonar,
+        "frames_sent": st.frames_sent,
+        "bytes_sent": st.bytes_sent,
+        "link_bps_mean": st.bytes_sent * 8 / duration_s if duration_s > 0 else 0.0,
+        "message_bits_mean": float(np.mean(sizes)) if sizes else 0.0,
+        "message_bits_max": float(np.max(sizes)) if sizes else 0.0,
+        "contacts_mean": st.contacts / st.keyframes if st.keyframes else 0.0,
+        "dvl_invalid": st.dvl_invalid,
+        "dvl_lock_losses": st.dvl_lock_losses,
+        "dvl_longest_outage_s": st.dvl_longest_outage_s,
+        "imu_yaw_jumps": st.imu_yaw_jumps,
+        "blank_pings": st.blank_pings,
+        "ekf": pipe.ekf.stats.as_dict(),
+        "units": st.units,
+        "rejected_units": st.rejected,
+    }
+
+
+def _metrics(res: UsvResult, auv_pipes: Mapping[str, AuvPipeline], link_stats: Mapping[str, dict[str, int]],
+             unmerged: list[str], run: RunStats) -> dict[str, Any]:
+    timings = {k: list(v) for k, v in res.timings_ms.items()}
+    for pipe in auv_pipes.values():
+        for k, v in pipe.stats.timings_ms.items():
+            timings.setdefault(k, []).extend(v)
+    per_auv: dict[str, dict[str, Any]] = {}
+    for r, chain in res.auv_keyframes.items():
+        per_auv[r] = {"keyframes_received": len(chain)}
+        if r in auv_pipes:
+            per_auv[r] |= _auv_metrics(auv_pipes[r], run.duration_s)
+        if r in link_stats:
+            per_auv[r]["link"] = link_stats[r]
+        per_auv[r] |= {"closures_gated": res.gated[r], "pcm_kept": len(res.kept[r]), "merged": r not in unmerged}
+    c = res.chains
+    return {
+        "usv": res.usv,
+        "duration_s": run.duration_s,
+        "wall_s": run.wall_s,
+        "realtime_factor": run.realtime_factor,
+        "keyframes": {res.usv: len(res.usv_keyframes), **{r: len(k) for r, k in res.auv_keyframes.items()}},
+        "scans": res.scans,
+        "candidates": res.closer.candidates,
+        "registrations_tried": res.closer.registrations,
+        "registrations_accepted": res.closer.gate_passed,
+        "pcm_kept": {r: len(k) for r, k in res.kept.items() if res.gated[r]},
+        "messages_received": dict(c.messages),
+        "messages_rejected": c.messages_rejected,
+        "keyframes_dropped": dict(c.keyframes_dropped),
+        "auv_restarts": dict(c.auv_restarts),
+        "held_mb": {k: v / 2**20 for k, v in res.held_bytes.items()},
+        "graph_factors": res.factor_count,
+        "frames": {**res.frames.summary(), **res.frames.as_dict()},
+        "unmerged_auvs": unmerged,
+        "auvs": per_auv,
+        "timings": timing_summary(timings),
+    }
