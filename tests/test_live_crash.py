@@ -64,9 +64,9 @@ class Stamped:
     def dropped(self) -> int:
         return self.out.dropped
 
-    def send(self, data: bytes) -> None:
+    def write(self, msg: Any) -> None:
         before = self.out.sent
-        self.out.send(data)
+        self.out.write(msg)
         if self.out.sent > before:
             self.times.append(time.time_ns())
 

@@ -25,6 +25,7 @@ from typing import Protocol
 
 from drivers.live_config import LiveConfig
 from drivers.replay import ReplaySource
+from drivers.source import RawMessage, Sink
 from protocol.errors import ConfigError, WaterlineError
 
 log = logging.getLogger(__name__)
@@ -79,13 +80,13 @@ def targets_from_config(live: LiveConfig, robot: str) -> RobotTargets:
     return t
 
 
-class _Out(Protocol):
+class PlayOut(Sink, Protocol):
+    """A ``Sink`` that sends each unit it is given as the real sensor would, counting what it sent and dropped."""
+
     sent: int
     dropped: int
 
-    def send(self, data: bytes) -> None: ...
-
-    def close(self) -> None: ...
+    def describe(self) -> str: ...
 
 
 class UdpOut:
@@ -95,9 +96,9 @@ class UdpOut:
         self.dest, self.sent, self.dropped = dest, 0, 0
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 
-    def send(self, data: bytes) -> None:
+    def write(self, msg: RawMessage) -> None:
         try:
-            self._sock.sendto(data, self.dest)
+            self._sock.sendto(msg.data, self.dest)
             self.sent += 1
         except OSError:
             self.dropped += 1
@@ -158,14 +159,14 @@ class TcpServerOut:
                 self._clients.remove(s)
         s.close()
 
-    def send(self, data: bytes) -> None:
+    def write(self, msg: RawMessage) -> None:
         with self._lock:
             clients = list(self._clients)
         if not clients:
             self.dropped += 1
         for c in clients:
             try:
-                c.sendall(data)
+                c.sendall(msg.data)
                 self.sent += 1
             except OSError:
                 self._drop(c)
@@ -243,8 +244,8 @@ class PtyOut:
                     raise
         return True
 
-    def send(self, data: bytes) -> None:
-        if self._write(data):
+    def write(self, msg: RawMessage) -> None:
+        if self._write(msg.data):
             self.sent += 1
         else:
             self.dropped += 1
@@ -285,7 +286,7 @@ class Player:
         unknown = set(targets) - set(self.source.info.roles)
         if unknown:
             raise ConfigError(f"robots {sorted(unknown)} are not in the recording (it has {sorted(self.source.info.roles)})")
-        self.outs: dict[str, _Out] = {}
+        self.outs: dict[str, PlayOut] = {}
         self._servers: list[TcpServerOut] = []
         self._stop = threading.Event()
         counts = self.source.topic_counts()
@@ -304,7 +305,7 @@ class Player:
         def has(channel: str) -> bool:
             return counts.get(p + channel, 0) > 0
 
-        def add(channel: str, out: _Out) -> None:
+        def add(channel: str, out: PlayOut) -> None:
             self.outs[p + channel] = out
             if isinstance(out, TcpServerOut):
                 self._servers.append(out)
@@ -319,14 +320,16 @@ class Player:
             add("dvl/raw", TcpServerOut(t.dvl_tcp) if t.dvl_tcp else PtyOut(t.dvl_link))
         if has("imu/raw"):
             add("imu/raw", PtyOut(t.imu_link, echo_vn=True))
-        if has("mavlink/raw") and (t.mavlink or t.mavlink_link):
-            add("mavlink/raw", PtyOut(t.mavlink_link) if t.mavlink_link else UdpOut(t.mavlink))  # type: ignore[arg-type]
+        if has("mavlink/raw") and t.mavlink_link:
+            add("mavlink/raw", PtyOut(t.mavlink_link))
+        elif has("mavlink/raw") and t.mavlink:
+            add("mavlink/raw", UdpOut(t.mavlink))
         if t.modem_rx and has("modem/rx"):
             add("modem/rx", UdpOut(t.modem_rx))
 
     def endpoints(self) -> dict[str, str]:
         """Topic -> where it is played (pty paths included)."""
-        return {topic: out.describe() for topic, out in self.outs.items()}  # type: ignore[attr-defined]
+        return {topic: out.describe() for topic, out in self.outs.items()}
 
     def wait_for_clients(self, timeout_s: float) -> bool:
         """Wait until every TCP server has a client (at most ``timeout_s``); True if all have one."""
@@ -362,7 +365,7 @@ class Player:
                     break
             else:
                 stats.max_lag_s = max(stats.max_lag_s, lag)
-            out.send(msg.data)
+            out.write(msg)
         for topic, out in self.outs.items():
             stats.sent[topic], stats.dropped[topic] = out.sent, out.dropped
         return stats
