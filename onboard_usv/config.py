@@ -52,6 +52,11 @@ class UsvConfig(BaseModel):
         description="Reject a registration whose rotation disagrees with the two compasses (the AUV's north-aligned "
         "own frame vs the USV's IMU yaw) by more than this; the search itself stays global. None disables.",
     )
+    backend_queue: int = Field(
+        512, ge=1,
+        description="Live (usv run): keyframes and modem frames waiting for loop closure and the graph, which run in "
+        "their own thread; when full, the LiDAR front end waits (counted in metrics timings backend_queue_waits).",
+    )
     velodyne_batch: int = Field(32, ge=1, description="VLP packets decoded together (vectorised); 32 packets are ~21 ms of data.")
     lidar_preprocess: LidarPreprocessConfig = Field(default_factory=LidarPreprocessConfig)
     odometry: LidarOdometryConfig = Field(default_factory=LidarOdometryConfig)

@@ -8,6 +8,7 @@ written from.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
@@ -17,6 +18,7 @@ from onboard_usv.config import UsvConfig
 from onboard_usv.graph import MergedGraph, RobotTrajectory
 from onboard_usv.lidar_frontend import LidarFrontEnd, UsvKeyframe
 from onboard_usv.loop_closer import Attempt, CloserStats, LoopCloser, Place
+from onboard_usv.worker import Worker
 from protocol.config import FrameConfig
 from protocol.frames import FrameStats
 from protocol.geometry import FloatArray
@@ -47,12 +49,22 @@ class UsvResult:
 
 
 class UsvPipeline:
-    """``process(RawMessage)`` for the USV's own sensors and ``/<usv>/modem/rx`` frames; ``finish()``, ``result()``."""
+    """``process(RawMessage)`` for the USV's own sensors and ``/<usv>/modem/rx`` frames; ``finish()``, ``result()``.
 
-    def __init__(self, robot: str, info: RobotInfo, cfg: UsvConfig, frame_cfg: FrameConfig, auv_ids: Mapping[int, str]) -> None:
+    Inline (replay: deterministic), every keyframe is matched and the graph updated before ``process`` returns.
+    With ``background`` (live), the LiDAR front end runs in the caller's thread and the AUV chains, loop closure
+    and graph in a worker (onboard_usv.worker), so a slow registration never holds up the sensor loop; a closure
+    found late is added late. Either way the latency from a keyframe's arrival to its inclusion in the graph
+    is measured (``keyframe_latency`` timings).
+    """
+
+    def __init__(self, robot: str, info: RobotInfo, cfg: UsvConfig, frame_cfg: FrameConfig, auv_ids: Mapping[int, str],
+                 *, background: bool = False) -> None:
         self.robot = robot
         self.cfg = cfg
         self.timings = Timings()
+        self._worker: Worker[tuple[float, UsvKeyframe | RawMessage]] | None = (
+            Worker(self._handle, cfg.backend_queue, f"{robot}-loop-closure") if background else None)
         self.graph = MergedGraph(cfg.graph, anchor=robot)
         self.lidar = LidarFrontEnd(robot, info, cfg, self.timings)
         self.auvs = AuvChains(robot, cfg, frame_cfg, auv_ids)
@@ -66,19 +78,39 @@ class UsvPipeline:
     def process(self, msg: RawMessage) -> list[RawMessage]:
         """Consume one unit of the USV; the USV sends nothing back (the AUVs never hear it)."""
         if msg.channel == "modem/rx":
-            for u in self.auvs.feed(msg.data, msg.log_time * 1e-9):
-                self._auv_keyframe(u.segment, u.keyframe)
+            self._submit(msg)
         else:
             for kf in self.lidar.feed(msg):
-                self._usv_keyframe(kf)
+                self._submit(kf)
         return []
 
     def finish(self) -> None:
-        """End of input: decode buffered packets, count messages still missing fragments, solve once more."""
+        """End of input: decode buffered packets, wait for loop closure, count messages still missing fragments,
+        solve once more."""
         for kf in self.lidar.finish():
-            self._usv_keyframe(kf)
+            self._submit(kf)
+        if self._worker is not None:
+            self._worker.close()
+            self.timings.ms.setdefault("backend_queue_waits", []).append(float(self._worker.waited))
         self.auvs.finish()
         self._update()
+
+    def _submit(self, item: UsvKeyframe | RawMessage) -> None:
+        if self._worker is None:
+            self._handle((time.perf_counter(), item))
+        else:
+            self._worker.put((time.perf_counter(), item))
+
+    def _handle(self, arrival: tuple[float, UsvKeyframe | RawMessage]) -> None:
+        t0, item = arrival
+        if isinstance(item, UsvKeyframe):
+            self._usv_keyframe(item)
+        else:
+            for u in self.auvs.feed(item.data, item.log_time * 1e-9):
+                self._auv_keyframe(u.segment, u.keyframe)
+                self.timings.add("keyframe_latency", (time.perf_counter() - t0) * 1e3)
+            return
+        self.timings.add("keyframe_latency", (time.perf_counter() - t0) * 1e3)
 
     def _usv_keyframe(self, kf: UsvKeyframe) -> None:
         self.graph.add_usv_keyframe(kf.index, kf.stamp, kf.odom)

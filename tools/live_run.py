@@ -151,7 +151,7 @@ def run_usv(cfg: WaterlineConfig, live: LiveConfig, usv: str = "usv", *, record:
     source = LiveSource(live, {usv: "usv"}, cfg.frames.frame_size)
     try:
         info = RobotInfo({usv: "usv", **{a: "auv" for a in auvs}}, source.info.extrinsics)
-        pipe = UsvPipeline(usv, info, cfg.usv, cfg.frames, {i: r for r, i in ids.items()})
+        pipe = UsvPipeline(usv, info, cfg.usv, cfg.frames, {i: r for r, i in ids.items()}, background=True)
         resumed = resume_from(pipe, resume) if resume else 0
         sinks = _recorder(record, source.info, cfg)
     except BaseException:
