@@ -1,4 +1,4 @@
-"""Tunable parameters of the drivers (composed by the lead into the one YAML config)."""
+"""Tunable parameters of the drivers: the Velodyne decoder and the MCAP recorder (sections of the one YAML config)."""
 
 from __future__ import annotations
 
@@ -30,3 +30,12 @@ class VelodyneConfig(BaseModel):
         description="Keep blocks whose azimuth lies in [start, end] (deg, Velodyne convention; wraps through 0 when "
         "start > end), e.g. to mask the vessel's own superstructure. None keeps the full circle.",
     )
+
+
+class RecordingConfig(BaseModel):
+    """How recorders write MCAP."""
+
+    model_config = ConfigDict(extra="forbid")
+    chunk_size: int = Field(256 * 1024, gt=0, description="Uncompressed bytes per MCAP chunk (smaller loses less on a crash).")
+    chunk_seconds: float = Field(1.0, gt=0, description="Close a chunk once it spans this much log time.")
+    fsync: bool = Field(False, description="fsync after every chunk (survives power loss, costs I/O).")

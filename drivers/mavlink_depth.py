@@ -1,4 +1,4 @@
-"""Bar02 depth via MAVLink (ArduSub ``SCALED_PRESSURE2``): framing, tlog reading, depth, UDP, encoder.
+"""Bar02 depth via MAVLink (ArduSub ``SCALED_PRESSURE2``): framing, tlog reading, depth, encoder.
 
 Frames (WIRE_FORMATS §4.2): MAVLink 1 ``FE len seq sys comp msgid payload crc16`` (8 + len bytes) and MAVLink 2
 ``FD len incompat compat seq sys comp msgid(3) payload crc16 [signature 13]`` (12 + len [+ 13] bytes). The
@@ -13,16 +13,16 @@ from __future__ import annotations
 
 import mmap
 import re
-import time
-from collections.abc import Iterator
+import warnings
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from drivers.stream import BAD, NEED, NOT, OK, ParserStats, scan_units
+from drivers.stream import BAD, NEED, NOT, OK, ParserStats, ScanFramer, UnitParser
 from protocol.errors import DecodeError, WaterlineError
 
 STX_V1 = 0xFE
@@ -44,7 +44,16 @@ class DepthConfig(BaseModel):
     fluid_density: float = Field(1025.0, gt=0, description="Water density, kg/m^3 (fresh 997, sea 1025).")
     surface_pressure_hpa: float = Field(1013.25, gt=0, description="Atmospheric pressure at the surface, hPa.")
     g: float = Field(9.80665, gt=0, description="Gravity, m/s^2.")
-    listen: str = Field("udpin:0.0.0.0:14550", description="pymavlink connection string of the live link.")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _drop_listen(cls, data: Any) -> Any:
+        """``listen`` named the live link before ``live.robots.<robot>.mavlink.connection`` did; it is ignored."""
+        if isinstance(data, dict) and "listen" in data:
+            warnings.warn("depth.listen is ignored: the live MAVLink link is live.robots.<robot>.mavlink.connection",
+                          DeprecationWarning, stacklevel=2)
+            data = {k: v for k, v in data.items() if k != "listen"}
+        return data
 
 
 def _frame_length(buf: bytes | bytearray | mmap.mmap, pos: int) -> int:
@@ -86,20 +95,17 @@ def decode_frame(frame: bytes) -> mavlink.MAVLink_message:
     return msg
 
 
-class MavlinkFramer:
+class MavlinkFramer(ScanFramer):
     """Bytes in, validated MAVLink v1/v2 frames out (exactly as on the wire, signed ones included).
 
     On a bad frame the framer counts a rejection and resumes one byte after its start marker.
     """
 
-    def __init__(self) -> None:
-        self.stats = ParserStats()
-        self._buf = bytearray()
-        self._validator = _Validator()
+    SYNC_PATTERN = _STX_RE
 
-    def feed(self, data: bytes) -> list[bytes]:
-        self._buf += data
-        return scan_units(self._buf, _STX_RE, self._unit_at, self.stats)
+    def __init__(self) -> None:
+        super().__init__()
+        self._validator = _Validator()
 
     def _unit_at(self, buf: bytearray, pos: int) -> tuple[int, int]:
         n = _frame_length(buf, pos)
@@ -113,15 +119,9 @@ class MavlinkFramer:
 # ---------------------------------------------------------------------------------------------- depth
 
 
-def depth_from_scaled_pressure(
-    press_abs_hpa: float,
-    *,
-    fluid_density: float = 1025.0,
-    surface_pressure_hpa: float = 1013.25,
-    g: float = 9.80665,
-) -> float:
+def depth_from_scaled_pressure(press_abs_hpa: float, config: DepthConfig) -> float:
     """Depth in metres (positive down) from absolute pressure: (p - p_surface) / (rho g)."""
-    return (press_abs_hpa - surface_pressure_hpa) * 100.0 / (fluid_density * g)
+    return (press_abs_hpa - config.surface_pressure_hpa) * 100.0 / (config.fluid_density * config.g)
 
 
 @dataclass(frozen=True, slots=True)
@@ -152,12 +152,7 @@ def depth_from_message(msg: Any, config: DepthConfig | None = None) -> DepthRead
         time_boot_ms=int(msg.time_boot_ms),
         pressure_hpa=float(msg.press_abs),
         temperature_c=msg.temperature / 100.0,
-        depth_m=depth_from_scaled_pressure(
-            float(msg.press_abs),
-            fluid_density=cfg.fluid_density,
-            surface_pressure_hpa=cfg.surface_pressure_hpa,
-            g=cfg.g,
-        ),
+        depth_m=depth_from_scaled_pressure(float(msg.press_abs), cfg),
     )
 
 
@@ -166,29 +161,22 @@ def depth_from_frame(frame: bytes, config: DepthConfig | None = None) -> DepthRe
     return depth_from_message(decode_frame(frame), config)
 
 
-class DepthParser:
+class DepthParser(UnitParser[DepthReading]):
     """Streaming decoder: MAVLink bytes in, :class:`DepthReading` out. ``stats.accepted`` counts readings,
-    ``rejected`` bad frames; other valid messages are counted in ``other_messages``."""
+    ``rejected`` bad frames; other valid messages are not rejected but counted in ``other_messages``."""
+
+    UNDECODED_IS_REJECTED = False
 
     def __init__(self, config: DepthConfig | None = None) -> None:
+        super().__init__(MavlinkFramer())
         self.config = config or DepthConfig()
-        self._framer = MavlinkFramer()
-        self.other_messages = 0
 
     @property
-    def stats(self) -> ParserStats:
-        f = self._framer.stats
-        return ParserStats(f.accepted - self.other_messages, f.rejected, f.skipped_bytes)
+    def other_messages(self) -> int:
+        return self.undecoded
 
-    def feed(self, data: bytes) -> list[DepthReading]:
-        out = []
-        for frame in self._framer.feed(data):
-            reading = depth_from_frame(frame, self.config)
-            if reading is None:
-                self.other_messages += 1
-            else:
-                out.append(reading)
-        return out
+    def decode(self, unit: bytes) -> DepthReading | None:
+        return depth_from_frame(unit, self.config)
 
 
 def message_json(frame: bytes) -> dict[str, Any]:
@@ -286,86 +274,42 @@ def tlog_depth_readings(path: str | Path, config: DepthConfig | None = None) -> 
             yield rec.timestamp_us, reading
 
 
-def decode_file_json(path: str | Path, config: DepthConfig | None = None) -> Iterator[dict[str, Any]]:
-    """``waterline decode mavlink FILE``: one JSON object per message (a ``.tlog`` with its ``timestamp_us``,
-    anything else as a raw MAVLink byte stream), depth messages with ``depth_m``, then
-    ``{"summary": {"decoded", "rejected", "skipped_bytes", "depth_readings"}}``."""
+def frames_json(frames: Iterable[tuple[bytes, dict[str, Any]]], stats: Callable[[], ParserStats],
+                config: DepthConfig | None = None) -> Iterator[dict[str, Any]]:
+    """One JSON object per frame (``extra`` fields first, depth messages with ``depth_m``), then
+    ``{"summary": {"decoded", "rejected", "skipped_bytes", "depth_readings"}}`` from ``stats()``."""
     cfg = config or DepthConfig()
-    path = Path(path)
     depth = 0
-
-    def one(frame: bytes, extra: dict[str, Any]) -> dict[str, Any]:
-        nonlocal depth
+    for frame, extra in frames:
         out = {**extra, **message_json(frame)}
         reading = depth_from_frame(frame, cfg)
         if reading is not None:
             depth += 1
             out["depth_m"] = reading.depth_m
-        return out
-
-    if path.suffix == ".tlog":
-        reader = TlogReader(path)
-        for rec in reader:
-            yield one(rec.frame, {"timestamp_us": rec.timestamp_us})
-        st = reader.stats
-    else:
-        framer = MavlinkFramer()
-        with path.open("rb") as f:
-            while chunk := f.read(1 << 16):
-                for frame in framer.feed(chunk):
-                    yield one(frame, {})
-        st = framer.stats
+        yield out
+    st = stats()
     yield {"summary": {"decoded": st.accepted, "rejected": st.rejected, "skipped_bytes": st.skipped_bytes,
                        "depth_readings": depth}}  # fmt: skip
 
 
-# ---------------------------------------------------------------------------------------------- live UDP
+def stream_json(chunks: Iterable[bytes], config: DepthConfig | None = None) -> Iterator[dict[str, Any]]:
+    """:func:`frames_json` of a raw MAVLink byte stream given in chunks split anywhere."""
+    framer = MavlinkFramer()
+    frames = ((frame, {}) for chunk in chunks for frame in framer.feed(chunk))
+    return frames_json(frames, lambda: framer.stats, config)
 
 
-class MavlinkUdp:
-    """Live MAVLink over pymavlink ``mavutil.mavlink_connection``: iterate ``(frame bytes, receive_time_ns)``.
-
-    Each wait is bounded by ``timeout_s``; iteration ends after ``idle_timeout_s`` without a frame (None:
-    never). Frames pymavlink reports as BAD_DATA are counted in ``stats.rejected``.
-    """
-
-    def __init__(
-        self,
-        listen: str = "udpin:0.0.0.0:14550",
-        *,
-        timeout_s: float = 0.1,
-        idle_timeout_s: float | None = 5.0,
-    ) -> None:
-        from pymavlink import mavutil
-
-        try:
-            self._conn = mavutil.mavlink_connection(listen, dialect="ardupilotmega", robust_parsing=True)
-        except OSError as e:
-            raise WaterlineError(f"cannot open MAVLink link {listen}: {e}") from None
-        self.listen = listen
-        self.timeout_s = timeout_s
-        self.idle_timeout_s = idle_timeout_s
-        self.stats = ParserStats()
-
-    def __iter__(self) -> Iterator[tuple[bytes, int]]:
-        last = time.monotonic()
-        while True:
-            msg = self._conn.recv_match(blocking=True, timeout=self.timeout_s)
-            now = time.monotonic()
-            if msg is None:
-                if self.idle_timeout_s is not None and now - last > self.idle_timeout_s:
-                    return
-                continue
-            t_ns = time.time_ns()
-            if msg.get_type() == "BAD_DATA":
-                self.stats.rejected += 1
-                continue
-            last = now
-            self.stats.accepted += 1
-            yield bytes(msg.get_msgbuf()), t_ns
-
-    def close(self) -> None:
-        self._conn.close()
+def decode_file_json(path: str | Path, config: DepthConfig | None = None) -> Iterator[dict[str, Any]]:
+    """``waterline decode mavlink FILE``: one JSON object per message (a ``.tlog`` with its ``timestamp_us``,
+    anything else as a raw MAVLink byte stream), depth messages with ``depth_m``, then
+    ``{"summary": {"decoded", "rejected", "skipped_bytes", "depth_readings"}}``."""
+    path = Path(path)
+    if path.suffix == ".tlog":
+        reader = TlogReader(path)
+        yield from frames_json(((r.frame, {"timestamp_us": r.timestamp_us}) for r in reader), lambda: reader.stats, config)
+        return
+    with path.open("rb") as f:
+        yield from stream_json(iter(lambda: f.read(1 << 16), b""), config)
 
 
 # ---------------------------------------------------------------------------------------------- encoder

@@ -1,6 +1,12 @@
-"""Direct I2C MS5837 (Blue Robotics Bar02 = MS5837-02BA, Bar30 = MS5837-30BA), for vehicles without autopilot.
+"""Direct I2C MS5837 (Blue Robotics Bar02 = MS5837-02BA, Bar30 = MS5837-30BA): PROM CRC, compensation, depth.
 
-Protocol and arithmetic from WIRE_FORMATS §4.1 (the TE datasheets / AN520 and the Blue Robotics libraries).
+Offline and bench use only: the live source, the recorder and the pipelines take depth from the autopilot's
+MAVLink stream (``drivers.mavlink_depth``, recorded as ``/<robot>/mavlink/raw``); no live config opens an
+I2C sensor, and a recording has no channel for direct MS5837 readings. :class:`Ms5837` reads a sensor on the
+bench (or a vehicle without autopilot, in a script of its own) and gives the same :class:`DepthReading`.
+
+Protocol and arithmetic from docs/WIRE_FORMATS.md (MS5837; the TE datasheets / AN520 and the Blue Robotics
+libraries).
 All compensation is integer arithmetic with floor semantics (Python ``>>`` on negative numbers), which is
 what makes the 30BA datasheet vector come out at TEMP = 1981 (C truncation would give 1982).
 """
@@ -223,7 +229,5 @@ class Ms5837:
         """A :class:`DepthReading` like the MAVLink path's (``time_boot_ms`` = host monotonic ms)."""
         cfg = config or DepthConfig()
         r = self.read()
-        depth = depth_from_scaled_pressure(
-            r.pressure_hpa, fluid_density=cfg.fluid_density, surface_pressure_hpa=cfg.surface_pressure_hpa, g=cfg.g
-        )
+        depth = depth_from_scaled_pressure(r.pressure_hpa, cfg)
         return DepthReading(time.monotonic_ns() // 1_000_000, r.pressure_hpa, r.temperature_c, depth)

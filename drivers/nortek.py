@@ -16,7 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from drivers.stream import ParserStats
+from drivers.nmea import nmea_checksum
+from drivers.stream import BAD, NEED, NOT, OK, ScanFramer, UnitParser
 from protocol.errors import DecodeError
 
 SYNC = 0xA5
@@ -47,11 +48,6 @@ def nortek_checksum(data: bytes | bytearray | memoryview) -> int:
     return total & 0xFFFF
 
 
-def nmea_checksum(body: bytes) -> int:
-    """XOR of the characters between ``$`` and ``*``."""
-    return int(np.bitwise_xor.reduce(np.frombuffer(body, np.uint8))) if body else 0
-
-
 @dataclass(frozen=True, slots=True)
 class NortekHeader:
     header_size: int
@@ -79,81 +75,45 @@ def parse_header(buf: bytes | bytearray | memoryview, offset: int = 0) -> Nortek
 _SENTENCE = re.compile(rb"\$([^$*\r\n]{1,600})\*([0-9A-Fa-f]{2})\r?\n")
 
 
-class NortekFramer:
+class NortekFramer(ScanFramer):
     """Bytes -> wire units: binary records (sync byte to end of data) and ``$...*XX\\r\\n`` sentences.
 
     A unit whose header or data checksum fails, or whose dataSize exceeds ``max_data_size``, is rejected and
     the scan resumes at the next byte. The "Nortek ... Data Interface" banner and other text are skipped.
     """
 
+    SYNC_PATTERN = re.compile(rb"[\xa5$N]")
+
     def __init__(self, max_data_size: int = DEFAULT_MAX_DATA_SIZE,
                  max_sentence: int = DEFAULT_MAX_SENTENCE) -> None:
-        self.stats = ParserStats()
+        super().__init__()
         self.max_data_size = max_data_size
         self.max_sentence = max_sentence
-        self._buf = bytearray()
 
-    @property
-    def pending(self) -> int:
-        return len(self._buf)
-
-    def feed(self, data: bytes) -> list[bytes]:
-        buf = self._buf
-        buf.extend(data)
-        out: list[bytes] = []
-        pos = 0
-        candidates = re.compile(rb"[\xa5$N]")
-        while True:
-            m = candidates.search(buf, pos)
-            if m is None:
-                self.stats.skipped_bytes += len(buf) - pos
-                pos = len(buf)
-                break
-            i = m.start()
-            self.stats.skipped_bytes += i - pos
-            pos = i
-            step = self._try_unit(buf, i, out)
-            if step == 0:  # need more bytes
-                break
-            pos = i + step
-        del buf[:pos]
-        return out
-
-    def _try_unit(self, buf: bytearray, i: int, out: list[bytes]) -> int:
-        """Bytes consumed at ``i`` (0 = wait for more), appending an accepted unit to ``out``."""
+    def _unit_at(self, buf: bytearray, i: int) -> tuple[int, int]:
         first = buf[i]
         if first == SYNC:
-            return self._try_binary(buf, i, out)
+            return self._binary_at(buf, i)
         if first == ord("$"):
-            return self._try_sentence(buf, i, out)
-        return self._try_banner(buf, i)
+            return self._sentence_at(buf, i)
+        return self._banner_at(buf, i)
 
-    def _reject(self) -> int:
-        self.stats.rejected += 1
-        self.stats.skipped_bytes += 1
-        return 1
-
-    def _try_binary(self, buf: bytearray, i: int, out: list[bytes]) -> int:
+    def _binary_at(self, buf: bytearray, i: int) -> tuple[int, int]:
         avail = len(buf) - i
         if avail < 2:
-            return 0
+            return NEED, 0
         size = buf[i + 1]
         if size not in (10, 12):
-            self.stats.skipped_bytes += 1
-            return 1
+            return NOT, 0
         if avail < size:
-            return 0
+            return NEED, 0
         h = parse_header(buf, i)
         if h is None or h.data_size > self.max_data_size:
-            return self._reject()
-        end = i + size + h.data_size
-        if len(buf) < end:
-            return 0
-        if nortek_checksum(memoryview(buf)[i + size:end]) != h.data_checksum:
-            return self._reject()
-        out.append(bytes(buf[i:end]))
-        self.stats.accepted += 1
-        return end - i
+            return BAD, 0
+        n = size + h.data_size
+        if avail < n:
+            return NEED, 0
+        return (OK if nortek_checksum(memoryview(buf)[i + size:i + n]) == h.data_checksum else BAD), n
 
     def _line_end(self, buf: bytearray, i: int) -> int:
         """Index just past the next LF within ``max_sentence`` bytes; 0 = wait; -1 = none in range."""
@@ -162,37 +122,31 @@ class NortekFramer:
             return j + 1
         return 0 if len(buf) - i < self.max_sentence else -1
 
-    def _try_sentence(self, buf: bytearray, i: int, out: list[bytes]) -> int:
+    def _sentence_at(self, buf: bytearray, i: int) -> tuple[int, int]:
         if len(buf) - i < 2:
-            return 0
+            return NEED, 0
         if not 0x41 <= buf[i + 1] <= 0x5A:  # a talker starts with an upper-case letter; a lone '$' is noise
-            self.stats.skipped_bytes += 1
-            return 1
+            return NOT, 0
         end = self._line_end(buf, i)
         if end == 0:
-            return 0
+            return NEED, 0
         m = _SENTENCE.match(buf, i, end) if end > 0 else None
         if m is None or m.end() != end or nmea_checksum(m.group(1)) != int(m.group(2), 16):
-            return self._reject()
-        out.append(bytes(buf[i:end]))
-        self.stats.accepted += 1
-        return end - i
+            return BAD, 0
+        return OK, end - i
 
-    def _try_banner(self, buf: bytearray, i: int) -> int:
+    def _banner_at(self, buf: bytearray, i: int) -> tuple[int, int]:
         head = bytes(buf[i:i + len(BANNER_PREFIX)])
         if not BANNER_PREFIX.startswith(head):
-            self.stats.skipped_bytes += 1
-            return 1
+            return NOT, 0
         if len(head) < len(BANNER_PREFIX):
-            return 0
+            return NEED, 0
         end = self._line_end(buf, i)
         if end == 0:
-            return 0
+            return NEED, 0
         if end > 0 and buf[i:end].rstrip(b"\r\n").endswith(BANNER_SUFFIX):
-            self.stats.skipped_bytes += end - i
-            return end - i
-        self.stats.skipped_bytes += 1
-        return 1
+            return NOT, end - i  # the whole banner line is skipped
+        return NOT, 0
 
 
 def _validity(status: int) -> dict[str, Any]:
@@ -498,21 +452,14 @@ def decode_unit(unit: bytes) -> BottomTrack | PnorSentence | None:
         return None
 
 
-class NortekParser:
+class NortekParser(UnitParser[BottomTrack | PnorSentence]):
     """Bytes in, decoded DVL records out (:class:`NortekFramer` then :func:`decode_unit`).
 
     Framed units that decode to nothing (other record ids, unknown sentences, bad dates) count as rejected.
     """
 
     def __init__(self, max_data_size: int = DEFAULT_MAX_DATA_SIZE, max_sentence: int = DEFAULT_MAX_SENTENCE) -> None:
-        self.framer = NortekFramer(max_data_size, max_sentence)
-        self.stats = ParserStats()
+        super().__init__(NortekFramer(max_data_size, max_sentence))
 
-    def feed(self, data: bytes) -> list[BottomTrack | PnorSentence]:
-        before = self.framer.stats.rejected
-        units = self.framer.feed(data)
-        out = [r for r in map(decode_unit, units) if r is not None]
-        self.stats.accepted += len(out)
-        self.stats.rejected += len(units) - len(out) + self.framer.stats.rejected - before
-        self.stats.skipped_bytes = self.framer.stats.skipped_bytes
-        return out
+    def decode(self, unit: bytes) -> BottomTrack | PnorSentence | None:
+        return decode_unit(unit)

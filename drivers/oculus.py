@@ -7,13 +7,14 @@ Every decoder here returns ``None`` on bad bytes instead of raising; :class:`Ocu
 from __future__ import annotations
 
 import math
+import re
 import struct
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from drivers.stream import ParserStats
+from drivers.stream import BAD, NEED, OK, ScanFramer, UnitParser
 
 OCULUS_ID = 0x4F53
 SYNC = b"SO"  # 0x4F53 little-endian
@@ -120,59 +121,28 @@ def _ping_prefix_ok(buf: bytearray, i: int, h: OculusHeader) -> bool | None:
     return dsize in SAMPLE_BYTES and fixed + 2 * n_b <= img_off and img_off + img_size <= HEADER_SIZE + h.payload_size
 
 
-class OculusFramer:
+class OculusFramer(ScanFramer):
     """TCP byte stream -> complete Oculus messages (header + payload), exactly as on the wire.
 
     Resyncs by scanning for ``53 4F``; a candidate header that fails :func:`header_is_sane` is rejected and
     the scan resumes at the next byte. Never allocates from a length field above ``max_payload``.
     """
 
+    SYNC_PATTERN = re.compile(re.escape(SYNC) + rb"|" + re.escape(SYNC[:1]) + rb"\Z")  # a trailing "S" may start one
+
     def __init__(self, max_payload: int = DEFAULT_MAX_PAYLOAD) -> None:
-        self.stats = ParserStats()
+        super().__init__()
         self.max_payload = max_payload
-        self._buf = bytearray()
 
-    @property
-    def pending(self) -> int:
-        """Bytes buffered while waiting for the rest of a message."""
-        return len(self._buf)
-
-    def reset(self) -> None:
-        """Drop a partial message (the link was reopened), counting its bytes as skipped."""
-        self.stats.skipped_bytes += len(self._buf)
-        self._buf.clear()
-
-    def feed(self, data: bytes) -> list[bytes]:
-        buf = self._buf
-        buf.extend(data)
-        out: list[bytes] = []
-        pos = 0
-        while True:
-            i = buf.find(SYNC, pos)
-            if i < 0:
-                keep = 1 if len(buf) > pos and buf[-1] == SYNC[0] else 0
-                self.stats.skipped_bytes += len(buf) - keep - pos
-                pos = len(buf) - keep
-                break
-            self.stats.skipped_bytes += i - pos
-            pos = i
-            if len(buf) - i < HEADER_SIZE:
-                break
-            h = parse_header(buf, i)
-            prefix = _ping_prefix_ok(buf, i, h) if h is not None and h.msg_id == MSG_SIMPLE_PING else True
-            if h is None or not header_is_sane(h, self.max_payload) or prefix is False:
-                self.stats.rejected += 1
-                self.stats.skipped_bytes += 1
-                pos = i + 1
-                continue
-            end = i + HEADER_SIZE + h.payload_size
-            if len(buf) < end or prefix is None:
-                break
-            out.append(bytes(buf[i:end]))
-            self.stats.accepted += 1
-            pos = end
-        del buf[:pos]
-        return out
+    def _unit_at(self, buf: bytearray, i: int) -> tuple[int, int]:
+        if len(buf) - i < HEADER_SIZE:
+            return NEED, 0
+        h = parse_header(buf, i)
+        prefix = _ping_prefix_ok(buf, i, h) if h is not None and h.msg_id == MSG_SIMPLE_PING else True
+        if h is None or not header_is_sane(h, self.max_payload) or prefix is False:
+            return BAD, 0
+        n = HEADER_SIZE + h.payload_size
+        return (NEED if len(buf) - i < n or prefix is None else OK), n
 
 
 @dataclass(frozen=True, slots=True)
@@ -449,24 +419,17 @@ def decode_message(data: bytes) -> OculusMessage | None:
     return None
 
 
-class OculusParser:
+class OculusParser(UnitParser[OculusMessage]):
     """Bytes in, decoded messages out: :class:`OculusFramer` then :func:`decode_message`.
 
     ``stats.rejected`` counts both headers the framer rejected and framed messages that failed to decode.
     """
 
     def __init__(self, max_payload: int = DEFAULT_MAX_PAYLOAD) -> None:
-        self.framer = OculusFramer(max_payload)
-        self.stats = ParserStats()
+        super().__init__(OculusFramer(max_payload))
 
-    def feed(self, data: bytes) -> list[OculusMessage]:
-        before = self.framer.stats.rejected
-        units = self.framer.feed(data)
-        out = [m for m in map(decode_message, units) if m is not None]
-        self.stats.accepted += len(out)
-        self.stats.rejected += len(units) - len(out) + self.framer.stats.rejected - before
-        self.stats.skipped_bytes = self.framer.stats.skipped_bytes
-        return out
+    def decode(self, unit: bytes) -> OculusMessage | None:
+        return decode_message(unit)
 
 
 def _header(msg_id: int, version: int, payload_size: int, src: int, dst: int = 0) -> bytes:

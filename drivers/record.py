@@ -15,6 +15,7 @@ from typing import Any
 
 from mcap.writer import CompressionType, Writer
 
+from drivers.config import RecordingConfig
 from drivers.ros2_schemas import (
     POSE_STAMPED,
     RAW_CHANNELS,
@@ -61,19 +62,22 @@ class _WriteThrough:
 
 
 class McapWriter:
-    """A thin owner of an ``mcap`` Writer on an unbuffered file: schemas and channels registered on demand."""
+    """A thin owner of an ``mcap`` Writer on an unbuffered file: schemas and channels registered on demand.
 
-    def __init__(self, path: str | Path, *, chunk_size: int = 256 * 1024, chunk_seconds: float = 1.0, fsync: bool = False) -> None:
+    ``config`` (chunk size, chunk span, fsync) is the ``recording:`` section; None takes its defaults."""
+
+    def __init__(self, path: str | Path, config: RecordingConfig | None = None) -> None:
+        cfg = config or RecordingConfig()
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = _WriteThrough(self.path)
-        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._writer = Writer(self._file, chunk_size=cfg.chunk_size, compression=CompressionType.ZSTD)
         self._writer.start(profile="ros2", library=LIBRARY)
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
-        self._chunk_ns = int(chunk_seconds * 1e9)
+        self._chunk_ns = int(cfg.chunk_seconds * 1e9)
         self._chunk_start: int | None = None
-        self._fsync = fsync
+        self._fsync = cfg.fsync
         self._lock = threading.Lock()
         self._closed = False
         self.messages = 0
@@ -128,7 +132,9 @@ class McapWriter:
 
 
 class Recorder:
-    """A ``Sink`` that records raw units per RECORDING.md, plus robot roles, extrinsics and ground truth."""
+    """A ``Sink`` that records raw units per docs/RECORDING.md, plus robot roles, extrinsics and ground truth.
+
+    ``config`` is the ``recording:`` section of the config (None: its defaults)."""
 
     def __init__(
         self,
@@ -136,12 +142,10 @@ class Recorder:
         robots: Mapping[str, Role],
         extrinsics: Mapping[str, Extrinsic] | None = None,
         *,
-        chunk_size: int = 256 * 1024,
-        chunk_seconds: float = 1.0,
-        fsync: bool = False,
+        config: RecordingConfig | None = None,
         extra_metadata: Mapping[str, Mapping[str, str]] | None = None,
     ) -> None:
-        self._out = McapWriter(path, chunk_size=chunk_size, chunk_seconds=chunk_seconds, fsync=fsync)
+        self._out = McapWriter(path, config)
         self.path = self._out.path
         self._robots = dict(robots)
         self._out.add_metadata(ROBOTS_METADATA, self._robots)

@@ -22,15 +22,15 @@ import struct
 import time
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
-from functools import lru_cache, reduce
-from operator import xor
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 from scipy.spatial.transform import Rotation
 
-from drivers.stream import BAD, NEED, NOT, OK, ParserStats, scan_units
+from drivers.nmea import nmea_checksum
+from drivers.stream import BAD, NEED, NOT, OK, ScanFramer, UnitParser
 from protocol.errors import DecodeError, WaterlineError
 from protocol.geometry import Extrinsic, rotation_rpy, rpy_from_rotation, wrap_angle
 
@@ -106,11 +106,6 @@ def crc16(data: bytes | bytearray | memoryview) -> int:
     return binascii.crc_hqx(data, 0)
 
 
-def xor8(data: bytes | bytearray) -> int:
-    """VectorNav/NMEA 8-bit XOR checksum."""
-    return reduce(xor, data, 0)
-
-
 @dataclass(frozen=True, slots=True)
 class _Layout:
     names: tuple[str, ...]
@@ -169,10 +164,10 @@ def _check_ascii(line: bytes | bytearray) -> bool:
         return True
     if len(cs) not in (2, 4) or not re.fullmatch(rb"[0-9A-Fa-f]+", cs):
         return False
-    return int(cs, 16) == (xor8(body) if len(cs) == 2 else crc16(body))
+    return int(cs, 16) == (nmea_checksum(body) if len(cs) == 2 else crc16(body))
 
 
-class VectorNavFramer:
+class VectorNavFramer(ScanFramer):
     """Bytes in, complete VN-100 units out (binary packets and ``$VN`` sentences exactly as on the wire).
 
     Garbage (e.g. logger text between packets) is skipped; a candidate with a bad checksum is rejected and
@@ -180,13 +175,7 @@ class VectorNavFramer:
     The buffer never exceeds one maximal unit plus the last chunk.
     """
 
-    def __init__(self) -> None:
-        self.stats = ParserStats()
-        self._buf = bytearray()
-
-    def feed(self, data: bytes) -> list[bytes]:
-        self._buf += data
-        return scan_units(self._buf, _SYNC_RE, self._unit_at, self.stats)
+    SYNC_PATTERN = _SYNC_RE
 
     def _unit_at(self, buf: bytearray, pos: int) -> tuple[int, int]:
         return self._binary_at(buf, pos) if buf[pos] == SYNC else self._ascii_at(buf, pos)
@@ -407,26 +396,17 @@ def decode_unit(unit: bytes) -> VnBinary | VnAscii:
     return decode_binary(unit) if unit[:1] == bytes([SYNC]) else decode_ascii(unit)
 
 
-class VectorNavParser:
+class VectorNavParser(UnitParser[VnBinary | VnAscii]):
     """Streaming decoder: bytes in, :class:`VnBinary`/:class:`VnAscii` records out (framer + decoder)."""
 
     def __init__(self) -> None:
-        self._framer = VectorNavFramer()
-        self._undecodable = 0
+        super().__init__(VectorNavFramer())
 
-    @property
-    def stats(self) -> ParserStats:
-        f = self._framer.stats
-        return ParserStats(f.accepted - self._undecodable, f.rejected + self._undecodable, f.skipped_bytes)
-
-    def feed(self, data: bytes) -> list[VnBinary | VnAscii]:
-        out: list[VnBinary | VnAscii] = []
-        for unit in self._framer.feed(data):
-            try:
-                out.append(decode_unit(unit))
-            except DecodeError:
-                self._undecodable += 1
-        return out
+    def decode(self, unit: bytes) -> VnBinary | VnAscii | None:
+        try:
+            return decode_unit(unit)
+        except DecodeError:
+            return None
 
 
 # ---------------------------------------------------------------------------------------------- attitude
@@ -518,7 +498,7 @@ def build_sentence(body: str, *, checksum: str = "xor") -> bytes:
     """``$<body>*CS\\r\\n`` with ``checksum`` ``"xor"`` (2 hex), ``"crc"`` (4 hex) or ``"bypass"`` (``XX``)."""
     raw = body.encode("ascii")
     if checksum == "xor":
-        cs = f"{xor8(raw):02X}"
+        cs = f"{nmea_checksum(raw):02X}"
     elif checksum == "crc":
         cs = f"{crc16(raw):04X}"
     elif checksum == "bypass":

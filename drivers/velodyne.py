@@ -28,6 +28,7 @@ import yaml
 from numpy.typing import NDArray
 
 from drivers.config import VelodyneConfig
+from drivers.nmea import nmea_checksum
 from drivers.stream import ParserStats
 from protocol.errors import ConfigError, DecodeError
 
@@ -572,11 +573,8 @@ class PositionPacket:
         body, star, tail = self.nmea.removeprefix("$").partition("*")
         if not star or len(tail) < 2:
             return False
-        x = 0
-        for ch in body.encode("ascii", "replace"):
-            x ^= ch
         try:
-            return x == int(tail[:2], 16)
+            return nmea_checksum(body.encode("ascii", "replace")) == int(tail[:2], 16)
         except ValueError:
             return False
 

@@ -132,12 +132,6 @@ class PcmResult:
     odometry_threshold: float
     timings: PcmTimings
 
-    @property
-    def kept_mask(self) -> np.ndarray:
-        mask = np.zeros(len(self.odometry_distances), dtype=bool)
-        mask[list(self.kept_indices)] = True
-        return mask
-
 
 def chi2_bound(confidence: float, dof: int) -> float:
     """The chi-square quantile: squared Mahalanobis bound at ``confidence`` for ``dof`` degrees of freedom."""

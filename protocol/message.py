@@ -49,21 +49,21 @@ from __future__ import annotations
 
 import base64
 import binascii
-import importlib
 import lzma
 import math
 import struct
 import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from types import ModuleType
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from protocol.contacts import decode_contacts, encode_contacts
 from protocol.errors import FrameError
 from protocol.geometry import Extrinsic
+from protocol.varint import get_varint, put_varint, unzigzag, zigzag
 
 MESSAGE_VERSION = 1
 MAX_BEAMS = 2048
@@ -207,37 +207,16 @@ def _canonical_covariance(cov: Any) -> tuple[tuple[float, float, float], ...]:
     return tuple(tuple(r) for r in m)  # type: ignore[return-value]
 
 
-# ---- varints and the bearing table -------------------------------------------------------------------
-
-
-def _put_varint(out: bytearray, v: int) -> None:
-    while v >= 0x80:
-        out.append((v & 0x7F) | 0x80)
-        v >>= 7
-    out.append(v)
-
-
-def _get_varint(buf: bytes, pos: int, max_bytes: int = 5) -> tuple[int, int]:
-    v = shift = 0
-    for k in range(max_bytes):
-        if pos + k >= len(buf):
-            raise FrameError("truncated varint")
-        b = buf[pos + k]
-        v |= (b & 0x7F) << shift
-        if not b & 0x80:
-            return v, pos + k + 1
-        shift += 7
-    raise FrameError("varint too long")
+# ---- the bearing table ------------------------------------------------------------------------------
 
 
 def encode_bearings(centideg: ArrayLike) -> bytes:
     """Int16 centidegrees -> codec byte + (n, first, first delta, deltas of deltas) as zigzag varints, compressed if smaller."""
     c = np.asarray(centideg, dtype=np.int64).reshape(-1)
     seq = np.concatenate([[c.size], c[:1], np.diff(c[:2]), np.diff(c, 2)])
-    zz = np.where(seq >= 0, 2 * seq, -2 * seq - 1)
     raw = bytearray()
-    for v in zz.tolist():
-        _put_varint(raw, v)
+    for v in seq.tolist():
+        put_varint(raw, zigzag(v))
     deflater = zlib.compressobj(9, zlib.DEFLATED, -15)
     candidates = [
         (_BEARINGS_RAW, bytes(raw)),
@@ -269,8 +248,8 @@ def decode_bearings(blob: bytes) -> NDArray[np.int16]:
     vals: list[int] = []
     pos = 0
     while pos < len(raw) and len(vals) < MAX_BEAMS + 3:
-        v, pos = _get_varint(raw, pos, 3)
-        vals.append((v >> 1) ^ -(v & 1))
+        v, pos = get_varint(raw, pos, "bearing table", 3)
+        vals.append(unzigzag(v))
     if not vals or not 1 <= vals[0] <= MAX_BEAMS or len(vals) != 1 + vals[0] or pos != len(raw):
         raise FrameError("bearing table length does not match its count")
     n = vals[0]
@@ -299,9 +278,9 @@ def encode_message(msg: KeyframeMessage) -> bytes:
         )
     )
     table = encode_bearings(s.bearings_centideg)
-    _put_varint(out, len(table))
+    put_varint(out, len(table))
     out += table
-    _put_varint(out, len(msg.contacts))
+    put_varint(out, len(msg.contacts))
     out += msg.contacts
     return bytes(out)
 
@@ -315,12 +294,12 @@ def decode_message(data: bytes) -> KeyframeMessage:
     if f[0] != MESSAGE_VERSION:
         raise FrameError(f"unsupported message version {f[0]}")
     pos = _FIXED.size
-    n_table, pos = _get_varint(data, pos)
+    n_table, pos = get_varint(data, pos, "bearing table length")
     if pos + n_table > len(data):
         raise FrameError("bearing table runs past the end of the message")
     centideg = decode_bearings(data[pos : pos + n_table])
     pos += n_table
-    n_contacts, pos = _get_varint(data, pos)
+    n_contacts, pos = get_varint(data, pos, "contact blob length")
     if pos + n_contacts != len(data):
         raise FrameError(f"contact blob length {n_contacts} does not match the {len(data) - pos} bytes left")
     cov = np.zeros((3, 3))
@@ -338,21 +317,11 @@ def decode_message(data: bytes) -> KeyframeMessage:
 _JSON_KEYS = {"robot_id", "keyframe_index", "stamp", "pose", "covariance", "contacts", "sonar", "seq"}
 
 
-def _contacts_codec(codec: ModuleType | None) -> Any:
-    """The contact codec: the one given, else ``protocol.contacts`` (imported only when cells are used)."""
-    if codec is not None:
-        return codec
-    try:
-        return importlib.import_module("protocol.contacts")
-    except ImportError as e:
-        raise FrameError(f"contacts given as cells need protocol.contacts ({e}); give them as base64 instead") from None
-
-
-def message_to_json(msg: KeyframeMessage, cells: bool = False, codec: ModuleType | None = None) -> dict[str, Any]:
+def message_to_json(msg: KeyframeMessage, cells: bool = False) -> dict[str, Any]:
     """JSON-ready dict of a message; contacts as ``{"base64"}`` or, with ``cells``, as ``{"shape", "cells"}``."""
     s = msg.sonar
     if cells:
-        got_cells, shape = _contacts_codec(codec).decode_contacts(msg.contacts)
+        got_cells, shape = decode_contacts(msg.contacts)
         contacts: dict[str, Any] = {
             "shape": [int(v) for v in shape],
             "cells": np.asarray(got_cells, dtype=np.int64).reshape(-1, 2).tolist(),
@@ -403,7 +372,7 @@ def _sonar_from_json(d: Any) -> SonarGeometry:
     return SonarGeometry(tuple(rad.tolist()), d["range_resolution"], d["n_ranges"], ext)
 
 
-def _contacts_from_json(d: Any, codec: ModuleType | None) -> bytes:
+def _contacts_from_json(d: Any) -> bytes:
     if isinstance(d, dict) and set(d) == {"base64"}:
         try:
             return base64.b64decode(d["base64"], validate=True)
@@ -414,11 +383,11 @@ def _contacts_from_json(d: Any, codec: ModuleType | None) -> bytes:
         if len(shape) != 2:
             raise FrameError("contacts.shape must be [n_ranges, n_beams]")
         cells = np.asarray(d["cells"], dtype=np.int64).reshape(-1, 2)
-        return bytes(_contacts_codec(codec).encode_contacts(cells, shape))
+        return bytes(encode_contacts(cells, shape))
     raise FrameError('contacts must be {"base64": ...} or {"shape": [R, B], "cells": [[r, b], ...]}')
 
 
-def message_from_json(d: dict[str, Any], codec: ModuleType | None = None) -> KeyframeMessage:
+def message_from_json(d: dict[str, Any]) -> KeyframeMessage:
     """Parse the JSON form (see the module docstring); raises ``FrameError`` with the offending key."""
     if not isinstance(d, dict):
         raise FrameError("a keyframe message must be a JSON object")
@@ -433,7 +402,7 @@ def message_from_json(d: dict[str, Any], codec: ModuleType | None = None) -> Key
             stamp=d["stamp"],
             pose=_pose_from_json(d["pose"], "pose"),  # type: ignore[arg-type]
             covariance=d["covariance"],
-            contacts=_contacts_from_json(d["contacts"], codec),
+            contacts=_contacts_from_json(d["contacts"]),
             sonar=_sonar_from_json(d["sonar"]),
         )
     except (TypeError, ValueError, KeyError) as e:

@@ -19,11 +19,12 @@ PER_CHUNK = 11  # log times 0.1 s apart, chunk_seconds=1: a chunk closes on the 
 # The child records every datagram as a DVL unit with log time = 0.1 s x its index, and acknowledges each.
 CHILD = """
 import sys
+from drivers.config import RecordingConfig
 from drivers.record import Recorder
 from drivers.source import RawMessage
 from drivers.udp import UdpReceiver
 rx = UdpReceiver("127.0.0.1", 0, timeout=10.0)
-rec = Recorder(sys.argv[1], {"auv1": "auv"}, chunk_seconds=1.0)
+rec = Recorder(sys.argv[1], {"auv1": "auv"}, config=RecordingConfig(chunk_seconds=1.0))
 print(rx.address[1], flush=True)
 for i, (data, _) in enumerate(rx):
     rec.write(RawMessage("/auv1/dvl/raw", data, 1_700_000_000_000_000_000 + i * 100_000_000))

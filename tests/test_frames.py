@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import struct
-import sys
 import zlib
 from pathlib import Path
 
@@ -27,7 +26,6 @@ from protocol.frames import (
     initial_sequence,
     max_message_bytes,
 )
-from tests.contacts_double import CONTACTS_DOUBLE
 from tools.frame_commands import frame_decode, frame_encode
 
 KEY = "team-secret-key"
@@ -236,8 +234,7 @@ def _lines(capsys: pytest.CaptureFixture[str]) -> list[dict]:
     return [json.loads(line) for line in capsys.readouterr().out.splitlines()]
 
 
-def test_cli_round_trip(tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setitem(sys.modules, "protocol.contacts", CONTACTS_DOUBLE)
+def test_cli_round_trip(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     doc = json.loads(EXAMPLE.read_text())
     second = json.loads(json.dumps(doc)) | {"keyframe_index": 43, "seq": 7}
     src = tmp_path / "msgs.json"

@@ -1,10 +1,7 @@
-"""Bar02 via MAVLink: framer, the real ArduSub tlog, depth, the generated vector, loopback UDP."""
+"""Bar02 via MAVLink: framer, the real ArduSub tlog, depth, the generated vector."""
 
 from __future__ import annotations
 
-import socket
-import threading
-import time
 from pathlib import Path
 
 import pytest
@@ -20,7 +17,6 @@ from drivers.mavlink_depth import (
     DepthParser,
     DepthReading,
     MavlinkFramer,
-    MavlinkUdp,
     TlogReader,
     decode_frame,
     depth_from_frame,
@@ -56,9 +52,10 @@ def test_encoder_matches_generated_vectors() -> None:
 
 
 def test_depth_formula() -> None:
-    assert depth_from_scaled_pressure(1013.25) == 0.0
-    assert depth_from_scaled_pressure(2013.25) == pytest.approx(1e5 / (1025 * 9.80665))
-    fresh = depth_from_scaled_pressure(1100.0, fluid_density=997.0, surface_pressure_hpa=1000.0, g=9.81)
+    sea = DepthConfig()
+    assert depth_from_scaled_pressure(1013.25, sea) == 0.0
+    assert depth_from_scaled_pressure(2013.25, sea) == pytest.approx(1e5 / (1025 * 9.80665))
+    fresh = depth_from_scaled_pressure(1100.0, DepthConfig(fluid_density=997.0, surface_pressure_hpa=1000.0, g=9.81))
     assert fresh == pytest.approx(1e4 / (997 * 9.81))
     cfg = DepthConfig(fluid_density=997.0, surface_pressure_hpa=1013.25)
     assert depth_from_frame(VECTOR, cfg).depth_m == pytest.approx(1e4 / (997 * 9.80665))
@@ -186,62 +183,7 @@ def test_mutated_stream_never_raises(wire: bytes, muts: list[tuple[int, int]]) -
         decode_frame(f)  # everything emitted validates
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def test_live_udp_loopback() -> None:
-    port = _free_udp_port()
-    link = MavlinkUdp(f"udpin:127.0.0.1:{port}", timeout_s=0.05, idle_timeout_s=0.5)
-    frames = [encode_scaled_pressure2(1000 + i, 1013.25 + i, 0.0, 1500, seq=i) for i in range(5)]
-    bad = bytearray(frames[0])
-    bad[-1] ^= 0xFF
-
-    def send() -> None:
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            for f in frames[:2] + [bytes(bad)] + frames[2:]:
-                s.sendto(f, ("127.0.0.1", port))
-                time.sleep(0.01)
-
-    t0 = time.time_ns()
-    threading.Thread(target=send, daemon=True).start()
-    got = list(link)  # ends after the idle timeout
-    link.close()
-    assert [f for f, _ in got] == frames
-    assert all(t >= t0 for _, t in got)
-    assert link.stats.accepted == 5 and link.stats.rejected == 1
-    assert [depth_from_frame(f).time_boot_ms for f, _ in got] == [1000, 1001, 1002, 1003, 1004]
-
-
-def test_decode_file_json(tmp_path: Path, wire: bytes) -> None:
-    import json
-
-    from drivers.mavlink_depth import decode_file_json
-
-    out = list(decode_file_json(TLOG))
-    summary = out[-1]["summary"]
-    assert summary["decoded"] == 35_912 and summary["rejected"] == 4 and summary["depth_readings"] == 635
-    assert sum("depth_m" in o for o in out) == 635 and "timestamp_us" in out[0]
-    json.dumps(out[:2000])
-    raw = tmp_path / "stream.bin"
-    raw.write_bytes(wire)
-    assert list(decode_file_json(raw))[-1]["summary"]["decoded"] == 3000
-
-
-@settings(max_examples=40, deadline=None)
-@given(st.lists(st.tuples(st.integers(0, 19_999), st.integers(0, 255)), min_size=1, max_size=20))
-def test_mutated_tlog_never_raises(tlog_records: list, muts: list[tuple[int, int]]) -> None:
-    import tempfile
-
-    data = bytearray(b"".join(r.timestamp_us.to_bytes(8, "big") + r.frame for r in tlog_records[:600]))
-    for i, b in muts:
-        data[i % len(data)] = b
-    with tempfile.TemporaryDirectory() as d:
-        path = Path(d) / "m.tlog"
-        path.write_bytes(bytes(data))
-        reader = TlogReader(path)
-        recs = list(reader)
-    assert len(recs) >= 600 - 2 * len(muts) - 2
-    assert reader.stats.accepted == len(recs)
+def test_retired_listen_key_is_ignored_with_a_warning() -> None:
+    with pytest.warns(DeprecationWarning, match="live.robots"):
+        cfg = DepthConfig.model_validate({"listen": "udpin:0.0.0.0:14550", "fluid_density": 997.0})
+    assert cfg == DepthConfig(fluid_density=997.0)

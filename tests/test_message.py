@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +13,6 @@ from hypothesis import strategies as st
 
 from protocol.errors import FrameError
 from protocol.geometry import Extrinsic
-from tests.contacts_double import CONTACTS_DOUBLE
 from protocol.message import (
     KeyframeMessage,
     SonarGeometry,
@@ -145,8 +143,7 @@ def test_cells_to_points_follow_the_bearing_convention() -> None:
     np.testing.assert_allclose(pts, [[5.0, 0.0], [5 * math.cos(math.pi / 6), -2.5], [0.0, 0.0]], atol=1e-9)
 
 
-def test_example_file_with_cells_round_trips_through_the_contacts_codec(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setitem(sys.modules, "protocol.contacts", CONTACTS_DOUBLE)
+def test_example_file_with_cells_round_trips_through_the_contacts_codec() -> None:
     doc = json.loads(EXAMPLE.read_text())
     msg = message_from_json(doc)
     assert msg.robot_id == 1 and msg.sonar.n_beams == 256 and msg.sonar.n_ranges == 703
@@ -154,7 +151,7 @@ def test_example_file_with_cells_round_trips_through_the_contacts_codec(monkeypa
     assert out["contacts"] == doc["contacts"]
     assert out["sonar"]["bearings_centideg"] == doc["sonar"]["bearings_centideg"]
     assert message_from_json(out) == msg == decode_message(encode_message(msg))
-    assert message_from_json(message_to_json(msg, cells=True, codec=CONTACTS_DOUBLE), codec=CONTACTS_DOUBLE) == msg
+    assert message_from_json(message_to_json(msg)) == msg  # the base64 form carries the same blob
 
 
 def test_json_alternatives_and_errors() -> None:

@@ -23,9 +23,9 @@ from drivers.nortek import (
     decode_sentence,
     decode_unit,
     encode_df21,
-    nmea_checksum,
     nortek_checksum,
 )
+from drivers.nmea import nmea_checksum
 from protocol.errors import DecodeError
 
 REAL = Path(__file__).parent / "data" / "real"

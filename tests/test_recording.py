@@ -16,6 +16,7 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
+from drivers.config import RecordingConfig
 from drivers.record import Recorder
 from drivers.replay import ReplaySource
 from drivers.source import RawMessage
@@ -36,8 +37,9 @@ def _messages(n: int) -> list[RawMessage]:
     return out
 
 
-def _write(path: Path, msgs: list[RawMessage], **kw) -> None:
-    with Recorder(path, ROBOTS, {"auv1.oculus": Extrinsic(0.4, 0.0, -0.3, 0.0, 0.1745, 0.0)}, **kw) as rec:
+def _write(path: Path, msgs: list[RawMessage], chunk_size: int | None = None) -> None:
+    cfg = RecordingConfig() if chunk_size is None else RecordingConfig(chunk_size=chunk_size)
+    with Recorder(path, ROBOTS, {"auv1.oculus": Extrinsic(0.4, 0.0, -0.3, 0.0, 0.1745, 0.0)}, config=cfg) as rec:
         for m in msgs:
             rec.write(m)
         rec.write_ground_truth("auv1", T0, (1.0, 2.0, -1.5), (0.0, 0.0, 0.3826834, 0.9238795))
@@ -85,10 +87,11 @@ def test_truncated_file_yields_complete_chunks_and_says_what_it_skipped(tmp_path
 RECORDER_SCRIPT = textwrap.dedent(
     """
     import sys, time
+    from drivers.config import RecordingConfig
     from drivers.record import Recorder
     from drivers.source import RawMessage
     T0 = %d
-    rec = Recorder(sys.argv[1], {"usv": "usv"}, chunk_size=32 * 1024)
+    rec = Recorder(sys.argv[1], {"usv": "usv"}, config=RecordingConfig(chunk_size=32 * 1024))
     i = 0
     while True:
         rec.write(RawMessage("/usv/velodyne/packets", (i %% 251).to_bytes(1, "little") * 1206, T0 + i * 1000))
@@ -191,7 +194,7 @@ def test_follow_reads_a_file_while_it_is_written_and_ends_at_its_footer(tmp_path
 
     msgs = _messages(3000)
     path = tmp_path / "growing.mcap"
-    rec = Recorder(path, ROBOTS, chunk_size=64 * 1024)
+    rec = Recorder(path, ROBOTS, config=RecordingConfig(chunk_size=64 * 1024))
     started = threading.Event()
 
     def write() -> None:
@@ -231,7 +234,7 @@ def test_complete_files_stream_when_ordered_and_use_the_index_when_chunks_overla
     from drivers.replay import McapFile
 
     msgs = _messages(2000)
-    with Recorder(tmp_path / "ordered.mcap", ROBOTS, chunk_size=32 * 1024) as rec:
+    with Recorder(tmp_path / "ordered.mcap", ROBOTS, config=RecordingConfig(chunk_size=32 * 1024)) as rec:
         for m in msgs:
             rec.write(m)
     assert McapFile(tmp_path / "ordered.mcap")._ordered

@@ -8,6 +8,7 @@ from typing import Any
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from drivers.config import RecordingConfig
 from drivers.live_config import LiveConfig
 from onboard_auv.config import AuvConfig
 from onboard_usv.config import UsvConfig
@@ -15,15 +16,6 @@ from protocol.config import FrameConfig
 from protocol.errors import ConfigError
 from tools.link_config import LinkConfig
 from tools.sim.config import SimConfig
-
-
-class RecordingConfig(BaseModel):
-    """How recorders write MCAP."""
-
-    model_config = ConfigDict(extra="forbid")
-    chunk_size: int = Field(256 * 1024, gt=0, description="Uncompressed bytes per MCAP chunk (smaller loses less on a crash).")
-    chunk_seconds: float = Field(1.0, gt=0, description="Close a chunk once it spans this much log time.")
-    fsync: bool = Field(False, description="fsync after every chunk (survives power loss, costs I/O).")
 
 
 class TeamConfig(BaseModel):

@@ -102,15 +102,4 @@ def decode_file(sensor: Sensor, path: Path, *, out: Path | None = None, topic: s
     elif not mcap and path.suffix == ".tlog":
         yield from mavlink_depth.decode_file_json(path)
     else:
-        framer = mavlink_depth.MavlinkFramer()
-        depth = 0
-        for chunk in chunks:
-            for frame in framer.feed(chunk):
-                rec = mavlink_depth.message_json(frame)
-                reading = mavlink_depth.depth_from_frame(frame)
-                if reading is not None:
-                    depth += 1
-                    rec["depth_m"] = reading.depth_m
-                yield rec
-        s = framer.stats
-        yield {"summary": {"decoded": s.accepted, "rejected": s.rejected, "skipped_bytes": s.skipped_bytes, "depth_readings": depth}}
+        yield from mavlink_depth.stream_json(chunks)

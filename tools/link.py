@@ -44,15 +44,6 @@ class AcousticLink:
         self._queue: list[tuple[float, int, bytes]] = []
         self._order = itertools.count()
 
-    @property
-    def in_flight(self) -> int:
-        """Copies sent but not yet delivered."""
-        return len(self._queue)
-
-    def busy_until(self) -> float:
-        """Time the modem finishes transmitting what it was given."""
-        return float(self._free_at)
-
     def send(self, frame: bytes, t_s: float, range_m: float | None = None) -> float:
         """Transmit ``frame`` at ``t_s`` (or when the modem is free); returns the end of its transmission."""
         c, rng, st = self.cfg, self.rng, self.stats

@@ -68,8 +68,7 @@ def stopping(source: LiveSource, duration_s: float | None) -> Iterator[None]:
 def _recorder(path: Path | None, info: RobotInfo, cfg: WaterlineConfig) -> Recorder | None:
     if path is None:
         return None
-    r = cfg.recording
-    return Recorder(path, info.roles, info.extrinsics, chunk_size=r.chunk_size, chunk_seconds=r.chunk_seconds, fsync=r.fsync)
+    return Recorder(path, info.roles, info.extrinsics, config=cfg.recording)
 
 
 def _announce(ready: Ready | None, source: LiveSource, **extra: Any) -> None:
