@@ -37,6 +37,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from protocol.errors import FrameError
+from protocol.varint import get_varint as _get_varint
+from protocol.varint import put_varint as _put_varint
 
 FORMAT_VERSION = 2
 MAX_SIDE = 65535
@@ -57,25 +59,6 @@ _MAX_PAD = (_RANGE_BITS + 7) // 8  # zero bytes the decoder may read past the pa
 # node codes >= 1 bit and has <= 4 children, and the decoder reads < L + _MAX_PAD bytes of an L-byte payload: it
 # holds < 5668 (L + _MAX_PAD) cells. Rejecting more bounds decoding time by the blob length before any work.
 _MAX_CELLS_PER_BYTE = 8192
-
-
-# ----------------------------------------------------------------------------------------------- varints
-def _put_varint(out: bytearray, value: int) -> None:
-    while value >= 0x80:
-        out.append((value & 0x7F) | 0x80)
-        value >>= 7
-    out.append(value)
-
-
-def _get_varint(blob: bytes, pos: int, what: str) -> tuple[int, int]:
-    value, shift = 0, 0
-    for i in range(pos, min(len(blob), pos + 5)):
-        byte = blob[i]
-        value |= (byte & 0x7F) << shift
-        if not byte & 0x80:
-            return value, i + 1
-        shift += 7
-    raise FrameError(f"contacts blob: truncated or overlong varint for {what} at byte {pos}")
 
 
 # ------------------------------------------------------------------------------------------ validation
