@@ -26,6 +26,7 @@ from drivers.oculus_live import OculusClient
 from drivers.serial_port import Chunk, SerialReader, TcpReader
 from drivers.source import RawMessage, RobotInfo, Role
 from drivers.stream import Framer, ParserStats
+from drivers.topics import DVL_RAW, IMU_RAW, MAVLINK_RAW, MODEM_RX, OCULUS_RAW, VELODYNE_PACKETS, VELODYNE_POSITION
 from drivers.udp import UdpReceiver
 from drivers.vectornav import VectorNavFramer, VectorNavSerial
 from protocol.errors import ConfigError, WaterlineError
@@ -117,24 +118,24 @@ def _open_robot(robot: str, rc: RobotLiveConfig, frame_size: int) -> Iterator[_R
     """The readers of one robot's configured sensors (each opened as it is yielded)."""
     p = f"/{robot}/"
     if rc.velodyne is not None:
-        yield _udp(p + "velodyne/packets", rc.velodyne, _whole, VELODYNE_MAX_DATAGRAM)
+        yield _udp(p + VELODYNE_PACKETS, rc.velodyne, _whole, VELODYNE_MAX_DATAGRAM)
     if rc.velodyne_position is not None:
-        yield _udp(p + "velodyne/position", rc.velodyne_position, _whole, VELODYNE_MAX_DATAGRAM)
+        yield _udp(p + VELODYNE_POSITION, rc.velodyne_position, _whole, VELODYNE_MAX_DATAGRAM)
     if rc.oculus is not None:
-        yield _oculus(p + "oculus/raw", OculusClient(rc.oculus.host, rc.oculus.port, rc.oculus))
+        yield _oculus(p + OCULUS_RAW, OculusClient(rc.oculus.host, rc.oculus.port, rc.oculus))
     if rc.dvl is not None:
         d = rc.dvl
         link: SerialReader | TcpReader = (
             SerialReader(d.serial_port, d.baudrate, d.read_timeout_s) if d.transport == "serial"
             else TcpReader(d.host, d.port, d.read_timeout_s, reconnect=True, link_timeout=d.link_timeout_s)
         )
-        yield _framed(p + "dvl/raw", link, NortekFramer(d.max_data_size, d.max_sentence_bytes))
+        yield _framed(p + DVL_RAW, link, NortekFramer(d.max_data_size, d.max_sentence_bytes))
     if rc.imu is not None:
-        yield _imu(p + "imu/raw", VectorNavSerial.from_config(rc.imu))
+        yield _imu(p + IMU_RAW, VectorNavSerial.from_config(rc.imu))
     if rc.mavlink is not None:
-        yield _mavlink(p + "mavlink/raw", rc.mavlink)
+        yield _mavlink(p + MAVLINK_RAW, rc.mavlink)
     if rc.modem is not None and rc.modem.receive:
-        reader = _modem(p + "modem/rx", rc.modem, frame_size)
+        reader = _modem(p + MODEM_RX, rc.modem, frame_size)
         if reader is not None:
             yield reader
 

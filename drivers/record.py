@@ -25,6 +25,7 @@ from drivers.ros2_schemas import (
     pose_stamped,
 )
 from drivers.source import RawMessage, Role
+from drivers.topics import GROUND_TRUTH, robot_topic
 from protocol.errors import RecordingError
 from protocol.geometry import Extrinsic
 
@@ -174,7 +175,7 @@ class Recorder:
 
     def write_ground_truth(self, robot: str, t_ns: int, xyz: tuple[float, float, float], quat_xyzw: tuple[float, float, float, float]) -> None:
         """A ground-truth body pose in the shared ``world`` frame, stamped with the time it holds for."""
-        self._out.add_dynamic(f"/{robot}/ground_truth", POSE_STAMPED, SCHEMAS[POSE_STAMPED], t_ns, pose_stamped(t_ns, "world", xyz, quat_xyzw))
+        self._out.add_dynamic(robot_topic(robot, GROUND_TRUTH), POSE_STAMPED, SCHEMAS[POSE_STAMPED], t_ns, pose_stamped(t_ns, "world", xyz, quat_xyzw))
 
     @property
     def messages(self) -> int:

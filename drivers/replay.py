@@ -24,6 +24,7 @@ from mcap.stream_reader import StreamReader
 from drivers.record import EXTRINSICS_METADATA, ROBOTS_METADATA
 from drivers.ros2_schemas import POSE_STAMPED, RAW_PACKET, VELODYNE_PACKET, decode_dynamic, decode_raw
 from drivers.source import RawMessage, RobotInfo, Role
+from drivers.topics import GROUND_TRUTH, robot_topic
 from protocol.errors import RecordingError, WaterlineError
 from protocol.geometry import Extrinsic
 
@@ -241,7 +242,7 @@ class ReplaySource:
         """Ground truth of ``robot`` from every file, by time. For evaluation only."""
         out: list[GroundTruthPose] = []
         for f in self.files:
-            for it in f.items([f"/{robot}/ground_truth"]):
+            for it in f.items([robot_topic(robot, GROUND_TRUTH)]):
                 m = decode_dynamic(POSE_STAMPED, it.schema_text, it.data)
                 p, q = m.pose.position, m.pose.orientation
                 out.append(GroundTruthPose(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, (p.x, p.y, p.z), (q.x, q.y, q.z, q.w)))

@@ -12,6 +12,16 @@ from typing import Any
 
 from mcap_ros2._dynamic import generate_dynamic, serialize_dynamic
 
+from drivers.topics import (
+    DVL_RAW,
+    IMU_RAW,
+    MAVLINK_RAW,
+    MODEM_RX,
+    MODEM_TX,
+    OCULUS_RAW,
+    VELODYNE_PACKETS,
+    VELODYNE_POSITION,
+)
 from protocol.errors import RecordingError
 
 RAW_PACKET = "waterline_msgs/msg/RawPacket"
@@ -35,16 +45,16 @@ SCHEMAS: dict[str, str] = {
     ),
 }
 
-# Raw channel suffix (after /<robot>/) -> schema name, as RECORDING.md fixes it.
+# Raw channel (after /<robot>/) -> schema name, as docs/RECORDING.md fixes it.
 RAW_CHANNELS: dict[str, str] = {
-    "velodyne/packets": VELODYNE_PACKET,
-    "velodyne/position": RAW_PACKET,
-    "oculus/raw": RAW_PACKET,
-    "dvl/raw": RAW_PACKET,
-    "imu/raw": RAW_PACKET,
-    "mavlink/raw": RAW_PACKET,
-    "modem/tx": RAW_PACKET,
-    "modem/rx": RAW_PACKET,
+    VELODYNE_PACKETS: VELODYNE_PACKET,
+    VELODYNE_POSITION: RAW_PACKET,
+    OCULUS_RAW: RAW_PACKET,
+    DVL_RAW: RAW_PACKET,
+    IMU_RAW: RAW_PACKET,
+    MAVLINK_RAW: RAW_PACKET,
+    MODEM_TX: RAW_PACKET,
+    MODEM_RX: RAW_PACKET,
 }
 
 _CDR_LE = b"\x00\x01\x00\x00"

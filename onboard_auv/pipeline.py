@@ -16,6 +16,7 @@ import numpy as np
 
 from drivers import mavlink_depth, nortek, oculus, vectornav
 from drivers.source import RawMessage, RobotInfo
+from drivers.topics import DVL_RAW, IMU_RAW, MAVLINK_RAW, MODEM_TX, OCULUS_RAW, robot_topic
 from onboard_auv.cfar import cfar_detect, contacts
 from onboard_auv.config import AuvConfig
 from onboard_auv.ekf import AuvEkf
@@ -93,19 +94,19 @@ class AuvPipeline:
         self._lock_lost_at: float | None = None
         self._last_yaw: float | None = None
         self._blank_run = 0
-        self._tx_topic = f"/{robot}/modem/tx"
+        self._tx_topic = robot_topic(robot, MODEM_TX)
 
     def process(self, msg: RawMessage) -> list[RawMessage]:
         """Consume one raw unit of this robot; return the modem frames it caused."""
         t = msg.log_time * 1e-9
         channel = msg.channel
-        if channel == "dvl/raw":
+        if channel == DVL_RAW:
             return self._dvl(t, msg.data)
-        if channel == "imu/raw":
+        if channel == IMU_RAW:
             self._imu(t, msg.data)
-        elif channel == "mavlink/raw":
+        elif channel == MAVLINK_RAW:
             self._depth(t, msg.data)
-        elif channel == "oculus/raw":
+        elif channel == OCULUS_RAW:
             self._sonar(t, msg.data)
         return []
 

@@ -20,6 +20,7 @@ import numpy as np
 from benchmarks.bench_message_size import size_rows
 from drivers import oculus
 from drivers.replay import ReplaySource
+from drivers.topics import OCULUS_RAW
 from tools.config import WaterlineConfig
 from tools.evaluate import evaluate_run
 from tools.mission_replay import run_replay
@@ -68,7 +69,7 @@ def run_ablation(out: Path, envs: Sequence[str], seed: int, duration: float, auv
             row.append(f"{lc['accepted_correct']}/{lc['accepted']}")
             rows.append(row)
         src = ReplaySource([mission])
-        for k, msg in enumerate(m for m in src if m.channel == "oculus/raw"):
+        for k, msg in enumerate(m for m in src if m.channel == OCULUS_RAW):
             if k % 25 == 0:
                 ping = oculus.decode_message(msg.data)
                 if isinstance(ping, oculus.OculusPing):

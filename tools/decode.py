@@ -17,10 +17,12 @@ from drivers.decode_sonar_dvl import decode_dvl, decode_oculus, read_chunks
 from drivers.pcap import PcapReader
 from drivers.replay import MCAP_MAGIC, ReplaySource
 from drivers.velodyne import DATA_PORT, POSITION_PACKET_SIZE, POSITION_PORT, RevolutionAssembler, decode_position_packet, load_calibration
+from drivers.topics import SENSOR_CHANNEL
 from protocol.errors import WaterlineError
 
 Sensor = Literal["velodyne", "oculus", "dvl", "imu", "mavlink"]
-CHANNEL = {"velodyne": "velodyne/packets", "oculus": "oculus/raw", "dvl": "dvl/raw", "imu": "imu/raw", "mavlink": "mavlink/raw"}
+# decoder name -> the channel of its raw units (the mavlink decoder reads the depth sensor's channel)
+CHANNEL = {**{s: c for s, c in SENSOR_CHANNEL.items() if s != "depth"}, "mavlink": SENSOR_CHANNEL["depth"]}
 
 
 def is_mcap(path: Path) -> bool:

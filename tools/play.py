@@ -25,6 +25,7 @@ from typing import Protocol
 
 from drivers.live_config import LiveConfig
 from drivers.replay import ReplaySource
+from drivers.topics import DVL_RAW, IMU_RAW, MAVLINK_RAW, MODEM_RX, OCULUS_RAW, VELODYNE_PACKETS, VELODYNE_POSITION
 from protocol.errors import ConfigError, WaterlineError
 
 log = logging.getLogger(__name__)
@@ -309,20 +310,20 @@ class Player:
             if isinstance(out, TcpServerOut):
                 self._servers.append(out)
 
-        if t.velodyne and has("velodyne/packets"):
-            add("velodyne/packets", UdpOut(t.velodyne))
-        if t.velodyne_position and has("velodyne/position"):
-            add("velodyne/position", UdpOut(t.velodyne_position))
-        if t.oculus and has("oculus/raw"):
-            add("oculus/raw", TcpServerOut(t.oculus))
-        if has("dvl/raw"):
-            add("dvl/raw", TcpServerOut(t.dvl_tcp) if t.dvl_tcp else PtyOut(t.dvl_link))
-        if has("imu/raw"):
-            add("imu/raw", PtyOut(t.imu_link, echo_vn=True))
-        if has("mavlink/raw") and (t.mavlink or t.mavlink_link):
-            add("mavlink/raw", PtyOut(t.mavlink_link) if t.mavlink_link else UdpOut(t.mavlink))  # type: ignore[arg-type]
-        if t.modem_rx and has("modem/rx"):
-            add("modem/rx", UdpOut(t.modem_rx))
+        if t.velodyne and has(VELODYNE_PACKETS):
+            add(VELODYNE_PACKETS, UdpOut(t.velodyne))
+        if t.velodyne_position and has(VELODYNE_POSITION):
+            add(VELODYNE_POSITION, UdpOut(t.velodyne_position))
+        if t.oculus and has(OCULUS_RAW):
+            add(OCULUS_RAW, TcpServerOut(t.oculus))
+        if has(DVL_RAW):
+            add(DVL_RAW, TcpServerOut(t.dvl_tcp) if t.dvl_tcp else PtyOut(t.dvl_link))
+        if has(IMU_RAW):
+            add(IMU_RAW, PtyOut(t.imu_link, echo_vn=True))
+        if has(MAVLINK_RAW) and (t.mavlink or t.mavlink_link):
+            add(MAVLINK_RAW, PtyOut(t.mavlink_link) if t.mavlink_link else UdpOut(t.mavlink))  # type: ignore[arg-type]
+        if t.modem_rx and has(MODEM_RX):
+            add(MODEM_RX, UdpOut(t.modem_rx))
 
     def endpoints(self) -> dict[str, str]:
         """Topic -> where it is played (pty paths included)."""

@@ -14,13 +14,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from drivers.source import RawMessage
+from drivers.topics import SENSOR_CHANNEL, robot_topic
 from tools.sim.lidar import LidarPacket
 from tools.sim.mission import GroundTruthSample, MissionInfo, SimEvent
 from tools.sim.nav_sensors import DepthMeasurement, DvlMeasurement, ImuMeasurement
 from tools.sim.sonar import SonarPing
 
-TOPICS = {"velodyne": "velodyne/packets", "oculus": "oculus/raw", "dvl": "dvl/raw", "imu": "imu/raw",
-          "depth": "mavlink/raw"}
 BOOT_OFFSET_S = 120.0  # the sensors were powered this long before mission t = 0
 
 
@@ -103,4 +102,4 @@ def to_raw_messages(events: Iterable[SimEvent], info: MissionInfo) -> Iterator[R
                 yield GroundTruth(ev.robot, t_ns, tuple(map(float, ev.data.xyz)), tuple(map(float, ev.data.quat_xyzw())))
                 continue
             data = next(lidar_bytes) if isinstance(ev.data, LidarPacket) else _encode(ev, t0, seq)
-            yield RawMessage(f"/{ev.robot}/{TOPICS[ev.sensor]}", data, t_ns)
+            yield RawMessage(robot_topic(ev.robot, SENSOR_CHANNEL[ev.sensor]), data, t_ns)
