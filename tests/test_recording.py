@@ -58,6 +58,22 @@ def test_round_trip_bytes_and_times_exact(tmp_path: Path) -> None:
     assert check_recording([str(tmp_path / "a.mcap")]) == 0
 
 
+def test_contract_check_reads_clock_offsets(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    msgs = _messages(10)
+    for name, offsets, problems in (
+        ("good", {"usv": "0 0", "auv1": "-93.5 25"}, 0),
+        ("unknown_robot", {"auv7": "1.0 2.0"}, 1),
+        ("one_number", {"auv1": "1.0"}, 1),
+        ("not_numbers", {"auv1": "soon fast"}, 1),
+    ):
+        path = tmp_path / f"{name}.mcap"
+        with Recorder(path, ROBOTS, extra_metadata={"waterline.clock_offsets": offsets}) as rec:
+            for m in msgs:
+                rec.write(m)
+        assert check_recording([str(path)]) == problems, name
+        assert ("clock_offsets" in capsys.readouterr().out) == bool(problems), name
+
+
 def test_replay_merges_files_by_log_time(tmp_path: Path) -> None:
     a = [RawMessage("/usv/imu/raw", b"u%d" % i, T0 + 2 * i) for i in range(500)]
     b = [RawMessage("/auv1/imu/raw", b"a%d" % i, T0 + 2 * i + 1) for i in range(500)]
