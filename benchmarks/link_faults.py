@@ -1,4 +1,5 @@
-"""Each AUV's error with a lossy acoustic link against its lossless value (issue 8's long variant).
+"""Each AUV's error with a lossy acoustic link against its lossless value (the long variant of
+``tests/test_link_faults_rmse.py``).
 
     python -m benchmarks.link_faults MISSION.mcap [--out DIR] [--parity R] [--repeats N] [--loss 0.3 --dup 0.1 --reorder 0.1 --bitflip 0.1]
 

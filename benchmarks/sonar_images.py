@@ -40,7 +40,7 @@ def synthetic_ping(rng: np.random.Generator, n_ranges: int = 1000, n_beams: int 
 
 def real_ping_image(path: str | Path) -> NDArray[np.uint8]:
     """The 8-bit image of one Oculus v1 SimplePingResult message (16-byte header + payload), parsed with
-    struct from the WIRE_FORMATS 1.4 offsets (no gain rows), independently of the Oculus driver."""
+    struct from the offsets in docs/WIRE_FORMATS.md §2 (no gain rows), independently of the Oculus driver."""
     data = Path(path).read_bytes()
     oculus_id, _src, _dst, msg_id, version, payload = struct.unpack_from("<5HI", data, 0)
     if (oculus_id, msg_id, len(data)) != (0x4F53, 0x23, 16 + payload) or version not in (0, 1):

@@ -1,4 +1,4 @@
-"""Where each robot's live sensors are: sockets and serial ports (composed by the lead into the YAML config).
+"""Where each robot's live sensors are: sockets and serial ports (the ``live:`` section of the YAML config).
 
 A sensor left unset is not opened. The Oculus, DVL and VN-100 reuse their drivers' own link settings.
 """

@@ -1,6 +1,6 @@
 """Bar02 depth via MAVLink (ArduSub ``SCALED_PRESSURE2``): framing, tlog reading, depth, encoder.
 
-Frames (WIRE_FORMATS §4.2): MAVLink 1 ``FE len seq sys comp msgid payload crc16`` (8 + len bytes) and MAVLink 2
+Frames (docs/WIRE_FORMATS.md §5): MAVLink 1 ``FE len seq sys comp msgid payload crc16`` (8 + len bytes) and MAVLink 2
 ``FD len incompat compat seq sys comp msgid(3) payload crc16 [signature 13]`` (12 + len [+ 13] bytes). The
 framer slices a frame from its length byte and lets pymavlink validate it (X.25 CRC with the message's
 CRC_EXTRA); a frame of a message the dialect does not know cannot be validated and is rejected.

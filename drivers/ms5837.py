@@ -5,9 +5,8 @@ MAVLink stream (``drivers.mavlink_depth``, recorded as ``/<robot>/mavlink/raw``)
 I2C sensor, and a recording has no channel for direct MS5837 readings. :class:`Ms5837` reads a sensor on the
 bench (or a vehicle without autopilot, in a script of its own) and gives the same :class:`DepthReading`.
 
-Protocol and arithmetic from docs/WIRE_FORMATS.md (MS5837; the TE datasheets / AN520 and the Blue Robotics
-libraries).
-All compensation is integer arithmetic with floor semantics (Python ``>>`` on negative numbers), which is
+Protocol and arithmetic: docs/WIRE_FORMATS.md §6 (from the TE datasheets / AN520 and the Blue Robotics
+libraries). All compensation is integer arithmetic with floor semantics (Python ``>>`` on negative numbers), which is
 what makes the 30BA datasheet vector come out at TEMP = 1981 (C truncation would give 1982).
 """
 

@@ -1,6 +1,6 @@
 """Nortek DVL1000: binary records (AD2CP header, DF21 bottom track, DF22 water track) and $PNOR sentences.
 
-Layouts are WIRE_FORMATS §2. One byte stream can carry binary records, ASCII sentences and the
+Layouts are in docs/WIRE_FORMATS.md §3. One byte stream can carry binary records, ASCII sentences and the
 "Nortek ... Data Interface" banner; :class:`NortekFramer` splits it into wire units and skips the rest.
 """
 
@@ -389,7 +389,7 @@ PnorSentence = PnorBeam | PnorSummary | PnorVelocity
 
 
 def _ddmmyy_time(date: str, clock: str) -> datetime:
-    """DDMMYY + hhmmss.ssss -> UTC datetime (pynmea2's reading of DF350/351; WIRE_FORMATS says MMDDYY)."""
+    """DDMMYY + hhmmss.ssss -> UTC datetime (pynmea2's reading of DF350/351; one vendor table says MMDDYY)."""
     sec = float(clock[4:])
     return datetime(2000 + int(date[4:6]), int(date[2:4]), int(date[0:2]), int(clock[0:2]), int(clock[2:4]),
                     int(sec), int(round((sec % 1) * 1e6)) % 1000000, tzinfo=timezone.utc)

@@ -1,6 +1,6 @@
 """Blueprint Oculus network protocol: TCP framing, SimplePingResult v1/v2, status, user config, SimpleFire.
 
-Layouts are WIRE_FORMATS §1.4 (little-endian, packed). Bearings stay as on the wire (positive = starboard).
+Layouts are in docs/WIRE_FORMATS.md §2 (little-endian, packed). Bearings stay as on the wire (positive = starboard).
 Every decoder here returns ``None`` on bad bytes instead of raising; :class:`OculusParser` counts them.
 """
 

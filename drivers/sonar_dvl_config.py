@@ -1,4 +1,4 @@
-"""Tunable parameters of the Oculus sonar and Nortek DVL drivers (composed into the lead's YAML config)."""
+"""Tunable parameters of the Oculus sonar and Nortek DVL drivers (sections of the one YAML config)."""
 
 from __future__ import annotations
 

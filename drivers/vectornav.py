@@ -1,6 +1,6 @@
 """VectorNav VN-100: binary and ASCII output, the commands that configure it, and a serial transport.
 
-Wire format (WIRE_FORMATS §3): a binary packet is ``0xFA | groups u8 | field word u16 LE per set group bit |
+Wire format (docs/WIRE_FORMATS.md §4): a binary packet is ``0xFA | groups u8 | field word u16 LE per set group bit |
 payload | CRC-16 XMODEM big-endian``; the payload holds the announced fields group by group, bit by bit, no
 padding, little-endian. An ASCII sentence is ``$VN<hdr>,<fields>*<XX>\\r\\n`` with the 8-bit XOR (or a 4-hex
 CRC-16) of the bytes between ``$`` and ``*``; ``*XX`` bypasses the check.
@@ -37,7 +37,7 @@ from protocol.geometry import Extrinsic, rotation_rpy, rpy_from_rotation, wrap_a
 SYNC = 0xFA
 MAX_ASCII = 256  # longest accepted ASCII sentence, bytes
 
-# (name, struct code, shape) per field bit, per group bit (WIRE_FORMATS §3.1).
+# (name, struct code, shape) per field bit, per group bit (docs/WIRE_FORMATS.md §4).
 _FieldSpec = tuple[str, str, tuple[int, ...]]
 _GROUPS: dict[int, tuple[str, dict[int, _FieldSpec]]] = {
     0: (

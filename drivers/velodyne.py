@@ -1,6 +1,6 @@
 """Velodyne VLP-16 / HDL-32E / VLP-32C data and position packets: decode, assemble revolutions, encode.
 
-Data packets are 1206 bytes (WIRE_FORMATS §5.1): 12 blocks of (flag 0xEEFF, azimuth in 0.01°, 32 x (u16
+Data packets are 1206 bytes (docs/WIRE_FORMATS.md §1): 12 blocks of (flag 0xEEFF, azimuth in 0.01°, 32 x (u16
 distance, u8 reflectivity)), then a u32 timestamp (µs past the hour), the return mode and the product byte.
 The family is told by the product byte only. Decoding is vectorised over any number of packets.
 
@@ -65,7 +65,7 @@ def _firings(fn: Any) -> tuple[float, ...]:
     return tuple(float(fn(j)) for j in range(32))
 
 
-# Timing: VLP-32C manual (pairs, 2.304 µs, 55.296 µs sequence; WIRE_FORMATS §5.1); VLP-16 manual 63-9243
+# Timing: VLP-32C manual (pairs, 2.304 µs, 55.296 µs sequence; docs/WIRE_FORMATS.md §1); VLP-16 manual 63-9243
 # (16 x 2.304 µs + 18.432 µs recharge = 55.296 µs, two sequences per block); HDL-32E manual (32 single
 # firings x 1.152 µs + 9.216 µs recharge = 46.08 µs).
 _FAMILIES: dict[int, _Family] = {

@@ -1,4 +1,4 @@
-"""Tunable parameters of the USV half's LiDAR front end (composed by the lead into the one YAML config)."""
+"""Tunable parameters of the USV half's LiDAR front end (a section of the one YAML config)."""
 
 from __future__ import annotations
 

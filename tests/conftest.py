@@ -13,7 +13,7 @@ REAL = TESTS / "data" / "real"
 
 @pytest.fixture(scope="session")
 def real_dir() -> Path:
-    """Folder of the real captures (copied from shared/data/real; see its SOURCES.md)."""
+    """Folder of the real captures (listed, with sources and licences, in its SOURCES.md)."""
     return REAL
 
 

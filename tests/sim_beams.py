@@ -1,4 +1,4 @@
-"""A VLP-32C beam model from the factory table (WIRE_FORMATS 5.1), for the simulator's physics tests only."""
+"""A VLP-32C beam model from the factory table (docs/WIRE_FORMATS.md §1), for the simulator's physics tests only."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Issue 8's link-fault criterion on a mission where the AUV merges: with 30 % frame loss plus duplicates,
+"""The link-fault criterion on a mission where the AUV merges: with 30 % frame loss plus duplicates,
 reordering and bit flips, each merged AUV's RMSE stays within 1.5x its lossless value (default frames:
 erasure-coded, ``parity: 1.0``). The long variant is ``python -m benchmarks.link_faults`` on the demo mission."""
 

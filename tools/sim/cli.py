@@ -1,4 +1,4 @@
-"""``waterline sim``: write a simulated mission recording (implementation; the lead registers it in tools/cli.py)."""
+"""``waterline sim``: write a simulated mission recording (the command ``tools/cli.py`` registers)."""
 
 from __future__ import annotations
 

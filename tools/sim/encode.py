@@ -1,6 +1,6 @@
 """Simulated measurements to wire bytes, through the real drivers' encoders, as recording units.
 
-Each :class:`SimEvent` becomes one :class:`RawMessage` on its contract topic (RECORDING.md) with
+Each :class:`SimEvent` becomes one :class:`RawMessage` on its contract topic (docs/RECORDING.md) with
 log_time = host receive time; ground-truth samples become :class:`GroundTruth` records for the recorder.
 """
 
