@@ -295,7 +295,7 @@ def frames_json(frames: Iterable[tuple[bytes, dict[str, Any]]], stats: Callable[
 def stream_json(chunks: Iterable[bytes], config: DepthConfig | None = None) -> Iterator[dict[str, Any]]:
     """:func:`frames_json` of a raw MAVLink byte stream given in chunks split anywhere."""
     framer = MavlinkFramer()
-    frames = ((frame, {}) for chunk in chunks for frame in framer.feed(chunk))
+    frames: Iterator[tuple[bytes, dict[str, Any]]] = ((frame, {}) for chunk in chunks for frame in framer.feed(chunk))
     return frames_json(frames, lambda: framer.stats, config)
 
 

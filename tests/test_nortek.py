@@ -12,6 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from drivers.nmea import nmea_checksum
 from drivers.nortek import (
     BottomTrack,
     NortekFramer,
@@ -25,7 +26,6 @@ from drivers.nortek import (
     encode_df21,
     nortek_checksum,
 )
-from drivers.nmea import nmea_checksum
 from protocol.errors import DecodeError
 
 REAL = Path(__file__).parent / "data" / "real"
