@@ -4,6 +4,9 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from drivers.nortek import DEFAULT_MAX_DATA_SIZE, DEFAULT_MAX_SENTENCE
+from drivers.oculus import DEFAULT_MAX_PAYLOAD
+
 
 class OculusConfig(BaseModel):
     """Oculus M750d link and SimpleFire v2 settings."""
@@ -25,7 +28,7 @@ class OculusConfig(BaseModel):
     speed_of_sound: float = Field(0.0, ge=0, description="Speed of sound, m/s; 0 = computed by the sonar from salinity.")
     salinity: float = Field(0.0, ge=0, description="Salinity, ppt (0 fresh water, 35 sea water).")
     max_payload_bytes: int = Field(
-        16 * 1024 * 1024, gt=0, description="Largest payloadSize the framer accepts; larger headers are rejected."
+        DEFAULT_MAX_PAYLOAD, gt=0, description="Largest payloadSize the framer accepts; larger headers are rejected."
     )
     link_timeout_s: float = Field(10.0, gt=0, description="Reconnect when nothing arrives for this long (ENSTA: 10 s).")
     connect_timeout_s: float = Field(5.0, gt=0, description="TCP connect timeout, s.")
@@ -44,6 +47,6 @@ class DvlConfig(BaseModel):
     read_timeout_s: float = Field(0.5, gt=0, description="Read timeout of one transport read, s.")
     link_timeout_s: float = Field(10.0, gt=0, description="Reconnect the TCP link when nothing arrives for this long.")
     max_data_size: int = Field(
-        8192, gt=0, description="Largest binary dataSize the framer accepts; larger headers are rejected."
+        DEFAULT_MAX_DATA_SIZE, gt=0, description="Largest binary dataSize the framer accepts; larger headers are rejected."
     )
-    max_sentence_bytes: int = Field(512, gt=8, description="Longest ASCII sentence accepted, including $ and CRLF.")
+    max_sentence_bytes: int = Field(DEFAULT_MAX_SENTENCE, gt=8, description="Longest ASCII sentence accepted, including $ and CRLF.")
