@@ -12,6 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from drivers.nmea import nmea_checksum
 from drivers.nortek import (
     BottomTrack,
     NortekFramer,
@@ -23,7 +24,6 @@ from drivers.nortek import (
     decode_sentence,
     decode_unit,
     encode_df21,
-    nmea_checksum,
     nortek_checksum,
 )
 from protocol.errors import DecodeError

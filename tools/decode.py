@@ -17,10 +17,12 @@ from drivers.decode_sonar_dvl import decode_dvl, decode_oculus, read_chunks
 from drivers.pcap import PcapReader
 from drivers.replay import MCAP_MAGIC, ReplaySource
 from drivers.velodyne import DATA_PORT, POSITION_PACKET_SIZE, POSITION_PORT, RevolutionAssembler, decode_position_packet, load_calibration
+from drivers.topics import SENSOR_CHANNEL
 from protocol.errors import WaterlineError
 
 Sensor = Literal["velodyne", "oculus", "dvl", "imu", "mavlink"]
-CHANNEL = {"velodyne": "velodyne/packets", "oculus": "oculus/raw", "dvl": "dvl/raw", "imu": "imu/raw", "mavlink": "mavlink/raw"}
+# decoder name -> the channel of its raw units (the mavlink decoder reads the depth sensor's channel)
+CHANNEL = {**{s: c for s, c in SENSOR_CHANNEL.items() if s != "depth"}, "mavlink": SENSOR_CHANNEL["depth"]}
 
 
 def is_mcap(path: Path) -> bool:
@@ -102,15 +104,4 @@ def decode_file(sensor: Sensor, path: Path, *, out: Path | None = None, topic: s
     elif not mcap and path.suffix == ".tlog":
         yield from mavlink_depth.decode_file_json(path)
     else:
-        framer = mavlink_depth.MavlinkFramer()
-        depth = 0
-        for chunk in chunks:
-            for frame in framer.feed(chunk):
-                rec = mavlink_depth.message_json(frame)
-                reading = mavlink_depth.depth_from_frame(frame)
-                if reading is not None:
-                    depth += 1
-                    rec["depth_m"] = reading.depth_m
-                yield rec
-        s = framer.stats
-        yield {"summary": {"decoded": s.accepted, "rejected": s.rejected, "skipped_bytes": s.skipped_bytes, "depth_readings": depth}}
+        yield from mavlink_depth.stream_json(chunks)

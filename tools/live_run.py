@@ -71,8 +71,7 @@ def _recorder(path: Path | None, info: RobotInfo, cfg: WaterlineConfig) -> list[
     """A recorder of every unit to ``path`` (none without a path)."""
     if path is None:
         return []
-    r = cfg.recording
-    return [Recorder(path, info.roles, info.extrinsics, chunk_size=r.chunk_size, chunk_seconds=r.chunk_seconds, fsync=r.fsync)]
+    return [Recorder(path, info.roles, info.extrinsics, config=cfg.recording)]
 
 
 def _close(sinks: Sequence[Sink]) -> None:
