@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import socket
 
+from drivers.topics import MODEM_TX
 from drivers.live_config import ModemEndpoint
 from drivers.serial_port import SerialReader, TransportError
 from drivers.source import RawMessage
@@ -72,7 +73,7 @@ class ModemSink:
     def write(self, msg: RawMessage) -> None:
         """Send one ``modem/tx`` frame (``msg.data`` must be exactly ``frame_size`` bytes); other units are not
         the modem's and are ignored."""
-        if msg.channel != "modem/tx":
+        if msg.channel != MODEM_TX:
             return
         if len(msg.data) != self.frame_size:
             raise ConfigError(f"modem frame of {len(msg.data)} bytes, the link carries {self.frame_size}")

@@ -12,6 +12,7 @@ import dataclasses
 import logging
 import math
 import time
+from drivers.topics import IMU_RAW, VELODYNE_PACKETS
 from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -94,13 +95,13 @@ class LidarFrontEnd:
 
     def feed(self, msg: RawMessage) -> list[UsvKeyframe]:
         channel = msg.channel
-        if channel == "velodyne/packets":
+        if channel == VELODYNE_PACKETS:
             # packets are decoded in small batches (vectorised); a batch spans ~20 ms of a 100 ms revolution
             self._packets.append(msg.data)
             self._packet_times.append(msg.log_time)
             if len(self._packets) >= self.cfg.velodyne_batch:
                 return self._decode_packets()
-        elif channel == "imu/raw":
+        elif channel == IMU_RAW:
             rec = vectornav.decode_unit(msg.data)
             att = vectornav.attitude_from(rec) if rec is not None else None
             if att is not None:

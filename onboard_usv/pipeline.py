@@ -9,6 +9,7 @@ written from.
 from __future__ import annotations
 
 import time
+from drivers.topics import MODEM_RX
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
@@ -77,7 +78,7 @@ class UsvPipeline:
 
     def process(self, msg: RawMessage) -> list[RawMessage]:
         """Consume one unit of the USV; the USV sends nothing back (the AUVs never hear it)."""
-        if msg.channel == "modem/rx":
+        if msg.channel == MODEM_RX:
             self._submit(msg)
         else:
             for kf in self.lidar.feed(msg):

@@ -10,6 +10,7 @@ Ground truth is never read here.
 from __future__ import annotations
 
 import logging
+from drivers.topics import MODEM_RX, MODEM_TX, robot_topic
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
@@ -51,10 +52,10 @@ class SimulatedLinks:
 
     def __init__(self, usv: str, links: dict[str, AcousticLink]) -> None:
         self.links = links
-        self._rx_topic = f"/{usv}/modem/rx"
+        self._rx_topic = robot_topic(usv, MODEM_RX)
 
     def write(self, msg: RawMessage) -> None:
-        if msg.channel == "modem/tx" and msg.robot in self.links:
+        if msg.channel == MODEM_TX and msg.robot in self.links:
             self.links[msg.robot].send(msg.data, msg.log_time * 1e-9)
 
     def due(self, t_ns: int | None) -> list[RawMessage]:
@@ -67,7 +68,7 @@ class SimulatedLinks:
 
 def _raw_units(src: ReplaySource) -> Iterator[RawMessage]:
     """The recordings' sensor units; recorded modem frames are left out (the link is simulated)."""
-    return (m for m in src if not m.channel.startswith("modem/"))
+    return (m for m in src if m.channel not in (MODEM_TX, MODEM_RX))
 
 
 def run_replay(paths: Sequence[Path], out_dir: Path, cfg: WaterlineConfig, progress: Progress | None = None) -> ReplayResult:
