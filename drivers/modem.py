@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import socket
 
-from drivers.topics import MODEM_TX
 from drivers.live_config import ModemEndpoint
 from drivers.serial_port import SerialReader, TransportError
 from drivers.source import RawMessage
 from drivers.stream import ParserStats
+from drivers.topics import MODEM_TX
 from protocol.errors import ConfigError
 from protocol.frames import crc_ok
 

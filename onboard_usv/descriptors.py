@@ -11,7 +11,7 @@ from protocol.errors import WaterlineError
 FloatArray = NDArray[np.float64]
 
 
-def range_histogram(points: FloatArray, n_bins: int = 16, r_max: float = 40.0) -> FloatArray:
+def range_histogram(points: FloatArray, n_bins: int, r_max: float) -> FloatArray:
     """Histogram of point ranges from the keyframe origin (clipped to r_max), divided by its largest count.
 
     An empty cloud gives all zeros.
@@ -31,7 +31,7 @@ class CandidateIndex:
     rebuild are searched by brute force until they exceed a quarter of the tree (amortised O(log n) insert).
     """
 
-    def __init__(self, n_bins: int = 16) -> None:
+    def __init__(self, n_bins: int) -> None:
         self.n_bins = n_bins
         self._ids: list[int] = []
         self._descriptors: list[FloatArray] = []

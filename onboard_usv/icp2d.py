@@ -23,7 +23,7 @@ class TargetModel:
     normals: FloatArray
 
     @classmethod
-    def build(cls, points: FloatArray, neighbours: int = 8) -> TargetModel:
+    def build(cls, points: FloatArray, neighbours: int) -> TargetModel:
         """Normals are the least-variance direction of each point's `neighbours` nearest points."""
         pts = np.asarray(points, dtype=np.float64)
         tree = cKDTree(pts)

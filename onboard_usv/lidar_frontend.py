@@ -12,7 +12,6 @@ import dataclasses
 import logging
 import math
 import time
-from drivers.topics import IMU_RAW, VELODYNE_PACKETS
 from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -21,6 +20,7 @@ import numpy as np
 
 from drivers import vectornav
 from drivers.source import RawMessage, RobotInfo
+from drivers.topics import IMU_RAW, VELODYNE_PACKETS
 from drivers.velodyne import RevolutionAssembler, Scan
 from onboard_usv.config import LidarPreprocessConfig, UsvConfig
 from onboard_usv.lidar_odometry import LidarOdometry

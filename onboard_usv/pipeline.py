@@ -9,11 +9,11 @@ written from.
 from __future__ import annotations
 
 import time
-from drivers.topics import MODEM_RX
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 from drivers.source import RawMessage, RobotInfo
+from drivers.topics import MODEM_RX
 from onboard_usv.auv_chains import AuvChains, AuvKeyframe, ChainStats
 from onboard_usv.config import UsvConfig
 from onboard_usv.graph import MergedGraph, RobotTrajectory

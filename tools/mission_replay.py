@@ -10,7 +10,6 @@ Ground truth is never read here.
 from __future__ import annotations
 
 import logging
-from drivers.topics import MODEM_RX, MODEM_TX, robot_topic
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
@@ -18,6 +17,7 @@ import numpy as np
 
 from drivers.replay import ReplaySource
 from drivers.source import RawMessage
+from drivers.topics import MODEM_RX, MODEM_TX, robot_topic
 from onboard_auv.pipeline import AuvPipeline
 from onboard_usv.pipeline import UsvPipeline
 from protocol.errors import WaterlineError
