@@ -1,12 +1,36 @@
-"""Parameters of the modem frame layer (``protocol.frames``)."""
+"""Parameters of the modem frame layer (``protocol.frames``), and the base of config sections with renamed keys."""
 
 from __future__ import annotations
+
+import warnings
+from typing import Any, ClassVar
 
 from pydantic import BaseModel, ConfigDict, Field, SecretStr, model_validator
 
 HEADER_BYTES = 10  # version|tag length, robot id, u32 sequence, fragment index, fragment count, u16 payload length
 CRC_BYTES = 2  # CRC-16/CCITT-FALSE over everything before it
 MIN_KEY_CHARS = 8
+
+
+class RenamedKeys(BaseModel):
+    """A config section whose keys were renamed (to carry their units): ``RENAMED`` maps each old key to its new
+    one. Old keys are still read, with a ``DeprecationWarning``; giving both is an error."""
+
+    RENAMED: ClassVar[dict[str, str]] = {}
+
+    @model_validator(mode="before")
+    @classmethod
+    def _read_old_keys(cls, data: Any) -> Any:
+        if not isinstance(data, dict) or not cls.RENAMED.keys() & data.keys():
+            return data
+        data = dict(data)
+        for old, new in cls.RENAMED.items():
+            if old in data:
+                if new in data:
+                    raise ValueError(f"both {old!r} and its new name {new!r} are given")
+                warnings.warn(f"config key {cls.__name__}.{old} is now {new!r}; the old name will go", DeprecationWarning, stacklevel=2)
+                data[new] = data.pop(old)
+        return data
 
 
 class FrameConfig(BaseModel):
