@@ -10,10 +10,11 @@ from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Literal, Protocol, runtime_checkable
 
+from drivers.topics import SENSOR_CHANNEL
 from protocol.geometry import Extrinsic
 
 Role = Literal["usv", "auv"]
-SENSORS = ("velodyne", "oculus", "dvl", "imu", "depth")
+SENSORS = tuple(SENSOR_CHANNEL)
 
 
 @dataclass(frozen=True, slots=True)

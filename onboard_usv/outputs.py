@@ -1,4 +1,4 @@
-"""What a run writes under its output folder (RECORDING.md "Results"), and how it is read back.
+"""What a run writes under its output folder (docs/RECORDING.md "Results"), and how it is read back.
 
 ``trajectories/<robot>.tum``, ``metrics.json``, ``map.png`` and ``results.mcap`` with derived ROS 2 topics
 Foxglove shows: ``/<robot>/path`` (nav_msgs/Path), ``/map/lidar`` and ``/map/sonar`` (PointCloud2) and
