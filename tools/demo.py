@@ -47,11 +47,12 @@ def run_demo(out: Path, cfg: WaterlineConfig, run: Runner) -> dict[str, Any]:
         for col in ("method", "MAE", "RMSE", "final", "alignment"):
             t.add_column(col)
         mr = ev["multi_robot"][robot]
+        merged = robot not in res.unmerged
         if "usv_aligned" in mr:
             a = mr["usv_aligned"]
             t.add_row("multi-robot", _fmt(a["mae"]), _fmt(a["rmse"]), _fmt(a["final"]), "USV frame")
         a = mr["self_aligned"]
-        t.add_row("multi-robot", _fmt(a["mae"]), _fmt(a["rmse"]), _fmt(a["final"]), "own SE(2) fit")
+        t.add_row("multi-robot" if merged else "not merged (own frame)", _fmt(a["mae"]), _fmt(a["rmse"]), _fmt(a["final"]), "own SE(2) fit")
         for name in ("dead_reckoning", "single_robot"):
             b = ev[name].get(robot, {}).get("self_aligned")
             if b:
