@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from pydantic import BaseModel, ConfigDict, Field
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from drivers.config import VelodyneConfig
 from onboard_auv.ekf_config import KeyframeConfig
@@ -47,11 +49,6 @@ class UsvConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     velodyne: VelodyneConfig = Field(default_factory=VelodyneConfig)
-    heading_gate_deg: float | None = Field(
-        20.0, gt=0,
-        description="Reject a registration whose rotation disagrees with the two compasses (the AUV's north-aligned "
-        "own frame vs the USV's IMU yaw) by more than this; the search itself stays global. None disables.",
-    )
     velodyne_batch: int = Field(32, ge=1, description="VLP packets decoded together (vectorised); 32 packets are ~21 ms of data.")
     lidar_preprocess: LidarPreprocessConfig = Field(default_factory=LidarPreprocessConfig)
     odometry: LidarOdometryConfig = Field(default_factory=LidarOdometryConfig)
@@ -64,3 +61,25 @@ class UsvConfig(BaseModel):
         description="PCM of inter-robot closures; an AUV merges only on a clique of at least min_clique_size (3).",
     )
     graph: GraphConfig = Field(default_factory=GraphConfig)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _moved_heading_gate(cls, data: Any) -> Any:
+        """`heading_gate_deg` (the compass gate, now also the search's rotation window) moved to
+        `registration.heading_window_deg`; the old key is still read."""
+        if not isinstance(data, dict) or "heading_gate_deg" not in data:
+            return data
+        data = dict(data)
+        gate = data.pop("heading_gate_deg")
+        reg = data.get("registration", {})
+        if isinstance(reg, RegistrationConfig):
+            reg = reg.model_dump(exclude_unset=True)
+        if "heading_window_deg" in reg:
+            raise ValueError("heading_gate_deg and registration.heading_window_deg both given: keep registration.heading_window_deg")
+        data["registration"] = {**reg, "heading_window_deg": gate}
+        return data
+
+    @property
+    def heading_gate_deg(self) -> float | None:
+        """The compass window's half-width (`registration.heading_window_deg`), under its former name."""
+        return self.registration.heading_window_deg

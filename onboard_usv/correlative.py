@@ -75,20 +75,73 @@ def _levels(n: int) -> int:
     return max(0, math.ceil(math.log2(max(n, 1))))
 
 
+class ScoreGrids:
+    """The target's likelihood grid and, built on first use and kept, its max-filtered copies: what every
+    registration against this target shares.
+
+    The likelihood covers the target's bounding box plus a zero margin on every side wide enough that every
+    max-filtered copy is zero outside it (the kernel radius plus the widest filter), so a search grid anywhere in
+    the target frame is exactly the overlapping block of these grids, zero elsewhere. Cells lie on the lattice of
+    multiples of `cell` in the target frame. A copy is keyed by (k, r): the grid max-filtered over the window
+    [c - r, c + 2^k + r - 1] in both axes (a 2^k translation block dilated by r cells of rotation motion); r is
+    rounded up to 0, 1, 2, 3, 4, 6, 8, 12, ... (a looser, still admissible bound), so few copies exist.
+    """
+
+    def __init__(self, target: FloatArray, cell: float, score_radius: float, trans_levels: int) -> None:
+        self.cell = cell
+        self.trans_levels = trans_levels
+        self.max_dilation = _round_dilation(2**trans_levels + 1)  # rho never exceeds 2^K + 1 (see build_problem)
+        margin = math.ceil(score_radius / cell) + 2**trans_levels + 2 * self.max_dilation + 1
+        lo = np.floor(target.min(axis=0) / cell).astype(np.int64) - margin
+        hi = np.floor(target.max(axis=0) / cell).astype(np.int64) + margin
+        self.first = lo  # lattice index of grid cell (0, 0)
+        self.shape = (int(hi[0] - lo[0] + 1), int(hi[1] - lo[1] + 1))
+        n_copies = (trans_levels + 1) * len({_round_dilation(r) for r in range(self.max_dilation + 1)})
+        if self.shape[0] * self.shape[1] * n_copies > MAX_PYRAMID_CELLS:
+            raise WaterlineError(f"registration target grid {self.shape[0]}x{self.shape[1]} at {cell} m is too large: "
+                                 "raise the cell or crop the target")
+        self.likelihood = _likelihood_grid(target, lo * cell, cell, self.shape, score_radius)
+        self._filtered: dict[tuple[int, int], NDArray[np.uint8]] = {(0, 0): self.likelihood}
+
+    @property
+    def nbytes(self) -> int:
+        return sum(g.nbytes for g in self._filtered.values())
+
+    def filtered(self, k: int, r: int) -> NDArray[np.uint8]:
+        """The likelihood max-filtered over [c - r, c + 2^k + r - 1] (r already rounded by `_round_dilation`)."""
+        grid = self._filtered.get((k, r))
+        if grid is None:
+            if r > self.max_dilation or k > self.trans_levels:
+                raise WaterlineError(f"score grid filter (k={k}, r={r}) beyond the prepared margin")
+            size = 2**k + 2 * r
+            grid = cv2.dilate(self.likelihood, np.ones((size, size), np.uint8), anchor=(r, r),
+                              borderType=cv2.BORDER_CONSTANT, borderValue=0)
+            self._filtered[(k, r)] = grid
+        return grid
+
+
+def _round_dilation(r: int) -> int:
+    """Smallest of 0, 1, 2, 3, 4, 6, 8, 12, 16, 24, ... (2^b and 3 * 2^(b-1)) that is >= r."""
+    if r <= 2:
+        return max(r, 0)
+    b = (r - 1).bit_length() - 1  # 2^b < r <= 2^(b+1)
+    return 3 << (b - 1) if r <= 3 << (b - 1) else 2 << b
+
+
 def build_problem(
     source: FloatArray,
-    target: FloatArray,
+    grids: ScoreGrids,
     window: SearchWindow,
-    cell: float,
-    score_radius: float,
-    trans_levels: int,
     rings: int = 4,
 ) -> SearchProblem:
-    """Likelihood grid of `target` over every cell `source` can reach inside `window`, and its bound pyramid.
+    """The search over `window` of `source` against the prepared target `grids`: the block of the likelihood grid
+    every cell `source` can reach inside the window, and its bound pyramid.
 
     Points are split into `rings` by distance from the centre (equal counts); each ring's grids are dilated
-    only by how far its outermost point can move within a rotation block.
+    only by how far its outermost point can move within a rotation block. Translations are the lattice cells
+    covering the window's centre box.
     """
+    cell, trans_levels = grids.cell, grids.trans_levels
     centre = source.mean(axis=0)
     rel = source - centre
     dist = np.sqrt((rel**2).sum(axis=1))
@@ -96,7 +149,7 @@ def build_problem(
     ring = np.minimum((np.argsort(np.argsort(dist)) * rings) // len(dist), rings - 1)
     ring_radius = np.array([dist[ring == k].max(initial=0.0) for k in range(rings)])
     rot_levels = _levels(window.n_rot)
-    # keep rotation blocks no wider (in point motion) than the coarsest translation block
+    # keep rotation blocks no wider (in point motion) than the coarsest translation block: rho <= 2^K + 1 below
     while rot_levels > 0 and radius * 2 ** (rot_levels - 1) * window.step > 2**trans_levels * cell:
         rot_levels -= 1
     n_pad = -(-window.n_rot // 2**rot_levels) * 2**rot_levels
@@ -108,28 +161,27 @@ def build_problem(
     half_turn = np.where(schedule[:, 1] > 0, 2 ** np.maximum(schedule[:, 1] - 1, 0), 0)
     # how many cells a ring's outermost point can move within half a rotation block (chord <= arc)
     rho = np.ceil(half_turn[:, None] * ring_radius[None, :] * window.step / cell * (1.0 + 1e-9)).astype(np.int64)
+    rho = np.vectorize(_round_dilation, otypes=[np.int64])(rho)
     pad_lo = -q_min + rho.max() + 1
-    origin = np.asarray(window.centre_lo) - pad_lo * cell
+    first_t = np.floor(np.asarray(window.centre_lo) / cell).astype(np.int64)  # lattice index of the first translation
+    last_t = np.ceil(np.asarray(window.centre_hi) / cell).astype(np.int64)
+    first = first_t - pad_lo  # lattice index of search grid cell (0, 0)
     t_lo = pad_lo.astype(np.int64)
-    t_hi = t_lo + np.floor((np.asarray(window.centre_hi) - np.asarray(window.centre_lo)) / cell).astype(np.int64)
+    t_hi = t_lo + last_t - first_t
     shape = t_hi + 2**trans_levels + q_max + rho.max() + 2
     if int(np.prod(shape)) * len(schedule) * rings > MAX_PYRAMID_CELLS:
         raise WaterlineError(f"registration search grid {shape[0]}x{shape[1]} at {cell} m is too large: raise the cell or narrow the window")
-    likelihood = _likelihood_grid(target, origin, cell, tuple(int(v) for v in shape), score_radius)
-    pyramid = np.empty((len(schedule), rings, *likelihood.shape), dtype=np.uint8)
-    for lvl in range(len(schedule)):
-        for k in range(rings):
-            r = int(rho[lvl, k])
-            size = 2 ** int(schedule[lvl, 0]) + 2 * r
-            same = k > 0 and rho[lvl, k - 1] == r
-            if same:
-                pyramid[lvl, k] = pyramid[lvl, k - 1]
-            elif size == 1:
-                pyramid[lvl, k] = likelihood
-            else:
-                kernel = np.ones((size, size), np.uint8)
-                pyramid[lvl, k] = cv2.dilate(likelihood, kernel, anchor=(r, r), borderType=cv2.BORDER_CONSTANT, borderValue=0)
-    return SearchProblem(cell, origin, centre, angles, window.n_rot, qx, qy, t_lo, t_hi, ring, pyramid, schedule)
+    pyramid = np.zeros((len(schedule), rings, int(shape[0]), int(shape[1])), dtype=np.uint8)
+    # the block of the prepared grids this search grid overlaps (zero outside them)
+    a = first - grids.first
+    src_lo, src_hi = np.maximum(a, 0), np.minimum(a + shape, grids.shape)
+    if np.all(src_hi > src_lo):
+        dst_lo, dst_hi = src_lo - a, src_hi - a
+        for lvl in range(len(schedule)):
+            for k in range(rings):
+                block = grids.filtered(int(schedule[lvl, 0]), int(rho[lvl, k]))
+                pyramid[lvl, k, dst_lo[0] : dst_hi[0], dst_lo[1] : dst_hi[1]] = block[src_lo[0] : src_hi[0], src_lo[1] : src_hi[1]]
+    return SearchProblem(cell, first * cell, centre, angles, window.n_rot, qx, qy, t_lo, t_hi, ring, pyramid, schedule)
 
 
 def _schedule(trans_levels: int, rot_levels: int) -> IntArray:

@@ -9,18 +9,20 @@ from __future__ import annotations
 
 import math
 import time
+from collections import OrderedDict
+from collections.abc import Hashable
 from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
-from onboard_usv.correlative import SearchWindow, branch_and_bound, build_problem, exhaustive_search
+from onboard_usv.correlative import ScoreGrids, SearchWindow, branch_and_bound, build_problem, exhaustive_search
 from onboard_usv.icp2d import TargetModel, refine
 from onboard_usv.registration_config import RegistrationConfig
 from onboard_usv.submaps import voxel_downsample_2d
 from protocol.errors import WaterlineError
-from protocol.geometry import transform_points_2d
+from protocol.geometry import transform_points_2d, wrap_angle
 
 FloatArray = NDArray[np.float64]
 Pose2 = tuple[float, float, float]
@@ -36,8 +38,12 @@ class RegistrationResult:
     overlap: O_s, the fraction of source points with a target point within `overlap_radius` after alignment.
     rmse: RMS distance of the ICP pairs (m). n_points: ICP pairs in the final fit.
     score: global-search score in [0, 1] (mean likelihood of the search points at the grid optimum).
-    success: the overlap gate passed and the fit is well posed.
-    timings: milliseconds of the global search ("global_ms") and of the refinement ("refine_ms").
+    success: the overlap gate passed, the fit is well posed and (with a rotation window) its rotation lies in it.
+    rotation_window: the global search covered only a rotation window (compass), not the full turn.
+    nodes: branch-and-bound nodes scored by the global search (0 when it did not run): a deterministic
+        measure of its cost.
+    timings: milliseconds of the target's preparation when `register` had to do it ("prepare_ms"), of the
+        global search ("global_ms") and of the refinement ("refine_ms").
     """
 
     pose: Pose2
@@ -47,7 +53,126 @@ class RegistrationResult:
     n_points: int
     score: float
     success: bool
+    rotation_window: bool = False
+    nodes: int = 0
     timings: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class RotationWindow:
+    """Rotations of T_target_source within `half_width_rad` of `centre_rad`."""
+
+    centre_rad: float
+    half_width_rad: float
+
+    def contains(self, theta_rad: float) -> bool:
+        return abs(float(wrap_angle(theta_rad - self.centre_rad))) <= self.half_width_rad
+
+
+def compass_window(auv_yaw_rad: float, usv_heading_rad: float | None, config: RegistrationConfig) -> RotationWindow | None:
+    """The rotation window the two compasses give a sonar submap (source) against a LiDAR submap (target).
+
+    The AUV's own frame is north-aligned (its EKF yaw is the VN-100's), so the source frame (AUV keyframe body)
+    has yaw `auv_yaw_rad` in ENU; the target frame (USV keyframe body) has the USV's compass yaw
+    `usv_heading_rad`. T_target_source then rotates by their difference, to within `heading_window_deg`.
+    None (search the full turn) without a USV heading or with `heading_window_deg` None.
+    """
+    if usv_heading_rad is None or config.heading_window_deg is None:
+        return None
+    return RotationWindow(float(wrap_angle(auv_yaw_rad - usv_heading_rad)), math.radians(config.heading_window_deg))
+
+
+@dataclass(frozen=True)
+class PreparedTarget:
+    """A LiDAR submap ready to be registered against, built once and shared by every candidate pair.
+
+    points: the submap cropped to `target_radius_m` around its frame's origin (the USV keyframe).
+    grids: the global search's likelihood grid and its max-filtered copies (None with too few points).
+    model: the ICP KD-tree and normals (None with too few points).
+    prepared_for: the configuration values the grids and model depend on (checked by `register`).
+    """
+
+    points: FloatArray
+    grids: ScoreGrids | None
+    model: TargetModel | None
+    prepared_for: tuple[object, ...]
+    prepare_ms: float
+
+    @property
+    def nbytes(self) -> int:
+        """Memory held: points, score grids (grows as filtered copies are built) and the ICP model."""
+        model = 0 if self.model is None else self.model.points.nbytes + self.model.normals.nbytes + self.model.tree.size * 40
+        return self.points.nbytes + (0 if self.grids is None else self.grids.nbytes) + model
+
+
+def _prepared_for(config: RegistrationConfig) -> tuple[object, ...]:
+    return (config.cell, config.score_radius, config.translation_levels, config.target_radius_m, config.min_points,
+            config.normal_neighbours)
+
+
+def crop_target(points: FloatArray, config: RegistrationConfig) -> FloatArray:
+    """The target points a sonar submap can overlap: those within `target_radius_m` of the target frame's origin.
+
+    A candidate pair comes from range-histogram descriptors that see ranges up to `candidates.r_max`, so its two
+    keyframes are close (within `keyframe_distance_m`); a sonar submap reaches a bounded distance from its own
+    keyframe (sonar range plus the track of its window of keyframes). LiDAR returns beyond the sum cannot meet
+    it, and keeping them would make every search grow with the LiDAR's range and the size of the scene.
+    None keeps every point.
+    """
+    if config.target_radius_m is None:
+        return points
+    return points[np.hypot(points[:, 0], points[:, 1]) <= config.target_radius_m]
+
+
+def prepare_target(points: FloatArray, config: RegistrationConfig) -> PreparedTarget:
+    """Crop a LiDAR submap (`crop_target`) and build its score grids and ICP model."""
+    t0 = time.perf_counter()
+    tgt = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if not np.all(np.isfinite(tgt)):
+        raise WaterlineError("registration: target points must be finite")
+    tgt = crop_target(tgt, config)
+    grids = model = None
+    if len(tgt) >= config.min_points:
+        grids = ScoreGrids(tgt, config.cell, config.score_radius, config.translation_levels)
+        model = TargetModel.build(tgt, config.normal_neighbours)
+    return PreparedTarget(tgt, grids, model, _prepared_for(config), 1e3 * (time.perf_counter() - t0))
+
+
+class TargetCache:
+    """The most recently used prepared targets, at most `target_cache_size`, by key (the USV keyframe index).
+
+    A USV submap is fixed once its keyframe exists, so a key names one target for good; a loop closer whose
+    submaps can change puts the version in the key. `get` returns exactly what `prepare_target` would.
+    """
+
+    def __init__(self, config: RegistrationConfig) -> None:
+        self.config = config
+        self._items: OrderedDict[Hashable, PreparedTarget] = OrderedDict()
+        self.hits = 0
+        self.misses = 0
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def __contains__(self, key: Hashable) -> bool:
+        return key in self._items
+
+    @property
+    def nbytes(self) -> int:
+        return sum(t.nbytes for t in self._items.values())
+
+    def get(self, key: Hashable, points: FloatArray) -> PreparedTarget:
+        """The prepared target of `key`, built from `points` if it is not held (evicting the least recently used)."""
+        item = self._items.get(key)
+        if item is not None:
+            self.hits += 1
+            self._items.move_to_end(key)
+            return item
+        self.misses += 1
+        item = self._items[key] = prepare_target(points, self.config)
+        if len(self._items) > self.config.target_cache_size:
+            self._items.popitem(last=False)
+        return item
 
 
 def search_points(source: FloatArray, config: RegistrationConfig) -> FloatArray:
@@ -59,57 +184,96 @@ def search_points(source: FloatArray, config: RegistrationConfig) -> FloatArray:
 
 
 def search_window(
-    source: FloatArray, target: FloatArray, config: RegistrationConfig, initial_guess: Pose2 | None
-) -> SearchWindow:
-    """The discrete pose set: no guess, the target's box plus a margin and a full turn; else a window around it."""
-    rel = source - source.mean(axis=0)
+    source: FloatArray,
+    target: FloatArray,
+    config: RegistrationConfig,
+    initial_guess: Pose2 | None,
+    rotation_window: RotationWindow | None = None,
+) -> SearchWindow | None:
+    """The discrete pose set of the global search over `source` (search points) against `target` (points).
+
+    With `initial_guess`: `search_radius` / `search_angle_deg` around it (`rotation_window` is not used).
+    Without: rotations over `rotation_window` (the full turn when None or wider), and source-centroid positions
+    in the target's bounding box plus `search_margin`, intersected with the square of half-side
+    `keyframe_distance_m` + |source centroid| around the target frame's origin: the source frame's origin (the
+    AUV keyframe) lies within `keyframe_distance_m` of the target's (the USV keyframe), so its centroid lies
+    within that plus its own offset from the keyframe. None when that leaves no position at all.
+    """
+    centroid = source.mean(axis=0)
+    rel = source - centroid
     radius = float(np.sqrt((rel**2).sum(axis=1).max()))
     if config.angular_step_deg is not None:
         step = math.radians(config.angular_step_deg)
     else:
         step = min(config.cell / max(radius, 1e-6), math.radians(config.max_angular_step_deg))
-    if initial_guess is None:
-        n_rot = math.ceil(2.0 * math.pi / step)
-        lo = target.min(axis=0) - config.search_margin
-        hi = target.max(axis=0) + config.search_margin
-        return SearchWindow((float(lo[0]), float(lo[1])), (float(hi[0]), float(hi[1])), 0.0, 2.0 * math.pi / n_rot, n_rot)
-    half = math.radians(config.search_angle_deg)
-    n_half = math.ceil(half / step)
-    c = transform_points_2d(initial_guess, source.mean(axis=0)[None, :])[0]
-    r = config.search_radius
-    return SearchWindow(
-        (float(c[0] - r), float(c[1] - r)), (float(c[0] + r), float(c[1] + r)), initial_guess[2] - n_half * step, step, 2 * n_half + 1
-    )
+    if initial_guess is not None:
+        half = math.radians(config.search_angle_deg)
+        n_half = math.ceil(half / step)
+        c = transform_points_2d(initial_guess, centroid[None, :])[0]
+        r = config.search_radius
+        return SearchWindow(
+            (float(c[0] - r), float(c[1] - r)), (float(c[0] + r), float(c[1] + r)), initial_guess[2] - n_half * step, step, 2 * n_half + 1
+        )
+    lo = target.min(axis=0) - config.search_margin
+    hi = target.max(axis=0) + config.search_margin
+    if config.keyframe_distance_m is not None:
+        reach = config.keyframe_distance_m + float(np.hypot(*centroid))
+        lo, hi = np.maximum(lo, -reach), np.minimum(hi, reach)
+        if np.any(hi < lo):
+            return None
+    box = ((float(lo[0]), float(lo[1])), (float(hi[0]), float(hi[1])))
+    n_full = math.ceil(2.0 * math.pi / step)
+    if rotation_window is None or 2 * math.ceil(rotation_window.half_width_rad / step) + 1 >= n_full:
+        return SearchWindow(*box, 0.0, 2.0 * math.pi / n_full, n_full)
+    n_half = math.ceil(rotation_window.half_width_rad / step)
+    return SearchWindow(*box, rotation_window.centre_rad - n_half * step, step, 2 * n_half + 1)
 
 
 def register(
     source: FloatArray,
-    target: FloatArray,
+    target: FloatArray | PreparedTarget,
     config: RegistrationConfig | None = None,
     initial_guess: Pose2 | None = None,
+    rotation_window: RotationWindow | None = None,
     method: Literal["branch_and_bound", "exhaustive"] = "branch_and_bound",
 ) -> RegistrationResult:
-    """Align `source` (N, 2) to `target` (M, 2): global search (no guess needed), then ICP.
+    """Align `source` (N, 2) to `target` (M, 2 points, or a `PreparedTarget` of the same config): global search
+    (no guess needed), then ICP.
 
     With `initial_guess` (T_target_source) the search covers only `search_radius` / `search_angle_deg` around it.
-    `method="exhaustive"` scores every pose of the same discrete set (a slow reference for benchmarks).
+    Without, `rotation_window` (`compass_window`) limits the rotations searched, and a refined pose whose
+    rotation leaves it is not a success. A `PreparedTarget` (`prepare_target`, `TargetCache`) gives exactly the
+    result its points would, without rebuilding the grids. `method="exhaustive"` scores every pose of the same
+    discrete set (a slow reference for benchmarks).
     """
     cfg = config or RegistrationConfig()
     src = np.asarray(source, dtype=np.float64).reshape(-1, 2)
-    tgt = np.asarray(target, dtype=np.float64).reshape(-1, 2)
-    if not (np.all(np.isfinite(src)) and np.all(np.isfinite(tgt))):
+    if not np.all(np.isfinite(src)):
         raise WaterlineError("registration: source and target points must be finite")
-    if len(src) < cfg.min_points or len(tgt) < cfg.min_points:
-        return RegistrationResult(initial_guess or (0.0, 0.0, 0.0), np.zeros((3, 3)), 0.0, math.inf, 0, 0.0, False)
+    timings: dict[str, float] = {}
+    if isinstance(target, PreparedTarget):
+        if target.prepared_for != _prepared_for(cfg):
+            raise WaterlineError("registration: the target was prepared with another registration config")
+        prepared = target
+    else:
+        prepared = prepare_target(target, cfg)
+        timings["prepare_ms"] = prepared.prepare_ms
+    windowed = initial_guess is None and rotation_window is not None
+    failed = RegistrationResult(initial_guess or (0.0, 0.0, 0.0), np.zeros((3, 3)), 0.0, math.inf, 0, 0.0, False, windowed, 0, timings)
+    if len(src) < cfg.min_points or prepared.grids is None or prepared.model is None:
+        return failed
 
     t0 = time.perf_counter()
     pts = search_points(src, cfg)
-    window = search_window(pts, tgt, cfg, initial_guess)
-    problem = build_problem(pts, tgt, window, cfg.cell, cfg.score_radius, cfg.translation_levels, cfg.rotation_rings)
+    window = search_window(pts, prepared.points, cfg, initial_guess, rotation_window)
+    if window is None:
+        return failed
+    windowed = windowed and window.n_rot < math.ceil(2.0 * math.pi / window.step)
+    problem = build_problem(pts, prepared.grids, window, cfg.rotation_rings)
     found = branch_and_bound(problem, cfg.batch_size) if method == "branch_and_bound" else exhaustive_search(problem)
     t1 = time.perf_counter()
 
-    model = TargetModel.build(tgt, cfg.normal_neighbours)
+    model = prepared.model
     fit = refine(src, model, found.pose, cfg.icp_max_iterations, cfg.icp_tolerance, cfg.max_correspondence_distance, cfg.huber_delta)
     dist, _ = model.tree.query(transform_points_2d(fit.pose, src), k=1, distance_upper_bound=cfg.overlap_radius)
     overlap = float(np.mean(np.isfinite(dist)))
@@ -117,6 +281,7 @@ def register(
     t2 = time.perf_counter()
 
     well_posed = fit.n_inliers >= cfg.min_points and bool(np.all(np.isfinite(information)))
+    in_window = rotation_window is None or not windowed or rotation_window.contains(fit.pose[2])
     return RegistrationResult(
         pose=fit.pose,
         information=information,
@@ -124,8 +289,10 @@ def register(
         rmse=fit.rmse,
         n_points=fit.n_inliers,
         score=found.score,
-        success=well_posed and overlap >= cfg.overlap_min,
-        timings={"global_ms": 1e3 * (t1 - t0), "refine_ms": 1e3 * (t2 - t1)},
+        success=well_posed and overlap >= cfg.overlap_min and in_window,
+        rotation_window=windowed,
+        nodes=found.nodes,
+        timings=timings | {"global_ms": 1e3 * (t1 - t0), "refine_ms": 1e3 * (t2 - t1)},
     )
 
 

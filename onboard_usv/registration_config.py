@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import BaseModel, ConfigDict, Field
 
 
@@ -58,6 +60,30 @@ class RegistrationConfig(BaseModel):
     search_margin: float = Field(
         10.0, ge=0.0, description="With no guess, the source centroid may lie this far outside the target's bounding box (m)."
     )
+    keyframe_distance_m: float | None = Field(
+        40.0, gt=0.0,
+        description="With no guess: the source frame's origin (the AUV keyframe) is taken to lie within this many metres "
+        "of the target frame's (the USV keyframe), so the source centroid is searched only within this plus its own "
+        "distance from the AUV keyframe of the USV keyframe. Candidate pairs come from range histograms clipped at "
+        "candidates.r_max (40 m): keyframes farther apart than that see different places. None: the target's box only.",
+    )
+    target_radius_m: float | None = Field(
+        100.0, gt=0.0,
+        description="LiDAR submap points farther than this from the USV keyframe are dropped before the search grids are "
+        "built: keyframe_distance_m (40 m) plus the reach of a sonar submap from its keyframe (30 m of sonar range beyond "
+        "~30 m of its keyframes' track). Keeps the cost independent of the LiDAR's range and the scene. None keeps all.",
+    )
+    heading_window_deg: float | None = Field(
+        20.0, gt=0.0, le=180.0,
+        description="Half-width of the rotation window the two compasses give (the AUV's north-aligned own frame vs the "
+        "USV's IMU yaw): the global search covers only these rotations and a registration whose rotation leaves the "
+        "window is rejected. Without a USV heading, or with None, the search covers the full turn.",
+    )
+    target_cache_size: int = Field(
+        8, ge=1,
+        description="Prepared LiDAR targets (score grids and ICP model, ~1-5 MB each at 0.5 m cells and a 100 m crop) "
+        "kept by the loop closer for the next candidates against the same USV keyframe.",
+    )
     search_radius: float = Field(5.0, gt=0.0, description="With an initial guess: translation half-window around it (m).")
     search_angle_deg: float = Field(15.0, gt=0.0, description="With an initial guess: rotation half-window around it (degrees).")
     max_global_points: int = Field(
@@ -81,3 +107,29 @@ class RegistrationConfig(BaseModel):
         "matches (repeated piers) reached O_s 0.94 while correct ones have O_s ~1, so waterline gates at 0.95.",
     )
     min_points: int = Field(10, ge=3, description="Fewer source or target points than this: no registration.")
+    budget_ms_per_s: float = Field(
+        200.0, gt=0.0, le=2000.0,
+        description="Registration cost released per second of mission (ms/s). 200 ms/s is a fifth of one of two cores: "
+        "the LiDAR front end holds the other core, graph, PCM and decoding share the rest.",
+    )
+    budget_burst_s: float = Field(
+        2.0, gt=0.0,
+        description="Unspent budget accrues for at most this many seconds, so a quiet spell cannot release a long burst.",
+    )
+    cost_mode: Literal["model", "wall"] = Field(
+        "model",
+        description="What a registration is charged: 'model' (cost_base_ms + nodes x cost_ms_per_node; the same run to run, "
+        "for replay) or 'wall' (its measured milliseconds, for live).",
+    )
+    cost_base_ms: float = Field(
+        3.0, ge=0.0, description="Model cost of a registration apart from its search nodes: grid block, ICP, overlap (ms)."
+    )
+    cost_ms_per_node: float = Field(
+        0.0015, ge=0.0, description="Model cost of one branch-and-bound node scored (ms), calibrated by benchmarks/bench_registration."
+    )
+    queue_size: int = Field(
+        256, ge=1, description="Candidates waiting for budget; beyond this the lowest-priority one is dropped."
+    )
+    candidate_max_age_s: float = Field(
+        120.0, gt=0.0, description="A candidate still waiting this many mission seconds after it was offered is dropped."
+    )

@@ -13,6 +13,10 @@ from protocol.geometry import se2_compose, se2_inverse, transform_points_2d
 CFG = RegistrationConfig(overlap_min=0.55)  # the lineage gate: these scenes carry 20-30 % outliers on purpose
 
 
+def _grids(target):
+    return correlative.ScoreGrids(target, CFG.cell, CFG.score_radius, CFG.translation_levels)
+
+
 @pytest.mark.parametrize(
     ("seed", "outliers", "noise"), [(0, 0.25, 0.07), (3, 0.2, 0.05), (4, 0.3, 0.1), (7, 0.25, 0.1)]
 )
@@ -28,7 +32,8 @@ def test_recovers_unknown_offset_without_a_guess(seed, outliers, noise):
     assert result.overlap >= CFG.overlap_min
     assert 0.0 < result.score <= 1.0
     assert result.rmse < 0.3
-    assert set(result.timings) == {"global_ms", "refine_ms"}
+    assert set(result.timings) == {"prepare_ms", "global_ms", "refine_ms"}
+    assert not result.rotation_window and result.nodes > 0
 
 
 def test_overlap_gate_rejects_a_sonar_submap_of_another_scene():
@@ -56,7 +61,7 @@ def test_branch_and_bound_finds_the_exhaustive_optimum():
     pts = search_points(case.source, CFG)
     for guess in (None, se2_compose(case.truth, (3.0, 1.0, 0.2))):
         window = search_window(pts, case.target, CFG, guess)
-        problem = correlative.build_problem(pts, case.target, window, CFG.cell, CFG.score_radius, CFG.translation_levels)
+        problem = correlative.build_problem(pts, _grids(case.target), window)
         fast = correlative.branch_and_bound(problem, CFG.batch_size)
         slow = correlative.exhaustive_search(problem)
         assert fast.raw_score == slow.raw_score
@@ -66,9 +71,7 @@ def test_branch_and_bound_finds_the_exhaustive_optimum():
 def test_every_bound_covers_the_leaves_below_it():
     case = make_case(2)
     pts = search_points(case.source, CFG)
-    problem = correlative.build_problem(
-        pts, case.target, search_window(pts, case.target, CFG, None), CFG.cell, CFG.score_radius, CFG.translation_levels
-    )
+    problem = correlative.build_problem(pts, _grids(case.target), search_window(pts, case.target, CFG, None))
     flat = correlative.flat_offsets(problem)
     rng = np.random.default_rng(0)
     for lvl, (k, m) in enumerate(problem.schedule.tolist()):
@@ -114,5 +117,6 @@ def test_degenerate_inputs():
 def test_a_search_grid_too_large_is_refused():
     rng = np.random.default_rng(0)
     target = rng.uniform(-50_000, 50_000, (100, 2))
+    uncropped = CFG.model_copy(update={"target_radius_m": None, "keyframe_distance_m": None})
     with pytest.raises(WaterlineError, match="too large"):
-        register(rng.uniform(-10, 10, (100, 2)), target, CFG)
+        register(rng.uniform(-10, 10, (100, 2)), target, uncropped)
