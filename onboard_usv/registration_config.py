@@ -64,7 +64,7 @@ class RegistrationConfig(BaseModel):
         40.0, gt=0.0,
         description="With no guess: the source frame's origin (the AUV keyframe) is taken to lie within this many metres "
         "of the target frame's (the USV keyframe), so the source centroid is searched only within this plus its own "
-        "distance from the AUV keyframe of the USV keyframe. Candidate pairs come from range histograms clipped at "
+        "distance from the AUV keyframe, around the USV keyframe. Candidate pairs come from range histograms clipped at "
         "candidates.r_max (40 m): keyframes farther apart than that see different places. None: the target's box only.",
     )
     target_radius_m: float | None = Field(
@@ -126,6 +126,11 @@ class RegistrationConfig(BaseModel):
     )
     cost_ms_per_node: float = Field(
         0.0015, ge=0.0, description="Model cost of one branch-and-bound node scored (ms), calibrated by benchmarks/bench_registration."
+    )
+    cost_estimate_ms: float = Field(
+        30.0, gt=0.0,
+        description="Cost reserved for a released registration before its real cost is charged, until the first charge "
+        "(then the mean charged cost): limits how many one release call hands out.",
     )
     queue_size: int = Field(
         256, ge=1, description="Candidates waiting for budget; beyond this the lowest-priority one is dropped."
