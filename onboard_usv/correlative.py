@@ -247,6 +247,7 @@ def _bounds(problem: SearchProblem, flat: NDArray[np.int32], nodes: IntArray) ->
 def branch_and_bound(problem: SearchProblem, batch_size: int = 512) -> SearchResult:
     """Exact maximiser of the discrete objective by best-first branch and bound, expanding nodes in batches."""
     flat = flat_offsets(problem)
+    steps = _child_steps(problem.schedule)
     top = len(problem.schedule) - 1
     tb, rb = (2 ** problem.schedule[top]).tolist()
     r0 = np.arange(0, problem.n_rot, rb)
@@ -264,7 +265,7 @@ def branch_and_bound(problem: SearchProblem, batch_size: int = 512) -> SearchRes
             break
         pick = np.zeros(len(bound), bool)
         pick[np.argpartition(-bound, batch_size)[:batch_size] if len(bound) > batch_size else slice(None)] = True
-        children = _children(problem, nodes[pick])
+        children = _children(problem, nodes[pick], steps)
         c_bound = _bounds(problem, flat, children)
         scored += len(c_bound)
         leaf = children[:, 0] == 0
@@ -279,24 +280,22 @@ def branch_and_bound(problem: SearchProblem, batch_size: int = 512) -> SearchRes
     return SearchResult(_pose(problem, rot, tx, ty), best / problem.max_score, best, scored)
 
 
-def _children(problem: SearchProblem, nodes: IntArray) -> IntArray:
-    """Split every node one level down (rotation halves and/or translation quarters), inside the window."""
-    sched = problem.schedule
-    lvl = nodes[:, 0]
-    split = sched[lvl] > sched[lvl - 1]  # does this step halve translation / rotation
-    parts = []
-    for split_trans in (True, False):
-        for split_rot in (True, False):
-            sel = (split[:, 0] == split_trans) & (split[:, 1] == split_rot)
-            if not sel.any():
-                continue
-            parent = nodes[sel]
-            child = parent[:, 0] - 1
-            t_half, r_half = 1 << sched[child, 0], 1 << sched[child, 1]
-            steps = [(dr, dx, dy) for dr in ((0, 1) if split_rot else (0,))
-                     for dx, dy in (((0, 0), (0, 1), (1, 0), (1, 1)) if split_trans else ((0, 0),))]
-            for dr, dx, dy in steps:
-                parts.append(np.column_stack((child, parent[:, 1] + dr * r_half, parent[:, 2] + dx * t_half, parent[:, 3] + dy * t_half)))
+def _child_steps(schedule: IntArray) -> list[IntArray]:
+    """Per level, the (level, rotation, tx, ty) offsets from a node to its children one level down (rotation halves
+    and/or translation quarters); level 0 (leaves) has none."""
+    steps = [np.zeros((0, 4), np.int64)]
+    for lvl in range(1, len(schedule)):
+        split_trans, split_rot = (schedule[lvl] > schedule[lvl - 1]).tolist()
+        t_half, r_half = 1 << int(schedule[lvl - 1, 0]), 1 << int(schedule[lvl - 1, 1])
+        steps.append(np.array([(-1, dr * r_half, dx * t_half, dy * t_half) for dr in ((0, 1) if split_rot else (0,))
+                               for dx, dy in (((0, 0), (0, 1), (1, 0), (1, 1)) if split_trans else ((0, 0),))], np.int64))
+    return steps
+
+
+def _children(problem: SearchProblem, nodes: IntArray, steps: list[IntArray]) -> IntArray:
+    """Split every node one level down (`_child_steps`), keeping the children inside the window."""
+    levels = nodes[:, 0]
+    parts = [(nodes[levels == lvl][:, None, :] + steps[lvl][None, :, :]).reshape(-1, 4) for lvl in np.unique(levels).tolist()]
     out = np.concatenate(parts)
     ok = (out[:, 1] < problem.n_rot) & (out[:, 2] <= problem.t_hi[0]) & (out[:, 3] <= problem.t_hi[1])
     return out[ok]
