@@ -5,10 +5,18 @@ import pytest
 
 from benchmarks.bench_registration import make_case, pose_error
 from onboard_usv import correlative
-from onboard_usv.registration import register, search_points, search_window
+from onboard_usv.registration import (
+    RotationWindow,
+    TargetCache,
+    compass_window,
+    prepare_target,
+    register,
+    search_points,
+    search_window,
+)
 from onboard_usv.registration_config import RegistrationConfig
 from protocol.errors import WaterlineError
-from protocol.geometry import se2_compose, se2_inverse, transform_points_2d
+from protocol.geometry import se2_compose, se2_inverse, transform_points_2d, wrap_angle
 
 CFG = RegistrationConfig(overlap_min=0.55)  # the lineage gate: these scenes carry 20-30 % outliers on purpose
 
@@ -120,3 +128,126 @@ def test_a_search_grid_too_large_is_refused():
     uncropped = CFG.model_copy(update={"target_radius_m": None, "keyframe_distance_m": None})
     with pytest.raises(WaterlineError, match="too large"):
         register(rng.uniform(-10, 10, (100, 2)), target, uncropped)
+
+
+# ------------------------------------------------------------------ compass window, crop, prepared targets
+def test_compass_window_gives_the_answer_with_fewer_nodes():
+    case = make_case(6)
+    window = RotationWindow(case.truth[2] + math.radians(4.0), math.radians(20.0))
+    full = register(case.source, case.target, CFG)
+    windowed = register(case.source, case.target, CFG, rotation_window=window)
+    assert windowed.rotation_window and not full.rotation_window
+    dt, dr = pose_error(windowed, case.truth)
+    assert windowed.success and dt <= 0.2 and dr <= 1.0
+    assert windowed.nodes < full.nodes
+    # every rotation searched lies in the window (to one step)
+    pts = search_points(case.source, CFG)
+    sw = search_window(pts, case.target, CFG, None, window)
+    angles = sw.theta0 + sw.step * np.arange(sw.n_rot)
+    assert np.all(np.abs(wrap_angle(angles - window.centre_rad)) <= window.half_width_rad + sw.step)
+    assert sw.n_rot < 0.2 * search_window(pts, case.target, CFG, None).n_rot
+
+
+def test_a_pose_outside_the_compass_window_is_not_returned():
+    case = make_case(0)
+    window = RotationWindow(case.truth[2] + math.radians(90.0), math.radians(20.0))
+    result = register(case.source, case.target, CFG, rotation_window=window)
+    assert result.rotation_window and not result.success
+    assert pose_error(result, case.truth)[1] > 40.0
+    pts = search_points(case.source, CFG)
+    problem = correlative.build_problem(pts, _grids(case.target), search_window(pts, case.target, CFG, None, window))
+    found = correlative.branch_and_bound(problem, CFG.batch_size)
+    assert abs(wrap_angle(found.pose[2] - window.centre_rad)) <= window.half_width_rad + problem.angles[1] - problem.angles[0]
+
+
+def test_a_window_as_wide_as_the_turn_is_the_full_turn():
+    case = make_case(3)
+    wide = register(case.source, case.target, CFG, rotation_window=RotationWindow(0.3, math.pi))
+    full = register(case.source, case.target, CFG)
+    assert not wide.rotation_window
+    assert wide.pose == full.pose and wide.nodes == full.nodes
+
+
+def test_compass_window_from_the_two_headings():
+    cfg = CFG.model_copy(update={"heading_window_deg": 15.0})
+    w = compass_window(3.0, -3.0, cfg)
+    assert w is not None
+    assert w.centre_rad == pytest.approx(6.0 - 2 * math.pi) and w.half_width_rad == pytest.approx(math.radians(15.0))
+    assert w.contains(w.centre_rad + math.radians(14.0)) and not w.contains(w.centre_rad - math.radians(16.0))
+    assert compass_window(3.0, None, cfg) is None
+    assert compass_window(3.0, 1.0, cfg.model_copy(update={"heading_window_deg": None})) is None
+
+
+def test_far_lidar_returns_are_cropped_and_change_nothing():
+    case = make_case(4, large=True)
+    rng = np.random.default_rng(1)
+    r, a = rng.uniform(CFG.target_radius_m + 1.0, 200.0, 20_000), rng.uniform(-math.pi, math.pi, 20_000)
+    far = np.vstack((case.target, np.column_stack((r * np.cos(a), r * np.sin(a)))))
+    near_only = prepare_target(case.target, CFG)
+    with_far = prepare_target(far, CFG)
+    assert np.array_equal(near_only.points, with_far.points)
+    assert np.all(np.hypot(*with_far.points.T) <= CFG.target_radius_m)
+    a_res, b_res = register(case.source, case.target, CFG), register(case.source, far, CFG)
+    assert a_res.pose == b_res.pose and a_res.nodes == b_res.nodes
+    dt, dr = pose_error(a_res, case.truth)
+    assert a_res.success and dt <= 0.2 and dr <= 1.0
+    # the whole 200 m target (no crop, no keyframe-distance window) finds the same pose with more work
+    whole = CFG.model_copy(update={"target_radius_m": None, "keyframe_distance_m": None})
+    w_res = register(case.source, case.target, whole)
+    assert pose_error(w_res, a_res.pose)[0] < 0.05 and w_res.nodes > a_res.nodes
+
+
+def test_translation_window_is_bounded_by_the_keyframe_distance():
+    case = make_case(4, large=True)
+    pts = search_points(case.source, CFG)
+    reach = CFG.keyframe_distance_m + float(np.hypot(*pts.mean(axis=0)))
+    sw = search_window(pts, case.target, CFG, None)
+    assert max(abs(v) for v in (*sw.centre_lo, *sw.centre_hi)) == pytest.approx(reach)
+    box = search_window(pts, case.target, CFG.model_copy(update={"keyframe_distance_m": None}), None)
+    assert box.centre_hi[0] - box.centre_lo[0] > 4 * (sw.centre_hi[0] - sw.centre_lo[0])
+    # a target wholly out of reach: no search at all
+    away = case.target + np.array([500.0, 0.0])
+    res = register(case.source, away, CFG.model_copy(update={"target_radius_m": None}))
+    assert not res.success and res.nodes == 0
+
+
+def test_cached_targets_give_identical_results():
+    cases = [make_case(s) for s in (1, 2)]
+    cache = TargetCache(CFG.model_copy(update={"target_cache_size": 1}))
+    for case in cases:
+        # several sources against one target: the later ones reuse the filtered grids the earlier ones built
+        sources = [case.source, case.source[::2], transform_points_2d((1.0, -2.0, 0.5), case.source)]
+        for k, src in enumerate(sources):
+            for window in (None, RotationWindow(case.truth[2], math.radians(20.0))):
+                fresh = register(src, case.target, CFG, rotation_window=window)
+                cached = register(src, cache.get(case.name, case.target), CFG, rotation_window=window)
+                assert cached.pose == fresh.pose and cached.nodes == fresh.nodes and cached.score == fresh.score
+                np.testing.assert_array_equal(cached.information, fresh.information)
+                assert (cached.overlap, cached.rmse, cached.success) == (fresh.overlap, fresh.rmse, fresh.success)
+                assert "prepare_ms" in fresh.timings and "prepare_ms" not in cached.timings
+    assert len(cache) == 1 and cases[1].name in cache and cases[0].name not in cache
+    assert (cache.misses, cache.hits) == (2, 2 * 3 * 2 - 2)
+    with pytest.raises(WaterlineError, match="another registration config"):
+        register(cases[1].source, cache.get(cases[1].name, cases[1].target), CFG.model_copy(update={"cell": 0.4}))
+
+
+def test_target_cache_keeps_the_most_recently_used():
+    cache = TargetCache(CFG.model_copy(update={"target_cache_size": 2}))
+    pts = make_case(0).target
+    cache.get(1, pts)
+    cache.get(2, pts)
+    cache.get(1, pts)  # 1 is now the most recent
+    cache.get(3, pts)  # evicts 2
+    assert 1 in cache and 3 in cache and 2 not in cache
+    assert (cache.hits, cache.misses) == (1, 3) and cache.nbytes > 0
+
+
+def test_heading_gate_moved_into_registration_and_the_old_key_is_read():
+    from onboard_usv.config import UsvConfig
+
+    assert UsvConfig().heading_gate_deg == UsvConfig().registration.heading_window_deg == 20.0
+    old = UsvConfig.model_validate({"heading_gate_deg": 12.0, "registration": {"cell": 0.4}})
+    assert old.registration.heading_window_deg == 12.0 and old.registration.cell == 0.4 and old.heading_gate_deg == 12.0
+    assert UsvConfig.model_validate({"heading_gate_deg": None}).registration.heading_window_deg is None
+    with pytest.raises(ValueError, match="both given"):
+        UsvConfig.model_validate({"heading_gate_deg": 12.0, "registration": {"heading_window_deg": 10.0}})
