@@ -14,13 +14,16 @@ row replays a stream of candidates through `RegistrationScheduler` with the meas
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import time
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
-from onboard_usv.registration import RegistrationResult, RotationWindow, prepare_target, register
+from onboard_usv.registration import PreparedTarget, RegistrationResult, RotationWindow, prepare_target, register
 from onboard_usv.registration_config import RegistrationConfig
 from onboard_usv.scheduler import Candidate, RegistrationScheduler
 from onboard_usv.submaps import voxel_downsample_2d
@@ -90,7 +93,8 @@ def _box(c: FloatArray, a: float, length: float, width: float) -> list[FloatArra
 
 def make_large_scene(rng: np.random.Generator, half: float = 200.0) -> tuple[list[FloatArray], list[FloatArray]]:
     """(structures in the water, quay buildings seen only by the LiDAR) of a large harbour spanning 2*half metres:
-    a seawall along the whole scene (12 straight runs with jogs), piers every ~60 m, pilings, moored hulls."""
+    a seawall along the whole scene (12 straight runs with jogs), piers every ~60 m with piling rows (~5 m apart,
+    +-1 m: exactly periodic rows make the scene ambiguous to any matcher), pilings, moored hulls."""
     water: list[FloatArray] = []
     side = -25.0 + rng.uniform(-5.0, 5.0)
     xs = np.linspace(-half, half, 13)
@@ -103,7 +107,7 @@ def make_large_scene(rng: np.random.Generator, half: float = 200.0) -> tuple[lis
         length, width = rng.uniform(20, 50), rng.uniform(4, 8)
         for off in (-width / 2, width / 2):
             water.append(_segment(base + off * across, base + off * across + length * along))
-            for d in np.arange(3.0, length, 5.0):
+            for d in np.arange(3.0, length, 5.0) + rng.uniform(-1.0, 1.0, len(np.arange(3.0, length, 5.0))):
                 water.append(_circle(base + (off + 0.6 * np.sign(off)) * across + d * along + rng.normal(0, 0.1, 2), rng.uniform(0.15, 0.3)))
     for _ in range(int(rng.integers(60, 100))):
         water.append(_circle(np.array([rng.uniform(-half, half), rng.uniform(side, half)]), rng.uniform(0.15, 0.5)))
@@ -183,6 +187,21 @@ def is_correct(result: RegistrationResult, truth: tuple[float, float, float], to
     return result.success and dt <= tol_m and dr <= tol_deg
 
 
+def timed(
+    source: FloatArray,
+    target: FloatArray | PreparedTarget,
+    config: RegistrationConfig,
+    initial_guess: tuple[float, float, float] | None = None,
+    rotation_window: RotationWindow | None = None,
+    method: Literal["branch_and_bound", "exhaustive"] = "branch_and_bound",
+) -> RegistrationResult:
+    """`register`, with the CPU time of the call (this process) added to its timings as "cpu_ms": on a machine
+    shared with other jobs the wall-clock stages also count the time other processes held the cores."""
+    t0 = time.process_time()
+    result = register(source, target, config, initial_guess, rotation_window, method)
+    return dataclasses.replace(result, timings=result.timings | {"cpu_ms": 1e3 * (time.process_time() - t0)})
+
+
 def _stats(ms: list[float]) -> dict[str, float]:
     a = np.asarray(ms)
     return {"median_ms": float(np.median(a)), "p90_ms": float(np.percentile(a, 90)), "max_ms": float(a.max())}
@@ -192,7 +211,8 @@ def run(n_cases: int = 30, n_reference: int = 6, config: RegistrationConfig | No
     """Registration per candidate: branch and bound on n_cases scenes, the exhaustive reference on the first
     n_reference and on every scene branch and bound got wrong; return the rows (``main`` prints them).
 
-    Each row: module, calls, median_ms, p90_ms, max_ms (wall clock), success_rate (accepted and within
+    Each row: module, calls, median_ms, p90_ms, max_ms (wall clock), cpu_median_ms / cpu_p90_ms (this process's
+    CPU time per call, "total" rows only; NaN for the stages), success_rate (accepted and within
     0.2 m / 1 deg of the truth), false_accept_rate (accepted but wrong) and nodes_median (search nodes scored).
     "total" rows are every stage `register` timed: the target's preparation (when it did it), global, refine.
     """
@@ -200,14 +220,14 @@ def run(n_cases: int = 30, n_reference: int = 6, config: RegistrationConfig | No
     # default of 0.95 is tuned against repeated-pier aliasing in simulated missions, where contacts are clean)
     cfg = config or RegistrationConfig(overlap_min=0.55)
     cases = [make_case(seed + i) for i in range(n_cases)]
-    register(cases[0].source, cases[0].target, cfg)  # warm-up: first-call allocations and imports
-    fast = [register(c.source, c.target, cfg) for c in cases]
+    timed(cases[0].source, cases[0].target, cfg)  # warm-up: first-call allocations and imports
+    fast = [timed(c.source, c.target, cfg) for c in cases]
     rng = np.random.default_rng(seed)
     guesses = [se2_compose(c.truth, (*rng.uniform(-2.0, 2.0, 2), math.radians(rng.uniform(-5.0, 5.0)))) for c in cases]
-    guided = [register(c.source, c.target, cfg, initial_guess=g) for c, g in zip(cases, guesses)]
+    guided = [timed(c.source, c.target, cfg, initial_guess=g) for c, g in zip(cases, guesses)]
     # the reference runs on the first n_reference cases and on every case the fast path got wrong
     ref = sorted(set(range(min(n_reference, n_cases))) | {i for i, (r, c) in enumerate(zip(fast, cases)) if not is_correct(r, c.truth)})
-    slow = [register(cases[i].source, cases[i].target, cfg, method="exhaustive") for i in ref]
+    slow = [timed(cases[i].source, cases[i].target, cfg, method="exhaustive") for i in ref]
     return (_rows("bnb", fast, cases) + _rows("bnb, guess 2 m/5 deg", guided, cases)
             + _rows("bnb, reference cases", [fast[i] for i in ref], [cases[i] for i in ref])
             + _rows("exhaustive, reference cases", slow, [cases[i] for i in ref]))
@@ -218,8 +238,10 @@ def _rows(path: str, results: list[RegistrationResult], cases: list[Case]) -> li
     wrong = [r.success and not good for r, good in zip(results, ok)]
     rows: list[dict[str, object]] = []
     for stage in ("global", "refine", "total"):
-        ms = [sum(r.timings.values()) if stage == "total" else r.timings[f"{stage}_ms"] for r in results]
+        ms = [sum(v for k, v in r.timings.items() if k != "cpu_ms") if stage == "total" else r.timings[f"{stage}_ms"] for r in results]
+        cpu = [r.timings["cpu_ms"] for r in results] if stage == "total" else [math.nan]
         rows.append({"module": f"registration {stage} ({path})", "calls": len(results), **_stats(ms),
+                     "cpu_median_ms": float(np.median(cpu)), "cpu_p90_ms": float(np.percentile(cpu, 90)),
                      "success_rate": float(np.mean(ok)), "false_accept_rate": float(np.mean(wrong)),
                      "nodes_median": float(np.median([r.nodes for r in results]))})
     return rows
@@ -245,18 +267,23 @@ def run_large(n_cases: int = 20, n_uncropped: int = 4, config: RegistrationConfi
     cases = [make_case(seed + i, large=True) for i in range(n_cases)]
     rng = np.random.default_rng(seed)
     windows = [compass(c, rng, cfg) for c in cases]
-    register(cases[0].source, cases[0].target, cfg)  # warm-up
-    uncropped = [register(c.source, c.target, whole) for c in cases[:n_uncropped]]
-    full = [register(c.source, c.target, cfg) for c in cases]
-    windowed = [register(c.source, c.target, cfg, rotation_window=w) for c, w in zip(cases, windows)]
-    prepared = [prepare_target(c.target, cfg) for c in cases]
-    cached = [register(c.source, p, cfg, rotation_window=w) for c, p, w in zip(cases, prepared, windows)]
+    timed(cases[0].source, cases[0].target, cfg)  # warm-up
+    uncropped = [timed(c.source, c.target, whole) for c in cases[:n_uncropped]]
+    full = [timed(c.source, c.target, cfg) for c in cases]
+    windowed = [timed(c.source, c.target, cfg, rotation_window=w) for c, w in zip(cases, windows)]
+    prepared, prepare_cpu = [], []
+    for c in cases:
+        t0 = time.process_time()
+        prepared.append(prepare_target(c.target, cfg))
+        prepare_cpu.append(1e3 * (time.process_time() - t0))
+    cached = [timed(c.source, p, cfg, rotation_window=w) for c, p, w in zip(cases, prepared, windows)]
     rows = (_rows("large, full turn, whole target", uncropped, cases[:n_uncropped])
             + _rows("large, full turn", full, cases)
             + _rows("large, compass 20 deg", windowed, cases)
             + _rows("large, compass 20 deg, cached target", cached, cases))
     rows.append({"module": "registration prepare (large, per USV submap)", "calls": len(prepared),
-                 **_stats([p.prepare_ms for p in prepared]), "success_rate": 1.0, "false_accept_rate": 0.0,
+                 **_stats([p.prepare_ms for p in prepared]), "cpu_median_ms": float(np.median(prepare_cpu)),
+                 "cpu_p90_ms": float(np.percentile(prepare_cpu, 90)), "success_rate": 1.0, "false_accept_rate": 0.0,
                  "nodes_median": 0.0})
     return rows, cached
 
@@ -294,9 +321,10 @@ def run_scheduler(results: list[RegistrationResult], config: RegistrationConfig 
 
 
 def calibrate(results: list[RegistrationResult]) -> tuple[float, float]:
-    """Least-squares (base ms, ms per node) of global + refine time against nodes scored: the cost model's constants."""
+    """Least-squares (base ms, ms per node) of CPU time against nodes scored: the cost model's constants
+    (`cost_base_ms`, `cost_ms_per_node`) for registrations against prepared targets."""
     nodes = np.array([r.nodes for r in results], dtype=np.float64)
-    ms = np.array([r.timings["global_ms"] + r.timings["refine_ms"] for r in results])
+    ms = np.array([r.timings["cpu_ms"] for r in results])
     a = np.column_stack((np.ones_like(nodes), nodes))
     (base, per_node), *_ = np.linalg.lstsq(a, ms, rcond=None)
     return float(base), float(per_node)
@@ -307,12 +335,14 @@ def main() -> None:
 
     print(f"load average {os.getloadavg()}")
     large, cached = run_large()
-    print(f"{'module':60s} {'calls':>5s} {'median':>8s} {'p90':>8s} {'max':>8s} {'success':>8s} {'false+':>7s} {'nodes':>8s}")
+    print(f"{'module':60s} {'calls':>5s} {'median':>8s} {'p90':>8s} {'max':>8s} {'cpu med':>8s} {'cpu p90':>8s} "
+          f"{'success':>8s} {'false+':>7s} {'nodes':>8s}")
     for row in run() + large:
         print(f"{row['module']:60s} {row['calls']:5d} {row['median_ms']:8.1f} {row['p90_ms']:8.1f} {row['max_ms']:8.1f} "
-              f"{100 * row['success_rate']:7.0f}% {100 * row['false_accept_rate']:6.0f}% {row.get('nodes_median', 0):8.0f}")
+              f"{row['cpu_median_ms']:8.1f} {row['cpu_p90_ms']:8.1f} "
+              f"{100 * row['success_rate']:7.0f}% {100 * row['false_accept_rate']:6.0f}% {row['nodes_median']:8.0f}")
     base, per_node = calibrate(cached)
-    print(f"cost model fit on the cached compass runs: {base:.2f} ms + {per_node * 1e3:.3f} us/node")
+    print(f"cost model fit (CPU time) on the cached compass runs: {base:.2f} ms + {per_node * 1e3:.3f} us/node")
     print("scheduler:", {k: round(v, 3) for k, v in run_scheduler(cached).items()})
     print(f"load average {os.getloadavg()}")
 

@@ -11,6 +11,7 @@ every AUV's, and a keyframe brings ``k`` registration candidates.
 from __future__ import annotations
 
 import json
+import math
 import os
 import platform
 import tempfile
@@ -125,14 +126,30 @@ def candidates(quick: bool) -> list[BenchRow]:
 
 
 def registration(quick: bool) -> list[BenchRow]:
-    from benchmarks.bench_registration import run
-    from onboard_usv.registration_config import CandidateConfig
+    from benchmarks.bench_registration import run, run_large, run_scheduler
+    from onboard_usv.registration_config import CandidateConfig, RegistrationConfig
 
     budget = KEYFRAME_MS / CandidateConfig().k
-    return [BenchRow("registration", str(r["module"]).removeprefix("registration "), int(r["calls"]), float(r["median_ms"]),
-                     float(r["p90_ms"]), float(r["max_ms"]), budget, 40.0 if r["module"] == "registration total (bnb)" else None,
-                     {"success_rate": round(float(r["success_rate"]), 3), "false_accept_rate": round(float(r["false_accept_rate"]), 3)})
-            for r in run(n_cases=3 if quick else 30, n_reference=1 if quick else 4)]
+    targeted = {"registration total (bnb)", "registration total (large, compass 20 deg, cached target)"}
+    large, cached = run_large(n_cases=3 if quick else 20, n_uncropped=1 if quick else 3)
+    rows = [BenchRow("registration", str(r["module"]).removeprefix("registration "), int(r["calls"]), float(r["median_ms"]),
+                     float(r["p90_ms"]), float(r["max_ms"]), budget, 40.0 if r["module"] in targeted else None,
+                     {"success_rate": round(float(r["success_rate"]), 3), "false_accept_rate": round(float(r["false_accept_rate"]), 3),
+                      "nodes_median": round(float(r["nodes_median"])),
+                      **({"cpu_median_ms": round(float(r["cpu_median_ms"]), 1), "cpu_p90_ms": round(float(r["cpu_p90_ms"]), 1)}
+                         if not math.isnan(float(r["cpu_median_ms"])) else {}),
+                      **({"p90_target_ms": 100.0, "meets_p90": bool(float(r["p90_ms"]) <= 100.0)} if r["module"] in targeted else {})})
+            for r in run(n_cases=3 if quick else 30, n_reference=1 if quick else 4) + large]
+    cfg = RegistrationConfig()
+    s = run_scheduler(cached, cfg, mission_s=60.0 if quick else 300.0)
+    # one row per scheduler call (offers of every AUV's keyframe + due): the time the scheduler itself takes
+    rows.append(BenchRow("registration_scheduler", f"2 AUVs x 5 candidates/s, budget {cfg.budget_ms_per_s:.0f} ms/s",
+                         int(s["calls"]), s["call_ms_median"], s["call_ms_p90"], s["call_ms_max"], 1e3, None,
+                         {"registrations_per_mission_s": round(s["registrations_per_s"], 2),
+                          "offered_per_mission_s": round(s["offered_per_s"], 2),
+                          "spent_ms_per_mission_s": round(s["spent_ms_per_s"], 1),
+                          "deferred_share": round(s["deferred_share"], 3), "dropped_share": round(s["dropped_share"], 3)}))
+    return rows
 
 
 def pcm(quick: bool) -> list[BenchRow]:

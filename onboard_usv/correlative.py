@@ -8,6 +8,9 @@ translations) the objective is bounded by looking the points, rotated by the blo
 grid max-filtered over the translation block and dilated by the farthest the point can move within the rotation
 block (points are grouped in rings by radius, each ring with its own dilation). The bound is admissible, so best-first search returns the exact optimum of the discrete objective, the
 same pose `exhaustive_search` finds by scoring every (theta, x, y).
+
+The target's likelihood grid and its max-filtered copies depend on the target alone (`ScoreGrids`, built once
+per target); a search (`build_problem`) takes from them the block its window and source can reach.
 """
 
 from __future__ import annotations
@@ -244,7 +247,7 @@ def _bounds(problem: SearchProblem, flat: NDArray[np.int32], nodes: IntArray) ->
     return np.take(problem.pyramid.reshape(-1), idx, mode="clip").sum(axis=1, dtype=np.int32)
 
 
-def branch_and_bound(problem: SearchProblem, batch_size: int = 512) -> SearchResult:
+def branch_and_bound(problem: SearchProblem, batch_size: int) -> SearchResult:
     """Exact maximiser of the discrete objective by best-first branch and bound, expanding nodes in batches."""
     flat = flat_offsets(problem)
     steps = _child_steps(problem.schedule)

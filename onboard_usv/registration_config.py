@@ -94,7 +94,8 @@ class RegistrationConfig(BaseModel):
     batch_size: int = Field(
         128, ge=1,
         description="Branch-and-bound nodes expanded per vectorised step. Larger batches expand nodes a strict best-first "
-        "search would prune: on the large-scene benchmark 512 scored 2.6x the nodes of 128 (64: no fewer, more steps).",
+        "search would prune: on the large-scene benchmark with the compass window 512 scored 2.5x the nodes of 128 and "
+        "took 1.6x the CPU time; full-turn searches of small scenes take ~1.3x longer at 128 (more steps).",
     )
     icp_max_iterations: int = Field(30, ge=1, description="ICP (point-to-line, Gauss-Newton) iteration cap.")
     icp_tolerance: float = Field(1e-4, gt=0.0, description="ICP stops when the update is below this (m and rad).")
