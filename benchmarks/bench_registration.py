@@ -23,7 +23,13 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from onboard_usv.registration import PreparedTarget, RegistrationResult, RotationWindow, prepare_target, register
+from onboard_usv.registration import (
+    PreparedTarget,
+    RegistrationResult,
+    RotationWindow,
+    prepare_target,
+    register,
+)
 from onboard_usv.registration_config import RegistrationConfig
 from onboard_usv.scheduler import Candidate, RegistrationScheduler
 from onboard_usv.submaps import voxel_downsample_2d
@@ -299,12 +305,11 @@ def run_scheduler(results: list[RegistrationResult], config: RegistrationConfig 
     cfg = config or RegistrationConfig()
     sched = RegistrationScheduler(cfg)
     rng = np.random.default_rng(seed)
-    n_usv = 0
     calls: list[float] = []
     steps = int(mission_s / keyframe_interval_s)
     for step in range(steps):
         t = step * keyframe_interval_s
-        n_usv += 1
+        n_usv = step + 1  # one USV keyframe per step too
         t0 = time.perf_counter()
         for a in range(auvs):
             for j in rng.choice(n_usv, min(5, n_usv), replace=False):
@@ -340,7 +345,7 @@ def main() -> None:
     for row in run() + large:
         print(f"{row['module']:60s} {row['calls']:5d} {row['median_ms']:8.1f} {row['p90_ms']:8.1f} {row['max_ms']:8.1f} "
               f"{row['cpu_median_ms']:8.1f} {row['cpu_p90_ms']:8.1f} "
-              f"{100 * row['success_rate']:7.0f}% {100 * row['false_accept_rate']:6.0f}% {row['nodes_median']:8.0f}")
+              f"{100 * float(row['success_rate']):7.0f}% {100 * float(row['false_accept_rate']):6.0f}% {row['nodes_median']:8.0f}")
     base, per_node = calibrate(cached)
     print(f"cost model fit (CPU time) on the cached compass runs: {base:.2f} ms + {per_node * 1e3:.3f} us/node")
     print("scheduler:", {k: round(v, 3) for k, v in run_scheduler(cached).items()})

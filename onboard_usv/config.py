@@ -9,7 +9,11 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from drivers.config import VelodyneConfig
 from onboard_auv.ekf_config import KeyframeConfig
 from onboard_usv.graph_config import GraphConfig, PcmConfig
-from onboard_usv.registration_config import CandidateConfig, RegistrationConfig, SubmapConfig
+from onboard_usv.registration_config import (
+    CandidateConfig,
+    RegistrationConfig,
+    SubmapConfig,
+)
 
 
 class LidarPreprocessConfig(BaseModel):

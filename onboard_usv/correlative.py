@@ -112,14 +112,15 @@ class ScoreGrids:
 
     def filtered(self, k: int, r: int) -> NDArray[np.uint8]:
         """The likelihood max-filtered over [c - r, c + 2^k + r - 1] (r already rounded by `_round_dilation`)."""
-        grid = self._filtered.get((k, r))
-        if grid is None:
-            if r > self.max_dilation or k > self.trans_levels:
-                raise WaterlineError(f"score grid filter (k={k}, r={r}) beyond the prepared margin")
-            size = 2**k + 2 * r
-            grid = cv2.dilate(self.likelihood, np.ones((size, size), np.uint8), anchor=(r, r),
-                              borderType=cv2.BORDER_CONSTANT, borderValue=0)
-            self._filtered[(k, r)] = grid
+        held = self._filtered.get((k, r))
+        if held is not None:
+            return held
+        if r > self.max_dilation or k > self.trans_levels:
+            raise WaterlineError(f"score grid filter (k={k}, r={r}) beyond the prepared margin")
+        size = 2**k + 2 * r
+        grid: NDArray[np.uint8] = cv2.dilate(self.likelihood, np.ones((size, size), np.uint8), anchor=(r, r),
+                                             borderType=cv2.BORDER_CONSTANT, borderValue=0)
+        self._filtered[(k, r)] = grid
         return grid
 
 

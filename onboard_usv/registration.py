@@ -17,7 +17,13 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from onboard_usv.correlative import ScoreGrids, SearchWindow, branch_and_bound, build_problem, exhaustive_search
+from onboard_usv.correlative import (
+    ScoreGrids,
+    SearchWindow,
+    branch_and_bound,
+    build_problem,
+    exhaustive_search,
+)
 from onboard_usv.icp2d import TargetModel, refine
 from onboard_usv.registration_config import RegistrationConfig
 from onboard_usv.submaps import voxel_downsample_2d

@@ -127,13 +127,16 @@ class RegistrationConfig(BaseModel):
         "for replay) or 'wall' (its measured milliseconds, for live).",
     )
     cost_base_ms: float = Field(
-        3.0, ge=0.0, description="Model cost of a registration apart from its search nodes: grid block, ICP, overlap (ms)."
+        12.0, ge=0.0,
+        description="Model cost of a registration apart from its search nodes: search grid block, ICP, overlap (ms). "
+        "Least-squares fit of CPU time against nodes on the large-scene benchmark (compass window, prepared targets).",
     )
     cost_ms_per_node: float = Field(
-        0.0015, ge=0.0, description="Model cost of one branch-and-bound node scored (ms), calibrated by benchmarks/bench_registration."
+        0.00175, ge=0.0, description="Model cost of one branch-and-bound node scored (ms), from the same fit "
+        "(`python -m benchmarks.bench_registration` prints it).",
     )
     cost_estimate_ms: float = Field(
-        30.0, gt=0.0,
+        25.0, gt=0.0,
         description="Cost reserved for a released registration before its real cost is charged, until the first charge "
         "(then the mean charged cost): limits how many one release call hands out.",
     )
