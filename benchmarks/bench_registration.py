@@ -214,8 +214,9 @@ def _stats(ms: list[float]) -> dict[str, float]:
 
 
 def run(n_cases: int = 30, n_reference: int = 6, config: RegistrationConfig | None = None, seed: int = 0) -> list[dict[str, object]]:
-    """Registration per candidate: branch and bound on n_cases scenes, the exhaustive reference on the first
-    n_reference and on every scene branch and bound got wrong; return the rows (``main`` prints them).
+    """Registration per candidate: branch and bound on n_cases scenes (full turn, around a guess, in a compass
+    window), the exhaustive reference on the first n_reference and on every scene branch and bound got wrong;
+    return the rows (``main`` prints them).
 
     Each row: module, calls, median_ms, p90_ms, max_ms (wall clock), cpu_median_ms / cpu_p90_ms (this process's
     CPU time per call, "total" rows only; NaN for the stages), success_rate (accepted and within
@@ -231,10 +232,11 @@ def run(n_cases: int = 30, n_reference: int = 6, config: RegistrationConfig | No
     rng = np.random.default_rng(seed)
     guesses = [se2_compose(c.truth, (*rng.uniform(-2.0, 2.0, 2), math.radians(rng.uniform(-5.0, 5.0)))) for c in cases]
     guided = [timed(c.source, c.target, cfg, initial_guess=g) for c, g in zip(cases, guesses)]
+    windowed = [timed(c.source, c.target, cfg, rotation_window=compass(c, rng, cfg)) for c in cases]
     # the reference runs on the first n_reference cases and on every case the fast path got wrong
     ref = sorted(set(range(min(n_reference, n_cases))) | {i for i, (r, c) in enumerate(zip(fast, cases)) if not is_correct(r, c.truth)})
     slow = [timed(cases[i].source, cases[i].target, cfg, method="exhaustive") for i in ref]
-    return (_rows("bnb", fast, cases) + _rows("bnb, guess 2 m/5 deg", guided, cases)
+    return (_rows("bnb", fast, cases) + _rows("bnb, guess 2 m/5 deg", guided, cases) + _rows("bnb, compass 20 deg", windowed, cases)
             + _rows("bnb, reference cases", [fast[i] for i in ref], [cases[i] for i in ref])
             + _rows("exhaustive, reference cases", slow, [cases[i] for i in ref]))
 

@@ -130,7 +130,8 @@ def registration(quick: bool) -> list[BenchRow]:
     from onboard_usv.registration_config import CandidateConfig, RegistrationConfig
 
     budget = KEYFRAME_MS / CandidateConfig().k
-    targeted = {"registration total (bnb)", "registration total (large, compass 20 deg, cached target)"}
+    targeted = {"registration total (bnb)", "registration total (bnb, compass 20 deg)",
+                "registration total (large, compass 20 deg, cached target)"}
     large, cached = run_large(n_cases=3 if quick else 20, n_uncropped=1 if quick else 3)
     rows = [BenchRow("registration", str(r["module"]).removeprefix("registration "), int(r["calls"]), float(r["median_ms"]),
                      float(r["p90_ms"]), float(r["max_ms"]), budget, 40.0 if r["module"] in targeted else None,
