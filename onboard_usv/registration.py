@@ -3,6 +3,11 @@
 A globally optimal correlative search (`correlative.branch_and_bound`) finds the best pose on a grid, then
 point-to-line ICP refines it. The result carries an information matrix from the fit and the overlap O_s that
 gates the closure.
+
+What is known bounds the search: a compass window (`compass_window`) limits its rotations, the distance a
+candidate pair's keyframes can be apart (`keyframe_distance_m`) its translations, and the LiDAR target is cropped
+to what a sonar submap can reach (`crop_target`). A target is prepared once (`prepare_target`: crop, score grids,
+ICP model) and shared by every candidate against it (`TargetCache`).
 """
 
 from __future__ import annotations
@@ -255,7 +260,7 @@ def register(
     cfg = config or RegistrationConfig()
     src = np.asarray(source, dtype=np.float64).reshape(-1, 2)
     if not np.all(np.isfinite(src)):
-        raise WaterlineError("registration: source and target points must be finite")
+        raise WaterlineError("registration: source points must be finite")
     timings: dict[str, float] = {}
     if isinstance(target, PreparedTarget):
         if target.prepared_for != _prepared_for(cfg):
@@ -264,8 +269,7 @@ def register(
     else:
         prepared = prepare_target(target, cfg)
         timings["prepare_ms"] = prepared.prepare_ms
-    windowed = initial_guess is None and rotation_window is not None
-    failed = RegistrationResult(initial_guess or (0.0, 0.0, 0.0), np.zeros((3, 3)), 0.0, math.inf, 0, 0.0, False, windowed, 0, timings)
+    failed = RegistrationResult(initial_guess or (0.0, 0.0, 0.0), np.zeros((3, 3)), 0.0, math.inf, 0, 0.0, False, False, 0, timings)
     if len(src) < cfg.min_points or prepared.grids is None or prepared.model is None:
         return failed
 
@@ -274,7 +278,7 @@ def register(
     window = search_window(pts, prepared.points, cfg, initial_guess, rotation_window)
     if window is None:
         return failed
-    windowed = windowed and window.n_rot < math.ceil(2.0 * math.pi / window.step)
+    windowed = initial_guess is None and rotation_window is not None and window.n_rot < math.ceil(2.0 * math.pi / window.step)
     problem = build_problem(pts, prepared.grids, window, cfg.rotation_rings)
     found = branch_and_bound(problem, cfg.batch_size) if method == "branch_and_bound" else exhaustive_search(problem)
     t1 = time.perf_counter()

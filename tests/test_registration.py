@@ -118,8 +118,10 @@ def test_information_is_symmetric_and_weak_along_a_lone_wall():
 def test_degenerate_inputs():
     few = register(np.zeros((3, 2)), np.random.default_rng(0).random((100, 2)), CFG)
     assert not few.success and few.n_points == 0
-    with pytest.raises(WaterlineError):
+    with pytest.raises(WaterlineError, match="source points"):
         register(np.full((50, 2), np.nan), np.zeros((50, 2)), CFG)
+    with pytest.raises(WaterlineError, match="target points"):
+        prepare_target(np.full((50, 2), np.nan), CFG)
 
 
 def test_a_search_grid_too_large_is_refused():
