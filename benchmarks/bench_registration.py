@@ -267,8 +267,8 @@ def run_large(n_cases: int = 20, n_uncropped: int = 4, config: RegistrationConfi
 
     Paths: "full turn, whole target" (no crop, no keyframe-distance window: the search before them) on the first
     n_uncropped cases; "full turn" and "compass" (prepared inside `register`: total = prepare + global + refine);
-    "compass, cached target" (prepared once beforehand, as `TargetCache` does for every candidate after the
-    first against a USV keyframe: total = global + refine).
+    "compass, cached target" (prepared once beforehand and already used by one other source, as `TargetCache`
+    holds it for every candidate after the first against a USV keyframe: total = global + refine).
     """
     cfg = config or RegistrationConfig(overlap_min=0.55)
     whole = cfg.model_copy(update={"target_radius_m": None, "keyframe_distance_m": None})
@@ -284,6 +284,8 @@ def run_large(n_cases: int = 20, n_uncropped: int = 4, config: RegistrationConfi
         t0 = time.process_time()
         prepared.append(prepare_target(c.target, cfg))
         prepare_cpu.append(1e3 * (time.process_time() - t0))
+    for c, p, w in zip(cases, prepared, windows):  # an earlier candidate against the same USV keyframe
+        register(c.source[::2], p, cfg, rotation_window=w)
     cached = [timed(c.source, p, cfg, rotation_window=w) for c, p, w in zip(cases, prepared, windows)]
     rows = (_rows("large, full turn, whole target", uncropped, cases[:n_uncropped])
             + _rows("large, full turn", full, cases)

@@ -17,6 +17,7 @@ run to run; `cost_mode="wall"` charges the measured milliseconds (live).
 
 from __future__ import annotations
 
+import heapq
 from dataclasses import dataclass
 
 from onboard_usv.registration import RegistrationResult
@@ -151,10 +152,17 @@ class RegistrationScheduler:
             del self._queue[pair]
             self.stats.dropped_old += 1
         released: list[Candidate] = []
-        while self._queue and self._credit_ms > 0.0:
-            best = min(self._queue.values(), key=self._order)
-            c = best.candidate
-            del self._queue[c.pair]
+        # a heap of the waiting candidates' orders; an order only worsens (a release adds a try to its AUV
+        # submap), so a popped entry whose order changed goes back in with the new one
+        heap = [(self._order(w), pair) for pair, w in self._queue.items()]
+        heapq.heapify(heap)
+        while heap and self._credit_ms > 0.0:
+            order, pair = heapq.heappop(heap)
+            now = self._order(self._queue[pair])
+            if now != order:
+                heapq.heappush(heap, (now, pair))
+                continue
+            c = self._queue.pop(pair).candidate
             estimate = self.stats.charged_ms / self._charges if self._charges else cfg.cost_estimate_ms
             self._credit_ms -= estimate
             self._reserved[c.key] = estimate
