@@ -81,8 +81,9 @@ class RegistrationConfig(BaseModel):
     )
     target_cache_size: int = Field(
         8, ge=1,
-        description="Prepared LiDAR targets (score grids and ICP model, ~1-5 MB each at 0.5 m cells and a 100 m crop) "
-        "kept by the loop closer for the next candidates against the same USV keyframe.",
+        description="Prepared LiDAR targets (score grids and ICP model) kept by the loop closer for the next candidates "
+        "against the same USV keyframe. Each holds ~0.5 MB when prepared and ~6 MB once full-turn and compass-window "
+        "searches have built their filtered grids (0.5 m cells, 100 m crop, large-scene benchmark): ~50 MB at 8.",
     )
     search_radius: float = Field(5.0, gt=0.0, description="With an initial guess: translation half-window around it (m).")
     search_angle_deg: float = Field(15.0, gt=0.0, description="With an initial guess: rotation half-window around it (degrees).")
@@ -127,12 +128,12 @@ class RegistrationConfig(BaseModel):
         "for replay) or 'wall' (its measured milliseconds, for live).",
     )
     cost_base_ms: float = Field(
-        12.0, ge=0.0,
+        8.0, ge=0.0,
         description="Model cost of a registration apart from its search nodes: search grid block, ICP, overlap (ms). "
-        "Least-squares fit of CPU time against nodes on the large-scene benchmark (compass window, prepared targets).",
+        "Least-squares fit of CPU time against nodes on the large-scene benchmark (compass window, cached targets).",
     )
     cost_ms_per_node: float = Field(
-        0.00175, ge=0.0, description="Model cost of one branch-and-bound node scored (ms), from the same fit "
+        0.0016, ge=0.0, description="Model cost of one branch-and-bound node scored (ms), from the same fit "
         "(`python -m benchmarks.bench_registration` prints it).",
     )
     cost_estimate_ms: float = Field(
