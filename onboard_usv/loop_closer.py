@@ -1,8 +1,10 @@
 """Loop closure between a target robot's places and source robots' places, into one merged graph.
 
 candidates (range-histogram descriptors, and places near the current estimate once the two frames are joined)
--> registration (global without a guess; around the estimate once joined) -> gates (the registration's own,
-then the compass heading) -> PCM per robot pair -> the graph's closures. The USV runs it with its LiDAR
+-> a scheduler that spends at most ``registration.budget_ms_per_s`` of registration per second of mission, best
+candidates first (onboard_usv.scheduler) -> registration (global without a guess, within the compass window when
+both headings are known; around the estimate once joined; each target's score grids built once and cached) ->
+gates (the registration's own, then the compass heading) -> PCM per robot pair -> the graph's closures. The USV runs it with its LiDAR
 keyframes as targets and the AUV segments as sources; the single-robot sonar SLAM baseline runs it with one
 AUV as both (closures of a robot with itself, proposed by the estimate only).
 """
@@ -21,7 +23,8 @@ from onboard_usv.descriptors import CandidateIndex, range_histogram
 from onboard_usv.graph import LoopClosure, MergedGraph
 from onboard_usv.pcm import Closure as PcmClosure
 from onboard_usv.pcm import pcm_select
-from onboard_usv.registration import RegistrationResult, register
+from onboard_usv.registration import RegistrationResult, TargetCache, compass_window, register
+from onboard_usv.scheduler import Candidate, RegistrationScheduler
 from protocol.geometry import FloatArray, Pose2, se2_between, wrap_angle
 from protocol.timings import Timings
 
@@ -59,6 +62,8 @@ class CloserStats:
     candidates: int = 0
     registrations: int = 0
     gate_passed: int = 0
+    compass_window: int = 0  # global searches restricted to the compasses' rotation window
+    full_turn: int = 0  # global searches over the full turn (no heading for one of the places)
 
 
 class LoopCloser:
@@ -80,7 +85,9 @@ class LoopCloser:
         self.gated: dict[str, list[tuple[Attempt, RegistrationResult]]] = {}
         self.kept: dict[str, list[Attempt]] = {}
         self.stats = CloserStats()
-        self._tried: set[tuple[str, int, int]] = set()
+        self.scheduler = RegistrationScheduler(cfg.registration)
+        self.targets = TargetCache(cfg.registration)
+        self._now_s = -float("inf")
 
     def add_robot(self, robot: str) -> None:
         """A source robot (or AUV segment; or the target robot itself, for self-closures): its closures and index."""
@@ -93,10 +100,10 @@ class LoopCloser:
     def _descriptor(self, submap: FloatArray) -> FloatArray:
         return range_histogram(submap, self.cfg.candidates.n_bins, self.cfg.candidates.r_max)
 
-    def _query(self, index: CandidateIndex, desc: FloatArray) -> list[int]:
-        return [p for p, _ in index.query(desc, self.cfg.candidates.k, self.cfg.candidates.max_distance)]
+    def _query(self, index: CandidateIndex, desc: FloatArray) -> list[tuple[int, float]]:
+        return index.query(desc, self.cfg.candidates.k, self.cfg.candidates.max_distance)
 
-    def add_target(self, place: Place) -> bool:
+    def add_target(self, place: Place, now_s: float) -> bool:
         """A new place of the target robot (its submap is ``submap_of(target_robot, pos)``), matched against every
         source robot's places by descriptor."""
         targets = self.places[self.target_robot]
@@ -106,29 +113,28 @@ class LoopCloser:
         pos = len(targets) - 1
         desc = self._descriptor(self.submap_of(self.target_robot, pos))
         self._target_index.add(pos, desc)
-        changed = False
         for robot, index in self.index.items():
             if len(index):
-                changed |= self._match(robot, [(p, pos) for p in self._query(index, desc)])
-        return changed
+                self._offer(robot, [(p, pos, d) for p, d in self._query(index, desc)], now_s)
+        return self._run_due(now_s)
 
-    def add_source(self, place: Place) -> bool:
+    def add_source(self, place: Place, now_s: float) -> bool:
         """A new place of a source robot: proposed targets by descriptor and, once the frames are joined, by the
         estimate. A place of the target robot itself is both (self-closures)."""
         places = self.places[place.robot]
         places.append(place)
         pos = len(places) - 1
         submap = self.submap_of(place.robot, pos)
-        if len(submap) < self.cfg.candidates.min_sonar_points:
-            return False  # too little structure to tell one place from another
-        with self.timings.time("candidates"):
-            hits: list[int] = []
-            if self.use_descriptors and len(self._target_index):
-                desc = self._descriptor(submap)
-                self.index[place.robot].add(pos, desc)
-                hits = self._query(self._target_index, desc)
-            hits += self._nearby(place, pos)
-        return self._match(place.robot, [(pos, t) for t in dict.fromkeys(hits)])
+        if len(submap) >= self.cfg.candidates.min_sonar_points:  # else too little structure to tell places apart
+            with self.timings.time("candidates"):
+                hits: list[tuple[int, float]] = []
+                if self.use_descriptors and len(self._target_index):
+                    desc = self._descriptor(submap)
+                    self.index[place.robot].add(pos, desc)
+                    hits = self._query(self._target_index, desc)
+                hits += [(t, 0.0) for t in self._nearby(place, pos)]
+            self._offer(place.robot, [(pos, t, d) for t, d in hits], now_s)
+        return self._run_due(now_s)
 
     def _nearby(self, place: Place, pos: int) -> list[int]:
         """Once the source and target frames are joined: target places within ``merged_radius`` of the place's
@@ -150,33 +156,51 @@ class LoopCloser:
         order = np.argsort(d, kind="stable")[: self.cfg.candidates.k]
         return [cands[int(o)] for o in order if d[o] <= self.cfg.candidates.merged_radius]
 
-    def _match(self, robot: str, pairs: list[tuple[int, int]]) -> bool:
-        new = False
-        for spos, tpos in pairs:
-            src, tgt = self.places[robot][spos], self.places[self.target_robot][tpos]
-            key = (robot, src.index, tgt.index)
-            if key in self._tried:
-                continue
-            self._tried.add(key)
+    def _offer(self, robot: str, pairs: list[tuple[int, int, float]], now_s: float) -> None:
+        """Candidate pairs (source position, target position, descriptor distance) to the scheduler."""
+        self._now_s = max(self._now_s, now_s)  # arrival times of two sources may interleave slightly
+        for spos, tpos, dist in pairs:
             self.stats.candidates += 1
-            guess = self._guess(src, tgt)
-            res = register(self.submap_of(robot, spos), self.submap_of(self.target_robot, tpos), self.cfg.registration,
-                           initial_guess=guess)
-            self.stats.registrations += 1
-            self.timings.add("registration_global", res.timings.get("global_ms", 0.0))
-            self.timings.add("registration_refine", res.timings.get("refine_ms", 0.0))
-            gate = res.success and self._heading_agrees(src, tgt, res.pose[2])
-            att = Attempt(src, tgt, res.pose, res.overlap, res.rmse, res.score, gate, guess is not None)
-            self.attempts.append(att)
-            if gate:
-                self.stats.gate_passed += 1
-                self.gated[robot].append((att, res))
-                new = True
-        return self._select(robot) if new else False
+            self.scheduler.offer(Candidate(robot, spos, tpos, 0, 0, dist), self._now_s)
+
+    def _run_due(self, now_s: float) -> bool:
+        """Register what the budget releases now; PCM for each robot that gained a gated closure."""
+        self._now_s = max(self._now_s, now_s)
+        gained: set[str] = set()
+        for c in self.scheduler.due(self._now_s):
+            if self._register(c):
+                gained.add(c.robot)
+        return any([self._select(robot) for robot in sorted(gained)])
+
+    def _register(self, c: Candidate) -> bool:
+        """Register one released candidate (both submaps are fixed once built: version 0); True if it passed the gates."""
+        robot, spos, tpos = c.robot, c.auv_index, c.usv_index
+        src, tgt = self.places[robot][spos], self.places[self.target_robot][tpos]
+        guess = self._guess(src, tgt)
+        rc = self.cfg.registration
+        window = None if guess is not None or src.heading is None else compass_window(src.heading, tgt.heading, rc)
+        target = self.targets.get(tpos, self.submap_of(self.target_robot, tpos))
+        res = register(self.submap_of(robot, spos), target, rc, initial_guess=guess, rotation_window=window)
+        self.scheduler.charge(c, res)
+        self.stats.registrations += 1
+        if guess is None:
+            if res.rotation_window:
+                self.stats.compass_window += 1
+            else:
+                self.stats.full_turn += 1
+        self.timings.add("registration_global", res.timings.get("global_ms", 0.0))
+        self.timings.add("registration_refine", res.timings.get("refine_ms", 0.0))
+        gate = res.success and self._heading_agrees(src, tgt, res.pose[2])
+        att = Attempt(src, tgt, res.pose, res.overlap, res.rmse, res.score, gate, guess is not None)
+        self.attempts.append(att)
+        if gate:
+            self.stats.gate_passed += 1
+            self.gated[robot].append((att, res))
+        return gate
 
     def _heading_agrees(self, src: Place, tgt: Place, theta: float) -> bool:
         """Whether a closure's rotation matches the two compasses (each place's submap frame has a known yaw)."""
-        gate = self.cfg.heading_gate_deg
+        gate = self.cfg.registration.heading_window_deg
         if gate is None or src.heading is None or tgt.heading is None:
             return True
         return abs(float(wrap_angle(theta - (src.heading - tgt.heading)))) <= math.radians(gate)

@@ -19,6 +19,7 @@ from onboard_usv.config import UsvConfig
 from onboard_usv.graph import MergedGraph, RobotTrajectory
 from onboard_usv.lidar_frontend import LidarFrontEnd, UsvKeyframe
 from onboard_usv.loop_closer import Attempt, CloserStats, LoopCloser, Place
+from onboard_usv.scheduler import SchedulerStats
 from onboard_usv.worker import Worker
 from protocol.config import FrameConfig
 from protocol.frames import FrameStats
@@ -42,6 +43,7 @@ class UsvResult:
     scans: int
     chains: ChainStats
     closer: CloserStats
+    scheduler: SchedulerStats
     frames: FrameStats
     frames_pending: int
     timings_ms: dict[str, list[float]]
@@ -108,21 +110,22 @@ class UsvPipeline:
             self._usv_keyframe(item)
         else:
             for u in self.auvs.feed(item.data, item.log_time * 1e-9):
-                self._auv_keyframe(u.segment, u.keyframe)
+                self._auv_keyframe(u.segment, u.keyframe, item.log_time * 1e-9)
                 self.timings.add("keyframe_latency", (time.perf_counter() - t0) * 1e3)
             return
         self.timings.add("keyframe_latency", (time.perf_counter() - t0) * 1e3)
 
     def _usv_keyframe(self, kf: UsvKeyframe) -> None:
         self.graph.add_usv_keyframe(kf.index, kf.stamp, kf.odom)
-        self.closer.add_target(Place(self.robot, kf.index, kf.stamp, kf.heading))
+        self.closer.add_target(Place(self.robot, kf.index, kf.stamp, kf.heading), kf.stamp)
         self._update()
 
-    def _auv_keyframe(self, segment: str, kf: AuvKeyframe) -> None:
+    def _auv_keyframe(self, segment: str, kf: AuvKeyframe, now_s: float) -> None:
+        """An AUV keyframe that arrived at ``now_s`` (the USV's clock; the keyframe's stamp is the AUV's)."""
         if segment not in self.closer.places:
             self.closer.add_robot(segment)
         self.graph.add_auv_keyframe(segment, kf.index, kf.stamp, kf.own, kf.covariance)
-        self.closer.add_source(Place(segment, kf.index, kf.stamp, kf.own[2]))
+        self.closer.add_source(Place(segment, kf.index, kf.stamp, kf.own[2]), now_s)
         self._update()
 
     def _update(self) -> None:
@@ -147,6 +150,7 @@ class UsvPipeline:
             scans=self.lidar.scans,
             chains=self.auvs.stats,
             closer=self.closer.stats,
+            scheduler=self.closer.scheduler.stats,
             frames=self.auvs.reassembler.stats,
             frames_pending=self.auvs.reassembler.pending,
             timings_ms=self.timings.ms,

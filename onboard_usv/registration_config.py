@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import BaseModel, ConfigDict, Field
 
 
@@ -58,6 +60,31 @@ class RegistrationConfig(BaseModel):
     search_margin: float = Field(
         10.0, ge=0.0, description="With no guess, the source centroid may lie this far outside the target's bounding box (m)."
     )
+    keyframe_distance_m: float | None = Field(
+        40.0, gt=0.0,
+        description="With no guess: the source frame's origin (the AUV keyframe) is taken to lie within this many metres "
+        "of the target frame's (the USV keyframe), so the source centroid is searched only within this plus its own "
+        "distance from the AUV keyframe, around the USV keyframe. Candidate pairs come from range histograms clipped at "
+        "candidates.r_max (40 m): keyframes farther apart than that see different places. None: the target's box only.",
+    )
+    target_radius_m: float | None = Field(
+        100.0, gt=0.0,
+        description="LiDAR submap points farther than this from the USV keyframe are dropped before the search grids are "
+        "built: keyframe_distance_m (40 m) plus the reach of a sonar submap from its keyframe (30 m of sonar range beyond "
+        "~30 m of its keyframes' track). Keeps the cost independent of the LiDAR's range and the scene. None keeps all.",
+    )
+    heading_window_deg: float | None = Field(
+        20.0, gt=0.0, le=180.0,
+        description="Half-width of the rotation window the two compasses give (the AUV's north-aligned own frame vs the "
+        "USV's IMU yaw): the global search covers only these rotations and a registration whose rotation leaves the "
+        "window is rejected. Without a USV heading, or with None, the search covers the full turn.",
+    )
+    target_cache_size: int = Field(
+        8, ge=1,
+        description="Prepared LiDAR targets (score grids and ICP model) kept by the loop closer for the next candidates "
+        "against the same USV keyframe. Each holds ~0.5 MB when prepared and ~6 MB once full-turn and compass-window "
+        "searches have built their filtered grids (0.5 m cells, 100 m crop, large-scene benchmark): ~50 MB at 8.",
+    )
     search_radius: float = Field(5.0, gt=0.0, description="With an initial guess: translation half-window around it (m).")
     search_angle_deg: float = Field(15.0, gt=0.0, description="With an initial guess: rotation half-window around it (degrees).")
     max_global_points: int = Field(
@@ -65,7 +92,12 @@ class RegistrationConfig(BaseModel):
     )
     translation_levels: int = Field(4, ge=0, description="Coarsest translation block is 2^levels cells wide.")
     rotation_rings: int = Field(4, ge=1, description="Radius rings of source points, each bounded with its own rotation dilation.")
-    batch_size: int = Field(512, ge=1, description="Branch-and-bound nodes expanded per vectorised step.")
+    batch_size: int = Field(
+        128, ge=1,
+        description="Branch-and-bound nodes expanded per vectorised step. Larger batches expand nodes a strict best-first "
+        "search would prune: on the large-scene benchmark with the compass window 512 scored 2.5x the nodes of 128 and "
+        "took 1.6x the CPU time; full-turn searches of small scenes take ~1.3x longer at 128 (more steps).",
+    )
     icp_max_iterations: int = Field(30, ge=1, description="ICP (point-to-line, Gauss-Newton) iteration cap.")
     icp_tolerance: float = Field(1e-4, gt=0.0, description="ICP stops when the update is below this (m and rad).")
     max_correspondence_distance: float = Field(1.0, gt=0.0, description="ICP ignores pairs farther apart than this (m).")
@@ -81,3 +113,37 @@ class RegistrationConfig(BaseModel):
         "matches (repeated piers) reached O_s 0.94 while correct ones have O_s ~1, so waterline gates at 0.95.",
     )
     min_points: int = Field(10, ge=3, description="Fewer source or target points than this: no registration.")
+    budget_ms_per_s: float = Field(
+        200.0, gt=0.0, le=2000.0,
+        description="Registration cost released per second of mission (ms/s). 200 ms/s is a fifth of one of two cores: "
+        "the LiDAR front end holds the other core, graph, PCM and decoding share the rest.",
+    )
+    budget_burst_s: float = Field(
+        2.0, gt=0.0,
+        description="Unspent budget accrues for at most this many seconds, so a quiet spell cannot release a long burst.",
+    )
+    cost_mode: Literal["model", "wall"] = Field(
+        "model",
+        description="What a registration is charged: 'model' (cost_base_ms + nodes x cost_ms_per_node; the same run to run, "
+        "for replay) or 'wall' (its measured milliseconds, for live).",
+    )
+    cost_base_ms: float = Field(
+        8.0, ge=0.0,
+        description="Model cost of a registration apart from its search nodes: search grid block, ICP, overlap (ms). "
+        "Least-squares fit of CPU time against nodes on the large-scene benchmark (compass window, cached targets).",
+    )
+    cost_ms_per_node: float = Field(
+        0.0016, ge=0.0, description="Model cost of one branch-and-bound node scored (ms), from the same fit "
+        "(`python -m benchmarks.bench_registration` prints it).",
+    )
+    cost_estimate_ms: float = Field(
+        25.0, gt=0.0,
+        description="Cost reserved for a released registration before its real cost is charged, until the first charge "
+        "(then the mean charged cost): limits how many one release call hands out.",
+    )
+    queue_size: int = Field(
+        256, ge=1, description="Candidates waiting for budget; beyond this the lowest-priority one is dropped."
+    )
+    candidate_max_age_s: float = Field(
+        120.0, gt=0.0, description="A candidate still waiting this many mission seconds after it was offered is dropped."
+    )

@@ -43,7 +43,7 @@ class SonarSlam:
         lo = max(0, n - 1 - w)
         self._submaps.append(build_submap(self._poses[lo:], self._points[lo:], n - 1 - lo, w, self.cfg.submaps.cell))
         self.graph.add_auv_keyframe(self.robot, msg.keyframe_index, msg.stamp, (x, y, yaw), msg.covariance_matrix())
-        self.closer.add_source(Place(self.robot, msg.keyframe_index, msg.stamp, yaw))
+        self.closer.add_source(Place(self.robot, msg.keyframe_index, msg.stamp, yaw), msg.stamp)
         self.graph.update()
 
     def estimate(self) -> RobotTrajectory | None:

@@ -76,10 +76,10 @@ def test_background_loop_closure_gives_the_inline_result_and_never_holds_up_the_
     release, entered = threading.Event(), threading.Event()
     add_target = live.closer.add_target
 
-    def stuck(place):  # type: ignore[no-untyped-def]
+    def stuck(place, now_s):  # type: ignore[no-untyped-def]
         entered.set()
         release.wait()  # loop closure that takes as long as the test wants
-        return add_target(place)
+        return add_target(place, now_s)
 
     live.closer.add_target = stuck  # type: ignore[method-assign]
     for m in units:  # every unit is taken while loop closure is stuck on the first keyframe

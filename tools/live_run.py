@@ -22,6 +22,7 @@ from drivers.record import Recorder
 from drivers.replay import ReplaySource
 from drivers.source import RobotInfo, Role, Sink
 from protocol.errors import ConfigError
+from onboard_usv.config import UsvConfig
 from onboard_usv.pipeline import UsvPipeline
 from tools.config import WaterlineConfig, load_config
 from tools.run_loop import run
@@ -142,6 +143,14 @@ def resume_from(pipe: UsvPipeline, recordings: Sequence[Path]) -> int:
     return n
 
 
+def _wall_clock_budget(cfg: UsvConfig) -> UsvConfig:
+    """Live, the registration budget is charged in measured time unless the config chose a cost mode."""
+    reg = cfg.registration
+    if "cost_mode" in reg.model_fields_set:
+        return cfg
+    return cfg.model_copy(update={"registration": reg.model_copy(update={"cost_mode": "wall"})})
+
+
 def run_usv(cfg: WaterlineConfig, live: LiveConfig, usv: str = "usv", *, record: Path | None = None, out_dir: Path | None = None, duration_s: float | None = None, ready: Ready | None = None, resume: Sequence[Path] = ()) -> dict[str, Any]:
     """The USV half live: LiDAR, IMU and modem frames -> ``UsvPipeline``; on exit the replay's outputs.
     ``resume``: the USV's own recordings of an earlier run that was killed; replayed first, then live goes on."""
@@ -150,7 +159,7 @@ def run_usv(cfg: WaterlineConfig, live: LiveConfig, usv: str = "usv", *, record:
     source = LiveSource(live, {usv: "usv"}, cfg.frames.frame_size)
     try:
         info = RobotInfo({usv: "usv", **{a: "auv" for a in auvs}}, source.info.extrinsics)
-        pipe = UsvPipeline(usv, info, cfg.usv, cfg.frames, {i: r for r, i in ids.items()}, background=True)
+        pipe = UsvPipeline(usv, info, _wall_clock_budget(cfg.usv), cfg.frames, {i: r for r, i in ids.items()}, background=True)
         resumed = resume_from(pipe, resume) if resume else 0
         sinks = _recorder(record, source.info, cfg)
     except BaseException:
