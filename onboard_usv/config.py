@@ -59,8 +59,5 @@ class UsvConfig(BaseModel):
     candidates: CandidateConfig = Field(default_factory=CandidateConfig)
     submaps: SubmapConfig = Field(default_factory=SubmapConfig)
     registration: RegistrationConfig = Field(default_factory=RegistrationConfig)
-    pcm: PcmConfig = Field(
-        default_factory=lambda: PcmConfig(min_clique_size=3),
-        description="PCM of inter-robot closures; an AUV merges only on a clique of at least min_clique_size (3).",
-    )
+    pcm: PcmConfig = Field(default_factory=PcmConfig, description="PCM of the loop closures of each robot pair.")
     graph: GraphConfig = Field(default_factory=GraphConfig)

@@ -41,7 +41,10 @@ class PcmConfig(BaseModel):
         "(overrides odometry_confidence).",
     )
     min_clique_size: int = Field(
-        1, ge=1, description="A robot pair's maximum clique smaller than this is rejected as a whole."
+        3,
+        ge=1,
+        description="A robot pair's maximum clique smaller than this is rejected as a whole (an AUV merges only on "
+        "at least this many mutually consistent closures).",
     )
 
 

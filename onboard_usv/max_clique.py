@@ -17,14 +17,30 @@ def maximum_clique(adjacency: np.ndarray) -> list[int]:
     the number of colours of a greedy colouring of its candidate set, so dense inlier cliques among sparse
     outliers are found after very few nodes. Ties go to the clique found first in that order (deterministic).
     """
+    n = len(adjacency)
+    return _search(adjacency, 2, n) or list(range(min(n, 1)))
+
+
+def clique_of_size(adjacency: np.ndarray, size: int) -> list[int] | None:
+    """Indices (ascending) of the first clique of at least ``size`` (>= 1) vertices found, or None if none exists.
+
+    The same search as ``maximum_clique`` with every branch that cannot reach ``size`` cut from the start, and
+    stopped at the first hit: when no clique can exceed ``size`` (the caller knows a bound), the hit is maximum.
+    """
+    return _search(adjacency, size, size)
+
+
+def _search(adjacency: np.ndarray, at_least: int, stop_at: int) -> list[int] | None:
+    """Branch and bound for the largest clique of at least ``at_least`` vertices, stopping at ``stop_at``."""
     adj = np.asarray(adjacency, dtype=bool)
     n = len(adj)
-    if n == 0:
-        return []
+    if n < at_least:
+        return None
     adj = adj & ~np.eye(n, dtype=bool)
     order = np.argsort(-adj.sum(axis=1), kind="stable")
     nbr = _row_bitsets(adj[np.ix_(order, order)])
-    best: list[int] = [0]
+    best: list[int] = []
+    bound = at_least - 1  # a branch must beat this size to be explored
     clique: list[int] = []
 
     def coloured(candidates: int) -> list[list[int] | int]:
@@ -49,7 +65,7 @@ def maximum_clique(adjacency: np.ndarray) -> list[int]:
     while stack:
         frame = stack[-1]
         vertices, colours, k, candidates = frame  # type: ignore[misc]
-        if k < 0 or len(clique) + colours[k] <= len(best):
+        if k < 0 or len(clique) + colours[k] <= bound:
             stack.pop()  # this branch is exhausted or bounded: back to the parent's next vertex
             if stack:
                 parent = stack[-1]
@@ -62,9 +78,11 @@ def maximum_clique(adjacency: np.ndarray) -> list[int]:
         if rest:
             stack.append(coloured(rest))
             continue
-        if len(clique) > len(best):
-            best = clique.copy()
+        if len(clique) > bound:
+            best, bound = clique.copy(), len(clique)
+            if bound >= stop_at:
+                break
         clique.pop()
         frame[3] = candidates & ~(1 << v)
         frame[2] = k - 1
-    return sorted(int(order[v]) for v in best)
+    return sorted(int(order[v]) for v in best) if best else None

@@ -144,6 +144,13 @@ def chi2_bound(confidence: float, dof: int) -> float:
     return float(chdtri(dof, 1.0 - confidence))
 
 
+def pcm_bounds(cfg: PcmConfig, dof: int) -> tuple[float, float]:
+    """(pairwise, odometry) bounds on the squared Mahalanobis distance: explicit thresholds or chi-square."""
+    pair = cfg.pairwise_threshold if cfg.pairwise_threshold is not None else chi2_bound(cfg.pairwise_confidence, dof)
+    odo = cfg.odometry_threshold if cfg.odometry_threshold is not None else chi2_bound(cfg.odometry_confidence, dof)
+    return pair, odo
+
+
 @dataclass(frozen=True)
 class _Offsets:
     """Per closure of one robot pair: frame offset W, its inverse's adjoint, closure covariance S in a's world."""
@@ -180,22 +187,29 @@ def _odometry_distances(group: LieGroup, off: _Offsets, chain: OdometryChain) ->
     return _mahalanobis_sq(group.log(off.w), cov)
 
 
-def _pairwise_distances(
-    group: LieGroup, off: _Offsets, chain_a: OdometryChain, chain_b: OdometryChain
+def _pair_distances(
+    group: LieGroup, off: _Offsets, chain_a: OdometryChain, chain_b: OdometryChain, p: np.ndarray, q: np.ndarray
 ) -> FloatArray:
-    """(n, n) squared Mahalanobis distance of ``log(W_p^-1 W_q)`` under
+    """Squared Mahalanobis distance of ``log(W_p^-1 W_q)`` for each pair (p[k], q[k]) under
     ``Ad(W_q^-1) (S_p + S_q + odom_a) Ad(W_q^-1)^T + odom_b``, the loop's covariance moved by congruence."""
     if group.dim == 3:
-        return _pairwise_distances_se2(off, chain_a, chain_b)
-    n = len(off.w)
-    p, q = np.triu_indices(n, k=1)
+        return _pair_distances_se2(off, chain_a, chain_b, p, q)
     r = group.log(off.w_inv[p] @ off.w[q])
     d_a = _ordered_difference(chain_a.cumulative, off.rows_a[p], off.rows_a[q])
     d_b = _ordered_difference(chain_b.cumulative, off.rows_b[p], off.rows_b[q])
     ad = off.ad_w_inv[q]
     cov = ad @ (off.s[p] + off.s[q] + d_a) @ np.swapaxes(ad, -1, -2) + d_b
+    return _mahalanobis_sq(r, cov)
+
+
+def _pairwise_distances(
+    group: LieGroup, off: _Offsets, chain_a: OdometryChain, chain_b: OdometryChain
+) -> FloatArray:
+    """(n, n) symmetric matrix of ``_pair_distances`` over every pair p < q (zero diagonal)."""
+    n = len(off.w)
+    p, q = np.triu_indices(n, k=1)
     out = np.zeros((n, n))
-    out[p, q] = out[q, p] = _mahalanobis_sq(r, cov)
+    out[p, q] = out[q, p] = _pair_distances(group, off, chain_a, chain_b, p, q)
     return out
 
 
@@ -204,16 +218,17 @@ def _sym6(m: FloatArray) -> tuple[FloatArray, ...]:
     return m[..., 0, 0], m[..., 0, 1], m[..., 0, 2], m[..., 1, 1], m[..., 1, 2], m[..., 2, 2]
 
 
-def _pairwise_distances_se2(off: _Offsets, chain_a: OdometryChain, chain_b: OdometryChain) -> FloatArray:
-    """SE(2) closed form of the same distance, on (n, n) broadcast component arrays (rows p, columns q)."""
-    col, row = (slice(None), None), (None, slice(None))
+def _pair_distances_se2(
+    off: _Offsets, chain_a: OdometryChain, chain_b: OdometryChain, p: np.ndarray, q: np.ndarray
+) -> FloatArray:
+    """SE(2) closed form of the same distance, elementwise over the pairs."""
     wx, wy = off.w[:, 0, 2], off.w[:, 1, 2]
     c, s = off.w[:, 0, 0], off.w[:, 1, 0]
     # Delta = W_p^-1 W_q; its rotation by angle-difference identities (one arctan2, no other transcendental)
-    dx, dy = wx[row] - wx[col], wy[row] - wy[col]
-    tx, ty = c[col] * dx + s[col] * dy, -s[col] * dx + c[col] * dy
-    sin_w = s[row] * c[col] - c[row] * s[col]
-    cos_w = c[row] * c[col] + s[row] * s[col]
+    dx, dy = wx[q] - wx[p], wy[q] - wy[p]
+    tx, ty = c[p] * dx + s[p] * dy, -s[p] * dx + c[p] * dy
+    sin_w = s[q] * c[p] - c[q] * s[p]
+    cos_w = c[q] * c[p] + s[q] * s[p]
     w = np.arctan2(sin_w, cos_w)
     small = np.abs(w) < 1e-8
     ws = np.where(small, 1.0, w)
@@ -222,34 +237,32 @@ def _pairwise_distances_se2(off: _Offsets, chain_a: OdometryChain, chain_b: Odom
     det_v = va * va + vb * vb
     r0, r1, r2 = (va * tx + vb * ty) / det_v, (-vb * tx + va * ty) / det_v, w
     # X = S_p + S_q + odometry of robot a between the two closures
-    sign_a = np.where(off.rows_a[row] >= off.rows_a[col], 1.0, -1.0)
-    sign_b = np.where(off.rows_b[row] >= off.rows_b[col], 1.0, -1.0)
+    rows_a, rows_b = off.rows_a, off.rows_b
+    sign_a = np.where(rows_a[q] >= rows_a[p], 1.0, -1.0)
+    sign_b = np.where(rows_b[q] >= rows_b[p], 1.0, -1.0)
     s6 = _sym6(off.s)
-    ca6, cb6 = _sym6(chain_a.cumulative[off.rows_a]), _sym6(chain_b.cumulative[off.rows_b])
-    xx, xy, xt, yy, yt, tt = (
-        sp[col] + sp[row] + sign_a * (ca[row] - ca[col]) for sp, ca in zip(s6, ca6)
-    )
+    ca6, cb6 = _sym6(chain_a.cumulative[rows_a]), _sym6(chain_b.cumulative[rows_b])
+    xx, xy, xt, yy, yt, tt = (sp[p] + sp[q] + sign_a * (ca[q] - ca[p]) for sp, ca in zip(s6, ca6))
     # congruence by Ad(W_q^-1) = [[R_q^T, u], [0, 1]], u = (y', -x') with (x', y') = -R_q^T t_q
-    ux = (s * wx - c * wy)[row]
-    uy = (c * wx + s * wy)[row]
-    a00, a01, a10, a11 = c[row], s[row], -s[row], c[row]
+    ux = (s * wx - c * wy)[q]
+    uy = (c * wx + s * wy)[q]
+    a00, a01, a10, a11 = c[q], s[q], -s[q], c[q]
     rbx, rby = a00 * xt + a01 * yt, a10 * xt + a11 * yt
     m00 = a00 * a00 * xx + 2 * a00 * a01 * xy + a01 * a01 * yy
     m01 = a00 * a10 * xx + (a00 * a11 + a01 * a10) * xy + a01 * a11 * yy
     m11 = a10 * a10 * xx + 2 * a10 * a11 * xy + a11 * a11 * yy
-    k00 = m00 + 2 * ux * rbx + tt * ux * ux + sign_b * (cb6[0][row] - cb6[0][col])
-    k01 = m01 + ux * rby + rbx * uy + tt * ux * uy + sign_b * (cb6[1][row] - cb6[1][col])
-    k11 = m11 + 2 * uy * rby + tt * uy * uy + sign_b * (cb6[3][row] - cb6[3][col])
-    k02 = rbx + tt * ux + sign_b * (cb6[2][row] - cb6[2][col])
-    k12 = rby + tt * uy + sign_b * (cb6[4][row] - cb6[4][col])
-    k22 = tt + sign_b * (cb6[5][row] - cb6[5][col])
+    k00 = m00 + 2 * ux * rbx + tt * ux * ux + sign_b * (cb6[0][q] - cb6[0][p])
+    k01 = m01 + ux * rby + rbx * uy + tt * ux * uy + sign_b * (cb6[1][q] - cb6[1][p])
+    k11 = m11 + 2 * uy * rby + tt * uy * uy + sign_b * (cb6[3][q] - cb6[3][p])
+    k02 = rbx + tt * ux + sign_b * (cb6[2][q] - cb6[2][p])
+    k12 = rby + tt * uy + sign_b * (cb6[4][q] - cb6[4][p])
+    k22 = tt + sign_b * (cb6[5][q] - cb6[5][p])
     # r^T K^-1 r with the adjugate of the symmetric 3x3 K
     i00, i01, i02 = k11 * k22 - k12 * k12, k02 * k12 - k01 * k22, k01 * k12 - k02 * k11
     i11, i12, i22 = k00 * k22 - k02 * k02, k01 * k02 - k00 * k12, k00 * k11 - k01 * k01
     det = k00 * i00 + k01 * i01 + k02 * i02
     quad = i00 * r0 * r0 + i11 * r1 * r1 + i22 * r2 * r2 + 2 * (i01 * r0 * r1 + i02 * r0 * r2 + i12 * r1 * r2)
-    out = np.triu(quad / det, k=1)
-    return out + out.T
+    return quad / det
 
 
 def _normalised(c: Closure, group: LieGroup, first: str) -> Closure:
@@ -275,8 +288,7 @@ def pcm_select(closures: Sequence[Closure], chains: Mapping[str, OdometryChain],
     odo = np.full(n, np.nan)
     group = lie_group_of(closures[0].pose) if n else None
     dof = group.dim if group else 3
-    pair_bound = cfg.pairwise_threshold if cfg.pairwise_threshold is not None else chi2_bound(cfg.pairwise_confidence, dof)
-    odo_bound = cfg.odometry_threshold if cfg.odometry_threshold is not None else chi2_bound(cfg.odometry_confidence, dof)
+    pair_bound, odo_bound = pcm_bounds(cfg, dof)
     if not cfg.enabled or n == 0:
         ms = (time.perf_counter() - t0) * 1e3
         return PcmResult(tuple(range(n)), (), consistency, distances, odo, pair_bound, odo_bound, PcmTimings(ms, 0.0, ms))

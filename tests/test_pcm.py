@@ -47,8 +47,9 @@ def load_g2o(name: str) -> tuple[str, OdometryChain, list[Closure], int, int]:
 
 
 def kimera_cfg(odometry: float, pairwise: float) -> PcmConfig:
-    """Kimera-RPGO's thresholds are on the (unsquared) Mahalanobis norm; ours on its square."""
-    return PcmConfig(odometry_threshold=odometry**2, pairwise_threshold=pairwise**2)
+    """Kimera-RPGO's thresholds are on the (unsquared) Mahalanobis norm; ours on its square. It keeps a clique of
+    any size."""
+    return PcmConfig(odometry_threshold=odometry**2, pairwise_threshold=pairwise**2, min_clique_size=1)
 
 
 @pytest.fixture(scope="module")
