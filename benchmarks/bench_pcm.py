@@ -1,4 +1,5 @@
-"""PCM benchmark: pcm_select at 50 / 100 / 500 SE(2) inter-robot candidates of one robot pair.
+"""PCM benchmark: pcm_select at 50 / 100 / 500 SE(2) inter-robot candidates of one robot pair, and the incremental
+PCM's cost per new closure once 100 / 1,000 / 3,000 closures of the pair are held.
 
 Each trial draws a fresh mission-like scene: a 300-keyframe USV chain and AUV chain (AUV in its own, offset frame),
 40 % true closures with registration-level noise, 10 % perceptually aliased closures that agree with each other on a
@@ -14,6 +15,7 @@ import numpy as np
 
 from onboard_usv.graph_config import PcmConfig
 from onboard_usv.pcm import Closure, OdometryChain, pcm_select
+from onboard_usv.pcm_incremental import IncrementalPcm
 
 _SIGMAS = np.array([0.1, 0.1, 0.01])
 _STEP_COV = np.diag([0.2, 0.2, 0.02]) ** 2
@@ -87,13 +89,53 @@ def bench_pcm(quick: bool = False, seed: int = 0) -> list[dict[str, float | int 
     return rows
 
 
+def bench_pcm_incremental(quick: bool = False, seed: int = 0) -> list[dict[str, float | int | str]]:
+    """Rows of {module, closures, calls, median_ms, p90_ms, max_ms, searches, exact}: ``IncrementalPcm.add`` timed
+    for the last ``calls`` closures of a scene of ``closures``, after the others were added untimed. ``exact`` is
+    whether the final kept set equals the batch ``pcm_select`` (checked up to 1,000 closures, -1 above)."""
+    rng = np.random.default_rng(seed)
+    cfg = PcmConfig()
+    rows = []
+    for n in (100, 1000, 3000):
+        calls = min(20 if quick else 100, n // 2)
+        closures, chains, _ = make_scene(n, rng)
+        pcm = IncrementalPcm("usv", "auv", cfg)
+        pcm.extend(closures[: n - calls], chains)
+        ms, searches = [], 0
+        for c in closures[n - calls :]:
+            t0 = time.perf_counter()
+            update = pcm.add(c, chains)
+            ms.append((time.perf_counter() - t0) * 1e3)
+            searches += update.resolved
+        exact = int(set(pcm.kept_indices) == set(pcm_select(closures, chains, cfg).kept_indices)) if n <= 1000 else -1
+        rows.append(
+            {
+                "module": "pcm_incremental",
+                "closures": n,
+                "calls": calls,
+                "median_ms": float(np.median(ms)),
+                "p90_ms": float(np.percentile(ms, 90)),
+                "max_ms": float(np.max(ms)),
+                "searches": searches,
+                "exact": exact,
+            }
+        )
+    return rows
+
+
 def main() -> None:
-    """Print the PCM benchmark table."""
+    """Print the PCM benchmark tables."""
     print(f"{'candidates':>10} {'calls':>5} {'median':>8} {'p90':>8} {'max':>8} {'consist':>8} {'clique':>8} {'exact':>6}")
     for r in bench_pcm():
         print(
             f"{r['candidates']:>10} {r['calls']:>5} {r['median_ms']:>8.2f} {r['p90_ms']:>8.2f} {r['max_ms']:>8.2f} "
             f"{r['consistency_ms']:>8.2f} {r['clique_ms']:>8.2f} {r['exact_rate']:>6.2f}"
+        )
+    print(f"\n{'closures':>10} {'calls':>5} {'median':>8} {'p90':>8} {'max':>8} {'searches':>8} {'exact':>6}  (per new closure)")
+    for r in bench_pcm_incremental():
+        print(
+            f"{r['closures']:>10} {r['calls']:>5} {r['median_ms']:>8.2f} {r['p90_ms']:>8.2f} {r['max_ms']:>8.2f} "
+            f"{r['searches']:>8} {r['exact']:>6}"
         )
 
 

@@ -143,6 +143,14 @@ def pcm(quick: bool) -> list[BenchRow]:
                      {"exact_rate": round(float(r["exact_rate"]), 3)}) for r in bench_pcm(quick)]
 
 
+def pcm_incremental(quick: bool) -> list[BenchRow]:
+    from benchmarks.bench_pcm import bench_pcm_incremental
+
+    return [BenchRow("pcm_incremental", f"per new closure at {r['closures']:,} closures", int(r["calls"]), float(r["median_ms"]),
+                     float(r["p90_ms"]), float(r["max_ms"]), KEYFRAME_MS, 10.0 if r["closures"] == 3000 else None,
+                     {"searches": int(r["searches"]), "exact": int(r["exact"])}) for r in bench_pcm_incremental(quick)]
+
+
 def graph(quick: bool) -> list[BenchRow]:
     from benchmarks.bench_graph import bench_graph
 
@@ -180,6 +188,7 @@ MODULES: dict[str, Callable[[bool], list[BenchRow]]] = {
     "candidates": candidates,
     "registration": registration,
     "pcm": pcm,
+    "pcm_incremental": pcm_incremental,
     "graph": graph,
     "replay": replay,
 }
