@@ -15,6 +15,7 @@ import math
 import sys
 import tempfile
 import time
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,22 +25,23 @@ from numpy.typing import NDArray
 from drivers import vectornav
 from drivers.replay import ReplaySource
 from drivers.velodyne import RevolutionAssembler, Scan
-from onboard_usv.config import LidarOdometryConfig, UsvConfig
+from onboard_usv.config import UsvConfig
 from onboard_usv.lidar_odometry import LidarOdometry
 from onboard_usv.lidar_preprocess import preprocess_scan
 from protocol.errors import WaterlineError
 from protocol.geometry import wrap_angle
 from tools.evaluate import truth_at
 
-# (max_range m, voxel_size m, max_points_per_voxel): KISS-ICP's defaults for 100 m first, then one change at a time
+# (max_range m, voxel_size m, max_points_per_voxel): KISS-ICP's defaults for 100 m first, then a few changes
 SETTINGS: tuple[tuple[float, float, int], ...] = (
     (100.0, 1.0, 20),
     (100.0, 0.5, 20),
     (100.0, 1.5, 20),
     (100.0, 1.0, 10),
-    (100.0, 1.5, 10),
     (60.0, 1.0, 20),
-    (60.0, 1.0, 10),
+    (60.0, 1.5, 20),
+    (60.0, 1.5, 10),
+    (40.0, 1.0, 20),
 )
 
 
@@ -93,14 +95,14 @@ def _relative(truth: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.column_stack([c * dx + s * dy, -s * dx + c * dy, wrap_angle(truth[:, 2] - t0)])
 
 
-def run(mission: Path, settings: tuple[tuple[float, float, int], ...] = SETTINGS) -> list[SweepRow]:
+def run(mission: Path, settings: tuple[tuple[float, float, int], ...] = SETTINGS) -> Iterator[SweepRow]:
+    """One row per setting, as each finishes."""
     cfg = UsvConfig()
     scans, truth = usv_scans(mission, cfg)
     if len(scans) < 2:
         raise WaterlineError(f"{mission}: fewer than two LiDAR revolutions")
     ref = _relative(truth)
     travelled = float(np.sum(np.hypot(*np.diff(ref[:, :2], axis=0).T)))
-    rows = []
     for max_range, voxel, per_voxel in settings:
         odo = LidarOdometry(
             cfg.odometry.model_copy(update={"max_range": max_range, "voxel_size": voxel, "max_points_per_voxel": per_voxel})
@@ -112,27 +114,28 @@ def run(mission: Path, settings: tuple[tuple[float, float, int], ...] = SETTINGS
         e = np.asarray(est)
         err = np.hypot(*(e[:, :2] - ref[:, :2]).T)
         ms = 1e3 * np.asarray(odo.timings_s)
-        rows.append(SweepRow(max_range, voxel, per_voxel, float(np.median(ms)), float(np.percentile(ms, 90)),
-                             float(np.sqrt(np.mean(err**2))), 100.0 * float(err[-1]) / max(travelled, 1e-9),
-                             math.degrees(abs(float(wrap_angle(e[-1, 2] - ref[-1, 2]))))))
-    return rows
+        yield SweepRow(max_range, voxel, per_voxel, float(np.median(ms)), float(np.percentile(ms, 90)),
+                       float(np.sqrt(np.mean(err**2))), 100.0 * float(err[-1]) / max(travelled, 1e-9),
+                       math.degrees(abs(float(wrap_angle(e[-1, 2] - ref[-1, 2])))))
+
+
+def _print_table(rows: Iterable[SweepRow]) -> None:
+    print(f"{'range m':>8}{'voxel m':>8}{'pts/vox':>8}{'med ms':>8}{'p90 ms':>8}{'rmse m':>8}{'drift %':>8}{'yaw deg':>8}", flush=True)
+    for r in rows:
+        print(f"{r.max_range_m:>8.0f}{r.voxel_size_m:>8.2f}{r.max_points_per_voxel:>8}{r.median_ms:>8.1f}{r.p90_ms:>8.1f}"
+              f"{r.rmse_m:>8.3f}{r.final_drift_pct:>8.2f}{r.final_yaw_deg:>8.2f}", flush=True)
 
 
 def main() -> None:
     if len(sys.argv) > 1:
-        mission = Path(sys.argv[1])
-        rows = run(mission)
-    else:
-        from tools.sim.cli import sim
+        _print_table(run(Path(sys.argv[1])))
+        return
+    from tools.sim.cli import sim
 
-        with tempfile.TemporaryDirectory() as tmp:
-            mission = Path(tmp) / "harbor_seed1.mcap"
-            sim("harbor", 1, 40.0, 0, mission)
-            rows = run(mission)
-    print(f"{'range m':>8}{'voxel m':>8}{'pts/vox':>8}{'med ms':>8}{'p90 ms':>8}{'rmse m':>8}{'drift %':>8}{'yaw deg':>8}")
-    for r in rows:
-        print(f"{r.max_range_m:>8.0f}{r.voxel_size_m:>8.2f}{r.max_points_per_voxel:>8}{r.median_ms:>8.1f}{r.p90_ms:>8.1f}"
-              f"{r.rmse_m:>8.3f}{r.final_drift_pct:>8.2f}{r.final_yaw_deg:>8.2f}")
+    with tempfile.TemporaryDirectory() as tmp:
+        mission = Path(tmp) / "harbor_seed1.mcap"
+        sim("harbor", 1, 40.0, 0, mission)
+        _print_table(run(mission))
 
 
 if __name__ == "__main__":

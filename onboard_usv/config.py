@@ -25,14 +25,16 @@ class LidarPreprocessConfig(BaseModel):
 
 
 class LidarOdometryConfig(BaseModel):
-    """KISS-ICP settings (kiss_icp.config.KISSConfig fields); the defaults are KISS-ICP's own for 100 m range."""
+    """KISS-ICP settings (kiss_icp.config.KISSConfig fields). Range, voxel size and points per voxel are chosen for
+    the 10 Hz VLP-32C by ``python -m benchmarks.kiss_icp_sweep`` (simulated harbour, seed 1, 40 s): against KISS-ICP's
+    own 100 m / 1.0 m / 20, a third of the time per revolution and less drift; the rest are KISS-ICP's defaults."""
 
     model_config = ConfigDict(extra="forbid")
 
-    max_range: float = Field(100.0, gt=0.0, description="KISS-ICP data.max_range (m).")
+    max_range: float = Field(60.0, gt=0.0, description="KISS-ICP data.max_range (m): farther returns are not used for odometry.")
     min_range: float = Field(0.0, ge=0.0, description="KISS-ICP data.min_range (m).")
     deskew: bool = Field(True, description="KISS-ICP data.deskew: motion-compensate each scan with its per-point times.")
-    voxel_size: float = Field(1.0, gt=0.0, description="KISS-ICP mapping.voxel_size (m); KISS-ICP's default is max_range / 100.")
+    voxel_size: float = Field(1.5, gt=0.0, description="KISS-ICP mapping.voxel_size (m); KISS-ICP's default is max_range / 100.")
     max_points_per_voxel: int = Field(20, ge=1, description="KISS-ICP mapping.max_points_per_voxel.")
     initial_threshold: float = Field(2.0, gt=0.0, description="KISS-ICP adaptive_threshold.initial_threshold (m).")
     min_motion_th: float = Field(0.1, ge=0.0, description="KISS-ICP adaptive_threshold.min_motion_th (m).")

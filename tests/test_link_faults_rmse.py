@@ -13,6 +13,8 @@ from tests.test_mission_faults import FAULTS
 from tools.config import WaterlineConfig
 from tools.sim.cli import sim
 
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def merging_mission(tmp_path_factory: pytest.TempPathFactory) -> Path:
