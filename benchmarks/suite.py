@@ -136,19 +136,17 @@ def registration(quick: bool) -> list[BenchRow]:
 
 
 def pcm(quick: bool) -> list[BenchRow]:
-    from benchmarks.bench_pcm import bench_pcm
+    """Batch PCM over all candidates, then the incremental PCM's cost per new closure."""
+    from benchmarks.bench_pcm import bench_pcm, bench_pcm_incremental
 
-    return [BenchRow("pcm", f"{r['candidates']} candidates", int(r["calls"]), float(r["median_ms"]), float(r["p90_ms"]),
-                     float(r["max_ms"]), KEYFRAME_MS, 6.0 if r["candidates"] == 100 else None,
-                     {"exact_rate": round(float(r["exact_rate"]), 3)}) for r in bench_pcm(quick)]
-
-
-def pcm_incremental(quick: bool) -> list[BenchRow]:
-    from benchmarks.bench_pcm import bench_pcm_incremental
-
-    return [BenchRow("pcm_incremental", f"per new closure at {r['closures']:,} closures", int(r["calls"]), float(r["median_ms"]),
-                     float(r["p90_ms"]), float(r["max_ms"]), KEYFRAME_MS, 10.0 if r["closures"] == 3000 else None,
-                     {"searches": int(r["searches"]), "exact": int(r["exact"])}) for r in bench_pcm_incremental(quick)]
+    batch = [BenchRow("pcm", f"{r['candidates']} candidates", int(r["calls"]), float(r["median_ms"]), float(r["p90_ms"]),
+                      float(r["max_ms"]), KEYFRAME_MS, 6.0 if r["candidates"] == 100 else None,
+                      {"exact_rate": round(float(r["exact_rate"]), 3)}) for r in bench_pcm(quick)]
+    incremental = [BenchRow("pcm_incremental", f"per new closure at {r['closures']:,} closures", int(r["calls"]),
+                            float(r["median_ms"]), float(r["p90_ms"]), float(r["max_ms"]), KEYFRAME_MS,
+                            10.0 if r["closures"] == 3000 else None, {"searches": int(r["searches"]), "exact": int(r["exact"])})
+                   for r in bench_pcm_incremental(quick)]
+    return batch + incremental
 
 
 def graph(quick: bool) -> list[BenchRow]:
@@ -188,7 +186,6 @@ MODULES: dict[str, Callable[[bool], list[BenchRow]]] = {
     "candidates": candidates,
     "registration": registration,
     "pcm": pcm,
-    "pcm_incremental": pcm_incremental,
     "graph": graph,
     "replay": replay,
 }
