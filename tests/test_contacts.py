@@ -123,6 +123,7 @@ def test_every_truncation_and_any_trailing_byte_is_rejected() -> None:
             decode_contacts(blob + b"\x00")
 
 
+@pytest.mark.slow
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(contact_sets())
 def test_no_blob_is_a_truncation_of_another(case: tuple[np.ndarray, tuple[int, int]]) -> None:

@@ -183,6 +183,7 @@ def test_play_record_gives_the_same_units_byte_exact(tmp_path: Path) -> None:
     assert times == sorted(times) and abs(times[0] - time.time_ns()) < 60e9  # host receive time, in order
 
 
+@pytest.mark.slow
 def test_waterline_play_cli_and_a_killed_recorder_keeps_complete_chunks(tmp_path: Path) -> None:
     """`waterline play --config` to a `waterline record` that is SIGKILLed: every complete chunk survives."""
     src = tmp_path / "real.mcap"
@@ -285,6 +286,7 @@ def mission_live(mission: Path, tmp_path: Path) -> dict[str, Any]:
     }
 
 
+@pytest.mark.slow
 def test_play_auv_run_usv_run_live_end_to_end(mission: Path, tmp_path: Path) -> None:
     """play -> `auv run` (frames to a UDP modem) -> `usv run` (VLP UDP + modem UDP) -> the replay's outputs."""
     live = mission_live(mission, tmp_path)

@@ -32,6 +32,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import pytest
+
 from drivers.live_config import LiveConfig
 from drivers.record import Recorder
 from drivers.replay import ReplaySource
@@ -143,6 +145,7 @@ def stop(procs: list[Cli], player: Player, play: threading.Thread | None = None)
     player.close()
 
 
+@pytest.mark.slow
 def test_sigkilled_live_pipelines_keep_their_chunks_and_the_usv_resumes(short_mission: Path, tmp_path: Path) -> None:
     """play -> `auv run` + `usv run`, each SIGKILLed at its own random point; then `usv run --resume`."""
     seed = int(os.environ.get("WATERLINE_KILL_SEED", time.time_ns()))  # set it to rerun a failed draw

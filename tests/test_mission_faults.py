@@ -54,6 +54,7 @@ def faulty(mission: Path, tmp_path_factory: pytest.TempPathFactory) -> ReplayRes
     return run_replay([mission], tmp_path_factory.mktemp("faulty"), _cfg(KEY, **FAULTS))
 
 
+@pytest.mark.slow
 def test_lossy_link_with_a_key_completes_and_accepts_only_what_was_sent(faulty: ReplayResult) -> None:
     (robot, auv), = faulty.auv_pipes.items()
     sent = {k.message.keyframe_index: decode_message(encode_message(k.message)) for k in auv.keyframes}
@@ -77,6 +78,7 @@ def test_lossy_link_with_a_key_completes_and_accepts_only_what_was_sent(faulty: 
     assert (faulty.out_dir / "metrics.json").is_file()
 
 
+@pytest.mark.slow
 def test_usv_with_a_key_rejects_and_counts_strangers_frames(mission: Path, faulty: ReplayResult) -> None:
     (robot, auv), = faulty.auv_pipes.items()
     robot_id = auv.robot_id
