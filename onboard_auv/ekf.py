@@ -1,11 +1,18 @@
 """The AUV's dead-reckoning EKF (filterpy): DVL bottom-track velocity, IMU attitude and rates, depth.
 
 State (12): world position x y z, world velocity vx vy vz, Euler angles roll pitch yaw (R = Rz Ry Rx, body
-x forward y left z up, world x east y north z up), and the Euler-angle rates. The motion model is the paper's
-free particle: constant world velocity and constant angular rate driven by white acceleration noise. Keeping
-the velocity in the world frame makes the prediction linear (F, Q of a constant-velocity model); the
-nonlinearity is in the DVL measurement ``v_dvl = R_dvl^T (R(rpy)^T v_world + omega_body x r_dvl)``, whose
-Jacobian (numerical, central differences) couples heading uncertainty into the position.
+x forward y left z up, world x east y north z up), and the Euler-angle rates. The motion model is a free
+particle whose velocity is constant relative to the heading (a vehicle goes where it points): over a step
+the attitude advances by its rates and the world velocity turns about the vertical with the heading,
+``v' = Rz(yaw_rate dt) v``, the position advancing by the mean of the two; white acceleration noise drives
+velocity and angular rate. Roll and pitch wobble do not turn the velocity. With bottom lock this differs from
+a constant world velocity only by the turn; without lock it keeps the vehicle on its turn instead of
+sending it straight. The DVL measurement is ``v_dvl = R_dvl^T (R(rpy)^T v_world + omega_body x
+r_dvl)``; its Jacobian and the motion model's (numerical, central differences) couple heading uncertainty
+into the position.
+
+The AUV's own frame starts at its first pose: x and y at the origin, z at the first depth reading (the depth
+sensor fixes z outright, as the first attitude fixes the attitude).
 
 Inputs are plain values in these frames (convert NED/FRD sensors first, e.g. with ``attitude_ned_to_enu``):
 ``v_dvl`` is the vehicle's velocity over ground expressed in the DVL's own axes; attitude is ENU/FLU; depth
@@ -74,6 +81,17 @@ def _jacobian(h: Measurement, x: FloatArray, eps: float = 1e-6) -> FloatArray:
     return (y[: x.size] - y[x.size :]).T / (2 * eps)
 
 
+def _propagate(x: FloatArray, dt: float) -> FloatArray:
+    """The motion model over dt on (n, 12) states: attitude by its rates, velocity turning with the heading."""
+    out = x.copy()
+    out[:, ATT] = x[:, ATT] + x[:, RATE] * dt
+    turn = x[:, 11] * dt  # heading change: the velocity turns with it about the vertical
+    c, s = np.cos(turn), np.sin(turn)
+    out[:, 3], out[:, 4] = c * x[:, 3] - s * x[:, 4], s * x[:, 3] + c * x[:, 4]
+    out[:, POS] = x[:, POS] + 0.5 * (x[:, VEL] + out[:, VEL]) * dt
+    return out
+
+
 @dataclass(slots=True)
 class EkfStats:
     """Inputs applied and dropped, by kind."""
@@ -125,6 +143,7 @@ class AuvEkf:
         self._t: float | None = None
         self._last: dict[str, float] = {}
         self._attitude_known = False
+        self._depth_known = False
         self._dvl_rejects = 0
 
     # ---- state --------------------------------------------------------------------------------------
@@ -168,13 +187,12 @@ class AuvEkf:
         if not dt > 0.0:
             return
         f, c = self._f, self.cfg
-        F = np.eye(12)
-        F[POS, VEL] = F[ATT, RATE] = np.eye(3) * dt
         q = np.zeros((12, 12))
         q[:6, :6] = Q_continuous_white_noise(2, dt, c.accel_noise**2, block_size=3, order_by_dim=False)
         q[6:, 6:] = Q_continuous_white_noise(2, dt, c.angular_accel_noise**2, block_size=3, order_by_dim=False)
-        f.F, f.Q = F, q
-        f.predict()
+        F = _jacobian(lambda xs: _propagate(xs, dt), f.x)
+        f.x = _propagate(f.x.reshape(1, -1), dt).reshape(-1, 1)
+        f.P = F @ f.P @ F.T + q
         self._wrap()
         self._t = float(t)
         self.stats.predictions += 1
@@ -291,6 +309,12 @@ class AuvEkf:
         def h(x: FloatArray) -> FloatArray:
             return -(x[:, 2:3] + _rotations(x[:, ATT])[:, 2, :] @ self._lever_depth[:, None])
 
+        if not self._depth_known:  # first fix: z is the sensor's depth, not the start's guess
+            f = self._f
+            f.x[2, 0] -= depth - float(h(f.x.reshape(1, -1))[0, 0])
+            f.P[2, :] = f.P[:, 2] = 0.0
+            f.P[2, 2] = self.cfg.depth_noise_m**2
+            self._depth_known = True
         self._update(np.array([depth]), h, np.array([[self.cfg.depth_noise_m**2]]))
         self.stats.depth_updates += 1
         return True

@@ -163,8 +163,9 @@ def test_dvl_outlier_is_gated_and_inputs_before_attitude_wait() -> None:
     assert not ekf.update_dvl(T0, [1.0, 0.0, 0.0], True) and ekf.stats.dvl_before_attitude == 1
     for ev in events(Truth(0.0, 0.0), 20.0, 2):
         feed(ekf, ev)
-    v = ekf.velocity()
     t = ekf.time + 0.2
+    ekf.predict_to(t)  # the motion model turns the velocity with the heading; the rejected fix must not move it
+    v = ekf.velocity()
     assert not ekf.update_dvl(t, [5.0, 5.0, 5.0], True) and ekf.stats.dvl_rejected == 1
     assert np.allclose(ekf.velocity(), v, atol=1e-9)
     assert not ekf.update_dvl(t + 0.2, [math.nan, 0, 0], True) and ekf.stats.non_finite == 1
