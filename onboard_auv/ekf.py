@@ -154,6 +154,11 @@ class AuvEkf:
         return self._t
 
     @property
+    def ready(self) -> bool:
+        """True once attitude, depth and a DVL velocity have been applied: before that the pose is a guess."""
+        return self._attitude_known and self._depth_known and self.stats.dvl_updates > 0
+
+    @property
     def state(self) -> FloatArray:
         """The 12-vector (copy)."""
         return self._f.x.reshape(-1).copy()

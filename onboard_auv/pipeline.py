@@ -14,12 +14,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from drivers import mavlink_depth, nortek, oculus, vectornav
+from drivers import mavlink_depth, oculus
 from drivers.source import RawMessage, RobotInfo
 from onboard_auv.cfar import cfar_detect, contacts
 from onboard_auv.config import AuvConfig
 from onboard_auv.ekf import AuvEkf
 from onboard_auv.keyframes import KeyframeSelector
+from onboard_auv.nav_inputs import dvl_velocity, imu_attitude
 from protocol.config import FrameConfig
 from protocol.contacts import encode_contacts
 from protocol.frames import fragment, initial_sequence
@@ -38,6 +39,25 @@ class Keyframe:
     n_contacts: int
     message_bytes: int
     frames: int
+
+
+@dataclass(frozen=True, slots=True)
+class KeyframePose:
+    """The EKF's dead reckoning at one keyframe, in the AUV's own frame (origin at its start, z up).
+
+    ``stamp`` is the host receive time (s, UNIX epoch) of the DVL unit that made the keyframe; angles in
+    radians (R = Rz(yaw) Ry(pitch) Rx(roll)); ``covariance_xy_yaw`` the EKF's 3 x 3 covariance of x, y, yaw.
+    """
+
+    index: int
+    stamp: float
+    x: float
+    y: float
+    z: float
+    roll: float
+    pitch: float
+    yaw: float
+    covariance_xy_yaw: np.ndarray
 
 
 @dataclass(slots=True)
@@ -109,14 +129,21 @@ class AuvPipeline:
             self._sonar(t, msg.data)
         return []
 
+    def keyframe_poses(self) -> list[KeyframePose]:
+        """The dead-reckoning pose of every keyframe sent so far: the AUV's trajectory whenever nothing merges."""
+        out = []
+        for k in self.keyframes:
+            m = k.message
+            out.append(KeyframePose(m.keyframe_index, m.stamp, *m.pose, covariance_xy_yaw=np.array(m.covariance, dtype=np.float64)))
+        return out
+
     def _dvl(self, t: float, data: bytes) -> list[RawMessage]:
-        bt = nortek.decode_unit(data)
-        ok = isinstance(bt, nortek.BottomTrack | nortek.PnorVelocity) and bt.kind != "water_track"
-        self.stats.count("dvl", ok)
-        if not ok:
+        d = dvl_velocity(data, self.cfg.ekf.water_sound_speed_mps)
+        self.stats.count("dvl", d is not None)
+        if d is None:
             return []
-        self._track_lock(t, bool(bt.valid))
-        self.ekf.update_dvl(t, np.asarray(bt.vel_xyz, dtype=np.float64), bt.valid)
+        self._track_lock(t, d.valid)
+        self.ekf.update_dvl(t, d.vel_dvl_mps, d.valid)
         return self._maybe_keyframe(t)
 
     def _track_lock(self, t: float, valid: bool) -> None:
@@ -135,12 +162,10 @@ class AuvPipeline:
             log.warning("%s: DVL regained bottom lock at t=%.3f after %.1f s", self.robot, t, outage)
 
     def _imu(self, t: float, data: bytes) -> None:
-        rec = vectornav.decode_unit(data)
-        att = vectornav.attitude_from(rec) if rec is not None else None
-        self.stats.count("imu", att is not None)
-        if att is None:
+        body = imu_attitude(data, self.imu_extrinsic)
+        self.stats.count("imu", body is not None)
+        if body is None:
             return
-        body = vectornav.body_attitude(att, self.imu_extrinsic)
         if self._last_yaw is not None and abs(float(wrap_angle(body.yaw - self._last_yaw))) > self.cfg.yaw_jump_rad:
             self.stats.imu_yaw_jumps += 1
             log.warning("%s: IMU heading jumped by %.1f deg at t=%.3f", self.robot, float(np.degrees(wrap_angle(body.yaw - self._last_yaw))), t)
@@ -175,6 +200,8 @@ class AuvPipeline:
         self.pings.append(_Ping(t, ping))
 
     def _maybe_keyframe(self, t: float) -> list[RawMessage]:
+        if not self.ekf.ready:
+            return []  # no keyframe on a pose the EKF has not fixed yet
         x, y, z, roll, pitch, yaw = self.ekf.pose()
         if not self.selector.offer(t, (x, y, yaw)):
             return []

@@ -1,0 +1,143 @@
+"""The EKF's dead reckoning against a plain DVL + attitude integration of the same records and the truth.
+
+Hand-built recordings (``nav_streams``) vary the mounts (identity, upside down, yawed), lever arms with a yaw
+rate, trim pitch and roll, sensor clocks that differ from the host's, the DVL's sound speed and bottom-lock
+outages in a turn; each runs through the AUV pipeline exactly as a recording would.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from onboard_auv.dead_reckoning import integrate, nav_records
+from onboard_auv.nav_inputs import dvl_velocity, sound_speed_scale
+from onboard_auv.pipeline import AuvPipeline
+from protocol.geometry import Extrinsic, transform_points_2d
+from tools.config import WaterlineConfig
+from tools.evaluate import fit_se2
+
+sys.path.insert(0, str(Path(__file__).parent))
+from nav_streams import ROBOT, T0_UNIX, NavCase  # noqa: E402
+
+D = math.radians
+DVL_DOWN = Extrinsic(0.3, 0.1, -0.25, math.pi, 0.0, D(45))  # facing down, turned 45 deg, off the body origin
+IMU_DOWN = Extrinsic(0.0, 0.0, 0.1, math.pi, 0.0, D(-30))  # upside down, turned
+DEPTH_AFT = Extrinsic(-0.4, 0.0, 0.1)
+NOISE = dict(dvl_noise_mps=0.01, attitude_noise_rad=D(0.05), yaw_noise_rad=D(0.2), rate_noise_radps=0.002, depth_noise_m=0.01)
+
+
+def ekf_track(case: NavCase, water_sound_speed_mps: float | None = None) -> tuple[np.ndarray, np.ndarray, AuvPipeline]:
+    """The EKF's position after every DVL unit, at that unit's host receive time, and the pipeline."""
+    cfg = WaterlineConfig()
+    cfg.auv.ekf.water_sound_speed_mps = water_sound_speed_mps
+    pipe = AuvPipeline(ROBOT, 1, case.info, cfg.auv, cfg.frames)
+    t, xyz = [], []
+    for msg in case.messages():
+        pipe.process(msg)
+        if msg.channel == "dvl/raw" and pipe.ekf.stats.dvl_updates:
+            t.append(msg.log_time * 1e-9)
+            xyz.append(pipe.ekf.pose()[:3])
+    return np.array(t), np.array(xyz), pipe
+
+
+def plain_track(case: NavCase, water_sound_speed_mps: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    dr = integrate(nav_records(case.messages(), ROBOT, case.info, water_sound_speed_mps), case.dvl)
+    return dr.t_s, dr.xyz_m
+
+
+def errors(case: NavCase, t: np.ndarray, xyz: np.ndarray) -> tuple[float, float]:
+    """(RMSE after an SE(2) fit to the truth, m; true over estimated distance between the end points)."""
+    true = case.position(t - T0_UNIX)[:, :2]
+    est = transform_points_2d(fit_se2(xyz[:, :2], true), xyz[:, :2])
+    rmse = float(np.sqrt(np.mean(np.sum((est - true) ** 2, axis=1))))
+    return rmse, float(np.linalg.norm(true[-1] - true[0]) / np.linalg.norm(est[-1] - est[0]))
+
+
+EXACT = [
+    NavCase("identity"),
+    NavCase("pitch_3deg", pitch_rad=D(3.0)),
+    NavCase("pitch_10deg_roll_5deg", pitch_rad=D(10.0), roll_rad=D(-5.0)),
+    NavCase("dvl_down_yaw45_lever", dvl=DVL_DOWN),
+    NavCase("imu_upside_down_yawed", imu=IMU_DOWN, pitch_rad=D(-6.0)),
+    NavCase("turn_lever_pitch", yaw_rate_radps=0.2, pitch_rad=D(5.0), dvl=DVL_DOWN, imu=IMU_DOWN, depth_sensor=DEPTH_AFT),
+    NavCase("sensor_clocks", dvl_clock_offset_s=3600.7, imu_clock_offset_s=55.0, clock_drift_ppm=80.0, latency_s=0.02),
+]
+
+
+@pytest.mark.parametrize("case", EXACT, ids=[c.name for c in EXACT])
+def test_noise_free_tracks_are_the_truth(case: NavCase) -> None:
+    case = NavCase(**{**case.__dict__, "duration_s": 30.0})
+    t, xyz, pipe = ekf_track(case)
+    tp, xyzp = plain_track(case)
+    rmse_ekf, scale_ekf = errors(case, t, xyz)
+    rmse_plain, scale_plain = errors(case, tp, xyzp)
+    assert rmse_plain < 0.005 and abs(scale_plain - 1.0) < 1e-3, (rmse_plain, scale_plain)
+    assert rmse_ekf < 0.005 and abs(scale_ekf - 1.0) < 1e-3, (rmse_ekf, scale_ekf)  # pitch does not shorten the track
+    assert rmse_ekf <= rmse_plain + 0.002
+    assert pipe.ekf.stats.dvl_rejected == 0  # no start-up transient for the gate to refuse
+    assert abs(pipe.ekf.pose()[2] + case.depth_m) < 0.01
+
+
+def test_sound_speed_of_the_water_rescales_the_dvl() -> None:
+    case = NavCase("sound_speed", duration_s=30.0, sound_speed_used_mps=1500.0, sound_speed_water_mps=1480.0, dvl=DVL_DOWN)
+    for water, want_scale in ((None, 1500.0 / 1480.0), (1480.0, 1.0)):
+        t, xyz, _ = ekf_track(case, water)
+        tp, xyzp = plain_track(case, water)
+        (rmse_ekf, scale_ekf), (rmse_plain, scale_plain) = errors(case, t, xyz), errors(case, tp, xyzp)
+        assert scale_ekf == pytest.approx(1.0 / want_scale, abs=1e-3) and scale_plain == pytest.approx(1.0 / want_scale, abs=1e-3)
+        assert rmse_ekf <= rmse_plain + 0.002
+    assert rmse_ekf < 0.005
+    assert sound_speed_scale(1500.0, 1480.0) == pytest.approx(1480.0 / 1500.0)
+    assert sound_speed_scale(None, 1480.0) == 1.0 and sound_speed_scale(1500.0, None) == 1.0
+
+
+NOISY = [
+    NavCase("noisy_turn_pitch_mounts", duration_s=60.0, speed_mps=0.5, yaw_rate_radps=0.1, pitch_rad=D(3.0),
+            dvl=DVL_DOWN, imu=IMU_DOWN, depth_sensor=DEPTH_AFT, **NOISE),  # type: ignore[arg-type]
+    NavCase("noisy_outage_in_a_turn", duration_s=60.0, speed_mps=0.5, yaw_rate_radps=0.1, dvl=DVL_DOWN,
+            dropouts_s=((20.0, 26.0), (40.0, 43.0)), seed=1, **NOISE),  # type: ignore[arg-type]
+]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", NOISY, ids=[c.name for c in NOISY])
+def test_noisy_ekf_is_at_least_as_good_as_plain_integration(case: NavCase) -> None:
+    t, xyz, _ = ekf_track(case)
+    tp, xyzp = plain_track(case)
+    rmse_ekf, _ = errors(case, t, xyz)
+    rmse_plain, _ = errors(case, tp, xyzp)
+    assert rmse_ekf <= 1.05 * rmse_plain + 0.002, (rmse_ekf, rmse_plain)
+    assert rmse_ekf < 0.1
+
+
+def test_keyframe_poses_are_the_sent_dead_reckoning() -> None:
+    case = NavCase("keyframes", duration_s=20.0, yaw_rate_radps=0.1, pitch_rad=D(4.0), dvl=DVL_DOWN)
+    _, _, pipe = ekf_track(case)
+    poses = pipe.keyframe_poses()
+    assert len(poses) == len(pipe.keyframes) >= 5
+    for p, k in zip(poses, pipe.keyframes, strict=True):
+        assert p.index == k.message.keyframe_index and p.stamp == k.message.stamp
+        assert (p.x, p.y, p.z, p.roll, p.pitch, p.yaw) == tuple(k.message.pose)
+        assert p.covariance_xy_yaw.shape == (3, 3)
+    t = np.array([p.stamp for p in poses])
+    true = case.position(t - T0_UNIX)
+    xyz = np.array([(p.x, p.y, p.z) for p in poses])
+    assert np.abs(xyz[:, 2] - true[:, 2]).max() < 0.01  # z up, at the vehicle's depth
+    assert errors(case, t, xyz)[0] < 0.005
+
+
+def test_water_track_is_not_bottom_track() -> None:
+    from drivers import nortek
+
+    def sentence(body: str) -> bytes:
+        return f"${body}*{nortek.nmea_checksum(body.encode()):02X}\r\n".encode()
+
+    fields = "1452244916.7508,1.234,-1.234,0.5,0.1,0.0,0.01,10.0,10.0,10.0,10.0"
+    bt, wt = dvl_velocity(sentence("PNORBT7," + fields), None), dvl_velocity(sentence("PNORWT7," + fields), None)
+    assert bt is not None and bt.valid and np.allclose(bt.vel_dvl_mps, [0.5, 0.1, 0.0]) and bt.sound_speed_used_mps is None
+    assert wt is None
