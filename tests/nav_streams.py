@@ -105,7 +105,7 @@ class NavCase:
         return np.arange(phase / rate_hz, self.duration_s, 1.0 / rate_hz)
 
     def _rx_ns(self, t: float) -> int:
-        return int(round((T0_UNIX + t + self.latency_s) * 1e9))
+        return round((T0_UNIX + t + self.latency_s) * 1e9)
 
     def _sensor_clock(self, t: float, offset_s: float) -> float:
         return t * (1.0 + self.clock_drift_ppm * 1e-6) + offset_s
@@ -133,7 +133,7 @@ class NavCase:
             ypr += rng.normal(0.0, [self.yaw_noise_rad, self.attitude_noise_rad, self.attitude_noise_rad])
             w = FLU_TO_FRD @ (r_s.T @ self._omega_body(t)) + rng.normal(0.0, self.rate_noise_radps, 3)
             data = vectornav.encode_binary({
-                "common.time_startup": int(round(self._sensor_clock(t, self.imu_clock_offset_s) * 1e9)),
+                "common.time_startup": round(self._sensor_clock(t, self.imu_clock_offset_s) * 1e9),
                 "common.ypr": tuple(float(v) for v in np.degrees(ypr)),
                 "common.angular_rate": tuple(float(v) for v in w),
             })
@@ -147,7 +147,7 @@ class NavCase:
         for i, t in enumerate(self._times(self.depth_hz, 0.6)):
             depth = self.depth_m - (self._rotation(t) @ lever)[2] + rng.normal(0.0, self.depth_noise_m)
             p_hpa = cfg.surface_pressure_hpa + cfg.fluid_density * cfg.g * depth / 100.0
-            boot_ms = int(round(self._sensor_clock(t, self.imu_clock_offset_s) * 1e3))
+            boot_ms = round(self._sensor_clock(t, self.imu_clock_offset_s) * 1e3)
             data = mavlink_depth.encode_scaled_pressure2(boot_ms, p_hpa, 0.0, 1400, seq=i % 256)
             out.append(RawMessage(f"/{ROBOT}/mavlink/raw", data, self._rx_ns(t)))
         return out

@@ -7,9 +7,8 @@ outages in a turn; each runs through the AUV pipeline exactly as a recording wou
 
 from __future__ import annotations
 
+import dataclasses
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,17 +17,15 @@ from onboard_auv.dead_reckoning import integrate, nav_records
 from onboard_auv.nav_inputs import dvl_velocity, sound_speed_scale
 from onboard_auv.pipeline import AuvPipeline
 from protocol.geometry import Extrinsic, transform_points_2d
+from tests.nav_streams import ROBOT, T0_UNIX, NavCase
 from tools.config import WaterlineConfig
 from tools.evaluate import fit_se2
-
-sys.path.insert(0, str(Path(__file__).parent))
-from nav_streams import ROBOT, T0_UNIX, NavCase  # noqa: E402
 
 D = math.radians
 DVL_DOWN = Extrinsic(0.3, 0.1, -0.25, math.pi, 0.0, D(45))  # facing down, turned 45 deg, off the body origin
 IMU_DOWN = Extrinsic(0.0, 0.0, 0.1, math.pi, 0.0, D(-30))  # upside down, turned
 DEPTH_AFT = Extrinsic(-0.4, 0.0, 0.1)
-NOISE = dict(dvl_noise_mps=0.01, attitude_noise_rad=D(0.05), yaw_noise_rad=D(0.2), rate_noise_radps=0.002, depth_noise_m=0.01)
+NOISE = {"dvl_noise_mps": 0.01, "attitude_noise_rad": D(0.05), "yaw_noise_rad": D(0.2), "rate_noise_radps": 0.002, "depth_noise_m": 0.01}
 
 
 def ekf_track(case: NavCase, water_sound_speed_mps: float | None = None) -> tuple[np.ndarray, np.ndarray, AuvPipeline]:
@@ -71,7 +68,7 @@ EXACT = [
 
 @pytest.mark.parametrize("case", EXACT, ids=[c.name for c in EXACT])
 def test_noise_free_tracks_are_the_truth(case: NavCase) -> None:
-    case = NavCase(**{**case.__dict__, "duration_s": 30.0})
+    case = dataclasses.replace(case, duration_s=30.0)
     t, xyz, pipe = ekf_track(case)
     tp, xyzp = plain_track(case)
     rmse_ekf, scale_ekf = errors(case, t, xyz)

@@ -38,14 +38,15 @@ def mission(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def _cfg(key: str | None = None, **link: float) -> WaterlineConfig:
-    """Defaults, with keyframes every 0.2 m / 0.3 s so that 6 s give a dozen keyframe messages, and frames without
-    erasure coding (``parity: 0``) so that the link loses messages for these tests to count."""
+    """Defaults, with keyframes every 0.2 m / 0.3 s so that 6 s give a dozen keyframe messages, and 256-byte frames
+    without erasure coding (``parity: 0``): a message is two or three frames, so the link loses some messages
+    for these tests to count and delivers others whole."""
     cfg = WaterlineConfig()
     kf = cfg.auv.keyframes.model_copy(update={"translation_m": 0.2, "min_interval_s": 0.3})
     return cfg.model_copy(update={
         "replay": cfg.replay.model_copy(update={"link": cfg.replay.link.model_copy(update=link)}),
         "auv": cfg.auv.model_copy(update={"keyframes": kf}),
-        "frames": FrameConfig(key=key, parity=0.0),
+        "frames": FrameConfig(key=key, parity=0.0, frame_size=256),
     })
 
 
