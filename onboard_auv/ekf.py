@@ -24,9 +24,11 @@ is applied at the filter time without predicting backwards; an older one is drop
 time not after the previous input of the same sensor is dropped: equal is ``stats.duplicates``, earlier is
 ``stats.out_of_order`` (applying a measurement twice would shrink the covariance for nothing).
 
-Lost bottom lock (``valid=False``) only predicts: the velocity keeps its last estimate, the covariance grows
-with the process noise, the pose moves on smoothly. DVL updates before the first attitude are dropped
-(``stats.dvl_before_attitude``), since the velocity cannot be rotated into the world without a heading.
+Lost bottom lock (``valid=False``) only predicts: the velocity keeps its last estimate relative to the
+heading (turning with it), the covariance grows with the process noise, the pose moves on smoothly. DVL
+updates before the first attitude are dropped (``stats.dvl_before_attitude``), since the velocity cannot be
+rotated into the world without a heading. ``ready`` says when attitude, depth and a DVL velocity have all
+been applied (before that the pose is a guess, and the pipeline sends no keyframe).
 """
 
 from __future__ import annotations
