@@ -72,17 +72,26 @@ def nav_records(messages: Iterable[RawMessage], robot: str, info: RobotInfo, wat
     )
 
 
+def _increasing(t: FloatArray) -> BoolArray:
+    """Samples later than every one before them (a repeated or out-of-order time is dropped, as the EKF does)."""
+    keep = np.ones(len(t), dtype=bool)
+    keep[1:] = t[1:] > np.maximum.accumulate(t)[:-1]
+    return keep
+
+
 def integrate(rec: NavRecords, dvl_extrinsic: Extrinsic) -> DeadReckoning:
     """Integrate the DVL velocities rotated by the attitude (module docstring). DVL samples outside the
-    attitude's time span are left out; times must increase within each stream."""
-    if len(rec.att_t_s) < 2 or np.any(np.diff(rec.att_t_s) <= 0) or np.any(np.diff(rec.dvl_t_s) <= 0):
-        raise WaterlineError("dead reckoning needs at least two attitude samples and strictly increasing times")
-    keep = (rec.dvl_t_s >= rec.att_t_s[0]) & (rec.dvl_t_s <= rec.att_t_s[-1])
+    attitude's time span, and samples not later than their stream's previous one, are left out."""
+    att = _increasing(rec.att_t_s)
+    att_t, rpy, rate = rec.att_t_s[att], rec.rpy_rad[att], rec.rate_radps[att]
+    if len(att_t) < 2:
+        raise WaterlineError(f"dead reckoning needs at least two attitude samples, got {len(att_t)}")
+    keep = _increasing(rec.dvl_t_s) & (rec.dvl_t_s >= att_t[0]) & (rec.dvl_t_s <= att_t[-1])
     t = rec.dvl_t_s[keep]
     if len(t) == 0:
         return DeadReckoning(t, np.zeros((0, 3)))
-    rot = Slerp(rec.att_t_s, Rotation.from_euler("ZYX", rec.rpy_rad[:, ::-1]))(t).as_matrix()
-    omega = np.column_stack([np.interp(t, rec.att_t_s, rec.rate_radps[:, i]) for i in range(3)])
+    rot = Slerp(att_t, Rotation.from_euler("ZYX", rpy[:, ::-1]))(t).as_matrix()
+    omega = np.column_stack([np.interp(t, att_t, rate[:, i]) for i in range(3)])
     lever = np.array([dvl_extrinsic.x, dvl_extrinsic.y, dvl_extrinsic.z])
     v_body = rec.vel_dvl_mps[keep] @ dvl_extrinsic.rotation().T - np.cross(omega, lever)
     valid = rec.dvl_valid[keep]

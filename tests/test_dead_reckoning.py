@@ -13,9 +13,10 @@ import math
 import numpy as np
 import pytest
 
-from onboard_auv.dead_reckoning import integrate, nav_records
+from onboard_auv.dead_reckoning import NavRecords, integrate, nav_records
 from onboard_auv.nav_inputs import dvl_velocity, sound_speed_scale
 from onboard_auv.pipeline import AuvPipeline
+from protocol.errors import WaterlineError
 from protocol.geometry import Extrinsic, transform_points_2d
 from tests.nav_streams import ROBOT, T0_UNIX, NavCase
 from tools.config import WaterlineConfig
@@ -138,3 +139,18 @@ def test_water_track_is_not_bottom_track() -> None:
     bt, wt = dvl_velocity(sentence("PNORBT7," + fields), None), dvl_velocity(sentence("PNORWT7," + fields), None)
     assert bt is not None and bt.valid and np.allclose(bt.vel_dvl_mps, [0.5, 0.1, 0.0]) and bt.sound_speed_used_mps is None
     assert wt is None
+
+
+def test_plain_integration_drops_repeated_and_late_samples_and_needs_attitude() -> None:
+    case = NavCase("repeats", duration_s=10.0, yaw_rate_radps=0.2, dvl=DVL_DOWN)
+    msgs = case.messages()
+    messy = [m for i, m in enumerate(msgs) for _ in range(2 if i % 5 == 0 else 1)]  # every fifth unit twice
+    late = next(i for i, m in enumerate(messy) if m.channel == "dvl/raw" and i > 100)
+    messy.insert(late + 3, messy[late - 40])  # an old unit arriving late
+    clean = integrate(nav_records(msgs, ROBOT, case.info, None), case.dvl)
+    got = integrate(nav_records(messy, ROBOT, case.info, None), case.dvl)
+    np.testing.assert_array_equal(got.t_s, clean.t_s)
+    np.testing.assert_allclose(got.xyz_m, clean.xyz_m, atol=1e-12)
+    rec = nav_records(msgs, ROBOT, case.info, None)
+    with pytest.raises(WaterlineError):
+        integrate(NavRecords(rec.dvl_t_s, rec.vel_dvl_mps, rec.dvl_valid, rec.att_t_s[:1], rec.rpy_rad[:1], rec.rate_radps[:1]), case.dvl)
