@@ -57,24 +57,35 @@ def _skew(v: FloatArray) -> FloatArray:
 
 
 def _so3_log(r: FloatArray) -> FloatArray:
-    vee = np.stack([r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]], axis=-1)
-    cos = np.clip((np.trace(r, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
-    theta = np.arccos(cos)
-    sin = np.sin(theta)
-    regular = sin > 1e-6
-    scale = np.where(regular, theta / (2.0 * np.where(regular, sin, 1.0)), 0.5 + theta**2 / 12.0)
-    omega = scale[..., None] * vee
-    near_pi = (cos < 0.0) & (sin < 1e-3)
-    if np.any(near_pi):
-        # theta close to pi: axis from the dominant column of (R + I) / 2 = n n^T, sign from the skew part.
-        rp = r[near_pi]
-        sym = (rp + np.eye(3)) / 2.0
-        col = np.argmax(np.diagonal(sym, axis1=-2, axis2=-1), axis=-1)
-        n = sym[np.arange(len(rp)), :, col] / np.sqrt(sym[np.arange(len(rp)), col, col])[:, None]
-        sign = np.sign(np.einsum("ij,ij->i", n, vee[near_pi]))
-        sign[sign == 0] = 1.0
-        omega[near_pi] = (sign * theta[near_pi])[:, None] * n
-    return omega
+    """Rotation vectors of rotation matrices, accurate at every angle up to and including pi.
+
+    Through the unit quaternion, built with Shepperd's choice of the largest of (w, x, y, z) so that no
+    component is recovered from a difference of nearly equal numbers; the angle is ``2 atan2(|v|, w)`` with
+    ``w >= 0``, which stays exact near pi where ``arccos`` of the trace (and the axis from (R + I) / 2) does not."""
+    r00, r01, r02 = r[..., 0, 0], r[..., 0, 1], r[..., 0, 2]
+    r10, r11, r12 = r[..., 1, 0], r[..., 1, 1], r[..., 1, 2]
+    r20, r21, r22 = r[..., 2, 0], r[..., 2, 1], r[..., 2, 2]
+    trace = r00 + r11 + r22
+    # rows: (w, x, y, z) up to a common positive factor, each accurate when its own leading term is the largest
+    candidates = np.stack(
+        [
+            np.stack([1.0 + trace, r21 - r12, r02 - r20, r10 - r01], axis=-1),
+            np.stack([r21 - r12, 1.0 + 2.0 * r00 - trace, r01 + r10, r02 + r20], axis=-1),
+            np.stack([r02 - r20, r01 + r10, 1.0 + 2.0 * r11 - trace, r12 + r21], axis=-1),
+            np.stack([r10 - r01, r02 + r20, r12 + r21, 1.0 + 2.0 * r22 - trace], axis=-1),
+        ],
+        axis=-2,
+    )
+    best = np.argmax(np.stack([trace, r00, r11, r22], axis=-1), axis=-1)
+    q = np.take_along_axis(candidates, best[..., None, None], axis=-2)[..., 0, :]
+    q = q * np.where(q[..., :1] < 0.0, -1.0, 1.0)  # w >= 0: the angle in [0, pi]
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    v = q[..., 1:]
+    sin_half = np.linalg.norm(v, axis=-1)
+    theta = 2.0 * np.arctan2(sin_half, q[..., 0])
+    small = sin_half < _SMALL
+    scale = np.where(small, 2.0 / np.maximum(q[..., 0], _SMALL), theta / np.where(small, 1.0, sin_half))
+    return scale[..., None] * v
 
 
 def _se3_adjoint(t: FloatArray) -> FloatArray:
