@@ -1,15 +1,17 @@
 """Keyframe message sizes (kbit) side by side: raw image, JPEG q90, CFAR cells as int32 pairs, the paper's
-rectangles (int32 corners), and our lossless encoding; plus encode/decode time of our encoding.
+rectangles (int32 corners), and our lossless encoding; plus encode/decode time of our encoding. Then our
+encoding against the rectangles' delta + Exp-Golomb code and zlib / lzma / bz2 (``tools.message_sizes``).
 
 Run: python -m benchmarks.bench_message_size [--synthetic 20] [--seed 0] [--intensity-threshold T]
-Other images (e.g. simulated missions): call ``size_rows(images)`` and ``markdown_table(rows)``.
+Other images (e.g. simulated missions): ``tools.message_sizes.size_rows(images, cfg)``, then
+``markdown_table(rows)`` and ``comparison_table(rows)``.
 """
 
 from __future__ import annotations
 
 import argparse
 import time
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -19,31 +21,13 @@ from benchmarks.sonar_images import real_ping_image, synthetic_ping
 from onboard_auv.cfar import cfar_detect, contacts
 from onboard_auv.config import CfarConfig
 from protocol.config import FrameConfig
-from protocol.contact_sizes import size_table
-from protocol.contacts import decode_contacts, encode_contacts
+from protocol.contacts import encode_contacts
 from protocol.frames import fragment
 from protocol.message import KeyframeMessage, SonarGeometry, encode_message
+from tools.message_sizes import COMPRESSORS, size_rows
 
 REAL_PING = Path(__file__).resolve().parents[1] / "tests" / "data" / "real" / "oculus_one_ping_8bit.raw"
 COLUMNS = ("raw_image", "jpeg", "int32_pairs", "rectangles_int32", "encoded")
-
-
-def size_rows(images: Iterable[tuple[str, NDArray]], cfg: CfarConfig | None = None) -> list[dict[str, float | str]]:
-    """One row per (name, image): CFAR with ``cfg``, then every representation's size and our codec's speed."""
-    cfg = cfg or CfarConfig()
-    rows: list[dict[str, float | str]] = []
-    for name, image in images:
-        cells = contacts(cfar_detect(image, cfg))
-        row: dict[str, float | str] = {"image": name, **size_table(image, cells)}
-        t0 = time.perf_counter()
-        blob = encode_contacts(cells, image.shape)
-        t1 = time.perf_counter()
-        decode_contacts(blob)
-        row["encode_ms"] = (t1 - t0) * 1e3
-        row["decode_ms"] = (time.perf_counter() - t1) * 1e3
-        row["bits_per_contact"] = row["encoded"] / max(1, len(cells))
-        rows.append(row)
-    return rows
 
 
 def keyframe_encode_ms(images: Iterable[NDArray], repeats: int = 3, cfg: CfarConfig | None = None,
@@ -86,6 +70,27 @@ def markdown_table(rows: list[dict[str, float | str]]) -> str:
     return "\n".join(lines)
 
 
+RIVALS = ("rectangles_exp_golomb", *COMPRESSORS)
+
+
+def comparison_table(rows: Sequence[dict[str, float | str]]) -> str:
+    """Markdown table: waterline's encoding against the rectangles' delta + Exp-Golomb code and each
+    general-purpose compressor (best of its inputs), in kbit and in % more than waterline's encoding
+    (min / mean / max over the images at the end)."""
+    head = ["image", "waterline kbit"] + [f"{r} kbit" for r in RIVALS] + [f"{r} % more" for r in RIVALS]
+    lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    more = {r: [100.0 * (float(row[r]) / float(row["encoded"]) - 1.0) for row in rows] for r in RIVALS}
+    for i, row in enumerate(rows):
+        best = {name: min((k for k in row if k.startswith(f"{name}_")), key=lambda k: float(row[k])) for name in COMPRESSORS}
+        vals = [str(row["image"]), f"{float(row['encoded']) / 1000:.2f}", f"{float(row['rectangles_exp_golomb']) / 1000:.2f}"]
+        vals += [f"{float(row[n]) / 1000:.2f} ({best[n].split('_', 1)[1]})" for n in COMPRESSORS]
+        vals += [f"{more[r][i]:+.0f}" for r in RIVALS]
+        lines.append("| " + " | ".join(vals) + " |")
+    for label, agg in (("**min**", np.min), ("**mean**", np.mean), ("**max**", np.max)):
+        lines.append("| " + " | ".join([label] + [""] * (1 + len(RIVALS)) + [f"{agg(more[r]):+.0f}" for r in RIVALS]) + " |")
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--synthetic", type=int, default=20, help="number of synthetic 1000 x 512 pings")
@@ -96,11 +101,12 @@ def main() -> None:
     print(f"CFAR: {cfg.method}, train {cfg.train_cells}, guard {cfg.guard_cells}, Pfa {cfg.pfa}, "
           f"intensity >= {cfg.intensity_threshold:g}\n")
     print("Real Oculus ping (tests/data/real/oculus_one_ping_8bit.raw, 703 x 256, 8-bit):\n")
-    print(markdown_table(size_rows([("real ping", real_ping_image(REAL_PING))], cfg)))
+    real = size_rows([("real ping", real_ping_image(REAL_PING))], cfg)
+    print(markdown_table(real) + "\n\n" + comparison_table(real))
     rng = np.random.default_rng(args.seed)
-    synthetic = [(f"synthetic {i}", synthetic_ping(rng)) for i in range(args.synthetic)]
+    synthetic = size_rows([(f"synthetic {i}", synthetic_ping(rng)) for i in range(args.synthetic)], cfg)
     print(f"\nSynthetic sonar-like pings (1000 ranges x 512 beams, seed {args.seed}):\n")
-    print(markdown_table(size_rows(synthetic, cfg)))
+    print(markdown_table(synthetic) + "\n\n" + comparison_table(synthetic))
 
 
 if __name__ == "__main__":

@@ -25,10 +25,10 @@ exactly the encoding of what it decodes to, so any truncation of a blob, or a bl
 rejected.
 
 Why a quadtree rather than the paper's rectangles: on CFAR output (speckled arcs and blobs) greedy maximal
-rectangles are mostly 1-3 cells; their corners and sizes, delta- and Exp-Golomb-coded, cost 10 % (real
-ping) to 75 % (synthetic pings) more than this occupancy tree of the cells, which captures the same 2-D
-clustering hierarchically; zlib / lzma / bz2 of the bit-packed mask cost 45-80 % more. ``rectangles`` (the paper's
-decomposition) is kept for the size comparison in :func:`size_table`.
+rectangles are mostly 1-3 cells; their sorted corners and sizes, delta- and Exp-Golomb-coded, cost 13 % (the
+real ping in the tests) to 56-110 % (synthetic pings) more than this occupancy tree of the cells, which captures
+the same 2-D clustering hierarchically; zlib / lzma / bz2 of the bit-packed mask or the cell list cost 44-106 %
+more (``python -m benchmarks.bench_message_size``; the coders are in ``tools.message_sizes``).
 """
 
 from __future__ import annotations
@@ -88,8 +88,10 @@ def _check_shape(shape: tuple[int, int]) -> tuple[int, int]:
     return n_r, n_b
 
 
-def _canonical_cells(cells: NDArray, shape: tuple[int, int]) -> NDArray[np.int64]:
-    """Sorted unique (range, beam) rows, checked to lie inside ``shape``."""
+def canonical_cells(cells: NDArray, shape: tuple[int, int]) -> NDArray[np.int64]:
+    """The set of contact cells as sorted unique (range, beam) int64 rows, checked to lie inside ``shape`` =
+    (nRanges, nBeams): what a blob carries. ``FrameError`` on a bad shape or a cell outside it."""
+    shape = _check_shape(shape)
     c = np.asarray(cells)
     if c.size == 0:
         return np.zeros((0, 2), np.int64)
@@ -339,7 +341,7 @@ def encode_contacts(cells: NDArray, shape: tuple[int, int]) -> bytes:
     """Losslessly encode the set of contact cells ((N, 2) ints: range index, beam index) of an image of
     ``shape`` = (nRanges, nBeams). Order and duplicates are not kept: the set is."""
     n_r, n_b = _check_shape(shape)
-    c = _canonical_cells(cells, (n_r, n_b))
+    c = canonical_cells(cells, (n_r, n_b))
     if len(c) > MAX_CONTACTS:
         raise FrameError(f"contacts: {len(c)} cells exceed the {MAX_CONTACTS} a blob may carry")
     out = bytearray([FORMAT_VERSION])
@@ -379,25 +381,3 @@ def decode_contacts(blob: bytes) -> tuple[NDArray[np.int64], tuple[int, int]]:
     rows, cols = _decode_tree(payload, n_r, n_b, _depth(n_r, n_b), n_cells)
     cells = np.array([rows, cols], dtype=np.int64).T
     return cells[np.lexsort((cells[:, 1], cells[:, 0]))], shape
-
-
-def rectangles(cells: NDArray, shape: tuple[int, int]) -> NDArray[np.int64]:
-    """The paper's decomposition: disjoint axis-aligned rectangles (r0, b0, r1, b1), corners inclusive,
-    covering exactly the contact cells. Greedy: maximal runs along each range line, then runs with the same
-    beam span on consecutive range lines are stacked. A single cell is the rectangle (r, b, r, b)."""
-    c = _canonical_cells(cells, _check_shape(shape))
-    if len(c) == 0:
-        return np.zeros((0, 4), np.int64)
-    new_run = np.ones(len(c), bool)
-    new_run[1:] = (c[1:, 0] != c[:-1, 0]) | (c[1:, 1] != c[:-1, 1] + 1)
-    starts = np.flatnonzero(new_run)
-    ends = np.r_[starts[1:], len(c)] - 1
-    r, b0, b1 = c[starts, 0], c[starts, 1], c[ends, 1]
-    order = np.lexsort((r, b1, b0))
-    r, b0, b1 = r[order], b0[order], b1[order]
-    new_rect = np.ones(len(r), bool)
-    new_rect[1:] = (b0[1:] != b0[:-1]) | (b1[1:] != b1[:-1]) | (r[1:] != r[:-1] + 1)
-    s = np.flatnonzero(new_rect)
-    e = np.r_[s[1:], len(r)] - 1
-    rect = np.stack([r[s], b0[s], r[e], b1[s]], axis=1)
-    return rect[np.lexsort((rect[:, 1], rect[:, 0]))]

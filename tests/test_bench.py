@@ -2,18 +2,61 @@
 
 from __future__ import annotations
 
+import ast
 import json
+import logging
 import math
+import tomllib
+from importlib.metadata import EntryPoint
 from pathlib import Path
 
 import pytest
+import typer
 from typer.testing import CliRunner
 
 from benchmarks.suite import MODULES, BenchRow, format_table, run_suite, timed_row
 from protocol.errors import ConfigError
-from tools.cli import app
+from tools.cli import PLUGIN_GROUP, add_plugin_commands, app
 
+ROOT = Path(__file__).parents[1]
 ROW_KEYS = {"module", "case", "calls", "median_ms", "p90_ms", "max_ms", "budget_ms", "target_ms", "extra", "margin", "meets_target"}
+
+
+def _declared_commands() -> list[EntryPoint]:
+    """The ``waterline.commands`` entry points as pyproject.toml declares them (what an install registers)."""
+    declared = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["entry-points"][PLUGIN_GROUP]
+    return [EntryPoint(name=name, value=value, group=PLUGIN_GROUP) for name, value in declared.items()]
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _bench_command() -> None:
+    add_plugin_commands(app, _declared_commands())
+
+
+def test_bench_is_a_declared_plugin_command_and_tools_never_import_benchmarks() -> None:
+    assert "bench" in {ep.name for ep in _declared_commands()}
+    for path in sorted((ROOT / "tools").rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module or ""] if isinstance(node, ast.ImportFrom) else []
+            assert not any(n == "benchmarks" or n.startswith("benchmarks.") for n in names), f"{path} imports {names}"
+
+
+def test_plugin_loader_adds_loadable_commands_once_and_skips_broken_ones(caplog: pytest.LogCaptureFixture) -> None:
+    target = typer.Typer()
+    target.command(name="info")(lambda: None)
+    plugins = [
+        EntryPoint(name="bench", value="benchmarks.cli:bench", group=PLUGIN_GROUP),
+        EntryPoint(name="info", value="benchmarks.cli:bench", group=PLUGIN_GROUP),  # taken: kept as it is
+        EntryPoint(name="gone", value="benchmarks.no_such_module:cmd", group=PLUGIN_GROUP),
+        EntryPoint(name="typo", value="benchmarks.cli:no_such_function", group=PLUGIN_GROUP),
+    ]
+    with caplog.at_level(logging.WARNING):
+        assert add_plugin_commands(target, plugins) == ["bench"]
+    assert "'gone'" in caplog.text and "'typo'" in caplog.text
+    assert add_plugin_commands(target, plugins) == []
+    assert [c.name for c in target.registered_commands] == ["info", "bench"]
+    r = CliRunner().invoke(target, ["bench", "--help"])
+    assert r.exit_code == 0 and "--quick" in r.output and "--json" in r.output and "--only" in r.output
 
 
 def test_cli_bench_quick_subset_prints_a_table_and_writes_json_rows(tmp_path: Path) -> None:

@@ -12,10 +12,10 @@ from hypothesis import strategies as st
 from benchmarks.sonar_images import real_ping_image, synthetic_ping
 from onboard_auv.cfar import cfar_detect, contacts
 from onboard_auv.config import CfarConfig
-from protocol.contact_sizes import size_table
 import protocol.contacts as codec
-from protocol.contacts import FORMAT_VERSION, MAX_SIDE, decode_contacts, encode_contacts, rectangles
+from protocol.contacts import FORMAT_VERSION, MAX_SIDE, decode_contacts, encode_contacts
 from protocol.errors import FrameError
+from tools.message_sizes import rectangles, size_table
 
 REAL_PING = Path(__file__).parent / "data" / "real" / "oculus_one_ping_8bit.raw"
 V = FORMAT_VERSION
@@ -215,5 +215,7 @@ def test_encoded_size_is_far_below_int32_pairs_and_the_paper_rectangles() -> Non
         assert sizes["contacts"] == len(cells) > 100
         assert sizes["encoded"] < 0.12 * sizes["int32_pairs"]
         assert sizes["encoded"] < 0.2 * sizes["rectangles_int32"]
+        assert sizes["encoded"] < 0.9 * sizes["rectangles_exp_golomb"]  # the README's size claims
+        assert sizes["encoded"] < min(sizes["zlib"], sizes["lzma"], sizes["bz2"]) / 1.4
         assert sizes["rectangles_int32"] < sizes["int32_pairs"] < sizes["raw_image"]
         assert sizes["jpeg"] < sizes["raw_image"]

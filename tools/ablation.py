@@ -17,11 +17,11 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.bench_message_size import size_rows
 from drivers import oculus
 from drivers.replay import ReplaySource
 from tools.config import WaterlineConfig
 from tools.evaluate import evaluate_run
+from tools.message_sizes import size_rows
 from tools.mission_replay import run_replay
 from tools.sim.cli import sim
 

@@ -6,7 +6,8 @@ import functools
 import json
 import logging
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
+from importlib.metadata import EntryPoint, entry_points
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
@@ -368,26 +369,33 @@ def play(
     typer.echo(json.dumps({"sent": st.sent, "dropped": st.dropped, "max_lag_s": round(st.max_lag_s, 3)}))
 
 
-@app.command()
-@cli_errors
-def bench(
-    quick: Annotated[bool, typer.Option("--quick", help="Small sizes: the whole suite in under 2 minutes.")] = False,
-    json_out: Annotated[Path | None, typer.Option("--json", help="Also write the rows and the machine as JSON here.")] = None,
-    only: Annotated[list[str] | None, typer.Option("--only", help="Run only this module (repeatable): velodyne, lidar, cfar, compression, candidates, registration, pcm, graph, replay.")] = None,
-) -> None:
-    """Benchmark every real-time module on this computer: calls, median / p90 / max ms, budget and margin, targets."""
-    from benchmarks.suite import format_table, machine, run_suite, write_json
+PLUGIN_GROUP = "waterline.commands"
 
-    rows = run_suite(quick, only, progress=lambda name: typer.echo(f"running {name} ...", err=True))
-    m = machine()
-    typer.echo(f"{m['cpu']}, {m['cores']} cores, Python {m['python']}, numpy {m['numpy']}{' (quick)' if quick else ''}\n")
-    typer.echo(format_table(rows))
-    if json_out is not None:
-        write_json(rows, json_out, quick)
+
+def add_plugin_commands(target: typer.Typer, plugins: Iterable[EntryPoint] | None = None) -> list[str]:
+    """Add the commands that installed packages declare in the ``waterline.commands`` entry-point group (name:
+    the command, value: ``module:function`` for typer) to ``target``; ``plugins`` replaces the installed ones.
+    A command name already taken is kept; a plugin that does not load is logged and skipped, so one broken
+    plugin never takes the other commands down. Returns the names added."""
+    taken = {c.name or (c.callback.__name__ if c.callback else "") for c in target.registered_commands}
+    added = []
+    for ep in entry_points(group=PLUGIN_GROUP) if plugins is None else plugins:
+        if ep.name in taken:
+            continue
+        try:
+            fn = ep.load()
+        except (ImportError, AttributeError) as e:
+            logging.getLogger(__name__).warning("command %r (%s) does not load: %s", ep.name, ep.value, e)
+            continue
+        target.command(name=ep.name)(fn)
+        taken.add(ep.name)
+        added.append(ep.name)
+    return added
 
 
 def main() -> None:
     """Console-script entry point."""
+    add_plugin_commands(app)
     app()
 
 
