@@ -26,3 +26,15 @@ def short_mission(tmp_path_factory: pytest.TempPathFactory) -> Path:
     r = CliRunner().invoke(app, ["sim", "harbor", "--seed", "2", "--duration", "4", "--auvs", "1", "--out", str(out)])
     assert r.exit_code == 0, r.output
     return out
+
+
+@pytest.fixture(scope="session")
+def merging_mission(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The mission of ``tests.helpers.missions.MERGING_MISSION`` (90 s harbour, one AUV that merges after about
+    80 s), simulated once per session for every slow test that needs an AUV merged into the USV's frame."""
+    from tests.helpers.missions import MERGING_MISSION as M
+    from tools.sim.cli import sim
+
+    out = tmp_path_factory.mktemp("merging") / M.file_name()
+    sim(M.env, M.seed, M.duration_s, M.auvs, out)
+    return out

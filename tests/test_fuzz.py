@@ -2,7 +2,7 @@
 
 Fills the gaps left by the per-decoder tests (which already cover random bytes and mutations for most of
 them): every target here gets truncations and absurd length fields; the ones without mutation/random-byte
-tests get those; all get a memory bound and a hang guard. Targets and strategies: ``tests/fuzz_strategies.py``.
+tests get those; all get a memory bound and a hang guard. Targets and strategies: ``tests/helpers/fuzz_strategies.py``.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from tests.fuzz_strategies import TARGETS, Hang, absurd_lengths, adversarial_megabyte, mutations, run_target, truncations, watchdog
+from tests.helpers.fuzz_strategies import TARGETS, Hang, absurd_lengths, adversarial_megabyte, mutations, run_target, truncations, watchdog
 
 HANG_S = 20.0  # per input: a hang guard, orders of magnitude above a normal run (see watchdog)
 FUZZ = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])

@@ -1,4 +1,4 @@
-"""Issue 8's link-fault criterion on a mission where the AUV merges: with 30 % frame loss plus duplicates,
+"""The link-fault criterion on a mission where the AUV merges: with 30 % frame loss plus duplicates,
 reordering and bit flips, each merged AUV's RMSE stays within 1.5x its lossless value (default frames:
 erasure-coded, ``parity: 1.0``). The long variant is ``python -m benchmarks.link_faults`` on the demo mission."""
 
@@ -6,20 +6,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import pytest
-
 from benchmarks.link_faults import compare
-from tests.test_mission_faults import FAULTS
+from tests.helpers.missions import FAULTS
 from tools.config import WaterlineConfig
-from tools.sim.cli import sim
-
-
-@pytest.fixture(scope="module")
-def merging_mission(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Harbour, seed 0, 90 s, one AUV: it passes the quay the USV scans and merges after about 80 s."""
-    out = tmp_path_factory.mktemp("merging") / "harbor_90s.mcap"
-    sim("harbor", 0, 90, 1, out)
-    return out
 
 
 def test_rmse_under_link_faults_within_1_5x_of_lossless(merging_mission: Path, tmp_path: Path) -> None:

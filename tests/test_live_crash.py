@@ -38,7 +38,7 @@ from drivers.replay import ReplaySource
 from protocol.config import FrameConfig
 from protocol.frames import Reassembler
 from protocol.message import decode_message
-from tests.test_live import Cli, mission_live, units_by_topic, write_config
+from tests.helpers.live import Cli, mission_live, units_by_topic, write_config
 from tools.config import RecordingConfig
 from tools.play import Player, targets_from_config
 

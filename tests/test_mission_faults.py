@@ -21,13 +21,13 @@ from onboard_usv.pipeline import UsvPipeline, sonar_points
 from protocol.config import FrameConfig
 from protocol.frames import fragment
 from protocol.message import decode_message, encode_message
+from tests.helpers.missions import FAULTS
 from tools.config import WaterlineConfig
 from tools.mission_replay import ReplayResult, run_replay
 from tools.sim.cli import sim
 
 ROOT = Path(__file__).parents[1]
 KEY = "harbor-team-key-1"
-FAULTS = {"loss": 0.3, "dup": 0.1, "reorder": 0.1, "bitflip": 0.1}
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from protocol.geometry import Extrinsic, rotation_rpy
-from tests.sim_beams import VLP32C_TABLE_MODEL, directions
+from tests.helpers.sim_beams import VLP32C_TABLE_MODEL, directions
 from tools.sim.config import DepthSimConfig, DvlSimConfig, ImuSimConfig, LidarSimConfig, SimConfig, SonarSimConfig
 from tools.sim.lidar import lidar_packets, sensor_poses
 from tools.sim.mission import mission_info, simulate

@@ -1,4 +1,4 @@
-"""atheris (libFuzzer) harness over the decoders of ``tests/fuzz_strategies.py``: one target per run.
+"""atheris (libFuzzer) harness over the decoders of ``tests/helpers/fuzz_strategies.py``: one target per run.
 
     python tests/fuzz/fuzz_decoders.py --list
     python tests/fuzz/fuzz_decoders.py TARGET [CORPUS_DIR] [libFuzzer flags, e.g. -max_total_time=600]
@@ -21,7 +21,7 @@ if str(ROOT) not in sys.path:
 
 
 def _targets():  # type: ignore[no-untyped-def]
-    from tests.fuzz_strategies import TARGETS
+    from tests.helpers.fuzz_strategies import TARGETS
 
     return TARGETS
 
@@ -40,7 +40,7 @@ def main(argv: list[str]) -> int:
         (out / "seed").write_bytes(_targets()[name].seed())
         return 0
     if rest[:1] == ["--run"]:
-        from tests.fuzz_strategies import run_target
+        from tests.helpers.fuzz_strategies import run_target
 
         for f in rest[1:]:
             run_target(_targets()[name], Path(f).read_bytes())
@@ -53,7 +53,7 @@ def main(argv: list[str]) -> int:
         return 2
     with atheris.instrument_imports(include=["drivers", "protocol", "mcap", "pymavlink"]):
         import drivers.replay  # noqa: F401 - imported lazily by the mcap target; instrument it too
-        from tests.fuzz_strategies import TARGETS, run_target
+        from tests.helpers.fuzz_strategies import TARGETS, run_target
     if name not in TARGETS:
         print(f"unknown target {name!r}; one of: {', '.join(sorted(TARGETS))}", file=sys.stderr)
         return 2

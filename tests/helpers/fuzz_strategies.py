@@ -25,9 +25,9 @@ from protocol import contacts, frames, message
 from protocol.config import FrameConfig
 from protocol.errors import DecodeError, FrameError, RecordingError, WaterlineError
 
-REAL = Path(__file__).parent / "data" / "real"
+REAL = Path(__file__).parents[1] / "data" / "real"
 SLOW_BYTES = 1 << 17  # the checksum-validating serial decoders scan ~0.1-1 MB/s of adversarial input
-EXAMPLE_MESSAGE = Path(__file__).parents[1] / "tools" / "examples" / "keyframe_message.json"
+EXAMPLE_MESSAGE = Path(__file__).parents[2] / "tools" / "examples" / "keyframe_message.json"
 CHUNK = 4096  # streaming decoders are fed in chunks of this size, as the drivers read sockets/serial ports
 
 

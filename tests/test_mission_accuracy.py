@@ -1,0 +1,43 @@
+"""Accuracy on a fixed simulated mission where an AUV merges (``tests.helpers.missions.MERGING_MISSION``): the
+merged AUV's error in the USV's frame and the precision of the accepted loop closures, from ``waterline eval``.
+
+Unlike the short end-to-end mission (one AUV keyframe, which any SE(2) fit places exactly), the AUV here has
+tens of keyframes over 90 s of dead reckoning, so the bounds fail if the merge or the closures go wrong.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from tools.cli import app
+from tools.config import WaterlineConfig
+from tools.mission_replay import run_replay
+
+# measured on this mission: auv1 RMSE 0.31 m in the USV's frame, every accepted closure correct
+RMSE_BOUND_M = 0.6
+MIN_PRECISION = 0.95
+MIN_KEYFRAMES = 20
+
+
+@pytest.mark.slow
+def test_merged_auv_rmse_and_closure_precision_on_a_fixed_mission(merging_mission: Path, tmp_path: Path) -> None:
+    cfg = WaterlineConfig()
+    cfg = cfg.model_copy(update={"replay": cfg.replay.model_copy(update={"single_robot_baseline": False})})
+    out = tmp_path / "run"
+    run_replay([merging_mission], out, cfg)
+    r = CliRunner().invoke(app, ["eval", str(out), str(merging_mission)])
+    assert r.exit_code == 0, r.output
+    ev = json.loads(r.stdout)
+    auv = ev["multi_robot"]["auv1"]
+    print(json.dumps({"auv1": auv, "usv": ev["multi_robot"]["usv"], "closures": ev["loop_closures"]}, indent=1))
+    assert auv["in_usv_frame"], "auv1 should merge into the USV's frame on this mission"
+    assert auv["usv_aligned"]["n"] >= MIN_KEYFRAMES
+    assert auv["usv_aligned"]["rmse"] < RMSE_BOUND_M
+    assert auv["usv_aligned"]["mae"] <= auv["usv_aligned"]["rmse"]
+    closures = ev["loop_closures"]
+    assert closures["accepted"] >= 5
+    assert closures["precision"] >= MIN_PRECISION
