@@ -44,9 +44,15 @@ def test_bench_is_a_declared_plugin_command_and_tools_never_import_benchmarks() 
 def test_plugin_loader_adds_loadable_commands_once_and_skips_broken_ones(caplog: pytest.LogCaptureFixture) -> None:
     target = typer.Typer()
     target.command(name="info")(lambda: None)
+
+    @target.command()
+    def frame_decode() -> None:  # named by typer from the function: frame-decode
+        """Taken."""
+
     plugins = [
         EntryPoint(name="bench", value="benchmarks.cli:bench", group=PLUGIN_GROUP),
         EntryPoint(name="info", value="benchmarks.cli:bench", group=PLUGIN_GROUP),  # taken: kept as it is
+        EntryPoint(name="frame-decode", value="benchmarks.cli:bench", group=PLUGIN_GROUP),
         EntryPoint(name="gone", value="benchmarks.no_such_module:cmd", group=PLUGIN_GROUP),
         EntryPoint(name="typo", value="benchmarks.cli:no_such_function", group=PLUGIN_GROUP),
     ]
@@ -54,7 +60,7 @@ def test_plugin_loader_adds_loadable_commands_once_and_skips_broken_ones(caplog:
         assert add_plugin_commands(target, plugins) == ["bench"]
     assert "'gone'" in caplog.text and "'typo'" in caplog.text
     assert add_plugin_commands(target, plugins) == []
-    assert [c.name for c in target.registered_commands] == ["info", "bench"]
+    assert [c.name for c in target.registered_commands] == ["info", None, "bench"]
     r = CliRunner().invoke(target, ["bench", "--help"])
     assert r.exit_code == 0 and "--quick" in r.output and "--json" in r.output and "--only" in r.output
 

@@ -57,6 +57,8 @@ def test_rectangle_code_round_trips_and_its_length_is_computed_exactly(density: 
     np.testing.assert_array_equal(decode_rectangle_code(bits), rect)
     with pytest.raises(FrameError):
         decode_rectangle_code(bits + "1")
+    with pytest.raises(FrameError):
+        decode_rectangle_code(bits[:-1] if len(rect) else bits[:5])
 
 
 def test_compressor_inputs_hold_exactly_the_cells() -> None:

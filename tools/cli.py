@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
 import typer
+from typer.main import get_command_name
 
 from protocol.errors import WaterlineError
 
@@ -377,7 +378,8 @@ def add_plugin_commands(target: typer.Typer, plugins: Iterable[EntryPoint] | Non
     the command, value: ``module:function`` for typer) to ``target``; ``plugins`` replaces the installed ones.
     A command name already taken is kept; a plugin that does not load is logged and skipped, so one broken
     plugin never takes the other commands down. Returns the names added."""
-    taken = {c.name or (c.callback.__name__ if c.callback else "") for c in target.registered_commands}
+    taken = {c.name for c in target.registered_commands if c.name}
+    taken |= {get_command_name(c.callback.__name__) for c in target.registered_commands if not c.name and c.callback}
     added = []
     for ep in entry_points(group=PLUGIN_GROUP) if plugins is None else plugins:
         if ep.name in taken:

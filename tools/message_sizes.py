@@ -114,6 +114,8 @@ def rectangle_code(rect: NDArray[np.int64]) -> str:
 def decode_rectangle_code(bits: str) -> NDArray[np.int64]:
     """Inverse of :func:`rectangle_code`."""
     (count,), pos = exp_golomb_decode(bits, 0, 1)
+    if len(bits) < pos + 16:
+        raise FrameError("rectangle code truncated in its header")
     orders = [int(bits[pos + 4 * j : pos + 4 * j + 4], 2) for j in range(4)]
     pos += 16
     rect = np.zeros((count, 4), np.int64)
