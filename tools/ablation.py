@@ -17,12 +17,12 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.bench_message_size import size_rows
 from drivers import oculus
 from drivers.replay import ReplaySource
 from drivers.topics import OCULUS_RAW
 from tools.config import WaterlineConfig
 from tools.evaluate import evaluate_run
+from tools.message_sizes import size_rows
 from tools.mission_replay import run_replay
 from tools.sim.cli import sim
 
