@@ -1,4 +1,10 @@
-"""The ``waterline`` command line (typer). Every command turns a ``WaterlineError`` into one line and exit 2."""
+"""The ``waterline`` command line (typer).
+
+Exit codes: 0 success; 2 a data error (a ``WaterlineError``: a file missing, unreadable or breaking its
+format, an invalid config), reported as one line ``waterline: error: ...``; 64 a usage error (unknown
+command or option, a missing argument, a value outside its choices), reported by click with the usage line;
+1 anything unexpected (a bug: a traceback).
+"""
 
 from __future__ import annotations
 
@@ -11,12 +17,38 @@ from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
 import typer
+from typer.core import TyperGroup
 
 from protocol.errors import WaterlineError
 
 F = TypeVar("F", bound=Callable[..., Any])
 
+EXIT_DATA_ERROR = 2
+EXIT_USAGE_ERROR = 64  # sysexits.h EX_USAGE
+# click's UsageError, the base of typer.BadParameter (recent typer releases ship their own copy of click)
+_USAGE_ERROR: type[Exception] = typer.BadParameter.__mro__[1]
+
+
+class _WaterlineGroup(TyperGroup):
+    """The top-level command group: usage errors anywhere below it exit with ``EXIT_USAGE_ERROR``."""
+
+    def make_context(self, info_name: str | None, args: list[str], parent: Any = None, **extra: Any) -> Any:
+        try:
+            return super().make_context(info_name, args, parent=parent, **extra)
+        except _USAGE_ERROR as e:
+            e.exit_code = EXIT_USAGE_ERROR  # type: ignore[attr-defined]
+            raise
+
+    def invoke(self, ctx: Any) -> Any:
+        try:
+            return super().invoke(ctx)
+        except _USAGE_ERROR as e:
+            e.exit_code = EXIT_USAGE_ERROR  # type: ignore[attr-defined]
+            raise
+
+
 app = typer.Typer(
+    cls=_WaterlineGroup,
     name="waterline",
     help="Heterogeneous multi-robot SLAM across the waterline: USV LiDAR + AUV imaging sonar in one GTSAM graph.",
     no_args_is_help=True,
@@ -30,7 +62,7 @@ app.add_typer(frame_app, name="frame")
 
 
 def cli_errors(fn: F) -> F:
-    """Report a ``WaterlineError`` as ``waterline: error: ...`` on stderr with exit code 2, no traceback."""
+    """Report a ``WaterlineError`` as ``waterline: error: ...`` on stderr with ``EXIT_DATA_ERROR``, no traceback."""
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
@@ -38,13 +70,24 @@ def cli_errors(fn: F) -> F:
             return fn(*args, **kwargs)
         except WaterlineError as e:
             typer.echo(f"waterline: error: {e}", err=True)
-            raise typer.Exit(2) from None
+            raise typer.Exit(EXIT_DATA_ERROR) from None
 
     return wrapper  # type: ignore[return-value]
 
 
+def _print_version(value: bool) -> None:
+    if value:
+        from tools.provenance import waterline_version
+
+        typer.echo(f"waterline {waterline_version()}")
+        raise typer.Exit()
+
+
 @app.callback()
-def _main(verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Log debug messages.")] = False) -> None:
+def _main(
+    verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Log debug messages.")] = False,
+    version: Annotated[bool, typer.Option("--version", help="Print the version and exit.", callback=_print_version, is_eager=True)] = False,
+) -> None:
     logging.basicConfig(level=logging.DEBUG if verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
 
 

@@ -1,0 +1,58 @@
+"""What made an output folder: ``config.yaml`` (the effective config) and ``waterline.json`` (version, command, inputs)."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import platform
+import sys
+from collections.abc import Sequence
+from datetime import UTC, datetime
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any
+
+from tools.config import WaterlineConfig, dump_config
+
+DISTRIBUTION = "waterline-slam"
+CONFIG_FILE = "config.yaml"
+PROVENANCE_FILE = "waterline.json"
+_HASH_BLOCK_BYTES = 1 << 20
+
+
+def waterline_version() -> str:
+    """The installed distribution's version; ``unknown`` when run from a source tree that was never installed."""
+    try:
+        return version(DISTRIBUTION)
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def file_digest(path: Path) -> dict[str, Any]:
+    """Path, size in bytes and SHA-256 (hex) of one input file."""
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        while block := f.read(_HASH_BLOCK_BYTES):
+            h.update(block)
+    return {"path": str(path.resolve()), "bytes": path.stat().st_size, "sha256": h.hexdigest()}
+
+
+def provenance(inputs: Sequence[Path], argv: Sequence[str]) -> dict[str, Any]:
+    """The content of ``waterline.json``: version, command line, interpreter, time written, every input file hashed."""
+    return {
+        "waterline": waterline_version(),
+        "command": list(argv),
+        "cwd": str(Path.cwd()),
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "written_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+        "inputs": [file_digest(p) for p in inputs if p.is_file()],
+    }
+
+
+def write_provenance(out_dir: Path, cfg: WaterlineConfig, inputs: Sequence[Path], argv: Sequence[str] | None = None) -> None:
+    """Write ``config.yaml`` (same text as ``waterline config check`` prints) and ``waterline.json`` into ``out_dir``."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / CONFIG_FILE).write_text(dump_config(cfg))
+    record = provenance(inputs, sys.argv if argv is None else argv)
+    (out_dir / PROVENANCE_FILE).write_text(json.dumps(record, indent=2) + "\n")
