@@ -141,6 +141,21 @@ def _json_default(o: object) -> Any:
     return str(o)
 
 
+@app.command()
+@cli_errors
+def export(
+    mission: Annotated[Path, typer.Argument(help="A raw MCAP recording.")],
+    out: Annotated[Path, typer.Option("--out", help="The decoded MCAP to write.")],
+    config: Annotated[Path | None, typer.Option("--config", help="YAML config (its recording section).")] = None,
+) -> None:
+    """Decode the raw channels into standard ROS 2 messages (PointCloud2, Image, Imu, TwistWithCovarianceStamped, FluidPressure)."""
+    from tools.config import load_config
+    from tools.export import export_recording
+
+    stats = export_recording(mission, out, load_config(config).recording)
+    typer.echo(json.dumps({"out": str(out), "messages": dict(sorted(stats.messages.items())), "skipped": dict(sorted(stats.skipped.items()))}, indent=2))
+
+
 @config_app.command("dump")
 @cli_errors
 def config_dump(out: Annotated[Path | None, typer.Option("--out", "-o", help="Write here instead of stdout.")] = None) -> None:
