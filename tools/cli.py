@@ -156,6 +156,22 @@ def export(
     typer.echo(json.dumps({"out": str(out), "messages": dict(sorted(stats.messages.items())), "skipped": dict(sorted(stats.skipped.items()))}, indent=2))
 
 
+@app.command("import")
+@cli_errors
+def import_(
+    bags: Annotated[list[Path], typer.Argument(help="ROS 1 .bag files, ROS 2 bag directories, or ROS 2 .db3 / .mcap files (merged by time).")],
+    out: Annotated[Path, typer.Option("--out", help="The recording to write.")],
+    map_file: Annotated[Path | None, typer.Option("--map", help="YAML: robots (id -> usv|auv), topics (bag topic -> /<robot>/<channel>), extrinsics. Default: the common driver topics (/velodyne_packets -> /usv/velodyne/packets).")] = None,
+    config: Annotated[Path | None, typer.Option("--config", help="YAML config (its recording section).")] = None,
+) -> None:
+    """Import ROS bags as a recording per the contract: VelodyneScan unpacked into its packets, raw-byte topics passed through."""
+    from tools.bag_import import import_bags, load_map
+    from tools.config import load_config
+
+    stats = import_bags(bags, out, load_map(map_file), load_config(config).recording)
+    typer.echo(json.dumps({"out": str(out), "units": dict(sorted(stats.units.items())), "ignored": dict(sorted(stats.ignored.items()))}, indent=2))
+
+
 @config_app.command("dump")
 @cli_errors
 def config_dump(out: Annotated[Path | None, typer.Option("--out", "-o", help="Write here instead of stdout.")] = None) -> None:
