@@ -71,6 +71,6 @@ def test_decode_from_mcap_matches_raw(real_dir: Path, tmp_path: Path) -> None:
 
 def test_decode_errors_are_one_line(tmp_path: Path) -> None:
     r = runner.invoke(app, ["decode", "sonar", str(tmp_path / "x")])
-    assert r.exit_code == 2 and "unknown sensor" in r.output
+    assert r.exit_code == 64 and "'sonar' is not one of" in r.output  # a usage error, not a data error
     r = runner.invoke(app, ["decode", "dvl", str(tmp_path / "missing.bin")])
     assert r.exit_code == 2 and "no such file" in r.output

@@ -13,6 +13,7 @@ import json
 import logging
 import sys
 from collections.abc import Callable
+from enum import Enum
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
@@ -47,10 +48,49 @@ class _WaterlineGroup(TyperGroup):
             raise
 
 
+class Environment(str, Enum):
+    """Simulated environments (tools.sim.worlds.ENVIRONMENTS)."""
+
+    bridge = "bridge"
+    waterfront = "waterfront"
+    harbor = "harbor"
+
+
+class Sensor(str, Enum):
+    """Decodable sensors (tools.decode.CHANNEL)."""
+
+    velodyne = "velodyne"
+    oculus = "oculus"
+    dvl = "dvl"
+    imu = "imu"
+    mavlink = "mavlink"
+
+
+class Solver(str, Enum):
+    """Merged-graph solvers (usv.graph.solver)."""
+
+    isam2 = "isam2"
+    batch = "batch"
+
+
+class RoleChoice(str, Enum):
+    """Robot roles (drivers.source.Role)."""
+
+    usv = "usv"
+    auv = "auv"
+
+
+def _choices(e: type[Enum]) -> str:
+    return ", ".join(m.value for m in e)
+
+
 app = typer.Typer(
     cls=_WaterlineGroup,
     name="waterline",
-    help="Heterogeneous multi-robot SLAM across the waterline: USV LiDAR + AUV imaging sonar in one GTSAM graph.",
+    help="Heterogeneous multi-robot SLAM across the waterline: USV LiDAR + AUV imaging sonar in one GTSAM graph.\n\n"
+    f"Environments (sim, ablation): {_choices(Environment)}. Sensors (decode): {_choices(Sensor)}. "
+    f"Solvers (replay, demo --solver): {_choices(Solver)}.\n\n"
+    f"Exit codes: 0 done, {EXIT_DATA_ERROR} data error (bad file, recording or config), {EXIT_USAGE_ERROR} usage error (bad command line).",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
@@ -114,18 +154,16 @@ def info(files: Annotated[list[Path], typer.Argument(help="MCAP recordings (any 
 @app.command()
 @cli_errors
 def decode(
-    sensor: Annotated[str, typer.Argument(help="velodyne | oculus | dvl | imu | mavlink")],
+    sensor: Annotated[Sensor, typer.Argument(help="The sensor whose wire format the capture holds.")],
     file: Annotated[Path, typer.Argument(help="pcap (velodyne), tlog (mavlink), raw byte stream, or an MCAP recording.")],
     out: Annotated[Path | None, typer.Option("--out", help="velodyne: scan_NNNN.npy per revolution; oculus: ping_NNNN.npy.")] = None,
     topic: Annotated[str | None, typer.Option("--topic", help="MCAP topic (default: the first /<robot>/<sensor> topic).")] = None,
     calibration: Annotated[Path | None, typer.Option("--calibration", help="ROS-velodyne calibration yaml (default: by product byte).")] = None,
 ) -> None:
     """Decode a capture: one JSON object per record, then a last line {"summary": {"decoded": N, "rejected": M, ...}}."""
-    from tools.decode import CHANNEL, decode_file
+    from tools.decode import decode_file
 
-    if sensor not in CHANNEL:
-        raise WaterlineError(f"unknown sensor {sensor!r}: want one of {', '.join(CHANNEL)}")
-    for rec in decode_file(sensor, file, out=out, topic=topic, calibration=calibration):  # type: ignore[arg-type]
+    for rec in decode_file(sensor.value, file, out=out, topic=topic, calibration=calibration):  # type: ignore[arg-type]
         sys.stdout.write(json.dumps(rec, default=_json_default) + "\n")
 
 
@@ -207,7 +245,7 @@ _register_frame_commands()
 @app.command()
 @cli_errors
 def sim(
-    env: Annotated[str, typer.Argument(help="bridge | waterfront | harbor")],
+    env: Annotated[Environment, typer.Argument(help="The simulated environment.")],
     out: Annotated[Path, typer.Option("--out", help="The mission recording to write.")] = Path("mission.mcap"),
     seed: Annotated[int, typer.Option("--seed", help="Seed: the same seed gives the same mission.")] = 0,
     duration: Annotated[float, typer.Option("--duration", help="Mission length, seconds.")] = 300.0,
@@ -218,14 +256,11 @@ def sim(
     """Simulate a mission and write it as a raw-sensor MCAP recording with ground truth (all five wire formats)."""
     from tools.config import load_config
     from tools.sim.cli import sim as run_sim
-    from tools.sim.worlds import ENVIRONMENTS
 
-    if env not in ENVIRONMENTS:
-        raise WaterlineError(f"unknown environment {env!r}: want one of {', '.join(ENVIRONMENTS)}")
     if duration <= 0 or auvs < 0:
         raise WaterlineError("--duration must be > 0 and --auvs >= 0")
     cfg = load_config(config)
-    for p in _with_progress(f"simulating {env}", duration, lambda cb: run_sim(env, seed, duration, auvs, out, split, cfg.sim, progress=cb)):
+    for p in _with_progress(f"simulating {env}", duration, lambda cb: run_sim(env.value, seed, duration, auvs, out, split, cfg.sim, progress=cb)):
         typer.echo(str(p))
 
 
@@ -249,6 +284,7 @@ def replay(
     link_reorder: Annotated[float | None, typer.Option("--link-reorder", help="Frame reordering probability.")] = None,
     link_bitflip: Annotated[float | None, typer.Option("--link-bitflip", help="Probability a frame arrives with bit errors.")] = None,
     follow: Annotated[float | None, typer.Option("--follow", help="Files are still being written: wait for new chunks; end at the footer or after this many seconds without growth.")] = None,
+    solver: Annotated[Solver | None, typer.Option("--solver", help="Merged-graph solver (default: usv.graph.solver of the config).")] = None,
 ) -> None:
     """Run every AUV half and the USV half from raw recordings, the acoustic link simulated between them.
 
@@ -262,8 +298,25 @@ def replay(
     link = cfg.replay.link.model_copy(update={k: v for k, v in faults.items() if v is not None})
     follow_s = cfg.replay.follow_s if follow is None else follow
     cfg = cfg.model_copy(update={"replay": cfg.replay.model_copy(update={"link": link, "follow_s": follow_s})})
+    cfg = _with_solver(cfg, solver)
     res = _with_progress("replaying", mission_duration(files), lambda cb: run_replay(files, out, cfg, progress=cb))
+    _provenance(out, "replay", cfg, [*files, *([config] if config else [])])
     typer.echo(json.dumps({"out": str(out), "realtime_factor": round(res.metrics["realtime_factor"], 2), "keyframes": res.metrics["keyframes"], "unmerged_auvs": res.unmerged}))
+
+
+def _with_solver(cfg: Any, solver: Solver | None) -> Any:
+    """``cfg`` with ``usv.graph.solver`` set from ``--solver`` (unchanged without it)."""
+    if solver is None:
+        return cfg
+    graph = cfg.usv.graph.model_copy(update={"solver": solver.value})
+    return cfg.model_copy(update={"usv": cfg.usv.model_copy(update={"graph": graph})})
+
+
+def _provenance(out: Path, step: str, cfg: Any, inputs: list[Path]) -> None:
+    """``config.yaml`` and ``waterline.json`` (this command line, version, inputs hashed) into ``out``."""
+    from tools.provenance import write_provenance
+
+    write_provenance(out, step, cfg, inputs)
 
 
 @app.command("eval")
@@ -271,11 +324,22 @@ def replay(
 def eval_(
     out_dir: Annotated[Path, typer.Argument(help="A replay's output folder.")],
     missions: Annotated[list[Path], typer.Argument(help="The mission recordings with ground truth.")],
+    as_json: Annotated[bool, typer.Option("--json", help="Print the whole evaluation as JSON instead of the table.")] = False,
 ) -> None:
-    """MAE/RMSE against ground truth (USV-aligned, self-aligned, final error) and loop-closure precision/recall; writes eval.json and plots."""
-    from tools.evaluate import evaluate_run
+    """MAE/RMSE against ground truth (USV-aligned, self-aligned, final error) and loop-closure precision/recall.
 
-    typer.echo(json.dumps(evaluate_run(out_dir, missions), indent=2))
+    Prints a table (JSON with --json); writes eval.json, truth/<robot>.tum, eval_<auv>.png and eval_<auv>_error.png.
+    """
+    from rich.console import Console
+
+    from tools.evaluate import eval_table, evaluate_run
+
+    result = evaluate_run(out_dir, missions)
+    _provenance(out_dir, "eval", None, list(missions))
+    if as_json:
+        typer.echo(json.dumps(result, indent=2))
+    else:
+        Console(width=None if sys.stdout.isatty() else 120).print(eval_table(result))
 
 
 @app.command()
@@ -283,19 +347,22 @@ def eval_(
 def demo(
     out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("demo_out"),
     config: Annotated[Path | None, typer.Option("--config", help="YAML config.")] = None,
+    solver: Annotated[Solver | None, typer.Option("--solver", help="Merged-graph solver (default: usv.graph.solver of the config).")] = None,
 ) -> None:
-    """Simulate the bundled default mission (deterministic), replay it end to end, evaluate, print a table per AUV."""
+    """Simulate the bundled default mission (deterministic), replay it end to end, evaluate, print the error table."""
     from tools.config import load_config
-    from tools.demo import run_demo
+    from tools.demo import default_mission_path, run_demo
 
-    run_demo(out, load_config(config), _with_progress)
+    cfg = _with_solver(load_config(config), solver)
+    run_demo(out, cfg, _with_progress)
+    _provenance(out, "demo", cfg, [default_mission_path(out / "mission"), *([config] if config else [])])
 
 
 @app.command()
 @cli_errors
 def ablation(
     out: Annotated[Path, typer.Option("--out", help="Output folder (missions are cached under OUT/missions).")] = Path("ablation_out"),
-    envs: Annotated[list[str] | None, typer.Option("--env", help="Environments (repeatable); default all three.")] = None,
+    envs: Annotated[list[Environment] | None, typer.Option("--env", help="Environments (repeatable); default all three.")] = None,
     seed: Annotated[int, typer.Option("--seed")] = 0,
     duration: Annotated[float, typer.Option("--duration", help="Mission length, seconds.")] = 300.0,
     auvs: Annotated[int, typer.Option("--auvs")] = 2,
@@ -305,12 +372,8 @@ def ablation(
     """Reproduce the paper's Table I grid (cases 1-4 + baselines) and Table II message sizes on simulated missions."""
     from tools.ablation import run_ablation, write_into_readme
     from tools.config import load_config
-    from tools.sim.worlds import ENVIRONMENTS
 
-    chosen = envs or list(ENVIRONMENTS)
-    bad = [e for e in chosen if e not in ENVIRONMENTS]
-    if bad:
-        raise WaterlineError(f"unknown environment(s) {bad}: want {', '.join(ENVIRONMENTS)}")
+    chosen = [e.value for e in envs or list(Environment)]
     md = run_ablation(out, chosen, seed, duration, auvs, load_config(config), log=lambda m: typer.echo(m, err=True))
     typer.echo(md)
     if readme is not None:
@@ -323,17 +386,15 @@ def record(
     config: Annotated[Path, typer.Option("--config", help="YAML config with a live: section naming the robot's sensors.")],
     out: Annotated[Path, typer.Option("--out", help="The MCAP recording to write.")],
     robot: Annotated[str, typer.Option("--robot", help="Robot id (a key of live.robots).")],
-    role: Annotated[str, typer.Option("--role", help="usv | auv")],
+    role: Annotated[RoleChoice, typer.Option("--role", help="The robot's role.")],
     duration: Annotated[float | None, typer.Option("--duration", help="Stop after this many seconds (default: until Ctrl-C / SIGTERM).")] = None,
     idle_timeout: Annotated[float | None, typer.Option("--idle-timeout", help="Stop after this long without any unit.")] = None,
 ) -> None:
     """Record every unit of the robot's live sensors per the recording contract; Ctrl-C / SIGTERM closes the file cleanly."""
     from tools.live_run import record_live
 
-    if role not in ("usv", "auv"):
-        raise WaterlineError(f"--role {role!r}: want usv or auv")
     cfg, live = _live_config(config, idle_timeout)
-    res = record_live(cfg, live, robot, role, out, duration_s=duration, ready=_ready)  # type: ignore[arg-type]
+    res = record_live(cfg, live, robot, role.value, out, duration_s=duration, ready=_ready)  # type: ignore[arg-type]
     typer.echo(json.dumps(res))
 
 
@@ -390,7 +451,10 @@ def usv_run(
     from tools.live_run import run_usv
 
     cfg, live = _live_config(config, idle_timeout)
-    typer.echo(json.dumps(run_usv(cfg, live, robot, record=record_to, out_dir=out, duration_s=duration, ready=_ready, resume=resume or ())))
+    res = run_usv(cfg, live, robot, record=record_to, out_dir=out, duration_s=duration, ready=_ready, resume=resume or ())
+    if out is not None:
+        _provenance(out, "usv run", cfg, [config, *(resume or ())])
+    typer.echo(json.dumps(res))
 
 
 @app.command()

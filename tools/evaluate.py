@@ -1,5 +1,8 @@
 """Accuracy against ground truth: MAE/RMSE after SE(2) alignment, final error, loop-closure precision/recall.
 
+``evaluate_run`` writes ``eval.json``, ``truth/<robot>.tum`` (ground truth for evo) and per AUV the plots
+``eval_<auv>.png`` (trajectories) and ``eval_<auv>_error.png`` (position error over mission time).
+
 Alignments: (a) ``usv_aligned`` — one SE(2) transform fitting the USV estimate to its truth, applied to every
 robot (the merged frame is the USV's); (b) ``self_aligned`` — each trajectory fitted to its own truth;
 (c) ``final_error`` — distance between the last estimated and true positions under (a) (under (b) for
@@ -62,8 +65,13 @@ def fit_se2(src: FloatArray, dst: FloatArray) -> tuple[float, float, float]:
     return float(t[0]), float(t[1]), theta
 
 
+def position_errors(est_xy: FloatArray, true_xy: FloatArray) -> FloatArray:
+    """(N,) horizontal distance (m) between each estimated and true position."""
+    return np.asarray(np.linalg.norm(est_xy - true_xy, axis=1), dtype=np.float64)
+
+
 def error_stats(est_xy: FloatArray, true_xy: FloatArray) -> ErrorStats:
-    d = np.linalg.norm(est_xy - true_xy, axis=1)
+    d = position_errors(est_xy, true_xy)
     if d.size == 0:
         return ErrorStats(math.nan, math.nan, math.nan, 0)
     return ErrorStats(float(d.mean()), float(np.sqrt(np.mean(d**2))), float(d[-1]), int(d.size))
@@ -133,6 +141,53 @@ def closure_scores(closures: Sequence[Mapping[str, Any]], truth: Mapping[str, Se
     }
 
 
+def write_truth(out_dir: Path, truth: Mapping[str, Sequence[GroundTruthPose]]) -> None:
+    """``truth/<robot>.tum``: every ground-truth pose, ``t x y z qx qy qz qw`` (t in s, full precision), for evo."""
+    folder = out_dir / "truth"
+    folder.mkdir(parents=True, exist_ok=True)
+    for robot, poses in truth.items():
+        lines = [" ".join(repr(float(v)) for v in (g.t_ns * 1e-9, *g.xyz, *g.quat_xyzw)) for g in poses]
+        (folder / f"{robot}.tum").write_text("\n".join(lines) + ("\n" if lines else ""))
+
+
+METHODS = (
+    ("multi_robot", "usv_aligned", "multi-robot", "USV frame"),
+    ("multi_robot", "self_aligned", "multi-robot", "own SE(2) fit"),
+    ("dead_reckoning", "self_aligned", "dead reckoning", "own SE(2) fit"),
+    ("single_robot", "self_aligned", "single-robot", "own SE(2) fit"),
+)
+
+
+def eval_rows(result: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """One row per robot and method of an evaluation: robot, method, alignment, MAE/RMSE/final (m), poses."""
+    rows = []
+    for robot in sorted(result["multi_robot"]):
+        for section, alignment, method, label in METHODS:
+            stats = result[section].get(robot, {}).get(alignment)
+            if stats:
+                rows.append({"robot": robot, "method": method, "alignment": label, **stats})
+    return rows
+
+
+def eval_table(result: Mapping[str, Any]) -> Any:
+    """The evaluation as a rich ``Table`` (errors in metres), loop-closure scores in its caption."""
+    from rich.table import Table
+
+    t = Table(title="error against ground truth")
+    for col in ("robot", "method", "alignment", "MAE (m)", "RMSE (m)", "final (m)", "poses"):
+        t.add_column(col, justify="right" if "(m)" in col or col == "poses" else "left")
+    for r in eval_rows(result):
+        t.add_row(r["robot"], r["method"], r["alignment"], _fmt(r["mae"]), _fmt(r["rmse"]), _fmt(r["final"]), str(r["n"]))
+    lc = result["loop_closures"]
+    t.caption = (f"loop closures: {lc['tried']} tried, {lc['accepted']} accepted, {lc['accepted_correct']} correct "
+                 f"(precision {_fmt(lc['precision'])}, recall {_fmt(lc['recall'])})")
+    return t
+
+
+def _fmt(v: Any) -> str:
+    return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.2f}"
+
+
 def _load_dir(out_dir: Path, sub: str, suffix: str) -> dict[str, list[TrajectoryPose]]:
     folder = out_dir / sub
     return {p.name[: -len(suffix)]: read_tum(p) for p in sorted(folder.glob(f"*{suffix}"))} if folder.is_dir() else {}
@@ -166,12 +221,14 @@ def evaluate_run(out_dir: Path, missions: Sequence[Path]) -> dict[str, Any]:
         r: closure_scores([c for c in closures if c["robot"] == r], truth, usv) for r in sorted({c["robot"] for c in closures})
     }
     (out_dir / "eval.json").write_text(json.dumps(result, indent=2) + "\n")
+    write_truth(out_dir, {r: truth[r] for r in src.info.roles})
     _plots(out_dir, merged, truth, usv, result)
     return result
 
 
 def _plots(out_dir: Path, merged: Mapping[str, Sequence[TrajectoryPose]], truth: Mapping[str, Sequence[GroundTruthPose]], usv: str, result: Mapping[str, Any]) -> None:
-    """A plot per AUV like the paper's figure: truth, dead reckoning, single-robot and multi-robot."""
+    """Per AUV, like the paper's figure: ``eval_<auv>.png`` (truth, dead reckoning, single-robot and
+    multi-robot trajectories) and ``eval_<auv>_error.png`` (each one's position error over mission time)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -180,22 +237,40 @@ def _plots(out_dir: Path, merged: Mapping[str, Sequence[TrajectoryPose]], truth:
     usv_align = fit_se2(_xy(merged[usv]), truth_at(truth[usv], _stamps(merged[usv]))[:, :2]) if merged.get(usv) else (0.0, 0.0, 0.0)
     baselines = {n: _load_dir(out_dir, "baselines", f".{n}.tum") for n in ("dead_reckoning", "single_robot")}
     for robot in sorted(r for r in merged if r != usv):
+        t0 = truth[robot][0].t_ns * 1e-9
+        curves: list[tuple[str, str, FloatArray, FloatArray, FloatArray]] = []  # label, colour, t (s), aligned xy, true xy
+        for name, colour in (("dead_reckoning", "tab:orange"), ("single_robot", "tab:purple")):
+            est = baselines[name].get(robot)
+            if est:
+                xy, true_xy = _xy(est), truth_at(truth[robot], _stamps(est))[:, :2]
+                curves.append((name.replace("_", " "), colour, _stamps(est) - t0, transform_points_2d(fit_se2(xy, true_xy), xy), true_xy))
+        xy, true_xy = _xy(merged[robot]), truth_at(truth[robot], _stamps(merged[robot]))[:, :2]
+        in_usv = result["multi_robot"].get(robot, {}).get("in_usv_frame", False)
+        al = usv_align if in_usv else fit_se2(xy, true_xy)
+        curves.append(("multi-robot" if in_usv else "multi-robot (not merged)", "tab:blue", _stamps(merged[robot]) - t0, transform_points_2d(al, xy), true_xy))
+
         fig, ax = plt.subplots(figsize=(7, 7), dpi=110)
         gt = np.array([g.xyz[:2] for g in truth[robot]])
         ax.plot(gt[:, 0], gt[:, 1], "k-", lw=1.2, label="ground truth")
-        for name, style in (("dead_reckoning", "tab:orange"), ("single_robot", "tab:purple")):
-            est = baselines[name].get(robot)
-            if est:
-                xy = _xy(est)
-                al = fit_se2(xy, truth_at(truth[robot], _stamps(est))[:, :2])
-                ax.plot(*transform_points_2d(al, xy).T, "-", color=style, lw=1.0, label=name.replace("_", " "))
-        xy = _xy(merged[robot])
-        in_usv = result["multi_robot"].get(robot, {}).get("in_usv_frame", False)
-        al = usv_align if in_usv else fit_se2(xy, truth_at(truth[robot], _stamps(merged[robot]))[:, :2])
-        ax.plot(*transform_points_2d(al, xy).T, "-", color="tab:blue", lw=1.6, label="multi-robot" if in_usv else "multi-robot (not merged)")
+        for label, colour, _, est_xy, _ in curves:
+            ax.plot(*est_xy.T, "-", color=colour, lw=1.6 if label.startswith("multi") else 1.0, label=label)
         ax.set_aspect("equal")
+        ax.set_xlabel("x east (m)")
+        ax.set_ylabel("y north (m)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
         ax.set_title(f"{robot}: trajectories against ground truth")
         fig.savefig(out_dir / f"eval_{robot}.png", bbox_inches="tight")
+        plt.close(fig)
+
+        fig, ax = plt.subplots(figsize=(8, 4), dpi=110)
+        for label, colour, t, est_xy, true_xy in curves:
+            ax.plot(t, position_errors(est_xy, true_xy), "-", color=colour, lw=1.2, label=label)
+        ax.set_xlabel("mission time (s)")
+        ax.set_ylabel("position error (m)")
+        ax.set_ylim(bottom=0.0)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+        ax.set_title(f"{robot}: horizontal position error against ground truth")
+        fig.savefig(out_dir / f"eval_{robot}_error.png", bbox_inches="tight")
         plt.close(fig)

@@ -1,4 +1,8 @@
-"""What made an output folder: ``config.yaml`` (the effective config) and ``waterline.json`` (version, command, inputs)."""
+"""What made an output folder: ``config.yaml`` (the effective config) and ``waterline.json`` (version, command, inputs).
+
+``waterline.json`` holds one entry per step that wrote into the folder (``replay``, ``eval``, ``demo``,
+``usv run``), so evaluating a replay's folder adds to the replay's record instead of replacing it.
+"""
 
 from __future__ import annotations
 
@@ -50,9 +54,18 @@ def provenance(inputs: Sequence[Path], argv: Sequence[str]) -> dict[str, Any]:
     }
 
 
-def write_provenance(out_dir: Path, cfg: WaterlineConfig, inputs: Sequence[Path], argv: Sequence[str] | None = None) -> None:
-    """Write ``config.yaml`` (same text as ``waterline config check`` prints) and ``waterline.json`` into ``out_dir``."""
+def write_provenance(out_dir: Path, step: str, cfg: WaterlineConfig | None, inputs: Sequence[Path], argv: Sequence[str] | None = None) -> None:
+    """Write ``config.yaml`` (the text ``waterline config check`` prints; only for steps that take a config) and
+    set ``step``'s entry of ``waterline.json`` in ``out_dir``."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / CONFIG_FILE).write_text(dump_config(cfg))
-    record = provenance(inputs, sys.argv if argv is None else argv)
-    (out_dir / PROVENANCE_FILE).write_text(json.dumps(record, indent=2) + "\n")
+    if cfg is not None:
+        (out_dir / CONFIG_FILE).write_text(dump_config(cfg))
+    path = out_dir / PROVENANCE_FILE
+    try:
+        steps = json.loads(path.read_text()) if path.is_file() else {}
+    except json.JSONDecodeError:
+        steps = {}
+    if not isinstance(steps, dict):
+        steps = {}
+    steps[step] = provenance(inputs, sys.argv if argv is None else argv)
+    path.write_text(json.dumps(steps, indent=2) + "\n")
