@@ -53,6 +53,10 @@ def test_replay_writes_every_output_and_eval_runs(mission: Path, tmp_path: Path)
     assert ev["multi_robot"]["usv"]["usv_aligned"]["rmse"] < 0.5
     # dead reckoning over 4 s is accurate to a few centimetres
     assert ev["dead_reckoning"]["auv1"]["self_aligned"]["rmse"] < 0.2
+    # every output folder says what made it
+    made = json.loads((out / "waterline.json").read_text())
+    assert set(made) == {"replay", "eval"} and made["replay"]["inputs"][0]["bytes"] == mission.stat().st_size
+    assert (out / "config.yaml").is_file() and (out / "truth" / "auv1.tum").is_file() and (out / "eval_auv1_error.png").is_file()
 
 
 def test_split_mission_one_file_per_robot_replays_as_one(tmp_path: Path) -> None:
