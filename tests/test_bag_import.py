@@ -172,3 +172,10 @@ def test_bad_inputs_are_data_errors(tmp_path: Path) -> None:
     r = runner.invoke(app, ["import", str(tmp_path / "x.bag"), "--out", str(tmp_path / "o.mcap")])
     assert r.exit_code == 2 and "cannot read the bag" in r.output
     assert not list(tmp_path.glob("o.mcap*"))
+
+
+def test_example_map_is_valid() -> None:
+    from tools.bag_import import load_map
+
+    m = load_map(Path(__file__).parent.parent / "tools" / "examples" / "bag_map.yaml")
+    assert m.target("/velodyne_packets") == ("/usv/velodyne/packets", "usv") and m.robots["auv1"] == "auv"

@@ -121,3 +121,16 @@ def test_export_errors(tmp_path: Path) -> None:
     r = runner.invoke(app, ["export", str(tmp_path / "x.mcap"), "--out", str(tmp_path / "o.mcap")])
     assert r.exit_code == 2 and "waterline: error:" in r.output
     assert not list(tmp_path.glob("o.mcap*"))
+
+
+@pytest.mark.slow
+def test_export_of_a_simulated_mission_has_every_revolution(short_mission: Path, tmp_path: Path) -> None:
+    out = tmp_path / "decoded.mcap"
+    r = runner.invoke(app, ["export", str(short_mission), "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    counts = json.loads(r.stdout)["messages"]
+    for topic in ("/usv/velodyne/points", "/usv/imu/data", "/auv1/oculus/image", "/auv1/oculus/axes", "/auv1/imu/data", "/auv1/dvl/twist", "/auv1/depth/pressure"):
+        assert counts.get(topic, 0) > 0, topic
+    with AnyReader([out], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
+        widths = [reader.deserialize(raw, c.msgtype).width for c, _, raw in reader.messages() if c.topic == "/usv/velodyne/points"]
+    assert widths == [s["points"] for s in _decoded_scans(short_mission)]

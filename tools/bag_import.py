@@ -194,7 +194,7 @@ def _units(reader: AnyReader, bag_map: BagMap, stats: ImportStats) -> Iterator[_
             stats.ignored[conn.topic] = stats.ignored.get(conn.topic, 0) + 1
             continue
         topic = target[0]
-        msg = reader.deserialize(raw, conn.msgtype)
+        msg: Any = reader.deserialize(raw, conn.msgtype)
         if conn.msgtype == VELODYNE_SCAN:
             for p in msg.packets:
                 t = _stamp_ns(p.stamp) or t_ns

@@ -14,7 +14,7 @@ from tools.evaluate import eval_table, evaluate_run
 from tools.mission_replay import mission_duration, run_replay
 from tools.sim.cli import sim
 
-DEFAULT_MISSION = {"env": "bridge", "seed": 0, "duration": 150.0, "auvs": 2}
+DEFAULT_MISSION: dict[str, Any] = {"env": "bridge", "seed": 0, "duration": 150.0, "auvs": 2}
 Runner = Callable[[str, float, Callable[[Callable[[float], None]], Any]], Any]
 
 

@@ -46,10 +46,10 @@ TWIST = "geometry_msgs/msg/TwistWithCovarianceStamped"
 FLUID_PRESSURE = "sensor_msgs/msg/FluidPressure"
 
 # the ROS velodyne driver's XYZIRT layout (packed, 22 bytes a point)
+POINT_FIELDS = ("x", "y", "z", "intensity", "ring", "time")
+POINT_OFFSETS = (0, 4, 8, 12, 16, 18)
 POINT_DTYPE = np.dtype(
-    {"names": ["x", "y", "z", "intensity", "ring", "time"],
-     "formats": ["<f4", "<f4", "<f4", "<f4", "<u2", "<f4"],
-     "offsets": [0, 4, 8, 12, 16, 18], "itemsize": 22}
+    {"names": list(POINT_FIELDS), "formats": ["<f4", "<f4", "<f4", "<f4", "<u2", "<f4"], "offsets": list(POINT_OFFSETS), "itemsize": 22}
 )
 _FLOAT32, _UINT16 = 7, 4  # sensor_msgs/msg/PointField datatypes
 _IMAGE_ENCODING = {1: "mono8", 2: "mono16"}
@@ -89,7 +89,7 @@ def point_cloud(scan: Scan, frame_id: str) -> Any:
     pts["ring"] = scan.points[:, 4].astype(np.uint16)
     pts["time"] = scan.points[:, 5]
     field_type = _store.types["sensor_msgs/msg/PointField"]
-    fields = [field_type(name=n, offset=POINT_DTYPE.fields[n][1], datatype=_UINT16 if n == "ring" else _FLOAT32, count=1) for n in POINT_DTYPE.names]
+    fields = [field_type(name=n, offset=o, datatype=_UINT16 if n == "ring" else _FLOAT32, count=1) for n, o in zip(POINT_FIELDS, POINT_OFFSETS, strict=True)]
     return _store.types[POINT_CLOUD2](
         header=_header(scan.stamp_ns, frame_id), height=1, width=len(pts), fields=fields, is_bigendian=False,
         point_step=POINT_DTYPE.itemsize, row_step=POINT_DTYPE.itemsize * len(pts),
