@@ -179,3 +179,21 @@ def test_example_map_is_valid() -> None:
 
     m = load_map(Path(__file__).parent.parent / "tools" / "examples" / "bag_map.yaml")
     assert m.target("/velodyne_packets") == ("/usv/velodyne/packets", "usv") and m.robots["auv1"] == "auv"
+
+
+def test_pose_topic_becomes_ground_truth(real_dir: Path, tmp_path: Path) -> None:
+    store = _store(False)
+    pose = store.types["geometry_msgs/msg/PoseStamped"](
+        header=_header(store, False, SONAR_T_NS),
+        pose=store.types["geometry_msgs/msg/Pose"](
+            position=store.types["geometry_msgs/msg/Point"](x=1.0, y=2.0, z=0.0),
+            orientation=store.types["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+        ),
+    )
+    bag = write_bag(tmp_path / "bag", "ros2_mcap_file", real_dir / PCAPS["vlp16"], ping=None, extra={"/rtk/pose": ("geometry_msgs/msg/PoseStamped", pose)})
+    (tmp_path / "map.yaml").write_text(yaml.safe_dump({"robots": {"usv": "usv"}, "topics": {"/velodyne_packets": "/usv/velodyne/packets", "/rtk/pose": "/usv/ground_truth"}}))
+    out = tmp_path / "imported.mcap"
+    r = runner.invoke(app, ["import", str(bag), "--out", str(out), "--map", str(tmp_path / "map.yaml")])
+    assert r.exit_code == 0, r.output
+    (gt,) = ReplaySource([out]).ground_truth("usv")
+    assert gt.t_ns == SONAR_T_NS and gt.xyz == (1.0, 2.0, 0.0)
