@@ -15,7 +15,8 @@ from drivers.record import Recorder
 from drivers.source import Role
 from onboard_usv.graph_config import GraphConfig
 from onboard_usv.outputs import TrajectoryPose, read_tum, write_tum
-from tools.cli import EXIT_DATA_ERROR, EXIT_USAGE_ERROR, Environment, RoleChoice, Sensor, Solver, app
+from tools.choices import Environment, RoleChoice, Sensor, Solver
+from tools.cli import EXIT_DATA_ERROR, EXIT_USAGE_ERROR, app
 from tools.config import WaterlineConfig, load_config
 from tools.decode import CHANNEL
 from tools.provenance import waterline_version, write_provenance

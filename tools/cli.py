@@ -21,6 +21,7 @@ import typer
 from typer.core import TyperGroup
 
 from protocol.errors import WaterlineError
+from tools.choices import Environment, RoleChoice, Sensor, Solver
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -46,38 +47,6 @@ class _WaterlineGroup(TyperGroup):
         except _USAGE_ERROR as e:
             e.exit_code = EXIT_USAGE_ERROR  # type: ignore[attr-defined]
             raise
-
-
-class Environment(str, Enum):
-    """Simulated environments (tools.sim.worlds.ENVIRONMENTS)."""
-
-    bridge = "bridge"
-    waterfront = "waterfront"
-    harbor = "harbor"
-
-
-class Sensor(str, Enum):
-    """Decodable sensors (tools.decode.CHANNEL)."""
-
-    velodyne = "velodyne"
-    oculus = "oculus"
-    dvl = "dvl"
-    imu = "imu"
-    mavlink = "mavlink"
-
-
-class Solver(str, Enum):
-    """Merged-graph solvers (usv.graph.solver)."""
-
-    isam2 = "isam2"
-    batch = "batch"
-
-
-class RoleChoice(str, Enum):
-    """Robot roles (drivers.source.Role)."""
-
-    usv = "usv"
-    auv = "auv"
 
 
 def _choices(e: type[Enum]) -> str:

@@ -1,0 +1,40 @@
+"""The closed sets of values the command line offers, as Enums typer lists in ``--help`` and checks.
+
+Each mirrors its source of truth (named in its docstring); a test holds them equal.
+"""
+
+from __future__ import annotations
+
+from enum import Enum
+
+
+class Environment(str, Enum):
+    """Simulated environments (tools.sim.worlds.ENVIRONMENTS)."""
+
+    bridge = "bridge"
+    waterfront = "waterfront"
+    harbor = "harbor"
+
+
+class Sensor(str, Enum):
+    """Decodable sensors (tools.decode.CHANNEL)."""
+
+    velodyne = "velodyne"
+    oculus = "oculus"
+    dvl = "dvl"
+    imu = "imu"
+    mavlink = "mavlink"
+
+
+class Solver(str, Enum):
+    """Merged-graph solvers (usv.graph.solver)."""
+
+    isam2 = "isam2"
+    batch = "batch"
+
+
+class RoleChoice(str, Enum):
+    """Robot roles (drivers.source.Role)."""
+
+    usv = "usv"
+    auv = "auv"
