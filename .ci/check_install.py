@@ -4,7 +4,7 @@
 For each interpreter (``pyenv root``/versions/3.X.Y with 3.X allowed by ``requires-python``) this copies the
 tracked files of the working tree to a scratch folder, creates a fresh venv, runs the install part of each
 README command (everything before its last ``&&``: the demo and the suite are not run) and then
-``waterline --version`` and a smoke test, and prints one line per interpreter and command with the time it
+``waterline --version``, an import of the compiled dependencies (their versions printed) and a smoke test, and prints one line per interpreter and command with the time it
 took. Needs the network to PyPI (or a warm pip cache); takes minutes per interpreter.
 
     python .ci/check_install.py [--python 3.12] [--keep]
@@ -25,6 +25,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 SMOKE = "python -m pytest -q -p no:cacheprovider tests/test_config.py tests/test_frames.py"
+IMPORTS = (
+    "python -c \"import importlib.metadata as m, gtsam, kiss_icp, cv2, numpy, scipy, mcap, rosbags; "
+    "print(*(f'{d} {m.version(d)}' for d in ('gtsam', 'kiss-icp', 'opencv-python-headless', 'numpy', 'setuptools')), sep=', ')\""
+)
 
 
 def readme_install_commands(readme: Path) -> list[str]:
@@ -105,10 +109,12 @@ def main() -> int:
             copy_tree(tree)
             t0 = time.monotonic()
             subprocess.run([str(python), "-m", "venv", str(venv)], check=True)
-            steps = [cmd, "waterline --version"] + ([SMOKE] if i == 2 else [])
+            steps = [cmd, "waterline --version", IMPORTS] + ([SMOKE] if i == 2 else [])
             for step in steps:
                 ok, secs, tail = run(step, tree, venv)
                 print(f"python {minor} command {i}: {'ok  ' if ok else 'FAIL'} {secs:7.1f} s  {step}", flush=True)
+                if ok and step == IMPORTS:
+                    print("    " + tail, flush=True)
                 if not ok:
                     print("    " + tail.replace("\n", "\n    "), flush=True)
                     failures += 1

@@ -323,6 +323,7 @@ def test_play_auv_run_usv_run_live_end_to_end(mission: Path, tmp_path: Path) -> 
         assert (out / name).is_file(), name
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["auvs"]["auv1"]["keyframes_received"] == len(msgs) and metrics["keyframes"]["usv"] >= 1
+    assert "usv run" in json.loads((out / "waterline.json").read_text()) and (out / "config.yaml").is_file()
 
 
 def test_live_errors_are_one_line(tmp_path: Path) -> None:
