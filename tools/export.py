@@ -53,6 +53,7 @@ POINT_DTYPE = np.dtype(
 )
 _FLOAT32, _UINT16 = 7, 4  # sensor_msgs/msg/PointField datatypes
 _IMAGE_ENCODING = {1: "mono8", 2: "mono16"}
+VELODYNE_BATCH = 128  # packets decoded at once (about 70 ms of a VLP-32C, 170 ms of a VLP-16)
 _UNKNOWN_COVARIANCE = np.array([-1.0] + [0.0] * 8)  # REP 145: element 0 = -1 means "not provided"
 
 _store = get_typestore(Stores.ROS2_HUMBLE)
@@ -179,13 +180,17 @@ class _Channel:
         self.imu = vectornav.VectorNavFramer() if sensor == "imu" else None
         self.dvl = nortek.NortekFramer() if sensor == "dvl" else None
         self.mavlink = mavlink_depth.MavlinkFramer() if sensor == "mavlink" else None
+        self._packets: list[bytes] = []
+        self._times: list[int] = []
 
     def feed(self, data: bytes, t_ns: int) -> None:
         r = self.robot
         if self.velodyne is not None:
             if len(data) == PACKET_SIZE:
-                for scan in self.velodyne.feed(data, t_ns):
-                    self._scan(scan)
+                self._packets.append(data)
+                self._times.append(t_ns)
+                if len(self._packets) == VELODYNE_BATCH:
+                    self._drain()
             return
         if self.sensor == "oculus":
             msg = decode_message(data)
@@ -222,8 +227,16 @@ class _Channel:
     def _scan(self, scan: Scan) -> None:
         self.emit(f"/{self.robot}/velodyne/points", POINT_CLOUD2, scan.stamp_ns, point_cloud(scan, self.frame_id))
 
+    def _drain(self) -> None:
+        """Decode the buffered packets together (vectorised), emitting the revolutions they complete."""
+        if self.velodyne is not None and self._packets:
+            for scan in self.velodyne.feed_many(self._packets, self._times):
+                self._scan(scan)
+        self._packets, self._times = [], []
+
     def flush(self) -> None:
         if self.velodyne is not None:
+            self._drain()
             for scan in self.velodyne.flush():
                 self._scan(scan)
             s = self.velodyne.stats
