@@ -5,10 +5,10 @@ Each mirrors its source of truth (named in its docstring); a test holds them equ
 
 from __future__ import annotations
 
-from enum import Enum
+from enum import StrEnum
 
 
-class Environment(str, Enum):
+class Environment(StrEnum):
     """Simulated environments (tools.sim.worlds.ENVIRONMENTS)."""
 
     bridge = "bridge"
@@ -16,7 +16,7 @@ class Environment(str, Enum):
     harbor = "harbor"
 
 
-class Sensor(str, Enum):
+class Sensor(StrEnum):
     """Decodable sensors (tools.decode.CHANNEL)."""
 
     velodyne = "velodyne"
@@ -26,14 +26,14 @@ class Sensor(str, Enum):
     mavlink = "mavlink"
 
 
-class Solver(str, Enum):
+class Solver(StrEnum):
     """Merged-graph solvers (usv.graph.solver)."""
 
     isam2 = "isam2"
     batch = "batch"
 
 
-class RoleChoice(str, Enum):
+class RoleChoice(StrEnum):
     """Robot roles (drivers.source.Role)."""
 
     usv = "usv"

@@ -162,10 +162,12 @@ def eval_rows(result: Mapping[str, Any]) -> list[dict[str, Any]]:
     """One row per robot and method of an evaluation: robot, method, alignment, MAE/RMSE/final (m), poses."""
     rows = []
     for robot in sorted(result["multi_robot"]):
+        merged = result["multi_robot"][robot].get("in_usv_frame", False)
         for section, alignment, method, label in METHODS:
             stats = result[section].get(robot, {}).get(alignment)
             if stats:
-                rows.append({"robot": robot, "method": method, "alignment": label, **stats})
+                name = "not merged (own frame)" if section == "multi_robot" and not merged else method
+                rows.append({"robot": robot, "method": name, "alignment": label, **stats})
     return rows
 
 
