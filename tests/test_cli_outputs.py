@@ -101,3 +101,11 @@ def test_eval_prints_a_table_or_json_and_writes_truth_and_plots(tmp_path: Path) 
         assert (run / name).stat().st_size > 10_000, name
     assert set(json.loads((run / "waterline.json").read_text())) == {"eval"}
     assert yaml.safe_load((run / "truth" / "usv.tum").read_text().splitlines()[0].split()[0]) == (T0 * 1e-9)
+
+
+def test_eval_rows_name_an_unmerged_auvs_own_frame_row() -> None:
+    from tools.evaluate import eval_rows
+
+    stats = {"mae": 1.0, "rmse": 1.0, "final": 1.0, "n": 3}
+    result = {"multi_robot": {"auv1": {"self_aligned": stats, "in_usv_frame": False}}, "dead_reckoning": {"auv1": {"self_aligned": stats}}, "single_robot": {}}
+    assert [(r["method"], r["alignment"]) for r in eval_rows(result)] == [("not merged (own frame)", "own SE(2) fit"), ("dead reckoning", "own SE(2) fit")]
