@@ -40,6 +40,12 @@ class PcmConfig(BaseModel):
         description="Explicit bound on the squared Mahalanobis distance of the odometry check "
         "(overrides odometry_confidence).",
     )
+    incremental: bool = Field(
+        True,
+        description="Grow each robot pair's consistent set closure by closure (a clique search only when a new closure "
+        "conflicts with it): flat cost per closure on long missions. False: the exact maximum clique over all of the "
+        "pair's closures after each new one (the offline batch).",
+    )
     min_clique_size: int = Field(
         3,
         ge=1,

@@ -23,6 +23,7 @@ from onboard_usv.descriptors import CandidateIndex, range_histogram
 from onboard_usv.graph import LoopClosure, MergedGraph
 from onboard_usv.pcm import Closure as PcmClosure
 from onboard_usv.pcm import pcm_select
+from onboard_usv.pcm_incremental import IncrementalPcm
 from onboard_usv.registration import RegistrationResult, TargetCache, compass_window, register
 from onboard_usv.scheduler import Candidate, RegistrationScheduler
 from protocol.geometry import FloatArray, Pose2, se2_between, wrap_angle
@@ -84,6 +85,7 @@ class LoopCloser:
         self.attempts: list[Attempt] = []
         self.gated: dict[str, list[tuple[Attempt, RegistrationResult]]] = {}
         self.kept: dict[str, list[Attempt]] = {}
+        self.pcm: dict[str, IncrementalPcm] = {}  # per source robot: grows the consistent set closure by closure
         self.stats = CloserStats()
         self.scheduler = RegistrationScheduler(cfg.registration)
         self.targets = TargetCache(cfg.registration)
@@ -96,6 +98,7 @@ class LoopCloser:
             self.index[robot] = CandidateIndex(self.cfg.candidates.n_bins)
         self.gated.setdefault(robot, [])
         self.kept.setdefault(robot, [])
+        self.pcm.setdefault(robot, IncrementalPcm(self.target_robot, robot, self.cfg.pcm))
 
     def _descriptor(self, submap: FloatArray) -> FloatArray:
         return range_histogram(submap, self.cfg.candidates.n_bins, self.cfg.candidates.r_max)
@@ -166,11 +169,11 @@ class LoopCloser:
     def _run_due(self, now_s: float) -> bool:
         """Register what the budget releases now; PCM for each robot that gained a gated closure."""
         self._now_s = max(self._now_s, now_s)
-        gained: set[str] = set()
+        gained: dict[str, int] = {}
         for c in self.scheduler.due(self._now_s):
             if self._register(c):
-                gained.add(c.robot)
-        return any([self._select(robot) for robot in sorted(gained)])
+                gained[c.robot] = gained.get(c.robot, 0) + 1
+        return any([self._select(robot, n) for robot, n in sorted(gained.items())])
 
     def _register(self, c: Candidate) -> bool:
         """Register one released candidate (both submaps are fixed once built: version 0); True if it passed the gates."""
@@ -212,14 +215,24 @@ class LoopCloser:
         a, t = self.graph.pose(src.robot, src.index), self.graph.pose(tgt.robot, tgt.index)
         return None if a is None or t is None else se2_between(t, a)
 
-    def _select(self, robot: str) -> bool:
-        """PCM over this robot's gated closures; the kept clique replaces the pair's closures in the graph."""
+    def _select(self, robot: str, new: int) -> bool:
+        """PCM over this robot's gated closures, the ``new`` latest added: incrementally (``pcm.incremental``), or
+        the exact maximum clique over all of them. When the kept set changed, it replaces the pair's closures in
+        the graph; returns whether it did."""
         with self.timings.time("pcm"):
             cands = self.gated[robot]
             pcm = [PcmClosure(self.target_robot, a.target.index, robot, a.source.index, gtsam.Pose2(*a.pose),
-                              np.linalg.inv(res.information + 1e-9 * np.eye(3))) for a, res in cands]
+                              np.linalg.inv(res.information + 1e-9 * np.eye(3))) for a, res in cands[len(cands) - new:]]
             chains = {r: self.graph.odometry_chain(r) for r in (self.target_robot, robot)}
-            kept = list(pcm_select(pcm, chains, self.cfg.pcm).kept_indices)
+            if self.cfg.pcm.incremental:
+                update = self.pcm[robot].extend(pcm, chains)
+                if not update.changed:
+                    return False
+                kept = list(update.kept_indices)
+            else:
+                every = [PcmClosure(self.target_robot, a.target.index, robot, a.source.index, gtsam.Pose2(*a.pose),
+                                    np.linalg.inv(res.information + 1e-9 * np.eye(3))) for a, res in cands]
+                kept = list(pcm_select(every, chains, self.cfg.pcm).kept_indices)
         self.kept[robot] = [cands[k][0] for k in kept]
         self.graph.set_closures(self.target_robot, robot, [
             LoopClosure(self.target_robot, cands[k][0].target.index, robot, cands[k][0].source.index,
