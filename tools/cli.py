@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import enum
 import functools
 import json
 import logging
@@ -164,6 +165,14 @@ def _with_progress(label: str, total: float, job: Callable[[Callable[[float], No
         return job(lambda t: bar.update(task, completed=min(t, total)))
 
 
+class LinkFrom(str, enum.Enum):
+    """Where ``replay`` takes the USV's modem frames from (tools.mission_replay)."""
+
+    auto = "auto"
+    recorded = "recorded"
+    simulated = "simulated"
+
+
 @app.command()
 @cli_errors
 def replay(
@@ -175,8 +184,11 @@ def replay(
     link_reorder: Annotated[float | None, typer.Option("--link-reorder", help="Frame reordering probability.")] = None,
     link_bitflip: Annotated[float | None, typer.Option("--link-bitflip", help="Probability a frame arrives with bit errors.")] = None,
     follow: Annotated[float | None, typer.Option("--follow", help="Files are still being written: wait for new chunks; end at the footer or after this many seconds without growth.")] = None,
+    link_from: Annotated[LinkFrom, typer.Option("--link", help="The USV hears the /<usv>/modem/rx frames as recorded, or a link simulated from the AUV recordings; auto: recorded when the files hold them.")] = LinkFrom.auto,
+    view: Annotated[bool, typer.Option("--view", help="Serve the growing estimate to Foxglove over a WebSocket (needs waterline-slam[view]).")] = False,
+    view_port: Annotated[int, typer.Option("--view-port", help="Port of the live view's WebSocket (0: any free port).")] = 8765,
 ) -> None:
-    """Run every AUV half and the USV half from raw recordings, the acoustic link simulated between them.
+    """Run every AUV half and the USV half from recordings, the acoustic link as recorded or simulated.
 
     Writes trajectories/<robot>.tum, metrics.json, closures.json, map.png and results.mcap under OUT.
     """
@@ -188,8 +200,9 @@ def replay(
     link = cfg.replay.link.model_copy(update={k: v for k, v in faults.items() if v is not None})
     follow_s = cfg.replay.follow_s if follow is None else follow
     cfg = cfg.model_copy(update={"replay": cfg.replay.model_copy(update={"link": link, "follow_s": follow_s})})
-    res = _with_progress("replaying", mission_duration(files), lambda cb: run_replay(files, out, cfg, progress=cb))
-    typer.echo(json.dumps({"out": str(out), "realtime_factor": round(res.metrics["realtime_factor"], 2), "keyframes": res.metrics["keyframes"], "unmerged_auvs": res.unmerged}))
+    outs = _live_view(view, view_port)
+    res = _with_progress("replaying", mission_duration(files), lambda cb: run_replay(files, out, cfg, progress=cb, link=link_from.value, view=outs))  # type: ignore[arg-type]
+    typer.echo(json.dumps({"out": str(out), "link_source": res.metrics["link_source"], "realtime_factor": round(res.metrics["realtime_factor"], 2), "keyframes": res.metrics["keyframes"], "unmerged_auvs": res.unmerged}))
 
 
 @app.command("eval")
@@ -311,12 +324,26 @@ def usv_run(
     duration: Annotated[float | None, typer.Option("--duration", help="Stop after this many seconds.")] = None,
     idle_timeout: Annotated[float | None, typer.Option("--idle-timeout", help="Stop after this long without any unit.")] = None,
     resume: Annotated[list[Path] | None, typer.Option("--resume", help="Recording(s) of an earlier, killed run of this USV: replayed first, then live goes on.")] = None,
+    view: Annotated[bool, typer.Option("--view", help="Serve the growing estimate to Foxglove over a WebSocket (needs waterline-slam[view]).")] = False,
+    view_port: Annotated[int, typer.Option("--view-port", help="Port of the live view's WebSocket (0: any free port).")] = 8765,
 ) -> None:
     """Live VLP-32C, IMU and AUV modem frames -> LiDAR odometry, loop closures, PCM, merged graph."""
     from tools.live_run import run_usv
 
     cfg, live = _live_config(config, idle_timeout)
-    typer.echo(json.dumps(run_usv(cfg, live, robot, record=record_to, out_dir=out, duration_s=duration, ready=_ready, resume=resume or ())))
+    outs = _live_view(view, view_port)
+    typer.echo(json.dumps(run_usv(cfg, live, robot, record=record_to, out_dir=out, duration_s=duration, ready=_ready, resume=resume or (), view=outs)))
+
+
+def _live_view(view: bool, port: int) -> list[Any]:
+    """The Foxglove WebSocket of ``--view`` on all interfaces (none without ``--view``)."""
+    if not view:
+        return []
+    from tools.live_view import LiveView
+
+    lv = LiveView("0.0.0.0", port)
+    typer.echo(json.dumps({"view": f"ws://0.0.0.0:{lv.port}"}), err=True)
+    return [lv]
 
 
 @app.command()

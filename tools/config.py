@@ -45,6 +45,11 @@ class OutputsConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
     lidar_map_voxel_m: float = Field(0.3, gt=0, description="Voxel size of the merged LiDAR map in map.png and results.mcap (m).")
     sonar_map_voxel_m: float = Field(0.2, gt=0, description="Voxel size of each AUV's sonar map in map.png and results.mcap (m).")
+    snapshot_s: float = Field(
+        5.0, ge=0.5, le=3600.0,
+        description="Log time between snapshots of the growing estimate (paths, maps, closures, statistics) in "
+        "results.mcap and the live view (s); the final state is always written at the end.",
+    )
 
 
 class WaterlineConfig(BaseModel):

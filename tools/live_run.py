@@ -24,6 +24,7 @@ from drivers.source import RobotInfo, Role, Sink
 from protocol.errors import ConfigError
 from onboard_usv.pipeline import UsvPipeline
 from tools.config import WaterlineConfig, load_config
+from tools.results_mcap import MessageOut, ResultsMcap, SnapshotPublisher, Snapshots
 from tools.run_loop import run
 from tools.run_outputs import write_outputs
 from tools.team import robot_ids
@@ -142,9 +143,12 @@ def resume_from(pipe: UsvPipeline, recordings: Sequence[Path]) -> int:
     return n
 
 
-def run_usv(cfg: WaterlineConfig, live: LiveConfig, usv: str = "usv", *, record: Path | None = None, out_dir: Path | None = None, duration_s: float | None = None, ready: Ready | None = None, resume: Sequence[Path] = ()) -> dict[str, Any]:
+def run_usv(cfg: WaterlineConfig, live: LiveConfig, usv: str = "usv", *, record: Path | None = None, out_dir: Path | None = None, duration_s: float | None = None, ready: Ready | None = None, resume: Sequence[Path] = (), view: Sequence[MessageOut] = ()) -> dict[str, Any]:
     """The USV half live: LiDAR, IMU and modem frames -> ``UsvPipeline``; on exit the replay's outputs.
-    ``resume``: the USV's own recordings of an earlier run that was killed; replayed first, then live goes on."""
+    ``resume``: the USV's own recordings of an earlier run that was killed; replayed first, then live goes on.
+    ``view``: live outputs (tools.live_view) of the estimate's snapshots, which also go to ``out_dir``'s
+    ``results.mcap``. The recording names the team's AUVs in ``waterline.robots``, so a replay of it knows
+    whom the received frames come from."""
     auvs = team_auvs(cfg, live, usv)
     ids = robot_ids(auvs, cfg.team.robot_ids)
     source = LiveSource(live, {usv: "usv"}, cfg.frames.frame_size)
@@ -152,19 +156,23 @@ def run_usv(cfg: WaterlineConfig, live: LiveConfig, usv: str = "usv", *, record:
         info = RobotInfo({usv: "usv", **{a: "auv" for a in auvs}}, source.info.extrinsics)
         pipe = UsvPipeline(usv, info, cfg.usv, cfg.frames, {i: r for r, i in ids.items()}, background=True)
         resumed = resume_from(pipe, resume) if resume else 0
-        sinks = _recorder(record, source.info, cfg)
+        sinks = _recorder(record, info, cfg)
+        outs: list[MessageOut] = [*view, *([ResultsMcap(out_dir / "results.mcap")] if out_dir is not None else [])]
+        snaps = Snapshots(usv, pipe.result, SnapshotPublisher(info, cfg.outputs, outs)) if outs else None
     except BaseException:
         source.close()
         raise
     try:
         with stopping(source, duration_s):
             _announce(ready, source, auvs=ids)
-            stats = run(source, {usv: pipe}, sinks)
+            stats = run(source, {usv: pipe}, [*sinks, *([snaps] if snaps is not None else [])])
     finally:
         _close(sinks)
     res = pipe.result()
     result: dict[str, Any] = {"robot": usv, "resumed_units": resumed, "scans": res.scans, "messages": dict(res.chains.messages), "topics": source.stats()}
+    if out_dir is None and snaps is not None:
+        snaps.finish(res, stats.last_ns or 0)
     if out_dir is not None:
-        out = write_outputs(out_dir, res, stats, cfg)
+        out = write_outputs(out_dir, res, stats, cfg, snapshots=snaps, link_source="recorded")
         result |= {"out": str(out_dir), "keyframes": out.metrics["keyframes"], "unmerged_auvs": out.unmerged}
     return result

@@ -1,10 +1,17 @@
-"""Replay a mission from raw recordings: every AUV half and the USV half, with the acoustic link simulated.
+"""Replay a mission from recordings: every AUV half and the USV half, the acoustic link recorded or simulated.
 
 Messages from all files are merged by log time and driven through the one run loop (tools.run_loop). Each AUV's
-units go to its ``AuvPipeline``; the frames it sends cross a simulated ``AcousticLink`` (bandwidth, latency,
-loss, duplication, reordering, bit flips) and reach the ``UsvPipeline`` as ``/<usv>/modem/rx`` at their arrival
-time. Modem frames recorded in the files (from a live run) are not replayed: the link is simulated afresh.
-Ground truth is never read here.
+units go to its ``AuvPipeline``. The USV hears the link one of two ways (``link``):
+
+- ``recorded``: the ``/<usv>/modem/rx`` frames in the files (a USV's own field or live recording) reach the
+  ``UsvPipeline`` at their log times, as they were heard; what the AUV halves send here goes nowhere;
+- ``simulated``: recorded modem frames are left out and the frames the AUV halves send cross a simulated
+  ``AcousticLink`` (bandwidth, latency, loss, duplication, reordering, bit flips), reaching the USV as
+  ``/<usv>/modem/rx`` at their arrival time;
+- ``auto``: ``recorded`` when the files hold ``/<usv>/modem/rx``, else ``simulated``.
+
+Ground truth is never read here. The growing estimate is published every ``outputs.snapshot_s`` into
+``results.mcap`` and, with a view, to a live Foxglove WebSocket.
 """
 
 from __future__ import annotations
@@ -12,6 +19,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -23,12 +31,14 @@ from onboard_usv.pipeline import UsvPipeline
 from protocol.errors import WaterlineError
 from tools.config import WaterlineConfig
 from tools.link import AcousticLink
+from tools.results_mcap import MessageOut, ResultsMcap, SnapshotPublisher, Snapshots
 from tools.run_loop import Pipeline, run
-from tools.run_outputs import ReplayResult, write_outputs
+from tools.run_outputs import LinkSource, ReplayResult, write_outputs
 from tools.team import robot_ids
 
 log = logging.getLogger(__name__)
 Progress = Callable[[float], None]
+LinkChoice = Literal["auto", "recorded", "simulated"]
 
 
 def mission_duration(paths: Sequence[Path]) -> float:
@@ -66,25 +76,69 @@ class SimulatedLinks:
         pass
 
 
-def _raw_units(src: ReplaySource) -> Iterator[RawMessage]:
-    """The recordings' sensor units; recorded modem frames are left out (the link is simulated)."""
-    return (m for m in src if m.channel not in (MODEM_TX, MODEM_RX))
+def recorded_topics(src: ReplaySource) -> set[str]:
+    """Topics of the recordings: from the summaries, or by reading a file that has none (truncated)."""
+    from mcap.reader import make_reader
+
+    topics: set[str] = set()
+    for p in src.paths:
+        try:
+            with open(p, "rb") as f:
+                summary = make_reader(f).get_summary()
+        except Exception:  # noqa: BLE001 - a truncated file has no summary; read it through instead
+            summary = None
+        if summary is None:
+            return set(src.topic_counts())
+        topics |= {c.topic for c in summary.channels.values()}
+    return topics
 
 
-def run_replay(paths: Sequence[Path], out_dir: Path, cfg: WaterlineConfig, progress: Progress | None = None) -> ReplayResult:
-    """Run the whole mission and write the results under ``out_dir``."""
+def link_source(src: ReplaySource, usv: str, choice: LinkChoice) -> LinkSource:
+    """Which link the USV hears: ``recorded`` needs ``/<usv>/modem/rx`` in the files."""
+    has_rx = robot_topic(usv, MODEM_RX) in recorded_topics(src)
+    if choice == "recorded" and not has_rx:
+        raise WaterlineError(f"--link recorded: the recordings hold no {robot_topic(usv, MODEM_RX)} frames")
+    return "recorded" if choice == "recorded" or (choice == "auto" and has_rx) else "simulated"
+
+
+def _units(src: ReplaySource, usv: str, source: LinkSource) -> Iterator[RawMessage]:
+    """The recordings' units: sensors always; the USV's received frames only when the link is the recorded one."""
+    for m in src:
+        if m.channel == MODEM_TX or (m.channel == MODEM_RX and (source == "simulated" or m.robot != usv)):
+            continue
+        yield m
+
+
+def run_replay(paths: Sequence[Path], out_dir: Path, cfg: WaterlineConfig, progress: Progress | None = None, *,
+               link: LinkChoice = "auto", view: Sequence[MessageOut] = ()) -> ReplayResult:
+    """Run the whole mission and write the results under ``out_dir``; ``view``: live outputs of the snapshots."""
     src = ReplaySource(paths, follow_s=cfg.replay.follow_s)
     usvs = src.info.robots("usv")
     if len(usvs) != 1:
         raise WaterlineError(f"a replay needs exactly one USV in waterline.robots, found {usvs or 'none'}")
     usv = usvs[0]
+    source = link_source(src, usv, link)
+    log.info("%s: link %s (%s)", usv, source, "modem frames as recorded" if source == "recorded" else "simulated from the AUV recordings")
     auvs = src.info.robots("auv")
-    ids = robot_ids(auvs, cfg.team.robot_ids)
+    team = sorted(set(auvs) | set(cfg.team.robot_ids))
+    if source == "recorded" and not team:
+        raise WaterlineError("--link recorded: no AUV named in waterline.robots or team.robot_ids to attribute the frames to")
+    ids = robot_ids(team, cfg.team.robot_ids)
     auv_pipes = {r: AuvPipeline(r, ids[r], src.info, cfg.auv, cfg.frames) for r in auvs}
     usv_pipe = UsvPipeline(usv, src.info, cfg.usv, cfg.frames, {i: r for r, i in ids.items()})
     rng = np.random.default_rng(cfg.replay.seed)
-    links = SimulatedLinks(usv, {r: AcousticLink(cfg.replay.link, rng) for r in auvs})
+    links = SimulatedLinks(usv, {r: AcousticLink(cfg.replay.link, rng) for r in auvs}) if source == "simulated" else None
+
+    def link_stats() -> dict[str, dict[str, int]]:
+        return {r: lk.stats.as_dict() for r, lk in links.links.items()} if links is not None else {}
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    publisher = SnapshotPublisher(src.info, cfg.outputs, [ResultsMcap(out_dir / "results.mcap"), *view])
+    snaps = Snapshots(usv, usv_pipe.result, publisher, link_stats)
     pipelines: dict[str, Pipeline] = {usv: usv_pipe, **auv_pipes}
-    stats = run(_raw_units(src), pipelines, [links], progress=progress)
-    link_stats = {r: link.stats.as_dict() for r, link in links.links.items()}
-    return write_outputs(out_dir, usv_pipe.result(), stats, cfg, auv_pipes, link_stats)
+    try:
+        stats = run(_units(src, usv, source), pipelines, [snaps] if links is None else [links, snaps], progress=progress)
+    except BaseException:
+        publisher.close()
+        raise
+    return write_outputs(out_dir, usv_pipe.result(), stats, cfg, auv_pipes, link_stats(), snapshots=snaps, link_source=source)

@@ -11,18 +11,20 @@ import json
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
+from drivers.source import RobotInfo
 from onboard_auv.pipeline import AuvPipeline
-from onboard_usv.outputs import ClosureMarker, TrajectoryPose, plot_map, timing_summary, write_metrics, write_results_mcap, write_tum
+from onboard_usv.outputs import TrajectoryPose, plot_map, timing_summary, write_metrics, write_tum
 from onboard_usv.pipeline import UsvResult
 from onboard_usv.sonar_slam import SonarSlam
-from onboard_usv.submaps import voxel_downsample_2d
-from protocol.geometry import transform_points_2d
 from tools.config import WaterlineConfig
+from tools.results_mcap import ResultsMcap, SnapshotPublisher, Snapshots
 from tools.run_loop import RunStats
+
+LinkSource = Literal["recorded", "simulated"]
 
 
 @dataclass
@@ -43,8 +45,13 @@ def _frame_comment(robot: str, merged: bool, usv: str) -> str:
 
 
 def write_outputs(out_dir: Path, res: UsvResult, run: RunStats, cfg: WaterlineConfig,
-                  auv_pipes: Mapping[str, AuvPipeline] | None = None, link_stats: Mapping[str, dict[str, int]] | None = None) -> ReplayResult:
+                  auv_pipes: Mapping[str, AuvPipeline] | None = None, link_stats: Mapping[str, dict[str, int]] | None = None,
+                  *, snapshots: Snapshots | None = None, link_source: LinkSource = "recorded") -> ReplayResult:
     """Write the results of a finished USV half under ``out_dir``.
+
+    ``snapshots`` (tools.results_mcap) published the estimate while it grew; its final snapshot is published here
+    and its outputs closed (without it, ``results.mcap`` holds the final snapshot only). ``link_source`` says where
+    the USV's modem frames came from (``metrics.json``: ``link_source``).
 
     ``auv_pipes`` and ``link_stats`` (replay only) add what the AUVs sent; without them the dead-reckoning
     baselines and per-AUV metrics come from the keyframes the USV received. The single-robot sonar SLAM baseline
@@ -53,15 +60,14 @@ def write_outputs(out_dir: Path, res: UsvResult, run: RunStats, cfg: WaterlineCo
     auv_pipes, link_stats = dict(auv_pipes or {}), dict(link_stats or {})
     usv = res.usv
     out_dir.mkdir(parents=True, exist_ok=True)
+    if snapshots is None:
+        snapshots = Snapshots(usv, lambda: res, SnapshotPublisher(RobotInfo({}), cfg.outputs, [ResultsMcap(out_dir / "results.mcap")]))
+    view = snapshots.finish(res, run.last_ns or 0)
     auvs = list(res.auv_keyframes)
     unmerged = [r for r in auvs if r not in res.merged]
-    depth = {r: {k.index: k.depth for k in res.auv_keyframes[r]} for r in auvs}
-    trajectories: dict[str, list[TrajectoryPose]] = {}
-    for robot, tr in res.estimate.items():
-        d = depth.get(robot, {})
-        trajectories[robot] = [TrajectoryPose(float(t), float(x), float(y), -d.get(int(i), 0.0), float(th))
-                               for i, t, (x, y, th) in zip(tr.index, tr.stamp, tr.pose, strict=True)]
-        write_tum(out_dir / "trajectories" / f"{robot}.tum", trajectories[robot], _frame_comment(robot, robot in res.merged, usv))
+    trajectories = view.trajectories
+    for robot, poses in trajectories.items():
+        write_tum(out_dir / "trajectories" / f"{robot}.tum", poses, _frame_comment(robot, robot in res.merged, usv))
     for robot in auvs:
         pipe = auv_pipes.get(robot)
         if pipe is not None:
@@ -72,34 +78,21 @@ def write_outputs(out_dir: Path, res: UsvResult, run: RunStats, cfg: WaterlineCo
         write_tum(out_dir / "baselines" / f"{robot}.dead_reckoning.tum", dr)
         if cfg.replay.single_robot_baseline and pipe is not None:
             write_tum(out_dir / "baselines" / f"{robot}.single_robot.tum", _single_robot(robot, pipe, cfg))
-    pose_of = {r: {int(i): (float(x), float(y), float(th)) for i, (x, y, th) in zip(tr.index, tr.pose, strict=True)}
-               for r, tr in res.estimate.items()}
-    o = cfg.outputs
-    lidar = [transform_points_2d(pose_of[usv][k.index], k.map_points) for k in res.usv_keyframes if k.index in pose_of.get(usv, {})]
-    lidar_map = voxel_downsample_2d(np.vstack(lidar), o.lidar_map_voxel_m) if lidar else np.zeros((0, 2))
-    sonar_map = {}
-    for robot in auvs:
-        pts = [transform_points_2d(pose_of[robot][k.index], k.points) for k in res.auv_keyframes[robot] if k.index in pose_of.get(robot, {}) and len(k.points)]
-        sonar_map[robot] = voxel_downsample_2d(np.vstack(pts), o.sonar_map_voxel_m) if pts else np.zeros((0, 2))
     kept = {(a.source.robot, a.source.index, a.target.index) for r in auvs for a in res.kept[r]}
-    closures_out, markers = [], []
+    closures_out = []
     for att in res.attempts:
         src, tgt = att.source, att.target
         accepted = (src.robot, src.index, tgt.index) in kept and src.robot in res.merged
         closures_out.append({"robot": src.robot, "auv_index": src.index, "usv_index": tgt.index, "auv_stamp": src.stamp,
                              "usv_stamp": tgt.stamp, "pose": list(att.pose), "overlap": att.overlap, "rmse": att.rmse,
                              "score": att.score, "gate": att.gate, "guided": att.guided, "accepted": accepted})
-        a, b = pose_of.get(src.robot, {}).get(src.index), pose_of.get(usv, {}).get(tgt.index)
-        if att.gate and a is not None and b is not None and src.robot in res.merged:
-            markers.append(ClosureMarker(a[:2], b[:2], accepted))
     (out_dir / "closures.json").write_text(json.dumps(closures_out, indent=1) + "\n")
-    metrics = _metrics(res, auv_pipes, link_stats, unmerged, run)
+    metrics = _metrics(res, auv_pipes, link_stats, unmerged, run) | {"link_source": link_source}
     write_metrics(out_dir / "metrics.json", metrics)
     merged = {r: t for r, t in trajectories.items() if r not in unmerged}
-    merged_sonar = {r: p for r, p in sonar_map.items() if r not in unmerged}
+    merged_sonar = {r: p for r, p in view.sonar_map.items() if r not in unmerged}
     note = f"; not merged (own frames, not drawn): {', '.join(unmerged)}" if unmerged else ""
-    plot_map(out_dir / "map.png", merged, lidar_map, merged_sonar, markers, title=f"merged estimate in the {usv} frame{note}")
-    write_results_mcap(out_dir / "results.mcap", merged, lidar_map, merged_sonar, markers)
+    plot_map(out_dir / "map.png", merged, view.lidar_map, merged_sonar, view.markers, title=f"merged estimate in the {usv} frame{note}")
     return ReplayResult(out_dir, usv, res, trajectories, unmerged, metrics, auv_pipes)
 
 

@@ -1,0 +1,74 @@
+"""What a USV estimate looks like drawn in its merged frame: trajectories at depth, maps, closure markers.
+
+One pure function of a ``UsvResult`` shared by ``map.png``, ``closures.json``, ``results.mcap`` and the live
+view, so every output draws the same thing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from onboard_usv.outputs import ClosureMarker, TrajectoryPose
+from onboard_usv.pipeline import UsvResult
+from onboard_usv.submaps import voxel_downsample_2d
+from protocol.geometry import FloatArray, transform_points_2d
+from tools.config import OutputsConfig
+
+
+@dataclass(frozen=True, slots=True)
+class EstimateView:
+    """``trajectories``: every robot of the estimate (z = -depth for AUVs); ``merged``: robots in the USV's frame;
+    ``pose_of``: (x, y, yaw) per robot and keyframe index; ``lidar_map`` (N x 2) and ``sonar_map`` (per AUV,
+    N x 2) voxel-filtered; ``sonar_points`` (per AUV, N x 3: each keyframe's filtered contacts at its depth);
+    ``markers``: gated closures between merged robots, ``marker_z``: the depth (z) of each one's AUV end."""
+
+    usv: str
+    trajectories: dict[str, list[TrajectoryPose]]
+    merged: frozenset[str]
+    pose_of: dict[str, dict[int, tuple[float, float, float]]]
+    lidar_map: FloatArray
+    sonar_map: dict[str, FloatArray]
+    sonar_points: dict[str, FloatArray]
+    markers: list[ClosureMarker]
+    marker_z: list[float]
+
+    @property
+    def unmerged(self) -> list[str]:
+        return [r for r in self.trajectories if r not in self.merged]
+
+
+def estimate_view(res: UsvResult, o: OutputsConfig) -> EstimateView:
+    """Draw ``res`` (cheap enough to call at every snapshot: the estimate is cached per graph update)."""
+    usv, auvs = res.usv, list(res.auv_keyframes)
+    depth = {r: {k.index: k.depth for k in res.auv_keyframes[r]} for r in auvs}
+    trajectories: dict[str, list[TrajectoryPose]] = {}
+    pose_of: dict[str, dict[int, tuple[float, float, float]]] = {}
+    for robot, tr in res.estimate.items():
+        d = depth.get(robot, {})
+        trajectories[robot] = [TrajectoryPose(float(t), float(x), float(y), -d.get(int(i), 0.0), float(th))
+                               for i, t, (x, y, th) in zip(tr.index, tr.stamp, tr.pose, strict=True)]
+        pose_of[robot] = {int(i): (float(x), float(y), float(th)) for i, (x, y, th) in zip(tr.index, tr.pose, strict=True)}
+    usv_pose = pose_of.get(usv, {})
+    lidar = [transform_points_2d(usv_pose[k.index], k.map_points) for k in res.usv_keyframes if k.index in usv_pose]
+    lidar_map = voxel_downsample_2d(np.vstack(lidar), o.lidar_map_voxel_m) if lidar else np.zeros((0, 2))
+    sonar_map: dict[str, FloatArray] = {}
+    sonar_points: dict[str, FloatArray] = {}
+    for robot in auvs:
+        own = pose_of.get(robot, {})
+        per_kf = [(voxel_downsample_2d(transform_points_2d(own[k.index], k.points), o.sonar_map_voxel_m), -k.depth)
+                  for k in res.auv_keyframes[robot] if k.index in own and len(k.points)]
+        xy = np.vstack([p for p, _ in per_kf]) if per_kf else np.zeros((0, 2))
+        sonar_map[robot] = voxel_downsample_2d(xy, o.sonar_map_voxel_m) if len(xy) else xy
+        sonar_points[robot] = (np.vstack([np.column_stack((p, np.full(len(p), z))) for p, z in per_kf])
+                               if per_kf else np.zeros((0, 3)))
+    kept = {(a.source.robot, a.source.index, a.target.index) for r in auvs for a in res.kept[r]}
+    markers, marker_z = [], []
+    for att in res.attempts:
+        src, tgt = att.source, att.target
+        a, b = pose_of.get(src.robot, {}).get(src.index), usv_pose.get(tgt.index)
+        if att.gate and a is not None and b is not None and src.robot in res.merged:
+            markers.append(ClosureMarker(a[:2], b[:2], (src.robot, src.index, tgt.index) in kept))
+            marker_z.append(-depth[src.robot].get(src.index, 0.0))
+    return EstimateView(usv, trajectories, res.merged, pose_of, lidar_map, sonar_map, sonar_points, markers, marker_z)
