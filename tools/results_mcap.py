@@ -2,10 +2,11 @@
 
 Every snapshot (``outputs.snapshot_s`` of log time, and once at the end) publishes, in frame ``map``:
 
-- ``/tf`` (tf2_msgs/TFMessage): ``map -> <robot>/base_link`` at every keyframe not yet published, for each robot
-  in the merged frame (an AUV appears once it merges, with its whole history); ``/tf_static`` once: the sensor
-  extrinsics ``<robot>/base_link -> <robot>/<sensor>`` of the recording;
-- ``/<robot>/path`` (nav_msgs/Path): the current estimate of each merged robot, AUV poses at -depth;
+- ``/tf`` (tf2_msgs/TFMessage): ``map -> <robot>/base_link`` at every keyframe not yet published; an AUV not
+  (yet) merged is in its own frame, ``<robot>/own -> <robot>/base_link``, and once it merges its whole history
+  follows in ``map``; ``/tf_static`` once: the sensor extrinsics ``<robot>/base_link -> <robot>/<sensor>`` of the
+  recording;
+- ``/<robot>/path`` (nav_msgs/Path): the current estimate of each robot, AUV poses at -depth;
 - ``/map/lidar`` and ``/map/sonar/<auv>`` (sensor_msgs/PointCloud2, x y z rgba): the LiDAR map at z = 0 and each
   AUV's sonar contacts at its keyframes' depth, one colour per robot;
 - ``/loop_closures`` (visualization_msgs/MarkerArray): gated closures, kept ones green, rejected red;
@@ -13,7 +14,7 @@ Every snapshot (``outputs.snapshot_s`` of log time, and once at the end) publish
   keyframes and closures per AUV, frames and bytes heard on the modem, for plots.
 
 The final snapshot adds ``/<robot>/odom`` (nav_msgs/Odometry, one per keyframe of the final estimate, header
-stamp = keyframe time; unmerged AUVs in frame ``<robot>/own``) for evo. ``ResultsMcap`` writes to a temporary
+stamp = keyframe time) for evo. ``ResultsMcap`` writes to a temporary
 name and renames to ``results.mcap`` when closed; ``LiveView`` (tools.live_view) serves the same messages.
 """
 
@@ -133,7 +134,12 @@ def base_link(robot: str) -> str:
     return f"{robot}/base_link"
 
 
-def _cloud(t_ns: int, pts: NDArray[np.float64], rgb: tuple[float, float, float]) -> Any:
+def frame_of(view: EstimateView, robot: str) -> str:
+    """``map`` for robots in the merged frame; ``<robot>/own`` (the AUV's own start frame) for one not merged."""
+    return MAP_FRAME if robot in view.merged else f"{robot}/own"
+
+
+def _cloud(t_ns: int, frame: str, pts: NDArray[np.float64], rgb: tuple[float, float, float]) -> Any:
     """x y z (float32) and rgba (uint32 packed, as Foxglove and RViz read it) per point."""
     n = len(pts)
     rec = np.zeros(n, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("rgba", "<u4")])
@@ -146,7 +152,7 @@ def _cloud(t_ns: int, pts: NDArray[np.float64], rgb: tuple[float, float, float])
     fields = [field_t(name=n_, offset=4 * i, datatype=7, count=1) for i, n_ in enumerate("xyz")]
     fields.append(field_t(name="rgba", offset=12, datatype=6, count=1))
     return _T["sensor_msgs/msg/PointCloud2"](
-        header=_header(t_ns, MAP_FRAME), height=1, width=n, fields=fields, is_bigendian=False, point_step=16,
+        header=_header(t_ns, frame), height=1, width=n, fields=fields, is_bigendian=False, point_step=16,
         row_step=16 * n, data=np.frombuffer(rec.tobytes(), dtype=np.uint8), is_dense=True)
 
 
@@ -196,6 +202,7 @@ class SnapshotPublisher:
     cfg: OutputsConfig
     outs: list[MessageOut]
     _tf_until: dict[str, float] = field(default_factory=dict)
+    _tf_frame: dict[str, str] = field(default_factory=dict)
     _static_sent: bool = False
     last_ns: int | None = None
 
@@ -226,26 +233,29 @@ class SnapshotPublisher:
             tfs = [_transform(t_ns, base_link(key.split(".", 1)[0]), "/".join(key.split(".", 1)), (e.x, e.y, e.z), (e.roll, e.pitch, e.yaw))
                    for key, e in sorted(self.info.extrinsics.items()) if "." in key]
             out.append(_msg("/tf_static", "tf2_msgs/msg/TFMessage", _T["tf2_msgs/msg/TFMessage"](transforms=tfs), t_ns))
-        merged = [r for r in sorted(view.trajectories) if r in view.merged]
+        robots = sorted(view.trajectories)
         tfs = []
-        for robot in merged:
+        for robot in robots:
+            if self._tf_frame.get(robot) != frame_of(view, robot):  # merged since: its whole history, in map
+                self._tf_frame[robot] = frame_of(view, robot)
+                self._tf_until.pop(robot, None)
             since = self._tf_until.get(robot, -math.inf)
             new = [p for p in view.trajectories[robot] if p.stamp > since]
-            tfs += [_transform(int(round(p.stamp * 1e9)), MAP_FRAME, base_link(robot), (p.x, p.y, p.z), (0.0, 0.0, p.yaw)) for p in new]
+            tfs += [_transform(int(round(p.stamp * 1e9)), frame_of(view, robot), base_link(robot), (p.x, p.y, p.z), (0.0, 0.0, p.yaw)) for p in new]
             if new:
                 self._tf_until[robot] = new[-1].stamp
         if tfs:
             tfs.sort(key=lambda m: (m.header.stamp.sec, m.header.stamp.nanosec))
             out.append(_msg("/tf", "tf2_msgs/msg/TFMessage", _T["tf2_msgs/msg/TFMessage"](transforms=tfs), t_ns))
         ps = _T["geometry_msgs/msg/PoseStamped"]
-        for robot in merged:
-            poses = [ps(header=_header(int(round(p.stamp * 1e9)), MAP_FRAME), pose=_pose(p)) for p in view.trajectories[robot]]
-            out.append(_msg(f"/{robot}/path", "nav_msgs/msg/Path", _T["nav_msgs/msg/Path"](header=_header(t_ns, MAP_FRAME), poses=poses), t_ns))
-        out.append(_msg("/map/lidar", "sensor_msgs/msg/PointCloud2", _cloud(t_ns, view.lidar_map, self._colour(res.usv, res.usv, auvs)), t_ns))
+        for robot in robots:
+            frame = frame_of(view, robot)
+            poses = [ps(header=_header(int(round(p.stamp * 1e9)), frame), pose=_pose(p)) for p in view.trajectories[robot]]
+            out.append(_msg(f"/{robot}/path", "nav_msgs/msg/Path", _T["nav_msgs/msg/Path"](header=_header(t_ns, frame), poses=poses), t_ns))
+        out.append(_msg("/map/lidar", "sensor_msgs/msg/PointCloud2", _cloud(t_ns, MAP_FRAME, view.lidar_map, self._colour(res.usv, res.usv, auvs)), t_ns))
         for robot in auvs:
-            if robot in view.merged:
-                out.append(_msg(f"/map/sonar/{robot}", "sensor_msgs/msg/PointCloud2",
-                                _cloud(t_ns, view.sonar_points[robot], self._colour(robot, res.usv, auvs)), t_ns))
+            out.append(_msg(f"/map/sonar/{robot}", "sensor_msgs/msg/PointCloud2",
+                            _cloud(t_ns, frame_of(view, robot), view.sonar_points[robot], self._colour(robot, res.usv, auvs)), t_ns))
         out.append(_msg("/loop_closures", "visualization_msgs/msg/MarkerArray", _markers(t_ns, view.markers, view.marker_z), t_ns))
         for robot in auvs:
             ls = link_stats.get(robot, {})
@@ -259,9 +269,9 @@ class SnapshotPublisher:
             stamp=_time(t_ns), frames_heard=link.frames, bytes_heard=link.bytes, frames_accepted=fs.accepted,
             frames_rejected=fs.rejected, messages=fs.messages), t_ns))
         if final:
-            for robot in sorted(view.trajectories):
-                frame = MAP_FRAME if robot in view.merged else f"{robot}/own"
-                out += [_msg(f"/{robot}/odom", "nav_msgs/msg/Odometry", _odometry(p, robot, frame), t_ns) for p in view.trajectories[robot]]
+            for robot in robots:
+                out += [_msg(f"/{robot}/odom", "nav_msgs/msg/Odometry", _odometry(p, robot, frame_of(view, robot)), t_ns)
+                        for p in view.trajectories[robot]]
         return out
 
     def close(self) -> None:
