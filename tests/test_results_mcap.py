@@ -1,0 +1,135 @@
+"""results.mcap as Foxglove, rosbags and evo read it: TF over mission time, the estimate growing snapshot by
+snapshot, sonar at the AUVs' depth, per-robot colours, odometry per robot; and the shipped layout."""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from rosbags.highlevel import AnyReader
+
+from drivers.replay import ReplaySource
+from onboard_usv.outputs import read_tum
+from tools.config import WaterlineConfig
+from tools.mission_replay import run_replay
+from tools.run_outputs import ReplayResult
+
+
+@pytest.fixture(scope="module")
+def replayed(short_mission: Path, tmp_path_factory: pytest.TempPathFactory) -> ReplayResult:
+    cfg = WaterlineConfig()
+    cfg = cfg.model_copy(update={"outputs": cfg.outputs.model_copy(update={"snapshot_s": 0.5})})
+    return run_replay([short_mission], tmp_path_factory.mktemp("results") / "out", cfg)
+
+
+def _decoded(path: Path) -> dict[str, list[tuple[int, Any]]]:
+    out: dict[str, list[tuple[int, Any]]] = defaultdict(list)
+    with open(path, "rb") as f:
+        for _, ch, msg, dec in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(log_time_order=True):
+            out[ch.topic].append((msg.log_time, dec))
+    return out
+
+
+def _cloud_points(msg: Any) -> np.ndarray:
+    names = [f.name for f in msg.fields]
+    assert names == ["x", "y", "z", "rgba"] and msg.point_step == 16
+    return np.frombuffer(bytes(msg.data), dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("rgba", "<u4")])
+
+
+def test_every_message_reads_in_rosbags_and_the_file_was_renamed_into_place(replayed: ReplayResult) -> None:
+    path = replayed.out_dir / "results.mcap"
+    assert path.is_file() and not path.with_name("results.mcap.part").exists()
+    counts: dict[str, int] = defaultdict(int)
+    with AnyReader([path]) as reader:
+        for conn, _, raw in reader.messages():
+            reader.deserialize(raw, conn.msgtype)
+            counts[conn.topic] += 1
+    assert counts == {t: len(v) for t, v in _decoded(path).items()}
+    for topic in ("/tf", "/tf_static", "/usv/path", "/auv1/path", "/map/lidar", "/map/sonar/auv1", "/loop_closures",
+                  "/stats/auv1", "/stats/link", "/usv/odom", "/auv1/odom"):
+        assert counts.get(topic, 0) > 0, topic
+
+
+def test_tf_covers_every_keyframe_and_the_recording_s_extrinsics(replayed: ReplayResult, short_mission: Path) -> None:
+    msgs = _decoded(replayed.out_dir / "results.mcap")
+    (static,) = msgs["/tf_static"]
+    pairs = {(t.header.frame_id, t.child_frame_id) for t in static[1].transforms}
+    extr = ReplaySource([short_mission]).info.extrinsics
+    assert pairs == {(f"{k.split('.')[0]}/base_link", k.replace(".", "/")) for k in extr}
+    tf_stamps: dict[str, list[float]] = defaultdict(list)
+    for _, m in msgs["/tf"]:
+        for t in m.transforms:
+            frame = "map" if t.child_frame_id.split("/")[0] not in replayed.unmerged else f"{t.child_frame_id.split('/')[0]}/own"
+            assert t.header.frame_id == frame
+            tf_stamps[t.child_frame_id].append(t.header.stamp.sec + t.header.stamp.nanosec * 1e-9)
+    for robot in replayed.trajectories:
+        tum = read_tum(replayed.out_dir / "trajectories" / f"{robot}.tum")
+        np.testing.assert_allclose(sorted(tf_stamps[f"{robot}/base_link"]), [p.stamp for p in tum], atol=1e-6)
+
+
+def test_paths_are_published_as_the_estimate_grew(replayed: ReplayResult) -> None:
+    msgs = _decoded(replayed.out_dir / "results.mcap")
+    for robot in replayed.trajectories:
+        path = msgs[f"/{robot}/path"]
+        times = [t for t, _ in path]
+        lengths = [len(m.poses) for _, m in path]
+        assert len(set(times)) >= 3 and times == sorted(times)
+        assert lengths == sorted(lengths) and lengths[-1] == len(replayed.trajectories[robot])
+        assert robot != "usv" or lengths[0] < lengths[-1]  # the USV keyframes the 4 s mission more than once
+        assert all(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec == t for t, m in path)
+
+
+def test_sonar_points_sit_at_the_auv_s_depth_in_the_robot_s_colour(replayed: ReplayResult) -> None:
+    msgs = _decoded(replayed.out_dir / "results.mcap")
+    depths = {np.float32(-k.depth) for k in replayed.result.auv_keyframes["auv1"] if len(k.points)}
+    assert depths and 0.0 not in depths
+    _, final = msgs["/map/sonar/auv1"][-1]
+    pts = _cloud_points(final)
+    assert len(pts) > 0 and set(pts["z"].tolist()) == {float(d) for d in depths}
+    lidar = _cloud_points(msgs["/map/lidar"][-1][1])
+    assert len(lidar) > 0 and np.all(lidar["z"] == 0.0)
+    assert len(set(pts["rgba"])) == 1 and len(set(lidar["rgba"])) == 1 and pts["rgba"][0] != lidar["rgba"][0]
+    assert all(p & 0xFF == 0xFF for p in (int(pts["rgba"][0]), int(lidar["rgba"][0])))  # opaque
+
+
+def test_odometry_per_robot_holds_the_final_trajectory(replayed: ReplayResult) -> None:
+    msgs = _decoded(replayed.out_dir / "results.mcap")
+    for robot in replayed.trajectories:
+        tum = read_tum(replayed.out_dir / "trajectories" / f"{robot}.tum")
+        odom = [m for _, m in msgs[f"/{robot}/odom"]]
+        assert [o.child_frame_id for o in odom] == [f"{robot}/base_link"] * len(tum)
+        np.testing.assert_allclose([o.header.stamp.sec + o.header.stamp.nanosec * 1e-9 for o in odom], [p.stamp for p in tum], atol=1e-6)
+        np.testing.assert_allclose([(o.pose.pose.position.x, o.pose.pose.position.y, o.pose.pose.position.z) for o in odom],
+                                   [(p.x, p.y, p.z) for p in tum], atol=1e-9)
+
+
+def test_statistics_follow_the_run_and_end_at_its_metrics(replayed: ReplayResult) -> None:
+    msgs = _decoded(replayed.out_dir / "results.mcap")
+    stats = [m for _, m in msgs["/stats/auv1"]]
+    link = [m for _, m in msgs["/stats/link"]]
+    assert len(stats) == len(link) == len(msgs["/usv/path"])
+    heard = [m.bytes_heard for m in link]
+    assert heard == sorted(heard) and heard[-1] > 0
+    m = replayed.metrics
+    assert stats[-1].messages_received == m["messages_received"]["auv1"]
+    assert stats[-1].keyframes_received == m["auvs"]["auv1"]["keyframes_received"]
+    assert stats[-1].link_bytes_sent == m["auvs"]["auv1"]["link"]["bytes_sent"]
+    assert link[-1].frames_heard == m["auvs"]["auv1"]["link"]["delivered"]
+    assert m["link_source"] == "simulated"
+
+
+def test_the_shipped_layout_is_the_one_the_code_builds() -> None:
+    from tools.foxglove.layout import SHIPPED, SHIPPED_ROBOTS, layout_json
+
+    assert SHIPPED.read_text() == layout_json(SHIPPED_ROBOTS[0], SHIPPED_ROBOTS[1:]) + "\n"
+    text = json.dumps(json.loads(SHIPPED.read_text()))
+    for topic in ("/map/lidar", "/map/sonar/auv1", "/usv/path", "/loop_closures", "/stats/link.bytes_heard", "/stats/auv1.closures_kept"):
+        assert topic in text
+    for robot in SHIPPED_ROBOTS:
+        assert f'"followTf": "{robot}/base_link"' in text
