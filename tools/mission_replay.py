@@ -141,4 +141,5 @@ def run_replay(paths: Sequence[Path], out_dir: Path, cfg: WaterlineConfig, progr
     except BaseException:
         publisher.close()
         raise
-    return write_outputs(out_dir, usv_pipe.result(), stats, cfg, auv_pipes, link_stats(), snapshots=snaps, link_source=source)
+    ran = {r: p for r, p in auv_pipes.items() if p.stats.units}  # AUVs with sensors in the files
+    return write_outputs(out_dir, usv_pipe.result(), stats, cfg, ran, link_stats(), snapshots=snaps, link_source=source)
