@@ -21,8 +21,8 @@ from drivers.modem import ModemSink
 from drivers.record import Recorder
 from drivers.replay import ReplaySource
 from drivers.source import RobotInfo, Role, Sink
-from protocol.errors import ConfigError
 from onboard_usv.pipeline import UsvPipeline
+from protocol.errors import ConfigError
 from tools.config import WaterlineConfig, load_config
 from tools.results_mcap import MessageOut, ResultsMcap, SnapshotPublisher, Snapshots
 from tools.run_loop import run
