@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import struct
+import sys
 import threading
 from pathlib import Path
 from typing import Any
@@ -77,3 +78,9 @@ def test_a_busy_port_is_a_clear_error() -> None:
             LiveView("127.0.0.1", first.port)
     finally:
         first.close()
+
+
+def test_without_foxglove_sdk_the_view_says_what_to_install(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(sys.modules, "foxglove", None)  # import foxglove raises ImportError
+    with pytest.raises(ConfigError, match=r"pip install 'waterline-slam\[view\]'"):
+        LiveView("127.0.0.1", 0)

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import socket
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -12,10 +14,13 @@ from drivers.record import Recorder
 from drivers.replay import ReplaySource
 from drivers.source import RawMessage
 from onboard_auv.pipeline import AuvPipeline
+from onboard_usv.outputs import read_tum
 from onboard_usv.pipeline import UsvPipeline
 from protocol.errors import WaterlineError
 from tools.config import WaterlineConfig
+from tools.live_run import run_usv
 from tools.mission_replay import run_replay
+from tools.play import Player, targets_from_config
 
 
 @pytest.fixture(scope="module")
@@ -69,3 +74,48 @@ def test_simulated_link_ignores_recorded_frames(usv_recording: tuple[Path, list[
 def test_recorded_link_needs_recorded_frames(short_mission: Path, tmp_path: Path) -> None:
     with pytest.raises(WaterlineError, match="modem/rx"):
         run_replay([short_mission], tmp_path / "out", WaterlineConfig(), link="recorded")
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_a_usv_run_recording_made_from_play_replays_with_its_recorded_link(usv_recording: tuple[Path, list[RawMessage]], tmp_path: Path) -> None:
+    """play (VLP-32C on UDP, VN-100 on a pty, modem frames on UDP) -> ``usv run --record --out`` -> replay of
+    that recording alone: the recorded link, and the live run's estimate."""
+    path, _ = usv_recording
+    ext = {k.split(".")[1]: e.format() for k, e in ReplaySource([path]).info.extrinsics.items()}
+    live_section = {"idle_timeout_s": 1.5, "robots": {"usv": {
+        "velodyne": {"host": "127.0.0.1", "port": _free_udp_port()},
+        "imu": {"port": str(tmp_path / "usv_imu"), "binary_fields": [], "ascii_off": False},
+        "modem": {"transport": "udp", "listen_host": "127.0.0.1", "listen_port": _free_udp_port()},
+        "extrinsics": ext}}}
+    cfg = WaterlineConfig.model_validate({"live": live_section, "team": {"robot_ids": {"auv1": 1}}})
+    player = Player([path], {"usv": targets_from_config(cfg.live, "usv")})
+    ready, result = threading.Event(), {}
+
+    def usv_run() -> None:
+        result.update(run_usv(cfg, cfg.live, "usv", record=tmp_path / "live_usv.mcap", out_dir=tmp_path / "live_out",
+                              duration_s=60.0, ready=lambda _: ready.set()))
+
+    worker = threading.Thread(target=usv_run, daemon=True)
+    try:
+        worker.start()
+        assert ready.wait(30)
+        player.run(wait_s=0.0)
+        worker.join(timeout=90)
+    finally:
+        player.close()
+    assert not worker.is_alive() and result["messages"]["auv1"] > 0
+    live_metrics = json.loads((tmp_path / "live_out" / "metrics.json").read_text())
+
+    res = run_replay([tmp_path / "live_usv.mcap"], tmp_path / "replay_out", WaterlineConfig.model_validate({"team": {"robot_ids": {"auv1": 1}}}))
+    assert res.metrics["link_source"] == "recorded"
+    assert res.metrics["messages_received"] == live_metrics["messages_received"] == result["messages"]
+    assert res.metrics["keyframes"] == live_metrics["keyframes"]
+    for robot in res.trajectories:
+        live_tum = read_tum(tmp_path / "live_out" / "trajectories" / f"{robot}.tum")
+        np.testing.assert_allclose([(p.stamp, p.x, p.y, p.yaw) for p in res.trajectories[robot]],
+                                   [(p.stamp, p.x, p.y, p.yaw) for p in live_tum], atol=1e-6)
