@@ -165,7 +165,7 @@ def _with_progress(label: str, total: float, job: Callable[[Callable[[float], No
         return job(lambda t: bar.update(task, completed=min(t, total)))
 
 
-class LinkFrom(str, enum.Enum):
+class LinkFrom(enum.StrEnum):
     """Where ``replay`` takes the USV's modem frames from (tools.mission_replay)."""
 
     auto = "auto"
