@@ -185,7 +185,7 @@ def replay(
     link_bitflip: Annotated[float | None, typer.Option("--link-bitflip", help="Probability a frame arrives with bit errors.")] = None,
     follow: Annotated[float | None, typer.Option("--follow", help="Files are still being written: wait for new chunks; end at the footer or after this many seconds without growth.")] = None,
     link_from: Annotated[LinkFrom, typer.Option("--link", help="The USV hears the /<usv>/modem/rx frames as recorded, or a link simulated from the AUV recordings; auto: recorded when the files hold them.")] = LinkFrom.auto,
-    view: Annotated[bool, typer.Option("--view", help="Serve the growing estimate to Foxglove over a WebSocket (needs waterline-slam[view]).")] = False,
+    view: Annotated[bool, typer.Option("--view", help="Serve the growing estimate to Foxglove over a WebSocket (needs the view extra: waterline-slam\\[view]).")] = False,
     view_port: Annotated[int, typer.Option("--view-port", help="Port of the live view's WebSocket (0: any free port).")] = 8765,
 ) -> None:
     """Run every AUV half and the USV half from recordings, the acoustic link as recorded or simulated.
@@ -324,7 +324,7 @@ def usv_run(
     duration: Annotated[float | None, typer.Option("--duration", help="Stop after this many seconds.")] = None,
     idle_timeout: Annotated[float | None, typer.Option("--idle-timeout", help="Stop after this long without any unit.")] = None,
     resume: Annotated[list[Path] | None, typer.Option("--resume", help="Recording(s) of an earlier, killed run of this USV: replayed first, then live goes on.")] = None,
-    view: Annotated[bool, typer.Option("--view", help="Serve the growing estimate to Foxglove over a WebSocket (needs waterline-slam[view]).")] = False,
+    view: Annotated[bool, typer.Option("--view", help="Serve the growing estimate to Foxglove over a WebSocket (needs the view extra: waterline-slam\\[view]).")] = False,
     view_port: Annotated[int, typer.Option("--view-port", help="Port of the live view's WebSocket (0: any free port).")] = 8765,
 ) -> None:
     """Live VLP-32C, IMU and AUV modem frames -> LiDAR odometry, loop closures, PCM, merged graph."""
