@@ -9,6 +9,7 @@ Left, one tab per view of the 3D panel: the whole map (frame ``map``), then one 
 
 from __future__ import annotations
 
+import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -47,7 +48,7 @@ def layout_json(usv: str, auvs: Sequence[str]) -> str:
     plots = fl.SplitContainer(direction="column", items=[fl.SplitItem(proportion=1, content=link), fl.SplitItem(proportion=1, content=closures)])
     content = fl.SplitContainer(direction="row", items=[fl.SplitItem(proportion=2, content=fl.TabContainer(tabs=tabs)),
                                                          fl.SplitItem(proportion=1, content=plots)])
-    return str(fl.Layout(content=content).to_json())
+    return json.dumps(json.loads(fl.Layout(content=content).to_json()), indent=2)
 
 
 def main() -> None:
