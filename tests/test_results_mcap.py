@@ -133,3 +133,10 @@ def test_the_shipped_layout_is_the_one_the_code_builds() -> None:
         assert topic in text
     for robot in SHIPPED_ROBOTS:
         assert f'"followTf": "{robot}/base_link"' in text
+    layout = json.loads(SHIPPED.read_text())  # the app's form: every panel of the tree has its config
+
+    def panels(node: Any) -> list[str]:
+        return [node] if isinstance(node, str) else panels(node["first"]) + panels(node["second"])
+
+    tabs = [t["layout"] for p in panels(layout["layout"]) if p.startswith("Tab!") for t in layout["configById"][p]["tabs"]]
+    assert set(panels(layout["layout"])) | set(tabs) == set(layout["configById"])
