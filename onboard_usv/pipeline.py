@@ -8,6 +8,7 @@ written from.
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -66,6 +67,7 @@ class UsvPipeline:
         self.robot = robot
         self.cfg = cfg
         self.timings = Timings()
+        self._lock = threading.Lock()  # the worker's graph updates vs result() from another thread
         self._worker: Worker[tuple[float, UsvKeyframe | RawMessage]] | None = (
             Worker(self._handle, cfg.backend_queue, f"{robot}-loop-closure") if background else None)
         self.graph = MergedGraph(cfg.graph, anchor=robot)
@@ -105,6 +107,10 @@ class UsvPipeline:
             self._worker.put((time.perf_counter(), item))
 
     def _handle(self, arrival: tuple[float, UsvKeyframe | RawMessage]) -> None:
+        with self._lock:
+            self._handle_locked(arrival)
+
+    def _handle_locked(self, arrival: tuple[float, UsvKeyframe | RawMessage]) -> None:
         t0, item = arrival
         if isinstance(item, UsvKeyframe):
             self._usv_keyframe(item)
@@ -137,14 +143,19 @@ class UsvPipeline:
         return {**self.lidar.held_bytes(), **self.auvs.held_bytes()}
 
     def result(self) -> UsvResult:
+        """The state so far (safe to call while a background worker runs: it waits for the item in hand)."""
+        with self._lock:
+            return self._result()
+
+    def _result(self) -> UsvResult:
         segments = list(self.auvs.chains)
         return UsvResult(
             usv=self.robot,
             estimate=self.graph.estimate(),
             merged=frozenset(r for r in [self.robot, *segments] if self.graph.is_merged(r)),
-            usv_keyframes=self.lidar.keyframes,
-            auv_keyframes=dict(self.auvs.chains),
-            attempts=self.closer.attempts,
+            usv_keyframes=list(self.lidar.keyframes),
+            auv_keyframes={s: list(c) for s, c in self.auvs.chains.items()},
+            attempts=list(self.closer.attempts),
             kept={s: self.closer.kept.get(s, []) for s in segments},
             gated={s: len(self.closer.gated.get(s, [])) for s in segments},
             scans=self.lidar.scans,
@@ -153,7 +164,7 @@ class UsvPipeline:
             scheduler=self.closer.scheduler.stats,
             frames=self.auvs.reassembler.stats,
             frames_pending=self.auvs.reassembler.pending,
-            timings_ms=self.timings.ms,
+            timings_ms={k: list(v) for k, v in self.timings.ms.items()},
             held_bytes=self.held_bytes(),
             factor_count=self.graph.factor_count(),
         )
