@@ -243,8 +243,7 @@ def import_bags(bags: Sequence[Path], out: Path, bag_map: BagMap, recording: Rec
         _check_types(readers, bag_map)
         extrinsics = {k: Extrinsic.parse(v) for k, v in bag_map.extrinsics.items()}
         streams = [_reordered(_units(r, bag_map, stats), REORDER_WINDOW_NS) for r in readers.values()]
-        with Recorder(tmp, bag_map.robots, extrinsics, chunk_size=recording.chunk_size, chunk_seconds=recording.chunk_seconds,
-                      fsync=recording.fsync, extra_metadata={"waterline.import": {str(i): str(p) for i, p in enumerate(bags)}}) as rec:
+        with Recorder(tmp, bag_map.robots, extrinsics, config=recording, extra_metadata={"waterline.import": {str(i): str(p) for i, p in enumerate(bags)}}) as rec:
             for u in heapq.merge(*streams, key=lambda u: u.t_ns):
                 if u.pose is not None:
                     rec.write_ground_truth(u.topic.split("/")[1], u.t_ns, *u.pose)

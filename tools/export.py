@@ -270,7 +270,7 @@ def export_recording(mission: Path, out: Path, recording: RecordingConfig) -> Ex
     src = McapFile(mission)
     stats = ExportStats()
     tmp = out.with_name(out.name + ".partial")
-    writer = McapWriter(tmp, chunk_size=recording.chunk_size, chunk_seconds=recording.chunk_seconds, fsync=recording.fsync)
+    writer = McapWriter(tmp, config=recording)
     channels: dict[str, int] = {}
 
     def emit(topic: str, schema: str, t_ns: int, msg: Any) -> None:
