@@ -14,7 +14,8 @@ import gtsam
 import numpy as np
 
 from onboard_usv.graph_config import PcmConfig
-from onboard_usv.pcm import Closure, OdometryChain, pcm_select
+from onboard_usv.closure import Closure
+from onboard_usv.pcm import OdometryChain, pcm_select
 from onboard_usv.pcm_incremental import IncrementalPcm
 
 _SIGMAS = np.array([0.1, 0.1, 0.01])

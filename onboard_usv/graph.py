@@ -21,6 +21,7 @@ import gtsam
 import numpy as np
 
 from onboard_usv.graph_config import GraphConfig
+from onboard_usv.closure import Closure
 from onboard_usv.pcm import GraphError, OdometryChain
 
 PoseLike = gtsam.Pose2 | tuple[float, float, float] | Sequence[float]
@@ -29,26 +30,6 @@ _SYMBOL_CHARS = "uabcdefghijklmnopqrstvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ"
 
 def _pose2(p: PoseLike) -> gtsam.Pose2:
     return p if isinstance(p, gtsam.Pose2) else gtsam.Pose2(float(p[0]), float(p[1]), float(p[2]))
-
-
-@dataclass(frozen=True)
-class LoopClosure:
-    """``pose`` of keyframe (robot_b, index_b) in the frame of keyframe (robot_a, index_a).
-
-    ``information`` (3x3, GTSAM order x, y, theta) is used when GraphConfig.closure_noise is 'information'.
-    """
-
-    robot_a: str
-    index_a: int
-    robot_b: str
-    index_b: int
-    pose: gtsam.Pose2
-    information: np.ndarray | None = None
-
-    def identity(self) -> tuple:
-        info = b"" if self.information is None else np.asarray(self.information, dtype=float).tobytes()
-        return (self.robot_a, self.index_a, self.robot_b, self.index_b, self.pose.x(), self.pose.y(),
-                self.pose.theta(), info)
 
 
 @dataclass(frozen=True)
@@ -96,7 +77,7 @@ class MergedGraph:
         self.anchor = anchor
         self._symbols = dict(symbols or {})
         self._robots: dict[str, _Robot] = {}
-        self._closures: dict[tuple[str, str], list[LoopClosure]] = {}
+        self._closures: dict[tuple[str, str], list[Closure]] = {}
         self._closures_dirty = False
         self._merged: set[str] = set()
         self._active: dict[Hashable, gtsam.NonlinearFactor] = {}
@@ -218,13 +199,13 @@ class MergedGraph:
 
     # ----------------------------------------------------------------- closures
     def add_closure(self, robot_a: str, index_a: int, robot_b: str, index_b: int, pose: PoseLike,
-                    information: np.ndarray | None = None) -> None:
+                    covariance: np.ndarray | None = None) -> None:
         """Add one accepted loop closure between two received keyframes (any pair of robots, or one robot)."""
-        c = LoopClosure(robot_a, int(index_a), robot_b, int(index_b), _pose2(pose), information)
+        c = Closure(robot_a, int(index_a), robot_b, int(index_b), _pose2(pose), covariance)
         pair = tuple(sorted((robot_a, robot_b)))
         self.set_closures(robot_a, robot_b, [*self._closures.get(pair, []), c])
 
-    def set_closures(self, robot_a: str, robot_b: str, closures: Sequence[LoopClosure]) -> None:
+    def set_closures(self, robot_a: str, robot_b: str, closures: Sequence[Closure]) -> None:
         """Replace the accepted closures between two robots (e.g. after PCM re-selects)."""
         pair = tuple(sorted((robot_a, robot_b)))
         for c in closures:
@@ -237,18 +218,18 @@ class MergedGraph:
         self._closures_dirty = True
 
     def add_inter_robot(self, robot: str, auv_index: int, usv_index: int, pose: PoseLike,
-                        information: np.ndarray | None = None) -> None:
+                        covariance: np.ndarray | None = None) -> None:
         """An accepted registration: ``pose`` of AUV keyframe auv_index in the frame of USV keyframe usv_index."""
-        self.add_closure(self.anchor, usv_index, robot, auv_index, pose, information)
+        self.add_closure(self.anchor, usv_index, robot, auv_index, pose, covariance)
 
     def set_inter_robot(self, robot: str, closures: Sequence[tuple[int, int, PoseLike, np.ndarray | None]]) -> None:
-        """Replace the AUV's accepted inter-robot closures by (auv_index, usv_index, pose, information) tuples."""
+        """Replace the AUV's accepted inter-robot closures by (auv_index, usv_index, pose, covariance) tuples."""
         self.set_closures(self.anchor, robot, [
-            LoopClosure(self.anchor, int(u), robot, int(a), _pose2(p), info) for a, u, p, info in closures])
+            Closure(self.anchor, int(u), robot, int(a), _pose2(p), info) for a, u, p, info in closures])
 
-    def _closure_factor(self, c: LoopClosure) -> gtsam.NonlinearFactor:
-        if self.cfg.closure_noise == "information" and c.information is not None:
-            noise = gtsam.noiseModel.Gaussian.Information(np.asarray(c.information, dtype=float))
+    def _closure_factor(self, c: Closure) -> gtsam.NonlinearFactor:
+        if self.cfg.closure_noise == "information" and c.covariance is not None:
+            noise = gtsam.noiseModel.Gaussian.Covariance(np.asarray(c.covariance, dtype=float))
         else:
             noise = gtsam.noiseModel.Diagonal.Sigmas(np.array(self.cfg.registration_sigmas))
         if self.cfg.robust_kernel != "none":
@@ -261,7 +242,7 @@ class MergedGraph:
         """Merge newly connected robots, diff the active closure set. Returns (robot joined, robot lost)."""
         self._closures_dirty = False
         reachable = [self.anchor] if self.anchor in self._merged else []
-        joins: list[LoopClosure] = []
+        joins: list[Closure] = []
         for name in reachable:
             for pair, closures in self._closures.items():
                 if name not in pair:
@@ -289,7 +270,7 @@ class MergedGraph:
             self._add_factor(("lc", ident), self._closure_factor(wanted[ident]))
         return joined, bool(lost)
 
-    def _merge(self, name: str, c: LoopClosure) -> None:
+    def _merge(self, name: str, c: Closure) -> None:
         """Initialise robot ``name`` into the merged frame through closure c and add its keyframes and odometry."""
         r = self._robot(name)
         if c.robot_b == name:

@@ -20,11 +20,11 @@ import numpy as np
 
 from onboard_usv.config import UsvConfig
 from onboard_usv.descriptors import CandidateIndex, range_histogram
-from onboard_usv.graph import LoopClosure, MergedGraph
-from onboard_usv.pcm import Closure as PcmClosure
+from onboard_usv.closure import Closure
+from onboard_usv.graph import MergedGraph
 from onboard_usv.pcm import pcm_select
 from onboard_usv.pcm_incremental import IncrementalPcm
-from onboard_usv.registration import RegistrationResult, TargetCache, compass_window, register
+from onboard_usv.registration import TargetCache, compass_window, register
 from onboard_usv.scheduler import Candidate, RegistrationScheduler
 from protocol.geometry import FloatArray, Pose2, se2_between, wrap_angle
 from protocol.timings import Timings
@@ -83,7 +83,8 @@ class LoopCloser:
         self._target_index = CandidateIndex(cfg.candidates.n_bins)
         self.index: dict[str, CandidateIndex] = {}  # per source robot
         self.attempts: list[Attempt] = []
-        self.gated: dict[str, list[tuple[Attempt, RegistrationResult]]] = {}
+        self.gated: dict[str, list[Attempt]] = {}  # per source robot: attempts that passed the gates
+        self.closures: dict[str, list[Closure]] = {}  # ... and their closures (target place -> source place)
         self.kept: dict[str, list[Attempt]] = {}
         self.pcm: dict[str, IncrementalPcm] = {}  # per source robot: grows the consistent set closure by closure
         self.stats = CloserStats()
@@ -97,6 +98,7 @@ class LoopCloser:
         if robot != self.target_robot:
             self.index[robot] = CandidateIndex(self.cfg.candidates.n_bins)
         self.gated.setdefault(robot, [])
+        self.closures.setdefault(robot, [])
         self.kept.setdefault(robot, [])
         self.pcm.setdefault(robot, IncrementalPcm(self.target_robot, robot, self.cfg.pcm))
 
@@ -198,7 +200,9 @@ class LoopCloser:
         self.attempts.append(att)
         if gate:
             self.stats.gate_passed += 1
-            self.gated[robot].append((att, res))
+            self.gated[robot].append(att)
+            cov = np.linalg.inv(res.information + 1e-9 * np.eye(3))
+            self.closures[robot].append(Closure(self.target_robot, tgt.index, robot, src.index, gtsam.Pose2(*res.pose), cov))
         return gate
 
     def _heading_agrees(self, src: Place, tgt: Place, theta: float) -> bool:
@@ -220,21 +224,15 @@ class LoopCloser:
         the exact maximum clique over all of them. When the kept set changed, it replaces the pair's closures in
         the graph; returns whether it did."""
         with self.timings.time("pcm"):
-            cands = self.gated[robot]
-            pcm = [PcmClosure(self.target_robot, a.target.index, robot, a.source.index, gtsam.Pose2(*a.pose),
-                              np.linalg.inv(res.information + 1e-9 * np.eye(3))) for a, res in cands[len(cands) - new:]]
+            closures = self.closures[robot]
             chains = {r: self.graph.odometry_chain(r) for r in (self.target_robot, robot)}
             if self.cfg.pcm.incremental:
-                update = self.pcm[robot].extend(pcm, chains)
+                update = self.pcm[robot].extend(closures[len(closures) - new:], chains)
                 if not update.changed:
                     return False
                 kept = list(update.kept_indices)
             else:
-                every = [PcmClosure(self.target_robot, a.target.index, robot, a.source.index, gtsam.Pose2(*a.pose),
-                                    np.linalg.inv(res.information + 1e-9 * np.eye(3))) for a, res in cands]
-                kept = list(pcm_select(every, chains, self.cfg.pcm).kept_indices)
-        self.kept[robot] = [cands[k][0] for k in kept]
-        self.graph.set_closures(self.target_robot, robot, [
-            LoopClosure(self.target_robot, cands[k][0].target.index, robot, cands[k][0].source.index,
-                        gtsam.Pose2(*cands[k][0].pose), cands[k][1].information) for k in kept])
+                kept = list(pcm_select(closures, chains, self.cfg.pcm).kept_indices)
+        self.kept[robot] = [self.gated[robot][k] for k in kept]
+        self.graph.set_closures(self.target_robot, robot, [closures[k] for k in kept])
         return True

@@ -1,6 +1,6 @@
 """Pairwise consistency maximisation (PCM) of loop closures, generic over gtsam.Pose2 / gtsam.Pose3.
 
-A closure ``Z`` is the pose of keyframe ``key_b`` of robot ``b`` in the frame of keyframe ``key_a`` of robot ``a``.
+A closure ``Z`` is the pose of keyframe ``index_b`` of robot ``b`` in the frame of keyframe ``index_a`` of robot ``a``.
 Through each robot's odometry chain (absolute poses ``P`` in its own frame) it implies the frame offset
 ``W = P_a Z P_b^-1`` (robot b's frame in robot a's frame). Two closures p, q of the same robot pair are consistent
 when ``W_p^-1 W_q`` -- the conjugate of the loop ``Z_p^-1 T^a_{a_p a_q} Z_q T^b_{b_q b_p}`` -- is the identity up to
@@ -22,25 +22,14 @@ from scipy.special import chdtri
 from onboard_usv.graph_config import PcmConfig
 from onboard_usv.lie_batch import LieGroup, lie_group_of
 from onboard_usv.max_clique import maximum_clique
+from onboard_usv.closure import Closure
 from protocol.errors import WaterlineError
+from protocol.geometry import FloatArray
 
-FloatArray = np.ndarray
 
 
 class GraphError(WaterlineError):
     """A pose-graph input is inconsistent (unknown robot or keyframe, wrong pose type, bad covariance)."""
-
-
-@dataclass(frozen=True)
-class Closure:
-    """A loop-closure candidate: ``pose`` of (robot_b, key_b) in the frame of (robot_a, key_a), with covariance."""
-
-    robot_a: str
-    key_a: int
-    robot_b: str
-    key_b: int
-    pose: object  # gtsam.Pose2 | gtsam.Pose3
-    covariance: FloatArray
 
 
 @dataclass(frozen=True)
@@ -159,9 +148,11 @@ class _Offsets:
 
 def _offsets(group: LieGroup, closures: list[Closure], chain_a: OdometryChain, chain_b: OdometryChain) -> _Offsets:
     z = group.matrices([c.pose for c in closures])
+    if any(c.covariance is None for c in closures):
+        raise GraphError("PCM needs the covariance of every closure")
     cov = np.stack([np.asarray(c.covariance, dtype=float) for c in closures])
-    rows_a = chain_a.positions([c.key_a for c in closures])
-    rows_b = chain_b.positions([c.key_b for c in closures])
+    rows_a = chain_a.positions([c.index_a for c in closures])
+    rows_b = chain_b.positions([c.index_b for c in closures])
     g = chain_a.poses[rows_a] @ z
     w = g @ group.inverse(chain_b.poses[rows_b])
     ad_g = group.adjoint(g)
@@ -265,7 +256,7 @@ def _normalised(c: Closure, group: LieGroup, first: str) -> Closure:
         return c
     ad = group.adjoint(c.pose.matrix())
     cov = ad @ np.asarray(c.covariance, dtype=float) @ ad.T
-    return Closure(c.robot_b, c.key_b, c.robot_a, c.key_a, c.pose.inverse(), cov)
+    return Closure(c.robot_b, c.index_b, c.robot_a, c.index_a, c.pose.inverse(), cov)
 
 
 def pcm_select(closures: Sequence[Closure], chains: Mapping[str, OdometryChain], cfg: PcmConfig) -> PcmResult:

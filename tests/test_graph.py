@@ -6,9 +6,10 @@ import gtsam
 import numpy as np
 import pytest
 
-from onboard_usv.graph import LoopClosure, MergedGraph
+from onboard_usv.graph import MergedGraph
 from onboard_usv.graph_config import GraphConfig, PcmConfig
-from onboard_usv.pcm import Closure, GraphError, pcm_select
+from onboard_usv.closure import Closure
+from onboard_usv.pcm import GraphError, pcm_select
 
 N = 60
 OFFSET = gtsam.Pose2(40.0, -25.0, 1.1)  # AUV frame in the USV frame: unknown to the graph
@@ -174,7 +175,7 @@ def test_graph_chains_feed_pcm():
     chains = {r: graph.odometry_chain(r) for r in ("usv", "auv1")}
     res = pcm_select(cands, chains, PcmConfig())
     assert list(res.kept_indices) == list(range(N // 4))
-    graph.set_inter_robot("auv1", [(c.key_b, c.key_a, c.pose, None) for c in (cands[i] for i in res.kept_indices)])
+    graph.set_inter_robot("auv1", [(c.index_b, c.index_a, c.pose, None) for c in (cands[i] for i in res.kept_indices)])
     graph.update()
     assert _err(graph.estimate()["auv1"], auv) < 0.3
 
@@ -188,4 +189,4 @@ def test_bad_closure_inputs_raise():
     with pytest.raises(GraphError):
         graph.add_inter_robot("auv9", 5, 0, (0, 0, 0))
     with pytest.raises(GraphError):
-        graph.set_closures("usv", "auv9", [LoopClosure("usv", 0, "auv8", 0, gtsam.Pose2())])
+        graph.set_closures("usv", "auv9", [Closure("usv", 0, "auv8", 0, gtsam.Pose2())])

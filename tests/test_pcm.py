@@ -14,7 +14,8 @@ from hypothesis import strategies as st
 from onboard_usv.graph_config import PcmConfig
 from onboard_usv.lie_batch import SE2, SE3
 from onboard_usv.max_clique import maximum_clique
-from onboard_usv.pcm import Closure, GraphError, OdometryChain, chi2_bound, pcm_select
+from onboard_usv.closure import Closure
+from onboard_usv.pcm import GraphError, OdometryChain, chi2_bound, pcm_select
 
 REAL = Path(__file__).parent / "data" / "real"
 
@@ -201,7 +202,7 @@ def test_disabled_keeps_all_and_min_clique_rejects_lone_closures():
 def test_separate_robot_pairs_get_separate_cliques():
     closures, chains, inliers = _synthetic_pose2(8, 8, 5)
     chains = {**chains, "auv2": chains["auv"]}
-    renamed = [Closure(c.robot_a, c.key_a, "auv2", c.key_b, c.pose, c.covariance) for c in closures]
+    renamed = [Closure(c.robot_a, c.index_a, "auv2", c.index_b, c.pose, c.covariance) for c in closures]
     res = pcm_select(closures + renamed, chains, PcmConfig())
     assert list(res.kept_indices) == inliers + [k + len(closures) for k in inliers]
     assert not res.consistency[: len(closures), len(closures) :].any()

@@ -10,7 +10,8 @@ from hypothesis import strategies as st
 
 from onboard_usv.graph_config import PcmConfig
 from onboard_usv.max_clique import clique_of_size, maximum_clique
-from onboard_usv.pcm import Closure, GraphError, OdometryChain, pcm_select
+from onboard_usv.closure import Closure
+from onboard_usv.pcm import GraphError, OdometryChain, pcm_select
 from onboard_usv.pcm_incremental import IncrementalPcm
 
 _SIG = np.array([0.1, 0.1, 0.01])
@@ -143,11 +144,11 @@ def test_alias_cluster_is_replaced_by_the_larger_true_one():
 
 def test_growing_chains_and_a_changed_chain_give_the_batch_result():
     closures, poses = _scene(11, 15, 0, 15, 0.5, False)
-    closures.sort(key=lambda c: max(c.key_a, c.key_b))
+    closures.sort(key=lambda c: max(c.index_a, c.index_b))
     cfg = PcmConfig()
     pcm = IncrementalPcm("usv", "auv", cfg)
     for c in closures:
-        m = max(c.key_a, c.key_b) + 1
+        m = max(c.index_a, c.index_b) + 1
         update = pcm.add(c, {r: _chain(p, m) for r, p in poses.items()})
     full = {r: _chain(p) for r, p in poses.items()}
     assert set(update.kept_indices) == set(pcm_select(closures, full, cfg).kept_indices)
