@@ -24,10 +24,10 @@ def run(n_usv: int = 650, n_queries: int = 200, seed: int = 0, cfg: CandidateCon
     for q in range(n_queries):
         for j in range(q * per_query, min(n_usv, (q + 1) * per_query)):
             target = cases[j % len(cases)].target - rng.uniform(-15.0, 15.0, 2)
-            index.add(j, range_histogram(target, cfg.n_bins, cfg.r_max))
+            index.add(j, range_histogram(target, cfg.n_bins, cfg.r_max_m))
         source = cases[q % len(cases)].source
         t = time.perf_counter()
-        index.query(range_histogram(source, cfg.n_bins, cfg.r_max), cfg.k, cfg.max_distance)
+        index.query(range_histogram(source, cfg.n_bins, cfg.r_max_m), cfg.k, cfg.max_distance)
         ms.append((time.perf_counter() - t) * 1e3)
     return ms
 

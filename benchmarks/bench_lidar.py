@@ -23,7 +23,7 @@ def run(n_scans: int = 30, voxel_sizes: tuple[float, ...] = (0.5, 1.0, 1.5), max
     pre = LidarPreprocessConfig(lidar_height_m=1.5)
     rows: list[dict[str, object]] = []
     for voxel in voxel_sizes:
-        odo = LidarOdometry(LidarOdometryConfig(max_range=max_range, voxel_size=voxel, deskew=False))
+        odo = LidarOdometry(LidarOdometryConfig(max_range_m=max_range, voxel_size_m=voxel, deskew=False))
         scan_ms = []
         for s in scans:
             t = time.perf_counter()

@@ -105,7 +105,7 @@ def run(mission: Path, settings: tuple[tuple[float, float, int], ...] = SETTINGS
     travelled = float(np.sum(np.hypot(*np.diff(ref[:, :2], axis=0).T)))
     for max_range, voxel, per_voxel in settings:
         odo = LidarOdometry(
-            cfg.odometry.model_copy(update={"max_range": max_range, "voxel_size": voxel, "max_points_per_voxel": per_voxel})
+            cfg.odometry.model_copy(update={"max_range_m": max_range, "voxel_size_m": voxel, "max_points_per_voxel": per_voxel})
         )
         est = []
         for s in scans:

@@ -84,7 +84,7 @@ def lidar(quick: bool) -> list[BenchRow]:
     from benchmarks.bench_lidar import run
     from onboard_usv.config import LidarOdometryConfig
 
-    voxel = LidarOdometryConfig().voxel_size
+    voxel = LidarOdometryConfig().voxel_size_m
     (r,) = run(n_scans=8 if quick else 40, voxel_sizes=(voxel,))
     ms = r["scan_ms"][2:]  # KISS-ICP's first scans have no map yet
     return [timed_row("lidar_odometry", f"preprocess + KISS-ICP, voxel {voxel} m, {r['points_per_scan']:,.0f} pts", ms,

@@ -131,7 +131,7 @@ class AuvChains:
         w = self.cfg.submaps.sonar_window
         lo = max(0, pos - w)
         kfs = self.chains[segment][lo : pos + 1]
-        sub = self._submaps[key] = build_submap([k.own for k in kfs], [k.points for k in kfs], pos - lo, w, self.cfg.submaps.cell)
+        sub = self._submaps[key] = build_submap([k.own for k in kfs], [k.points for k in kfs], pos - lo, w, self.cfg.submaps.cell_m)
         if len(self._submaps) > self.cfg.submaps.sonar_cache:
             self._submaps.popitem(last=False)
         return sub

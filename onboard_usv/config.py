@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from protocol.config import RenamedKeys
 
 from drivers.config import VelodyneConfig
 from protocol.keyframes import KeyframeConfig
@@ -30,20 +32,21 @@ class LidarPreprocessConfig(BaseModel):
     max_range_m: float = Field(100.0, gt=0.0, description="Drop points farther from the LiDAR than this (m).")
 
 
-class LidarOdometryConfig(BaseModel):
+class LidarOdometryConfig(RenamedKeys):
     """KISS-ICP settings (kiss_icp.config.KISSConfig fields). Range, voxel size and points per voxel are chosen for
     the 10 Hz VLP-32C by ``python -m benchmarks.kiss_icp_sweep`` (simulated harbour, seed 1, 40 s): against KISS-ICP's
     own 100 m / 1.0 m / 20, a third of the time per revolution and less drift; the rest are KISS-ICP's defaults."""
 
     model_config = ConfigDict(extra="forbid")
+    RENAMED: ClassVar[dict[str, str]] = {"max_range": "max_range_m", "min_range": "min_range_m", "voxel_size": "voxel_size_m", "initial_threshold": "initial_threshold_m", "min_motion_th": "min_motion_m"}
 
-    max_range: float = Field(60.0, gt=0.0, description="KISS-ICP data.max_range (m): farther returns are not used for odometry.")
-    min_range: float = Field(0.0, ge=0.0, description="KISS-ICP data.min_range (m).")
+    max_range_m: float = Field(60.0, gt=0.0, description="KISS-ICP data.max_range (m): farther returns are not used for odometry.")
+    min_range_m: float = Field(0.0, ge=0.0, description="KISS-ICP data.min_range (m).")
     deskew: bool = Field(True, description="KISS-ICP data.deskew: motion-compensate each scan with its per-point times.")
-    voxel_size: float = Field(1.5, gt=0.0, description="KISS-ICP mapping.voxel_size (m); KISS-ICP's default is max_range / 100.")
+    voxel_size_m: float = Field(1.5, gt=0.0, description="KISS-ICP mapping.voxel_size (m); KISS-ICP's default is max_range / 100.")
     max_points_per_voxel: int = Field(20, ge=1, description="KISS-ICP mapping.max_points_per_voxel.")
-    initial_threshold: float = Field(2.0, gt=0.0, description="KISS-ICP adaptive_threshold.initial_threshold (m).")
-    min_motion_th: float = Field(0.1, ge=0.0, description="KISS-ICP adaptive_threshold.min_motion_th (m).")
+    initial_threshold_m: float = Field(2.0, gt=0.0, description="KISS-ICP adaptive_threshold.initial_threshold (m).")
+    min_motion_m: float = Field(0.1, ge=0.0, description="KISS-ICP adaptive_threshold.min_motion_th (m).")
     max_num_iterations: int = Field(500, ge=1, description="KISS-ICP registration.max_num_iterations.")
     convergence_criterion: float = Field(1e-4, gt=0.0, description="KISS-ICP registration.convergence_criterion.")
     max_num_threads: int = Field(0, ge=0, description="KISS-ICP registration.max_num_threads (0 = all cores).")

@@ -133,7 +133,7 @@ class LidarFrontEnd:
         self._recent_slices.append(cut)
         slices = list(self._recent_slices)
         poses = [k.odom for k in self.keyframes[len(self.keyframes) + 1 - len(slices) :]] + [odom]
-        cell = self.cfg.submaps.cell
+        cell = self.cfg.submaps.cell_m
         submap = build_submap(poses, slices, len(slices) - 1, self.cfg.submaps.lidar_window, cell)
         kf = UsvKeyframe(len(self.keyframes), stamp, odom, voxel_downsample_2d(cut, cell), self._heading, submap)
         self.keyframes.append(kf)

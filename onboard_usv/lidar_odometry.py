@@ -17,9 +17,9 @@ from onboard_usv.config import LidarOdometryConfig
 def kiss_config(cfg: LidarOdometryConfig) -> KISSConfig:
     """The KISS-ICP configuration for our settings."""
     return KISSConfig(
-        data=DataConfig(max_range=cfg.max_range, min_range=cfg.min_range, deskew=cfg.deskew),
-        mapping=MappingConfig(voxel_size=cfg.voxel_size, max_points_per_voxel=cfg.max_points_per_voxel),
-        adaptive_threshold=AdaptiveThresholdConfig(initial_threshold=cfg.initial_threshold, min_motion_th=cfg.min_motion_th),
+        data=DataConfig(max_range=cfg.max_range_m, min_range=cfg.min_range_m, deskew=cfg.deskew),
+        mapping=MappingConfig(voxel_size=cfg.voxel_size_m, max_points_per_voxel=cfg.max_points_per_voxel),
+        adaptive_threshold=AdaptiveThresholdConfig(initial_threshold=cfg.initial_threshold_m, min_motion_th=cfg.min_motion_m),
         registration=RegistrationConfig(
             max_num_iterations=cfg.max_num_iterations,
             convergence_criterion=cfg.convergence_criterion,

@@ -103,7 +103,7 @@ class LoopCloser:
         self.pcm.setdefault(robot, IncrementalPcm(self.target_robot, robot, self.cfg.pcm))
 
     def _descriptor(self, submap: FloatArray) -> FloatArray:
-        return range_histogram(submap, self.cfg.candidates.n_bins, self.cfg.candidates.r_max)
+        return range_histogram(submap, self.cfg.candidates.n_bins, self.cfg.candidates.r_max_m)
 
     def _query(self, index: CandidateIndex, desc: FloatArray) -> list[tuple[int, float]]:
         return index.query(desc, self.cfg.candidates.k, self.cfg.candidates.max_distance)
@@ -159,7 +159,7 @@ class LoopCloser:
         xy = self.graph.positions(self.target_robot, [targets[t].index for t in cands])
         d = np.hypot(xy[:, 0] - a[0], xy[:, 1] - a[1])
         order = np.argsort(d, kind="stable")[: self.cfg.candidates.k]
-        return [cands[int(o)] for o in order if d[o] <= self.cfg.candidates.merged_radius]
+        return [cands[int(o)] for o in order if d[o] <= self.cfg.candidates.merged_radius_m]
 
     def _offer(self, robot: str, pairs: list[tuple[int, int, float]], now_s: float) -> None:
         """Candidate pairs (source position, target position, descriptor distance) to the scheduler."""

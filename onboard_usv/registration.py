@@ -117,14 +117,14 @@ class PreparedTarget:
 
 
 def _prepared_for(config: RegistrationConfig) -> tuple[object, ...]:
-    return (config.cell, config.score_radius, config.translation_levels, config.target_radius_m, config.min_points,
+    return (config.cell_m, config.score_radius_m, config.translation_levels, config.target_radius_m, config.min_points,
             config.normal_neighbours)
 
 
 def crop_target(points: FloatArray, config: RegistrationConfig) -> FloatArray:
     """The target points a sonar submap can overlap: those within `target_radius_m` of the target frame's origin.
 
-    A candidate pair comes from range-histogram descriptors that see ranges up to `candidates.r_max`, so its two
+    A candidate pair comes from range-histogram descriptors that see ranges up to `candidates.r_max_m`, so its two
     keyframes are close (within `keyframe_distance_m`); a sonar submap reaches a bounded distance from its own
     keyframe (sonar range plus the track of its window of keyframes). LiDAR returns beyond the sum cannot meet
     it, and keeping them would make every search grow with the LiDAR's range and the size of the scene.
@@ -144,7 +144,7 @@ def prepare_target(points: FloatArray, config: RegistrationConfig) -> PreparedTa
     tgt = crop_target(tgt, config)
     grids = model = None
     if len(tgt) >= config.min_points:
-        grids = ScoreGrids(tgt, config.cell, config.score_radius, config.translation_levels)
+        grids = ScoreGrids(tgt, config.cell_m, config.score_radius_m, config.translation_levels)
         model = TargetModel.build(tgt, config.normal_neighbours)
     return PreparedTarget(tgt, grids, model, _prepared_for(config), 1e3 * (time.perf_counter() - t0))
 
@@ -188,7 +188,7 @@ class TargetCache:
 
 def search_points(source: FloatArray, config: RegistrationConfig) -> FloatArray:
     """The source points the global search scores: voxelised to its cell, then a fixed random subset."""
-    pts = voxel_downsample_2d(source, config.cell)
+    pts = voxel_downsample_2d(source, config.cell_m)
     if len(pts) > config.max_global_points:
         pts = pts[np.random.default_rng(0).choice(len(pts), config.max_global_points, replace=False)]
     return pts
@@ -216,17 +216,17 @@ def search_window(
     if config.angular_step_deg is not None:
         step = math.radians(config.angular_step_deg)
     else:
-        step = min(config.cell / max(radius, 1e-6), math.radians(config.max_angular_step_deg))
+        step = min(config.cell_m / max(radius, 1e-6), math.radians(config.max_angular_step_deg))
     if initial_guess is not None:
         half = math.radians(config.search_angle_deg)
         n_half = math.ceil(half / step)
         c = transform_points_2d(initial_guess, centroid[None, :])[0]
-        r = config.search_radius
+        r = config.search_radius_m
         return SearchWindow(
             (float(c[0] - r), float(c[1] - r)), (float(c[0] + r), float(c[1] + r)), initial_guess[2] - n_half * step, step, 2 * n_half + 1
         )
-    lo = target.min(axis=0) - config.search_margin
-    hi = target.max(axis=0) + config.search_margin
+    lo = target.min(axis=0) - config.search_margin_m
+    hi = target.max(axis=0) + config.search_margin_m
     if config.keyframe_distance_m is not None:
         reach = config.keyframe_distance_m + float(np.hypot(*centroid))
         lo, hi = np.maximum(lo, -reach), np.minimum(hi, reach)
@@ -284,10 +284,10 @@ def register(
     t1 = time.perf_counter()
 
     model = prepared.model
-    fit = refine(src, model, found.pose, cfg.icp_max_iterations, cfg.icp_tolerance, cfg.max_correspondence_distance, cfg.huber_delta)
-    dist, _ = model.tree.query(transform_points_2d(fit.pose, src), k=1, distance_upper_bound=cfg.overlap_radius)
+    fit = refine(src, model, found.pose, cfg.icp_max_iterations, cfg.icp_tolerance, cfg.max_correspondence_distance_m, cfg.huber_delta_m)
+    dist, _ = model.tree.query(transform_points_2d(fit.pose, src), k=1, distance_upper_bound=cfg.overlap_radius_m)
     overlap = float(np.mean(np.isfinite(dist)))
-    information = _tangent_information(fit.pose, fit.hessian, max(fit.residual_var, cfg.min_residual_sigma**2))
+    information = _tangent_information(fit.pose, fit.hessian, max(fit.residual_var, cfg.min_residual_sigma_m**2))
     t2 = time.perf_counter()
 
     well_posed = fit.n_inliers >= cfg.min_points and bool(np.all(np.isfinite(information)))

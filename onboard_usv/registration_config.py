@@ -2,18 +2,23 @@
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from protocol.config import RenamedKeys
 
-class CandidateConfig(BaseModel):
+
+class CandidateConfig(RenamedKeys):
     """Range-histogram descriptors and the KD-tree that proposes (AUV keyframe, USV keyframe) pairs."""
 
     model_config = ConfigDict(extra="forbid")
+    RENAMED: ClassVar[dict[str, str]] = {"r_max": "r_max_m", "merged_radius": "merged_radius_m"}
 
     n_bins: int = Field(16, ge=1, description="Range-histogram bins (lineage: 16).")
-    r_max: float = Field(40.0, gt=0.0, description="Ranges are clipped to this many metres (lineage: 40 m).")
+    r_max_m: float = Field(40.0, gt=0.0, description="Ranges are clipped to this many metres (lineage: 40 m).")
     k: int = Field(5, ge=1, description="USV keyframes proposed per AUV keyframe (lineage: 5).")
     max_distance: float | None = Field(
         None, gt=0.0, description="Reject candidates whose descriptor distance exceeds this (None: keep all k)."
@@ -23,41 +28,43 @@ class CandidateConfig(BaseModel):
         description="AUV submaps with fewer voxels are not matched: small sonar submaps fit almost anywhere in a "
         "harbour (measured on simulated missions: below ~300 voxels of 0.25 m most gated registrations were wrong).",
     )
-    merged_radius: float = Field(
+    merged_radius_m: float = Field(
         30.0, gt=0.0,
         description="Once an AUV is merged, USV keyframes whose estimate lies within this many metres of the AUV "
         "keyframe's estimate are proposed too (nearest first, up to k).",
     )
 
 
-class SubmapConfig(BaseModel):
+class SubmapConfig(RenamedKeys):
     """Windows of keyframes stacked into the sonar and LiDAR submaps, and their common voxel size."""
 
     model_config = ConfigDict(extra="forbid")
+    RENAMED: ClassVar[dict[str, str]] = {"cell": "cell_m"}
 
     sonar_window: int = Field(30, ge=0, description="w_s: AUV keyframes i-w_s..i form the sonar submap (paper: 30-50).")
     lidar_window: int = Field(3, ge=0, description="w_L: USV keyframes j-w_L..j form the LiDAR submap (lineage: 3).")
-    cell: float = Field(0.25, gt=0.0, description="Voxel size in metres shared by both submaps (lineage: 0.25 m).")
+    cell_m: float = Field(0.25, gt=0.0, description="Voxel size in metres shared by both submaps (lineage: 0.25 m).")
     sonar_cache: int = Field(
         512, ge=1, description="AUV submaps kept in memory for re-matching; older ones are rebuilt from their keyframes "
         "when a candidate needs them (the same result, ~1 ms). Bounds memory on long missions.",
     )
 
 
-class RegistrationConfig(BaseModel):
+class RegistrationConfig(RenamedKeys):
     """Globally optimal 2-D correlative search (branch and bound) followed by point-to-line ICP."""
 
     model_config = ConfigDict(extra="forbid")
+    RENAMED: ClassVar[dict[str, str]] = {"cell": "cell_m", "score_radius": "score_radius_m", "search_margin": "search_margin_m", "search_radius": "search_radius_m", "max_correspondence_distance": "max_correspondence_distance_m", "huber_delta": "huber_delta_m", "min_residual_sigma": "min_residual_sigma_m", "overlap_radius": "overlap_radius_m"}
 
-    cell: float = Field(0.5, gt=0.0, description="Grid cell and translation step of the global search, metres.")
-    score_radius: float = Field(
+    cell_m: float = Field(0.5, gt=0.0, description="Grid cell and translation step of the global search, metres.")
+    score_radius_m: float = Field(
         1.0, gt=0.0, description="Likelihood kernel radius: a source point scores 1-(d/r)^2 at distance d < r from the target."
     )
     angular_step_deg: float | None = Field(
         None, gt=0.0, description="Rotation step of the global search; None: cell / (source radius), so no point moves more than one cell."
     )
     max_angular_step_deg: float = Field(2.0, gt=0.0, description="Upper limit of the automatic rotation step.")
-    search_margin: float = Field(
+    search_margin_m: float = Field(
         10.0, ge=0.0, description="With no guess, the source centroid may lie this far outside the target's bounding box (m)."
     )
     keyframe_distance_m: float | None = Field(
@@ -85,7 +92,7 @@ class RegistrationConfig(BaseModel):
         "against the same USV keyframe. Each holds ~0.5 MB when prepared and ~6 MB once full-turn and compass-window "
         "searches have built their filtered grids (0.5 m cells, 100 m crop, large-scene benchmark): ~50 MB at 8.",
     )
-    search_radius: float = Field(5.0, gt=0.0, description="With an initial guess: translation half-window around it (m).")
+    search_radius_m: float = Field(5.0, gt=0.0, description="With an initial guess: translation half-window around it (m).")
     search_angle_deg: float = Field(15.0, gt=0.0, description="With an initial guess: rotation half-window around it (degrees).")
     max_global_points: int = Field(
         300, ge=10, description="Source points used by the global search (after voxelising to `cell`; a fixed random subset beyond)."
@@ -100,13 +107,13 @@ class RegistrationConfig(BaseModel):
     )
     icp_max_iterations: int = Field(30, ge=1, description="ICP (point-to-line, Gauss-Newton) iteration cap.")
     icp_tolerance: float = Field(1e-4, gt=0.0, description="ICP stops when the update is below this (m and rad).")
-    max_correspondence_distance: float = Field(1.0, gt=0.0, description="ICP ignores pairs farther apart than this (m).")
-    huber_delta: float = Field(0.1, gt=0.0, description="Huber threshold on point-to-line residuals (m).")
+    max_correspondence_distance_m: float = Field(1.0, gt=0.0, description="ICP ignores pairs farther apart than this (m).")
+    huber_delta_m: float = Field(0.1, gt=0.0, description="Huber threshold on point-to-line residuals (m).")
     normal_neighbours: int = Field(8, ge=3, description="Target neighbours used to estimate line normals.")
-    min_residual_sigma: float = Field(
+    min_residual_sigma_m: float = Field(
         0.05, gt=0.0, description="Floor on the residual standard deviation that scales the information matrix (m)."
     )
-    overlap_radius: float = Field(1.0, gt=0.0, description="O_s counts source points with a target neighbour this close (m).")
+    overlap_radius_m: float = Field(1.0, gt=0.0, description="O_s counts source points with a target neighbour this close (m).")
     overlap_min: float = Field(
         0.95, ge=0.0, le=1.0,
         description="O_min: registrations with O_s below this fail. Lineage: 0.55; on simulated harbour missions wrong "

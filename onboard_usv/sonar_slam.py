@@ -41,7 +41,7 @@ class SonarSlam:
         self._points.append(sonar_points(msg))
         w, n = self.cfg.submaps.sonar_window, len(self._poses)
         lo = max(0, n - 1 - w)
-        self._submaps.append(build_submap(self._poses[lo:], self._points[lo:], n - 1 - lo, w, self.cfg.submaps.cell))
+        self._submaps.append(build_submap(self._poses[lo:], self._points[lo:], n - 1 - lo, w, self.cfg.submaps.cell_m))
         self.graph.add_auv_keyframe(self.robot, msg.keyframe_index, msg.stamp, (x, y, yaw), msg.covariance_matrix())
         self.closer.add_source(Place(self.robot, msg.keyframe_index, msg.stamp, yaw), msg.stamp)
         self.graph.update()

@@ -38,7 +38,7 @@ def test_example_live_configs_validate(name: str) -> None:
 @pytest.mark.parametrize(
     ("text", "match"),
     [
-        ("usv: {registration: {cell: -1}}", "usv.registration.cell"),
+        ("usv: {registration: {cell_m: -1}}", "usv.registration.cell_m"),
         ("nonsense_section: 3", "nonsense_section"),
         ("[1, 2", "not valid YAML"),
         ("- a\n- b", "mapping"),
@@ -51,3 +51,13 @@ def test_bad_configs_name_the_problem(tmp_path: Path, text: str, match: str) -> 
         load_config(path)
     r = CliRunner().invoke(app, ["config", "check", str(path)])
     assert r.exit_code == 2 and match in r.output
+
+
+def test_keys_renamed_to_carry_their_units_are_still_read_with_a_warning() -> None:
+    from onboard_usv.config import UsvConfig
+
+    with pytest.warns(DeprecationWarning, match="cell_m"):
+        old = UsvConfig.model_validate({"submaps": {"cell": 0.3}, "odometry": {"voxel_size": 2.0}})  # two warnings
+    assert old.submaps.cell_m == 0.3 and old.odometry.voxel_size_m == 2.0
+    with pytest.raises(ValueError, match="both 'cell' and its new name 'cell_m'"):
+        UsvConfig.model_validate({"registration": {"cell": 0.3, "cell_m": 0.4}})

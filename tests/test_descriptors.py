@@ -23,14 +23,14 @@ def test_histogram_is_normalised_by_its_largest_bin():
 
 
 def test_empty_cloud_gives_zeros():
-    np.testing.assert_array_equal(range_histogram(np.empty((0, 2)), C.n_bins, C.r_max), np.zeros(16))
+    np.testing.assert_array_equal(range_histogram(np.empty((0, 2)), C.n_bins, C.r_max_m), np.zeros(16))
 
 
 def test_identical_clouds_have_distance_zero():
     cloud = _cloud(np.random.default_rng(1))
     index = CandidateIndex(C.n_bins)
-    index.add(7, range_histogram(cloud, C.n_bins, C.r_max))
-    assert index.query(range_histogram(cloud.copy(), C.n_bins, C.r_max), k=1) == [(7, 0.0)]
+    index.add(7, range_histogram(cloud, C.n_bins, C.r_max_m))
+    assert index.query(range_histogram(cloud.copy(), C.n_bins, C.r_max_m), k=1) == [(7, 0.0)]
 
 
 def test_kd_tree_finds_the_right_keyframe_among_distractors():
@@ -42,15 +42,15 @@ def test_kd_tree_finds_the_right_keyframe_among_distractors():
         a = rng.uniform(0, 2 * np.pi, 300)
         r = radius * np.sqrt(rng.random(300))
         clouds[kf] = np.column_stack((r * np.cos(a), r * np.sin(a)))
-        index.add(kf, range_histogram(clouds[kf], C.n_bins, C.r_max))
+        index.add(kf, range_histogram(clouds[kf], C.n_bins, C.r_max_m))
     # the same place seen again: the cloud rotated, with noise and a few points missing
     c, s = np.cos(1.0), np.sin(1.0)
     seen = clouds[123][20:] @ np.array([[c, -s], [s, c]]).T + rng.normal(0, 0.05, (280, 2))
-    hits = index.query(range_histogram(seen, C.n_bins, C.r_max), k=5)
+    hits = index.query(range_histogram(seen, C.n_bins, C.r_max_m), k=5)
     assert len(hits) == 5
     assert hits[0][0] == 123
     assert [d for _, d in hits] == sorted(d for _, d in hits)
-    assert index.query(range_histogram(seen, C.n_bins, C.r_max), k=5, max_distance=hits[0][1] * 1.0001) == hits[:1]
+    assert index.query(range_histogram(seen, C.n_bins, C.r_max_m), k=5, max_distance=hits[0][1] * 1.0001) == hits[:1]
 
 
 def test_rejects_wrong_descriptor_length():

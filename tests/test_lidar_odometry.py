@@ -19,7 +19,7 @@ def test_odometry_recovers_a_known_motion() -> None:
     scans = asm.feed_many(packets, recv)
     assert len(scans) == 6 and all(len(s.points) > 30000 for s in scans)
     pre = LidarPreprocessConfig(lidar_height_m=1.5)  # the floor of the scene plays the water surface
-    odo = LidarOdometry(LidarOdometryConfig(max_range=60.0, voxel_size=0.5, deskew=False, max_num_threads=1))
+    odo = LidarOdometry(LidarOdometryConfig(max_range_m=60.0, voxel_size_m=0.5, deskew=False, max_num_threads=1))
     for s in scans:
         pose = odo.register(preprocess_scan(s, 0.0, 0.0, pre))
     assert len(odo.timings_s) == 6

@@ -36,7 +36,7 @@ def test_usv_keeps_voxelised_slices_and_only_a_window_of_full_ones(short_mission
     assert len(pipe.lidar._recent_slices) == window + 1  # the window, not every keyframe
     assert all(kf.submap.ndim == 2 and kf.submap.shape[1] == 2 for kf in pipe.lidar.keyframes)  # each keyframe has its submap (a match target)
     assert sum(len(kf.submap) for kf in pipe.lidar.keyframes) > 0
-    cell = usv_cfg.submaps.cell
+    cell = usv_cfg.submaps.cell_m
     kept = 0
     for kf in pipe.lidar.keyframes:
         cells = np.floor(kf.map_points / cell).astype(np.int64)

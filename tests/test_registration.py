@@ -22,7 +22,7 @@ CFG = RegistrationConfig(overlap_min=0.55)  # the lineage gate: these scenes car
 
 
 def _grids(target):
-    return correlative.ScoreGrids(target, CFG.cell, CFG.score_radius, CFG.translation_levels)
+    return correlative.ScoreGrids(target, CFG.cell_m, CFG.score_radius_m, CFG.translation_levels)
 
 
 @pytest.mark.parametrize(
@@ -61,7 +61,7 @@ def test_initial_guess_narrows_the_search_and_gives_the_same_answer():
     assert abs(guided.pose[2] - free.pose[2]) < math.radians(0.1)
     window = search_window(search_points(case.source, CFG), case.target, CFG, guess)
     assert (window.n_rot - 1) * window.step < 2 * (math.radians(CFG.search_angle_deg) + window.step)
-    assert window.centre_hi[0] - window.centre_lo[0] == pytest.approx(2 * CFG.search_radius)
+    assert window.centre_hi[0] - window.centre_lo[0] == pytest.approx(2 * CFG.search_radius_m)
 
 
 def test_branch_and_bound_finds_the_exhaustive_optimum():
@@ -230,7 +230,7 @@ def test_cached_targets_give_identical_results():
     assert len(cache) == 1 and cases[1].name in cache and cases[0].name not in cache
     assert (cache.misses, cache.hits) == (2, 2 * 3 * 2 - 2)
     with pytest.raises(WaterlineError, match="another registration config"):
-        register(cases[1].source, cache.get(cases[1].name, cases[1].target), CFG.model_copy(update={"cell": 0.4}))
+        register(cases[1].source, cache.get(cases[1].name, cases[1].target), CFG.model_copy(update={"cell_m": 0.4}))
 
 
 def test_target_cache_keeps_the_most_recently_used():
@@ -248,8 +248,8 @@ def test_heading_gate_moved_into_registration_and_the_old_key_is_read():
     from onboard_usv.config import UsvConfig
 
     assert UsvConfig().registration.heading_window_deg == 20.0
-    old = UsvConfig.model_validate({"heading_gate_deg": 12.0, "registration": {"cell": 0.4}})
-    assert old.registration.heading_window_deg == 12.0 and old.registration.cell == 0.4
+    old = UsvConfig.model_validate({"heading_gate_deg": 12.0, "registration": {"cell_m": 0.4}})
+    assert old.registration.heading_window_deg == 12.0 and old.registration.cell_m == 0.4
     assert UsvConfig.model_validate({"heading_gate_deg": None}).registration.heading_window_deg is None
     with pytest.raises(ValueError, match="both given"):
         UsvConfig.model_validate({"heading_gate_deg": 12.0, "registration": {"heading_window_deg": 10.0}})
