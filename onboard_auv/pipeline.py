@@ -21,13 +21,14 @@ from onboard_auv.cfar import cfar_detect, contacts
 from onboard_auv.config import AuvConfig
 from onboard_auv.ekf import AuvEkf
 from onboard_auv.nav_inputs import dvl_velocity, imu_attitude
-from protocol.keyframes import KeyframeSelector
 from protocol.config import FrameConfig
 from protocol.contacts import encode_contacts
-from protocol.frames import fragment, initial_sequence
 from protocol.errors import WaterlineError
+from protocol.frames import fragment, initial_sequence
 from protocol.geometry import wrap_angle
+from protocol.keyframes import KeyframeSelector
 from protocol.message import KeyframeMessage, SonarGeometry, encode_message
+from protocol.trajectory import Trajectory
 
 log = logging.getLogger(__name__)
 
@@ -40,25 +41,6 @@ class Keyframe:
     n_contacts: int
     message_bytes: int
     frames: int
-
-
-@dataclass(frozen=True, slots=True)
-class KeyframePose:
-    """The EKF's dead reckoning at one keyframe, in the AUV's own frame (origin at its start, z up).
-
-    ``stamp`` is the host receive time (s, UNIX epoch) of the DVL unit that made the keyframe; angles in
-    radians (R = Rz(yaw) Ry(pitch) Rx(roll)); ``covariance_xy_yaw`` the EKF's 3 x 3 covariance of x, y, yaw.
-    """
-
-    index: int
-    stamp: float
-    x: float
-    y: float
-    z: float
-    roll: float
-    pitch: float
-    yaw: float
-    covariance_xy_yaw: np.ndarray
 
 
 @dataclass(slots=True)
@@ -133,13 +115,12 @@ class AuvPipeline:
     def finish(self) -> None:
         """End of input: every keyframe was sent as it was made, nothing is buffered."""
 
-    def keyframe_poses(self) -> list[KeyframePose]:
-        """The dead-reckoning pose of every keyframe sent so far: the AUV's trajectory whenever nothing merges."""
-        out = []
-        for k in self.keyframes:
-            m = k.message
-            out.append(KeyframePose(m.keyframe_index, m.stamp, *m.pose, covariance_xy_yaw=np.array(m.covariance, dtype=np.float64)))
-        return out
+    def trajectory(self) -> Trajectory:
+        """The dead reckoning of every keyframe sent so far (own frame, z up, stamps in host receive time): the
+        AUV's trajectory whenever nothing merges."""
+        poses = np.array([k.message.pose for k in self.keyframes], dtype=np.float64).reshape(-1, 6)
+        return Trajectory(np.array([k.message.stamp for k in self.keyframes], dtype=np.float64), poses[:, :3].copy(),
+                          poses[:, 5].copy(), np.array([k.message.keyframe_index for k in self.keyframes], dtype=np.int64))
 
     def _dvl(self, t: float, data: bytes) -> list[RawMessage]:
         d = dvl_velocity(data, self.cfg.ekf.water_sound_speed_mps)

@@ -30,12 +30,13 @@ log = logging.getLogger(__name__)
 
 @dataclass(slots=True)
 class AuvKeyframe:
-    """One received AUV keyframe: its pose in the AUV's own (north-aligned) frame, depth, covariance, sonar points."""
+    """One received AUV keyframe: its pose in the AUV's own (north-aligned) frame, its height ``z`` (m, up: minus
+    the depth), covariance, sonar points."""
 
     index: int
     stamp: float
     own: Pose2
-    depth: float
+    z: float
     covariance: FloatArray
     points: FloatArray
 

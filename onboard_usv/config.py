@@ -6,16 +6,15 @@ from typing import Any, ClassVar
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from protocol.config import RenamedKeys
-
 from drivers.config import VelodyneConfig
-from protocol.keyframes import KeyframeConfig
 from onboard_usv.graph_config import GraphConfig, PcmConfig
 from onboard_usv.registration_config import (
     CandidateConfig,
     RegistrationConfig,
     SubmapConfig,
 )
+from protocol.config import RenamedKeys
+from protocol.keyframes import KeyframeConfig
 
 
 class LidarPreprocessConfig(BaseModel):

@@ -20,9 +20,10 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
-from onboard_usv.graph_config import GraphConfig
 from onboard_usv.closure import Closure
+from onboard_usv.graph_config import GraphConfig
 from onboard_usv.pcm import GraphError, OdometryChain
+from protocol.trajectory import Trajectory
 
 PoseLike = gtsam.Pose2 | tuple[float, float, float] | Sequence[float]
 _SYMBOL_CHARS = "uabcdefghijklmnopqrstvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ"
@@ -30,22 +31,6 @@ _SYMBOL_CHARS = "uabcdefghijklmnopqrstvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ"
 
 def _pose2(p: PoseLike) -> gtsam.Pose2:
     return p if isinstance(p, gtsam.Pose2) else gtsam.Pose2(float(p[0]), float(p[1]), float(p[2]))
-
-
-@dataclass(frozen=True)
-class RobotTrajectory:
-    """One robot's keyframe estimates; ``merged`` false means they are its own dead-reckoned frame."""
-
-    robot: str
-    merged: bool
-    index: np.ndarray
-    stamp: np.ndarray
-    pose: np.ndarray  # (n, 3): x, y, theta
-
-    def rows(self) -> list[tuple[int, float, float, float, float]]:
-        """(index, stamp, x, y, theta) per keyframe."""
-        return [(int(i), float(t), float(x), float(y), float(th)) for i, t, (x, y, th) in
-                zip(self.index, self.stamp, self.pose)]
 
 
 @dataclass(frozen=True)
@@ -86,7 +71,7 @@ class MergedGraph:
         self._new_values = gtsam.Values()
         self._chains: dict[str, OdometryChain] = {}
         self.timings: list[float] = []
-        self._cached: dict[str, RobotTrajectory] | None = None
+        self._cached: dict[str, Trajectory] | None = None
         self._reset_solver()
 
     # ----------------------------------------------------------------- keys and robots
@@ -393,8 +378,8 @@ class MergedGraph:
         self._new_values = gtsam.Values()
 
     # ----------------------------------------------------------------- results
-    def estimate(self) -> dict[str, RobotTrajectory]:
-        """Per robot: merged-frame estimates (merged=True) or its own-frame received poses (merged=False).
+    def estimate(self) -> dict[str, Trajectory]:
+        """Per robot: merged-frame estimates (``is_merged``) or its own-frame received poses (z = 0).
         Computed once per ``update()`` (or new keyframe) and shared until the next."""
         if self._cached is None:
             self._cached = self._compute_estimate()
@@ -408,15 +393,14 @@ class MergedGraph:
         row = int(np.searchsorted(tr.index, index))
         if row >= len(tr.index) or tr.index[row] != index:
             return None
-        x, y, th = tr.pose[row]
-        return (float(x), float(y), float(th))
+        return (float(tr.xyz[row, 0]), float(tr.xyz[row, 1]), float(tr.yaw[row]))
 
     def positions(self, robot: str, indices: Sequence[int]) -> np.ndarray:
         """(n, 2) estimated positions of the robot's received keyframes ``indices``."""
         tr = self.estimate()[robot]
-        return tr.pose[np.searchsorted(tr.index, np.asarray(indices, dtype=np.int64)), :2]
+        return tr.xy[np.searchsorted(tr.index, np.asarray(indices, dtype=np.int64))]
 
-    def _compute_estimate(self) -> dict[str, RobotTrajectory]:
+    def _compute_estimate(self) -> dict[str, Trajectory]:
         values = self._estimate if self.cfg.solver == "batch" else self._isam.calculateEstimate()
         out = {}
         for name, r in self._robots.items():
@@ -431,7 +415,6 @@ class MergedGraph:
                 else:
                     p = r.poses[i]
                 poses.append((p.x(), p.y(), p.theta()))
-            out[name] = RobotTrajectory(name, merged, np.array(r.indices, dtype=np.int64),
-                                        np.array([r.stamps[i] for i in r.indices]),
-                                        np.array(poses, dtype=float).reshape(-1, 3))
+            out[name] = Trajectory.from_se2([r.stamps[i] for i in r.indices], np.array(poses, dtype=float).reshape(-1, 3),
+                                            index=r.indices)
         return out

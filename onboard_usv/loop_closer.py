@@ -18,9 +18,9 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
+from onboard_usv.closure import Closure
 from onboard_usv.config import UsvConfig
 from onboard_usv.descriptors import CandidateIndex, range_histogram
-from onboard_usv.closure import Closure
 from onboard_usv.graph import MergedGraph
 from onboard_usv.pcm import pcm_select
 from onboard_usv.pcm_incremental import IncrementalPcm

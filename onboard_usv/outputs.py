@@ -15,17 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from protocol.errors import WaterlineError
-
-
-@dataclass(frozen=True, slots=True)
-class TrajectoryPose:
-    """One keyframe pose of a final estimate: stamp (s, UNIX) and x, y, z, yaw in the merged frame."""
-
-    stamp: float
-    x: float
-    y: float
-    z: float
-    yaw: float
+from protocol.trajectory import Trajectory
 
 
 @dataclass(frozen=True, slots=True)
@@ -37,31 +27,32 @@ class ClosureMarker:
     accepted: bool
 
 
-def write_tum(path: Path, poses: Sequence[TrajectoryPose], comment: str | None = None) -> None:
+def write_tum(path: Path, traj: Trajectory, comment: str | None = None) -> None:
     """``t x y z qx qy qz qw`` per line, full precision (repr of floats), after an optional ``#`` comment line."""
     path.parent.mkdir(parents=True, exist_ok=True)
     lines = [] if comment is None else [comment if comment.startswith("#") else f"# {comment}"]
-    for p in poses:
-        qz, qw = math.sin(p.yaw / 2.0), math.cos(p.yaw / 2.0)
-        lines.append(" ".join(repr(float(v)) for v in (p.stamp, p.x, p.y, p.z, 0.0, 0.0, qz, qw)))
+    for t, (x, y, z), yaw in zip(traj.stamp, traj.xyz, traj.yaw, strict=True):
+        qz, qw = math.sin(yaw / 2.0), math.cos(yaw / 2.0)
+        lines.append(" ".join(repr(float(v)) for v in (t, x, y, z, 0.0, 0.0, qz, qw)))
     path.write_text("\n".join(lines) + ("\n" if lines else ""))
 
 
-def read_tum(path: Path) -> list[TrajectoryPose]:
+def read_tum(path: Path) -> Trajectory:
     """Read a TUM file (yaw from the quaternion)."""
     if not path.is_file():
         raise WaterlineError(f"{path}: no such trajectory file")
-    out = []
+    rows = []
     for n, line in enumerate(path.read_text().splitlines(), 1):
         if not line.strip() or line.startswith("#"):
             continue
         v = line.split()
         if len(v) != 8:
             raise WaterlineError(f"{path}:{n}: want 8 columns 't x y z qx qy qz qw', got {len(v)}")
-        t, x, y, z, qx, qy, qz, qw = (float(a) for a in v)
-        yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-        out.append(TrajectoryPose(t, x, y, z, yaw))
-    return out
+        rows.append([float(a) for a in v])
+    a = np.array(rows, dtype=np.float64).reshape(-1, 8)
+    qx, qy, qz, qw = a[:, 4], a[:, 5], a[:, 6], a[:, 7]
+    yaw = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    return Trajectory(a[:, 0].copy(), a[:, 1:4].copy(), yaw)
 
 
 def write_metrics(path: Path, metrics: Mapping[str, Any]) -> None:
@@ -89,7 +80,7 @@ def timing_summary(samples_ms: Mapping[str, Sequence[float]]) -> dict[str, dict[
 
 def plot_map(
     path: Path,
-    trajectories: Mapping[str, Sequence[TrajectoryPose]],
+    trajectories: Mapping[str, Trajectory],
     lidar_points: NDArray[np.float64],
     sonar_points: Mapping[str, NDArray[np.float64]],
     closures: Sequence[ClosureMarker] = (),
@@ -114,7 +105,7 @@ def plot_map(
     for c in closures:
         ax.plot([c.a[0], c.b[0]], [c.a[1], c.b[1]], color="tab:green" if c.accepted else "tab:red", lw=0.6, alpha=0.7)
     for robot, poses in sorted(trajectories.items()):
-        xy = np.array([(p.x, p.y) for p in poses]) if poses else np.zeros((0, 2))
+        xy = poses.xy
         if len(xy):
             ax.plot(xy[:, 0], xy[:, 1], "-", color=colour[robot], lw=1.6, label=f"{robot} estimate")
         if truth is not None and robot in truth and len(truth[robot]):

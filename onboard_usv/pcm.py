@@ -19,13 +19,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import chdtri
 
+from onboard_usv.closure import Closure
 from onboard_usv.graph_config import PcmConfig
 from onboard_usv.lie_batch import LieGroup, lie_group_of
 from onboard_usv.max_clique import maximum_clique
-from onboard_usv.closure import Closure
 from protocol.errors import WaterlineError
 from protocol.geometry import FloatArray
-
 
 
 class GraphError(WaterlineError):

@@ -17,10 +17,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from onboard_usv.closure import Closure
 from onboard_usv.graph_config import PcmConfig
 from onboard_usv.lie_batch import LieGroup, lie_group_of
 from onboard_usv.max_clique import clique_of_size
-from onboard_usv.closure import Closure
 from onboard_usv.pcm import (
     GraphError,
     OdometryChain,

@@ -17,7 +17,7 @@ from drivers.source import RawMessage, RobotInfo
 from drivers.topics import MODEM_RX
 from onboard_usv.auv_chains import AuvChains, AuvKeyframe, ChainStats
 from onboard_usv.config import UsvConfig
-from onboard_usv.graph import MergedGraph, RobotTrajectory
+from onboard_usv.graph import MergedGraph
 from onboard_usv.lidar_frontend import LidarFrontEnd, UsvKeyframe
 from onboard_usv.loop_closer import Attempt, CloserStats, LoopCloser, Place
 from onboard_usv.scheduler import SchedulerStats
@@ -26,6 +26,7 @@ from protocol.config import FrameConfig
 from protocol.frames import FrameStats
 from protocol.geometry import FloatArray
 from protocol.timings import Timings
+from protocol.trajectory import Trajectory
 
 
 @dataclass(frozen=True, slots=True)
@@ -34,7 +35,7 @@ class UsvResult:
     keyframes it rests on, every registration tried and the closures kept, and the statistics."""
 
     usv: str
-    estimate: dict[str, RobotTrajectory]
+    estimate: dict[str, Trajectory]
     merged: frozenset[str]
     usv_keyframes: list[UsvKeyframe]
     auv_keyframes: dict[str, list[AuvKeyframe]]

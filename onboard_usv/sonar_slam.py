@@ -8,13 +8,14 @@ messages the AUV makes, as BRUCE-style single-robot SLAM would run on board.
 from __future__ import annotations
 
 from onboard_usv.config import UsvConfig
-from onboard_usv.graph import MergedGraph, RobotTrajectory
+from onboard_usv.graph import MergedGraph
 from onboard_usv.loop_closer import LoopCloser, Place
 from onboard_usv.sonar import sonar_points
 from onboard_usv.submaps import build_submap
 from protocol.geometry import FloatArray, Pose2
 from protocol.message import KeyframeMessage
 from protocol.timings import Timings
+from protocol.trajectory import Trajectory
 
 
 class SonarSlam:
@@ -46,5 +47,5 @@ class SonarSlam:
         self.closer.add_source(Place(self.robot, msg.keyframe_index, msg.stamp, yaw), msg.stamp)
         self.graph.update()
 
-    def estimate(self) -> RobotTrajectory | None:
+    def estimate(self) -> Trajectory | None:
         return self.graph.estimate().get(self.robot)

@@ -65,7 +65,7 @@ def test_rebooted_auv_starts_a_new_segment_and_late_frames_of_the_old_one_are_dr
     est = pipe.graph.estimate()
     assert {"usv", "auv1", "auv1.boot1"} <= set(est)
     own = np.array([k.own for k in pipe.auvs.chains["auv1.boot1"]])
-    np.testing.assert_allclose(est["auv1.boot1"].pose[:, :2], own[:, :2], atol=1e-6)
+    np.testing.assert_allclose(est["auv1.boot1"].xy, own[:, :2], atol=1e-6)
 
     out = tmp_path / "out"
     write_outputs(out, pipe.result(), RunStats(units=len(units), first_ns=units[0].log_time, last_ns=units[-1].log_time, wall_s=1.0), base)

@@ -8,13 +8,15 @@ import math
 from pathlib import Path
 from typing import get_args
 
+import numpy as np
 import yaml
 from typer.testing import CliRunner
 
 from drivers.record import Recorder
 from drivers.source import Role
 from onboard_usv.graph_config import GraphConfig
-from onboard_usv.outputs import TrajectoryPose, read_tum, write_tum
+from onboard_usv.outputs import read_tum, write_tum
+from protocol.trajectory import Trajectory
 from tools.choices import Environment, RoleChoice, Sensor, Solver
 from tools.cli import EXIT_DATA_ERROR, EXIT_USAGE_ERROR, app
 from tools.config import WaterlineConfig, load_config
@@ -79,8 +81,11 @@ def _mission_and_run(tmp_path: Path) -> tuple[Path, Path]:
     run = tmp_path / "run"
     for robot, poses in truth.items():
         shift = 0.0 if robot == "usv" else 0.3  # the AUV's estimate is off by 0.3 m in y in the USV's frame
-        write_tum(run / "trajectories" / f"{robot}.tum", [TrajectoryPose(t * 1e-9, x, y + shift, z, yaw) for t, (x, y, z), yaw in poses[::5]])
-        write_tum(run / "baselines" / f"{robot}.dead_reckoning.tum", [TrajectoryPose(t * 1e-9, x, y, z, yaw) for t, (x, y, z), yaw in poses[::5]])
+        t = np.array([p[0] * 1e-9 for p in poses[::5]])
+        xyz = np.array([p[1] for p in poses[::5]], dtype=float)
+        yaw = np.array([p[2] for p in poses[::5]], dtype=float)
+        write_tum(run / "trajectories" / f"{robot}.tum", Trajectory(t, xyz + [0.0, shift, 0.0], yaw))
+        write_tum(run / "baselines" / f"{robot}.dead_reckoning.tum", Trajectory(t, xyz, yaw))
     return mission, run
 
 
@@ -95,7 +100,7 @@ def test_eval_prints_a_table_or_json_and_writes_truth_and_plots(tmp_path: Path) 
     assert math.isclose(ev["multi_robot"]["auv1"]["usv_aligned"]["rmse"], 0.3, abs_tol=1e-9)
     assert ev["multi_robot"]["auv1"]["self_aligned"]["rmse"] < 1e-9
     truth = read_tum(run / "truth" / "auv1.tum")
-    assert len(truth) == 50 and truth[10].stamp == (T0 + 10 * 100_000_000) * 1e-9 and math.isclose(truth[10].yaw, 1.0)
+    assert len(truth) == 50 and truth.stamp[10] == (T0 + 10 * 100_000_000) * 1e-9 and math.isclose(truth.yaw[10], 1.0)
     assert (run / "truth" / "usv.tum").is_file()
     for name in ("eval_auv1.png", "eval_auv1_error.png"):
         assert (run / name).stat().st_size > 10_000, name

@@ -9,10 +9,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+import protocol.contacts as codec
 from benchmarks.sonar_images import real_ping_image, synthetic_ping
 from onboard_auv.cfar import cfar_detect, contacts
 from onboard_auv.config import CfarConfig
-import protocol.contacts as codec
 from protocol.contacts import FORMAT_VERSION, MAX_SIDE, decode_contacts, encode_contacts
 from protocol.errors import FrameError
 from tools.message_sizes import rectangles, size_table

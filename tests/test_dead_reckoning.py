@@ -113,18 +113,18 @@ def test_noisy_ekf_is_at_least_as_good_as_plain_integration(case: NavCase) -> No
     assert rmse_ekf < 0.1
 
 
-def test_keyframe_poses_are_the_sent_dead_reckoning() -> None:
+def test_the_trajectory_is_the_sent_dead_reckoning() -> None:
     case = NavCase("keyframes", duration_s=20.0, yaw_rate_radps=0.1, pitch_rad=D(4.0), dvl=DVL_DOWN)
     _, _, pipe = ekf_track(case)
-    poses = pipe.keyframe_poses()
-    assert len(poses) == len(pipe.keyframes) >= 5
-    for p, k in zip(poses, pipe.keyframes, strict=True):
-        assert p.index == k.message.keyframe_index and p.stamp == k.message.stamp
-        assert (p.x, p.y, p.z, p.roll, p.pitch, p.yaw) == tuple(k.message.pose)
-        assert p.covariance_xy_yaw.shape == (3, 3)
-    t = np.array([p.stamp for p in poses])
+    tr = pipe.trajectory()
+    assert len(tr) == len(pipe.keyframes) >= 5
+    for i, k in enumerate(pipe.keyframes):
+        m = k.message
+        assert tr.index[i] == m.keyframe_index and tr.stamp[i] == m.stamp
+        assert (*tr.xyz[i], tr.yaw[i]) == (m.pose[0], m.pose[1], m.pose[2], m.pose[5])
+    t = tr.stamp
     true = case.position(t - T0_UNIX)
-    xyz = np.array([(p.x, p.y, p.z) for p in poses])
+    xyz = tr.xyz
     assert np.abs(xyz[:, 2] - true[:, 2]).max() < 0.01  # z up, at the vehicle's depth
     assert errors(case, t, xyz)[0] < 0.005
 

@@ -45,7 +45,7 @@ def test_replay_writes_every_output_and_eval_runs(mission: Path, tmp_path: Path)
     assert metrics["keyframes"]["usv"] >= 1 and metrics["scans"] >= 30
     assert metrics["auvs"]["auv1"]["keyframes_sent"] == metrics["auvs"]["auv1"]["keyframes_received"] >= 1
     usv = read_tum(out / "trajectories" / "usv.tum")
-    assert len(usv) == metrics["keyframes"]["usv"] and all(np.isfinite([p.x, p.y, p.yaw]).all() for p in usv)
+    assert len(usv) == metrics["keyframes"]["usv"] and np.isfinite(usv.se2).all()
     r = runner.invoke(app, ["eval", str(out), str(mission)])
     assert r.exit_code == 0, r.output
     ev = json.loads((out / "eval.json").read_text())

@@ -9,9 +9,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from drivers.replay import GroundTruthPose
-from onboard_usv.outputs import TrajectoryPose
 from protocol.errors import WaterlineError
 from protocol.geometry import transform_points_2d
+from protocol.trajectory import Trajectory
 from tools.evaluate import (
     CLOSURE_TOLERANCE_M,
     CLOSURE_TOLERANCE_RAD,
@@ -30,8 +30,8 @@ def gt(t_s: float, x: float, y: float, yaw: float, z: float = 0.0) -> GroundTrut
     return GroundTruthPose(round(t_s * 1e9), (x, y, z), (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)))
 
 
-def poses(t_s: np.ndarray, xy: np.ndarray) -> list[TrajectoryPose]:
-    return [TrajectoryPose(float(t), float(p[0]), float(p[1]), 0.0, 0.0) for t, p in zip(t_s, xy, strict=True)]
+def poses(t_s: np.ndarray, xy: np.ndarray) -> Trajectory:
+    return Trajectory.from_se2(t_s, np.column_stack([xy, np.zeros(len(xy))]))
 
 
 # ------------------------------------------------------------------------------------------ alignment

@@ -16,7 +16,16 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from tests.helpers.fuzz_strategies import TARGETS, Hang, absurd_lengths, adversarial_megabyte, mutations, run_target, truncations, watchdog
+from tests.helpers.fuzz_strategies import (
+    TARGETS,
+    Hang,
+    absurd_lengths,
+    adversarial_megabyte,
+    mutations,
+    run_target,
+    truncations,
+    watchdog,
+)
 
 HANG_S = 20.0  # per input: a hang guard, orders of magnitude above a normal run (see watchdog)
 FUZZ = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])

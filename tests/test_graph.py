@@ -6,9 +6,9 @@ import gtsam
 import numpy as np
 import pytest
 
+from onboard_usv.closure import Closure
 from onboard_usv.graph import MergedGraph
 from onboard_usv.graph_config import GraphConfig, PcmConfig
-from onboard_usv.closure import Closure
 from onboard_usv.pcm import GraphError, pcm_select
 
 N = 60
@@ -43,7 +43,7 @@ def _dead_reckoning(truth: list[gtsam.Pose2], rng: np.random.Generator, sigma: n
 
 def _err(traj, truth: list[gtsam.Pose2]) -> float:
     ref = np.array([[p.x(), p.y()] for p in truth])
-    return float(np.max(np.linalg.norm(traj.pose[:, :2] - ref[traj.index], axis=1)))
+    return float(np.max(np.linalg.norm(traj.xy - ref[traj.index], axis=1)))
 
 
 def _mission(cfg: GraphConfig, closure_every: int = 4, seed: int = 0, outlier: bool = False):
@@ -68,16 +68,16 @@ def test_unknown_offset_merges_within_centimetres():
     graph, usv, auv, own = _mission(GraphConfig(**EXACT_USV))
     assert graph.is_merged("auv1")
     est = graph.estimate()
-    assert est["auv1"].merged and est["usv"].merged
+    assert graph.is_merged("auv1") and graph.is_merged("usv")
     assert _err(est["usv"], usv) < 0.01
     assert _err(est["auv1"], auv) < 0.06
     ref = np.array([[p.x(), p.y()] for p in auv])
-    assert np.sqrt(np.mean(np.sum((est["auv1"].pose[:, :2] - ref) ** 2, axis=1))) < 0.04
+    assert np.sqrt(np.mean(np.sum((est["auv1"].xy - ref) ** 2, axis=1))) < 0.04
     # the dead reckoning, even aligned at the start, drifts by far more
     aligned = [OFFSET.compose(p) for p in own]
     drift = max(np.hypot(a.x() - b.x(), a.y() - b.y()) for a, b in zip(aligned, auv))
     assert drift > 0.5
-    assert est["auv1"].rows()[0][:2] == (0, pytest.approx(0.3))
+    assert (est["auv1"].index[0], est["auv1"].stamp[0]) == (0, pytest.approx(0.3))
 
 
 def test_keyframe_covariances_give_the_dead_reckoning_step_covariance():
@@ -98,8 +98,7 @@ def test_auv_without_closure_stays_out_in_its_own_frame():
     assert not graph.is_merged("auv2") and graph.is_merged("usv")
     assert stats.values == 10 and stats.merged == ("usv",)
     est = graph.estimate()["auv2"]
-    assert not est.merged
-    np.testing.assert_allclose(est.pose, [[p.x(), p.y(), p.theta()] for p in own])
+    np.testing.assert_allclose(est.se2, [[p.x(), p.y(), p.theta()] for p in own])
 
 
 def test_isam2_and_batch_agree():
@@ -107,7 +106,7 @@ def test_isam2_and_batch_agree():
     b, *_ = _mission(GraphConfig(**EXACT_USV, solver="batch"))
     ea, eb = a.estimate(), b.estimate()
     for robot in ("usv", "auv1"):
-        np.testing.assert_allclose(ea[robot].pose, eb[robot].pose, atol=2e-3)
+        np.testing.assert_allclose(ea[robot].se2, eb[robot].se2, atol=2e-3)
 
 
 @pytest.mark.parametrize(("kernel", "solver"), [("huber", "isam2"), ("cauchy", "batch")])
@@ -124,7 +123,7 @@ def test_withdrawn_closures_unmerge_and_rebuild():
     stats = graph.update()
     assert stats.rebuilt and not graph.is_merged("auv1") and stats.values == N
     est = graph.estimate()["auv1"]
-    np.testing.assert_allclose(est.pose[:, :2], [[p.x(), p.y()] for p in own], atol=1e-9)
+    np.testing.assert_allclose(est.xy, [[p.x(), p.y()] for p in own], atol=1e-9)
     # a keyframe arriving while unmerged, then re-merge through one closure
     graph.add_usv_keyframe(N, 5.5 * N, (0.0, 0.0, 0.0))
     graph.set_inter_robot("auv1", [(10, 10, gtsam.Pose2(1, 0, 0), None)])
@@ -142,7 +141,7 @@ def test_out_of_order_keyframe_splits_odometry():
     assert stats.factors == 3 and stats.values == 3
     est = graph.estimate()["usv"]
     assert est.index.tolist() == [0, 1, 2]
-    np.testing.assert_allclose(est.pose[1], [1, 0.1, 0], atol=1e-6)
+    np.testing.assert_allclose(est.se2[1], [1, 0.1, 0], atol=1e-6)
 
 
 def test_sonar_only_baseline_is_the_same_code_path():
@@ -155,13 +154,13 @@ def test_sonar_only_baseline_is_the_same_code_path():
         graph.add_auv_keyframe("auv1", k, float(k), own[k], None)
     graph.update()
     before = graph.estimate()["auv1"]
-    end_gap_before = np.hypot(*(before.pose[-1, :2] - before.pose[0, :2]))
+    end_gap_before = np.hypot(*(before.xy[-1] - before.xy[0]))
     graph.add_closure("auv1", 0, "auv1", 40, truth[0].between(truth[40]))
     graph.update()
     after = graph.estimate()["auv1"]
-    assert after.merged
+    assert graph.is_merged("auv1")
     assert end_gap_before > 0.3
-    assert np.hypot(*(after.pose[-1, :2] - after.pose[0, :2])) < 0.05
+    assert np.hypot(*(after.xy[-1] - after.xy[0])) < 0.05
 
 
 def test_graph_chains_feed_pcm():

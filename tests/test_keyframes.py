@@ -6,8 +6,7 @@ import math
 
 import numpy as np
 
-from protocol.keyframes import KeyframeConfig
-from protocol.keyframes import KeyframeSelector
+from protocol.keyframes import KeyframeConfig, KeyframeSelector
 
 
 def test_lineage_defaults() -> None:

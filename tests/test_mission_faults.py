@@ -64,7 +64,7 @@ def test_lossy_link_with_a_key_completes_and_accepts_only_what_was_sent(faulty: 
     assert len(sent) >= 8 and 1 <= len(got) < len(sent)  # 30 % frame loss loses most multi-frame messages
     for kf in got:  # every accepted keyframe is exactly one the AUV sent (pose, covariance, contacts)
         m = sent[kf.index]
-        assert kf.stamp == m.stamp and kf.own == (m.pose[0], m.pose[1], m.pose[5]) and kf.depth == m.pose[2]
+        assert kf.stamp == m.stamp and kf.own == (m.pose[0], m.pose[1], m.pose[5]) and kf.z == m.pose[2]
         np.testing.assert_array_equal(kf.covariance, m.covariance_matrix())
         np.testing.assert_array_equal(kf.points, sonar_points(m))
     assert [k.index for k in got] == sorted({k.index for k in got})

@@ -11,10 +11,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from onboard_usv.closure import Closure
 from onboard_usv.graph_config import PcmConfig
 from onboard_usv.lie_batch import SE2, SE3
 from onboard_usv.max_clique import maximum_clique
-from onboard_usv.closure import Closure
 from onboard_usv.pcm import GraphError, OdometryChain, chi2_bound, pcm_select
 
 REAL = Path(__file__).parent / "data" / "real"

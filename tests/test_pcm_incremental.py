@@ -8,9 +8,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from onboard_usv.closure import Closure
 from onboard_usv.graph_config import PcmConfig
 from onboard_usv.max_clique import clique_of_size, maximum_clique
-from onboard_usv.closure import Closure
 from onboard_usv.pcm import GraphError, OdometryChain, pcm_select
 from onboard_usv.pcm_incremental import IncrementalPcm
 

@@ -60,7 +60,7 @@ def test_recorded_frames_replay_as_if_fed_directly(usv_recording: tuple[Path, li
     assert set(res.result.estimate) == set(expected.estimate)
     for robot, tr in expected.estimate.items():
         np.testing.assert_array_equal(res.result.estimate[robot].stamp, tr.stamp)
-        np.testing.assert_allclose(res.result.estimate[robot].pose, tr.pose, atol=1e-9)
+        np.testing.assert_allclose(res.result.estimate[robot].se2, tr.se2, atol=1e-9)
     assert metrics["auvs"]["auv1"]["keyframes_received"] == len(expected.auv_keyframes["auv1"])
 
 
@@ -117,5 +117,5 @@ def test_a_usv_run_recording_made_from_play_replays_with_its_recorded_link(usv_r
     assert res.metrics["keyframes"] == live_metrics["keyframes"]
     for robot in res.trajectories:
         live_tum = read_tum(tmp_path / "live_out" / "trajectories" / f"{robot}.tum")
-        np.testing.assert_allclose([(p.stamp, p.x, p.y, p.yaw) for p in res.trajectories[robot]],
-                                   [(p.stamp, p.x, p.y, p.yaw) for p in live_tum], atol=1e-6)
+        mine = res.trajectories[robot]
+        np.testing.assert_allclose(np.column_stack([mine.stamp, mine.se2]), np.column_stack([live_tum.stamp, live_tum.se2]), atol=1e-6)

@@ -70,7 +70,7 @@ def test_tf_covers_every_keyframe_and_the_recording_s_extrinsics(replayed: Repla
             tf_stamps[t.child_frame_id].append(t.header.stamp.sec + t.header.stamp.nanosec * 1e-9)
     for robot in replayed.trajectories:
         tum = read_tum(replayed.out_dir / "trajectories" / f"{robot}.tum")
-        np.testing.assert_allclose(sorted(tf_stamps[f"{robot}/base_link"]), [p.stamp for p in tum], atol=1e-6)
+        np.testing.assert_allclose(sorted(tf_stamps[f"{robot}/base_link"]), tum.stamp, atol=1e-6)
 
 
 def test_paths_are_published_as_the_estimate_grew(replayed: ReplayResult) -> None:
@@ -87,7 +87,7 @@ def test_paths_are_published_as_the_estimate_grew(replayed: ReplayResult) -> Non
 
 def test_sonar_points_sit_at_the_auv_s_depth_in_the_robot_s_colour(replayed: ReplayResult) -> None:
     msgs = _decoded(replayed.out_dir / "results.mcap")
-    depths = {np.float32(-k.depth) for k in replayed.result.auv_keyframes["auv1"] if len(k.points)}
+    depths = {np.float32(k.z) for k in replayed.result.auv_keyframes["auv1"] if len(k.points)}
     assert depths and 0.0 not in depths
     _, final = msgs["/map/sonar/auv1"][-1]
     pts = _cloud_points(final)
@@ -104,9 +104,9 @@ def test_odometry_per_robot_holds_the_final_trajectory(replayed: ReplayResult) -
         tum = read_tum(replayed.out_dir / "trajectories" / f"{robot}.tum")
         odom = [m for _, m in msgs[f"/{robot}/odom"]]
         assert [o.child_frame_id for o in odom] == [f"{robot}/base_link"] * len(tum)
-        np.testing.assert_allclose([o.header.stamp.sec + o.header.stamp.nanosec * 1e-9 for o in odom], [p.stamp for p in tum], atol=1e-6)
+        np.testing.assert_allclose([o.header.stamp.sec + o.header.stamp.nanosec * 1e-9 for o in odom], tum.stamp, atol=1e-6)
         np.testing.assert_allclose([(o.pose.pose.position.x, o.pose.pose.position.y, o.pose.pose.position.z) for o in odom],
-                                   [(p.x, p.y, p.z) for p in tum], atol=1e-9)
+                                   tum.xyz, atol=1e-9)
 
 
 def test_statistics_follow_the_run_and_end_at_its_metrics(replayed: ReplayResult) -> None:

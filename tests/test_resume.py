@@ -34,7 +34,7 @@ def _usv_units(mission: Path, cfg: WaterlineConfig) -> tuple[list[RawMessage], R
 def _final(pipe: UsvPipeline) -> tuple[int, dict[str, int], np.ndarray]:
     pipe.finish()
     est = pipe.graph.estimate()
-    return len(pipe.lidar.keyframes), dict(pipe.auvs.stats.messages), est["usv"].pose
+    return len(pipe.lidar.keyframes), dict(pipe.auvs.stats.messages), est["usv"].se2
 
 
 def test_restarted_usv_resumes_from_its_own_recording(short_mission: Path, tmp_path: Path) -> None:

@@ -21,8 +21,7 @@ from onboard_auv.pipeline import AuvPipeline
 from onboard_usv.config import UsvConfig
 from onboard_usv.pipeline import UsvPipeline
 from protocol.config import FrameConfig
-from protocol.frames import fragment, initial_sequence
-from protocol.message import encode_message
+from protocol.frames import initial_sequence
 
 T0 = 1_750_000_000.0  # UNIX seconds of the synthetic mission's start
 SPEED = 0.5  # m/s east

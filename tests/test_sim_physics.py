@@ -13,8 +13,7 @@ from tests.helpers.sim_beams import VLP32C_TABLE_MODEL, directions
 from tools.sim.config import DepthSimConfig, DvlSimConfig, ImuSimConfig, LidarSimConfig, SimConfig, SonarSimConfig
 from tools.sim.lidar import lidar_packets, sensor_poses
 from tools.sim.mission import mission_info, simulate
-from tools.sim.nav_sensors import (GRAVITY, depth_measurements, dvl_measurements, enu_flu_to_ned_frd,
-                                   imu_measurements)
+from tools.sim.nav_sensors import GRAVITY, depth_measurements, dvl_measurements, enu_flu_to_ned_frd, imu_measurements
 from tools.sim.sonar import SonarGeometry, render_ping
 from tools.sim.trajectory import LoopPath, Trajectory, Wave
 from tools.sim.world import Circle, Polygon, Prism, World

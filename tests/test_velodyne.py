@@ -15,9 +15,24 @@ from scipy.spatial import cKDTree
 from drivers.config import VelodyneConfig
 from drivers.pcap import read_udp
 from drivers.velodyne import (
-    DUAL, HDL32E, LAST, PACKET_DTYPE, PACKET_SIZE, STRONGEST, VLP16, VLP32C, RevolutionAssembler,
-    beam_directions, decode_packets, decode_position_packet, default_calibration, encode_packet, encode_packets,
-    encode_position_packet, firing_offsets_s, load_calibration,
+    DUAL,
+    HDL32E,
+    LAST,
+    PACKET_DTYPE,
+    PACKET_SIZE,
+    STRONGEST,
+    VLP16,
+    VLP32C,
+    RevolutionAssembler,
+    beam_directions,
+    decode_packets,
+    decode_position_packet,
+    default_calibration,
+    encode_packet,
+    encode_packets,
+    encode_position_packet,
+    firing_offsets_s,
+    load_calibration,
 )
 from protocol.errors import ConfigError
 

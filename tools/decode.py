@@ -16,8 +16,15 @@ from drivers import mavlink_depth, vectornav
 from drivers.decode_sonar_dvl import decode_dvl, decode_oculus, read_chunks
 from drivers.pcap import PcapReader
 from drivers.replay import MCAP_MAGIC, ReplaySource
-from drivers.velodyne import DATA_PORT, POSITION_PACKET_SIZE, POSITION_PORT, RevolutionAssembler, decode_position_packet, load_calibration
 from drivers.topics import SENSOR_CHANNEL
+from drivers.velodyne import (
+    DATA_PORT,
+    POSITION_PACKET_SIZE,
+    POSITION_PORT,
+    RevolutionAssembler,
+    decode_position_packet,
+    load_calibration,
+)
 from protocol.errors import WaterlineError
 
 Sensor = Literal["velodyne", "oculus", "dvl", "imu", "mavlink"]

@@ -10,22 +10,23 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from onboard_usv.outputs import ClosureMarker, TrajectoryPose
+from onboard_usv.outputs import ClosureMarker
 from onboard_usv.pipeline import UsvResult
 from onboard_usv.submaps import voxel_downsample_2d
 from protocol.geometry import FloatArray, transform_points_2d
+from protocol.trajectory import Trajectory
 from tools.config import OutputsConfig
 
 
 @dataclass(frozen=True, slots=True)
 class EstimateView:
-    """``trajectories``: every robot of the estimate (z = -depth for AUVs); ``merged``: robots in the USV's frame;
+    """``trajectories``: every robot of the estimate (AUVs at their keyframes' z, minus the depth); ``merged``: robots in the USV's frame;
     ``pose_of``: (x, y, yaw) per robot and keyframe index; ``lidar_map`` (N x 2) and ``sonar_map`` (per AUV,
     N x 2) voxel-filtered; ``sonar_points`` (per AUV, N x 3: each keyframe's filtered contacts at its depth);
     ``markers``: gated closures between merged robots, ``marker_z``: the depth (z) of each one's AUV end."""
 
     usv: str
-    trajectories: dict[str, list[TrajectoryPose]]
+    trajectories: dict[str, Trajectory]
     merged: frozenset[str]
     pose_of: dict[str, dict[int, tuple[float, float, float]]]
     lidar_map: FloatArray
@@ -42,14 +43,13 @@ class EstimateView:
 def estimate_view(res: UsvResult, o: OutputsConfig) -> EstimateView:
     """Draw ``res`` (cheap enough to call at every snapshot: the estimate is cached per graph update)."""
     usv, auvs = res.usv, list(res.auv_keyframes)
-    depth = {r: {k.index: k.depth for k in res.auv_keyframes[r]} for r in auvs}
-    trajectories: dict[str, list[TrajectoryPose]] = {}
+    z_of = {r: {k.index: k.z for k in res.auv_keyframes[r]} for r in auvs}
+    trajectories: dict[str, Trajectory] = {}
     pose_of: dict[str, dict[int, tuple[float, float, float]]] = {}
     for robot, tr in res.estimate.items():
-        d = depth.get(robot, {})
-        trajectories[robot] = [TrajectoryPose(float(t), float(x), float(y), -d.get(int(i), 0.0), float(th))
-                               for i, t, (x, y, th) in zip(tr.index, tr.stamp, tr.pose, strict=True)]
-        pose_of[robot] = {int(i): (float(x), float(y), float(th)) for i, (x, y, th) in zip(tr.index, tr.pose, strict=True)}
+        z = z_of.get(robot, {})
+        trajectories[robot] = tr.with_z(np.array([z.get(int(i), 0.0) for i in tr.index]))
+        pose_of[robot] = {int(i): (float(x), float(y), float(th)) for i, (x, y, th) in zip(tr.index, tr.se2, strict=True)}
     usv_pose = pose_of.get(usv, {})
     lidar = [transform_points_2d(usv_pose[k.index], k.map_points) for k in res.usv_keyframes if k.index in usv_pose]
     lidar_map = voxel_downsample_2d(np.vstack(lidar), o.lidar_map_voxel_m) if lidar else np.zeros((0, 2))
@@ -57,7 +57,7 @@ def estimate_view(res: UsvResult, o: OutputsConfig) -> EstimateView:
     sonar_points: dict[str, FloatArray] = {}
     for robot in auvs:
         own = pose_of.get(robot, {})
-        per_kf = [(voxel_downsample_2d(transform_points_2d(own[k.index], k.points), o.sonar_map_voxel_m), -k.depth)
+        per_kf = [(voxel_downsample_2d(transform_points_2d(own[k.index], k.points), o.sonar_map_voxel_m), k.z)
                   for k in res.auv_keyframes[robot] if k.index in own and len(k.points)]
         xy = np.vstack([p for p, _ in per_kf]) if per_kf else np.zeros((0, 2))
         sonar_map[robot] = voxel_downsample_2d(xy, o.sonar_map_voxel_m) if len(xy) else xy
@@ -70,5 +70,5 @@ def estimate_view(res: UsvResult, o: OutputsConfig) -> EstimateView:
         a, b = pose_of.get(src.robot, {}).get(src.index), usv_pose.get(tgt.index)
         if att.gate and a is not None and b is not None and src.robot in res.merged:
             markers.append(ClosureMarker(a[:2], b[:2], (src.robot, src.index, tgt.index) in kept))
-            marker_z.append(-depth[src.robot].get(src.index, 0.0))
+            marker_z.append(z_of[src.robot].get(src.index, 0.0))
     return EstimateView(usv, trajectories, res.merged, pose_of, lidar_map, sonar_map, sonar_points, markers, marker_z)

@@ -22,10 +22,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from drivers.replay import GroundTruthPose, ReplaySource
-from onboard_usv.outputs import TrajectoryPose, read_tum
+from onboard_usv.outputs import read_tum
 from onboard_usv.segments import base_robot
 from protocol.errors import WaterlineError
 from protocol.geometry import se2_between, transform_points_2d, wrap_angle
+from protocol.trajectory import Trajectory
 
 FloatArray = NDArray[np.float64]
 CLOSURE_TOLERANCE_M = 1.0
@@ -77,16 +78,8 @@ def error_stats(est_xy: FloatArray, true_xy: FloatArray) -> ErrorStats:
     return ErrorStats(float(d.mean()), float(np.sqrt(np.mean(d**2))), float(d[-1]), int(d.size))
 
 
-def _xy(poses: Sequence[TrajectoryPose]) -> FloatArray:
-    return np.array([(p.x, p.y) for p in poses]).reshape(-1, 2)
-
-
-def _stamps(poses: Sequence[TrajectoryPose]) -> FloatArray:
-    return np.array([p.stamp for p in poses])
-
-
 def evaluate_trajectories(
-    estimates: Mapping[str, Sequence[TrajectoryPose]],
+    estimates: Mapping[str, Trajectory],
     truth: Mapping[str, Sequence[GroundTruthPose]],
     usv: str,
     own_frame: Sequence[str] = (),
@@ -94,13 +87,13 @@ def evaluate_trajectories(
     """Per-robot errors under the alignments above. ``own_frame``: robots not in the USV's frame."""
     usv_align = (0.0, 0.0, 0.0)
     if estimates.get(usv):
-        usv_align = fit_se2(_xy(estimates[usv]), truth_at(truth[usv], _stamps(estimates[usv]))[:, :2])
+        usv_align = fit_se2(estimates[usv].xy, truth_at(truth[usv], estimates[usv].stamp)[:, :2])
     out: dict[str, dict[str, Any]] = {}
     for robot, poses in estimates.items():
         if not poses or robot not in truth:
             continue
-        true_xy = truth_at(truth[robot], _stamps(poses))[:, :2]
-        est = _xy(poses)
+        true_xy = truth_at(truth[robot], poses.stamp)[:, :2]
+        est = poses.xy
         self_align = fit_se2(est, true_xy)
         res = {"self_aligned": asdict(error_stats(transform_points_2d(self_align, est), true_xy)), "in_usv_frame": robot not in own_frame}
         if robot not in own_frame:
@@ -190,7 +183,7 @@ def _fmt(v: Any) -> str:
     return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.2f}"
 
 
-def _load_dir(out_dir: Path, sub: str, suffix: str) -> dict[str, list[TrajectoryPose]]:
+def _load_dir(out_dir: Path, sub: str, suffix: str) -> dict[str, Trajectory]:
     folder = out_dir / sub
     return {p.name[: -len(suffix)]: read_tum(p) for p in sorted(folder.glob(f"*{suffix}"))} if folder.is_dir() else {}
 
@@ -228,7 +221,7 @@ def evaluate_run(out_dir: Path, missions: Sequence[Path]) -> dict[str, Any]:
     return result
 
 
-def _plots(out_dir: Path, merged: Mapping[str, Sequence[TrajectoryPose]], truth: Mapping[str, Sequence[GroundTruthPose]], usv: str, result: Mapping[str, Any]) -> None:
+def _plots(out_dir: Path, merged: Mapping[str, Trajectory], truth: Mapping[str, Sequence[GroundTruthPose]], usv: str, result: Mapping[str, Any]) -> None:
     """Per AUV, like the paper's figure: ``eval_<auv>.png`` (truth, dead reckoning, single-robot and
     multi-robot trajectories) and ``eval_<auv>_error.png`` (each one's position error over mission time)."""
     import matplotlib
@@ -236,7 +229,7 @@ def _plots(out_dir: Path, merged: Mapping[str, Sequence[TrajectoryPose]], truth:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    usv_align = fit_se2(_xy(merged[usv]), truth_at(truth[usv], _stamps(merged[usv]))[:, :2]) if merged.get(usv) else (0.0, 0.0, 0.0)
+    usv_align = fit_se2(merged[usv].xy, truth_at(truth[usv], merged[usv].stamp)[:, :2]) if merged.get(usv) else (0.0, 0.0, 0.0)
     baselines = {n: _load_dir(out_dir, "baselines", f".{n}.tum") for n in ("dead_reckoning", "single_robot")}
     for robot in sorted(r for r in merged if r != usv):
         t0 = truth[robot][0].t_ns * 1e-9
@@ -244,12 +237,12 @@ def _plots(out_dir: Path, merged: Mapping[str, Sequence[TrajectoryPose]], truth:
         for name, colour in (("dead_reckoning", "tab:orange"), ("single_robot", "tab:purple")):
             est = baselines[name].get(robot)
             if est:
-                xy, true_xy = _xy(est), truth_at(truth[robot], _stamps(est))[:, :2]
-                curves.append((name.replace("_", " "), colour, _stamps(est) - t0, transform_points_2d(fit_se2(xy, true_xy), xy), true_xy))
-        xy, true_xy = _xy(merged[robot]), truth_at(truth[robot], _stamps(merged[robot]))[:, :2]
+                xy, true_xy = est.xy, truth_at(truth[robot], est.stamp)[:, :2]
+                curves.append((name.replace("_", " "), colour, est.stamp - t0, transform_points_2d(fit_se2(xy, true_xy), xy), true_xy))
+        xy, true_xy = merged[robot].xy, truth_at(truth[robot], merged[robot].stamp)[:, :2]
         in_usv = result["multi_robot"].get(robot, {}).get("in_usv_frame", False)
         al = usv_align if in_usv else fit_se2(xy, true_xy)
-        curves.append(("multi-robot" if in_usv else "multi-robot (not merged)", "tab:blue", _stamps(merged[robot]) - t0, transform_points_2d(al, xy), true_xy))
+        curves.append(("multi-robot" if in_usv else "multi-robot (not merged)", "tab:blue", merged[robot].stamp - t0, transform_points_2d(al, xy), true_xy))
 
         fig, ax = plt.subplots(figsize=(7, 7), dpi=110)
         gt = np.array([g.xyz[:2] for g in truth[robot]])

@@ -37,8 +37,9 @@ from drivers.record import McapWriter
 from drivers.ros2_schemas import split_ns
 from drivers.source import RawMessage, RobotInfo
 from drivers.topics import MODEM_RX
-from onboard_usv.outputs import ClosureMarker, TrajectoryPose
+from onboard_usv.outputs import ClosureMarker
 from onboard_usv.pipeline import UsvResult
+from protocol.trajectory import Trajectory
 from tools.config import OutputsConfig
 from tools.estimate_view import EstimateView, estimate_view
 
@@ -118,7 +119,22 @@ def _quat(roll: float, pitch: float, yaw: float) -> Any:
     return _T["geometry_msgs/msg/Quaternion"](x=float(x), y=float(y), z=float(z), w=float(w))
 
 
-def _pose(p: TrajectoryPose) -> Any:
+@dataclass(frozen=True, slots=True)
+class _At:
+    """One pose of a trajectory, as the messages need it."""
+
+    stamp: float
+    x: float
+    y: float
+    z: float
+    yaw: float
+
+
+def _poses(tr: Trajectory) -> list[_At]:
+    return [_At(float(t), float(x), float(y), float(z), float(yaw)) for t, (x, y, z), yaw in zip(tr.stamp, tr.xyz, tr.yaw, strict=True)]
+
+
+def _pose(p: _At) -> Any:
     return _T["geometry_msgs/msg/Pose"](position=_T["geometry_msgs/msg/Point"](x=p.x, y=p.y, z=p.z),
                                         orientation=_quat(0.0, 0.0, p.yaw))
 
@@ -165,7 +181,7 @@ def _markers(t_ns: int, closures: Sequence[ClosureMarker], auv_z: Sequence[float
                for p in (pt(x=float(c.a[0]), y=float(c.a[1]), z=float(z)), pt(x=float(c.b[0]), y=float(c.b[1]), z=0.0))]
         markers.append(_T["visualization_msgs/msg/Marker"](
             header=_header(t_ns, MAP_FRAME), ns="accepted" if ok else "rejected", id=0 if ok else 1, type=5,  # LINE_LIST
-            action=0, pose=_pose(TrajectoryPose(0.0, 0.0, 0.0, 0.0, 0.0)),
+            action=0, pose=_pose(_At(0.0, 0.0, 0.0, 0.0, 0.0)),
             scale=_T["geometry_msgs/msg/Vector3"](x=0.15, y=0.0, z=0.0),
             color=_T["std_msgs/msg/ColorRGBA"](r=0.0 if ok else 1.0, g=0.8 if ok else 0.0, b=0.0, a=1.0),
             lifetime=_T["builtin_interfaces/msg/Duration"](sec=0, nanosec=0), frame_locked=False, points=pts, colors=[],
@@ -177,7 +193,7 @@ def _markers(t_ns: int, closures: Sequence[ClosureMarker], auv_z: Sequence[float
     return _T["visualization_msgs/msg/MarkerArray"](markers=markers)
 
 
-def _odometry(p: TrajectoryPose, robot: str, frame: str) -> Any:
+def _odometry(p: _At, robot: str, frame: str) -> Any:
     cov = np.zeros(36, dtype=np.float64)
     zero = _T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
     return _T["nav_msgs/msg/Odometry"](
@@ -240,7 +256,7 @@ class SnapshotPublisher:
                 self._tf_frame[robot] = frame_of(view, robot)
                 self._tf_until.pop(robot, None)
             since = self._tf_until.get(robot, -math.inf)
-            new = [p for p in view.trajectories[robot] if p.stamp > since]
+            new = [p for p in _poses(view.trajectories[robot]) if p.stamp > since]
             tfs += [_transform(int(round(p.stamp * 1e9)), frame_of(view, robot), base_link(robot), (p.x, p.y, p.z), (0.0, 0.0, p.yaw)) for p in new]
             if new:
                 self._tf_until[robot] = new[-1].stamp
@@ -250,7 +266,7 @@ class SnapshotPublisher:
         ps = _T["geometry_msgs/msg/PoseStamped"]
         for robot in robots:
             frame = frame_of(view, robot)
-            poses = [ps(header=_header(int(round(p.stamp * 1e9)), frame), pose=_pose(p)) for p in view.trajectories[robot]]
+            poses = [ps(header=_header(int(round(p.stamp * 1e9)), frame), pose=_pose(p)) for p in _poses(view.trajectories[robot])]
             out.append(_msg(f"/{robot}/path", "nav_msgs/msg/Path", _T["nav_msgs/msg/Path"](header=_header(t_ns, frame), poses=poses), t_ns))
         out.append(_msg("/map/lidar", "sensor_msgs/msg/PointCloud2", _cloud(t_ns, MAP_FRAME, view.lidar_map, self._colour(res.usv, res.usv, auvs)), t_ns))
         for robot in auvs:
@@ -271,7 +287,7 @@ class SnapshotPublisher:
         if final:
             for robot in robots:
                 out += [_msg(f"/{robot}/odom", "nav_msgs/msg/Odometry", _odometry(p, robot, frame_of(view, robot)), t_ns)
-                        for p in view.trajectories[robot]]
+                        for p in _poses(view.trajectories[robot])]
         return out
 
     def close(self) -> None:

@@ -17,9 +17,10 @@ import numpy as np
 
 from drivers.source import RobotInfo
 from onboard_auv.pipeline import AuvPipeline
-from onboard_usv.outputs import TrajectoryPose, plot_map, timing_summary, write_metrics, write_tum
+from onboard_usv.outputs import plot_map, timing_summary, write_metrics, write_tum
 from onboard_usv.pipeline import UsvResult
 from onboard_usv.sonar_slam import SonarSlam
+from protocol.trajectory import Trajectory
 from tools.config import WaterlineConfig
 from tools.results_mcap import ResultsMcap, SnapshotPublisher, Snapshots
 from tools.run_loop import RunStats
@@ -34,7 +35,7 @@ class ReplayResult:
     out_dir: Path
     usv: str
     result: UsvResult
-    trajectories: dict[str, list[TrajectoryPose]]
+    trajectories: dict[str, Trajectory]
     unmerged: list[str]
     metrics: dict[str, Any]
     auv_pipes: dict[str, AuvPipeline]
@@ -70,11 +71,11 @@ def write_outputs(out_dir: Path, res: UsvResult, run: RunStats, cfg: WaterlineCo
         write_tum(out_dir / "trajectories" / f"{robot}.tum", poses, _frame_comment(robot, robot in res.merged, usv))
     for robot in auvs:
         pipe = auv_pipes.get(robot)
-        if pipe is not None:
-            msgs = [k.message for k in pipe.keyframes]
-            dr = [TrajectoryPose(m.stamp, m.pose[0], m.pose[1], -m.pose[2], m.pose[5]) for m in msgs]
-        else:
-            dr = [TrajectoryPose(k.stamp, k.own[0], k.own[1], -k.depth, k.own[2]) for k in res.auv_keyframes[robot]]
+        if pipe is not None:  # the AUV's own dead reckoning, every keyframe it sent
+            dr = pipe.trajectory()
+        else:  # the keyframes the USV received
+            kfs = res.auv_keyframes[robot]
+            dr = Trajectory.from_se2([k.stamp for k in kfs], [k.own for k in kfs], [k.z for k in kfs], [k.index for k in kfs])
         write_tum(out_dir / "baselines" / f"{robot}.dead_reckoning.tum", dr)
         if cfg.replay.single_robot_baseline and pipe is not None:
             write_tum(out_dir / "baselines" / f"{robot}.single_robot.tum", _single_robot(robot, pipe, cfg))
@@ -96,16 +97,15 @@ def write_outputs(out_dir: Path, res: UsvResult, run: RunStats, cfg: WaterlineCo
     return ReplayResult(out_dir, usv, res, trajectories, unmerged, metrics, auv_pipes)
 
 
-def _single_robot(robot: str, pipe: AuvPipeline, cfg: WaterlineConfig) -> list[TrajectoryPose]:
+def _single_robot(robot: str, pipe: AuvPipeline, cfg: WaterlineConfig) -> Trajectory:
     slam = SonarSlam(robot, cfg.usv)
     for k in pipe.keyframes:
         slam.add(k.message)
     tr = slam.estimate()
     if tr is None:
-        return []
-    depth_of = {k.message.keyframe_index: k.message.pose[2] for k in pipe.keyframes}
-    return [TrajectoryPose(float(t), float(x), float(y), -depth_of.get(int(i), 0.0), float(th))
-            for i, t, (x, y, th) in zip(tr.index, tr.stamp, tr.pose, strict=True)]
+        return Trajectory.empty()
+    z_of = {k.message.keyframe_index: k.message.pose[2] for k in pipe.keyframes}
+    return tr.with_z(np.array([z_of.get(int(i), 0.0) for i in tr.index]))
 
 
 def _auv_metrics(pipe: AuvPipeline, duration_s: float) -> dict[str, Any]:

@@ -18,8 +18,15 @@ from protocol.errors import ConfigError
 from protocol.geometry import Extrinsic
 from tools.sim.config import SimConfig
 from tools.sim.lidar import BeamModel, LidarPacket, lidar_packets, velodyne_beam_model
-from tools.sim.nav_sensors import (DepthMeasurement, DvlMeasurement, ImuMeasurement, depth_measurements,
-                                   dvl_measurements, episodes, imu_measurements)
+from tools.sim.nav_sensors import (
+    DepthMeasurement,
+    DvlMeasurement,
+    ImuMeasurement,
+    depth_measurements,
+    dvl_measurements,
+    episodes,
+    imu_measurements,
+)
 from tools.sim.sonar import SonarPing, sonar_pings
 from tools.sim.trajectory import Trajectory, auv_trajectory, check_clearance, usv_trajectory
 from tools.sim.world import World
