@@ -11,7 +11,7 @@ import math
 import re
 import struct
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from typing import Any
 
 import numpy as np
@@ -267,7 +267,7 @@ def decode_df21(data: bytes) -> BottomTrack:
     v = DF21.unpack_from(body)
     version, _offset, serial, year, month, day, hour, minute, sec, usec100, n_beams, error, status = v[:13]
     try:
-        t = datetime(1900 + year, month + 1, day, hour, minute, sec, tzinfo=timezone.utc)
+        t = datetime(1900 + year, month + 1, day, hour, minute, sec, tzinfo=UTC)
     except ValueError as e:
         raise DecodeError(f"Nortek record: invalid date ({e})") from None
     floats = np.array(v[13:], np.float64)
@@ -301,7 +301,7 @@ def encode_df21(*, serial: int, stamp_unix: float, vel_xyz: np.ndarray, valid: b
         vxyz, fxyz = np.full(4, INVALID_VELOCITY), np.full(4, INVALID_FOM)
         vbeam, fbeam = np.full(4, INVALID_VELOCITY), np.full(4, INVALID_FOM)
     whole = math.floor(stamp_unix)
-    t = datetime.fromtimestamp(whole, timezone.utc)
+    t = datetime.fromtimestamp(whole, UTC)
     usec100 = min(int(round((stamp_unix - whole) * 1e4)), 9999)
     zeros = np.zeros(4)
     floats = np.concatenate([[sound_speed, temperature, pressure], vbeam, dist, fbeam, zeros, zeros, zeros,
@@ -392,7 +392,7 @@ def _ddmmyy_time(date: str, clock: str) -> datetime:
     """DDMMYY + hhmmss.ssss -> UTC datetime (pynmea2's reading of DF350/351; one vendor table says MMDDYY)."""
     sec = float(clock[4:])
     return datetime(2000 + int(date[4:6]), int(date[2:4]), int(date[0:2]), int(clock[0:2]), int(clock[2:4]),
-                    int(sec), int(round((sec % 1) * 1e6)) % 1000000, tzinfo=timezone.utc)
+                    int(sec), int(round((sec % 1) * 1e6)) % 1000000, tzinfo=UTC)
 
 
 def _build_sentence(kind: str, f: list[str]) -> PnorSentence | None:

@@ -52,7 +52,7 @@ STATUS_SIZE = HEADER_SIZE + STATUS.size  # 142
 USER_CONFIG = struct.Struct("<III")
 USER_CONFIG_SIZE = HEADER_SIZE + USER_CONFIG.size  # 28
 SAMPLE_BYTES = {0: 1, 1: 2, 2: 3, 3: 4}  # DataSizeType -> bytes per sample
-SAMPLE_DTYPES = {1: np.dtype("<u1"), 2: np.dtype("<u2"), 4: np.dtype("<u4")}
+SAMPLE_DTYPES: dict[int, np.dtype[np.unsignedinteger[Any]]] = {1: np.dtype("<u1"), 2: np.dtype("<u2"), 4: np.dtype("<u4")}
 
 
 def _finite(x: float) -> float | None:

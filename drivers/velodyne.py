@@ -93,7 +93,8 @@ def firing_offsets_s(product: int, return_mode: int = STRONGEST) -> NDArray[np.f
     """(12, 32) firing time of each block/channel after the packet timestamp, seconds."""
     fam = _family(product)
     block = _BLOCK_US[_PRODUCTS.index(product), int(return_mode == DUAL)]
-    return (block[:, None] + np.asarray(fam.firing_us)[None, :]) * 1e-6
+    offsets_s: NDArray[np.float64] = (block[:, None] + np.asarray(fam.firing_us)[None, :]) * 1e-6
+    return offsets_s
 
 
 def _family(product: int) -> _Family:
@@ -229,7 +230,7 @@ class DecodedPackets:
 def packet_ok(raw: NDArray[np.void], lasers: int | None = None) -> NDArray[np.bool_]:
     """Per packet of a PACKET_DTYPE array: flags, azimuths, return mode and product are all valid."""
     blocks = raw["blocks"]
-    ok = np.all(blocks["flag"] == BLOCK_FLAG, axis=1) & np.all(blocks["azimuth"] < 36000, axis=1)
+    ok: NDArray[np.bool_] = np.all(blocks["flag"] == BLOCK_FLAG, axis=1) & np.all(blocks["azimuth"] < 36000, axis=1)
     ok &= np.isin(raw["return_mode"], RETURN_MODES)
     fam = _FAMILY_INDEX[raw["product"]]
     ok &= fam >= 0

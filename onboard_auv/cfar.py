@@ -18,7 +18,9 @@ and is at least ``intensity_threshold`` bright.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from functools import lru_cache
+from typing import Any
 
 import cv2
 import numpy as np
@@ -26,6 +28,8 @@ from numpy.typing import NDArray
 from scipy.optimize import brentq
 
 from onboard_auv.config import CfarConfig
+
+FilterableImage = NDArray[np.uint8 | np.uint16 | np.float32 | np.float64]  # dtypes the box filter takes as they are
 
 
 def ca_pfa(factor: float, n: int) -> float:
@@ -62,7 +66,9 @@ def threshold_factor(method: str, n_per_side: int, pfa: float, rank: int = 10, s
     n = n_per_side
     if method == "CA" or (sides == 1 and method in ("SOCA", "GOCA")):
         n_avg = n * sides
-        return n_avg * (pfa ** (-1.0 / n_avg) - 1.0)
+        root: float = pfa ** (-1.0 / n_avg)
+        return n_avg * (root - 1.0)
+    f: Callable[[float], float]
     if method == "SOCA":
         f = lambda t: soca_pfa(t, n) - pfa  # noqa: E731
     elif method == "GOCA":
@@ -75,7 +81,8 @@ def threshold_factor(method: str, n_per_side: int, pfa: float, rank: int = 10, s
     hi = 1.0
     while f(hi) > 0.0:  # Pfa falls monotonically with the factor; bracket the root
         hi *= 2.0
-    return brentq(f, 0.0, hi, xtol=1e-12)
+    factor: float = brentq(f, 0.0, hi, xtol=1e-12)
+    return factor
 
 
 def _row_ranges(n_ranges: int, n: int, g: int) -> tuple[slice, slice, slice]:
@@ -88,7 +95,7 @@ def _row_ranges(n_ranges: int, n: int, g: int) -> tuple[slice, slice, slice]:
     return both, lag_only, lead_only
 
 
-def _as_filterable(image: NDArray) -> NDArray:
+def _as_filterable(image: NDArray[Any]) -> FilterableImage:
     if image.ndim != 2:
         raise ValueError(f"CFAR needs a 2-D polar image (nRanges x nBeams), got shape {image.shape}")
     if image.dtype in (np.uint8, np.uint16, np.float32, np.float64):
@@ -96,7 +103,7 @@ def _as_filterable(image: NDArray) -> NDArray:
     return np.ascontiguousarray(image, dtype=np.float32)
 
 
-def _mean_threshold(img: NDArray, cfg: CfarConfig) -> NDArray[np.float32]:
+def _mean_threshold(img: FilterableImage, cfg: CfarConfig) -> NDArray[np.float32]:
     """Per-cell threshold for CA / SOCA / GOCA from sliding window sums (inf where no window fits)."""
     n, g = cfg.train_cells // 2, cfg.guard_cells // 2
     n_r = img.shape[0]
@@ -126,7 +133,7 @@ def _mean_threshold(img: NDArray, cfg: CfarConfig) -> NDArray[np.float32]:
     return thr
 
 
-def _os_contacts(img: NDArray, candidates: NDArray[np.bool_], cfg: CfarConfig) -> NDArray[np.bool_]:
+def _os_contacts(img: FilterableImage, candidates: NDArray[np.bool_], cfg: CfarConfig) -> NDArray[np.bool_]:
     """OS-CFAR evaluated at the candidate cells only, by gathering each one's training cells."""
     n, g = cfg.train_cells // 2, cfg.guard_cells // 2
     n_r = img.shape[0]
@@ -151,7 +158,7 @@ def _os_contacts(img: NDArray, candidates: NDArray[np.bool_], cfg: CfarConfig) -
     return out
 
 
-def cfar_detect(image: NDArray, cfg: CfarConfig) -> NDArray[np.bool_]:
+def cfar_detect(image: NDArray[Any], cfg: CfarConfig) -> NDArray[np.bool_]:
     """Boolean contact mask of a polar sonar image (nRanges x nBeams), CFAR run along each beam."""
     img = _as_filterable(image)
     bright = img >= cfg.intensity_threshold

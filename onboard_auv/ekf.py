@@ -57,12 +57,14 @@ def body_rates(att: ArrayLike, euler_rates: ArrayLike) -> FloatArray:
     a, e = np.asarray(att, dtype=np.float64), np.asarray(euler_rates, dtype=np.float64)
     sr, cr, sp, cp = np.sin(a[..., 0]), np.cos(a[..., 0]), np.sin(a[..., 1]), np.cos(a[..., 1])
     dr, dp, dy = e[..., 0], e[..., 1], e[..., 2]
-    return np.stack([dr - sp * dy, cr * dp + sr * cp * dy, -sr * dp + cr * cp * dy], axis=-1)
+    rates: FloatArray = np.stack([dr - sp * dy, cr * dp + sr * cp * dy, -sr * dp + cr * cp * dy], axis=-1)
+    return rates
 
 
 def _rotations(att: FloatArray) -> FloatArray:
     """(n, 3, 3) body-to-world rotations of (n, 3) roll, pitch, yaw (R = Rz Ry Rx, as ``rotation_rpy``)."""
-    return Rotation.from_euler("ZYX", att[:, ::-1]).as_matrix()
+    r: FloatArray = Rotation.from_euler("ZYX", att[:, ::-1]).as_matrix()
+    return r
 
 
 def attitude_ned_to_enu(
@@ -131,8 +133,8 @@ class AuvEkf:
         self.stats = EkfStats()
         self._r_dvl_t = dvl_extrinsic.rotation().T
         lx, ly, lz = dvl_extrinsic.x, dvl_extrinsic.y, dvl_extrinsic.z
-        self._lever_skew = np.array([[0.0, -lz, ly], [lz, 0.0, -lx], [-ly, lx, 0.0]])  # w @ this = w x lever
-        self._lever_depth = np.array([depth_extrinsic.x, depth_extrinsic.y, depth_extrinsic.z])
+        self._lever_skew = np.array([[0.0, -lz, ly], [lz, 0.0, -lx], [-ly, lx, 0.0]], dtype=np.float64)  # w @ this = w x lever
+        self._lever_depth = np.array([depth_extrinsic.x, depth_extrinsic.y, depth_extrinsic.z], dtype=np.float64)
         f = ExtendedKalmanFilter(dim_x=12, dim_z=3)
         f.x[POS, 0] = initial_position
         f.P = np.diag(
@@ -160,28 +162,39 @@ class AuvEkf:
         """True once attitude, depth and a DVL velocity have been applied: before that the pose is a guess."""
         return self._attitude_known and self._depth_known and self.stats.dvl_updates > 0
 
+    def _x(self) -> FloatArray:
+        """The filter's state as a 12-vector (a view)."""
+        x: FloatArray = self._f.x.reshape(-1)
+        return x
+
+    def _p(self) -> FloatArray:
+        """The filter's 12 x 12 covariance (the array itself)."""
+        p: FloatArray = self._f.P
+        return p
+
     @property
     def state(self) -> FloatArray:
         """The 12-vector (copy)."""
-        return self._f.x.reshape(-1).copy()
+        return self._x().copy()
 
     @property
     def covariance(self) -> FloatArray:
         """The 12 x 12 covariance (copy)."""
-        return self._f.P.copy()
+        return self._p().copy()
 
     def pose(self) -> tuple[float, float, float, float, float, float]:
         """(x, y, z, roll, pitch, yaw) at the filter time."""
-        x = self._f.x.reshape(-1)
-        return tuple(float(v) for v in (*x[POS], *x[ATT]))  # type: ignore[return-value]
+        x = self._x()
+        (px, py, pz), (roll, pitch, yaw) = x[POS], x[ATT]
+        return float(px), float(py), float(pz), float(roll), float(pitch), float(yaw)
 
     def velocity(self) -> FloatArray:
         """World-frame velocity (m/s)."""
-        return self._f.x.reshape(-1)[VEL].copy()
+        return self._x()[VEL].copy()
 
     def covariance_xy_yaw(self) -> FloatArray:
         """3 x 3 covariance of (x, y, yaw)."""
-        return self._f.P[np.ix_(_XY_YAW, _XY_YAW)].copy()
+        return self._p()[np.ix_(_XY_YAW, _XY_YAW)].copy()
 
     # ---- time ---------------------------------------------------------------------------------------
 
@@ -243,7 +256,7 @@ class AuvEkf:
     # ---- measurements -------------------------------------------------------------------------------
 
     def _h_dvl(self, x: FloatArray) -> FloatArray:
-        v_body = np.einsum("nji,nj->ni", _rotations(x[:, ATT]), x[:, VEL])
+        v_body: FloatArray = np.einsum("nji,nj->ni", _rotations(x[:, ATT]), x[:, VEL])
         return (v_body + body_rates(x[:, ATT], x[:, RATE]) @ self._lever_skew) @ self._r_dvl_t.T
 
     def update_dvl(self, t: float, v_dvl: ArrayLike, valid: bool) -> bool:

@@ -13,6 +13,7 @@ from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import NDArray
 
 from drivers import mavlink_depth, oculus
 from drivers.source import RawMessage, RobotInfo
@@ -21,13 +22,13 @@ from onboard_auv.cfar import cfar_detect, contacts
 from onboard_auv.config import AuvConfig
 from onboard_auv.ekf import AuvEkf
 from onboard_auv.nav_inputs import dvl_velocity, imu_attitude
-from protocol.keyframes import KeyframeSelector
 from protocol.config import FrameConfig
 from protocol.contacts import encode_contacts
-from protocol.frames import fragment, initial_sequence
 from protocol.errors import WaterlineError
+from protocol.frames import fragment, initial_sequence
 from protocol.geometry import wrap_angle
-from protocol.message import KeyframeMessage, SonarGeometry, encode_message
+from protocol.keyframes import KeyframeSelector
+from protocol.message import KeyframeMessage, SonarGeometry, canonical_covariance, encode_message
 
 log = logging.getLogger(__name__)
 
@@ -58,7 +59,7 @@ class KeyframePose:
     roll: float
     pitch: float
     yaw: float
-    covariance_xy_yaw: np.ndarray
+    covariance_xy_yaw: NDArray[np.float64]
 
 
 @dataclass(slots=True)
@@ -189,10 +190,10 @@ class AuvPipeline:
 
     def _sonar(self, t: float, data: bytes) -> None:
         ping = oculus.decode_message(data)
-        ok = isinstance(ping, oculus.OculusPing)
-        self.stats.count("oculus", ok)
-        if not ok:
+        if not isinstance(ping, oculus.OculusPing):
+            self.stats.count("oculus", False)
             return
+        self.stats.count("oculus", True)
         if not ping.image.any():
             self.stats.blank_pings += 1
             if self._blank_run == 0:
@@ -238,7 +239,7 @@ class AuvPipeline:
             keyframe_index=len(self.keyframes),
             stamp=t,
             pose=pose,
-            covariance=self.ekf.covariance_xy_yaw(),
+            covariance=canonical_covariance(self.ekf.covariance_xy_yaw()),
             contacts=blob,
             sonar=geometry,
         )

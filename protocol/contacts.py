@@ -33,6 +33,8 @@ more (``python -m benchmarks.bench_message_size``; the coders are in ``tools.mes
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -71,7 +73,7 @@ def _check_shape(shape: tuple[int, int]) -> tuple[int, int]:
     return n_r, n_b
 
 
-def canonical_cells(cells: NDArray, shape: tuple[int, int]) -> NDArray[np.int64]:
+def canonical_cells(cells: NDArray[Any], shape: tuple[int, int]) -> NDArray[np.int64]:
     """The set of contact cells as sorted unique (range, beam) int64 rows, checked to lie inside ``shape`` =
     (nRanges, nBeams): what a blob carries. ``FrameError`` on a bad shape or a cell outside it."""
     shape = _check_shape(shape)
@@ -80,12 +82,12 @@ def canonical_cells(cells: NDArray, shape: tuple[int, int]) -> NDArray[np.int64]
         return np.zeros((0, 2), np.int64)
     if c.ndim != 2 or c.shape[1] != 2 or not np.issubdtype(c.dtype, np.integer):
         raise FrameError(f"contacts: cells must be an (N, 2) integer array, got {c.dtype} {c.shape}")
-    c = c.astype(np.int64, copy=False)
-    if c.min() < 0 or c[:, 0].max() >= shape[0] or c[:, 1].max() >= shape[1]:
+    ci = c.astype(np.int64, copy=False)
+    if ci.min() < 0 or ci[:, 0].max() >= shape[0] or ci[:, 1].max() >= shape[1]:
         raise FrameError(f"contacts: a cell lies outside the {shape[0]}x{shape[1]} image")
-    linear = c[:, 0] * shape[1] + c[:, 1]
+    linear = ci[:, 0] * shape[1] + ci[:, 1]
     if np.all(linear[1:] > linear[:-1]):  # already sorted and unique, as CFAR output is
-        return c
+        return ci
     linear = np.unique(linear)
     return np.stack([linear // shape[1], linear % shape[1]], axis=1)
 
@@ -98,7 +100,8 @@ for _i in range(8):
 
 def _interleave(r: NDArray[np.int64], b: NDArray[np.int64]) -> NDArray[np.int64]:
     """Z-order key: bit i of r goes to bit 2i+1, bit i of b to bit 2i (child index = 2*r_bit + b_bit)."""
-    return (_SPREAD[r & 0xFF] << 1 | _SPREAD[b & 0xFF]) | (_SPREAD[r >> 8] << 17 | _SPREAD[b >> 8] << 16)
+    key: NDArray[np.int64] = (_SPREAD[r & 0xFF] << 1 | _SPREAD[b & 0xFF]) | (_SPREAD[r >> 8] << 17 | _SPREAD[b >> 8] << 16)
+    return key
 
 
 def _depth(n_r: int, n_b: int) -> int:
@@ -120,11 +123,13 @@ def _neighbours(pr: NDArray[np.int64], pb: NDArray[np.int64], level: NDArray[np.
     lin = offsets[level] + (pr + 1) * width + pb + 1
     query = lin + (np.arange(-1, 2)[:, None, None] * width + np.arange(-1, 2)[None, :, None])
     if offsets[-1] <= _DENSE_LIMIT:
-        grid = np.zeros(offsets[-1], bool)
+        grid = np.zeros(offsets[-1], np.bool_)
         grid[lin] = True
-        return grid[query]
+        occupied: NDArray[np.bool_] = grid[query]
+        return occupied
     table = np.sort(lin)  # huge, sparse images: binary search
-    return table[np.minimum(np.searchsorted(table, query), len(table) - 1)] == query
+    found: NDArray[np.bool_] = table[np.minimum(np.searchsorted(table, query), len(table) - 1)] == query
+    return found
 
 
 def _level_layout(
@@ -320,7 +325,7 @@ def _decode_tree(payload: bytes, n_r: int, n_b: int, depth: int, n_cells: int) -
 
 
 # ----------------------------------------------------------------------------------------- public API
-def encode_contacts(cells: NDArray, shape: tuple[int, int]) -> bytes:
+def encode_contacts(cells: NDArray[Any], shape: tuple[int, int]) -> bytes:
     """Losslessly encode the set of contact cells ((N, 2) ints: range index, beam index) of an image of
     ``shape`` = (nRanges, nBeams). Order and duplicates are not kept: the set is."""
     n_r, n_b = _check_shape(shape)

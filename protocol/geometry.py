@@ -43,8 +43,8 @@ def se2_between(a: tuple[float, float, float], b: tuple[float, float, float]) ->
 def transform_points_2d(pose: tuple[float, float, float], pts: FloatArray) -> FloatArray:
     """Apply an SE(2) pose to an (N, 2) array of points."""
     c, s = math.cos(pose[2]), math.sin(pose[2])
-    r = np.array([[c, -s], [s, c]])
-    return np.asarray(pts, dtype=np.float64) @ r.T + np.array([pose[0], pose[1]])
+    r = np.array([[c, -s], [s, c]], dtype=np.float64)
+    return np.asarray(pts, dtype=np.float64) @ r.T + np.array([pose[0], pose[1]], dtype=np.float64)
 
 
 def rotation_rpy(roll: float, pitch: float, yaw: float) -> FloatArray:
@@ -57,7 +57,8 @@ def rotation_rpy(roll: float, pitch: float, yaw: float) -> FloatArray:
             [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
             [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
             [-sp, cp * sr, cp * cr],
-        ]
+        ],
+        dtype=np.float64,
     )
 
 
@@ -105,4 +106,4 @@ class Extrinsic:
 
     def apply(self, pts: FloatArray) -> FloatArray:
         """Sensor-frame (N, 3) points to the body frame."""
-        return np.asarray(pts, dtype=np.float64) @ self.rotation().T + np.array([self.x, self.y, self.z])
+        return np.asarray(pts, dtype=np.float64) @ self.rotation().T + np.array([self.x, self.y, self.z], dtype=np.float64)

@@ -74,6 +74,7 @@ _BEARINGS_RAW, _BEARINGS_DEFLATE, _BEARINGS_LZMA = 0, 1, 2
 _LZMA_FILTERS = [{"id": lzma.FILTER_LZMA2, "preset": 9 | lzma.PRESET_EXTREME, "dict_size": 1 << 16}]  # tables are < 8 KB
 POSE_KEYS = ("x", "y", "z", "roll", "pitch", "yaw")
 _UPPER = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))  # covariance entries on the wire
+Covariance3 = tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]  # row-major 3x3
 
 
 def _f32(v: float) -> float:
@@ -158,7 +159,7 @@ class KeyframeMessage:
     keyframe_index: int
     stamp: float
     pose: tuple[float, float, float, float, float, float]
-    covariance: tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]
+    covariance: Covariance3
     contacts: bytes
     sonar: SonarGeometry
 
@@ -173,7 +174,7 @@ class KeyframeMessage:
         if pose.size != 6:
             raise FrameError(f"pose must be (x, y, z, roll, pitch, yaw), got {pose.size} values")
         object.__setattr__(self, "pose", tuple(_f32(v) for v in pose.tolist()))
-        object.__setattr__(self, "covariance", _canonical_covariance(self.covariance))
+        object.__setattr__(self, "covariance", canonical_covariance(self.covariance))
         if not isinstance(self.contacts, (bytes, bytearray, memoryview)):
             raise FrameError(f"contacts must be bytes, got {type(self.contacts).__name__}")
         object.__setattr__(self, "contacts", bytes(self.contacts))
@@ -191,7 +192,18 @@ class KeyframeMessage:
         return np.array(self.covariance, dtype=np.float64)
 
 
-def _canonical_covariance(cov: Any) -> tuple[tuple[float, float, float], ...]:
+def _symmetric(upper: Sequence[float]) -> Covariance3:
+    """The symmetric 3x3 matrix whose upper triangle, in wire order, is ``upper``."""
+    m = [[0.0] * 3 for _ in range(3)]
+    for (i, j), v in zip(_UPPER, upper, strict=True):
+        m[i][j] = m[j][i] = v
+    r0, r1, r2 = m
+    return (r0[0], r0[1], r0[2]), (r1[0], r1[1], r1[2]), (r2[0], r2[1], r2[2])
+
+
+def canonical_covariance(cov: ArrayLike) -> Covariance3:
+    """A 3x3 covariance as the message stores it: checked finite, symmetric and with a non-negative diagonal,
+    rounded to its wire precision. ``FrameError`` otherwise."""
     c = np.asarray(cov, dtype=np.float64)
     if c.shape != (3, 3) or not np.all(np.isfinite(c)):
         raise FrameError(f"covariance must be a finite 3x3 matrix, got shape {c.shape}")
@@ -200,11 +212,7 @@ def _canonical_covariance(cov: Any) -> tuple[tuple[float, float, float], ...]:
         raise FrameError("covariance must be symmetric")
     if np.any(np.diag(c) < 0.0):
         raise FrameError("covariance diagonal must be >= 0")
-    u = [_f32(c[i, j]) for i, j in _UPPER]
-    m = [[0.0] * 3 for _ in range(3)]
-    for (i, j), v in zip(_UPPER, u, strict=True):
-        m[i][j] = m[j][i] = v
-    return tuple(tuple(r) for r in m)  # type: ignore[return-value]
+    return _symmetric([_f32(c[i, j]) for i, j in _UPPER])
 
 
 # ---- the bearing table ------------------------------------------------------------------------------
@@ -237,8 +245,8 @@ def decode_bearings(blob: bytes) -> NDArray[np.int16]:
         if codec == _BEARINGS_RAW:
             raw = body
         elif codec == _BEARINGS_DEFLATE:
-            d = zlib.decompressobj(-15)
-            raw = d.decompress(body, limit)
+            inflater = zlib.decompressobj(-15)
+            raw = inflater.decompress(body, limit)
         elif codec == _BEARINGS_LZMA:
             raw = lzma.LZMADecompressor(format=lzma.FORMAT_RAW, filters=_LZMA_FILTERS).decompress(body, limit)
         else:
@@ -302,9 +310,7 @@ def decode_message(data: bytes) -> KeyframeMessage:
     n_contacts, pos = get_varint(data, pos, "contact blob length")
     if pos + n_contacts != len(data):
         raise FrameError(f"contact blob length {n_contacts} does not match the {len(data) - pos} bytes left")
-    cov = np.zeros((3, 3))
-    for (i, j), v in zip(_UPPER, f[10:16], strict=True):
-        cov[i, j] = cov[j, i] = v
+    cov = _symmetric(f[10:16])
     try:
         sonar = SonarGeometry.from_centidegrees(centideg, f[16], f[17], Extrinsic(*f[18:24]))
         return KeyframeMessage(f[1], f[2], f[3], f[4:10], cov, data[pos:], sonar)
