@@ -180,16 +180,17 @@ class Ms5837:
     ) -> None:
         if isinstance(bus, int):
             try:
-                import smbus2  # type: ignore[import-not-found]
+                import smbus2
             except ImportError:
                 raise WaterlineError(
                     "the direct MS5837 path needs the 'smbus2' package (pip install smbus2)"
                 ) from None
             try:
-                bus = smbus2.SMBus(bus)
+                self._bus: SMBusLike = smbus2.SMBus(bus)
             except OSError as e:
                 raise WaterlineError(f"cannot open I2C bus {bus}: {e}") from None
-        self._bus = bus
+        else:
+            self._bus = bus
         self.address = address
         self.osr = osr
         _osr_index(osr)

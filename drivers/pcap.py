@@ -168,7 +168,8 @@ class PcapWriter:
 
 
 def _ip_checksum(header: bytes) -> int:
-    s = sum(struct.unpack(f">{len(header) // 2}H", header))
+    words: tuple[int, ...] = struct.unpack(f">{len(header) // 2}H", header)
+    s = sum(words)
     while s >> 16:
         s = (s & 0xFFFF) + (s >> 16)
     return ~s & 0xFFFF

@@ -11,7 +11,7 @@ import os
 import threading
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import IO, Any, cast
 
 from mcap.writer import CompressionType, Writer
 
@@ -72,7 +72,8 @@ class McapWriter:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = _WriteThrough(self.path)
-        self._writer = Writer(self._file, chunk_size=cfg.chunk_size, compression=CompressionType.ZSTD)
+        # the Writer only calls write, tell and flush; its annotation asks for a full IO
+        self._writer = Writer(cast(IO[bytes], self._file), chunk_size=cfg.chunk_size, compression=CompressionType.ZSTD)
         self._writer.start(profile="ros2", library=LIBRARY)
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}

@@ -15,7 +15,7 @@ import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import BinaryIO
+from typing import IO, BinaryIO, TypeGuard, cast
 
 from mcap.reader import make_reader
 from mcap.records import Channel, Message, Metadata, Schema
@@ -175,7 +175,8 @@ class McapFile:
     def _stream_records(self, *, count: bool) -> Iterator[object]:
         """Every complete record; stops at the first broken one, noting what was skipped."""
         with open(self.path, "rb") as f:
-            stream = _GrowingFile(f, self.follow_s) if self.follow_s > 0 else f
+            # the reader only calls read; its annotation asks for a full IO
+            stream = cast(IO[bytes], _GrowingFile(f, self.follow_s)) if self.follow_s > 0 else f
             reader = StreamReader(stream, validate_crcs=True, record_size_limit=4 << 30 if self.follow_s > 0 else self.size)
             good_end = 0
             try:
@@ -193,14 +194,18 @@ class McapFile:
                     )
 
 
+def _is_role(value: str) -> TypeGuard[Role]:
+    return value in ("usv", "auv")
+
+
 def _robot_info(files: list[McapFile]) -> RobotInfo:
     roles: dict[str, Role] = {}
     extrinsics: dict[str, Extrinsic] = {}
     for f in files:
         for rid, role in f.metadata.get(ROBOTS_METADATA, {}).items():
-            if role not in ("usv", "auv"):
+            if not _is_role(role):
                 raise RecordingError(f"{f.path}: robot {rid!r} has role {role!r}, want 'usv' or 'auv'")
-            if roles.setdefault(rid, role) != role:  # type: ignore[arg-type]
+            if roles.setdefault(rid, role) != role:
                 raise RecordingError(f"{f.path}: robot {rid!r} is {role!r} here but {roles[rid]!r} elsewhere")
         for key, text in f.metadata.get(EXTRINSICS_METADATA, {}).items():
             try:

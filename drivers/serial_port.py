@@ -156,6 +156,8 @@ class TcpReader(_ChunkIterable):
             if not self._connect():
                 return None
             sock = self._sock
+            if sock is None:
+                return None  # closed while connecting
         try:
             data = sock.recv(self.bufsize)
         except TimeoutError:

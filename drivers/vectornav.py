@@ -198,7 +198,9 @@ class VectorNavFramer(ScanFramer):
         if head != b"$VN":
             return (NEED if b"$VN".startswith(head) else NOT), 0
         end = min(len(buf), pos + MAX_ASCII)
-        stop = _PRINTABLE_RE.match(buf, pos, end).end()  # type: ignore[union-attr]
+        printable = _PRINTABLE_RE.match(buf, pos, end)
+        assert printable is not None  # the pattern matches the empty string
+        stop = printable.end()
         if stop == end:
             return (NEED if end < pos + MAX_ASCII else BAD), 0
         if buf[stop] == 0x0D:
@@ -383,12 +385,28 @@ def decode_ascii(line: bytes) -> VnAscii:
         header,
         register,
         fields,
-        ypr_deg=named.get("ypr"),  # type: ignore[arg-type]
-        quaternion=named.get("quat"),  # type: ignore[arg-type]
-        mag=named.get("mag"),  # type: ignore[arg-type]
-        accel=named.get("accel"),  # type: ignore[arg-type]
-        gyro=named.get("gyro"),  # type: ignore[arg-type]
+        ypr_deg=_vec3(named.get("ypr")),
+        quaternion=_quat(named.get("quat")),
+        mag=_vec3(named.get("mag")),
+        accel=_vec3(named.get("accel")),
+        gyro=_vec3(named.get("gyro")),
     )
+
+
+def _vec3(part: tuple[float, ...] | None) -> tuple[float, float, float] | None:
+    """A three-value part of an ASCII sentence (None when the sentence has none)."""
+    if part is None:
+        return None
+    x, y, z = part
+    return x, y, z
+
+
+def _quat(part: tuple[float, ...] | None) -> tuple[float, float, float, float] | None:
+    """The quaternion part of an ASCII sentence (None when the sentence has none)."""
+    if part is None:
+        return None
+    x, y, z, w = part
+    return x, y, z, w
 
 
 def decode_unit(unit: bytes) -> VnBinary | VnAscii:
