@@ -74,6 +74,7 @@ _BEARINGS_RAW, _BEARINGS_DEFLATE, _BEARINGS_LZMA = 0, 1, 2
 _LZMA_FILTERS = [{"id": lzma.FILTER_LZMA2, "preset": 9 | lzma.PRESET_EXTREME, "dict_size": 1 << 16}]  # tables are < 8 KB
 POSE_KEYS = ("x", "y", "z", "roll", "pitch", "yaw")
 _UPPER = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))  # covariance entries on the wire
+Pose6 = tuple[float, float, float, float, float, float]  # x, y, z (m), roll, pitch, yaw (rad)
 Covariance3 = tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]  # row-major 3x3
 
 
@@ -158,7 +159,7 @@ class KeyframeMessage:
     robot_id: int
     keyframe_index: int
     stamp: float
-    pose: tuple[float, float, float, float, float, float]
+    pose: Pose6
     covariance: Covariance3
     contacts: bytes
     sonar: SonarGeometry
@@ -350,17 +351,20 @@ def message_to_json(msg: KeyframeMessage, cells: bool = False) -> dict[str, Any]
     }
 
 
-def _pose_from_json(v: Any, name: str) -> tuple[float, ...]:
+def _pose_from_json(v: Any, name: str) -> Pose6:
     if isinstance(v, dict):
         if set(v) != set(POSE_KEYS):
             raise FrameError(f"{name} needs exactly the keys {', '.join(POSE_KEYS)}")
-        return tuple(float(v[k]) for k in POSE_KEYS)
-    if isinstance(v, str):
+        values = [float(v[k]) for k in POSE_KEYS]
+    elif isinstance(v, str):
         e = Extrinsic.parse(v)
-        return tuple(getattr(e, k) for k in POSE_KEYS)
-    if isinstance(v, Sequence) and len(v) == 6:
-        return tuple(float(x) for x in v)
-    raise FrameError(f"{name} must be a mapping of {', '.join(POSE_KEYS)} or 6 numbers")
+        values = [getattr(e, k) for k in POSE_KEYS]
+    elif isinstance(v, Sequence) and len(v) == 6:
+        values = [float(x) for x in v]
+    else:
+        raise FrameError(f"{name} must be a mapping of {', '.join(POSE_KEYS)} or 6 numbers")
+    x, y, z, roll, pitch, yaw = values
+    return x, y, z, roll, pitch, yaw
 
 
 def _sonar_from_json(d: Any) -> SonarGeometry:
@@ -406,7 +410,7 @@ def message_from_json(d: dict[str, Any]) -> KeyframeMessage:
             robot_id=d["robot_id"],
             keyframe_index=d["keyframe_index"],
             stamp=d["stamp"],
-            pose=_pose_from_json(d["pose"], "pose"),  # type: ignore[arg-type]
+            pose=_pose_from_json(d["pose"], "pose"),
             covariance=d["covariance"],
             contacts=_contacts_from_json(d["contacts"]),
             sonar=_sonar_from_json(d["sonar"]),
