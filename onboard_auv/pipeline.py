@@ -27,7 +27,7 @@ from protocol.errors import WaterlineError
 from protocol.frames import fragment, initial_sequence
 from protocol.geometry import wrap_angle
 from protocol.keyframes import KeyframeSelector
-from protocol.message import KeyframeMessage, SonarGeometry, encode_message
+from protocol.message import KeyframeMessage, SonarGeometry, canonical_covariance, encode_message
 from protocol.trajectory import Trajectory
 
 log = logging.getLogger(__name__)
@@ -170,10 +170,10 @@ class AuvPipeline:
 
     def _sonar(self, t: float, data: bytes) -> None:
         ping = oculus.decode_message(data)
-        ok = isinstance(ping, oculus.OculusPing)
-        self.stats.count("oculus", ok)
-        if not ok:
+        if not isinstance(ping, oculus.OculusPing):
+            self.stats.count("oculus", False)
             return
+        self.stats.count("oculus", True)
         if not ping.image.any():
             self.stats.blank_pings += 1
             if self._blank_run == 0:
@@ -219,7 +219,7 @@ class AuvPipeline:
             keyframe_index=len(self.keyframes),
             stamp=t,
             pose=pose,
-            covariance=self.ekf.covariance_xy_yaw(),
+            covariance=canonical_covariance(self.ekf.covariance_xy_yaw()),
             contacts=blob,
             sonar=geometry,
         )
