@@ -67,7 +67,7 @@ def _rays(world, rng: np.random.Generator, n: int, lidar: bool) -> tuple[np.ndar
 @pytest.mark.parametrize("env", ENVIRONMENTS)
 @pytest.mark.parametrize("lidar", [True, False])
 def test_cast_rays_matches_brute_force(env: str, lidar: bool) -> None:
-    world = build_world(env, 5)
+    world = build_world(env, 5, False)
     rng = np.random.default_rng([5, lidar])
     o, u, t, max_s = _rays(world, rng, 20_000, lidar)
     hits = cast_rays(world.arrays, o, u, t, max_s)

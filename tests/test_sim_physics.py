@@ -131,7 +131,7 @@ def test_dvl_lock_and_velocity() -> None:
     cfg = DvlSimConfig()
     rng = np.random.default_rng(0)
     dropouts = np.array([[10.0, 15.0]])
-    ms = dvl_measurements(world, traj, ext, t, cfg, rng, dropouts)
+    ms = dvl_measurements(world, traj, ext, t, cfg, rng, dropouts, cfg.scale_error, None)
     valid = np.array([m.valid for m in ms])
     in_dropout = (t >= 10.0) & (t < 15.0)
     assert not valid[in_dropout].any() and valid[~in_dropout].all()
@@ -144,11 +144,12 @@ def test_dvl_lock_and_velocity() -> None:
     dist = np.array([m.dist_beam for m in ms])
     assert np.allclose(dist[valid], 5.8 / math.cos(math.radians(25.0)), atol=0.05)
     # out of range altitude and a structure under the vehicle both lose lock
-    shallow = dvl_measurements(world, traj, ext, t[:20], cfg.model_copy(update={"max_altitude_m": 5.0}), rng, dropouts)
+    shallow = dvl_measurements(world, traj, ext, t[:20], cfg.model_copy(update={"max_altitude_m": 5.0}), rng, dropouts,
+                               cfg.scale_error, None)
     assert not any(m.valid for m in shallow)
     slab = World("slab", 0, 8.0, (Prism("wreck", Polygon(((-1.0, -3.0), (30.0, -3.0), (30.0, 3.0), (-1.0, 3.0))),
                                         -8.0, -5.0),), world.bounds)
-    assert not any(m.valid for m in dvl_measurements(slab, traj, ext, t[:20], cfg, rng, np.zeros((0, 2))))
+    assert not any(m.valid for m in dvl_measurements(slab, traj, ext, t[:20], cfg, rng, np.zeros((0, 2)), cfg.scale_error, None))
 
 
 def test_vectornav_frames_from_rotation_matrices() -> None:
@@ -164,7 +165,7 @@ def test_vectornav_frames_from_rotation_matrices() -> None:
 
 
 def test_imu_bias_and_magnetic_disturbance_near_hulls() -> None:
-    world = build_world("harbor", 0)
+    world = build_world("harbor", 0, False)
     hull = next(p for p in world.prisms if p.kind == "hull")
     xs = np.array(hull.footprint.vertices)[:, 0]
     cfg = ImuSimConfig(yaw_bias_deg=0.0, yaw_bias_walk_deg_per_sqrt_s=0.0, yaw_noise_deg=0.0, attitude_noise_deg=0.0,
@@ -174,11 +175,11 @@ def test_imu_bias_and_magnetic_disturbance_near_hulls() -> None:
     far = _straight(0.0, -55.0, -1.0, 0.5, 1.0)
     err = []
     for traj in (near, far):
-        m = imu_measurements(world, traj, Extrinsic(), t, cfg, np.random.default_rng(0))
+        m = imu_measurements(world, traj, Extrinsic(), t, cfg, np.random.default_rng(0), None)
         yaw = np.array([x.ypr_deg[0] for x in m])
         err.append(np.abs(np.remainder(yaw - (90.0 - math.degrees(1.0)) + 180, 360) - 180).max())
     assert err[0] > 1.0 and err[1] < 0.1
-    biased = imu_measurements(world, far, Extrinsic(), t, ImuSimConfig(), np.random.default_rng(0))
+    biased = imu_measurements(world, far, Extrinsic(), t, ImuSimConfig(), np.random.default_rng(0), None)
     yaw = np.array([x.ypr_deg[0] for x in biased])
     assert 0.5 < abs(np.mean(yaw) - (90.0 - math.degrees(1.0))) < 3.0
     rates = np.array([x.angular_rate_frd for x in biased])

@@ -69,12 +69,12 @@ def test_polygon_must_be_convex_ccw() -> None:
     with pytest.raises(ConfigError):
         Polygon(((0.0, 0.0), (2.0, 0.0), (1.0, 0.2), (1.0, 2.0)))  # not convex
     with pytest.raises(ConfigError):
-        build_world("lake", 0)
+        build_world("lake", 0, False)
 
 
 @pytest.mark.parametrize("env", ENVIRONMENTS)
 def test_environments_deterministic_and_distinct(env: str) -> None:
-    a, b, c = build_world(env, 3), build_world(env, 3), build_world(env, 4)
+    a, b, c = build_world(env, 3, False), build_world(env, 3, False), build_world(env, 4, False)
     assert a.prisms == b.prisms and a.depth == b.depth
     assert a.prisms != c.prisms
     xmin, ymin, xmax, ymax = a.bounds
@@ -104,7 +104,7 @@ def test_loop_path_is_continuous() -> None:
 @pytest.mark.parametrize("env", ENVIRONMENTS)
 @pytest.mark.parametrize("seed", [0, 7])
 def test_routes_avoid_structures_and_share_structures(env: str, seed: int) -> None:
-    world = build_world(env, seed)
+    world = build_world(env, seed, False)
     cfg = MotionConfig()
     rng = np.random.default_rng(seed)
     usv = usv_trajectory(world, rng, cfg)
@@ -131,7 +131,7 @@ def test_routes_avoid_structures_and_share_structures(env: str, seed: int) -> No
 
 
 def test_trajectory_speed_and_rates() -> None:
-    world = build_world("bridge", 1)
+    world = build_world("bridge", 1, False)
     cfg = MotionConfig()
     usv = usv_trajectory(world, np.random.default_rng(1), cfg)
     auv = auv_trajectory(world, 0, np.random.default_rng(2), cfg)

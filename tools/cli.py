@@ -140,6 +140,7 @@ def sim(
     auvs: Annotated[int, typer.Option("--auvs", help="Number of AUVs.")] = 2,
     split: Annotated[bool, typer.Option("--split", help="One file per robot (OUT's stem + _<robot>.mcap), as each vehicle records.")] = False,
     config: Annotated[Path | None, typer.Option("--config", help="YAML config (its sim section).")] = None,
+    realism: Annotated[str | None, typer.Option("--realism", help="field | ideal (default: the config's sim.realism, field).")] = None,
 ) -> None:
     """Simulate a mission and write it as a raw-sensor MCAP recording with ground truth (all five wire formats)."""
     from tools.config import load_config
@@ -150,8 +151,11 @@ def sim(
         raise WaterlineError(f"unknown environment {env!r}: want one of {', '.join(ENVIRONMENTS)}")
     if duration <= 0 or auvs < 0:
         raise WaterlineError("--duration must be > 0 and --auvs >= 0")
+    if realism not in (None, "field", "ideal"):
+        raise WaterlineError(f"--realism must be field or ideal, got {realism!r}")
     cfg = load_config(config)
-    for p in _with_progress(f"simulating {env}", duration, lambda cb: run_sim(env, seed, duration, auvs, out, split, cfg.sim, progress=cb)):
+    sim_cfg = cfg.sim if realism is None else cfg.sim.model_copy(update={"realism": realism})
+    for p in _with_progress(f"simulating {env}", duration, lambda cb: run_sim(env, seed, duration, auvs, out, split, sim_cfg, progress=cb)):
         typer.echo(str(p))
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import BaseModel, ConfigDict, Field
 
 
@@ -102,7 +104,30 @@ class LatencyConfig(_Model):
     jitter_ms: float = Field(0.4, ge=0, description="exponential receive-latency jitter scale")
 
 
+class FieldNavConfig(_Model):
+    """Field-like dead-reckoning errors (``realism: field``); ``realism: ideal`` uses none of them."""
+
+    heading_walk_deg_per_sqrt_s: float = Field(0.3, ge=0, description="random walk of the VN-100 heading bias (gyro random walk that the magnetometer does not remove)")
+    mag_disturbance_deg: float = Field(12.0, ge=0, description="heading error next to steel (hulls, sheet pile)")
+    mag_disturbance_range_m: float = Field(10.0, gt=0, description="decay length of a steel structure's magnetic disturbance")
+    mag_wavelength_m: float = Field(25.0, gt=0, description="spatial wavelength of the disturbance's sign pattern along the structure")
+    dvl_scale_error: tuple[float, float] = Field((0.005, 0.015), description="range of a DVL's scale error magnitude (per robot, sign from the seed)")
+    dvl_structure_dropout_prob: float = Field(0.6, ge=0, le=1, description="probability of a lost ping right next to an underwater structure (multipath)")
+    dvl_structure_dropout_range_m: float = Field(3.0, gt=0, description="decay length of the multipath dropout probability with distance to a structure")
+    dvl_max_slope_deg: float = Field(20.0, gt=0, le=90, description="no bottom lock when the seabed under the four beams is steeper")
+    dvl_outlier_prob: float = Field(0.004, ge=0, le=1, description="probability that a valid ping carries an outlier velocity")
+    dvl_outlier_mps: float = Field(0.4, ge=0, description="1-sigma per axis of an outlier's velocity error")
+
+
+class ClockSimConfig(_Model):
+    """Each robot's own clock (``realism: field``): robot = reference + offset + drift * (reference - t0)."""
+
+    max_offset_s: float = Field(180.0, ge=0, description="robot clock offsets are uniform in [-this, this]")
+    max_drift_ppm: float = Field(50.0, ge=0, description="robot clock drifts are uniform in [-this, this] ppm")
+
+
 class SimConfig(_Model):
+    realism: Literal["field", "ideal"] = Field("field", description="field: world geometry that differs across the waterline, field-like dead-reckoning errors and robot clocks; ideal: vertical prisms, small errors, one clock")
     start_time_unix: float = Field(1_700_000_000.0, description="UNIX time of mission t = 0")
     ground_truth_rate_hz: float = Field(20.0, gt=0, description="rate of ground-truth samples")
     motion: MotionConfig = MotionConfig()
@@ -113,3 +138,10 @@ class SimConfig(_Model):
     depth: DepthSimConfig = DepthSimConfig()
     extrinsics: ExtrinsicsConfig = ExtrinsicsConfig()
     latency: LatencyConfig = LatencyConfig()
+    field_nav: FieldNavConfig = FieldNavConfig()
+    clocks: ClockSimConfig = ClockSimConfig()
+
+    @property
+    def field(self) -> bool:
+        """True for ``realism: field``."""
+        return self.realism == "field"

@@ -76,7 +76,7 @@ def mission_info(env: str, seed: int, n_auvs: int, cfg: SimConfig = SimConfig())
     """Build the world and the robots' trajectories (routes checked against the structures)."""
     if n_auvs < 0:
         raise ConfigError(f"n_auvs must be >= 0, got {n_auvs}")
-    world = build_world(env, seed)
+    world = build_world(env, seed, cfg.field)
     rng = np.random.default_rng([seed, 100])
     m = cfg.motion
     trajs = {"usv": usv_trajectory(world, rng, m)}
@@ -103,6 +103,15 @@ def _receive(rng: np.random.Generator, t_sensor: np.ndarray, cfg: SimConfig) -> 
 
 def _sample_times(rate_hz: float, duration_s: float, offset: float) -> np.ndarray:
     return offset + np.arange(0.0, duration_s - offset, 1.0 / rate_hz)
+
+
+def dvl_scale_error(seed: int, robot_index: int, cfg: SimConfig) -> float:
+    """The DVL's scale error of the robot: ``dvl.scale_error``, or in the field a magnitude drawn from
+    ``field_nav.dvl_scale_error`` with a random sign."""
+    if not cfg.field:
+        return cfg.dvl.scale_error
+    rng = np.random.default_rng([seed, robot_index, 77])
+    return float(rng.choice([-1.0, 1.0]) * rng.uniform(*cfg.field_nav.dvl_scale_error))
 
 
 def _stream(info: MissionInfo, robot: str, sensor: str, duration_s: float, cfg: SimConfig,
@@ -143,13 +152,15 @@ def _stream(info: MissionInfo, robot: str, sensor: str, duration_s: float, cfg: 
             "ground_truth": cfg.ground_truth_rate_hz}[sensor]
     times = _sample_times(rate, duration_s, 0.0 if sensor == "ground_truth" else float(rng.uniform(0, 1 / rate)))
     dropouts = episodes(rng, cfg.dvl.dropout_rate_per_s, cfg.dvl.dropout_duration_s, duration_s) if sensor == "dvl" else None
+    field = cfg.field_nav if cfg.field else None
     if sensor == "imu":  # one call: the yaw bias is a random walk over the whole mission
-        yield from emit(times, imu_measurements(world, traj, ext, times, cfg.imu, rng))
+        yield from emit(times, imu_measurements(world, traj, ext, times, cfg.imu, rng, field))
         return
+    scale_error = dvl_scale_error(info.seed, idx, cfg)
     for c0 in np.arange(0.0, duration_s, _CHUNK_S):
         ts = times[(times >= c0) & (times < c0 + _CHUNK_S)]
         if sensor == "dvl":
-            items: list = dvl_measurements(world, traj, ext, ts, cfg.dvl, rng, dropouts)
+            items: list = dvl_measurements(world, traj, ext, ts, cfg.dvl, rng, dropouts, scale_error, field)
         elif sensor == "depth":
             items = depth_measurements(traj, ext, ts, cfg.depth, rng)
         else:

@@ -1,6 +1,8 @@
-"""World model: vertical prisms (circle or convex-polygon footprint x [z_bottom, z_top]) over a flat seabed.
+"""World model: vertical prisms (circle or convex-polygon footprint x [z_bottom, z_top]) over a planar seabed.
 
-z is up, the water surface is z = 0 and the seabed z = -depth. A prism may move back and forth along a
+z is up, the water surface is z = 0 and the seabed the plane z = -depth + gx x + gy y (flat by default).
+Shapes that differ across the waterline (tapered hulls, riprap slopes, pilings with growth) are stacks of
+prisms. A prism may move back and forth along a
 straight lane (moving boats). :func:`cast_rays` intersects many rays with all prisms in closed form,
 vectorised over (ray, prism) pairs that survive an azimuth/range cull.
 """
@@ -83,6 +85,7 @@ class Prism:
     sonar_strength: float = 1.0
     steel: bool = False
     lane: Lane | None = None
+    bottom: bool = False  # part of the seabed for a DVL (rocks, riprap): its beams lock on it
 
     def __post_init__(self) -> None:
         if not self.z_top > self.z_bottom:
@@ -102,7 +105,7 @@ class Hits:
 
 @dataclass(frozen=True)
 class World:
-    """A named environment: prisms over a flat seabed at z = -depth, and its designed robot routes."""
+    """A named environment: prisms over the seabed z = -depth + seabed_grad . (x, y), and its designed robot routes."""
 
     name: str
     seed: int
@@ -112,6 +115,12 @@ class World:
     usv_route: tuple[tuple[float, float], ...] = ()
     auv_routes: tuple[tuple[tuple[float, float], ...], ...] = ()
     meta: dict = field(default_factory=dict)
+    seabed_grad: tuple[float, float] = (0.0, 0.0)
+
+    def seabed_z(self, xy: FloatArray) -> FloatArray:
+        """Seabed height (N,) under points xy (N, 2)."""
+        xy = np.atleast_2d(np.asarray(xy, dtype=np.float64))
+        return -self.depth + xy[:, 0] * self.seabed_grad[0] + xy[:, 1] * self.seabed_grad[1]
 
     @cached_property
     def arrays(self) -> PrismArrays:
@@ -131,27 +140,28 @@ class World:
         n = origins.shape[0]
         max_s = np.broadcast_to(np.asarray(max_s, dtype=np.float64), (n,)).copy()
         times = np.broadcast_to(np.asarray(times, dtype=np.float64), (n,))
-        planes: list[tuple[float, int]] = []
+        gx, gy = self.seabed_grad
+        planes: list[tuple[float, float, float, int]] = []  # z at the origin, gradient, id
         if seabed:
-            planes.append((-self.depth, -2))
+            planes.append((-self.depth, gx, gy, -2))
         if surface:
-            planes.append((0.0, -3))
+            planes.append((0.0, 0.0, 0.0, -3))
         plane_s = np.full(n, np.inf)
         plane_id = np.full(n, -1, dtype=np.int64)
-        plane_nz = np.zeros(n)
-        for z, pid in planes:
-            s = plane_distance(origins, dirs, z)
+        plane_n = np.zeros((n, 3))
+        for z, px, py, pid in planes:
+            s = plane_distance(origins, dirs, z, (px, py))
             better = s < plane_s
             plane_s[better], plane_id[better] = s[better], pid
-            plane_nz[better] = -np.sign(dirs[better, 2])
+            nrm = np.array([-px, -py, 1.0]) / np.sqrt(1.0 + px * px + py * py)
+            plane_n[better] = -np.sign(dirs[better] @ nrm)[:, None] * nrm
         max_s = np.minimum(max_s, plane_s)
         hits = cast_rays(self.arrays, origins, dirs, times, max_s, min_s)
         use_plane = (hits.prism < 0) & np.isfinite(plane_s)
         s = np.where(use_plane, plane_s, hits.s)
         prism = np.where(use_plane, plane_id, hits.prism)
         normal = hits.normal.copy()
-        normal[use_plane] = 0.0
-        normal[use_plane, 2] = plane_nz[use_plane]
+        normal[use_plane] = plane_n[use_plane]
         return Hits(s, prism, normal)
 
     def footprints_at(self, t: float) -> list[Footprint]:
@@ -169,7 +179,7 @@ class World:
 
     def horizontal_distance(self, xy: FloatArray, z_range: tuple[float, float], t: float = 0.0,
                             kinds: set[str] | None = None, steel_only: bool = False,
-                            static_only: bool = False) -> FloatArray:
+                            static_only: bool = False, exclude_bottom: bool = False) -> FloatArray:
         """Distance (N,) from points xy (N, 2) to the nearest footprint of prisms overlapping z_range (0 inside)."""
         xy = np.atleast_2d(np.asarray(xy, dtype=np.float64))
         best = np.full(xy.shape[0], np.inf)
@@ -177,6 +187,8 @@ class World:
             if p.z_top < z_range[0] or p.z_bottom > z_range[1]:
                 continue
             if (kinds is not None and p.kind not in kinds) or (steel_only and not p.steel) or (static_only and p.lane):
+                continue
+            if exclude_bottom and p.bottom:
                 continue
             best = np.minimum(best, footprint_distance(f, xy))
         return best
@@ -196,10 +208,14 @@ def footprint_distance(f: Footprint, xy: FloatArray) -> FloatArray:
     return np.where(np.all(cross >= 0, axis=1), 0.0, d)
 
 
-def plane_distance(origins: FloatArray, dirs: FloatArray, z: float) -> FloatArray:
-    """Distance along each ray to the horizontal plane at height z (inf when parallel or behind)."""
+def plane_distance(origins: FloatArray, dirs: FloatArray, z: float, grad: tuple[float, float] = (0.0, 0.0)) -> FloatArray:
+    """Distance along each ray to the plane z + grad . (x, y) (inf when parallel or behind)."""
+    gx, gy = grad
     with np.errstate(divide="ignore", invalid="ignore"):
-        s = (z - origins[:, 2]) / dirs[:, 2]
+        if gx == 0.0 and gy == 0.0:
+            s = (z - origins[:, 2]) / dirs[:, 2]
+        else:
+            s = (z + gx * origins[:, 0] + gy * origins[:, 1] - origins[:, 2]) / (dirs[:, 2] - gx * dirs[:, 0] - gy * dirs[:, 1])
     return np.where(np.isfinite(s) & (s > 0), s, np.inf)
 
 
