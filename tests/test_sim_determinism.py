@@ -39,11 +39,11 @@ def test_batched_lidar_encoding_equals_the_per_packet_encoder() -> None:
     info = mission_info("bridge", 1, 0, cfg)
     events = [e for e in simulate("bridge", 1, 0.05, 0, cfg, info=info) if e.sensor == "velodyne"]
     assert len(events) > 50
-    batch = _encode_lidar(events, info.start_time_unix)
+    batch = _encode_lidar(events, info)
     calib = velodyne.default_calibration()
     for ev, got in zip(events, batch, strict=True):
         d: LidarPacket = ev.data  # type: ignore[assignment]
-        stamp = info.start_time_unix + ev.t_sensor
+        stamp = info.robot_time_s(ev.robot, ev.t_sensor)
         ref = velodyne.encode_packet(np.rint(d.azimuths_deg * 100).astype(np.int64) % 36000,
                                      np.rint(d.distances_m / calib.distance_resolution).astype(np.uint16),
                                      d.reflectivity, int(round((stamp % 3600.0) * 1e6)) % 3_600_000_000,
@@ -72,5 +72,13 @@ def test_sonar_blur_equals_scipy(s_rows: float, s_cols: float) -> None:
 
 
 def test_events_stay_in_receive_order() -> None:
-    ts = [e.t for e in simulate("waterfront", 2, 0.5, 1, SimConfig())]
+    ts = [e.t for e in simulate("waterfront", 2, 0.5, 1, SimConfig(realism="ideal"))]
     assert len(ts) > 800 and all(np.diff(ts) >= 0)
+    # in the field each robot's events run on its own clock: in order on it, per robot and all together
+    cfg = SimConfig()
+    info = mission_info("waterfront", 2, 1, cfg)
+    events = list(simulate("waterfront", 2, 0.5, 1, cfg, info=info))
+    on_clocks = [info.robot_time_s(e.robot, e.t) for e in events]
+    assert len(events) > 800 and all(np.diff(on_clocks) >= 0)
+    for robot in info.robots:
+        assert all(np.diff([e.t for e in events if e.robot == robot]) >= 0)

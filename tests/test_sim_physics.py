@@ -206,7 +206,7 @@ def _digest(events: list) -> list:
 
 
 def test_mission_deterministic_ordered_and_complete() -> None:
-    cfg = SimConfig(sonar=SonarSimConfig(n_beams=256, elevation_samples=16))
+    cfg = SimConfig(realism="ideal", sonar=SonarSimConfig(n_beams=256, elevation_samples=16))
     a = list(simulate("waterfront", 5, 0.6, 1, cfg, beams=VLP32C_TABLE_MODEL))
     b = list(simulate("waterfront", 5, 0.6, 1, cfg, beams=VLP32C_TABLE_MODEL))
     c = list(simulate("waterfront", 6, 0.6, 1, cfg, beams=VLP32C_TABLE_MODEL))

@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
+from tools.clocks import CLOCK_OFFSETS_METADATA
 from tools.sim.config import SimConfig
 from tools.sim.encode import GroundTruth, to_raw_messages
 from tools.sim.mission import mission_info, simulate
@@ -26,13 +27,14 @@ def sim(env: str, seed: int = 0, duration: float = 300.0, auvs: int = 2, out: Pa
     for r, p in zip(robots, paths, strict=True):
         roles = {r: info.robots[r]} if r else dict(info.robots)
         ext = {k: v for k, v in info.extrinsics.items() if r is None or k.startswith(f"{r}.")}
-        recs[r] = Recorder(p, roles, ext)
+        clocks = {k: v for k, v in info.clocks.metadata().items() if r is None or k == r}
+        recs[r] = Recorder(p, roles, ext, extra_metadata={CLOCK_OFFSETS_METADATA: clocks} if clocks else None)
     try:
         for unit in to_raw_messages(simulate(env, seed, duration, auvs, cfg, info=info), info):
             robot = unit.robot
             rec = recs[robot if split else None]
             if progress is not None and isinstance(unit, GroundTruth):
-                progress(unit.t_ns * 1e-9 - info.start_time_unix)
+                progress(info.clocks.to_reference(unit.robot, unit.t_ns * 1e-9) - info.start_time_unix)
             if isinstance(unit, GroundTruth):
                 rec.write_ground_truth(unit.robot, unit.t_ns, unit.xyz, unit.quat_xyzw)
             else:

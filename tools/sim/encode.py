@@ -44,16 +44,18 @@ def _distance_resolution() -> float:
     return velodyne.default_calibration().distance_resolution
 
 
-def _encode_lidar(events: list[SimEvent], t0_unix: float) -> list[bytes]:
-    """Wire bytes of LiDAR packet events, encoded in one ``velodyne.encode_packets`` call."""
+def _encode_lidar(events: list[SimEvent], info: MissionInfo) -> list[bytes]:
+    """Wire bytes of LiDAR packet events, encoded in one ``velodyne.encode_packets`` call (the packets'
+    top-of-hour stamps on the robot's clock)."""
     from drivers import velodyne
 
     if not events:
         return []
+    t0_unix = info.start_time_unix
     az = np.stack([ev.data.azimuths_deg for ev in events])  # type: ignore[union-attr]
     dist = np.stack([ev.data.distances_m for ev in events])  # type: ignore[union-attr]
     refl = np.stack([ev.data.reflectivity for ev in events])  # type: ignore[union-attr]
-    stamp = t0_unix + np.array([ev.t_sensor for ev in events])
+    stamp = np.array([info.robot_time_s(ev.robot, ev.t_sensor) for ev in events])
     ts_us = np.array([int(round((s % 3600.0) * 1e6)) % 3_600_000_000 for s in stamp.tolist()], dtype=np.int64)
     raw = np.rint(dist / _distance_resolution()).astype(np.uint16)
     data = velodyne.encode_packets(np.rint(az * 100).astype(np.int64) % 36000, raw, refl, ts_us,
@@ -62,11 +64,11 @@ def _encode_lidar(events: list[SimEvent], t0_unix: float) -> list[bytes]:
     return [data[i * size:(i + 1) * size] for i in range(len(events))]
 
 
-def _encode(ev: SimEvent, t0_unix: float, seq: dict[str, int]) -> bytes:
+def _encode(ev: SimEvent, info: MissionInfo, seq: dict[str, int]) -> bytes:
     from drivers import mavlink_depth, nortek, oculus, vectornav
 
     d = ev.data
-    stamp = t0_unix + ev.t_sensor
+    stamp = info.robot_time_s(ev.robot, ev.t_sensor)
     if isinstance(d, SonarPing):
         heading, pitch, roll = d.attitude_deg
         return oculus.encode_simple_ping(d.image, d.bearings_rad, d.range_resolution, ping_id=d.ping_id, version=2,
@@ -90,17 +92,16 @@ def _encode(ev: SimEvent, t0_unix: float, seq: dict[str, int]) -> bytes:
 
 
 def to_raw_messages(events: Iterable[SimEvent], info: MissionInfo) -> Iterator[RawMessage | GroundTruth]:
-    """Wire-format recording units of the events, in their (receive-time) order."""
+    """Wire-format recording units of the events, in their order; log times on each robot's own clock."""
     seq: dict[str, int] = {}
-    t0 = info.start_time_unix
     it = iter(events)
     while chunk := list(itertools.islice(it, _CHUNK_EVENTS)):
         lidar = [ev for ev in chunk if isinstance(ev.data, LidarPacket)]
-        lidar_bytes = iter(_encode_lidar(lidar, t0))
+        lidar_bytes = iter(_encode_lidar(lidar, info))
         for ev in chunk:
-            t_ns = int(round((t0 + ev.t) * 1e9))
+            t_ns = int(round(info.robot_time_s(ev.robot, ev.t) * 1e9))
             if isinstance(ev.data, GroundTruthSample):
                 yield GroundTruth(ev.robot, t_ns, tuple(map(float, ev.data.xyz)), tuple(map(float, ev.data.quat_xyzw())))
                 continue
-            data = next(lidar_bytes) if isinstance(ev.data, LidarPacket) else _encode(ev, t0, seq)
+            data = next(lidar_bytes) if isinstance(ev.data, LidarPacket) else _encode(ev, info, seq)
             yield RawMessage(f"/{ev.robot}/{TOPICS[ev.sensor]}", data, t_ns)

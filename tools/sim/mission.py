@@ -16,6 +16,7 @@ import numpy as np
 
 from protocol.errors import ConfigError
 from protocol.geometry import Extrinsic
+from tools.clocks import ClockModel, RobotClock
 from tools.sim.config import SimConfig
 from tools.sim.lidar import BeamModel, LidarPacket, lidar_packets, velodyne_beam_model
 from tools.sim.nav_sensors import (DepthMeasurement, DvlMeasurement, ImuMeasurement, depth_measurements,
@@ -61,7 +62,8 @@ class SimEvent:
 
 @dataclass(frozen=True)
 class MissionInfo:
-    """Roles, extrinsics (``<robot>.<sensor>``), world and ground-truth trajectories of a mission."""
+    """Roles, extrinsics (``<robot>.<sensor>``), world, ground-truth trajectories and robot clocks of a mission
+    (the reference clock reads ``start_time_unix`` at mission t = 0)."""
 
     env: str
     seed: int
@@ -70,6 +72,11 @@ class MissionInfo:
     world: World
     trajectories: dict[str, Trajectory]
     start_time_unix: float
+    clocks: ClockModel
+
+    def robot_time_s(self, robot: str, t: float) -> float:
+        """UNIX time on the robot's clock at mission time t (reference)."""
+        return self.clocks.to_robot(robot, self.start_time_unix + t)
 
 
 def mission_info(env: str, seed: int, n_auvs: int, cfg: SimConfig = SimConfig()) -> MissionInfo:
@@ -92,7 +99,19 @@ def mission_info(env: str, seed: int, n_auvs: int, cfg: SimConfig = SimConfig())
             ext |= {f"{r}.oculus": Extrinsic.parse(e.auv_oculus), f"{r}.dvl": Extrinsic.parse(e.auv_dvl),
                     f"{r}.imu": Extrinsic.parse(e.auv_imu), f"{r}.depth": Extrinsic.parse(e.auv_depth)}
     robots = {r: ("usv" if r == "usv" else "auv") for r in trajs}
-    return MissionInfo(env, seed, robots, ext, world, trajs, cfg.start_time_unix)
+    return MissionInfo(env, seed, robots, ext, world, trajs, cfg.start_time_unix, robot_clocks(seed, list(trajs), cfg))
+
+
+def robot_clocks(seed: int, robots: list[str], cfg: SimConfig) -> ClockModel:
+    """Each robot's clock: in the field an offset and a drift uniform within ``clocks``' bounds, else the
+    reference clock itself."""
+    if not cfg.field:
+        return ClockModel(cfg.start_time_unix)
+    rng = np.random.default_rng([seed, 300])
+    c = cfg.clocks
+    return ClockModel(cfg.start_time_unix, {r: RobotClock(float(rng.uniform(-c.max_offset_s, c.max_offset_s)),
+                                                          float(rng.uniform(-c.max_drift_ppm, c.max_drift_ppm)))
+                                            for r in robots})
 
 
 def _receive(rng: np.random.Generator, t_sensor: np.ndarray, cfg: SimConfig) -> np.ndarray:
@@ -171,11 +190,15 @@ def _stream(info: MissionInfo, robot: str, sensor: str, duration_s: float, cfg: 
 
 def simulate(env: str, seed: int, duration_s: float, n_auvs: int, cfg: SimConfig = SimConfig(),
              beams: BeamModel | None = None, info: MissionInfo | None = None) -> Iterator[SimEvent]:
-    """Every sensor event and ground-truth sample of the mission, in receive-time order.
+    """Every sensor event and ground-truth sample of the mission, in the order of their receive times on
+    their robots' own clocks (as a merged recording's log times run).
 
     `beams` is the LiDAR beam model (default: the VLP-32C calibration from ``drivers.velodyne``).
     """
     info = info or mission_info(env, seed, n_auvs, cfg)
     streams = [_stream(info, robot, sensor, duration_s, cfg, beams)
                for robot, role in info.robots.items() for sensor in (*STREAMS[role], "ground_truth")]
-    yield from heapq.merge(*streams, key=lambda e: e.t)
+    if not info.clocks.clocks:
+        yield from heapq.merge(*streams, key=lambda e: e.t)
+        return
+    yield from heapq.merge(*streams, key=lambda e: info.robot_time_s(e.robot, e.t))
