@@ -4,7 +4,8 @@ Table I: for each environment, cases 1-4 (small or large sonar window, without o
 single-robot sonar SLAM and dead-reckoning baselines, per AUV, MAE / RMSE in metres (multi-robot in the USV's
 frame after the USV's SE(2) alignment; baselines after their own SE(2) fit). Table II: bits per sonar keyframe
 for the raw image, JPEG, CFAR coordinates as int32 pairs, the paper's rectangles and waterline's encoding.
-One configuration serves all environments.
+One configuration serves all environments. Every case runs on train seeds and on disjoint test seeds; the
+tables report the test seeds, with the train seeds' numbers beside them (anything tuned is tuned on train).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import numpy as np
 from benchmarks.bench_message_size import size_rows
 from drivers import oculus
 from drivers.replay import ReplaySource
+from protocol.errors import ConfigError
 from tools.config import WaterlineConfig
 from tools.evaluate import evaluate_run
 from tools.mission_replay import run_replay
@@ -41,39 +43,76 @@ def _case_cfg(cfg: WaterlineConfig, window: int, pcm: bool) -> WaterlineConfig:
     return cfg.model_copy(update={"usv": usv})
 
 
-def run_ablation(out: Path, envs: Sequence[str], seed: int, duration: float, auvs: int, cfg: WaterlineConfig, log: Callable[[str], None] = print) -> str:
-    """Run the grid; return both tables as markdown (also written to ``out/ablation.md``)."""
+def parse_seeds(text: str) -> list[int]:
+    """Seeds from ``A-B`` (A to B inclusive) or a single ``A``."""
+    m = re.fullmatch(r"\s*(\d+)\s*(?:-\s*(\d+)\s*)?", text)
+    if not m or (m.group(2) is not None and int(m.group(2)) < int(m.group(1))):
+        raise ConfigError(f"bad seed range {text!r}: want A-B with 0 <= A <= B, or one seed")
+    lo = int(m.group(1))
+    return list(range(lo, int(m.group(2) or lo) + 1))
+
+
+def _run_mission(out: Path, env: str, seed: int, duration: float, auvs: int, cfg: WaterlineConfig,
+                 log: Callable[[str], None]) -> dict[str, dict[str, Any]]:
+    """Simulate (or reuse) one mission and evaluate every case on it."""
+    mission = out / "missions" / f"{env}_seed{seed}_{int(duration)}s_{auvs}auv.mcap"
+    if not mission.is_file():
+        log(f"simulating {env} seed {seed} ({duration:.0f} s, {auvs} AUVs)")
+        sim(env, seed, duration, auvs, mission, False, cfg.sim)
+    results: dict[str, dict[str, Any]] = {}
+    for case, (window, pcm) in CASES.items():
+        log(f"{env} seed {seed}: {case} (sonar window {window}, PCM {'on' if pcm else 'off'})")
+        run_dir = out / env / f"seed{seed}" / case.replace(" ", "")
+        run_replay([mission], run_dir, _case_cfg(cfg, window, pcm))
+        results[case] = evaluate_run(run_dir, [mission])
+    return results
+
+
+def _mean_cell(stats: list[dict[str, Any] | None]) -> str:
+    """Mean MAE / RMSE over seeds; "failed" when any seed failed."""
+    ok = [s for s in stats if s and s.get("mae") is not None and not math.isnan(s["mae"])]
+    if not stats or len(ok) < len(stats):
+        return "failed" if stats else "-"
+    return _cell({"mae": float(np.mean([s["mae"] for s in ok])), "rmse": float(np.mean([s["rmse"] for s in ok]))})
+
+
+def _column(results: list[dict[str, dict[str, Any]]], robot: str, case: str | None, baseline: str | None) -> str:
+    if baseline is not None:
+        return _mean_cell([r["case 4"][baseline].get(robot, {}).get("self_aligned") for r in results])
+    assert case is not None
+    mrs = [r[case]["multi_robot"].get(robot, {}) for r in results]
+    cells = [mr.get("usv_aligned") if mr.get("in_usv_frame") else None for mr in mrs]
+    merged = sum(c is not None for c in cells)
+    return "not merged" if merged == 0 else _mean_cell([c for c in cells if c is not None]) + ("" if merged == len(cells) else f" ({merged}/{len(cells)} merged)")
+
+
+def run_ablation(out: Path, envs: Sequence[str], train_seeds: Sequence[int], test_seeds: Sequence[int], duration: float,
+                 auvs: int, cfg: WaterlineConfig, log: Callable[[str], None] = print) -> str:
+    """Run the grid on the train and the test seeds; return both tables as markdown (also written to
+    ``out/ablation.md``): Table I reports the test seeds' mean, the train seeds' beside it in brackets."""
+    if not train_seeds or not test_seeds or set(train_seeds) & set(test_seeds):
+        raise ConfigError(f"train seeds {list(train_seeds)} and test seeds {list(test_seeds)} must be non-empty and disjoint")
     rows: list[list[str]] = []
     pings: list[tuple[str, np.ndarray]] = []
     for env in envs:
-        mission = out / "missions" / f"{env}_seed{seed}_{int(duration)}s_{auvs}auv.mcap"
-        if not mission.is_file():
-            log(f"simulating {env} ({duration:.0f} s, {auvs} AUVs)")
-            sim(env, seed, duration, auvs, mission, False, cfg.sim)
-        results: dict[str, dict[str, Any]] = {}
-        for case, (window, pcm) in CASES.items():
-            log(f"{env}: {case} (sonar window {window}, PCM {'on' if pcm else 'off'})")
-            run_dir = out / env / case.replace(" ", "")
-            run_replay([mission], run_dir, _case_cfg(cfg, window, pcm))
-            results[case] = evaluate_run(run_dir, [mission])
-        last = results["case 4"]
-        for robot in sorted(r for r in last["dead_reckoning"]):
+        split = {name: [_run_mission(out, env, seed, duration, auvs, cfg, log) for seed in seeds]
+                 for name, seeds in (("train", train_seeds), ("test", test_seeds))}
+        robots = sorted({r for res in split["test"] for r in res["case 4"]["dead_reckoning"]})
+        for robot in robots:
             row = [env, robot]
-            for case in CASES:
-                mr = results[case]["multi_robot"].get(robot, {})
-                row.append(_cell(mr.get("usv_aligned")) if mr.get("in_usv_frame") else "not merged")
-            row.append(_cell(last["single_robot"].get(robot, {}).get("self_aligned")))
-            row.append(_cell(last["dead_reckoning"].get(robot, {}).get("self_aligned")))
-            lc = last["loop_closures"]["per_robot"].get(robot, {"accepted_correct": 0, "accepted": 0})
-            row.append(f"{lc['accepted_correct']}/{lc['accepted']}")
+            for case, baseline in [(c, None) for c in CASES] + [(None, "single_robot"), (None, "dead_reckoning")]:
+                row.append(f"{_column(split['test'], robot, case, baseline)} ({_column(split['train'], robot, case, baseline)})")
+            lc = [res["case 4"]["loop_closures"]["per_robot"].get(robot, {"accepted_correct": 0, "accepted": 0}) for res in split["test"]]
+            row.append(f"{sum(c['accepted_correct'] for c in lc)}/{sum(c['accepted'] for c in lc)}")
             rows.append(row)
+        mission = out / "missions" / f"{env}_seed{test_seeds[0]}_{int(duration)}s_{auvs}auv.mcap"
         src = ReplaySource([mission])
         for k, msg in enumerate(m for m in src if m.channel == "oculus/raw"):
             if k % 25 == 0:
                 ping = oculus.decode_message(msg.data)
                 if isinstance(ping, oculus.OculusPing):
                     pings.append((f"{env}/{msg.robot}/{k}", ping.image))
-    head = ["environment", "AUV", *CASES, "single-robot", "dead reckoning", "closures correct/accepted (case 4)"]
+    head = ["environment", "AUV", *CASES, "single-robot", "dead reckoning", "closures correct/accepted (case 4, test)"]
     table1 = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)] + ["| " + " | ".join(r) + " |" for r in rows]
     sizes = size_rows(pings, cfg.auv.cfar) if pings else []
     table2 = ["| representation | waterline mean kbit | waterline max kbit | paper mean kbit |", "| --- | --- | --- | --- |"]
@@ -82,13 +121,18 @@ def run_ablation(out: Path, envs: Sequence[str], seed: int, duration: float, auv
         paper = PAPER_SIZES_KBIT.get(key)
         table2.append(f"| {label} | {np.mean(vals):.2f} | {np.max(vals):.2f} | {paper if paper is not None else '1.12 (DRACo-SLAM, lossy voxels)'} |")
     md = (
-        f"Table I — AUV MAE / RMSE (m), {len(envs)} environment(s), {duration:.0f} s missions, seed {seed}, {auvs} AUVs; "
+        f"Table I — AUV MAE / RMSE (m), {len(envs)} environment(s), {duration:.0f} s missions ({cfg.sim.realism} realism), "
+        f"{auvs} AUVs: mean over test seeds {_seed_text(test_seeds)}, in brackets over train seeds {_seed_text(train_seeds)}; "
         "cases: 1 = window 3, 2 = window 3 + PCM, 3 = window 30, 4 = window 30 + PCM.\n\n" + "\n".join(table1)
-        + f"\n\nTable II — bits per sonar keyframe over {len(pings)} simulated pings (default CFAR).\n\n" + "\n".join(table2) + "\n"
+        + f"\n\nTable II — bits per sonar keyframe over {len(pings)} simulated pings of the test seeds (default CFAR).\n\n" + "\n".join(table2) + "\n"
     )
     out.mkdir(parents=True, exist_ok=True)
     (out / "ablation.md").write_text(md)
     return md
+
+
+def _seed_text(seeds: Sequence[int]) -> str:
+    return f"{seeds[0]}-{seeds[-1]}" if len(seeds) > 1 else str(seeds[0])
 
 
 def write_into_readme(readme: Path, md: str) -> None:

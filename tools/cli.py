@@ -226,14 +226,15 @@ def demo(
 def ablation(
     out: Annotated[Path, typer.Option("--out", help="Output folder (missions are cached under OUT/missions).")] = Path("ablation_out"),
     envs: Annotated[list[str] | None, typer.Option("--env", help="Environments (repeatable); default all three.")] = None,
-    seed: Annotated[int, typer.Option("--seed")] = 0,
+    train_seeds: Annotated[str, typer.Option("--train-seeds", help="Seeds A-B the configuration may be tuned on (reported beside).")] = "0-0",
+    test_seeds: Annotated[str, typer.Option("--test-seeds", help="Seeds C-D the tables report (disjoint from the train seeds).")] = "1-1",
     duration: Annotated[float, typer.Option("--duration", help="Mission length, seconds.")] = 300.0,
     auvs: Annotated[int, typer.Option("--auvs")] = 2,
     config: Annotated[Path | None, typer.Option("--config", help="YAML config (one for all environments).")] = None,
     readme: Annotated[Path | None, typer.Option("--readme", help="Write the tables into this README between the ablation markers.")] = None,
 ) -> None:
     """Reproduce the paper's Table I grid (cases 1-4 + baselines) and Table II message sizes on simulated missions."""
-    from tools.ablation import run_ablation, write_into_readme
+    from tools.ablation import parse_seeds, run_ablation, write_into_readme
     from tools.config import load_config
     from tools.sim.worlds import ENVIRONMENTS
 
@@ -241,7 +242,8 @@ def ablation(
     bad = [e for e in chosen if e not in ENVIRONMENTS]
     if bad:
         raise WaterlineError(f"unknown environment(s) {bad}: want {', '.join(ENVIRONMENTS)}")
-    md = run_ablation(out, chosen, seed, duration, auvs, load_config(config), log=lambda m: typer.echo(m, err=True))
+    md = run_ablation(out, chosen, parse_seeds(train_seeds), parse_seeds(test_seeds), duration, auvs, load_config(config),
+                      log=lambda m: typer.echo(m, err=True))
     typer.echo(md)
     if readme is not None:
         write_into_readme(readme, md)
