@@ -52,6 +52,11 @@ def test_field_missions_stamp_each_robot_on_its_own_clock(tmp_path: Path) -> Non
     for robot, t in first.items():  # ground truth at mission t = 0 is each robot's first message
         assert t - cfg.start_time_unix == pytest.approx(model.clocks[robot].offset_s, abs=1e-6)
     assert abs(model.clocks["usv"].offset_s - model.clocks["auv1"].offset_s) > 1.0
+    split = sim("waterfront", 3, 1.0, 1, tmp_path / "s.mcap", split=True, cfg=cfg)
+    for paths in ([field], split):
+        from_files = ClockModel.from_recordings(paths)
+        assert from_files.clocks == model.clocks and from_files.t0_ref_s == pytest.approx(cfg.start_time_unix, abs=1e-6)
     ideal = sim("waterfront", 3, 1.0, 1, tmp_path / "i.mcap", cfg=cfg.model_copy(update={"realism": "ideal"}))[0]
     meta, first = _first_log_s(ideal)
     assert CLOCK_OFFSETS_METADATA not in meta and set(first.values()) == {cfg.start_time_unix}
+    assert ClockModel.from_recordings([ideal]).to_robot("usv", cfg.start_time_unix + 5.0) == cfg.start_time_unix + 5.0

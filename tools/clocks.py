@@ -7,8 +7,9 @@ a simulated acoustic link) and evaluation use this; the estimator never does.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from protocol.errors import ConfigError
 
@@ -56,6 +57,36 @@ class ClockModel:
         # every other robot's candidate lies later (robot clocks are increasing in the reference)
         t0 = min(t - clocks.get(r, RobotClock()).offset_s for r, t in first_log_s.items())
         return cls(t0, clocks)
+
+    @classmethod
+    def from_recordings(cls, paths: Sequence[Path]) -> ClockModel:
+        """From MCAP recordings (one robot or several per file): their ``waterline.clock_offsets`` records and
+        each robot's first log time. Files of one mission share t0; the earliest is taken (a difference of a
+        second in t0 moves a 50 ppm clock by 50 us)."""
+        from mcap.reader import make_reader
+
+        offsets: dict[str, str] = {}
+        t0s: list[float] = []
+        for path in paths:
+            with Path(path).open("rb") as f:
+                reader = make_reader(f)
+                meta: dict[str, str] = {}
+                for rec in reader.iter_metadata():
+                    if rec.name == CLOCK_OFFSETS_METADATA:
+                        meta |= dict(rec.metadata)
+                first: dict[str, float] = {}
+                summary = reader.get_summary()
+                for ch in (summary.channels.values() if summary else []):
+                    robot = ch.topic.split("/")[1]
+                    msg = next((m for _, _, m in reader.iter_messages(topics=[ch.topic], log_time_order=True)), None)
+                    if msg is not None:
+                        first[robot] = min(first.get(robot, float("inf")), msg.log_time * 1e-9)
+            if first:
+                t0s.append(cls.from_metadata(meta, first).t0_ref_s)
+            offsets |= meta
+        if not t0s:
+            raise ConfigError(f"no messages in {', '.join(str(p) for p in paths)} to place the clocks' t0")
+        return cls(min(t0s), {robot: RobotClock.parse(v) for robot, v in offsets.items()})
 
     def metadata(self) -> dict[str, str]:
         """The ``waterline.clock_offsets`` record."""
