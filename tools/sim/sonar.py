@@ -107,12 +107,15 @@ def render_ping(world: World, origin: FloatArray, rot: FloatArray, t: float, geo
     diff -= np.bincount(beam * (n_r + 1) + hi, weights=val, minlength=n_b * (n_r + 1))
     img_t = np.cumsum(diff.reshape(n_b, n_r + 1), axis=1)[:, :n_r]
     beam_step = np.degrees(np.abs(np.diff(geom.bearings_rad)).mean())
-    img = np.ascontiguousarray(_blur(img_t, 1.0, cfg.horizontal_beamwidth_deg / 2.355 / beam_step, cv2.BORDER_CONSTANT).T)
-    speckle = rng.exponential(1.0, img.shape)
+    # the image, its speckle and noise in float32: an 8- or 16-bit image needs no more
+    img = np.ascontiguousarray(_blur(img_t.astype(np.float32), 1.0, cfg.horizontal_beamwidth_deg / 2.355 / beam_step,
+                                     cv2.BORDER_CONSTANT).T)
+    speckle = rng.standard_exponential(img.shape, dtype=np.float32)
     if cfg.speckle_smoothing > 0:
         speckle = _blur(speckle, cfg.speckle_smoothing, cfg.speckle_smoothing, cv2.BORDER_REFLECT)
         speckle /= speckle.mean()
-    counts = cfg.gain * img * speckle + rng.rayleigh(cfg.noise_level, img.shape)
+    rayleigh = np.sqrt(2.0 * rng.standard_exponential(img.shape, dtype=np.float32)) * np.float32(cfg.noise_level)
+    counts = np.float32(cfg.gain) * img * speckle + rayleigh
     full, scale = (255.0, 1.0) if cfg.bits == 8 else (65535.0, 257.0)
     return np.clip(np.rint(counts * scale), 0, full).astype(np.uint8 if cfg.bits == 8 else np.uint16)
 
@@ -129,10 +132,12 @@ def _blur(a: FloatArray, sigma_rows: float, sigma_cols: float, border: int) -> F
     """Separable Gaussian blur of a 2-D array: sigma_rows along each row (axis 1), sigma_cols along axis 0.
 
     Equals scipy's ``gaussian_filter1d`` on both axes (``constant`` = BORDER_CONSTANT, ``reflect`` =
-    BORDER_REFLECT) up to rounding, but is several times faster.
+    BORDER_REFLECT) up to rounding, but is several times faster. float32 arrays stay float32.
     """
-    return cv2.sepFilter2D(np.ascontiguousarray(a), cv2.CV_64F, _gaussian_kernel(sigma_rows),
-                           _gaussian_kernel(sigma_cols), borderType=border)
+    f32 = a.dtype == np.float32
+    kr, kc = _gaussian_kernel(sigma_rows), _gaussian_kernel(sigma_cols)
+    return cv2.sepFilter2D(np.ascontiguousarray(a), cv2.CV_32F if f32 else cv2.CV_64F,
+                           kr.astype(np.float32) if f32 else kr, kc.astype(np.float32) if f32 else kc, borderType=border)
 
 
 def sonar_pings(world: World, traj: Trajectory, ext: Extrinsic, times: FloatArray, cfg: SonarSimConfig,

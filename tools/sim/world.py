@@ -3,8 +3,8 @@
 z is up, the water surface is z = 0 and the seabed the plane z = -depth + gx x + gy y (flat by default).
 Shapes that differ across the waterline (tapered hulls, riprap slopes, pilings with growth) are stacks of
 prisms. A prism may move back and forth along a
-straight lane (moving boats). :func:`cast_rays` intersects many rays with all prisms in closed form,
-vectorised over (ray, prism) pairs that survive an azimuth/range cull.
+straight lane (moving boats). :func:`cast_rays` intersects many rays with the prisms in closed form, each
+ray only with those in its azimuth window and nearer than its best hit (a compiled kernel).
 """
 
 from __future__ import annotations
@@ -16,11 +16,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from protocol.errors import ConfigError
+from tools.sim.cast_kernel import azimuth_bins, batch_extent, first_hits
 
 FloatArray = NDArray[np.float64]
 _EPS = 1e-12
-_REACH_CLASSES = np.array([4.0, 8.0, 16.0, 32.0, 64.0, np.inf])  # metres of horizontal reach
-_DISTANCE_TIERS = np.array([3.0, 6.0, 12.0, 25.0, 50.0])  # prisms are intersected nearest tier first (m)
+_AZIMUTH_BINS = 720  # prisms are binned by azimuth window in 0.5 deg bins
 
 
 @dataclass(frozen=True, slots=True)
@@ -229,6 +229,7 @@ class PrismArrays:
     verts: FloatArray  # (M, K, 2) padded by repeating the last vertex
     edge_n: FloatArray  # (M, K, 2) outward unit normals (0 for padding)
     edge_d: FloatArray  # (M, K) n.p <= d inside (0 for padding)
+    n_edges: NDArray[np.int64]  # (M,) real edges of a polygon (0 for a circle)
     zb: FloatArray
     zt: FloatArray
     lane_dir: FloatArray  # (M, 2)
@@ -243,6 +244,7 @@ class PrismArrays:
         is_circle = np.zeros(m, dtype=bool)
         center, radius = np.zeros((m, 2)), np.zeros(m)
         verts, edge_n, edge_d = np.zeros((m, k, 2)), np.zeros((m, k, 2)), np.zeros((m, k))
+        n_edges = np.zeros(m, dtype=np.int64)
         lane_dir, lane_len, lane_speed, lane_phase = np.zeros((m, 2)), np.ones(m), np.zeros(m), np.zeros(m)
         for i, p in enumerate(prisms):
             f = p.footprint
@@ -255,6 +257,7 @@ class PrismArrays:
                 c = v.mean(axis=0)
                 center[i], radius[i] = c, np.linalg.norm(v - c, axis=1).max()
                 verts[i, :nv], verts[i, nv:] = v, v[-1]
+                n_edges[i] = nv
                 e = np.roll(v, -1, axis=0) - v
                 n = np.stack([e[:, 1], -e[:, 0]], axis=1) / np.linalg.norm(e, axis=1)[:, None]
                 edge_n[i, :nv], edge_d[i, :nv] = n, np.einsum("kj,kj->k", n, v)
@@ -263,15 +266,8 @@ class PrismArrays:
                 lane_speed[i], lane_phase[i] = p.lane.speed, p.lane.phase
         zb = np.array([p.z_bottom for p in prisms])
         zt = np.array([p.z_top for p in prisms])
-        return cls(is_circle, center, radius, verts, edge_n, edge_d, zb, zt, lane_dir, lane_len, lane_speed, lane_phase)
-
-    @cached_property
-    def edge_nx(self) -> FloatArray:
-        return np.ascontiguousarray(self.edge_n[..., 0])
-
-    @cached_property
-    def edge_ny(self) -> FloatArray:
-        return np.ascontiguousarray(self.edge_n[..., 1])
+        return cls(is_circle, center, radius, verts, edge_n, edge_d, n_edges, zb, zt, lane_dir, lane_len, lane_speed,
+                   lane_phase)
 
     def offsets(self, idx: NDArray[np.int64], t: FloatArray) -> FloatArray:
         """(P, 2) footprint offsets of prisms idx at times t (zero for static prisms)."""
@@ -304,86 +300,12 @@ def _azimuth_windows(arr: PrismArrays, ref: FloatArray, t_ref: float, margin: Fl
     return c_ang, np.where(full, np.pi, np.minimum(half, np.pi)), dmin
 
 
-def _pairs(order: NDArray[np.int64], ray_az: FloatArray, c_ang: FloatArray, half: FloatArray,
-           keep: NDArray[np.bool_]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """(ray, prism) index pairs whose ray azimuth lies in the prism's window; `order`: the candidate rays
-    sorted by azimuth."""
-    az_sorted = ray_az[order]
-    pid = np.flatnonzero(keep)
-    lo, hi, h = c_ang[pid] - half[pid], c_ang[pid] + half[pid], half[pid]
-    full = h >= np.pi
-    lo_w = np.where(full, -np.pi, (lo + np.pi) % (2 * np.pi) - np.pi)
-    hi_w = np.where(full, np.pi, (hi + np.pi) % (2 * np.pi) - np.pi)
-    wraps = ~full & (lo_w > hi_w)
-    # ranges: [lo_w, hi_w] when not wrapping; [lo_w, pi] and [-pi, hi_w] when wrapping
-    r_pid = np.concatenate([pid, pid[wraps]])
-    r_lo = np.concatenate([lo_w, np.full(wraps.sum(), -np.pi)])
-    r_hi = np.concatenate([np.where(wraps, np.pi, hi_w), hi_w[wraps]])
-    a = np.searchsorted(az_sorted, r_lo, side="left")
-    b = np.searchsorted(az_sorted, r_hi, side="right")
-    counts = np.maximum(b - a, 0)
-    total = int(counts.sum())
-    prism_of_pair = np.repeat(r_pid, counts)
-    starts = np.repeat(a - (np.cumsum(counts) - counts), counts)
-    ray_of_pair = order[starts + np.arange(total)]
-    return ray_of_pair, prism_of_pair
-
-
-def _footprint_entry(arr: PrismArrays, pj: NDArray[np.int64], o_x: FloatArray, o_y: FloatArray, u_x: FloatArray,
-                     u_y: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Entry and exit distances of rays into the vertical extrusions of footprints pj (entry > exit = miss)."""
-    hin = np.full(pj.size, np.inf)
-    hout = np.full(pj.size, -np.inf)
-    circ = arr.is_circle[pj]
-    ci = np.flatnonzero(circ)
-    if ci.size:
-        q = pj[ci]
-        px, py = o_x[ci] - arr.center[q, 0], o_y[ci] - arr.center[q, 1]
-        cux, cuy = u_x[ci], u_y[ci]
-        a = cux * cux + cuy * cuy
-        b = px * cux + py * cuy
-        c = px * px + py * py - arr.radius[q] ** 2
-        disc = b * b - a * c
-        ok = (disc >= 0) & (a > _EPS)
-        sq = np.sqrt(np.where(ok, disc, 0.0))
-        a_safe = np.where(ok, a, 1.0)
-        hin[ci] = np.where(ok, (-b - sq) / a_safe, np.inf)
-        hout[ci] = np.where(ok, (-b + sq) / a_safe, -np.inf)
-        vertical = (a <= _EPS) & (c <= 0)
-        hin[ci[vertical]], hout[ci[vertical]] = -np.inf, np.inf
-    pi_ = np.flatnonzero(~circ)
-    if pi_.size:  # Cyrus-Beck: entry = last entering edge, exit = first leaving edge; masked reductions
-        num, den, r = _edge_terms(arr, pj[pi_], o_x[pi_], o_y[pi_], u_x[pi_], u_y[pi_])
-        outside_parallel = ((num < -1e-9) & (den >= -_EPS) & (den <= _EPS)).any(axis=1)
-        hin[pi_] = np.where(outside_parallel, np.inf,
-                            np.maximum.reduce(r, axis=1, where=den < -_EPS, initial=-np.inf))
-        hout[pi_] = np.minimum.reduce(r, axis=1, where=den > _EPS, initial=np.inf)
-    return hin, hout
-
-
-def _edge_terms(arr: PrismArrays, q: NDArray[np.int64], o_x: FloatArray, o_y: FloatArray, u_x: FloatArray,
-                u_y: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """(P, K) per polygon edge: n.p - d sign-flipped (num), n.u (den) and the crossing distance num / den."""
-    nx, ny = arr.edge_nx[q], arr.edge_ny[q]
-    num = arr.edge_d[q] - (nx * o_x[:, None] + ny * o_y[:, None])
-    den = nx * u_x[:, None] + ny * u_y[:, None]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return num, den, num / den
-
-
-def _entering_edge(arr: PrismArrays, q: NDArray[np.int64], o_x: FloatArray, o_y: FloatArray, u_x: FloatArray,
-                   u_y: FloatArray) -> NDArray[np.int64]:
-    """Index of the edge through which each ray enters polygon q (the first edge attaining the entry distance)."""
-    num, den, r = _edge_terms(arr, q, o_x, o_y, u_x, u_y)
-    return np.where(den < -_EPS, r, np.where((den <= _EPS) & (num < -1e-9), np.inf, -np.inf)).argmax(axis=1)
-
-
 def cast_rays(arr: PrismArrays, origins: FloatArray, dirs: FloatArray, times: FloatArray, max_s: FloatArray,
               min_s: FloatArray | None = None) -> Hits:
     """First hit (min_s < s <= max_s; min_s defaults to 0) of each ray among the prisms.
 
-    origins (N, 3), unit dirs (N, 3), times (N,) select the position of moving prisms. Per-pair work runs
-    on 1-D gathers of the ray components, and the full ray only for pairs that survive the slab test.
+    origins (N, 3), unit dirs (N, 3), times (N,) select the position of moving prisms. The prisms are binned
+    by the azimuth window they cover from the batch's origins; the compiled kernel walks each ray's bin.
     """
     n = origins.shape[0]
     best = np.full(n, np.inf)
@@ -391,81 +313,15 @@ def cast_rays(arr: PrismArrays, origins: FloatArray, dirs: FloatArray, times: Fl
     normal = np.zeros((n, 3))
     if n == 0 or len(arr.zb) == 0:
         return Hits(best, prism, normal)
-    ref = origins[:, :2].mean(axis=0)
-    t_ref = float(times.mean())
-    spread = float(np.hypot(*(origins[:, :2] - ref).T).max())
-    dt = float(np.abs(times - t_ref).max())
+    origins = np.ascontiguousarray(origins, dtype=np.float64)
+    times = np.ascontiguousarray(times, dtype=np.float64)
+    rx, ry, spread, t_ref, dt = batch_extent(origins, times)
     margin = spread + arr.lane_speed * dt + 1e-6
-    c_ang, half, dmin = _azimuth_windows(arr, ref, t_ref, margin)
+    c_ang, half, dmin = _azimuth_windows(arr, np.array([rx, ry]), t_ref, margin)
     keep = dmin <= max_s.max()
-    ox, oy, oz = (np.ascontiguousarray(origins[:, i]) for i in range(3))
-    ux, uy, uz = (np.ascontiguousarray(dirs[:, i]) for i in range(3))
-    horiz = np.hypot(ux, uy)
-    ray_az = np.arctan2(uy, ux)
-    ray_ok = max_s > 0
-    # pair rays with prisms by azimuth, separately per class of horizontal reach so that short rays
-    # (steep downward ones, stopped by the water) never meet distant prisms, and per vertical direction so
-    # that rising rays never meet prisms below all origins, nor falling ones prisms above them
-    reach = max_s * horiz + spread
-    n_reach = len(_REACH_CLASSES)
-    cls = np.searchsorted(_REACH_CLASSES, reach) + n_reach * (uz > 0)
-    vertical_ok = (arr.zb <= oz.max(), arr.zt >= oz.min())  # falling, rising
-    order = np.argsort(ray_az, kind="stable")  # one sort serves every class
-    cls_sorted = np.where(ray_ok, cls, -1)[order]
-    parts = [_pairs(order[cls_sorted == c], ray_az, c_ang, half,
-                    keep & (dmin <= _REACH_CLASSES[c % n_reach]) & vertical_ok[c // n_reach])
-             for c in np.flatnonzero(np.bincount(cls[ray_ok], minlength=1))]
-    if not parts:
-        return Hits(best, prism, normal)
-    ri = np.concatenate([q[0] for q in parts])
-    pj = np.concatenate([q[1] for q in parts])
-    # vertical slab first: it culls most pairs (rays that leave the prism's z interval before reaching it)
-    o_z, u_z, zb, zt = oz[ri], uz[ri], arr.zb[pj], arr.zt[pj]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        z0 = (zb - o_z) / u_z
-        z1 = (zt - o_z) / u_z
-    flat = np.abs(u_z) < _EPS
-    inside_z = (o_z >= zb) & (o_z <= zt)
-    zin = np.where(flat, np.where(inside_z, -np.inf, np.inf), np.minimum(z0, z1))
-    zout = np.minimum(np.where(flat, np.where(inside_z, np.inf, -np.inf), np.maximum(z0, z1)), max_s[ri])
-    sel = np.flatnonzero((zout >= np.maximum(zin, 0.0)) & (dmin[pj] <= zout * horiz[ri] + spread))
-    ri, pj, zin, zout = ri[sel], pj[sel], zin[sel], zout[sel]
-    if ri.size == 0:
-        return Hits(best, prism, normal)
-    u_z = u_z[sel]
-    # intersect nearest prisms first: a pair cannot beat a hit already closer than its prism's distance bound
-    tier = np.searchsorted(_DISTANCE_TIERS, dmin[pj])
-    found = []
-    for t in np.flatnonzero(np.bincount(tier)):
-        idx = np.flatnonzero(tier == t)
-        idx = idx[best[ri[idx]] >= dmin[pj[idx]]]
-        r_i, p_j = ri[idx], pj[idx]
-        o_x, o_y = ox[r_i], oy[r_i]
-        moving = np.flatnonzero(arr.lane_speed[p_j] > 0)
-        if moving.size:
-            off = arr.offsets(p_j[moving], times[r_i[moving]])
-            o_x[moving] -= off[:, 0]
-            o_y[moving] -= off[:, 1]
-        hin, hout = _footprint_entry(arr, p_j, o_x, o_y, ux[r_i], uy[r_i])
-        s_enter = np.maximum(hin, zin[idx])
-        hit = np.flatnonzero((s_enter <= np.minimum(hout, zout[idx]))
-                             & (s_enter > (0.0 if min_s is None else min_s[r_i])))
-        np.minimum.at(best, r_i[hit], s_enter[hit])
-        found.append((idx[hit], s_enter[hit], (zin[idx] > hin)[hit], o_x[hit], o_y[hit]))
-    h, s_enter, from_z, o_x, o_y = (np.concatenate(c) for c in zip(*found))
-    ri, pj, u_x, u_y, u_z = ri[h], pj[h], ux[ri[h]], uy[ri[h]], u_z[h]
-    win = np.flatnonzero(s_enter == best[ri])
-    ri, pj, s_enter, from_z = ri[win], pj[win], s_enter[win], from_z[win]
-    o_x, o_y, u_x, u_y, u_z = o_x[win], o_y[win], u_x[win], u_y[win], u_z[win]
-    circle = arr.is_circle[pj]
-    kin = np.zeros(ri.size, dtype=np.int64)
-    poly = np.flatnonzero(~circle)
-    kin[poly] = _entering_edge(arr, pj[poly], o_x[poly], o_y[poly], u_x[poly], u_y[poly])
-    r_safe = np.maximum(arr.radius[pj], _EPS)
-    hx = np.where(circle, (o_x + s_enter * u_x - arr.center[pj, 0]) / r_safe, arr.edge_nx[pj, kin])
-    hy = np.where(circle, (o_y + s_enter * u_y - arr.center[pj, 1]) / r_safe, arr.edge_ny[pj, kin])
-    prism[ri] = pj
-    normal[ri, 0] = np.where(from_z, 0.0, hx)
-    normal[ri, 1] = np.where(from_z, 0.0, hy)
-    normal[ri, 2] = np.where(from_z, -np.sign(u_z), 0.0)
+    starts, items = azimuth_bins(c_ang, half, dmin, keep, _AZIMUTH_BINS)
+    first_hits(origins, np.ascontiguousarray(dirs, dtype=np.float64), times, np.ascontiguousarray(max_s, dtype=np.float64),
+               np.zeros(n) if min_s is None else np.ascontiguousarray(min_s, dtype=np.float64), starts, items, dmin,
+               arr.is_circle, arr.center, arr.radius, arr.n_edges, arr.edge_n, arr.edge_d, arr.zb, arr.zt,
+               arr.lane_dir, arr.lane_len, arr.lane_speed, arr.lane_phase, best, prism, normal)
     return Hits(best, prism, normal)
