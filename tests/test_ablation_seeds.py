@@ -22,3 +22,24 @@ def test_train_and_test_seeds_must_be_disjoint(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="disjoint"):
         run_ablation(tmp_path, ["harbor"], [0, 1], [1, 2], 10.0, 1, WaterlineConfig(), log=lambda _: None)
     assert not (tmp_path / "missions").exists()  # refused before simulating anything
+
+
+def _mission_digest(env: str, seed: int) -> tuple[str, int, float]:
+    """A small deterministic job: the summed ground-truth x of a short simulated mission."""
+    from tools.sim.config import SimConfig
+    from tools.sim.mission import simulate
+
+    events = [e for e in simulate(env, seed, 0.5, 1, SimConfig(realism="ideal")) if e.sensor == "ground_truth"]
+    return env, seed, float(sum(e.data.xyz[0] for e in events))  # type: ignore[union-attr]
+
+
+@pytest.mark.slow
+def test_fan_out_on_a_two_worker_local_cluster_gives_the_serial_results() -> None:
+    from tools.fanout import fan_out
+
+    jobs = [(env, seed) for env in ("bridge", "harbor") for seed in (0, 1)]
+    serial = fan_out(_mission_digest, jobs, 1, None)
+    assert [j[:2] for j in serial] == jobs and len({j[2] for j in serial}) == 4
+    assert fan_out(_mission_digest, jobs, 2, None) == serial
+    with pytest.raises(ConfigError):
+        fan_out(_mission_digest, jobs, 0, None)

@@ -6,12 +6,14 @@ frame after the USV's SE(2) alignment; baselines after their own SE(2) fit). Tab
 for the raw image, JPEG, CFAR coordinates as int32 pairs, the paper's rectangles and waterline's encoding.
 One configuration serves all environments. Every case runs on train seeds and on disjoint test seeds; the
 tables report the test seeds, with the train seeds' numbers beside them (anything tuned is tuned on train).
+The missions fan out on ``dask.distributed`` (:mod:`tools.fanout`).
 """
 
 from __future__ import annotations
 
 import math
 import re
+import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -24,6 +26,7 @@ from drivers.replay import ReplaySource
 from protocol.errors import ConfigError
 from tools.config import WaterlineConfig
 from tools.evaluate import evaluate_run
+from tools.fanout import fan_out
 from tools.mission_replay import run_replay
 from tools.sim.cli import sim
 
@@ -86,17 +89,28 @@ def _column(results: list[dict[str, dict[str, Any]]], robot: str, case: str | No
     return "not merged" if merged == 0 else _mean_cell([c for c in cells if c is not None]) + ("" if merged == len(cells) else f" ({merged}/{len(cells)} merged)")
 
 
+def _echo_err(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
 def run_ablation(out: Path, envs: Sequence[str], train_seeds: Sequence[int], test_seeds: Sequence[int], duration: float,
-                 auvs: int, cfg: WaterlineConfig, log: Callable[[str], None] = print) -> str:
+                 auvs: int, cfg: WaterlineConfig, log: Callable[[str], None] = print, workers: int = 1,
+                 scheduler: str | None = None) -> str:
     """Run the grid on the train and the test seeds; return both tables as markdown (also written to
-    ``out/ablation.md``): Table I reports the test seeds' mean, the train seeds' beside it in brackets."""
+    ``out/ablation.md``): Table I reports the test seeds' mean, the train seeds' beside it in brackets.
+
+    The missions run on `workers` local dask workers, or on the cluster at `scheduler`; serially (logging to
+    `log`) for one worker. The tables are the same either way."""
     if not train_seeds or not test_seeds or set(train_seeds) & set(test_seeds):
         raise ConfigError(f"train seeds {list(train_seeds)} and test seeds {list(test_seeds)} must be non-empty and disjoint")
+    serial = workers == 1 and scheduler is None
+    jobs = [(out, env, seed, duration, auvs, cfg, log if serial else _echo_err)
+            for env in envs for seed in (*train_seeds, *test_seeds)]
+    done = dict(zip([(job[1], job[2]) for job in jobs], fan_out(_run_mission, jobs, workers, scheduler), strict=True))
     rows: list[list[str]] = []
     pings: list[tuple[str, np.ndarray]] = []
     for env in envs:
-        split = {name: [_run_mission(out, env, seed, duration, auvs, cfg, log) for seed in seeds]
-                 for name, seeds in (("train", train_seeds), ("test", test_seeds))}
+        split = {name: [done[(env, seed)] for seed in seeds] for name, seeds in (("train", train_seeds), ("test", test_seeds))}
         robots = sorted({r for res in split["test"] for r in res["case 4"]["dead_reckoning"]})
         for robot in robots:
             row = [env, robot]

@@ -232,6 +232,8 @@ def ablation(
     auvs: Annotated[int, typer.Option("--auvs")] = 2,
     config: Annotated[Path | None, typer.Option("--config", help="YAML config (one for all environments).")] = None,
     readme: Annotated[Path | None, typer.Option("--readme", help="Write the tables into this README between the ablation markers.")] = None,
+    workers: Annotated[int, typer.Option("--workers", help="Missions in parallel on a local dask cluster of this many workers (1 = serial).")] = 1,
+    scheduler: Annotated[str | None, typer.Option("--scheduler", help="Address of an existing dask scheduler to run the missions on.")] = None,
 ) -> None:
     """Reproduce the paper's Table I grid (cases 1-4 + baselines) and Table II message sizes on simulated missions."""
     from tools.ablation import parse_seeds, run_ablation, write_into_readme
@@ -243,7 +245,7 @@ def ablation(
     if bad:
         raise WaterlineError(f"unknown environment(s) {bad}: want {', '.join(ENVIRONMENTS)}")
     md = run_ablation(out, chosen, parse_seeds(train_seeds), parse_seeds(test_seeds), duration, auvs, load_config(config),
-                      log=lambda m: typer.echo(m, err=True))
+                      log=lambda m: typer.echo(m, err=True), workers=workers, scheduler=scheduler)
     typer.echo(md)
     if readme is not None:
         write_into_readme(readme, md)
