@@ -52,7 +52,7 @@ class ChannelStats(LinkStats):
     wait_s_total: float = 0.0
     wait_s_max: float = 0.0
 
-    def as_dict(self) -> dict[str, int]:  # type: ignore[override]
+    def as_dict(self) -> dict[str, float]:  # type: ignore[override]
         return asdict(self)
 
 
@@ -189,6 +189,6 @@ class SharedChannel:
             self.stats[robot].delivered += 1
         return out
 
-    def as_dict(self) -> dict[str, dict[str, int]]:
+    def as_dict(self) -> dict[str, dict[str, float]]:
         """Per-robot counters."""
         return {r: s.as_dict() for r, s in self.stats.items()}

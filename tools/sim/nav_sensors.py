@@ -98,7 +98,8 @@ def dvl_measurements(world: World, traj: Trajectory, ext: Extrinsic, times: Floa
     origins = np.repeat(pos, 4, axis=0)
     hits = world.cast(origins, beams_w, np.repeat(times, 4), 2.0 * cfg.max_altitude_m, seabed=True)
     bottom_prism = np.array([p.bottom for p in world.prisms], dtype=bool)
-    on_clutter = (hits.prism >= 0) & bottom_prism[np.maximum(hits.prism, 0)] if len(bottom_prism) else hits.prism > 0
+    on_clutter = ((hits.prism >= 0) & bottom_prism[np.maximum(hits.prism, 0)] if len(bottom_prism)
+                  else np.zeros(len(hits.prism), dtype=bool))
     on_bottom = ((hits.prism == -2) | (field is not None) & on_clutter).reshape(n, 4)
     dist = np.where(on_bottom, hits.s.reshape(n, 4), 0.0)
     altitude = pos[:, 2] - world.seabed_z(pos[:, :2])
