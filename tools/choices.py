@@ -38,3 +38,10 @@ class RoleChoice(StrEnum):
 
     usv = "usv"
     auv = "auv"
+
+
+class Realism(StrEnum):
+    """Simulator realism presets (sim.realism)."""
+
+    field = "field"
+    ideal = "ideal"

@@ -24,7 +24,7 @@ from typer.core import TyperGroup
 from typer.main import get_command_name
 
 from protocol.errors import WaterlineError
-from tools.choices import Environment, RoleChoice, Sensor, Solver
+from tools.choices import Environment, Realism, RoleChoice, Sensor, Solver
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -224,6 +224,7 @@ def sim(
     auvs: Annotated[int, typer.Option("--auvs", help="Number of AUVs.")] = 2,
     split: Annotated[bool, typer.Option("--split", help="One file per robot (OUT's stem + _<robot>.mcap), as each vehicle records.")] = False,
     config: Annotated[Path | None, typer.Option("--config", help="YAML config (its sim section).")] = None,
+    realism: Annotated[Realism | None, typer.Option("--realism", help="Dead reckoning, clocks and worlds like the field's, or the ideal ones (default: the config's sim.realism, field).")] = None,
 ) -> None:
     """Simulate a mission and write it as a raw-sensor MCAP recording with ground truth (all five wire formats)."""
     from tools.config import load_config
@@ -232,7 +233,8 @@ def sim(
     if duration <= 0 or auvs < 0:
         raise WaterlineError("--duration must be > 0 and --auvs >= 0")
     cfg = load_config(config)
-    for p in _with_progress(f"simulating {env}", duration, lambda cb: run_sim(env.value, seed, duration, auvs, out, split, cfg.sim, progress=cb)):
+    sim_cfg = cfg.sim if realism is None else cfg.sim.model_copy(update={"realism": realism.value})
+    for p in _with_progress(f"simulating {env}", duration, lambda cb: run_sim(env.value, seed, duration, auvs, out, split, sim_cfg, progress=cb)):
         typer.echo(str(p))
 
 
@@ -347,18 +349,22 @@ def demo(
 def ablation(
     out: Annotated[Path, typer.Option("--out", help="Output folder (missions are cached under OUT/missions).")] = Path("ablation_out"),
     envs: Annotated[list[Environment] | None, typer.Option("--env", help="Environments (repeatable); default all three.")] = None,
-    seed: Annotated[int, typer.Option("--seed")] = 0,
+    train_seeds: Annotated[str, typer.Option("--train-seeds", help="Seeds A-B the configuration may be tuned on (reported beside).")] = "0-0",
+    test_seeds: Annotated[str, typer.Option("--test-seeds", help="Seeds C-D the tables report (disjoint from the train seeds).")] = "1-1",
     duration: Annotated[float, typer.Option("--duration", help="Mission length, seconds.")] = 300.0,
     auvs: Annotated[int, typer.Option("--auvs")] = 2,
     config: Annotated[Path | None, typer.Option("--config", help="YAML config (one for all environments).")] = None,
     readme: Annotated[Path | None, typer.Option("--readme", help="Write the tables into this README between the ablation markers.")] = None,
+    workers: Annotated[int, typer.Option("--workers", help="Missions in parallel on a local dask cluster of this many workers (1 = serial).")] = 1,
+    scheduler: Annotated[str | None, typer.Option("--scheduler", help="Address of an existing dask scheduler to run the missions on.")] = None,
 ) -> None:
     """Reproduce the paper's Table I grid (cases 1-4 + baselines) and Table II message sizes on simulated missions."""
-    from tools.ablation import run_ablation, write_into_readme
+    from tools.ablation import parse_seeds, run_ablation, write_into_readme
     from tools.config import load_config
 
     chosen = [e.value for e in envs or list(Environment)]
-    md = run_ablation(out, chosen, seed, duration, auvs, load_config(config), log=lambda m: typer.echo(m, err=True))
+    md = run_ablation(out, chosen, parse_seeds(train_seeds), parse_seeds(test_seeds), duration, auvs, load_config(config),
+                      log=lambda m: typer.echo(m, err=True), workers=workers, scheduler=scheduler)
     typer.echo(md)
     if readme is not None:
         write_into_readme(readme, md)

@@ -16,6 +16,7 @@ import numpy as np
 
 from protocol.errors import ConfigError
 from protocol.geometry import Extrinsic
+from tools.clocks import ClockModel, RobotClock
 from tools.sim.config import SimConfig
 from tools.sim.lidar import BeamModel, LidarPacket, lidar_packets, velodyne_beam_model
 from tools.sim.nav_sensors import (
@@ -68,7 +69,8 @@ class SimEvent:
 
 @dataclass(frozen=True)
 class MissionInfo:
-    """Roles, extrinsics (``<robot>.<sensor>``), world and ground-truth trajectories of a mission."""
+    """Roles, extrinsics (``<robot>.<sensor>``), world, ground-truth trajectories and robot clocks of a mission
+    (the reference clock reads ``start_time_unix`` at mission t = 0)."""
 
     env: str
     seed: int
@@ -77,13 +79,18 @@ class MissionInfo:
     world: World
     trajectories: dict[str, Trajectory]
     start_time_unix: float
+    clocks: ClockModel
+
+    def robot_time_s(self, robot: str, t: float) -> float:
+        """UNIX time on the robot's clock at mission time t (reference)."""
+        return self.clocks.to_robot(robot, self.start_time_unix + t)
 
 
 def mission_info(env: str, seed: int, n_auvs: int, cfg: SimConfig = SimConfig()) -> MissionInfo:
     """Build the world and the robots' trajectories (routes checked against the structures)."""
     if n_auvs < 0:
         raise ConfigError(f"n_auvs must be >= 0, got {n_auvs}")
-    world = build_world(env, seed)
+    world = build_world(env, seed, cfg.field)
     rng = np.random.default_rng([seed, 100])
     m = cfg.motion
     trajs = {"usv": usv_trajectory(world, rng, m)}
@@ -99,7 +106,19 @@ def mission_info(env: str, seed: int, n_auvs: int, cfg: SimConfig = SimConfig())
             ext |= {f"{r}.oculus": Extrinsic.parse(e.auv_oculus), f"{r}.dvl": Extrinsic.parse(e.auv_dvl),
                     f"{r}.imu": Extrinsic.parse(e.auv_imu), f"{r}.depth": Extrinsic.parse(e.auv_depth)}
     robots = {r: ("usv" if r == "usv" else "auv") for r in trajs}
-    return MissionInfo(env, seed, robots, ext, world, trajs, cfg.start_time_unix)
+    return MissionInfo(env, seed, robots, ext, world, trajs, cfg.start_time_unix, robot_clocks(seed, list(trajs), cfg))
+
+
+def robot_clocks(seed: int, robots: list[str], cfg: SimConfig) -> ClockModel:
+    """Each robot's clock: in the field an offset and a drift uniform within ``clocks``' bounds, else the
+    reference clock itself."""
+    if not cfg.field:
+        return ClockModel(cfg.start_time_unix)
+    rng = np.random.default_rng([seed, 300])
+    c = cfg.clocks
+    return ClockModel(cfg.start_time_unix, {r: RobotClock(float(rng.uniform(-c.max_offset_s, c.max_offset_s)),
+                                                          float(rng.uniform(-c.max_drift_ppm, c.max_drift_ppm)))
+                                            for r in robots})
 
 
 def _receive(rng: np.random.Generator, t_sensor: np.ndarray, cfg: SimConfig) -> np.ndarray:
@@ -110,6 +129,15 @@ def _receive(rng: np.random.Generator, t_sensor: np.ndarray, cfg: SimConfig) -> 
 
 def _sample_times(rate_hz: float, duration_s: float, offset: float) -> np.ndarray:
     return offset + np.arange(0.0, duration_s - offset, 1.0 / rate_hz)
+
+
+def dvl_scale_error(seed: int, robot_index: int, cfg: SimConfig) -> float:
+    """The DVL's scale error of the robot: ``dvl.scale_error``, or in the field a magnitude drawn from
+    ``field_nav.dvl_scale_error`` with a random sign."""
+    if not cfg.field:
+        return cfg.dvl.scale_error
+    rng = np.random.default_rng([seed, robot_index, 77])
+    return float(rng.choice([-1.0, 1.0]) * rng.uniform(*cfg.field_nav.dvl_scale_error))
 
 
 def _stream(info: MissionInfo, robot: str, sensor: str, duration_s: float, cfg: SimConfig,
@@ -150,13 +178,15 @@ def _stream(info: MissionInfo, robot: str, sensor: str, duration_s: float, cfg: 
             "ground_truth": cfg.ground_truth_rate_hz}[sensor]
     times = _sample_times(rate, duration_s, 0.0 if sensor == "ground_truth" else float(rng.uniform(0, 1 / rate)))
     dropouts = episodes(rng, cfg.dvl.dropout_rate_per_s, cfg.dvl.dropout_duration_s, duration_s) if sensor == "dvl" else None
+    field = cfg.field_nav if cfg.field else None
     if sensor == "imu":  # one call: the yaw bias is a random walk over the whole mission
-        yield from emit(times, imu_measurements(world, traj, ext, times, cfg.imu, rng))
+        yield from emit(times, imu_measurements(world, traj, ext, times, cfg.imu, rng, field))
         return
+    scale_error = dvl_scale_error(info.seed, idx, cfg)
     for c0 in np.arange(0.0, duration_s, _CHUNK_S):
         ts = times[(times >= c0) & (times < c0 + _CHUNK_S)]
         if sensor == "dvl":
-            items: list = dvl_measurements(world, traj, ext, ts, cfg.dvl, rng, dropouts)
+            items: list = dvl_measurements(world, traj, ext, ts, cfg.dvl, rng, dropouts, scale_error, field)
         elif sensor == "depth":
             items = depth_measurements(traj, ext, ts, cfg.depth, rng)
         else:
@@ -167,11 +197,15 @@ def _stream(info: MissionInfo, robot: str, sensor: str, duration_s: float, cfg: 
 
 def simulate(env: str, seed: int, duration_s: float, n_auvs: int, cfg: SimConfig = SimConfig(),
              beams: BeamModel | None = None, info: MissionInfo | None = None) -> Iterator[SimEvent]:
-    """Every sensor event and ground-truth sample of the mission, in receive-time order.
+    """Every sensor event and ground-truth sample of the mission, in the order of their receive times on
+    their robots' own clocks (as a merged recording's log times run).
 
     `beams` is the LiDAR beam model (default: the VLP-32C calibration from ``drivers.velodyne``).
     """
     info = info or mission_info(env, seed, n_auvs, cfg)
     streams = [_stream(info, robot, sensor, duration_s, cfg, beams)
                for robot, role in info.robots.items() for sensor in (*STREAMS[role], "ground_truth")]
-    yield from heapq.merge(*streams, key=lambda e: e.t)
+    if not info.clocks.clocks:
+        yield from heapq.merge(*streams, key=lambda e: e.t)
+        return
+    yield from heapq.merge(*streams, key=lambda e: info.robot_time_s(e.robot, e.t))
