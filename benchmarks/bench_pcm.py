@@ -13,8 +13,8 @@ import time
 import gtsam
 import numpy as np
 
-from onboard_usv.graph_config import PcmConfig
 from onboard_usv.closure import Closure
+from onboard_usv.graph_config import PcmConfig
 from onboard_usv.pcm import OdometryChain, pcm_select
 from onboard_usv.pcm_incremental import IncrementalPcm
 

@@ -13,7 +13,15 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from drivers.velodyne import PACKET_SIZE, STRONGEST, VLP32C, VelodyneCalibration, beam_directions, encode_packets, firing_offsets_s
+from drivers.velodyne import (
+    PACKET_SIZE,
+    STRONGEST,
+    VLP32C,
+    VelodyneCalibration,
+    beam_directions,
+    encode_packets,
+    firing_offsets_s,
+)
 
 
 def _default_piles() -> tuple[tuple[float, float, float], ...]:
@@ -91,7 +99,7 @@ def simulate_packets(
     rate = rpm * 6.0  # deg/s
     t_packet = np.arange(n_packets) * packet_period
     t_block = t_packet[:, None] + offsets[None, :, 0]  # (P, 12)
-    az_cdeg = np.rint((rate * t_block * 100.0)) % 36000
+    az_cdeg = np.rint(rate * t_block * 100.0) % 36000
     dirs = beam_directions(calib, (az_cdeg / 100.0).reshape(-1), rate).reshape(n_packets, 12, 32, 3)
     t_fire = t_packet[:, None, None] + offsets[None]
     pos, yaw = sensor_pose(t_fire, velocity, yaw_rate)

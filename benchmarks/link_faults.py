@@ -30,13 +30,14 @@ def compare(mission: Path, out: Path, faults: dict[str, float], frames: dict[str
     for name, cfg in (("lossless", base), ("lossy", lossy)):
         res = run_replay([mission], out / name, cfg)
         runs[name] = (evaluate_run(out / name, [mission]), res.metrics)
+
+    def rmse(name: str, robot: str) -> float | None:
+        mr = runs[name][0]["multi_robot"].get(robot, {})
+        return mr["usv_aligned"]["rmse"] if mr.get("in_usv_frame") else None
+
     rows = []
     for robot, m in runs["lossy"][1]["auvs"].items():
-        def rmse(name: str) -> float | None:
-            mr = runs[name][0]["multi_robot"].get(robot, {})
-            return mr["usv_aligned"]["rmse"] if mr.get("in_usv_frame") else None
-
-        a, b = rmse("lossless"), rmse("lossy")
+        a, b = rmse("lossless", robot), rmse("lossy", robot)
         rows.append({"auv": robot, "rmse_lossless": a, "rmse_lossy": b, "ratio": (b / a) if a and b is not None else None,
                      "keyframes_sent": m["keyframes_sent"], "keyframes_received": m["keyframes_received"], "link": m["link"]})
     return rows

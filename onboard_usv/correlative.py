@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import cast
 
 import cv2
 import numpy as np
@@ -61,7 +62,7 @@ class SearchProblem:
 
     @property
     def max_score(self) -> int:
-        return 255 * self.cells_x.shape[1]
+        return 255 * int(self.cells_x.shape[1])
 
 
 @dataclass(frozen=True)
@@ -118,8 +119,9 @@ class ScoreGrids:
         if r > self.max_dilation or k > self.trans_levels:
             raise WaterlineError(f"score grid filter (k={k}, r={r}) beyond the prepared margin")
         size = 2**k + 2 * r
-        grid: NDArray[np.uint8] = cv2.dilate(self.likelihood, np.ones((size, size), np.uint8), anchor=(r, r),
-                                             borderType=cv2.BORDER_CONSTANT, borderValue=0)
+        # cv2's stubs type every result as the generic MatLike; dilate keeps the uint8 of its input
+        grid = cast(NDArray[np.uint8], cv2.dilate(self.likelihood, np.ones((size, size), np.uint8), anchor=(r, r),
+                                                  borderType=cv2.BORDER_CONSTANT, borderValue=0))
         self._filtered[(k, r)] = grid
         return grid
 
@@ -233,7 +235,8 @@ def _pose(problem: SearchProblem, rot: int, tx: int, ty: int) -> tuple[float, fl
 def flat_offsets(problem: SearchProblem) -> NDArray[np.int32]:
     """(n_pad, n_pts) offset of each rotated point into one level of the pyramid (its ring's grid)."""
     _, _, h, w = problem.pyramid.shape
-    return (problem.ring * (h * w) + problem.cells_x * w + problem.cells_y).astype(np.int32)
+    flat: NDArray[np.int32] = (problem.ring * (h * w) + problem.cells_x * w + problem.cells_y).astype(np.int32)
+    return flat
 
 
 def _bounds(problem: SearchProblem, flat: NDArray[np.int32], nodes: IntArray) -> NDArray[np.int32]:
@@ -245,7 +248,8 @@ def _bounds(problem: SearchProblem, flat: NDArray[np.int32], nodes: IntArray) ->
     offset = (lvl * (rings * h * w) + tx * w + ty).astype(np.int32)
     idx = np.take(flat, ref, axis=0)
     idx += offset[:, None]
-    return np.take(problem.pyramid.reshape(-1), idx, mode="clip").sum(axis=1, dtype=np.int32)
+    bounds: NDArray[np.int32] = np.take(problem.pyramid.reshape(-1), idx, mode="clip").sum(axis=1, dtype=np.int32)
+    return bounds
 
 
 def branch_and_bound(problem: SearchProblem, batch_size: int) -> SearchResult:
@@ -300,8 +304,8 @@ def _children(problem: SearchProblem, nodes: IntArray, steps: list[IntArray]) ->
     """Split every node one level down (`_child_steps`), keeping the children inside the window."""
     levels = nodes[:, 0]
     parts = [(nodes[levels == lvl][:, None, :] + steps[lvl][None, :, :]).reshape(-1, 4) for lvl in np.unique(levels).tolist()]
-    out = np.concatenate(parts)
-    ok = (out[:, 1] < problem.n_rot) & (out[:, 2] <= problem.t_hi[0]) & (out[:, 3] <= problem.t_hi[1])
+    out: IntArray = np.concatenate(parts)
+    ok: NDArray[np.bool_] = (out[:, 1] < problem.n_rot) & (out[:, 2] <= problem.t_hi[0]) & (out[:, 3] <= problem.t_hi[1])
     return out[ok]
 
 

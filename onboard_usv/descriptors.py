@@ -7,8 +7,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from protocol.errors import WaterlineError
-
-FloatArray = NDArray[np.float64]
+from protocol.geometry import FloatArray
 
 
 def range_histogram(points: FloatArray, n_bins: int, r_max: float) -> FloatArray:
@@ -21,7 +20,8 @@ def range_histogram(points: FloatArray, n_bins: int, r_max: float) -> FloatArray
         return np.zeros(n_bins)
     r = np.minimum(np.hypot(pts[:, 0], pts[:, 1]), r_max)
     counts, _ = np.histogram(r, bins=n_bins, range=(0.0, r_max))
-    return counts / counts.max()
+    normalised: FloatArray = counts / counts.max()
+    return normalised
 
 
 class CandidateIndex:
@@ -62,7 +62,7 @@ class CandidateIndex:
         self._refresh()
         q = np.asarray(descriptor, dtype=np.float64)
         bound = np.inf if max_distance is None else max_distance
-        rows: list[FloatArray] = []
+        rows: list[NDArray[np.intp]] = []
         dists: list[FloatArray] = []
         if self._tree is not None:
             d, i = self._tree.query(q, k=min(k, self._n_tree), distance_upper_bound=bound)

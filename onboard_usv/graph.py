@@ -14,8 +14,9 @@ from __future__ import annotations
 
 import bisect
 import time
-from collections.abc import Hashable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import gtsam
 import numpy as np
@@ -23,14 +24,22 @@ import numpy as np
 from onboard_usv.closure import Closure
 from onboard_usv.graph_config import GraphConfig
 from onboard_usv.pcm import GraphError, OdometryChain
+from protocol.geometry import FloatArray
 from protocol.trajectory import Trajectory
 
 PoseLike = gtsam.Pose2 | tuple[float, float, float] | Sequence[float]
 _SYMBOL_CHARS = "uabcdefghijklmnopqrstvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ"
+# a factor's key: ("prior",), ("odo", robot, index_a, index_b) or ("lc", Closure.identity())
+FactorKey = tuple[Any, ...]
 
 
 def _pose2(p: PoseLike) -> gtsam.Pose2:
     return p if isinstance(p, gtsam.Pose2) else gtsam.Pose2(float(p[0]), float(p[1]), float(p[2]))
+
+
+def _robot_pair(robot_a: str, robot_b: str) -> tuple[str, str]:
+    """The two robots of a closure in sorted order: the key of their closure set."""
+    return (robot_a, robot_b) if robot_a <= robot_b else (robot_b, robot_a)
 
 
 @dataclass(frozen=True)
@@ -65,9 +74,9 @@ class MergedGraph:
         self._closures: dict[tuple[str, str], list[Closure]] = {}
         self._closures_dirty = False
         self._merged: set[str] = set()
-        self._active: dict[Hashable, gtsam.NonlinearFactor] = {}
-        self._new: dict[Hashable, gtsam.NonlinearFactor] = {}
-        self._gone: set[Hashable] = set()
+        self._active: dict[FactorKey, gtsam.NonlinearFactor] = {}
+        self._new: dict[FactorKey, gtsam.NonlinearFactor] = {}
+        self._gone: set[FactorKey] = set()
         self._new_values = gtsam.Values()
         self._chains: dict[str, OdometryChain] = {}
         self.timings: list[float] = []
@@ -146,6 +155,7 @@ class MergedGraph:
         if name not in self._merged:
             return True
         ref = prev if prev is not None else nxt
+        assert ref is not None  # a merged robot already had a keyframe before this one
         self._add_value(self.key(name, index), self._estimate_pose(self.key(name, ref)).compose(
             r.poses[ref].between(pose)))
         if prev is not None and nxt is not None:
@@ -155,7 +165,7 @@ class MergedGraph:
                 self._add_factor(("odo", name, a, b), self._odometry_factor(name, r, a, b))
         return True
 
-    def _step_covariance(self, r: _Robot, a: int, b: int) -> np.ndarray:
+    def _step_covariance(self, r: _Robot, a: int, b: int) -> FloatArray:
         """Covariance of the odometry a -> b (right perturbation, GTSAM order)."""
         ca, cb = r.covariances[a], r.covariances[b]
         if ca is None or cb is None or self.cfg.auv_odometry_covariance == "config":
@@ -168,7 +178,8 @@ class MergedGraph:
         ad = pa.between(pb).inverse().AdjointMap()
         rel = sb - ad @ sa @ ad.T
         vals, vecs = np.linalg.eigh(0.5 * (rel + rel.T))
-        return vecs @ np.diag(np.maximum(vals, 0.0)) @ vecs.T + np.diag(np.square(self.cfg.min_odometry_sigmas))
+        cov: FloatArray = vecs @ np.diag(np.maximum(vals, 0.0)) @ vecs.T + np.diag(np.square(self.cfg.min_odometry_sigmas))
+        return cov
 
     def _odometry_factor(self, name: str, r: _Robot, a: int, b: int) -> gtsam.NonlinearFactor:
         noise = gtsam.noiseModel.Gaussian.Covariance(self._step_covariance(r, a, b))
@@ -187,14 +198,14 @@ class MergedGraph:
                     covariance: np.ndarray | None = None) -> None:
         """Add one accepted loop closure between two received keyframes (any pair of robots, or one robot)."""
         c = Closure(robot_a, int(index_a), robot_b, int(index_b), _pose2(pose), covariance)
-        pair = tuple(sorted((robot_a, robot_b)))
+        pair = _robot_pair(robot_a, robot_b)
         self.set_closures(robot_a, robot_b, [*self._closures.get(pair, []), c])
 
     def set_closures(self, robot_a: str, robot_b: str, closures: Sequence[Closure]) -> None:
         """Replace the accepted closures between two robots (e.g. after PCM re-selects)."""
-        pair = tuple(sorted((robot_a, robot_b)))
+        pair = _robot_pair(robot_a, robot_b)
         for c in closures:
-            if tuple(sorted((c.robot_a, c.robot_b))) != pair:
+            if _robot_pair(c.robot_a, c.robot_b) != pair:
                 raise GraphError(f"closure {c.robot_a}->{c.robot_b} given for robot pair {pair}")
             for name, idx in ((c.robot_a, c.index_a), (c.robot_b, c.index_b)):
                 if idx not in self._robot(name).poses:
@@ -213,13 +224,15 @@ class MergedGraph:
             Closure(self.anchor, int(u), robot, int(a), _pose2(p), info) for a, u, p, info in closures])
 
     def _closure_factor(self, c: Closure) -> gtsam.NonlinearFactor:
+        noise: gtsam.noiseModel.Base
         if self.cfg.closure_noise == "information" and c.covariance is not None:
             noise = gtsam.noiseModel.Gaussian.Covariance(np.asarray(c.covariance, dtype=float))
         else:
             noise = gtsam.noiseModel.Diagonal.Sigmas(np.array(self.cfg.registration_sigmas))
         if self.cfg.robust_kernel != "none":
-            kernel = {"huber": gtsam.noiseModel.mEstimator.Huber, "cauchy": gtsam.noiseModel.mEstimator.Cauchy}
-            noise = gtsam.noiseModel.Robust.Create(kernel[self.cfg.robust_kernel].Create(self.cfg.robust_kernel_width),
+            kernel: dict[str, Callable[[float], gtsam.noiseModel.mEstimator.Base]] = {
+                "huber": gtsam.noiseModel.mEstimator.Huber.Create, "cauchy": gtsam.noiseModel.mEstimator.Cauchy.Create}
+            noise = gtsam.noiseModel.Robust.Create(kernel[self.cfg.robust_kernel](self.cfg.robust_kernel_width),
                                                    noise)
         return gtsam.BetweenFactorPose2(self.key(c.robot_a, c.index_a), self.key(c.robot_b, c.index_b), c.pose, noise)
 
@@ -289,15 +302,15 @@ class MergedGraph:
         params.setRelinearizeThreshold(self.cfg.relinearize_threshold)
         params.relinearizeSkip = self.cfg.relinearize_skip
         self._isam = gtsam.ISAM2(params)
-        self._isam_index: dict[Hashable, int] = {}
+        self._isam_index: dict[FactorKey, int] = {}
         self._estimate = gtsam.Values()
         self._n_values = 0
 
-    def _add_factor(self, fkey: Hashable, factor: gtsam.NonlinearFactor) -> None:
+    def _add_factor(self, fkey: FactorKey, factor: gtsam.NonlinearFactor) -> None:
         self._gone.discard(fkey)
         self._new[fkey] = factor
 
-    def _remove_factor(self, fkey: Hashable) -> None:
+    def _remove_factor(self, fkey: FactorKey) -> None:
         if self._new.pop(fkey, None) is None and fkey in self._active:
             self._gone.add(fkey)
 

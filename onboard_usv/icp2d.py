@@ -63,7 +63,8 @@ def refine(
     x = np.array(pose, dtype=np.float64)
     converged = False
     iterations = 0
-    for iterations in range(1, max_iterations + 1):
+    for _ in range(max_iterations):
+        iterations += 1
         r, jac, _ = _linearise(source, x, target, max_distance)
         if len(r) < 3:
             break

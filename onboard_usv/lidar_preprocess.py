@@ -21,7 +21,7 @@ Points = NDArray[np.floating]
 
 def crop_range(points: Points, min_range: float, max_range: float) -> Points:
     """Keep points whose distance from the sensor origin lies in [min_range, max_range]."""
-    r2 = np.einsum("ij,ij->i", points[:, :3], points[:, :3])
+    r2: Points = np.einsum("ij,ij->i", points[:, :3], points[:, :3])
     return points[(r2 >= min_range * min_range) & (r2 <= max_range * max_range)]
 
 

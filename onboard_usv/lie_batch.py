@@ -7,13 +7,13 @@ Every function takes arrays of shape ``(..., m, m)`` and works elementwise over 
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Callable
 
 import gtsam
 import numpy as np
 
-FloatArray = np.ndarray
+from protocol.geometry import FloatArray
 
 _SMALL = 1e-8
 
@@ -77,11 +77,11 @@ def _so3_log(r: FloatArray) -> FloatArray:
         axis=-2,
     )
     best = np.argmax(np.stack([trace, r00, r11, r22], axis=-1), axis=-1)
-    q = np.take_along_axis(candidates, best[..., None, None], axis=-2)[..., 0, :]
+    q: FloatArray = np.take_along_axis(candidates, best[..., None, None], axis=-2)[..., 0, :]
     q = q * np.where(q[..., :1] < 0.0, -1.0, 1.0)  # w >= 0: the angle in [0, pi]
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     v = q[..., 1:]
-    sin_half = np.linalg.norm(v, axis=-1)
+    sin_half: FloatArray = np.linalg.norm(v, axis=-1)
     theta = 2.0 * np.arctan2(sin_half, q[..., 0])
     small = sin_half < _SMALL
     scale = np.where(small, 2.0 / np.maximum(q[..., 0], _SMALL), theta / np.where(small, 1.0, sin_half))
@@ -124,13 +124,13 @@ class LieGroup:
         """Inverse of each homogeneous transform."""
         return _inverse(t)
 
-    def matrices(self, poses: list) -> FloatArray:
+    def matrices(self, poses: Sequence[gtsam.Pose2 | gtsam.Pose3]) -> FloatArray:
         """Stack GTSAM poses into an ``(n, m, m)`` array."""
         if not poses:
             return np.zeros((0, self.matrix_size, self.matrix_size))
         return np.stack([p.matrix() for p in poses])
 
-    def pose(self, matrix: FloatArray):
+    def pose(self, matrix: FloatArray) -> gtsam.Pose2 | gtsam.Pose3:
         """One homogeneous matrix back to a GTSAM pose."""
         m = np.asarray(matrix, dtype=float)
         if self.pose_type is gtsam.Pose2:

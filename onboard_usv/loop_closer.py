@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import cast
 
 import gtsam
 import numpy as np
@@ -201,7 +202,8 @@ class LoopCloser:
         if gate:
             self.stats.gate_passed += 1
             self.gated[robot].append(att)
-            cov = np.linalg.inv(res.information + 1e-9 * np.eye(3))
+            # numpy's stubs widen inv's result to floating[Any]; a float64 matrix inverts to float64
+            cov = cast(FloatArray, np.linalg.inv(res.information + 1e-9 * np.eye(3)))
             self.closures[robot].append(Closure(self.target_robot, tgt.index, robot, src.index, gtsam.Pose2(*res.pose), cov))
         return gate
 

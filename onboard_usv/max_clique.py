@@ -2,7 +2,19 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
+
+
+@dataclass(slots=True)
+class _Frame:
+    """One search frame: candidates in greedy-colour order with their colours, the next index, the candidate set."""
+
+    vertices: list[int]
+    colours: list[int]
+    k: int
+    candidates: int
 
 
 def _row_bitsets(adjacency: np.ndarray) -> list[int]:
@@ -43,8 +55,8 @@ def _search(adjacency: np.ndarray, at_least: int, stop_at: int) -> list[int] | N
     bound = at_least - 1  # a branch must beat this size to be explored
     clique: list[int] = []
 
-    def coloured(candidates: int) -> list[list[int] | int]:
-        """A search frame: the candidates in greedy-colour order with their colours, the next index, the set."""
+    def coloured(candidates: int) -> _Frame:
+        """The search frame of a candidate set (greedy colouring in vertex order)."""
         vertices: list[int] = []
         colours: list[int] = []
         uncoloured, colour = candidates, 0
@@ -58,19 +70,19 @@ def _search(adjacency: np.ndarray, at_least: int, stop_at: int) -> list[int] | N
                 uncoloured ^= low
                 vertices.append(v)
                 colours.append(colour)
-        return [vertices, colours, len(vertices) - 1, candidates]
+        return _Frame(vertices, colours, len(vertices) - 1, candidates)
 
     # depth-first with an explicit stack (a clique can be thousands of closures deep on a long mission)
     stack = [coloured((1 << n) - 1)]
     while stack:
         frame = stack[-1]
-        vertices, colours, k, candidates = frame  # type: ignore[misc]
+        vertices, colours, k, candidates = frame.vertices, frame.colours, frame.k, frame.candidates
         if k < 0 or len(clique) + colours[k] <= bound:
             stack.pop()  # this branch is exhausted or bounded: back to the parent's next vertex
             if stack:
                 parent = stack[-1]
-                parent[3] &= ~(1 << clique.pop())  # type: ignore[operator]
-                parent[2] -= 1  # type: ignore[operator]
+                parent.candidates &= ~(1 << clique.pop())
+                parent.k -= 1
             continue
         v = vertices[k]
         clique.append(v)
@@ -83,6 +95,6 @@ def _search(adjacency: np.ndarray, at_least: int, stop_at: int) -> list[int] | N
             if bound >= stop_at:
                 break
         clique.pop()
-        frame[3] = candidates & ~(1 << v)
-        frame[2] = k - 1
+        frame.candidates = candidates & ~(1 << v)
+        frame.k = k - 1
     return sorted(int(order[v]) for v in best) if best else None

@@ -15,7 +15,9 @@ from __future__ import annotations
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import TypeVar
 
+import gtsam
 import numpy as np
 from scipy.special import chdtri
 
@@ -25,6 +27,8 @@ from onboard_usv.lie_batch import LieGroup, lie_group_of
 from onboard_usv.max_clique import maximum_clique
 from protocol.errors import WaterlineError
 from protocol.geometry import FloatArray
+
+_Pose = TypeVar("_Pose", gtsam.Pose2, gtsam.Pose3)
 
 
 class GraphError(WaterlineError):
@@ -46,7 +50,9 @@ class OdometryChain:
     cumulative: FloatArray
 
     @classmethod
-    def from_poses(cls, keys: Sequence[int], poses: Sequence, edge_covariances: Sequence[FloatArray]) -> OdometryChain:
+    def from_poses(
+        cls, keys: Sequence[int], poses: Sequence[gtsam.Pose2 | gtsam.Pose3], edge_covariances: Sequence[FloatArray]
+    ) -> OdometryChain:
         """Chain from absolute poses (ascending keys) and the covariance of each step ``keys[k] -> keys[k+1]``."""
         if not poses:
             raise GraphError("an odometry chain needs at least one pose")
@@ -65,7 +71,7 @@ class OdometryChain:
 
     @classmethod
     def from_betweens(
-        cls, keys: Sequence[int], first_pose, betweens: Sequence, covariances: Sequence[FloatArray]
+        cls, keys: Sequence[int], first_pose: _Pose, betweens: Sequence[_Pose], covariances: Sequence[FloatArray]
     ) -> OdometryChain:
         """Chain from a first pose and the odometry measurements between consecutive keys (g2o / factor form)."""
         poses = [first_pose]
@@ -95,7 +101,8 @@ class OdometryChain:
 def _ordered_difference(c: FloatArray, i: np.ndarray, j: np.ndarray) -> FloatArray:
     """``cumulative[max] - cumulative[min]`` elementwise: covariance of the odometry between rows i and j."""
     sign = np.where(j >= i, 1.0, -1.0)[:, None, None]
-    return sign * (c[j] - c[i])
+    diff: FloatArray = sign * (c[j] - c[i])
+    return diff
 
 
 @dataclass(frozen=True)
@@ -161,7 +168,8 @@ def _offsets(group: LieGroup, closures: list[Closure], chain_a: OdometryChain, c
 
 
 def _mahalanobis_sq(r: FloatArray, cov: FloatArray) -> FloatArray:
-    return np.einsum("...i,...i->...", r, np.linalg.solve(cov, r[..., None])[..., 0])
+    d2: FloatArray = np.einsum("...i,...i->...", r, np.linalg.solve(cov, r[..., None])[..., 0])
+    return d2
 
 
 def _odometry_distances(group: LieGroup, off: _Offsets, chain: OdometryChain) -> FloatArray:
@@ -246,7 +254,8 @@ def _pair_distances_se2(
     i11, i12, i22 = k00 * k22 - k02 * k02, k01 * k02 - k00 * k12, k00 * k11 - k01 * k01
     det = k00 * i00 + k01 * i01 + k02 * i02
     quad = i00 * r0 * r0 + i11 * r1 * r1 + i22 * r2 * r2 + 2 * (i01 * r0 * r1 + i02 * r0 * r2 + i12 * r1 * r2)
-    return quad / det
+    d2: FloatArray = quad / det
+    return d2
 
 
 def _normalised(c: Closure, group: LieGroup, first: str) -> Closure:
@@ -273,19 +282,19 @@ def pcm_select(closures: Sequence[Closure], chains: Mapping[str, OdometryChain],
     group = lie_group_of(closures[0].pose) if n else None
     dof = group.dim if group else 3
     pair_bound, odo_bound = pcm_bounds(cfg, dof)
-    if not cfg.enabled or n == 0:
+    if group is None or not cfg.enabled:
         ms = (time.perf_counter() - t0) * 1e3
         return PcmResult(tuple(range(n)), (), consistency, distances, odo, pair_bound, odo_bound, PcmTimings(ms, 0.0, ms))
 
     groups: dict[tuple[str, str], list[int]] = {}
-    for idx, c in enumerate(closures):
+    for k, c in enumerate(closures):
         if lie_group_of(c.pose) is not group:
             raise GraphError("all closures passed to pcm_select must share one pose type")
         for robot in (c.robot_a, c.robot_b):
             if robot not in chains:
                 raise GraphError(f"no odometry chain for robot {robot!r}")
         pair = (c.robot_b, c.robot_a) if (c.robot_b, c.robot_a) in groups else (c.robot_a, c.robot_b)
-        groups.setdefault(pair, []).append(idx)
+        groups.setdefault(pair, []).append(k)
 
     odometry_rejected: list[int] = []
     survivors: dict[tuple[str, str], np.ndarray] = {}

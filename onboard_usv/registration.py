@@ -310,6 +310,6 @@ def _tangent_information(pose: Pose2, hessian: FloatArray, residual_var: float) 
     """J^T J / sigma^2 moved from the (x, y, theta) parameters to Pose2's local tangent (dt = R v, dtheta = w)."""
     c, s = math.cos(pose[2]), math.sin(pose[2])
     b = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    info = b.T @ hessian @ b / residual_var
+    info: FloatArray = b.T @ hessian @ b / residual_var
     return 0.5 * (info + info.T)
 

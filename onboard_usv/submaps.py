@@ -3,12 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
 
 from protocol.errors import WaterlineError
-from protocol.geometry import se2_between, transform_points_2d
-
-FloatArray = NDArray[np.float64]
+from protocol.geometry import FloatArray, se2_between, transform_points_2d
 
 
 def voxel_downsample_2d(points: FloatArray, cell: float) -> FloatArray:
@@ -24,7 +21,8 @@ def voxel_downsample_2d(points: FloatArray, cell: float) -> FloatArray:
     _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
     sx = np.bincount(inverse, weights=pts[:, 0], minlength=len(counts))
     sy = np.bincount(inverse, weights=pts[:, 1], minlength=len(counts))
-    return np.column_stack((sx, sy)) / counts[:, None]
+    centroids: FloatArray = np.column_stack((sx, sy)) / counts[:, None]
+    return centroids
 
 
 def build_submap(

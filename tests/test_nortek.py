@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import struct
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -61,7 +61,7 @@ def test_real_pass_record():
     bt = decode_df21(PASS)
     assert isinstance(bt, BottomTrack) and bt.kind == "bottom_track"
     assert bt.serial == 100996 and bt.version == 1 and bt.n_beams == 4
-    assert bt.time == datetime(2019, 8, 8, 14, 49, 21, tzinfo=timezone.utc)
+    assert bt.time == datetime(2019, 8, 8, 14, 49, 21, tzinfo=UTC)
     assert bt.status == 0x20000000 and bt.error == 0
     assert not (bt.x_valid or bt.y_valid or bt.z1_valid or bt.z2_valid)
     assert not any(bt.beam_vel_valid + bt.beam_dist_valid + bt.beam_fom_valid + bt.xyz_fom_valid)
@@ -120,7 +120,7 @@ def test_ascii_fields():
     assert bt9.status == 0x000FFFFF and bt9.stamp == 1452244916.7508
     bt0 = decode_sentence(next(iter(VECTORS)))
     assert bt0.beam == 1 and bt0.beam_velocity == -32.768 and not bt0.valid
-    assert bt0.time == datetime(2021, 7, 4, 13, 13, 35, 334100, tzinfo=timezone.utc)  # pynmea2's reading
+    assert bt0.time == datetime(2021, 7, 4, 13, 13, 35, 334100, tzinfo=UTC)  # pynmea2's reading
 
 
 def test_tagged_sentence():
@@ -157,7 +157,7 @@ def test_encode_df21_valid_round_trip():
 
 
 def test_encode_df21_invalid_matches_the_real_record():
-    stamp = datetime(2019, 8, 8, 14, 49, 21, 1000, tzinfo=timezone.utc).timestamp()
+    stamp = datetime(2019, 8, 8, 14, 49, 21, 1000, tzinfo=UTC).timestamp()
     rec = encode_df21(serial=100996, stamp_unix=stamp, vel_xyz=np.zeros(3), valid=False, dist_beam=np.zeros(4),
                       sound_speed=1500.0, temperature=21.96429443359375, pressure=0.057500001043081284)
     bt, real = decode_df21(rec), decode_df21(PASS)

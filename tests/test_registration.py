@@ -219,7 +219,7 @@ def test_cached_targets_give_identical_results():
     for case in cases:
         # several sources against one target: the later ones reuse the filtered grids the earlier ones built
         sources = [case.source, case.source[::2], transform_points_2d((1.0, -2.0, 0.5), case.source)]
-        for k, src in enumerate(sources):
+        for src in sources:
             for window in (None, RotationWindow(case.truth[2], math.radians(20.0))):
                 fresh = register(src, case.target, CFG, rotation_window=window)
                 cached = register(src, cache.get(case.name, case.target), CFG, rotation_window=window)

@@ -143,7 +143,7 @@ def _stream(info: MissionInfo, robot: str, sensor: str, duration_s: float, cfg: 
         return
     if sensor == "oculus":
         times = _sample_times(cfg.sonar.ping_rate_hz, duration_s, float(rng.uniform(0, 1 / cfg.sonar.ping_rate_hz)))
-        for i, t in enumerate(times):
+        for i in range(len(times)):
             yield from emit(times[i:i + 1], sonar_pings(world, traj, ext, times[i:i + 1], cfg.sonar, rng, i + 1))
         return
     rate = {"dvl": cfg.dvl.rate_hz, "imu": cfg.imu.rate_hz, "depth": cfg.depth.rate_hz,
