@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
+import gtsam
 import numpy as np
 
 from protocol.geometry import FloatArray
@@ -21,7 +21,7 @@ class Closure:
     index_a: int
     robot_b: str
     index_b: int
-    pose: Any  # gtsam.Pose2 | gtsam.Pose3 (GTSAM ships no type stubs)
+    pose: gtsam.Pose2 | gtsam.Pose3
     covariance: FloatArray | None = None
 
     def identity(self) -> tuple[object, ...]:

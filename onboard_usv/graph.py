@@ -30,11 +30,18 @@ from protocol.trajectory import Trajectory
 PoseLike = gtsam.Pose2 | tuple[float, float, float] | Sequence[float]
 _SYMBOL_CHARS = "uabcdefghijklmnopqrstvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ"
 # a factor's key: ("prior",), ("odo", robot, index_a, index_b) or ("lc", Closure.identity())
-FactorKey = tuple[Any, ...]
+_FactorKey = tuple[Any, ...]
 
 
 def _pose2(p: PoseLike) -> gtsam.Pose2:
     return p if isinstance(p, gtsam.Pose2) else gtsam.Pose2(float(p[0]), float(p[1]), float(p[2]))
+
+
+def _closure_pose2(c: Closure) -> gtsam.Pose2:
+    """The closure's pose; the merged graph is planar, so a Pose3 closure is a GraphError."""
+    if not isinstance(c.pose, gtsam.Pose2):
+        raise GraphError(f"closure {c.robot_a}->{c.robot_b} carries a {type(c.pose).__name__}, the graph needs Pose2")
+    return c.pose
 
 
 def _robot_pair(robot_a: str, robot_b: str) -> tuple[str, str]:
@@ -74,9 +81,9 @@ class MergedGraph:
         self._closures: dict[tuple[str, str], list[Closure]] = {}
         self._closures_dirty = False
         self._merged: set[str] = set()
-        self._active: dict[FactorKey, gtsam.NonlinearFactor] = {}
-        self._new: dict[FactorKey, gtsam.NonlinearFactor] = {}
-        self._gone: set[FactorKey] = set()
+        self._active: dict[_FactorKey, gtsam.NonlinearFactor] = {}
+        self._new: dict[_FactorKey, gtsam.NonlinearFactor] = {}
+        self._gone: set[_FactorKey] = set()
         self._new_values = gtsam.Values()
         self._chains: dict[str, OdometryChain] = {}
         self.timings: list[float] = []
@@ -234,7 +241,7 @@ class MergedGraph:
                 "huber": gtsam.noiseModel.mEstimator.Huber.Create, "cauchy": gtsam.noiseModel.mEstimator.Cauchy.Create}
             noise = gtsam.noiseModel.Robust.Create(kernel[self.cfg.robust_kernel](self.cfg.robust_kernel_width),
                                                    noise)
-        return gtsam.BetweenFactorPose2(self.key(c.robot_a, c.index_a), self.key(c.robot_b, c.index_b), c.pose, noise)
+        return gtsam.BetweenFactorPose2(self.key(c.robot_a, c.index_a), self.key(c.robot_b, c.index_b), _closure_pose2(c), noise)
 
     def _sync_closures(self) -> tuple[bool, bool]:
         """Merge newly connected robots, diff the active closure set. Returns (robot joined, robot lost)."""
@@ -271,11 +278,12 @@ class MergedGraph:
     def _merge(self, name: str, c: Closure) -> None:
         """Initialise robot ``name`` into the merged frame through closure c and add its keyframes and odometry."""
         r = self._robot(name)
+        pose = _closure_pose2(c)
         if c.robot_b == name:
-            g = self._estimate_pose(self.key(c.robot_a, c.index_a)).compose(c.pose)
+            g = self._estimate_pose(self.key(c.robot_a, c.index_a)).compose(pose)
             offset = g.compose(r.poses[c.index_b].inverse())
         else:
-            g = self._estimate_pose(self.key(c.robot_b, c.index_b)).compose(c.pose.inverse())
+            g = self._estimate_pose(self.key(c.robot_b, c.index_b)).compose(pose.inverse())
             offset = g.compose(r.poses[c.index_a].inverse())
         self._merged.add(name)
         for i in r.indices:
@@ -302,15 +310,15 @@ class MergedGraph:
         params.setRelinearizeThreshold(self.cfg.relinearize_threshold)
         params.relinearizeSkip = self.cfg.relinearize_skip
         self._isam = gtsam.ISAM2(params)
-        self._isam_index: dict[FactorKey, int] = {}
+        self._isam_index: dict[_FactorKey, int] = {}
         self._estimate = gtsam.Values()
         self._n_values = 0
 
-    def _add_factor(self, fkey: FactorKey, factor: gtsam.NonlinearFactor) -> None:
+    def _add_factor(self, fkey: _FactorKey, factor: gtsam.NonlinearFactor) -> None:
         self._gone.discard(fkey)
         self._new[fkey] = factor
 
-    def _remove_factor(self, fkey: FactorKey) -> None:
+    def _remove_factor(self, fkey: _FactorKey) -> None:
         if self._new.pop(fkey, None) is None and fkey in self._active:
             self._gone.add(fkey)
 
