@@ -189,3 +189,6 @@ def test_bad_closure_inputs_raise():
         graph.add_inter_robot("auv9", 5, 0, (0, 0, 0))
     with pytest.raises(GraphError):
         graph.set_closures("usv", "auv9", [Closure("usv", 0, "auv8", 0, gtsam.Pose2())])
+    graph.set_closures("usv", "auv9", [Closure("usv", 0, "auv9", 0, gtsam.Pose3())])
+    with pytest.raises(GraphError, match="Pose3"):
+        graph.update()  # the planar graph cannot take a 3-D closure
