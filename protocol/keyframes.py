@@ -20,6 +20,9 @@ class KeyframeConfig(BaseModel):
     min_interval_s: float = Field(1.0, ge=0, description="At most one keyframe per this many seconds (lineage 1 s).")
 
 
+_SLACK_S = 1e-6
+
+
 class KeyframeSelector:
     """Feed poses in time order; ``offer`` says whether this one is a keyframe (the first always is)."""
 
@@ -32,7 +35,9 @@ class KeyframeSelector:
         """True (and remember it) if the pose at time t is a keyframe."""
         if self.last is not None:
             t0, (x0, y0, th0) = self.last
-            if t - t0 < self.cfg.min_interval_s:
+            # a microsecond of slack: stamps are absolute (~1.7e9 s), so an interval of exactly min_interval_s
+            # (10 Hz revolutions) must not flip with the rounding of a clock offset
+            if t - t0 < self.cfg.min_interval_s - _SLACK_S:
                 return False
             moved = math.hypot(pose[0] - x0, pose[1] - y0) >= self.cfg.translation_m
             turned = abs(float(wrap_angle(pose[2] - th0))) >= self.cfg.rotation_rad

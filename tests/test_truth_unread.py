@@ -1,5 +1,7 @@
-"""The estimator never reads ground truth: a mission with its ``/<robot>/ground_truth`` channels and its truth
-metadata (``waterline.clock_offsets``) removed replays to byte-identical trajectories and closures."""
+"""The estimator never reads ground truth: a mission with its ``/<robot>/ground_truth`` channels removed replays
+to byte-identical trajectories and closures. (The robots' clock offsets, ``waterline.clock_offsets``, are kept:
+they are the simulated acoustic link's input; that the estimate does not depend on them is
+tests/test_clock_invariance.py.)"""
 
 from __future__ import annotations
 
@@ -14,22 +16,18 @@ from tools.config import WaterlineConfig
 from tools.mission_replay import run_replay
 from tools.sim.cli import sim
 
-TRUTH_METADATA = frozenset({"waterline.clock_offsets"})
-
-
 def is_truth_topic(topic: str) -> bool:
     return topic.count("/") == 2 and topic.endswith("/ground_truth")
 
 
 def strip_truth(src: Path, dst: Path) -> int:
-    """Copy ``src`` to ``dst`` (messages in file order, metadata) without ground-truth channels or truth
-    metadata; returns how many messages were left out."""
+    """Copy ``src`` to ``dst`` (messages in file order, metadata) without ground-truth channels; returns how many
+    messages were left out."""
     dropped = 0
     with open(src, "rb") as f, McapWriter(dst) as out:
         reader = make_reader(f)
         for record in reader.iter_metadata():
-            if record.name not in TRUTH_METADATA:
-                out.add_metadata(record.name, record.metadata)
+            out.add_metadata(record.name, record.metadata)
         for schema, channel, message in reader.iter_messages(log_time_order=False):
             if is_truth_topic(channel.topic):
                 dropped += 1

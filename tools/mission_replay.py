@@ -1,13 +1,16 @@
 """Replay a mission from recordings: every AUV half and the USV half, the acoustic link recorded or simulated.
 
-Messages from all files are merged by log time and driven through the one run loop (tools.run_loop). Each AUV's
-units go to its ``AuvPipeline``. The USV hears the link one of two ways (``link``):
+Messages from all files are merged in time and driven through the one run loop (tools.run_loop): by log time
+when the robots share a clock, else on the reference clock of the recordings' ``waterline.clock_offsets`` (each
+robot stamps with its own clock; the offsets, simulation only, serve the link simulation, never the estimator).
+Each AUV's units go to its ``AuvPipeline``. The USV hears the link one of two ways (``link``):
 
 - ``recorded``: the ``/<usv>/modem/rx`` frames in the files (a USV's own field or live recording) reach the
   ``UsvPipeline`` at their log times, as they were heard; what the AUV halves send here goes nowhere;
 - ``simulated``: recorded modem frames are left out and the frames the AUV halves send cross a simulated
-  ``AcousticLink`` (bandwidth, latency, loss, duplication, reordering, bit flips), reaching the USV as
-  ``/<usv>/modem/rx`` at their arrival time;
+  acoustic channel that all AUVs share in TDMA slots (``replay.link``: bit rate, slots, range delay and loss,
+  duplication, reordering, bit flips; tools.link.SharedChannel), reaching the USV as ``/<usv>/modem/rx`` at
+  their arrival time in its clock;
 - ``auto``: ``recorded`` when the files hold ``/<usv>/modem/rx``, else ``simulated``.
 
 Ground truth is never read here. The growing estimate is published every ``outputs.snapshot_s`` into
@@ -16,8 +19,9 @@ Ground truth is never read here. The growing estimate is published every ``outpu
 
 from __future__ import annotations
 
+import heapq
 import logging
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Literal
 
@@ -30,7 +34,8 @@ from onboard_auv.pipeline import AuvPipeline
 from onboard_usv.pipeline import UsvPipeline
 from protocol.errors import WaterlineError
 from tools.config import WaterlineConfig
-from tools.link import AcousticLink
+from tools.clocks import CLOCK_OFFSETS_METADATA, ClockModel
+from tools.link import SharedChannel
 from tools.results_mcap import MessageOut, ResultsMcap, SnapshotPublisher, Snapshots
 from tools.run_loop import Pipeline, run
 from tools.run_outputs import LinkSource, ReplayResult, write_outputs
@@ -57,23 +62,60 @@ def mission_duration(paths: Sequence[Path]) -> float:
     return (max(ends) - min(starts)) * 1e-9 if starts else 0.0
 
 
-class SimulatedLinks:
-    """A ``Sink`` of the AUVs' ``modem/tx`` frames that delivers them to the USV later as ``modem/rx``."""
+class SimulatedChannel:
+    """A ``Sink`` of the AUVs' ``modem/tx`` frames: one shared acoustic channel (tools.link.SharedChannel) that
+    delivers them to the USV later as ``modem/rx``, stamped in the USV's clock. Each robot stamps with its own
+    clock; ``clocks`` (the recordings' ``waterline.clock_offsets``, simulation only) puts the frames on the
+    channel's reference clock and back. The estimator never sees it."""
 
-    def __init__(self, usv: str, links: dict[str, AcousticLink]) -> None:
-        self.links = links
+    def __init__(self, usv: str, channel: SharedChannel, clocks: ClockModel | None) -> None:
+        self.usv = usv
+        self.channel = channel
+        self.clocks = clocks
         self._rx_topic = robot_topic(usv, MODEM_RX)
 
-    def write(self, msg: RawMessage) -> None:
-        if msg.channel == MODEM_TX and msg.robot in self.links:
-            self.links[msg.robot].send(msg.data, msg.log_time * 1e-9)
+    def _reference_s(self, robot: str, t_ns: int) -> float:
+        return t_ns * 1e-9 if self.clocks is None else self.clocks.to_reference(robot, t_ns * 1e-9)
 
-    def due(self, t_ns: int | None) -> list[RawMessage]:
-        t = float("inf") if t_ns is None else t_ns * 1e-9
-        return [RawMessage(self._rx_topic, frame, int(round(t_arr * 1e9))) for link in self.links.values() for t_arr, frame in link.deliver_until(t)]
+    def write(self, msg: RawMessage) -> None:
+        if msg.channel == MODEM_TX and msg.robot in self.channel.stats:
+            self.channel.send(msg.robot, msg.data, self._reference_s(msg.robot, msg.log_time))
+
+    def due(self, t_ref_ns: int | None) -> list[RawMessage]:
+        t = float("inf") if t_ref_ns is None else t_ref_ns * 1e-9
+        out = []
+        for t_arr, _robot, frame in self.channel.deliver_until(t):
+            t_usv = t_arr if self.clocks is None else self.clocks.to_robot(self.usv, t_arr)
+            out.append(RawMessage(self._rx_topic, frame, int(round(t_usv * 1e9))))
+        return out
 
     def close(self) -> None:
         pass
+
+
+def clock_model(paths: Sequence[Path]) -> ClockModel | None:
+    """The robots' clocks of recordings that carry ``waterline.clock_offsets`` (None: one clock for all)."""
+    from mcap.reader import make_reader
+
+    for p in paths:
+        try:
+            with open(p, "rb") as f:
+                if any(m.name == CLOCK_OFFSETS_METADATA for m in make_reader(f).iter_metadata()):
+                    return ClockModel.from_recordings(paths)
+        except Exception:  # noqa: BLE001 - a truncated file has no metadata index: it just gives no clocks
+            continue
+    return None
+
+
+def _in_reference_order(paths: Sequence[Path], src: ReplaySource, clocks: ClockModel, follow_s: float) -> Iterator[RawMessage]:
+    """The recordings' units merged on the reference clock: each robot's units stay in their own order."""
+    by_robot: dict[str, list[str]] = {}
+    for topic in sorted(recorded_topics(src)):
+        by_robot.setdefault(topic.split("/")[1], []).append(topic)
+    streams = [((clocks.to_reference(robot, m.log_time * 1e-9), k, m) for m in ReplaySource(paths, topics, follow_s))
+               for k, (robot, topics) in enumerate(sorted(by_robot.items()))]
+    for _, _, m in heapq.merge(*streams, key=lambda e: (e[0], e[1])):
+        yield m
 
 
 def recorded_topics(src: ReplaySource) -> set[str]:
@@ -101,9 +143,9 @@ def link_source(src: ReplaySource, usv: str, choice: LinkChoice) -> LinkSource:
     return "recorded" if choice == "recorded" or (choice == "auto" and has_rx) else "simulated"
 
 
-def _units(src: ReplaySource, usv: str, source: LinkSource) -> Iterator[RawMessage]:
+def _units(units: Iterable[RawMessage], usv: str, source: LinkSource) -> Iterator[RawMessage]:
     """The recordings' units: sensors always; the USV's received frames only when the link is the recorded one."""
-    for m in src:
+    for m in units:
         if m.channel == MODEM_TX or (m.channel == MODEM_RX and (source == "simulated" or m.robot != usv)):
             continue
         yield m
@@ -127,17 +169,21 @@ def run_replay(paths: Sequence[Path], out_dir: Path, cfg: WaterlineConfig, progr
     auv_pipes = {r: AuvPipeline(r, ids[r], src.info, cfg.auv, cfg.frames) for r in auvs}
     usv_pipe = UsvPipeline(usv, src.info, cfg.usv, cfg.frames, {i: r for r, i in ids.items()})
     rng = np.random.default_rng(cfg.replay.seed)
-    links = SimulatedLinks(usv, {r: AcousticLink(cfg.replay.link, rng) for r in auvs}) if source == "simulated" else None
+    clocks = clock_model(paths)
+    links = SimulatedChannel(usv, SharedChannel(cfg.replay.link, auvs, rng), clocks) if source == "simulated" and auvs else None
 
-    def link_stats() -> dict[str, dict[str, int]]:
-        return {r: lk.stats.as_dict() for r, lk in links.links.items()} if links is not None else {}
+    def link_stats() -> dict[str, dict[str, float]]:
+        return links.channel.as_dict() if links is not None else {}
 
     out_dir.mkdir(parents=True, exist_ok=True)
     publisher = SnapshotPublisher(src.info, cfg.outputs, [ResultsMcap(out_dir / "results.mcap"), *view])
     snaps = Snapshots(usv, usv_pipe.result, publisher, link_stats)
     pipelines: dict[str, Pipeline] = {usv: usv_pipe, **auv_pipes}
     try:
-        stats = run(_units(src, usv, source), pipelines, [snaps] if links is None else [links, snaps], progress=progress)
+        units: Iterable[RawMessage] = src if clocks is None else _in_reference_order(paths, src, clocks, cfg.replay.follow_s)
+        reference = None if clocks is None else (lambda m: int(round(clocks.to_reference(m.robot, m.log_time * 1e-9) * 1e9)))
+        stats = run(_units(units, usv, source), pipelines, [snaps] if links is None else [links, snaps], progress=progress,
+                    reference_ns=reference)
     except BaseException:
         publisher.close()
         raise

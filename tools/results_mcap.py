@@ -313,8 +313,9 @@ class ResultsMcap:
 
 
 class Snapshots:
-    """A run-loop ``Sink`` that publishes ``result()`` every ``outputs.snapshot_s`` of log time and counts the
-    modem frames the USV hears; ``finish(res)`` publishes the final state and closes the outputs."""
+    """A run-loop ``Sink`` that publishes ``result()`` every ``outputs.snapshot_s`` of the USV's log time (its
+    own units' clock) and counts the modem frames the USV hears; ``finish(res)`` publishes the final state and
+    closes the outputs."""
 
     def __init__(self, usv: str, result: Callable[[], UsvResult], publisher: SnapshotPublisher,
                  link_stats: Callable[[], Mapping[str, Mapping[str, int]]] | None = None) -> None:
@@ -325,9 +326,13 @@ class Snapshots:
         self.link = LinkUse()
         self._period_ns = int(round(publisher.cfg.snapshot_s * 1e9))
         self._next_ns: int | None = None
+        self.last_ns: int | None = None  # the USV's latest log time
 
     def write(self, msg: RawMessage) -> None:
-        if msg.robot == self.usv and msg.channel == MODEM_RX:
+        if msg.robot != self.usv:
+            return
+        self.last_ns = msg.log_time
+        if msg.channel == MODEM_RX:
             self.link.frames += 1
             self.link.bytes += len(msg.data)
         if self._next_ns is None:

@@ -3,7 +3,9 @@
 Every unit goes to every sink (a recorder keeps it; a modem or a simulated link takes only the frames it
 carries) and to the pipeline of its robot; what a pipeline emits (an AUV's ``modem/tx`` frames) goes to every
 sink too. Sinks that deliver units later (the simulated acoustic link) are polled before each unit, so a frame
-reaches the USV at its arrival time in log-time order.
+reaches the USV at its arrival time. Units come in the order of one clock: their log time when the robots share
+one (live, one robot), or a reference clock that ``reference_ns`` maps each robot's log time to (a replay of
+robots with their own clocks).
 """
 
 from __future__ import annotations
@@ -28,14 +30,15 @@ class Pipeline(Protocol):
 
 @runtime_checkable
 class Delivering(Protocol):
-    """A sink that hands units back later: everything due at or before ``t_ns`` (all of it for None)."""
+    """A sink that hands units back later: everything due at or before reference time ``t_ref_ns`` (all of it
+    for None)."""
 
-    def due(self, t_ns: int | None) -> list[RawMessage]: ...
+    def due(self, t_ref_ns: int | None) -> list[RawMessage]: ...
 
 
 @dataclass(slots=True)
 class RunStats:
-    """Log-time span of the units seen and the wall time the run took."""
+    """Span of the units seen (in the run's clock) and the wall time the run took."""
 
     units: int = 0
     first_ns: int | None = None
@@ -52,8 +55,9 @@ class RunStats:
 
 
 def run(units: Iterable[RawMessage], pipelines: Mapping[str, Pipeline], sinks: Sequence[Sink] = (), *,
-        progress: Progress | None = None) -> RunStats:
-    """Drive ``units`` (in log-time order) through the pipelines (by robot) and sinks; finish every pipeline."""
+        progress: Progress | None = None, reference_ns: Callable[[RawMessage], int] | None = None) -> RunStats:
+    """Drive ``units`` (in the order of ``reference_ns``, by default their log time) through the pipelines (by
+    robot) and sinks; finish every pipeline."""
     stats = RunStats()
     delivering = [s for s in sinks if isinstance(s, Delivering)]
 
@@ -68,16 +72,17 @@ def run(units: Iterable[RawMessage], pipelines: Mapping[str, Pipeline], sinks: S
 
     wall0 = time.perf_counter()
     for msg in units:
+        t_ns = msg.log_time if reference_ns is None else reference_ns(msg)
         if stats.first_ns is None:
-            stats.first_ns, wall0 = msg.log_time, time.perf_counter()
-        stats.last_ns = msg.log_time
+            stats.first_ns, wall0 = t_ns, time.perf_counter()
+        stats.last_ns = t_ns
         stats.units += 1
         for d in delivering:
-            for late in d.due(msg.log_time):
+            for late in d.due(t_ns):
                 route(late)
         route(msg)
         if progress is not None:
-            progress((msg.log_time - stats.first_ns) * 1e-9)
+            progress((t_ns - stats.first_ns) * 1e-9)
     for d in delivering:
         for late in d.due(None):
             route(late)

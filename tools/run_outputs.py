@@ -63,7 +63,7 @@ def write_outputs(out_dir: Path, res: UsvResult, run: RunStats, cfg: WaterlineCo
     out_dir.mkdir(parents=True, exist_ok=True)
     if snapshots is None:
         snapshots = Snapshots(usv, lambda: res, SnapshotPublisher(RobotInfo({}), cfg.outputs, [ResultsMcap(out_dir / "results.mcap")]))
-    view = snapshots.finish(res, run.last_ns or 0)
+    view = snapshots.finish(res, snapshots.last_ns if snapshots.last_ns is not None else run.last_ns or 0)
     auvs = list(res.auv_keyframes)
     unmerged = [r for r in auvs if r not in res.merged]
     trajectories = view.trajectories
