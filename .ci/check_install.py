@@ -26,7 +26,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 SMOKE = "python -m pytest -q -p no:cacheprovider tests/test_config.py tests/test_frames.py"
 IMPORTS = (
-    "python -c \"import importlib.metadata as m, gtsam, kiss_icp, cv2, numpy, scipy, mcap, rosbags; "
+    'python -c "import importlib.metadata as m, gtsam, kiss_icp, cv2, numpy, scipy, mcap, rosbags; '
     "print(*(f'{d} {m.version(d)}' for d in ('gtsam', 'kiss-icp', 'opencv-python-headless', 'numpy', 'setuptools')), sep=', ')\""
 )
 
@@ -68,7 +68,9 @@ def copy_tree(dest: Path) -> None:
     """The tracked and untracked-but-not-ignored files of the working tree (what a fresh clone would hold)."""
     files = subprocess.run(
         ["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"],
-        cwd=ROOT, capture_output=True, check=True,
+        cwd=ROOT,
+        capture_output=True,
+        check=True,
     ).stdout.split(b"\0")
     for name in filter(None, files):
         src = ROOT / os.fsdecode(name)

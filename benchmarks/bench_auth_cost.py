@@ -36,21 +36,23 @@ def rows(tag: int, message: bytes) -> list[dict[str, float]]:
             for f in fragment(message, 1, 10_000 + i, keyed):
                 r.feed(f, 0.0)
         t_feed = (time.perf_counter() - t0) / ((n // len(fk) + 1) * len(fk)) * 1e6
-        out.append({
-            "frame_B": size,
-            "tag_B": keyed.tag_bytes,
-            "payload_B_plain": plain.payload_capacity,
-            "payload_B_keyed": keyed.payload_capacity,
-            "tag_share_of_frame": keyed.tag_bytes / size,
-            "payload_lost": 1 - keyed.payload_capacity / plain.payload_capacity,
-            "message_B": len(message),
-            "frames_plain": len(fp),
-            "frames_keyed": len(fk),
-            "wire_B_plain": len(fp) * size,
-            "wire_B_keyed": len(fk) * size,
-            "fragment_us_per_frame": t_frag,
-            "verify_us_per_frame": t_feed,
-        })
+        out.append(
+            {
+                "frame_B": size,
+                "tag_B": keyed.tag_bytes,
+                "payload_B_plain": plain.payload_capacity,
+                "payload_B_keyed": keyed.payload_capacity,
+                "tag_share_of_frame": keyed.tag_bytes / size,
+                "payload_lost": 1 - keyed.payload_capacity / plain.payload_capacity,
+                "message_B": len(message),
+                "frames_plain": len(fp),
+                "frames_keyed": len(fk),
+                "wire_B_plain": len(fp) * size,
+                "wire_B_keyed": len(fk) * size,
+                "fragment_us_per_frame": t_frag,
+                "verify_us_per_frame": t_feed,
+            }
+        )
     return out
 
 
@@ -59,8 +61,20 @@ def main() -> None:
     ap.add_argument("--tag", type=int, default=4, help="tag length in bytes (4..15)")
     args = ap.parse_args()
     msg = encode_message(message_from_json(json.loads(EXAMPLE.read_text())))
-    cols = ("frame_B", "tag_B", "payload_B_plain", "payload_B_keyed", "payload_lost", "message_B", "frames_plain", "frames_keyed",
-            "wire_B_plain", "wire_B_keyed", "fragment_us_per_frame", "verify_us_per_frame")
+    cols = (
+        "frame_B",
+        "tag_B",
+        "payload_B_plain",
+        "payload_B_keyed",
+        "payload_lost",
+        "message_B",
+        "frames_plain",
+        "frames_keyed",
+        "wire_B_plain",
+        "wire_B_keyed",
+        "fragment_us_per_frame",
+        "verify_us_per_frame",
+    )
     print("| " + " | ".join(cols) + " |")
     print("|" + "---|" * len(cols))
     for r in rows(args.tag, msg):

@@ -34,4 +34,6 @@ def run(n_usv: int = 650, n_queries: int = 200, seed: int = 0, cfg: CandidateCon
 
 if __name__ == "__main__":
     times = np.array(run())
-    print(f"descriptor + query: {len(times)} calls, median {np.median(times):.3f} ms, p90 {np.percentile(times, 90):.3f} ms, max {times.max():.3f} ms")
+    print(
+        f"descriptor + query: {len(times)} calls, median {np.median(times):.3f} ms, p90 {np.percentile(times, 90):.3f} ms, max {times.max():.3f} ms"
+    )

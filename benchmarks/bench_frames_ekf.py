@@ -34,7 +34,9 @@ def bench_ekf(seconds: float = 60.0) -> dict[str, float]:
     return {"ekf_inputs": n, "ekf_us_per_input": 1e6 * dt / n}
 
 
-def bench_frames(size: int = 64, n_msgs: int = 500, msg_bytes: int = 250, parity: float = 1.0, loss: float = 0.0) -> dict[str, float]:
+def bench_frames(
+    size: int = 64, n_msgs: int = 500, msg_bytes: int = 250, parity: float = 1.0, loss: float = 0.0
+) -> dict[str, float]:
     """Fragment and reassemble authenticated, erasure-coded messages; ``loss``: share of each message's frames
     dropped (the first ones, data fragments, so that the parity has to rebuild them), at most its parity."""
     cfg = FrameConfig(frame_size=size, key="benchmark-key", parity=parity)
@@ -43,16 +45,22 @@ def bench_frames(size: int = 64, n_msgs: int = 500, msg_bytes: int = 250, parity
     t0 = time.perf_counter()
     per_msg = [fragment(m, 1, seq, cfg) for seq, m in enumerate(msgs)]
     t1 = time.perf_counter()
-    frames = [f for fs in per_msg for f in fs[int(loss * len(fs)):]]
+    frames = [f for fs in per_msg for f in fs[int(loss * len(fs)) :]]
     r = Reassembler(cfg)
     t2 = time.perf_counter()
     got = sum(len(r.feed(f, 0.0)) for f in frames)
     t3 = time.perf_counter()
     assert got == n_msgs
-    return {"frames_per_message": len(per_msg[0]), "fragment_ms_per_message": 1e3 * (t1 - t0) / n_msgs,
-            "reassemble_ms_per_message": 1e3 * (t3 - t2) / n_msgs}
+    return {
+        "frames_per_message": len(per_msg[0]),
+        "fragment_ms_per_message": 1e3 * (t1 - t0) / n_msgs,
+        "reassemble_ms_per_message": 1e3 * (t3 - t2) / n_msgs,
+    }
 
 
 if __name__ == "__main__":
-    rows = {f"parity {p}, {int(100 * loss)} % of frames lost": bench_frames(parity=p, loss=loss) for p, loss in ((0.0, 0.0), (1.0, 0.0), (1.0, 0.3), (1.0, 0.5))}
+    rows = {
+        f"parity {p}, {int(100 * loss)} % of frames lost": bench_frames(parity=p, loss=loss)
+        for p, loss in ((0.0, 0.0), (1.0, 0.0), (1.0, 0.3), (1.0, 0.5))
+    }
     print(json.dumps(bench_ekf() | rows, indent=2))

@@ -76,14 +76,22 @@ def run_mission(n_auvs: int, duration_s: float, cfg: GraphConfig | None = None, 
         graph.update()
         update_ms.append((time.perf_counter() - t0) * 1e3)
     est = graph.estimate()
-    err = np.concatenate([
-        np.linalg.norm(est[r].pose[:, :2] - np.array([[p.x(), p.y()] for p in truth[r]])[est[r].index], axis=1)
-        for r in robots if est[r].merged
-    ])
+    err = np.concatenate(
+        [
+            np.linalg.norm(est[r].pose[:, :2] - np.array([[p.x(), p.y()] for p in truth[r]])[est[r].index], axis=1)
+            for r in robots
+            if est[r].merged
+        ]
+    )
     usv_err = np.linalg.norm(est["usv"].pose[:, :2] - np.array([[p.x(), p.y()] for p in usv_truth]), axis=1)
-    return {"update_ms": np.array(update_ms), "closures": closures, "keyframes": len(events),
-            "merged": sum(graph.is_merged(r) for r in robots), "auv_rmse_m": float(np.sqrt(np.mean(err**2))),
-            "usv_rmse_m": float(np.sqrt(np.mean(usv_err**2)))}
+    return {
+        "update_ms": np.array(update_ms),
+        "closures": closures,
+        "keyframes": len(events),
+        "merged": sum(graph.is_merged(r) for r in robots),
+        "auv_rmse_m": float(np.sqrt(np.mean(err**2))),
+        "usv_rmse_m": float(np.sqrt(np.mean(usv_err**2))),
+    }
 
 
 def bench_graph(quick: bool = False) -> list[dict[str, float | int | str]]:
@@ -94,22 +102,36 @@ def bench_graph(quick: bool = False) -> list[dict[str, float | int | str]]:
     for n_auvs in (2, 4, 8):
         res = run_mission(n_auvs, duration)
         ms = res["update_ms"]
-        tail = ms[-int(len(ms) * 600.0 / duration):]
-        rows.append({
-            "module": "graph_update", "auvs": n_auvs, "mission_s": duration, "calls": len(ms),
-            "median_ms": float(np.median(ms)), "p90_ms": float(np.percentile(ms, 90)), "max_ms": float(ms.max()),
-            "last10min_median_ms": float(np.median(tail)), "closures": res["closures"], "merged": res["merged"],
-            "auv_rmse_m": res["auv_rmse_m"], "usv_rmse_m": res["usv_rmse_m"],
-        })
+        tail = ms[-int(len(ms) * 600.0 / duration) :]
+        rows.append(
+            {
+                "module": "graph_update",
+                "auvs": n_auvs,
+                "mission_s": duration,
+                "calls": len(ms),
+                "median_ms": float(np.median(ms)),
+                "p90_ms": float(np.percentile(ms, 90)),
+                "max_ms": float(ms.max()),
+                "last10min_median_ms": float(np.median(tail)),
+                "closures": res["closures"],
+                "merged": res["merged"],
+                "auv_rmse_m": res["auv_rmse_m"],
+                "usv_rmse_m": res["usv_rmse_m"],
+            }
+        )
     return rows
 
 
 def main(quick: bool = False) -> None:
     """Print the graph benchmark table."""
-    print(f"{'auvs':>4} {'mission_s':>9} {'calls':>6} {'median':>7} {'p90':>7} {'max':>8} {'tail_med':>8} {'closures':>8} {'auv_rmse':>8} {'usv_rmse':>8}")
+    print(
+        f"{'auvs':>4} {'mission_s':>9} {'calls':>6} {'median':>7} {'p90':>7} {'max':>8} {'tail_med':>8} {'closures':>8} {'auv_rmse':>8} {'usv_rmse':>8}"
+    )
     for r in bench_graph(quick):
-        print(f"{r['auvs']:>4} {r['mission_s']:>9.0f} {r['calls']:>6} {r['median_ms']:>7.2f} {r['p90_ms']:>7.2f} "
-              f"{r['max_ms']:>8.2f} {r['last10min_median_ms']:>8.2f} {r['closures']:>8} {r['auv_rmse_m']:>8.3f} {r['usv_rmse_m']:>8.3f}")
+        print(
+            f"{r['auvs']:>4} {r['mission_s']:>9.0f} {r['calls']:>6} {r['median_ms']:>7.2f} {r['p90_ms']:>7.2f} "
+            f"{r['max_ms']:>8.2f} {r['last10min_median_ms']:>8.2f} {r['closures']:>8} {r['auv_rmse_m']:>8.3f} {r['usv_rmse_m']:>8.3f}"
+        )
 
 
 if __name__ == "__main__":

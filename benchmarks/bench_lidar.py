@@ -30,17 +30,26 @@ def run(n_scans: int = 30, voxel_sizes: tuple[float, ...] = (0.5, 1.0, 1.5), max
             pose = odo.register(preprocess_scan(s, 0.0, 0.0, pre))
             scan_ms.append((time.perf_counter() - t) * 1e3)
         dt = 0.1 * (len(scans) - 1)
-        rows.append({"voxel_size": voxel, "points_per_scan": float(np.mean([len(s.points) for s in scans])),
-                     "scans_per_s": 1e3 * len(scans) / sum(scan_ms), "kiss_ms_mean": 1e3 * float(np.mean(odo.timings_s)),
-                     "xy_error_m": float(np.linalg.norm(pose[:2, 3] - np.array(velocity) * dt)), "distance_m": float(np.hypot(*velocity) * dt),
-                     "scan_ms": scan_ms})
+        rows.append(
+            {
+                "voxel_size": voxel,
+                "points_per_scan": float(np.mean([len(s.points) for s in scans])),
+                "scans_per_s": 1e3 * len(scans) / sum(scan_ms),
+                "kiss_ms_mean": 1e3 * float(np.mean(odo.timings_s)),
+                "xy_error_m": float(np.linalg.norm(pose[:2, 3] - np.array(velocity) * dt)),
+                "distance_m": float(np.hypot(*velocity) * dt),
+                "scan_ms": scan_ms,
+            }
+        )
     return rows
 
 
 def main() -> None:
     print(f"{'voxel':>6}{'pts/scan':>10}{'scans/s':>9}{'kiss ms':>9}{'err m':>8}{'dist m':>8}")
     for r in run():
-        print(f"{r['voxel_size']:>6.2f}{r['points_per_scan']:>10,.0f}{r['scans_per_s']:>9.1f}{r['kiss_ms_mean']:>9.1f}{r['xy_error_m']:>8.3f}{r['distance_m']:>8.2f}")
+        print(
+            f"{r['voxel_size']:>6.2f}{r['points_per_scan']:>10,.0f}{r['scans_per_s']:>9.1f}{r['kiss_ms_mean']:>9.1f}{r['xy_error_m']:>8.3f}{r['distance_m']:>8.2f}"
+        )
 
 
 if __name__ == "__main__":

@@ -30,8 +30,9 @@ REAL_PING = Path(__file__).resolve().parents[1] / "tests" / "data" / "real" / "o
 COLUMNS = ("raw_image", "jpeg", "int32_pairs", "rectangles_int32", "encoded")
 
 
-def keyframe_encode_ms(images: Iterable[NDArray], repeats: int = 3, cfg: CfarConfig | None = None,
-                       frame_cfg: FrameConfig | None = None) -> tuple[list[float], list[float]]:
+def keyframe_encode_ms(
+    images: Iterable[NDArray], repeats: int = 3, cfg: CfarConfig | None = None, frame_cfg: FrameConfig | None = None
+) -> tuple[list[float], list[float]]:
     """What the AUV does per keyframe after CFAR, timed ``repeats`` times per image: (ms of ``encode_contacts``,
     ms of that plus building the keyframe message, encoding it and cutting it into modem frames)."""
     cfg, frame_cfg = cfg or CfarConfig(), frame_cfg or FrameConfig()
@@ -44,7 +45,15 @@ def keyframe_encode_ms(images: Iterable[NDArray], repeats: int = 3, cfg: CfarCon
             t0 = time.perf_counter()
             blob = encode_contacts(cells, image.shape)
             t1 = time.perf_counter()
-            msg = KeyframeMessage(1, k, 1.7e9 + 5.5 * k, (1.0, 2.0, -5.0, 0.0, 0.0, 0.3), ((0.1, 0.0, 0.0), (0.0, 0.1, 0.0), (0.0, 0.0, 0.01)), blob, sonar)
+            msg = KeyframeMessage(
+                1,
+                k,
+                1.7e9 + 5.5 * k,
+                (1.0, 2.0, -5.0, 0.0, 0.0, 0.3),
+                ((0.1, 0.0, 0.0), (0.0, 0.1, 0.0), (0.0, 0.0, 0.01)),
+                blob,
+                sonar,
+            )
             fragment(encode_message(msg), 1, k, frame_cfg)
             t2 = time.perf_counter()
             encode_ms.append((t1 - t0) * 1e3)
@@ -98,8 +107,10 @@ def main() -> None:
     parser.add_argument("--intensity-threshold", type=float, default=None, help="override the CFAR default")
     args = parser.parse_args()
     cfg = CfarConfig() if args.intensity_threshold is None else CfarConfig(intensity_threshold=args.intensity_threshold)
-    print(f"CFAR: {cfg.method}, train {cfg.train_cells}, guard {cfg.guard_cells}, Pfa {cfg.pfa}, "
-          f"intensity >= {cfg.intensity_threshold:g}\n")
+    print(
+        f"CFAR: {cfg.method}, train {cfg.train_cells}, guard {cfg.guard_cells}, Pfa {cfg.pfa}, "
+        f"intensity >= {cfg.intensity_threshold:g}\n"
+    )
     print("Real Oculus ping (tests/data/real/oculus_one_ping_8bit.raw, 703 x 256, 8-bit):\n")
     real = size_rows([("real ping", real_ping_image(REAL_PING))], cfg)
     print(markdown_table(real) + "\n\n" + comparison_table(real))

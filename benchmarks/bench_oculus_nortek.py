@@ -24,7 +24,7 @@ def main() -> None:
     stream = ping * 20
     frame = _rate(lambda: OculusFramer().feed(stream), 20) / 20
     decode = _rate(lambda: decode_message(ping), 200)
-    chunked = _rate(lambda: [OculusParser().feed(stream[i:i + 1448]) for i in range(0, len(stream), 1448)], 3) / 20
+    chunked = _rate(lambda: [OculusParser().feed(stream[i : i + 1448]) for i in range(0, len(stream), 1448)], 3) / 20
     dvl_stream = dvl * 1000
     nortek = _rate(lambda: NortekParser().feed(dvl_stream), 5) / 1000
     print(f"oculus framing      {frame * 1e6:8.1f} us/ping (182 kB, one feed)")

@@ -66,8 +66,14 @@ def make_scene(rng: np.random.Generator, half: float = 50.0) -> list[FloatArray]
     # seawall: a 3-segment polyline along one side
     side = rng.uniform(-half, -0.6 * half)
     xs = np.sort(rng.uniform(-half, half, 2))
-    wall = np.array([[-half, side + rng.uniform(-5, 5)], [xs[0], side + rng.uniform(-8, 8)],
-                     [xs[1], side + rng.uniform(-8, 8)], [half, side + rng.uniform(-5, 5)]])
+    wall = np.array(
+        [
+            [-half, side + rng.uniform(-5, 5)],
+            [xs[0], side + rng.uniform(-8, 8)],
+            [xs[1], side + rng.uniform(-8, 8)],
+            [half, side + rng.uniform(-5, 5)],
+        ]
+    )
     parts += [_segment(wall[k], wall[k + 1]) for k in range(3)]
     # pier: deck edges and two rows of pilings, from the wall into the water
     base = np.array([rng.uniform(-0.5 * half, 0.5 * half), side])
@@ -77,7 +83,9 @@ def make_scene(rng: np.random.Generator, half: float = 50.0) -> list[FloatArray]
     for off in (-width / 2, width / 2):
         parts.append(_segment(base + off * across, base + off * across + length * along))
         for d in np.arange(3.0, length, rng.uniform(4.0, 6.0)):
-            parts.append(_circle(base + (off + 0.6 * np.sign(off)) * across + d * along + rng.normal(0, 0.1, 2), rng.uniform(0.15, 0.3)))
+            parts.append(
+                _circle(base + (off + 0.6 * np.sign(off)) * across + d * along + rng.normal(0, 0.1, 2), rng.uniform(0.15, 0.3))
+            )
     # scattered pilings and dolphins
     for _ in range(int(rng.integers(12, 25))):
         parts.append(_circle(rng.uniform(-half, half, 2), rng.uniform(0.15, 0.5)))
@@ -114,16 +122,28 @@ def make_large_scene(rng: np.random.Generator, half: float = 200.0) -> tuple[lis
         for off in (-width / 2, width / 2):
             water.append(_segment(base + off * across, base + off * across + length * along))
             for d in np.arange(3.0, length, 5.0) + rng.uniform(-1.0, 1.0, len(np.arange(3.0, length, 5.0))):
-                water.append(_circle(base + (off + 0.6 * np.sign(off)) * across + d * along + rng.normal(0, 0.1, 2), rng.uniform(0.15, 0.3)))
+                water.append(
+                    _circle(
+                        base + (off + 0.6 * np.sign(off)) * across + d * along + rng.normal(0, 0.1, 2), rng.uniform(0.15, 0.3)
+                    )
+                )
     for _ in range(int(rng.integers(60, 100))):
         water.append(_circle(np.array([rng.uniform(-half, half), rng.uniform(side, half)]), rng.uniform(0.15, 0.5)))
     for _ in range(int(rng.integers(10, 20))):
-        water += _box(np.array([rng.uniform(-half, half), rng.uniform(side + 10, half)]), rng.uniform(0, math.pi),
-                      rng.uniform(6, 30), rng.uniform(2, 6))
+        water += _box(
+            np.array([rng.uniform(-half, half), rng.uniform(side + 10, half)]),
+            rng.uniform(0, math.pi),
+            rng.uniform(6, 30),
+            rng.uniform(2, 6),
+        )
     land: list[FloatArray] = []
     for x in np.arange(-half, half, 25.0):  # buildings on the quay, 10-40 m behind the wall
-        land += _box(np.array([x + rng.uniform(0, 10), side - rng.uniform(15, 35)]), rng.uniform(-0.1, 0.1),
-                     rng.uniform(10, 20), rng.uniform(8, 15))
+        land += _box(
+            np.array([x + rng.uniform(0, 10), side - rng.uniform(15, 35)]),
+            rng.uniform(-0.1, 0.1),
+            rng.uniform(10, 20),
+            rng.uniform(8, 15),
+        )
     return water, land
 
 
@@ -213,7 +233,9 @@ def _stats(ms: list[float]) -> dict[str, float]:
     return {"median_ms": float(np.median(a)), "p90_ms": float(np.percentile(a, 90)), "max_ms": float(a.max())}
 
 
-def run(n_cases: int = 30, n_reference: int = 6, config: RegistrationConfig | None = None, seed: int = 0) -> list[dict[str, object]]:
+def run(
+    n_cases: int = 30, n_reference: int = 6, config: RegistrationConfig | None = None, seed: int = 0
+) -> list[dict[str, object]]:
     """Registration per candidate: branch and bound on n_cases scenes (full turn, around a guess, in a compass
     window), the exhaustive reference on the first n_reference and on every scene branch and bound got wrong;
     return the rows (``main`` prints them).
@@ -234,11 +256,17 @@ def run(n_cases: int = 30, n_reference: int = 6, config: RegistrationConfig | No
     guided = [timed(c.source, c.target, cfg, initial_guess=g) for c, g in zip(cases, guesses)]
     windowed = [timed(c.source, c.target, cfg, rotation_window=compass(c, rng, cfg)) for c in cases]
     # the reference runs on the first n_reference cases and on every case the fast path got wrong
-    ref = sorted(set(range(min(n_reference, n_cases))) | {i for i, (r, c) in enumerate(zip(fast, cases)) if not is_correct(r, c.truth)})
+    ref = sorted(
+        set(range(min(n_reference, n_cases))) | {i for i, (r, c) in enumerate(zip(fast, cases)) if not is_correct(r, c.truth)}
+    )
     slow = [timed(cases[i].source, cases[i].target, cfg, method="exhaustive") for i in ref]
-    return (_rows("bnb", fast, cases) + _rows("bnb, guess 2 m/5 deg", guided, cases) + _rows("bnb, compass 20 deg", windowed, cases)
-            + _rows("bnb, reference cases", [fast[i] for i in ref], [cases[i] for i in ref])
-            + _rows("exhaustive, reference cases", slow, [cases[i] for i in ref]))
+    return (
+        _rows("bnb", fast, cases)
+        + _rows("bnb, guess 2 m/5 deg", guided, cases)
+        + _rows("bnb, compass 20 deg", windowed, cases)
+        + _rows("bnb, reference cases", [fast[i] for i in ref], [cases[i] for i in ref])
+        + _rows("exhaustive, reference cases", slow, [cases[i] for i in ref])
+    )
 
 
 def _rows(path: str, results: list[RegistrationResult], cases: list[Case]) -> list[dict[str, object]]:
@@ -246,22 +274,37 @@ def _rows(path: str, results: list[RegistrationResult], cases: list[Case]) -> li
     wrong = [r.success and not good for r, good in zip(results, ok)]
     rows: list[dict[str, object]] = []
     for stage in ("global", "refine", "total"):
-        ms = [sum(v for k, v in r.timings.items() if k != "cpu_ms") if stage == "total" else r.timings[f"{stage}_ms"] for r in results]
+        ms = [
+            sum(v for k, v in r.timings.items() if k != "cpu_ms") if stage == "total" else r.timings[f"{stage}_ms"]
+            for r in results
+        ]
         cpu = [r.timings["cpu_ms"] for r in results] if stage == "total" else [math.nan]
-        rows.append({"module": f"registration {stage} ({path})", "calls": len(results), **_stats(ms),
-                     "cpu_median_ms": float(np.median(cpu)), "cpu_p90_ms": float(np.percentile(cpu, 90)),
-                     "success_rate": float(np.mean(ok)), "false_accept_rate": float(np.mean(wrong)),
-                     "nodes_median": float(np.median([r.nodes for r in results]))})
+        rows.append(
+            {
+                "module": f"registration {stage} ({path})",
+                "calls": len(results),
+                **_stats(ms),
+                "cpu_median_ms": float(np.median(cpu)),
+                "cpu_p90_ms": float(np.percentile(cpu, 90)),
+                "success_rate": float(np.mean(ok)),
+                "false_accept_rate": float(np.mean(wrong)),
+                "nodes_median": float(np.median([r.nodes for r in results])),
+            }
+        )
     return rows
 
 
 def compass(case: Case, rng: np.random.Generator, config: RegistrationConfig, error_deg: float = 5.0) -> RotationWindow:
     """The window two compasses would give: the true rotation off by up to `error_deg`."""
     assert config.heading_window_deg is not None
-    return RotationWindow(case.truth[2] + math.radians(rng.uniform(-error_deg, error_deg)), math.radians(config.heading_window_deg))
+    return RotationWindow(
+        case.truth[2] + math.radians(rng.uniform(-error_deg, error_deg)), math.radians(config.heading_window_deg)
+    )
 
 
-def run_large(n_cases: int = 20, n_uncropped: int = 4, config: RegistrationConfig | None = None, seed: int = 100) -> tuple[list[dict[str, object]], list[RegistrationResult]]:
+def run_large(
+    n_cases: int = 20, n_uncropped: int = 4, config: RegistrationConfig | None = None, seed: int = 100
+) -> tuple[list[dict[str, object]], list[RegistrationResult]]:
     """Registration on large scenes (`make_case(large=True)`): the rows, and the cached-target compass results
     (what the scheduler row replays).
 
@@ -287,19 +330,35 @@ def run_large(n_cases: int = 20, n_uncropped: int = 4, config: RegistrationConfi
     for c, p, w in zip(cases, prepared, windows):  # an earlier candidate against the same USV keyframe
         register(c.source[::2], p, cfg, rotation_window=w)
     cached = [timed(c.source, p, cfg, rotation_window=w) for c, p, w in zip(cases, prepared, windows)]
-    rows = (_rows("large, full turn, whole target", uncropped, cases[:n_uncropped])
-            + _rows("large, full turn", full, cases)
-            + _rows("large, compass 20 deg", windowed, cases)
-            + _rows("large, compass 20 deg, cached target", cached, cases))
-    rows.append({"module": "registration prepare (large, per USV submap)", "calls": len(prepared),
-                 **_stats([p.prepare_ms for p in prepared]), "cpu_median_ms": float(np.median(prepare_cpu)),
-                 "cpu_p90_ms": float(np.percentile(prepare_cpu, 90)), "success_rate": 1.0, "false_accept_rate": 0.0,
-                 "nodes_median": 0.0})
+    rows = (
+        _rows("large, full turn, whole target", uncropped, cases[:n_uncropped])
+        + _rows("large, full turn", full, cases)
+        + _rows("large, compass 20 deg", windowed, cases)
+        + _rows("large, compass 20 deg, cached target", cached, cases)
+    )
+    rows.append(
+        {
+            "module": "registration prepare (large, per USV submap)",
+            "calls": len(prepared),
+            **_stats([p.prepare_ms for p in prepared]),
+            "cpu_median_ms": float(np.median(prepare_cpu)),
+            "cpu_p90_ms": float(np.percentile(prepare_cpu, 90)),
+            "success_rate": 1.0,
+            "false_accept_rate": 0.0,
+            "nodes_median": 0.0,
+        }
+    )
     return rows, cached
 
 
-def run_scheduler(results: list[RegistrationResult], config: RegistrationConfig | None = None, mission_s: float = 300.0,
-                  auvs: int = 2, keyframe_interval_s: float = 1.0, seed: int = 0) -> dict[str, float]:
+def run_scheduler(
+    results: list[RegistrationResult],
+    config: RegistrationConfig | None = None,
+    mission_s: float = 300.0,
+    auvs: int = 2,
+    keyframe_interval_s: float = 1.0,
+    seed: int = 0,
+) -> dict[str, float]:
     """Replay a candidate stream through `RegistrationScheduler`: every AUV offers `candidates.k` = 5 candidates per
     keyframe (one every `keyframe_interval_s`, as 10 Hz sonar on the move gives), each costing the node count of a
     registration drawn from `results`. Returns registrations released per mission second, the share deferred and
@@ -323,10 +382,17 @@ def run_scheduler(results: list[RegistrationResult], config: RegistrationConfig 
         for c in due:
             sched.charge(c, results[int(rng.integers(len(results)))])
     st = sched.stats
-    return {"registrations_per_s": st.released / mission_s, "offered_per_s": st.offered / mission_s,
-            "deferred_share": st.candidates_deferred / max(st.offered, 1), "dropped_share": st.candidates_dropped / max(st.offered, 1),
-            "spent_ms_per_s": st.charged_ms / mission_s, "call_ms_median": float(np.median(calls)), "call_ms_p90": float(np.percentile(calls, 90)),
-            "call_ms_max": float(np.max(calls)), "calls": float(len(calls))}
+    return {
+        "registrations_per_s": st.released / mission_s,
+        "offered_per_s": st.offered / mission_s,
+        "deferred_share": st.candidates_deferred / max(st.offered, 1),
+        "dropped_share": st.candidates_dropped / max(st.offered, 1),
+        "spent_ms_per_s": st.charged_ms / mission_s,
+        "call_ms_median": float(np.median(calls)),
+        "call_ms_p90": float(np.percentile(calls, 90)),
+        "call_ms_max": float(np.max(calls)),
+        "calls": float(len(calls)),
+    }
 
 
 def calibrate(results: list[RegistrationResult]) -> tuple[float, float]:
@@ -344,12 +410,16 @@ def main() -> None:
 
     print(f"load average {os.getloadavg()}")
     large, cached = run_large()
-    print(f"{'module':60s} {'calls':>5s} {'median':>8s} {'p90':>8s} {'max':>8s} {'cpu med':>8s} {'cpu p90':>8s} "
-          f"{'success':>8s} {'false+':>7s} {'nodes':>8s}")
+    print(
+        f"{'module':60s} {'calls':>5s} {'median':>8s} {'p90':>8s} {'max':>8s} {'cpu med':>8s} {'cpu p90':>8s} "
+        f"{'success':>8s} {'false+':>7s} {'nodes':>8s}"
+    )
     for row in run() + large:
-        print(f"{row['module']:60s} {row['calls']:5d} {row['median_ms']:8.1f} {row['p90_ms']:8.1f} {row['max_ms']:8.1f} "
-              f"{row['cpu_median_ms']:8.1f} {row['cpu_p90_ms']:8.1f} "
-              f"{100 * float(row['success_rate']):7.0f}% {100 * float(row['false_accept_rate']):6.0f}% {row['nodes_median']:8.0f}")
+        print(
+            f"{row['module']:60s} {row['calls']:5d} {row['median_ms']:8.1f} {row['p90_ms']:8.1f} {row['max_ms']:8.1f} "
+            f"{row['cpu_median_ms']:8.1f} {row['cpu_p90_ms']:8.1f} "
+            f"{100 * float(row['success_rate']):7.0f}% {100 * float(row['false_accept_rate']):6.0f}% {row['nodes_median']:8.0f}"
+        )
     base, per_node = calibrate(cached)
     print(f"cost model fit (CPU time) on the cached compass runs: {base:.2f} ms + {per_node * 1e3:.3f} us/node")
     print("scheduler:", {k: round(v, 3) for k, v in run_scheduler(cached).items()})

@@ -27,7 +27,7 @@ def measure(n_packets: int = 20_000, repeats: int = 3, batch: int = 151) -> dict
         asm = RevolutionAssembler(calibration=calib)
         for i in range(0, len(packets) - batch + 1, batch):
             t = time.perf_counter()
-            asm.feed_many(packets[i:i + batch], times[i:i + batch])
+            asm.feed_many(packets[i : i + batch], times[i : i + batch])
             batch_ms.append((time.perf_counter() - t) * 1e3)
         asm.flush()
     return {"decode_s": decode_s, "batch_ms": batch_ms}
@@ -37,10 +37,13 @@ def run(n_packets: int = 20_000, repeats: int = 3, batch: int = 151) -> dict[str
     """Best-of-``repeats`` packets/s for one big decode and for the assembler fed one revolution at a time."""
     m = measure(n_packets, repeats, batch)
     per_repeat = len(m["batch_ms"]) // repeats
-    best_ms = min(sum(m["batch_ms"][k * per_repeat:(k + 1) * per_repeat]) for k in range(repeats))
-    return {"packets": float(n_packets), "decode_pkt_per_s": n_packets / min(m["decode_s"]),
-            "assembler_pkt_per_s": per_repeat * batch / (1e-3 * best_ms),
-            "points_per_packet": 384.0}
+    best_ms = min(sum(m["batch_ms"][k * per_repeat : (k + 1) * per_repeat]) for k in range(repeats))
+    return {
+        "packets": float(n_packets),
+        "decode_pkt_per_s": n_packets / min(m["decode_s"]),
+        "assembler_pkt_per_s": per_repeat * batch / (1e-3 * best_ms),
+        "points_per_packet": 384.0,
+    }
 
 
 def main() -> None:

@@ -19,7 +19,9 @@ from tools.cli import cli_errors
 def bench(
     quick: Annotated[bool, typer.Option("--quick", help="Small sizes: the whole suite in under 2 minutes.")] = False,
     json_out: Annotated[Path | None, typer.Option("--json", help="Also write the rows and the machine as JSON here.")] = None,
-    only: Annotated[list[str] | None, typer.Option("--only", help=f"Run only this module (repeatable): {', '.join(MODULES)}.")] = None,
+    only: Annotated[
+        list[str] | None, typer.Option("--only", help=f"Run only this module (repeatable): {', '.join(MODULES)}.")
+    ] = None,
 ) -> None:
     """Benchmark every real-time module on this computer: calls, median / p90 / max ms, budget and margin, targets."""
     rows = run_suite(quick, only, progress=lambda name: typer.echo(f"running {name} ...", err=True))

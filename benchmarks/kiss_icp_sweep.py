@@ -114,16 +114,29 @@ def run(mission: Path, settings: tuple[tuple[float, float, int], ...] = SETTINGS
         e = np.asarray(est)
         err = np.hypot(*(e[:, :2] - ref[:, :2]).T)
         ms = 1e3 * np.asarray(odo.timings_s)
-        yield SweepRow(max_range, voxel, per_voxel, float(np.median(ms)), float(np.percentile(ms, 90)),
-                       float(np.sqrt(np.mean(err**2))), 100.0 * float(err[-1]) / max(travelled, 1e-9),
-                       math.degrees(abs(float(wrap_angle(e[-1, 2] - ref[-1, 2])))))
+        yield SweepRow(
+            max_range,
+            voxel,
+            per_voxel,
+            float(np.median(ms)),
+            float(np.percentile(ms, 90)),
+            float(np.sqrt(np.mean(err**2))),
+            100.0 * float(err[-1]) / max(travelled, 1e-9),
+            math.degrees(abs(float(wrap_angle(e[-1, 2] - ref[-1, 2])))),
+        )
 
 
 def _print_table(rows: Iterable[SweepRow]) -> None:
-    print(f"{'range m':>8}{'voxel m':>8}{'pts/vox':>8}{'med ms':>8}{'p90 ms':>8}{'rmse m':>8}{'drift %':>8}{'yaw deg':>8}", flush=True)
+    print(
+        f"{'range m':>8}{'voxel m':>8}{'pts/vox':>8}{'med ms':>8}{'p90 ms':>8}{'rmse m':>8}{'drift %':>8}{'yaw deg':>8}",
+        flush=True,
+    )
     for r in rows:
-        print(f"{r.max_range_m:>8.0f}{r.voxel_size_m:>8.2f}{r.max_points_per_voxel:>8}{r.median_ms:>8.1f}{r.p90_ms:>8.1f}"
-              f"{r.rmse_m:>8.3f}{r.final_drift_pct:>8.2f}{r.final_yaw_deg:>8.2f}", flush=True)
+        print(
+            f"{r.max_range_m:>8.0f}{r.voxel_size_m:>8.2f}{r.max_points_per_voxel:>8}{r.median_ms:>8.1f}{r.p90_ms:>8.1f}"
+            f"{r.rmse_m:>8.3f}{r.final_drift_pct:>8.2f}{r.final_yaw_deg:>8.2f}",
+            flush=True,
+        )
 
 
 def main() -> None:

@@ -77,7 +77,9 @@ def cast(scene: Scene, origin: NDArray[np.float64], direction: NDArray[np.float6
     return np.where(best <= scene.max_range, best, np.inf)
 
 
-def sensor_pose(t: NDArray[np.float64], velocity: tuple[float, float], yaw_rate: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def sensor_pose(
+    t: NDArray[np.float64], velocity: tuple[float, float], yaw_rate: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """(positions (..., 3), yaw (...)) of the constant-velocity, constant-yaw-rate sensor at times t (s)."""
     pos = np.stack([velocity[0] * t, velocity[1] * t, np.zeros_like(t)], axis=-1)
     return pos, yaw_rate * t
@@ -111,6 +113,6 @@ def simulate_packets(
     refl = np.full(raw.shape, 40, np.uint8)
     ts_us = (start_time_ns // 1000 + np.rint(t_packet * 1e6)).astype(np.int64)
     buf = encode_packets(az_cdeg.astype(np.int64), raw, refl, ts_us, STRONGEST, VLP32C)
-    packets = [buf[i * PACKET_SIZE: (i + 1) * PACKET_SIZE] for i in range(n_packets)]
+    packets = [buf[i * PACKET_SIZE : (i + 1) * PACKET_SIZE] for i in range(n_packets)]
     recv = [int(start_time_ns + round((t + packet_period) * 1e9)) for t in t_packet]
     return packets, recv

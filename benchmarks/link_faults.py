@@ -18,14 +18,21 @@ from tools.evaluate import evaluate_run
 from tools.mission_replay import run_replay
 
 
-def compare(mission: Path, out: Path, faults: dict[str, float], frames: dict[str, float] | None = None,
-            base: WaterlineConfig | None = None) -> list[dict[str, object]]:
+def compare(
+    mission: Path,
+    out: Path,
+    faults: dict[str, float],
+    frames: dict[str, float] | None = None,
+    base: WaterlineConfig | None = None,
+) -> list[dict[str, object]]:
     """Rows per AUV: lossless and lossy RMSE (USV frame, None when not merged), ratio, link counts.
     ``frames``: ``frames`` config overrides for both runs (e.g. ``parity``, ``repeats``); ``base``: the config
     of both runs before that (defaults)."""
     base = base or WaterlineConfig()
     base = base.model_copy(update={"frames": base.frames.model_copy(update=frames or {})})
-    lossy = base.model_copy(update={"replay": base.replay.model_copy(update={"link": base.replay.link.model_copy(update=faults)})})
+    lossy = base.model_copy(
+        update={"replay": base.replay.model_copy(update={"link": base.replay.link.model_copy(update=faults)})}
+    )
     runs = {}
     for name, cfg in (("lossless", base), ("lossy", lossy)):
         res = run_replay([mission], out / name, cfg)
@@ -38,8 +45,17 @@ def compare(mission: Path, out: Path, faults: dict[str, float], frames: dict[str
     rows = []
     for robot, m in runs["lossy"][1]["auvs"].items():
         a, b = rmse("lossless", robot), rmse("lossy", robot)
-        rows.append({"auv": robot, "rmse_lossless": a, "rmse_lossy": b, "ratio": (b / a) if a and b is not None else None,
-                     "keyframes_sent": m["keyframes_sent"], "keyframes_received": m["keyframes_received"], "link": m["link"]})
+        rows.append(
+            {
+                "auv": robot,
+                "rmse_lossless": a,
+                "rmse_lossy": b,
+                "ratio": (b / a) if a and b is not None else None,
+                "keyframes_sent": m["keyframes_sent"],
+                "keyframes_received": m["keyframes_received"],
+                "link": m["link"],
+            }
+        )
     return rows
 
 
@@ -59,7 +75,9 @@ def main() -> None:
     for r in rows:
         f = lambda v: "not merged" if v is None else f"{v:.2f}"  # noqa: E731
         link = r["link"]
-        print(f"| {r['auv']} | {f(r['rmse_lossless'])} | {f(r['rmse_lossy'])} | {f(r['ratio'])} | {r['keyframes_sent']} / {r['keyframes_received']} | {link['lost']} / {link['corrupted']} |")
+        print(
+            f"| {r['auv']} | {f(r['rmse_lossless'])} | {f(r['rmse_lossy'])} | {f(r['ratio'])} | {r['keyframes_sent']} / {r['keyframes_received']} | {link['lost']} / {link['corrupted']} |"
+        )
     print(json.dumps(rows))
 
 

@@ -108,8 +108,11 @@ def main() -> None:
             mcap = args.out or Path(tmp) / "mission.mcap"
             t0 = time.perf_counter()
             sim(args.env, args.seed, args.duration, args.auvs, mcap)
-            print(f"simulated {args.duration:.0f} s, {args.auvs} AUVs in {time.perf_counter() - t0:.0f} s -> {mcap} "
-                  f"({mcap.stat().st_size / 2**20:.1f} MB)", flush=True)
+            print(
+                f"simulated {args.duration:.0f} s, {args.auvs} AUVs in {time.perf_counter() - t0:.0f} s -> {mcap} "
+                f"({mcap.stat().st_size / 2**20:.1f} MB)",
+                flush=True,
+            )
         summary = replay_with_sampling(mcap, Path(tmp) / "replay", args.every, args.tracemalloc, args.follow)
     for k, v in summary.items():
         print(f"{k:32s} {v:12.2f}")

@@ -18,8 +18,9 @@ from tools.sim.config import SimConfig
 from tools.sim.worlds import ENVIRONMENTS
 
 
-def run(duration: float = 20.0, auvs: int = 2, envs: tuple[str, ...] = tuple(ENVIRONMENTS), seed: int = 3,
-        one_core: bool = True) -> list[dict[str, float | str]]:
+def run(
+    duration: float = 20.0, auvs: int = 2, envs: tuple[str, ...] = tuple(ENVIRONMENTS), seed: int = 3, one_core: bool = True
+) -> list[dict[str, float | str]]:
     """Per environment: wall and CPU seconds per mission second, real-time factor, file size."""
     if one_core and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
@@ -30,8 +31,15 @@ def run(duration: float = 20.0, auvs: int = 2, envs: tuple[str, ...] = tuple(ENV
             wall, cpu = time.perf_counter(), time.process_time()
             sim(env, seed, duration, auvs, out, cfg=SimConfig())
             wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
-            rows.append({"env": env, "wall_s_per_s": wall / duration, "cpu_s_per_s": cpu / duration,
-                         "realtime_x": duration / wall, "mb_per_s": out.stat().st_size / 1e6 / duration})
+            rows.append(
+                {
+                    "env": env,
+                    "wall_s_per_s": wall / duration,
+                    "cpu_s_per_s": cpu / duration,
+                    "realtime_x": duration / wall,
+                    "mb_per_s": out.stat().st_size / 1e6 / duration,
+                }
+            )
     print(f"{duration:.0f} s missions, {auvs} AUVs, seed {seed}, {'one core' if one_core else 'all cores'}")
     print(f"{'env':<12}{'wall s/s':>9}{'cpu s/s':>9}{'x real':>8}{'MB/s':>7}")
     for r in rows:

@@ -15,7 +15,7 @@ def synthetic_ping(rng: np.random.Generator, n_ranges: int = 1000, n_beams: int 
     rocks), each with acoustic shadow behind it and speckle fading on the returns themselves."""
     r = np.arange(n_ranges, dtype=np.float64)[:, None]
     b = np.arange(n_beams, dtype=np.float64)[None, :]
-    background = 4.0 + 12.0 * np.exp(-((r - 0.35 * n_ranges) / (0.25 * n_ranges)) ** 2)
+    background = 4.0 + 12.0 * np.exp(-(((r - 0.35 * n_ranges) / (0.25 * n_ranges)) ** 2))
     echo = np.zeros((n_ranges, n_beams))
     shadow = np.ones((n_ranges, n_beams))
     for _ in range(rng.integers(2, 5)):

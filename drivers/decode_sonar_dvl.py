@@ -38,8 +38,15 @@ def decode_oculus(chunks: Iterable[bytes], out: Path | None = None) -> Iterator[
             pings += isinstance(msg, OculusPing)
             yield record
     s = parser.stats
-    yield {"summary": {"decoded": s.accepted, "rejected": s.rejected, "skipped_bytes": s.skipped_bytes,
-                       "pings": pings, "trailing_bytes": parser.framer.pending}}
+    yield {
+        "summary": {
+            "decoded": s.accepted,
+            "rejected": s.rejected,
+            "skipped_bytes": s.skipped_bytes,
+            "pings": pings,
+            "trailing_bytes": parser.framer.pending,
+        }
+    }
 
 
 def decode_dvl(chunks: Iterable[bytes]) -> Iterator[dict[str, Any]]:
@@ -49,5 +56,11 @@ def decode_dvl(chunks: Iterable[bytes]) -> Iterator[dict[str, Any]]:
         for rec in parser.feed(chunk):
             yield rec.as_json()
     s = parser.stats
-    yield {"summary": {"decoded": s.accepted, "rejected": s.rejected, "skipped_bytes": s.skipped_bytes,
-                       "trailing_bytes": parser.framer.pending}}
+    yield {
+        "summary": {
+            "decoded": s.accepted,
+            "rejected": s.rejected,
+            "skipped_bytes": s.skipped_bytes,
+            "trailing_bytes": parser.framer.pending,
+        }
+    }

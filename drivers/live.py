@@ -62,7 +62,9 @@ def _udp_chunks(rx: UdpReceiver) -> Callable[[], Iterator[Chunk]]:
     return chunks
 
 
-def _udp(topic: str, ep: UdpEndpoint, units: Callable[[bytes], list[bytes]], max_size: int = 65535, parser: ParserStats | None = None) -> _Reader:
+def _udp(
+    topic: str, ep: UdpEndpoint, units: Callable[[bytes], list[bytes]], max_size: int = 65535, parser: ParserStats | None = None
+) -> _Reader:
     rx = UdpReceiver(ep.host, ep.port, timeout=0.2, max_size=max_size)
     return _Reader(topic, _udp_chunks(rx), units, rx.close, parser)
 
@@ -126,7 +128,8 @@ def _open_robot(robot: str, rc: RobotLiveConfig, frame_size: int) -> Iterator[_R
     if rc.dvl is not None:
         d = rc.dvl
         link: SerialReader | TcpReader = (
-            SerialReader(d.serial_port, d.baudrate, d.read_timeout_s) if d.transport == "serial"
+            SerialReader(d.serial_port, d.baudrate, d.read_timeout_s)
+            if d.transport == "serial"
             else TcpReader(d.host, d.port, d.read_timeout_s, reconnect=True, link_timeout=d.link_timeout_s)
         )
         yield _framed(p + DVL_RAW, link, NortekFramer(d.max_data_size, d.max_sentence_bytes))
@@ -149,7 +152,9 @@ def robot_info(cfg: LiveConfig, roles: Mapping[str, Role]) -> RobotInfo:
 class LiveSource:
     """A ``Source`` over the live transports of the robots in ``roles`` (each must be in ``cfg.robots``)."""
 
-    def __init__(self, cfg: LiveConfig, roles: Mapping[str, Role], frame_size: int, *, idle_timeout_s: float | None = None) -> None:
+    def __init__(
+        self, cfg: LiveConfig, roles: Mapping[str, Role], frame_size: int, *, idle_timeout_s: float | None = None
+    ) -> None:
         self.info = robot_info(cfg, roles)
         self.idle_timeout_s = idle_timeout_s if idle_timeout_s is not None else cfg.idle_timeout_s
         self._queue: queue.Queue[RawMessage] = queue.Queue(cfg.queue_size)
@@ -200,7 +205,11 @@ class LiveSource:
             except queue.Empty:
                 if self._closed.is_set() or not self._alive():
                     return
-                if self.idle_timeout_s is not None and last_unit is not None and time.monotonic() - last_unit > self.idle_timeout_s:
+                if (
+                    self.idle_timeout_s is not None
+                    and last_unit is not None
+                    and time.monotonic() - last_unit > self.idle_timeout_s
+                ):
                     return
                 continue
             last_unit = time.monotonic()

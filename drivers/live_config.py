@@ -25,7 +25,9 @@ class MavlinkEndpoint(BaseModel):
     """The autopilot's MAVLink stream (the Bar02 arrives as SCALED_PRESSURE2)."""
 
     model_config = ConfigDict(extra="forbid")
-    connection: str = Field("udpin:0.0.0.0:14550", description="pymavlink connection string: udpin:HOST:PORT, or a serial device like /dev/ttyACM0.")
+    connection: str = Field(
+        "udpin:0.0.0.0:14550", description="pymavlink connection string: udpin:HOST:PORT, or a serial device like /dev/ttyACM0."
+    )
     baudrate: int = Field(115200, gt=0, description="Serial baud rate (serial connections only).")
 
 
@@ -51,10 +53,15 @@ class RobotLiveConfig(BaseModel):
     velodyne_position: UdpEndpoint | None = Field(None, description="Velodyne position packets (port 8308).")
     oculus: OculusConfig | None = Field(None, description="Oculus sonar TCP link and SimpleFire settings.")
     dvl: DvlConfig | None = Field(None, description="Nortek DVL over TCP or serial.")
-    imu: VectorNavConfig | None = Field(None, description="VN-100 serial port (configured at start when it asks for binary or ASCII changes).")
+    imu: VectorNavConfig | None = Field(
+        None, description="VN-100 serial port (configured at start when it asks for binary or ASCII changes)."
+    )
     mavlink: MavlinkEndpoint | None = Field(None, description="Autopilot MAVLink (Bar02 depth).")
     modem: ModemEndpoint | None = Field(None, description="Acoustic modem.")
-    extrinsics: dict[str, str] = Field(default_factory=dict, description="Sensor (velodyne, oculus, dvl, imu, depth) -> 'x y z roll pitch yaw' in the body frame.")
+    extrinsics: dict[str, str] = Field(
+        default_factory=dict,
+        description="Sensor (velodyne, oculus, dvl, imu, depth) -> 'x y z roll pitch yaw' in the body frame.",
+    )
 
 
 class LiveConfig(BaseModel):
@@ -62,8 +69,12 @@ class LiveConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     robots: dict[str, RobotLiveConfig] = Field(default_factory=dict, description="Robot id -> its live sensors.")
-    queue_size: int = Field(20000, ge=16, description="Units buffered between the reader threads and the pipeline; more are dropped and counted.")
-    idle_timeout_s: float | None = Field(None, gt=0, description="End the live source after this long without any unit (None: run until stopped).")
+    queue_size: int = Field(
+        20000, ge=16, description="Units buffered between the reader threads and the pipeline; more are dropped and counted."
+    )
+    idle_timeout_s: float | None = Field(
+        None, gt=0, description="End the live source after this long without any unit (None: run until stopped)."
+    )
 
     @model_validator(mode="after")
     def _check(self) -> LiveConfig:

@@ -50,8 +50,11 @@ class DepthConfig(BaseModel):
     def _drop_listen(cls, data: Any) -> Any:
         """``listen`` named the live link before ``live.robots.<robot>.mavlink.connection`` did; it is ignored."""
         if isinstance(data, dict) and "listen" in data:
-            warnings.warn("depth.listen is ignored: the live MAVLink link is live.robots.<robot>.mavlink.connection",
-                          DeprecationWarning, stacklevel=2)
+            warnings.warn(
+                "depth.listen is ignored: the live MAVLink link is live.robots.<robot>.mavlink.connection",
+                DeprecationWarning,
+                stacklevel=2,
+            )
             data = {k: v for k, v in data.items() if k != "listen"}
         return data
 
@@ -274,8 +277,9 @@ def tlog_depth_readings(path: str | Path, config: DepthConfig | None = None) -> 
             yield rec.timestamp_us, reading
 
 
-def frames_json(frames: Iterable[tuple[bytes, dict[str, Any]]], stats: Callable[[], ParserStats],
-                config: DepthConfig | None = None) -> Iterator[dict[str, Any]]:
+def frames_json(
+    frames: Iterable[tuple[bytes, dict[str, Any]]], stats: Callable[[], ParserStats], config: DepthConfig | None = None
+) -> Iterator[dict[str, Any]]:
     """One JSON object per frame (``extra`` fields first, depth messages with ``depth_m``), then
     ``{"summary": {"decoded", "rejected", "skipped_bytes", "depth_readings"}}`` from ``stats()``."""
     cfg = config or DepthConfig()

@@ -182,9 +182,7 @@ class Ms5837:
             try:
                 import smbus2
             except ImportError:
-                raise WaterlineError(
-                    "the direct MS5837 path needs the 'smbus2' package (pip install smbus2)"
-                ) from None
+                raise WaterlineError("the direct MS5837 path needs the 'smbus2' package (pip install smbus2)") from None
             try:
                 self._bus: SMBusLike = smbus2.SMBus(bus)
             except OSError as e:

@@ -67,7 +67,7 @@ def parse_header(buf: bytes | bytearray | memoryview, offset: int = 0) -> Nortek
         return None
     fmt = HEADER10 if size == 10 else HEADER12
     _, _, rid, fam, dsize, dcs, hcs = fmt.unpack_from(buf, offset)
-    if fam != FAMILY or nortek_checksum(buf[offset:offset + size - 2]) != hcs:
+    if fam != FAMILY or nortek_checksum(buf[offset : offset + size - 2]) != hcs:
         return None
     return NortekHeader(size, rid, fam, dsize, dcs, hcs)
 
@@ -84,8 +84,7 @@ class NortekFramer(ScanFramer):
 
     SYNC_PATTERN = re.compile(rb"[\xa5$N]")
 
-    def __init__(self, max_data_size: int = DEFAULT_MAX_DATA_SIZE,
-                 max_sentence: int = DEFAULT_MAX_SENTENCE) -> None:
+    def __init__(self, max_data_size: int = DEFAULT_MAX_DATA_SIZE, max_sentence: int = DEFAULT_MAX_SENTENCE) -> None:
         super().__init__()
         self.max_data_size = max_data_size
         self.max_sentence = max_sentence
@@ -113,7 +112,7 @@ class NortekFramer(ScanFramer):
         n = size + h.data_size
         if avail < n:
             return NEED, 0
-        return (OK if nortek_checksum(memoryview(buf)[i + size:i + n]) == h.data_checksum else BAD), n
+        return (OK if nortek_checksum(memoryview(buf)[i + size : i + n]) == h.data_checksum else BAD), n
 
     def _line_end(self, buf: bytearray, i: int) -> int:
         """Index just past the next LF within ``max_sentence`` bytes; 0 = wait; -1 = none in range."""
@@ -136,7 +135,7 @@ class NortekFramer(ScanFramer):
         return OK, end - i
 
     def _banner_at(self, buf: bytearray, i: int) -> tuple[int, int]:
-        head = bytes(buf[i:i + len(BANNER_PREFIX)])
+        head = bytes(buf[i : i + len(BANNER_PREFIX)])
         if not BANNER_PREFIX.startswith(head):
             return NOT, 0
         if len(head) < len(BANNER_PREFIX):
@@ -261,7 +260,7 @@ def decode_df21(data: bytes) -> BottomTrack:
         raise DecodeError("Nortek record: bad sync, header size, family or header checksum")
     if h.record_id not in (ID_BOTTOM_TRACK, ID_WATER_TRACK) or h.data_size < DF21_DATA_SIZE:
         raise DecodeError(f"Nortek record id 0x{h.record_id:02X} size {h.data_size} is not DF21/DF22")
-    body = memoryview(data)[h.header_size:h.header_size + h.data_size]
+    body = memoryview(data)[h.header_size : h.header_size + h.data_size]
     if len(body) != h.data_size or nortek_checksum(body) != h.data_checksum:
         raise DecodeError("Nortek record: data checksum mismatch or truncated data")
     v = DF21.unpack_from(body)
@@ -273,13 +272,36 @@ def decode_df21(data: bytes) -> BottomTrack:
     floats = np.array(v[13:], np.float64)
     sos, temp, press = floats[:3]
     groups = floats[3:].reshape(11, 4)
-    return BottomTrack(h.record_id, version, serial, t, usec100 * 100, n_beams, error, status, float(sos),
-                       float(temp), float(press), *groups, **_validity(status))
+    return BottomTrack(
+        h.record_id,
+        version,
+        serial,
+        t,
+        usec100 * 100,
+        n_beams,
+        error,
+        status,
+        float(sos),
+        float(temp),
+        float(press),
+        *groups,
+        **_validity(status),
+    )
 
 
-def encode_df21(*, serial: int, stamp_unix: float, vel_xyz: np.ndarray, valid: bool, dist_beam: np.ndarray,
-                fom: float = 0.002, sound_speed: float = 1500.0, temperature: float = 15.0, pressure: float = 0.0,
-                vel_beam: np.ndarray | None = None) -> bytes:
+def encode_df21(
+    *,
+    serial: int,
+    stamp_unix: float,
+    vel_xyz: np.ndarray,
+    valid: bool,
+    dist_beam: np.ndarray,
+    fom: float = 0.002,
+    sound_speed: float = 1500.0,
+    temperature: float = 15.0,
+    pressure: float = 0.0,
+    vel_beam: np.ndarray | None = None,
+) -> bytes:
     """A 222-byte DF21 record whose checksums verify (for the simulator).
 
     Invalid -> velocities -32.768, FOMs 10.0 and velocity/FOM status bits cleared, like the real in-air record.
@@ -304,10 +326,12 @@ def encode_df21(*, serial: int, stamp_unix: float, vel_xyz: np.ndarray, valid: b
     t = datetime.fromtimestamp(whole, UTC)
     usec100 = min(int(round((stamp_unix - whole) * 1e4)), 9999)
     zeros = np.zeros(4)
-    floats = np.concatenate([[sound_speed, temperature, pressure], vbeam, dist, fbeam, zeros, zeros, zeros,
-                             vxyz, fxyz, zeros, zeros, zeros])
-    body = DF21.pack(1, 36, serial, t.year - 1900, t.month - 1, t.day, t.hour, t.minute, t.second, usec100, 4, 0,
-                     status, *floats.tolist())
+    floats = np.concatenate(
+        [[sound_speed, temperature, pressure], vbeam, dist, fbeam, zeros, zeros, zeros, vxyz, fxyz, zeros, zeros, zeros]
+    )
+    body = DF21.pack(
+        1, 36, serial, t.year - 1900, t.month - 1, t.day, t.hour, t.minute, t.second, usec100, 4, 0, status, *floats.tolist()
+    )
     head = struct.pack("<BBBBHH", SYNC, 10, ID_BOTTOM_TRACK, FAMILY, len(body), nortek_checksum(body))
     return head + struct.pack("<H", nortek_checksum(head)) + body
 
@@ -334,9 +358,18 @@ class PnorBeam:
         return not math.isclose(self.beam_velocity, INVALID_VELOCITY, abs_tol=1e-3)
 
     def as_json(self) -> dict[str, Any]:
-        return {"type": self.kind, "beam": self.beam, "time": self.time.isoformat(), "dt1": self.dt1,
-                "dt2": self.dt2, "beam_velocity": self.beam_velocity, "fom": self.fom, "distance": self.distance,
-                "status": f"0x{self.status:08X}", "valid": self.valid}
+        return {
+            "type": self.kind,
+            "beam": self.beam,
+            "time": self.time.isoformat(),
+            "dt1": self.dt1,
+            "dt2": self.dt2,
+            "beam_velocity": self.beam_velocity,
+            "fom": self.fom,
+            "distance": self.distance,
+            "status": f"0x{self.status:08X}",
+            "valid": self.valid,
+        }
 
 
 @dataclass(frozen=True, slots=True)
@@ -352,8 +385,15 @@ class PnorSummary:
     distance: float
 
     def as_json(self) -> dict[str, Any]:
-        return {"type": self.kind, "dt1": self.dt1, "dt2": self.dt2, "sound_speed": self.sound_speed,
-                "direction": self.direction, "fom": self.fom, "distance": self.distance}
+        return {
+            "type": self.kind,
+            "dt1": self.dt1,
+            "dt2": self.dt2,
+            "sound_speed": self.sound_speed,
+            "direction": self.direction,
+            "fom": self.fom,
+            "distance": self.distance,
+        }
 
 
 @dataclass(frozen=True, slots=True)
@@ -378,11 +418,21 @@ class PnorVelocity:
         return not any(math.isclose(v, INVALID_VELOCITY, abs_tol=1e-3) for v in self.vel_xyz)
 
     def as_json(self) -> dict[str, Any]:
-        return {"type": self.kind, "stamp": self.stamp, "dt1": self.dt1, "dt2": self.dt2,
-                "vel_xyz": list(self.vel_xyz), "fom": self.fom, "dist_beam": list(self.dist_beam),
-                "battery_voltage": self.battery_voltage, "sound_speed": self.sound_speed, "pressure": self.pressure,
-                "temperature": self.temperature,
-                "status": None if self.status is None else f"0x{self.status:08X}", "valid": self.valid}
+        return {
+            "type": self.kind,
+            "stamp": self.stamp,
+            "dt1": self.dt1,
+            "dt2": self.dt2,
+            "vel_xyz": list(self.vel_xyz),
+            "fom": self.fom,
+            "dist_beam": list(self.dist_beam),
+            "battery_voltage": self.battery_voltage,
+            "sound_speed": self.sound_speed,
+            "pressure": self.pressure,
+            "temperature": self.temperature,
+            "status": None if self.status is None else f"0x{self.status:08X}",
+            "valid": self.valid,
+        }
 
 
 PnorSentence = PnorBeam | PnorSummary | PnorVelocity
@@ -391,15 +441,32 @@ PnorSentence = PnorBeam | PnorSummary | PnorVelocity
 def _ddmmyy_time(date: str, clock: str) -> datetime:
     """DDMMYY + hhmmss.ssss -> UTC datetime (pynmea2's reading of DF350/351; one vendor table says MMDDYY)."""
     sec = float(clock[4:])
-    return datetime(2000 + int(date[4:6]), int(date[2:4]), int(date[0:2]), int(clock[0:2]), int(clock[2:4]),
-                    int(sec), int(round((sec % 1) * 1e6)) % 1000000, tzinfo=UTC)
+    return datetime(
+        2000 + int(date[4:6]),
+        int(date[2:4]),
+        int(date[0:2]),
+        int(clock[0:2]),
+        int(clock[2:4]),
+        int(sec),
+        int(round((sec % 1) * 1e6)) % 1000000,
+        tzinfo=UTC,
+    )
 
 
 def _build_sentence(kind: str, f: list[str]) -> PnorSentence | None:
     shape = kind[-1]
     if kind.startswith("PNORBT") and shape in "01" and len(f) == 9:
-        return PnorBeam(kind, int(f[0]), _ddmmyy_time(f[1], f[2]), float(f[3]), float(f[4]), float(f[5]),
-                        float(f[6]), float(f[7]), int(f[8], 16))
+        return PnorBeam(
+            kind,
+            int(f[0]),
+            _ddmmyy_time(f[1], f[2]),
+            float(f[3]),
+            float(f[4]),
+            float(f[5]),
+            float(f[6]),
+            float(f[7]),
+            int(f[8], 16),
+        )
     if shape in "34" and len(f) == 6:
         return PnorSummary(kind, *map(float, f))
     if shape in "6789" and len(f) in (11, 16):
@@ -408,8 +475,13 @@ def _build_sentence(kind: str, f: list[str]) -> PnorSentence | None:
         if shape in "89":
             if len(f) != 16:
                 return None
-            extra = dict(battery_voltage=float(f[11]), sound_speed=float(f[12]), pressure=float(f[13]),
-                         temperature=float(f[14]), status=int(f[15], 16))
+            extra = dict(
+                battery_voltage=float(f[11]),
+                sound_speed=float(f[12]),
+                pressure=float(f[13]),
+                temperature=float(f[14]),
+                status=int(f[15], 16),
+            )
         elif len(f) != 11:
             return None
         return PnorVelocity(kind, x[0], x[1], x[2], (x[3], x[4], x[5]), x[6], (x[7], x[8], x[9], x[10]), **extra)

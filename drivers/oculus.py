@@ -330,8 +330,13 @@ class OculusUserConfig:
     dhcp_enable: int
 
     def as_json(self) -> dict[str, Any]:
-        return {"type": "oculus_user_config", **self.header.as_json(), "ip_addr": self.ip_addr,
-                "ip_mask": self.ip_mask, "dhcp_enable": self.dhcp_enable}
+        return {
+            "type": "oculus_user_config",
+            **self.header.as_json(),
+            "ip_addr": self.ip_addr,
+            "ip_mask": self.ip_mask,
+            "dhcp_enable": self.dhcp_enable,
+        }
 
 
 @dataclass(frozen=True, slots=True)
@@ -359,8 +364,9 @@ def decode_status(data: bytes) -> OculusStatus | None:
         return None
     v = STATUS.unpack_from(data, HEADER_SIZE)
     mac = ":".join(f"{b:02x}" for b in v[13:19])
-    return OculusStatus(h, v[0], v[1], v[2], v[3], tuple(v[4:10]), _ip(v[10]), _ip(v[11]), _ip(v[12]), mac,
-                        tuple(v[19:27]), v[27])
+    return OculusStatus(
+        h, v[0], v[1], v[2], v[3], tuple(v[4:10]), _ip(v[10]), _ip(v[11]), _ip(v[12]), mac, tuple(v[19:27]), v[27]
+    )
 
 
 def _decode_ping(data: bytes, h: OculusHeader) -> OculusPing | None:
@@ -370,11 +376,33 @@ def _decode_ping(data: bytes, h: OculusHeader) -> OculusPing | None:
         return None
     fire = _parse_fire(data, h, v2)
     if v2:
-        (ping_id, status, freq, temp, press, heading, pitch, roll, sos, t0, dsize, res, n_r, n_b,
-         _s0, _s1, _s2, _s3, img_off, img_size, msg_size) = PING_V2.unpack_from(data, FIRE_V2_SIZE)
+        (
+            ping_id,
+            status,
+            freq,
+            temp,
+            press,
+            heading,
+            pitch,
+            roll,
+            sos,
+            t0,
+            dsize,
+            res,
+            n_r,
+            n_b,
+            _s0,
+            _s1,
+            _s2,
+            _s3,
+            img_off,
+            img_size,
+            msg_size,
+        ) = PING_V2.unpack_from(data, FIRE_V2_SIZE)
     else:
-        (ping_id, status, freq, temp, press, sos, t0, dsize, res, n_r, n_b,
-         img_off, img_size, msg_size) = PING_V1.unpack_from(data, FIRE_V1_SIZE)
+        (ping_id, status, freq, temp, press, sos, t0, dsize, res, n_r, n_b, img_off, img_size, msg_size) = PING_V1.unpack_from(
+            data, FIRE_V1_SIZE
+        )
         heading = pitch = roll = None
     sample = SAMPLE_BYTES.get(dsize)
     if sample is None or n_b == 0 or n_r == 0:
@@ -382,12 +410,12 @@ def _decode_ping(data: bytes, h: OculusHeader) -> OculusPing | None:
     gain = bool(fire.flags & FLAG_SEND_GAIN)
     stride = n_b * sample + 4 * gain
     bearing_end = fixed + 2 * n_b
-    if (img_size != n_r * stride or bearing_end > img_off or img_off + img_size > len(data)):
+    if img_size != n_r * stride or bearing_end > img_off or img_off + img_size > len(data):
         return None
     bearings = np.deg2rad(np.frombuffer(data, "<i2", n_b, fixed).astype(np.float64) * 0.01)
     rows = np.frombuffer(data, np.uint8, img_size, img_off).reshape(n_r, stride)
     gain_raw = rows[:, :4].copy().view("<u4").reshape(n_r) if gain else None
-    samples = rows[:, 4 * gain:]
+    samples = rows[:, 4 * gain :]
     if sample == 3:
         padded = np.zeros((n_r, n_b, 4), np.uint8)
         padded[:, :, :3] = samples.reshape(n_r, n_b, 3)
@@ -395,8 +423,28 @@ def _decode_ping(data: bytes, h: OculusHeader) -> OculusPing | None:
     else:
         wire = np.ascontiguousarray(samples).view(SAMPLE_DTYPES[sample]).reshape(n_r, n_b)
     image = wire.astype(wire.dtype.newbyteorder("="))  # a writable native-order copy, detached from the message
-    return OculusPing(h, fire, ping_id, status, freq, temp, press, sos, float(t0), sample, res, img_off,
-                      img_size, msg_size, bearings, image, gain_raw, heading, pitch, roll)
+    return OculusPing(
+        h,
+        fire,
+        ping_id,
+        status,
+        freq,
+        temp,
+        press,
+        sos,
+        float(t0),
+        sample,
+        res,
+        img_off,
+        img_size,
+        msg_size,
+        bearings,
+        image,
+        gain_raw,
+        heading,
+        pitch,
+        roll,
+    )
 
 
 def decode_message(data: bytes) -> OculusMessage | None:
@@ -436,37 +484,88 @@ def _header(msg_id: int, version: int, payload_size: int, src: int, dst: int = 0
     return HEADER.pack(OCULUS_ID, src, dst, msg_id, version, payload_size, 0)
 
 
-def _fire_body(range_m: float, gain_percent: float, master_mode: int, ping_rate: int, gamma: int, flags: int,
-               speed_of_sound: float, salinity: float) -> bytes:
+def _fire_body(
+    range_m: float,
+    gain_percent: float,
+    master_mode: int,
+    ping_rate: int,
+    gamma: int,
+    flags: int,
+    speed_of_sound: float,
+    salinity: float,
+) -> bytes:
     return FIRE_V1.pack(master_mode, ping_rate, 0xFF, gamma, flags, range_m, gain_percent, speed_of_sound, salinity)
 
 
-def fire_flags(*, data_16bit: bool = False, send_gain: bool = False, simple_return: bool = True,
-               beams_512: bool = False, gain_assist: bool = False) -> int:
+def fire_flags(
+    *,
+    data_16bit: bool = False,
+    send_gain: bool = False,
+    simple_return: bool = True,
+    beams_512: bool = False,
+    gain_assist: bool = False,
+) -> int:
     """The SimpleFire flags byte; bit 0 (range in metres) is always set."""
-    return (FLAG_RANGE_METRES | FLAG_16BIT * data_16bit | FLAG_SEND_GAIN * send_gain
-            | FLAG_SIMPLE_RETURN * simple_return | FLAG_GAIN_ASSIST * gain_assist | FLAG_512_BEAMS * beams_512)
+    return (
+        FLAG_RANGE_METRES
+        | FLAG_16BIT * data_16bit
+        | FLAG_SEND_GAIN * send_gain
+        | FLAG_SIMPLE_RETURN * simple_return
+        | FLAG_GAIN_ASSIST * gain_assist
+        | FLAG_512_BEAMS * beams_512
+    )
 
 
-def build_simple_fire(range_m: float, gain_percent: float, master_mode: int, ping_rate: int, *, gamma: int = 127,
-                      data_16bit: bool = False, send_gain: bool = False, simple_return: bool = True,
-                      beams_512: bool = False, gain_assist: bool = False, speed_of_sound: float = 0.0,
-                      salinity: float = 0.0, ext_flags: int = 0, version: int = 2, src_device_id: int = 0,
-                      dst_device_id: int = 0) -> bytes:
+def build_simple_fire(
+    range_m: float,
+    gain_percent: float,
+    master_mode: int,
+    ping_rate: int,
+    *,
+    gamma: int = 127,
+    data_16bit: bool = False,
+    send_gain: bool = False,
+    simple_return: bool = True,
+    beams_512: bool = False,
+    gain_assist: bool = False,
+    speed_of_sound: float = 0.0,
+    salinity: float = 0.0,
+    ext_flags: int = 0,
+    version: int = 2,
+    src_device_id: int = 0,
+    dst_device_id: int = 0,
+) -> bytes:
     """A SimpleFire command: v2 (89 B, with extFlags) or v1 (53 B). Range is in metres."""
-    flags = fire_flags(data_16bit=data_16bit, send_gain=send_gain, simple_return=simple_return,
-                       beams_512=beams_512, gain_assist=gain_assist)
+    flags = fire_flags(
+        data_16bit=data_16bit, send_gain=send_gain, simple_return=simple_return, beams_512=beams_512, gain_assist=gain_assist
+    )
     body = _fire_body(range_m, gain_percent, master_mode, ping_rate, gamma, flags, speed_of_sound, salinity)
     if version == 2:
         body += FIRE_V2_EXT.pack(ext_flags, *([0] * 8))
     return _header(MSG_SIMPLE_FIRE, version, len(body), src_device_id, dst_device_id) + body
 
 
-def encode_simple_ping(image: np.ndarray, bearings_rad: np.ndarray, range_resolution: float, *, ping_id: int,
-                       version: int = 2, range_m: float, gain_percent: float = 50.0, frequency: float = 1.2e6,
-                       master_mode: int = 2, speed_of_sound: float = 1500.0, ping_start_time: float = 0.0,
-                       heading: float = 0.0, pitch: float = 0.0, roll: float = 0.0, src_device_id: int = 0x1ED4,
-                       gain_rows: np.ndarray | None = None, ping_rate: int = 0, gamma: int = 127) -> bytes:
+def encode_simple_ping(
+    image: np.ndarray,
+    bearings_rad: np.ndarray,
+    range_resolution: float,
+    *,
+    ping_id: int,
+    version: int = 2,
+    range_m: float,
+    gain_percent: float = 50.0,
+    frequency: float = 1.2e6,
+    master_mode: int = 2,
+    speed_of_sound: float = 1500.0,
+    ping_start_time: float = 0.0,
+    heading: float = 0.0,
+    pitch: float = 0.0,
+    roll: float = 0.0,
+    src_device_id: int = 0x1ED4,
+    gain_rows: np.ndarray | None = None,
+    ping_rate: int = 0,
+    gamma: int = 127,
+) -> bytes:
     """A complete SimplePingResult message (v1 or v2) for the simulator.
 
     ``image`` is (nRanges, nBeams) uint8/uint16/uint32; ``gain_rows`` (nRanges,) is written as float32 when it
@@ -494,11 +593,45 @@ def encode_simple_ping(image: np.ndarray, bearings_rad: np.ndarray, range_resolu
     total = img_off + img_size
     if version == 2:
         fire += FIRE_V2_EXT.pack(EXT_FLAG_32BIT if dsize == 3 else 0, *([0] * 8))
-        meta = PING_V2.pack(ping_id, 0, frequency, 0.0, 0.0, heading, pitch, roll, speed_of_sound,
-                            ping_start_time, dsize, range_resolution, n_r, n_b, 0, 0, 0, 0, img_off, img_size, total)
+        meta = PING_V2.pack(
+            ping_id,
+            0,
+            frequency,
+            0.0,
+            0.0,
+            heading,
+            pitch,
+            roll,
+            speed_of_sound,
+            ping_start_time,
+            dsize,
+            range_resolution,
+            n_r,
+            n_b,
+            0,
+            0,
+            0,
+            0,
+            img_off,
+            img_size,
+            total,
+        )
     else:
-        meta = PING_V1.pack(ping_id, 0, frequency, 0.0, 0.0, speed_of_sound, int(ping_start_time) & 0xFFFFFFFF,
-                            dsize, range_resolution, n_r, n_b, img_off, img_size, total)
+        meta = PING_V1.pack(
+            ping_id,
+            0,
+            frequency,
+            0.0,
+            0.0,
+            speed_of_sound,
+            int(ping_start_time) & 0xFFFFFFFF,
+            dsize,
+            range_resolution,
+            n_r,
+            n_b,
+            img_off,
+            img_size,
+            total,
+        )
     table = np.clip(np.round(np.rad2deg(bearings) * 100.0), -32768, 32767).astype("<i2").tobytes()
-    return (_header(MSG_SIMPLE_PING, version, total - HEADER_SIZE, src_device_id) + fire + meta + table
-            + rows.tobytes())
+    return _header(MSG_SIMPLE_PING, version, total - HEADER_SIZE, src_device_id) + fire + meta + table + rows.tobytes()

@@ -15,9 +15,19 @@ from drivers.stream import ParserStats
 
 def fire_from_config(cfg: OculusConfig) -> bytes:
     """The SimpleFire v2 command for a config."""
-    return build_simple_fire(cfg.range_m, cfg.gain_percent, cfg.master_mode, cfg.ping_rate, gamma=cfg.gamma,
-                             data_16bit=cfg.data_16bit, send_gain=cfg.send_gain, simple_return=cfg.simple_return,
-                             beams_512=cfg.beams_512, speed_of_sound=cfg.speed_of_sound, salinity=cfg.salinity)
+    return build_simple_fire(
+        cfg.range_m,
+        cfg.gain_percent,
+        cfg.master_mode,
+        cfg.ping_rate,
+        gamma=cfg.gamma,
+        data_16bit=cfg.data_16bit,
+        send_gain=cfg.send_gain,
+        simple_return=cfg.simple_return,
+        beams_512=cfg.beams_512,
+        speed_of_sound=cfg.speed_of_sound,
+        salinity=cfg.salinity,
+    )
 
 
 class OculusClient:
@@ -27,14 +37,28 @@ class OculusClient:
     a partial message of a dead link is dropped. Iteration ends when :meth:`close` is called.
     """
 
-    def __init__(self, host: str, port: int = 52100, config: OculusConfig | None = None, *,
-                 read_timeout: float = 0.5, retry_interval: float = 1.0) -> None:
+    def __init__(
+        self,
+        host: str,
+        port: int = 52100,
+        config: OculusConfig | None = None,
+        *,
+        read_timeout: float = 0.5,
+        retry_interval: float = 1.0,
+    ) -> None:
         self.config = config if config is not None else OculusConfig(host=host, port=port)
         self._fire = fire_from_config(self.config)
         self.framer = OculusFramer(self.config.max_payload_bytes)
-        self._link = TcpReader(host, port, read_timeout, reconnect=True,
-                               connect_timeout=self.config.connect_timeout_s, link_timeout=self.config.link_timeout_s,
-                               on_connect=self._on_connect, retry_interval=retry_interval)
+        self._link = TcpReader(
+            host,
+            port,
+            read_timeout,
+            reconnect=True,
+            connect_timeout=self.config.connect_timeout_s,
+            link_timeout=self.config.link_timeout_s,
+            on_connect=self._on_connect,
+            retry_interval=retry_interval,
+        )
 
     @property
     def stats(self) -> ParserStats:

@@ -106,7 +106,7 @@ class PcapReader:
         if self.linktype == LINKTYPE_ETHERNET:
             off, ethertype = 14, int.from_bytes(frame[12:14], "big") if len(frame) >= 14 else 0
             while ethertype in (_ETH_VLAN, _ETH_QINQ) and len(frame) >= off + 4:
-                ethertype, off = int.from_bytes(frame[off + 2: off + 4], "big"), off + 4
+                ethertype, off = int.from_bytes(frame[off + 2 : off + 4], "big"), off + 4
         elif self.linktype == LINKTYPE_LINUX_SLL:
             off, ethertype = 16, int.from_bytes(frame[14:16], "big") if len(frame) >= 16 else 0
         else:
@@ -136,8 +136,9 @@ def read_udp(path: str | Path, ports: set[int] | None = None) -> Iterator[tuple[
 class PcapWriter:
     """Write UDP datagrams as Ethernet/IPv4/UDP frames into a classic little-endian pcap file."""
 
-    def __init__(self, path: str | Path, nanosecond: bool = False, src_ip: str = "192.168.1.201",
-                 dst_ip: str = "255.255.255.255") -> None:
+    def __init__(
+        self, path: str | Path, nanosecond: bool = False, src_ip: str = "192.168.1.201", dst_ip: str = "255.255.255.255"
+    ) -> None:
         self._f: BinaryIO = Path(path).open("wb")
         self._ns = nanosecond
         self._src_ip = bytes(int(p) for p in src_ip.split("."))
@@ -151,8 +152,14 @@ class PcapWriter:
             raise DecodeError(f"UDP payload of {len(payload)} bytes does not fit one datagram")
         ip = bytearray(struct.pack(">BBHHHBBH4s4s", 0x45, 0, 20 + udp_len, 0, 0, 64, 17, 0, self._src_ip, self._dst_ip))
         ip[10:12] = _ip_checksum(bytes(ip)).to_bytes(2, "big")
-        frame = (b"\xff" * 6 + b"\x60\x76\x88\x00\x00\x08" + b"\x08\x00" + bytes(ip)
-                 + struct.pack(">HHHH", dst_port if src_port is None else src_port, dst_port, udp_len, 0) + payload)
+        frame = (
+            b"\xff" * 6
+            + b"\x60\x76\x88\x00\x00\x08"
+            + b"\x08\x00"
+            + bytes(ip)
+            + struct.pack(">HHHH", dst_port if src_port is None else src_port, dst_port, udp_len, 0)
+            + payload
+        )
         sec, rem = divmod(int(timestamp_ns), 1_000_000_000)
         self._f.write(struct.pack("<IIII", sec, rem if self._ns else rem // 1000, len(frame), len(frame)))
         self._f.write(frame)

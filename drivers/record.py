@@ -174,9 +174,17 @@ class Recorder:
         schema = RAW_CHANNELS[parts[2]]
         return self._out.channel(topic, schema, SCHEMAS[schema]), schema
 
-    def write_ground_truth(self, robot: str, t_ns: int, xyz: tuple[float, float, float], quat_xyzw: tuple[float, float, float, float]) -> None:
+    def write_ground_truth(
+        self, robot: str, t_ns: int, xyz: tuple[float, float, float], quat_xyzw: tuple[float, float, float, float]
+    ) -> None:
         """A ground-truth body pose in the shared ``world`` frame, stamped with the time it holds for."""
-        self._out.add_dynamic(robot_topic(robot, GROUND_TRUTH), POSE_STAMPED, SCHEMAS[POSE_STAMPED], t_ns, pose_stamped(t_ns, "world", xyz, quat_xyzw))
+        self._out.add_dynamic(
+            robot_topic(robot, GROUND_TRUTH),
+            POSE_STAMPED,
+            SCHEMAS[POSE_STAMPED],
+            t_ns,
+            pose_stamped(t_ns, "world", xyz, quat_xyzw),
+        )
 
     @property
     def messages(self) -> int:
@@ -190,4 +198,3 @@ class Recorder:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-

@@ -141,9 +141,17 @@ class McapFile:
             with open(self.path, "rb") as f:
                 reader = make_reader(f)
                 try:
-                    for schema, channel, msg in reader.iter_messages(topics=list(wanted) if wanted is not None else None, log_time_order=True):
+                    for schema, channel, msg in reader.iter_messages(
+                        topics=list(wanted) if wanted is not None else None, log_time_order=True
+                    ):
                         self.report.messages += 1
-                        yield _Item(schema.name if schema else "", schema.data.decode() if schema else "", channel.topic, msg.log_time, msg.data)
+                        yield _Item(
+                            schema.name if schema else "",
+                            schema.data.decode() if schema else "",
+                            channel.topic,
+                            msg.log_time,
+                            msg.data,
+                        )
                 except Exception as e:  # noqa: BLE001 - zstd, struct and memory errors of a damaged chunk alike
                     raise RecordingError(f"{self.path}: damaged chunk: {type(e).__name__}: {e}") from None
             return
@@ -190,7 +198,9 @@ class McapFile:
                     self.report.error = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
                     log.warning(
                         "%s: truncated or damaged after byte %d; recovered every complete chunk, skipped %d bytes",
-                        self.path, good_end, self.size - good_end,
+                        self.path,
+                        good_end,
+                        self.size - good_end,
                     )
 
 
@@ -250,7 +260,11 @@ class ReplaySource:
             for it in f.items([robot_topic(robot, GROUND_TRUTH)]):
                 m = decode_dynamic(POSE_STAMPED, it.schema_text, it.data)
                 p, q = m.pose.position, m.pose.orientation
-                out.append(GroundTruthPose(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, (p.x, p.y, p.z), (q.x, q.y, q.z, q.w)))
+                out.append(
+                    GroundTruthPose(
+                        m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, (p.x, p.y, p.z), (q.x, q.y, q.z, q.w)
+                    )
+                )
         out.sort(key=lambda g: g.t_ns)
         return out
 

@@ -37,10 +37,14 @@ SCHEMAS: dict[str, str] = {
     VELODYNE_PACKET: "builtin_interfaces/Time stamp\nuint8[1206] data\n" + _TIME,
     POSE_STAMPED: (
         "std_msgs/Header header\ngeometry_msgs/Pose pose\n"
-        + _SEP + "MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n"
-        + _SEP + "MSG: geometry_msgs/Pose\nPoint position\nQuaternion orientation\n"
-        + _SEP + "MSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z\n"
-        + _SEP + "MSG: geometry_msgs/Quaternion\nfloat64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n"
+        + _SEP
+        + "MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n"
+        + _SEP
+        + "MSG: geometry_msgs/Pose\nPoint position\nQuaternion orientation\n"
+        + _SEP
+        + "MSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z\n"
+        + _SEP
+        + "MSG: geometry_msgs/Quaternion\nfloat64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n"
         + _TIME
     ),
 }
@@ -113,7 +117,9 @@ def decode_dynamic(schema: str, schema_text: str, cdr: bytes) -> Any:
     return dec(cdr)
 
 
-def pose_stamped(t_ns: int, frame_id: str, xyz: tuple[float, float, float], quat_xyzw: tuple[float, float, float, float]) -> dict[str, Any]:
+def pose_stamped(
+    t_ns: int, frame_id: str, xyz: tuple[float, float, float], quat_xyzw: tuple[float, float, float, float]
+) -> dict[str, Any]:
     """A PoseStamped as the dict ``encode_dynamic`` takes."""
     sec, nsec = split_ns(t_ns)
     return {

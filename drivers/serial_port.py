@@ -95,10 +95,19 @@ class TcpReader(_ChunkIterable):
     silent for ``link_timeout`` s. ``on_connect(sock)`` runs after every (re)connect (e.g. to send a command).
     """
 
-    def __init__(self, host: str, port: int, timeout: float = 0.5, reconnect: bool = True, *,
-                 connect_timeout: float = 5.0, link_timeout: float = 10.0,
-                 on_connect: Callable[[socket.socket], None] | None = None, retry_interval: float = 1.0,
-                 bufsize: int = 1 << 16) -> None:
+    def __init__(
+        self,
+        host: str,
+        port: int,
+        timeout: float = 0.5,
+        reconnect: bool = True,
+        *,
+        connect_timeout: float = 5.0,
+        link_timeout: float = 10.0,
+        on_connect: Callable[[socket.socket], None] | None = None,
+        retry_interval: float = 1.0,
+        bufsize: int = 1 << 16,
+    ) -> None:
         self.host, self.port = host, port
         self.timeout, self.reconnect = timeout, reconnect
         self.connect_timeout, self.link_timeout = connect_timeout, link_timeout

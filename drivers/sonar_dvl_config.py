@@ -49,4 +49,6 @@ class DvlConfig(BaseModel):
     max_data_size: int = Field(
         DEFAULT_MAX_DATA_SIZE, gt=0, description="Largest binary dataSize the framer accepts; larger headers are rejected."
     )
-    max_sentence_bytes: int = Field(DEFAULT_MAX_SENTENCE, gt=8, description="Longest ASCII sentence accepted, including $ and CRLF.")
+    max_sentence_bytes: int = Field(
+        DEFAULT_MAX_SENTENCE, gt=8, description="Longest ASCII sentence accepted, including $ and CRLF."
+    )

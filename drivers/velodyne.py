@@ -99,7 +99,9 @@ def firing_offsets_s(product: int, return_mode: int = STRONGEST) -> NDArray[np.f
 
 def _family(product: int) -> _Family:
     if product not in _FAMILIES:
-        raise ConfigError(f"Velodyne product 0x{product:02x} is not supported (supported: {', '.join(f'0x{p:02x}' for p in _PRODUCTS)})")
+        raise ConfigError(
+            f"Velodyne product 0x{product:02x} is not supported (supported: {', '.join(f'0x{p:02x}' for p in _PRODUCTS)})"
+        )
     return _FAMILIES[product]
 
 
@@ -144,8 +146,13 @@ class VelodyneCalibration:
         """True when any offset or distance correction is non-zero (the decoder's general path)."""
         return any(
             bool(np.any(a != 0))
-            for a in (self.vert_offset_correction, self.horiz_offset_correction, self.dist_correction,
-                      self.dist_correction_x, self.dist_correction_y)
+            for a in (
+                self.vert_offset_correction,
+                self.horiz_offset_correction,
+                self.dist_correction,
+                self.dist_correction_x,
+                self.dist_correction_y,
+            )
         )
 
     @classmethod
@@ -289,8 +296,12 @@ def decode_packets(data: bytes | bytearray | memoryview | NDArray[np.uint8], cal
         sqr = (1.0 - raw_d.astype(np.float32) / 65535.0) ** 2
         out[..., INTENSITY] += (calib.focal_slope[laser] * np.abs(focal_offset - 256.0 * sqr)).astype(np.float32)
     if np.any(calib.min_intensity > 0) or np.any(calib.max_intensity < 255):
-        np.clip(out[..., INTENSITY], calib.min_intensity[laser].astype(np.float32),
-                calib.max_intensity[laser].astype(np.float32), out=out[..., INTENSITY])
+        np.clip(
+            out[..., INTENSITY],
+            calib.min_intensity[laser].astype(np.float32),
+            calib.max_intensity[laser].astype(np.float32),
+            out=out[..., INTENSITY],
+        )
     out[..., RING] = calib.ring[laser]
     out[..., TIME] = ((block_us[:, :, None] + firing_us[:, None, :]) * 1e-6).astype(np.float32)
 
@@ -482,7 +493,12 @@ class RevolutionAssembler:
         n = int(lost[step > 1.5 * self._period_us].sum())
         if n:
             self.missing_packets += n
-            log.log(logging.WARNING if n >= 10 else logging.DEBUG, "Velodyne: %d packet(s) missing (%d so far)", n, self.missing_packets)
+            log.log(
+                logging.WARNING if n >= 10 else logging.DEBUG,
+                "Velodyne: %d packet(s) missing (%d so far)",
+                n,
+                self.missing_packets,
+            )
 
     def _assemble(self, dec: DecodedPackets, recv_ns: NDArray[np.int64]) -> list[Scan]:
         cfg = self.config
@@ -539,9 +555,14 @@ class RevolutionAssembler:
             if self._start is not None:
                 scans.append(self._emit())
             p, k = divmod(int(b), 12)
-            self._start = (float(start_us[s]), int(recv_ns[p]), int(round(dec.timestamp_us[p] + block_start_us[p, k] - clock[p])) % _HOUR_US,
-                           int(dec.product[p]), int(dec.return_mode[p]))
-            self._pending = [selected[bounds[s]: bounds[s + 1]]]
+            self._start = (
+                float(start_us[s]),
+                int(recv_ns[p]),
+                int(round(dec.timestamp_us[p] + block_start_us[p, k] - clock[p])) % _HOUR_US,
+                int(dec.product[p]),
+                int(dec.return_mode[p]),
+            )
+            self._pending = [selected[bounds[s] : bounds[s + 1]]]
             self._blocks = int(block_bounds[s + 1] - b)
         return scans
 
@@ -603,7 +624,7 @@ def encode_position_packet(timestamp_us: int, pps_status: int = 2, nmea: str = "
     out[198:202] = (int(timestamp_us) % _HOUR_US).to_bytes(4, "little")
     out[202] = pps_status
     text = nmea.encode("ascii")[:127]
-    out[206: 206 + len(text)] = text
+    out[206 : 206 + len(text)] = text
     return bytes(out)
 
 
@@ -646,8 +667,12 @@ def encode_packet(
 ) -> bytes:
     """One 1206-byte data packet from (12,) azimuths (0.01 deg), (12, 32) raw distances and reflectivities."""
     return encode_packets(
-        np.asarray(azimuths_centideg)[None], np.asarray(distances_raw)[None], np.asarray(reflectivity)[None],
-        np.array([timestamp_us]), return_mode, product,
+        np.asarray(azimuths_centideg)[None],
+        np.asarray(distances_raw)[None],
+        np.asarray(reflectivity)[None],
+        np.array([timestamp_us]),
+        return_mode,
+        product,
     )
 
 
@@ -666,8 +691,10 @@ def beam_directions(
     if calib.has_offsets:
         raise ConfigError("beam_directions needs a calibration without offsets or distance corrections")
     laser = np.arange(32) % calib.num_lasers
-    th = (np.deg2rad(np.asarray(azimuth_deg, dtype=np.float64))[:, None]
-          + np.deg2rad(azimuth_rate_deg_per_s * 1e-6 * np.asarray(fam.firing_us))[None, :]
-          - calib.rot_correction[laser][None, :])
+    th = (
+        np.deg2rad(np.asarray(azimuth_deg, dtype=np.float64))[:, None]
+        + np.deg2rad(azimuth_rate_deg_per_s * 1e-6 * np.asarray(fam.firing_us))[None, :]
+        - calib.rot_correction[laser][None, :]
+    )
     w = calib.vert_correction[laser][None, :]
     return np.stack([np.cos(w) * np.cos(th), -np.cos(w) * np.sin(th), np.broadcast_to(np.sin(w), th.shape)], axis=-1)

@@ -64,8 +64,14 @@ class AuvConfig(BaseModel):
     cfar: CfarConfig = Field(default_factory=CfarConfig)
     compression: CompressionConfig = Field(default_factory=CompressionConfig)
     depth: DepthConfig = Field(default_factory=DepthConfig)
-    max_ping_dt: float = Field(0.5, gt=0, description="A keyframe takes the ping nearest in time if it is at most this far (s); else it carries no contacts.")
+    max_ping_dt: float = Field(
+        0.5,
+        gt=0,
+        description="A keyframe takes the ping nearest in time if it is at most this far (s); else it carries no contacts.",
+    )
     ping_buffer: int = Field(16, ge=1, description="Recent pings kept to choose the one nearest a keyframe.")
     yaw_jump_rad: float = Field(
-        0.35, gt=0, description="An IMU heading change larger than this between consecutive samples is counted and logged as a jump."
+        0.35,
+        gt=0,
+        description="An IMU heading change larger than this between consecutive samples is counted and logged as a jump.",
     )

@@ -66,8 +66,11 @@ def nav_records(messages: Iterable[RawMessage], robot: str, info: RobotInfo, wat
                 rpy.append((a.roll, a.pitch, a.yaw))
                 rate.append(np.zeros(3) if a.angular_rate is None else a.angular_rate)
     return NavRecords(
-        np.asarray(dvl_t, dtype=np.float64), np.asarray(vel, dtype=np.float64).reshape(-1, 3), np.asarray(valid, dtype=bool),
-        np.asarray(att_t, dtype=np.float64), np.asarray(rpy, dtype=np.float64).reshape(-1, 3),
+        np.asarray(dvl_t, dtype=np.float64),
+        np.asarray(vel, dtype=np.float64).reshape(-1, 3),
+        np.asarray(valid, dtype=bool),
+        np.asarray(att_t, dtype=np.float64),
+        np.asarray(rpy, dtype=np.float64).reshape(-1, 3),
         np.asarray(rate, dtype=np.float64).reshape(-1, 3),
     )
 

@@ -137,12 +137,7 @@ class AuvEkf:
         self._lever_depth = np.array([depth_extrinsic.x, depth_extrinsic.y, depth_extrinsic.z], dtype=np.float64)
         f = ExtendedKalmanFilter(dim_x=12, dim_z=3)
         f.x[POS, 0] = initial_position
-        f.P = np.diag(
-            [cfg.initial_position_std_m**2] * 3
-            + [cfg.initial_velocity_std_mps**2] * 3
-            + [math.pi**2] * 3
-            + [1.0] * 3
-        )
+        f.P = np.diag([cfg.initial_position_std_m**2] * 3 + [cfg.initial_velocity_std_mps**2] * 3 + [math.pi**2] * 3 + [1.0] * 3)
         self._f = f
         self._t: float | None = None
         self._last: dict[str, float] = {}
@@ -243,6 +238,7 @@ class AuvEkf:
         self, z: FloatArray, h: Measurement, r: FloatArray, angles: slice | None = None, hj: FloatArray | None = None
     ) -> None:
         """filterpy EKF update with z, h and its noise r; ``angles`` rows of the residual are wrapped."""
+
         def residual(a: FloatArray, b: FloatArray) -> FloatArray:
             y = a - b
             if angles is not None:

@@ -42,7 +42,11 @@ def dvl_velocity(data: bytes, water_sound_speed_mps: float | None) -> DvlVelocit
     """The bottom-track velocity in one Nortek unit (DF21 or $PNORBT6-9), sound-speed corrected; None otherwise
     (water track, other records, bad bytes)."""
     rec = nortek.decode_unit(data)
-    if not isinstance(rec, nortek.BottomTrack | nortek.PnorVelocity) or rec.kind == "water_track" or rec.kind.startswith("PNORWT"):
+    if (
+        not isinstance(rec, nortek.BottomTrack | nortek.PnorVelocity)
+        or rec.kind == "water_track"
+        or rec.kind.startswith("PNORWT")
+    ):
         return None  # water track is velocity through the water, not over ground
     used = rec.sound_speed
     valid = bool(rec.valid)

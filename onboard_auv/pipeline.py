@@ -119,8 +119,12 @@ class AuvPipeline:
         """The dead reckoning of every keyframe sent so far (own frame, z up, stamps in host receive time): the
         AUV's trajectory whenever nothing merges."""
         poses = np.array([k.message.pose for k in self.keyframes], dtype=np.float64).reshape(-1, 6)
-        return Trajectory(np.array([k.message.stamp for k in self.keyframes], dtype=np.float64), poses[:, :3].copy(),
-                          poses[:, 5].copy(), np.array([k.message.keyframe_index for k in self.keyframes], dtype=np.int64))
+        return Trajectory(
+            np.array([k.message.stamp for k in self.keyframes], dtype=np.float64),
+            poses[:, :3].copy(),
+            poses[:, 5].copy(),
+            np.array([k.message.keyframe_index for k in self.keyframes], dtype=np.int64),
+        )
 
     def _dvl(self, t: float, data: bytes) -> list[RawMessage]:
         d = dvl_velocity(data, self.cfg.ekf.water_sound_speed_mps)
@@ -153,7 +157,12 @@ class AuvPipeline:
             return
         if self._last_yaw is not None and abs(float(wrap_angle(body.yaw - self._last_yaw))) > self.cfg.yaw_jump_rad:
             self.stats.imu_yaw_jumps += 1
-            log.warning("%s: IMU heading jumped by %.1f deg at t=%.3f", self.robot, float(np.degrees(wrap_angle(body.yaw - self._last_yaw))), t)
+            log.warning(
+                "%s: IMU heading jumped by %.1f deg at t=%.3f",
+                self.robot,
+                float(np.degrees(wrap_angle(body.yaw - self._last_yaw))),
+                t,
+            )
         self._last_yaw = body.yaw
         self.ekf.update_attitude(t, body.roll, body.pitch, body.yaw, body.angular_rate)
 
@@ -177,7 +186,9 @@ class AuvPipeline:
         if not ping.image.any():
             self.stats.blank_pings += 1
             if self._blank_run == 0:
-                log.warning("%s: blank sonar ping at t=%.3f (all-zero image): no contacts until the sonar returns data", self.robot, t)
+                log.warning(
+                    "%s: blank sonar ping at t=%.3f (all-zero image): no contacts until the sonar returns data", self.robot, t
+                )
             self._blank_run += 1
         elif self._blank_run:
             log.warning("%s: sonar data back at t=%.3f after %d blank pings", self.robot, t, self._blank_run)
@@ -207,7 +218,9 @@ class AuvPipeline:
             geometry = self._last_geometry or SonarGeometry((0.0,), 1.0, 0, self.sonar_extrinsic)
         else:
             cells = contacts(cfar_detect(p.ping.image, self.cfg.cfar))
-            geometry = SonarGeometry(tuple(p.ping.bearings_rad.tolist()), p.ping.range_resolution, p.ping.n_ranges, self.sonar_extrinsic)
+            geometry = SonarGeometry(
+                tuple(p.ping.bearings_rad.tolist()), p.ping.range_resolution, p.ping.n_ranges, self.sonar_extrinsic
+            )
             if geometry == self._last_geometry:
                 geometry = self._last_geometry  # one shared bearing table while the sonar's setup stays the same
             self._last_geometry = geometry

@@ -109,8 +109,14 @@ class AuvChains:
         if chain and kf.index <= chain[-1].index:
             seg = self._start_segment(robot)
             _count(self.stats.auv_restarts, robot)
-            log.warning("%s: %s restarted (keyframe %d after %d): its keyframes now form segment %s, in its own frame until "
-                        "it merges", self.usv, robot, kf.index, chain[-1].index, seg)
+            log.warning(
+                "%s: %s restarted (keyframe %d after %d): its keyframes now form segment %s, in its own frame until it merges",
+                self.usv,
+                robot,
+                kf.index,
+                chain[-1].index,
+                seg,
+            )
             chain = self.chains[seg]
         chain.append(kf)
         return ChainUpdate(seg, len(chain) - 1, kf)
@@ -132,7 +138,9 @@ class AuvChains:
         w = self.cfg.submaps.sonar_window
         lo = max(0, pos - w)
         kfs = self.chains[segment][lo : pos + 1]
-        sub = self._submaps[key] = build_submap([k.own for k in kfs], [k.points for k in kfs], pos - lo, w, self.cfg.submaps.cell_m)
+        sub = self._submaps[key] = build_submap(
+            [k.own for k in kfs], [k.points for k in kfs], pos - lo, w, self.cfg.submaps.cell_m
+        )
         if len(self._submaps) > self.cfg.submaps.sonar_cache:
             self._submaps.popitem(last=False)
         return sub

@@ -24,7 +24,8 @@ class LidarPreprocessConfig(BaseModel):
 
     lidar_height_m: float = Field(1.0, description="Calibrated height of the LiDAR origin above the water plane (m).")
     z_min_m: float = Field(
-        0.2, description="Keep points higher than this above the water plane (m); removes the water surface and its mirror reflections."
+        0.2,
+        description="Keep points higher than this above the water plane (m); removes the water surface and its mirror reflections.",
     )
     h_max_m: float = Field(2.0, description="Waterline slice for loop closure: drop points higher than this (m), then drop z.")
     min_range_m: float = Field(1.0, ge=0.0, description="Drop points closer to the LiDAR than this (m): the vessel itself.")
@@ -37,12 +38,22 @@ class LidarOdometryConfig(RenamedKeys):
     own 100 m / 1.0 m / 20, a third of the time per revolution and less drift; the rest are KISS-ICP's defaults."""
 
     model_config = ConfigDict(extra="forbid")
-    RENAMED: ClassVar[dict[str, str]] = {"max_range": "max_range_m", "min_range": "min_range_m", "voxel_size": "voxel_size_m", "initial_threshold": "initial_threshold_m", "min_motion_th": "min_motion_m"}
+    RENAMED: ClassVar[dict[str, str]] = {
+        "max_range": "max_range_m",
+        "min_range": "min_range_m",
+        "voxel_size": "voxel_size_m",
+        "initial_threshold": "initial_threshold_m",
+        "min_motion_th": "min_motion_m",
+    }
 
-    max_range_m: float = Field(60.0, gt=0.0, description="KISS-ICP data.max_range (m): farther returns are not used for odometry.")
+    max_range_m: float = Field(
+        60.0, gt=0.0, description="KISS-ICP data.max_range (m): farther returns are not used for odometry."
+    )
     min_range_m: float = Field(0.0, ge=0.0, description="KISS-ICP data.min_range (m).")
     deskew: bool = Field(True, description="KISS-ICP data.deskew: motion-compensate each scan with its per-point times.")
-    voxel_size_m: float = Field(1.5, gt=0.0, description="KISS-ICP mapping.voxel_size (m); KISS-ICP's default is max_range / 100.")
+    voxel_size_m: float = Field(
+        1.5, gt=0.0, description="KISS-ICP mapping.voxel_size (m); KISS-ICP's default is max_range / 100."
+    )
     max_points_per_voxel: int = Field(20, ge=1, description="KISS-ICP mapping.max_points_per_voxel.")
     initial_threshold_m: float = Field(2.0, gt=0.0, description="KISS-ICP adaptive_threshold.initial_threshold (m).")
     min_motion_m: float = Field(0.1, ge=0.0, description="KISS-ICP adaptive_threshold.min_motion_th (m).")
@@ -58,7 +69,8 @@ class UsvConfig(BaseModel):
 
     velodyne: VelodyneConfig = Field(default_factory=VelodyneConfig)
     backend_queue: int = Field(
-        512, ge=1,
+        512,
+        ge=1,
         description="Live (usv run): keyframes and modem frames waiting for loop closure and the graph, which run in "
         "their own thread; when full, the LiDAR front end waits (counted in metrics timings backend_queue_waits).",
     )
@@ -85,6 +97,8 @@ class UsvConfig(BaseModel):
         if isinstance(reg, RegistrationConfig):
             reg = reg.model_dump(exclude_unset=True)
         if "heading_window_deg" in reg:
-            raise ValueError("heading_gate_deg and registration.heading_window_deg both given: keep registration.heading_window_deg")
+            raise ValueError(
+                "heading_gate_deg and registration.heading_window_deg both given: keep registration.heading_window_deg"
+            )
         data["registration"] = {**reg, "heading_window_deg": gate}
         return data

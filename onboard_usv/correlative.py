@@ -102,8 +102,10 @@ class ScoreGrids:
         self.shape = (int(hi[0] - lo[0] + 1), int(hi[1] - lo[1] + 1))
         n_copies = (trans_levels + 1) * len({_round_dilation(r) for r in range(self.max_dilation + 1)})
         if self.shape[0] * self.shape[1] * n_copies > MAX_PYRAMID_CELLS:
-            raise WaterlineError(f"registration target grid {self.shape[0]}x{self.shape[1]} at {cell} m is too large: "
-                                 "raise the cell or crop the target")
+            raise WaterlineError(
+                f"registration target grid {self.shape[0]}x{self.shape[1]} at {cell} m is too large: "
+                "raise the cell or crop the target"
+            )
         self.likelihood = _likelihood_grid(target, lo * cell, cell, self.shape, score_radius)
         self._filtered: dict[tuple[int, int], NDArray[np.uint8]] = {(0, 0): self.likelihood}
 
@@ -120,8 +122,12 @@ class ScoreGrids:
             raise WaterlineError(f"score grid filter (k={k}, r={r}) beyond the prepared margin")
         size = 2**k + 2 * r
         # cv2's stubs type every result as the generic MatLike; dilate keeps the uint8 of its input
-        grid = cast(NDArray[np.uint8], cv2.dilate(self.likelihood, np.ones((size, size), np.uint8), anchor=(r, r),
-                                                  borderType=cv2.BORDER_CONSTANT, borderValue=0))
+        grid = cast(
+            NDArray[np.uint8],
+            cv2.dilate(
+                self.likelihood, np.ones((size, size), np.uint8), anchor=(r, r), borderType=cv2.BORDER_CONSTANT, borderValue=0
+            ),
+        )
         self._filtered[(k, r)] = grid
         return grid
 
@@ -176,7 +182,9 @@ def build_problem(
     t_hi = t_lo + last_t - first_t
     shape = t_hi + 2**trans_levels + q_max + rho.max() + 2
     if int(np.prod(shape)) * len(schedule) * rings > MAX_PYRAMID_CELLS:
-        raise WaterlineError(f"registration search grid {shape[0]}x{shape[1]} at {cell} m is too large: raise the cell or narrow the window")
+        raise WaterlineError(
+            f"registration search grid {shape[0]}x{shape[1]} at {cell} m is too large: raise the cell or narrow the window"
+        )
     pyramid = np.zeros((len(schedule), rings, int(shape[0]), int(shape[1])), dtype=np.uint8)
     # the block of the prepared grids this search grid overlaps (zero outside them)
     a = first - grids.first
@@ -186,7 +194,9 @@ def build_problem(
         for lvl in range(len(schedule)):
             for k in range(rings):
                 block = grids.filtered(int(schedule[lvl, 0]), int(rho[lvl, k]))
-                pyramid[lvl, k, dst_lo[0] : dst_hi[0], dst_lo[1] : dst_hi[1]] = block[src_lo[0] : src_hi[0], src_lo[1] : src_hi[1]]
+                pyramid[lvl, k, dst_lo[0] : dst_hi[0], dst_lo[1] : dst_hi[1]] = block[
+                    src_lo[0] : src_hi[0], src_lo[1] : src_hi[1]
+                ]
     return SearchProblem(cell, first * cell, centre, angles, window.n_rot, qx, qy, t_lo, t_hi, ring, pyramid, schedule)
 
 
@@ -203,7 +213,9 @@ def _schedule(trans_levels: int, rot_levels: int) -> IntArray:
     return np.array(steps, dtype=np.int64)
 
 
-def _likelihood_grid(target: FloatArray, origin: FloatArray, cell: float, shape: tuple[int, int], radius: float) -> NDArray[np.uint8]:
+def _likelihood_grid(
+    target: FloatArray, origin: FloatArray, cell: float, shape: tuple[int, int], radius: float
+) -> NDArray[np.uint8]:
     """uint8 grid of 255 * max(0, 1 - (d / radius)^2), d the distance between cell centres to the nearest target cell.
 
     Exact Euclidean distances within the kernel: one dilation of the occupancy by each disk of a distinct radius.
@@ -295,8 +307,16 @@ def _child_steps(schedule: IntArray) -> list[IntArray]:
     for lvl in range(1, len(schedule)):
         split_trans, split_rot = (schedule[lvl] > schedule[lvl - 1]).tolist()
         t_half, r_half = 1 << int(schedule[lvl - 1, 0]), 1 << int(schedule[lvl - 1, 1])
-        steps.append(np.array([(-1, dr * r_half, dx * t_half, dy * t_half) for dr in ((0, 1) if split_rot else (0,))
-                               for dx, dy in (((0, 0), (0, 1), (1, 0), (1, 1)) if split_trans else ((0, 0),))], np.int64))
+        steps.append(
+            np.array(
+                [
+                    (-1, dr * r_half, dx * t_half, dy * t_half)
+                    for dr in ((0, 1) if split_rot else (0,))
+                    for dx, dy in (((0, 0), (0, 1), (1, 0), (1, 1)) if split_trans else ((0, 0),))
+                ],
+                np.int64,
+            )
+        )
     return steps
 
 

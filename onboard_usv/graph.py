@@ -131,17 +131,14 @@ class MergedGraph:
         robot = self._ensure_robot(self.anchor, self.cfg.odometry_sigmas)
         return self._add_keyframe(self.anchor, robot, index, stamp, _pose2(odom_pose), None)
 
-    def add_auv_keyframe(
-        self, robot: str, index: int, stamp: float, own_pose: PoseLike, cov: np.ndarray | None = None
-    ) -> bool:
+    def add_auv_keyframe(self, robot: str, index: int, stamp: float, own_pose: PoseLike, cov: np.ndarray | None = None) -> bool:
         """A received AUV keyframe: absolute pose in the AUV's own frame and its 3x3 covariance in that frame's
         (x, y, theta) coordinates, as the EKF reports it. Returns False for a duplicate index."""
         state = self._ensure_robot(robot, self.cfg.dvl_odometry_sigmas)
         c = None if cov is None else np.asarray(cov, dtype=float).reshape(3, 3)
         return self._add_keyframe(robot, state, index, stamp, _pose2(own_pose), c)
 
-    def _add_keyframe(self, name: str, r: _Robot, index: int, stamp: float, pose: gtsam.Pose2,
-                      cov: np.ndarray | None) -> bool:
+    def _add_keyframe(self, name: str, r: _Robot, index: int, stamp: float, pose: gtsam.Pose2, cov: np.ndarray | None) -> bool:
         index = int(index)
         if index in r.poses:
             return False
@@ -163,8 +160,7 @@ class MergedGraph:
             return True
         ref = prev if prev is not None else nxt
         assert ref is not None  # a merged robot already had a keyframe before this one
-        self._add_value(self.key(name, index), self._estimate_pose(self.key(name, ref)).compose(
-            r.poses[ref].between(pose)))
+        self._add_value(self.key(name, index), self._estimate_pose(self.key(name, ref)).compose(r.poses[ref].between(pose)))
         if prev is not None and nxt is not None:
             self._remove_factor(("odo", name, prev, nxt))
         for a, b in ((prev, index), (index, nxt)):
@@ -201,8 +197,9 @@ class MergedGraph:
         return self._chains[robot]
 
     # ----------------------------------------------------------------- closures
-    def add_closure(self, robot_a: str, index_a: int, robot_b: str, index_b: int, pose: PoseLike,
-                    covariance: np.ndarray | None = None) -> None:
+    def add_closure(
+        self, robot_a: str, index_a: int, robot_b: str, index_b: int, pose: PoseLike, covariance: np.ndarray | None = None
+    ) -> None:
         """Add one accepted loop closure between two received keyframes (any pair of robots, or one robot)."""
         c = Closure(robot_a, int(index_a), robot_b, int(index_b), _pose2(pose), covariance)
         pair = _robot_pair(robot_a, robot_b)
@@ -220,15 +217,17 @@ class MergedGraph:
         self._closures[pair] = list(closures)
         self._closures_dirty = True
 
-    def add_inter_robot(self, robot: str, auv_index: int, usv_index: int, pose: PoseLike,
-                        covariance: np.ndarray | None = None) -> None:
+    def add_inter_robot(
+        self, robot: str, auv_index: int, usv_index: int, pose: PoseLike, covariance: np.ndarray | None = None
+    ) -> None:
         """An accepted registration: ``pose`` of AUV keyframe auv_index in the frame of USV keyframe usv_index."""
         self.add_closure(self.anchor, usv_index, robot, auv_index, pose, covariance)
 
     def set_inter_robot(self, robot: str, closures: Sequence[tuple[int, int, PoseLike, np.ndarray | None]]) -> None:
         """Replace the AUV's accepted inter-robot closures by (auv_index, usv_index, pose, covariance) tuples."""
-        self.set_closures(self.anchor, robot, [
-            Closure(self.anchor, int(u), robot, int(a), _pose2(p), info) for a, u, p, info in closures])
+        self.set_closures(
+            self.anchor, robot, [Closure(self.anchor, int(u), robot, int(a), _pose2(p), info) for a, u, p, info in closures]
+        )
 
     def _closure_factor(self, c: Closure) -> gtsam.NonlinearFactor:
         noise: gtsam.noiseModel.Base
@@ -238,9 +237,10 @@ class MergedGraph:
             noise = gtsam.noiseModel.Diagonal.Sigmas(np.array(self.cfg.registration_sigmas))
         if self.cfg.robust_kernel != "none":
             kernel: dict[str, Callable[[float], gtsam.noiseModel.mEstimator.Base]] = {
-                "huber": gtsam.noiseModel.mEstimator.Huber.Create, "cauchy": gtsam.noiseModel.mEstimator.Cauchy.Create}
-            noise = gtsam.noiseModel.Robust.Create(kernel[self.cfg.robust_kernel](self.cfg.robust_kernel_width),
-                                                   noise)
+                "huber": gtsam.noiseModel.mEstimator.Huber.Create,
+                "cauchy": gtsam.noiseModel.mEstimator.Cauchy.Create,
+            }
+            noise = gtsam.noiseModel.Robust.Create(kernel[self.cfg.robust_kernel](self.cfg.robust_kernel_width), noise)
         return gtsam.BetweenFactorPose2(self.key(c.robot_a, c.index_a), self.key(c.robot_b, c.index_b), _closure_pose2(c), noise)
 
     def _sync_closures(self) -> tuple[bool, bool]:
@@ -266,8 +266,12 @@ class MergedGraph:
                 continue
             self._merge(new, c)
             joined = True
-        wanted = {c.identity(): c for closures in self._closures.values() for c in closures
-                  if c.robot_a in self._merged and c.robot_b in self._merged}
+        wanted = {
+            c.identity(): c
+            for closures in self._closures.values()
+            for c in closures
+            if c.robot_a in self._merged and c.robot_b in self._merged
+        }
         active = {k[1] for k in (*self._active, *self._new) if k[0] == "lc" and k not in self._gone}
         for ident in active - wanted.keys():
             self._remove_factor(("lc", ident))
@@ -436,6 +440,7 @@ class MergedGraph:
                 else:
                     p = r.poses[i]
                 poses.append((p.x(), p.y(), p.theta()))
-            out[name] = Trajectory.from_se2([r.stamps[i] for i in r.indices], np.array(poses, dtype=float).reshape(-1, 3),
-                                            index=r.indices)
+            out[name] = Trajectory.from_se2(
+                [r.stamps[i] for i in r.indices], np.array(poses, dtype=float).reshape(-1, 3), index=r.indices
+            )
         return out

@@ -37,8 +37,7 @@ class PcmConfig(BaseModel):
     odometry_threshold: float | None = Field(
         None,
         ge=0.0,
-        description="Explicit bound on the squared Mahalanobis distance of the odometry check "
-        "(overrides odometry_confidence).",
+        description="Explicit bound on the squared Mahalanobis distance of the odometry check (overrides odometry_confidence).",
     )
     incremental: bool = Field(
         True,
@@ -96,7 +95,5 @@ class GraphConfig(BaseModel):
     )
     relinearize_threshold: float = Field(0.1, gt=0.0, description="iSAM2 relinearisation threshold.")
     relinearize_skip: int = Field(1, ge=1, description="iSAM2 checks for relinearisation every this many updates.")
-    merge_iterations: int = Field(
-        3, ge=0, description="Extra iSAM2 iterations after a robot joins or leaves the merged graph."
-    )
+    merge_iterations: int = Field(3, ge=0, description="Extra iSAM2 iterations after a robot joins or leaves the merged graph.")
     batch_max_iterations: int = Field(100, ge=1, description="Levenberg-Marquardt iteration limit (batch solver).")

@@ -87,7 +87,9 @@ def refine(
     return IcpFit((float(x[0]), float(x[1]), float(x[2])), jac.T @ jac, var, rmse, n, iterations, converged)
 
 
-def _linearise(source: FloatArray, x: FloatArray, target: TargetModel, max_distance: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+def _linearise(
+    source: FloatArray, x: FloatArray, target: TargetModel, max_distance: float
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Point-to-line residuals of the paired points at pose x, their Jacobian in (x, y, theta), pair distances."""
     moved = transform_points_2d((x[0], x[1], x[2]), source)
     dist, idx = target.tree.query(moved, k=1, distance_upper_bound=max_distance)

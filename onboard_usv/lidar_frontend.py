@@ -57,8 +57,14 @@ def lidar_preprocess_config(robot: str, info: RobotInfo, cfg: LidarPreprocessCon
         return cfg
     z = info.extrinsics[key].z
     if "lidar_height_m" in cfg.model_fields_set and not math.isclose(cfg.lidar_height_m, z, abs_tol=1e-3):
-        log.warning("%s: lidar_preprocess.lidar_height_m is %.3f m but the %s extrinsic puts the LiDAR %.3f m above the "
-                    "water plane (the USV's body origin); using the extrinsic", robot, cfg.lidar_height_m, key, z)
+        log.warning(
+            "%s: lidar_preprocess.lidar_height_m is %.3f m but the %s extrinsic puts the LiDAR %.3f m above the "
+            "water plane (the USV's body origin); using the extrinsic",
+            robot,
+            cfg.lidar_height_m,
+            key,
+            z,
+        )
     return cfg.model_copy(update={"lidar_height_m": z})
 
 
@@ -141,6 +147,7 @@ class LidarFrontEnd:
 
     def held_bytes(self) -> dict[str, int]:
         """Bytes of point data held, by store."""
+
         def nbytes(arrays: Iterable[FloatArray]) -> int:
             return int(sum(a.nbytes for a in arrays))
 

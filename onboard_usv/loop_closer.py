@@ -71,8 +71,17 @@ class CloserStats:
 class LoopCloser:
     """``add_target`` / ``add_source`` per new place; each returns whether the graph's closures changed."""
 
-    def __init__(self, target_robot: str, cfg: UsvConfig, graph: MergedGraph, submap_of: SubmapOf, timings: Timings,
-                 *, use_descriptors: bool = True, exclude_window: int = 0) -> None:
+    def __init__(
+        self,
+        target_robot: str,
+        cfg: UsvConfig,
+        graph: MergedGraph,
+        submap_of: SubmapOf,
+        timings: Timings,
+        *,
+        use_descriptors: bool = True,
+        exclude_window: int = 0,
+    ) -> None:
         self.target_robot = target_robot
         self.cfg = cfg
         self.graph = graph
@@ -229,7 +238,7 @@ class LoopCloser:
             closures = self.closures[robot]
             chains = {r: self.graph.odometry_chain(r) for r in (self.target_robot, robot)}
             if self.cfg.pcm.incremental:
-                update = self.pcm[robot].extend(closures[len(closures) - new:], chains)
+                update = self.pcm[robot].extend(closures[len(closures) - new :], chains)
                 if not update.changed:
                     return False
                 kept = list(update.kept_indices)

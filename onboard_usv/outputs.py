@@ -74,7 +74,14 @@ def timing_summary(samples_ms: Mapping[str, Sequence[float]]) -> dict[str, dict[
     for k, v in samples_ms.items():
         a = np.asarray(v, dtype=np.float64)
         if a.size:
-            out[k] = {"calls": int(a.size), "mean_ms": float(a.mean()), "median_ms": float(np.median(a)), "p90_ms": float(np.percentile(a, 90)), "p99_ms": float(np.percentile(a, 99)), "max_ms": float(a.max())}
+            out[k] = {
+                "calls": int(a.size),
+                "mean_ms": float(a.mean()),
+                "median_ms": float(np.median(a)),
+                "p90_ms": float(np.percentile(a, 90)),
+                "p99_ms": float(np.percentile(a, 99)),
+                "max_ms": float(a.max()),
+            }
     return out
 
 

@@ -194,9 +194,7 @@ def _pair_distances(
     return _mahalanobis_sq(r, cov)
 
 
-def _pairwise_distances(
-    group: LieGroup, off: _Offsets, chain_a: OdometryChain, chain_b: OdometryChain
-) -> FloatArray:
+def _pairwise_distances(group: LieGroup, off: _Offsets, chain_a: OdometryChain, chain_b: OdometryChain) -> FloatArray:
     """(n, n) symmetric matrix of ``_pair_distances`` over every pair p < q (zero diagonal)."""
     n = len(off.w)
     p, q = np.triu_indices(n, k=1)

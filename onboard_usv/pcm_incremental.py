@@ -163,8 +163,10 @@ class IncrementalPcm:
             prev = self._chains.get(robot)
             if prev is not None and prev is not chain:
                 m = len(prev.keys)
-                ok = ok and len(chain.keys) >= m and all(
-                    np.array_equal(getattr(chain, f)[:m], getattr(prev, f)) for f in ("keys", "poses", "cumulative")
+                ok = (
+                    ok
+                    and len(chain.keys) >= m
+                    and all(np.array_equal(getattr(chain, f)[:m], getattr(prev, f)) for f in ("keys", "poses", "cumulative"))
                 )
             self._chains[robot] = chain
         return ok
@@ -205,7 +207,9 @@ class IncrementalPcm:
         self._active = np.ones(n, dtype=bool)
         self._active[list(res.odometry_rejected)] = False
         self._clique = list(res.kept_indices)
-        return self._update(before, True, n, res.timings.consistency_ms, (time.perf_counter() - t0) * 1e3 - res.timings.consistency_ms)
+        return self._update(
+            before, True, n, res.timings.consistency_ms, (time.perf_counter() - t0) * 1e3 - res.timings.consistency_ms
+        )
 
     def _update(self, before: set[int], resolved: bool, searched: int, cons_ms: float, clique_ms: float) -> PcmUpdate:
         kept = self.kept_indices

@@ -63,14 +63,23 @@ class UsvPipeline:
     is measured (``keyframe_latency`` timings).
     """
 
-    def __init__(self, robot: str, info: RobotInfo, cfg: UsvConfig, frame_cfg: FrameConfig, auv_ids: Mapping[int, str],
-                 *, background: bool = False) -> None:
+    def __init__(
+        self,
+        robot: str,
+        info: RobotInfo,
+        cfg: UsvConfig,
+        frame_cfg: FrameConfig,
+        auv_ids: Mapping[int, str],
+        *,
+        background: bool = False,
+    ) -> None:
         self.robot = robot
         self.cfg = cfg
         self.timings = Timings()
         self._lock = threading.Lock()  # the worker's graph updates vs result() from another thread
         self._worker: Worker[tuple[float, UsvKeyframe | RawMessage]] | None = (
-            Worker(self._handle, cfg.backend_queue, f"{robot}-loop-closure") if background else None)
+            Worker(self._handle, cfg.backend_queue, f"{robot}-loop-closure") if background else None
+        )
         self.graph = MergedGraph(cfg.graph, anchor=robot)
         self.lidar = LidarFrontEnd(robot, info, cfg, self.timings)
         self.auvs = AuvChains(robot, cfg, frame_cfg, auv_ids)

@@ -117,8 +117,14 @@ class PreparedTarget:
 
 
 def _prepared_for(config: RegistrationConfig) -> tuple[object, ...]:
-    return (config.cell_m, config.score_radius_m, config.translation_levels, config.target_radius_m, config.min_points,
-            config.normal_neighbours)
+    return (
+        config.cell_m,
+        config.score_radius_m,
+        config.translation_levels,
+        config.target_radius_m,
+        config.min_points,
+        config.normal_neighbours,
+    )
 
 
 def crop_target(points: FloatArray, config: RegistrationConfig) -> FloatArray:
@@ -223,7 +229,11 @@ def search_window(
         c = transform_points_2d(initial_guess, centroid[None, :])[0]
         r = config.search_radius_m
         return SearchWindow(
-            (float(c[0] - r), float(c[1] - r)), (float(c[0] + r), float(c[1] + r)), initial_guess[2] - n_half * step, step, 2 * n_half + 1
+            (float(c[0] - r), float(c[1] - r)),
+            (float(c[0] + r), float(c[1] + r)),
+            initial_guess[2] - n_half * step,
+            step,
+            2 * n_half + 1,
         )
     lo = target.min(axis=0) - config.search_margin_m
     hi = target.max(axis=0) + config.search_margin_m
@@ -269,7 +279,9 @@ def register(
     else:
         prepared = prepare_target(target, cfg)
         timings["prepare_ms"] = prepared.prepare_ms
-    failed = RegistrationResult(initial_guess or (0.0, 0.0, 0.0), np.zeros((3, 3)), 0.0, math.inf, 0, 0.0, False, False, 0, timings)
+    failed = RegistrationResult(
+        initial_guess or (0.0, 0.0, 0.0), np.zeros((3, 3)), 0.0, math.inf, 0, 0.0, False, False, 0, timings
+    )
     if len(src) < cfg.min_points or prepared.grids is None or prepared.model is None:
         return failed
 
@@ -284,7 +296,9 @@ def register(
     t1 = time.perf_counter()
 
     model = prepared.model
-    fit = refine(src, model, found.pose, cfg.icp_max_iterations, cfg.icp_tolerance, cfg.max_correspondence_distance_m, cfg.huber_delta_m)
+    fit = refine(
+        src, model, found.pose, cfg.icp_max_iterations, cfg.icp_tolerance, cfg.max_correspondence_distance_m, cfg.huber_delta_m
+    )
     dist, _ = model.tree.query(transform_points_2d(fit.pose, src), k=1, distance_upper_bound=cfg.overlap_radius_m)
     overlap = float(np.mean(np.isfinite(dist)))
     information = _tangent_information(fit.pose, fit.hessian, max(fit.residual_var, cfg.min_residual_sigma_m**2))
@@ -312,4 +326,3 @@ def _tangent_information(pose: Pose2, hessian: FloatArray, residual_var: float) 
     b = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     info: FloatArray = b.T @ hessian @ b / residual_var
     return 0.5 * (info + info.T)
-

@@ -22,12 +22,14 @@ class CandidateConfig(RenamedKeys):
         None, gt=0.0, description="Reject candidates whose descriptor distance exceeds this (None: keep all k)."
     )
     min_sonar_points: int = Field(
-        300, ge=1,
+        300,
+        ge=1,
         description="AUV submaps with fewer voxels are not matched: small sonar submaps fit almost anywhere in a "
         "harbour (measured on simulated missions: below ~300 voxels of 0.25 m most gated registrations were wrong).",
     )
     merged_radius_m: float = Field(
-        30.0, gt=0.0,
+        30.0,
+        gt=0.0,
         description="Once an AUV is merged, USV keyframes whose estimate lies within this many metres of the AUV "
         "keyframe's estimate are proposed too (nearest first, up to k).",
     )
@@ -43,7 +45,9 @@ class SubmapConfig(RenamedKeys):
     lidar_window: int = Field(3, ge=0, description="w_L: USV keyframes j-w_L..j form the LiDAR submap (lineage: 3).")
     cell_m: float = Field(0.25, gt=0.0, description="Voxel size in metres shared by both submaps (lineage: 0.25 m).")
     sonar_cache: int = Field(
-        512, ge=1, description="AUV submaps kept in memory for re-matching; older ones are rebuilt from their keyframes "
+        512,
+        ge=1,
+        description="AUV submaps kept in memory for re-matching; older ones are rebuilt from their keyframes "
         "when a candidate needs them (the same result, ~1 ms). Bounds memory on long missions.",
     )
 
@@ -52,40 +56,56 @@ class RegistrationConfig(RenamedKeys):
     """Globally optimal 2-D correlative search (branch and bound) followed by point-to-line ICP."""
 
     model_config = ConfigDict(extra="forbid")
-    RENAMED: ClassVar[dict[str, str]] = {"cell": "cell_m", "score_radius": "score_radius_m", "search_margin": "search_margin_m", "search_radius": "search_radius_m", "max_correspondence_distance": "max_correspondence_distance_m", "huber_delta": "huber_delta_m", "min_residual_sigma": "min_residual_sigma_m", "overlap_radius": "overlap_radius_m"}
+    RENAMED: ClassVar[dict[str, str]] = {
+        "cell": "cell_m",
+        "score_radius": "score_radius_m",
+        "search_margin": "search_margin_m",
+        "search_radius": "search_radius_m",
+        "max_correspondence_distance": "max_correspondence_distance_m",
+        "huber_delta": "huber_delta_m",
+        "min_residual_sigma": "min_residual_sigma_m",
+        "overlap_radius": "overlap_radius_m",
+    }
 
     cell_m: float = Field(0.5, gt=0.0, description="Grid cell and translation step of the global search, metres.")
     score_radius_m: float = Field(
         1.0, gt=0.0, description="Likelihood kernel radius: a source point scores 1-(d/r)^2 at distance d < r from the target."
     )
     angular_step_deg: float | None = Field(
-        None, gt=0.0, description="Rotation step of the global search; None: cell / (source radius), so no point moves more than one cell."
+        None,
+        gt=0.0,
+        description="Rotation step of the global search; None: cell / (source radius), so no point moves more than one cell.",
     )
     max_angular_step_deg: float = Field(2.0, gt=0.0, description="Upper limit of the automatic rotation step.")
     search_margin_m: float = Field(
         10.0, ge=0.0, description="With no guess, the source centroid may lie this far outside the target's bounding box (m)."
     )
     keyframe_distance_m: float | None = Field(
-        40.0, gt=0.0,
+        40.0,
+        gt=0.0,
         description="With no guess: the source frame's origin (the AUV keyframe) is taken to lie within this many metres "
         "of the target frame's (the USV keyframe), so the source centroid is searched only within this plus its own "
         "distance from the AUV keyframe, around the USV keyframe. Candidate pairs come from range histograms clipped at "
         "candidates.r_max (40 m): keyframes farther apart than that see different places. None: the target's box only.",
     )
     target_radius_m: float | None = Field(
-        100.0, gt=0.0,
+        100.0,
+        gt=0.0,
         description="LiDAR submap points farther than this from the USV keyframe are dropped before the search grids are "
         "built: keyframe_distance_m (40 m) plus the reach of a sonar submap from its keyframe (30 m of sonar range beyond "
         "~30 m of its keyframes' track). Keeps the cost independent of the LiDAR's range and the scene. None keeps all.",
     )
     heading_window_deg: float | None = Field(
-        20.0, gt=0.0, le=180.0,
+        20.0,
+        gt=0.0,
+        le=180.0,
         description="Half-width of the rotation window the two compasses give (the AUV's north-aligned own frame vs the "
         "USV's IMU yaw): the global search covers only these rotations and a registration whose rotation leaves the "
         "window is rejected. Without a USV heading, or with None, the search covers the full turn.",
     )
     target_cache_size: int = Field(
-        8, ge=1,
+        8,
+        ge=1,
         description="Prepared LiDAR targets (score grids and ICP model) kept by the loop closer for the next candidates "
         "against the same USV keyframe. Each holds ~0.5 MB when prepared and ~6 MB once full-turn and compass-window "
         "searches have built their filtered grids (0.5 m cells, 100 m crop, large-scene benchmark): ~50 MB at 8.",
@@ -93,12 +113,17 @@ class RegistrationConfig(RenamedKeys):
     search_radius_m: float = Field(5.0, gt=0.0, description="With an initial guess: translation half-window around it (m).")
     search_angle_deg: float = Field(15.0, gt=0.0, description="With an initial guess: rotation half-window around it (degrees).")
     max_global_points: int = Field(
-        300, ge=10, description="Source points used by the global search (after voxelising to `cell`; a fixed random subset beyond)."
+        300,
+        ge=10,
+        description="Source points used by the global search (after voxelising to `cell`; a fixed random subset beyond).",
     )
     translation_levels: int = Field(4, ge=0, description="Coarsest translation block is 2^levels cells wide.")
-    rotation_rings: int = Field(4, ge=1, description="Radius rings of source points, each bounded with its own rotation dilation.")
+    rotation_rings: int = Field(
+        4, ge=1, description="Radius rings of source points, each bounded with its own rotation dilation."
+    )
     batch_size: int = Field(
-        128, ge=1,
+        128,
+        ge=1,
         description="Branch-and-bound nodes expanded per vectorised step. Larger batches expand nodes a strict best-first "
         "search would prune: on the large-scene benchmark with the compass window 512 scored 2.5x the nodes of 128 and "
         "took 1.6x the CPU time; full-turn searches of small scenes take ~1.3x longer at 128 (more steps).",
@@ -113,18 +138,23 @@ class RegistrationConfig(RenamedKeys):
     )
     overlap_radius_m: float = Field(1.0, gt=0.0, description="O_s counts source points with a target neighbour this close (m).")
     overlap_min: float = Field(
-        0.95, ge=0.0, le=1.0,
+        0.95,
+        ge=0.0,
+        le=1.0,
         description="O_min: registrations with O_s below this fail. Lineage: 0.55; on simulated harbour missions wrong "
         "matches (repeated piers) reached O_s 0.94 while correct ones have O_s ~1, so waterline gates at 0.95.",
     )
     min_points: int = Field(10, ge=3, description="Fewer source or target points than this: no registration.")
     budget_ms_per_s: float = Field(
-        200.0, gt=0.0, le=2000.0,
+        200.0,
+        gt=0.0,
+        le=2000.0,
         description="Registration cost released per second of mission (ms/s). 200 ms/s is a fifth of one of two cores: "
         "the LiDAR front end holds the other core, graph, PCM and decoding share the rest.",
     )
     budget_burst_s: float = Field(
-        2.0, gt=0.0,
+        2.0,
+        gt=0.0,
         description="Unspent budget accrues for at most this many seconds, so a quiet spell cannot release a long burst.",
     )
     cost_mode: Literal["model", "wall"] = Field(
@@ -133,16 +163,20 @@ class RegistrationConfig(RenamedKeys):
         "for replay) or 'wall' (its measured milliseconds, for live).",
     )
     cost_base_ms: float = Field(
-        8.0, ge=0.0,
+        8.0,
+        ge=0.0,
         description="Model cost of a registration apart from its search nodes: search grid block, ICP, overlap (ms). "
         "Least-squares fit of CPU time against nodes on the large-scene benchmark (compass window, cached targets).",
     )
     cost_ms_per_node: float = Field(
-        0.0016, ge=0.0, description="Model cost of one branch-and-bound node scored (ms), from the same fit "
+        0.0016,
+        ge=0.0,
+        description="Model cost of one branch-and-bound node scored (ms), from the same fit "
         "(`python -m benchmarks.bench_registration` prints it).",
     )
     cost_estimate_ms: float = Field(
-        25.0, gt=0.0,
+        25.0,
+        gt=0.0,
         description="Cost reserved for a released registration before its real cost is charged, until the first charge "
         "(then the mean charged cost): limits how many one release call hands out.",
     )

@@ -28,7 +28,9 @@ class RenamedKeys(BaseModel):
             if old in data:
                 if new in data:
                     raise ValueError(f"both {old!r} and its new name {new!r} are given")
-                warnings.warn(f"config key {cls.__name__}.{old} is now {new!r}; the old name will go", DeprecationWarning, stacklevel=2)
+                warnings.warn(
+                    f"config key {cls.__name__}.{old} is now {new!r}; the old name will go", DeprecationWarning, stacklevel=2
+                )
                 data[new] = data.pop(old)
         return data
 
@@ -45,13 +47,17 @@ class FrameConfig(BaseModel):
         "frame (64 B; 4 per 256-B frame) at 25% overhead with a 4-byte tag; use 32 for Micromodem FH-FSK.",
     )
     parity: float = Field(
-        1.0, ge=0.0, le=8.0,
+        1.0,
+        ge=0.0,
+        le=8.0,
         description="Erasure coding: a message of k fragments also gets ceil(parity * k) Reed-Solomon parity fragments, "
         "and any k of them rebuild it (0 = none). The AUV never hears back, so this is its defence against frame loss: "
         "1.0 doubles the frames and, with 37 % of frames lost, delivers ~88 % of 5-fragment messages.",
     )
     repeats: int = Field(
-        1, ge=1, le=8,
+        1,
+        ge=1,
+        le=8,
         description="Send each message's frames this many times (the AUV never hears back, so repetition is its only "
         "defence against loss); the USV combines intact copies of the same fragment and counts the rest as duplicates.",
     )

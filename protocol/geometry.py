@@ -20,7 +20,11 @@ Pose2 = tuple[float, float, float]  # SE(2) (x, y, theta), metres and radians
 
 def wrap_angle(a: float | FloatArray) -> float | FloatArray:
     """Wrap angles to [-pi, pi)."""
-    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi if isinstance(a, np.ndarray) else (a + math.pi) % (2.0 * math.pi) - math.pi
+    return (
+        (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+        if isinstance(a, np.ndarray)
+        else (a + math.pi) % (2.0 * math.pi) - math.pi
+    )
 
 
 def se2_compose(a: tuple[float, float, float], b: tuple[float, float, float]) -> tuple[float, float, float]:

@@ -282,8 +282,15 @@ def encode_message(msg: KeyframeMessage) -> bytes:
     e = s.extrinsic
     out = bytearray(
         _FIXED.pack(
-            MESSAGE_VERSION, msg.robot_id, msg.keyframe_index, msg.stamp, *msg.pose,
-            *(cov[i][j] for i, j in _UPPER), s.range_resolution, s.n_ranges, *(getattr(e, k) for k in POSE_KEYS),
+            MESSAGE_VERSION,
+            msg.robot_id,
+            msg.keyframe_index,
+            msg.stamp,
+            *msg.pose,
+            *(cov[i][j] for i, j in _UPPER),
+            s.range_resolution,
+            s.n_ranges,
+            *(getattr(e, k) for k in POSE_KEYS),
         )
     )
     table = encode_bearings(s.bearings_centideg)

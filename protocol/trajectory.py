@@ -29,8 +29,13 @@ class Trajectory:
             object.__setattr__(self, "index", np.arange(n, dtype=np.int64))
 
     @classmethod
-    def from_se2(cls, stamp: Sequence[float] | FloatArray, pose: Sequence[Sequence[float]] | FloatArray,
-                 z: Sequence[float] | FloatArray | float = 0.0, index: Sequence[int] | NDArray[np.int64] | None = None) -> Trajectory:
+    def from_se2(
+        cls,
+        stamp: Sequence[float] | FloatArray,
+        pose: Sequence[Sequence[float]] | FloatArray,
+        z: Sequence[float] | FloatArray | float = 0.0,
+        index: Sequence[int] | NDArray[np.int64] | None = None,
+    ) -> Trajectory:
         """From (x, y, yaw) rows, with a depth per pose (or one for all)."""
         t = np.asarray(stamp, dtype=np.float64).reshape(-1)
         p = np.asarray(pose, dtype=np.float64).reshape(-1, 3)

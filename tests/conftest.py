@@ -25,7 +25,9 @@ def short_mission(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from tools.cli import app
 
     out = tmp_path_factory.mktemp("short_mission") / "harbor.mcap"
-    r = CliRunner().invoke(app, ["sim", "harbor", "--seed", "2", "--duration", "4", "--auvs", "1", "--out", str(out), "--realism", "ideal"])
+    r = CliRunner().invoke(
+        app, ["sim", "harbor", "--seed", "2", "--duration", "4", "--auvs", "1", "--out", str(out), "--realism", "ideal"]
+    )
     assert r.exit_code == 0, r.output
     return out
 

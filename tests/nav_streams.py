@@ -70,7 +70,9 @@ class NavCase:
 
     @property
     def info(self) -> RobotInfo:
-        return RobotInfo({ROBOT: "auv"}, {f"{ROBOT}.dvl": self.dvl, f"{ROBOT}.imu": self.imu, f"{ROBOT}.depth": self.depth_sensor})
+        return RobotInfo(
+            {ROBOT: "auv"}, {f"{ROBOT}.dvl": self.dvl, f"{ROBOT}.imu": self.imu, f"{ROBOT}.depth": self.depth_sensor}
+        )
 
     # ---- truth ----------------------------------------------------------------------------------------
 
@@ -119,8 +121,14 @@ class NavCase:
             v_dvl = r_m.T @ (rot.T @ v_world + np.cross(self._omega_body(t), lever))
             v_rep = v_dvl * self.sound_speed_used_mps / self.sound_speed_water_mps + rng.normal(0.0, self.dvl_noise_mps, 3)
             lock = not any(a <= t < b for a, b in self.dropouts_s)
-            data = nortek.encode_df21(serial=1, stamp_unix=T0_UNIX + self._sensor_clock(t, self.dvl_clock_offset_s), vel_xyz=v_rep,
-                                      valid=lock, dist_beam=np.full(4, 10.0 if lock else 0.0), sound_speed=self.sound_speed_used_mps)
+            data = nortek.encode_df21(
+                serial=1,
+                stamp_unix=T0_UNIX + self._sensor_clock(t, self.dvl_clock_offset_s),
+                vel_xyz=v_rep,
+                valid=lock,
+                dist_beam=np.full(4, 10.0 if lock else 0.0),
+                sound_speed=self.sound_speed_used_mps,
+            )
             out.append(RawMessage(f"/{ROBOT}/dvl/raw", data, self._rx_ns(t)))
         return out
 
@@ -132,11 +140,13 @@ class NavCase:
             ypr = np.array([math.atan2(r[1, 0], r[0, 0]), math.asin(-r[2, 0]), math.atan2(r[2, 1], r[2, 2])])
             ypr += rng.normal(0.0, [self.yaw_noise_rad, self.attitude_noise_rad, self.attitude_noise_rad])
             w = FLU_TO_FRD @ (r_s.T @ self._omega_body(t)) + rng.normal(0.0, self.rate_noise_radps, 3)
-            data = vectornav.encode_binary({
-                "common.time_startup": round(self._sensor_clock(t, self.imu_clock_offset_s) * 1e9),
-                "common.ypr": tuple(float(v) for v in np.degrees(ypr)),
-                "common.angular_rate": tuple(float(v) for v in w),
-            })
+            data = vectornav.encode_binary(
+                {
+                    "common.time_startup": round(self._sensor_clock(t, self.imu_clock_offset_s) * 1e9),
+                    "common.ypr": tuple(float(v) for v in np.degrees(ypr)),
+                    "common.angular_rate": tuple(float(v) for v in w),
+                }
+            )
             out.append(RawMessage(f"/{ROBOT}/imu/raw", data, self._rx_ns(t)))
         return out
 

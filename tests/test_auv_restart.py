@@ -24,7 +24,9 @@ def test_segment_names_round_trip() -> None:
     assert base_robot("sub.boot0") == "sub.boot0"  # not a segment name
 
 
-def test_rebooted_auv_starts_a_new_segment_and_late_frames_of_the_old_one_are_dropped(short_mission: Path, tmp_path: Path) -> None:
+def test_rebooted_auv_starts_a_new_segment_and_late_frames_of_the_old_one_are_dropped(
+    short_mission: Path, tmp_path: Path
+) -> None:
     base = WaterlineConfig()
     # a keyframe every second (the 1-s interval the frames' sequence numbers rely on across reboots)
     auv_cfg = base.auv.model_copy(update={"keyframes": base.auv.keyframes.model_copy(update={"translation_m": 0.3})})
@@ -68,7 +70,9 @@ def test_rebooted_auv_starts_a_new_segment_and_late_frames_of_the_old_one_are_dr
     np.testing.assert_allclose(est["auv1.boot1"].xy, own[:, :2], atol=1e-6)
 
     out = tmp_path / "out"
-    write_outputs(out, pipe.result(), RunStats(units=len(units), first_ns=units[0].log_time, last_ns=units[-1].log_time, wall_s=1.0), base)
+    write_outputs(
+        out, pipe.result(), RunStats(units=len(units), first_ns=units[0].log_time, last_ns=units[-1].log_time, wall_s=1.0), base
+    )
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["auv_restarts"] == {"auv1": 1}
     assert metrics["keyframes"]["auv1.boot1"] == n_after

@@ -62,7 +62,10 @@ def _scans(store: Any, ros1: bool, pcap: Path) -> list[tuple[int, Any]]:
     out = []
     for i in range(0, len(packets), PACKETS_PER_SCAN):
         group = packets[i : i + PACKETS_PER_SCAN]
-        msg = scan(header=_header(store, ros1, group[-1][0]), packets=[pkt(stamp=_time(store, t), data=np.frombuffer(b, dtype=np.uint8)) for t, b in group])
+        msg = scan(
+            header=_header(store, ros1, group[-1][0]),
+            packets=[pkt(stamp=_time(store, t), data=np.frombuffer(b, dtype=np.uint8)) for t, b in group],
+        )
         out.append((group[-1][0] + 1_000_000, msg))
     return out
 
@@ -73,14 +76,30 @@ def write_bag(path: Path, form: str, pcap: Path, ping: bytes | None, extra: dict
     ROS 1 carries the ping as std_msgs/UInt8MultiArray, ROS 2 as waterline_msgs/msg/RawPacket."""
     ros1 = form == "ros1"
     store = _store(ros1)
-    msgs: list[tuple[str, str, int, Any]] = [("/velodyne_packets", "velodyne_msgs/msg/VelodyneScan", t, m) for t, m in _scans(store, ros1, pcap)]
+    msgs: list[tuple[str, str, int, Any]] = [
+        ("/velodyne_packets", "velodyne_msgs/msg/VelodyneScan", t, m) for t, m in _scans(store, ros1, pcap)
+    ]
     if ping is not None:
         data = np.frombuffer(ping, dtype=np.uint8)
         if ros1:
             layout = store.types["std_msgs/msg/MultiArrayLayout"](dim=[], data_offset=0)
-            msgs.append(("/sonar/raw", "std_msgs/msg/UInt8MultiArray", SONAR_T_NS, store.types["std_msgs/msg/UInt8MultiArray"](layout=layout, data=data)))
+            msgs.append(
+                (
+                    "/sonar/raw",
+                    "std_msgs/msg/UInt8MultiArray",
+                    SONAR_T_NS,
+                    store.types["std_msgs/msg/UInt8MultiArray"](layout=layout, data=data),
+                )
+            )
         else:
-            msgs.append(("/sonar/raw", "waterline_msgs/msg/RawPacket", SONAR_T_NS, store.types["waterline_msgs/msg/RawPacket"](stamp=_time(store, SONAR_T_NS), data=data)))
+            msgs.append(
+                (
+                    "/sonar/raw",
+                    "waterline_msgs/msg/RawPacket",
+                    SONAR_T_NS,
+                    store.types["waterline_msgs/msg/RawPacket"](stamp=_time(store, SONAR_T_NS), data=data),
+                )
+            )
     for topic, (msgtype, msg) in (extra or {}).items():
         msgs.append((topic, msgtype, SONAR_T_NS, msg))
     msgs.sort(key=lambda m: m[2])
@@ -110,11 +129,15 @@ def _decode(*args: str) -> list[dict[str, Any]]:
 
 def _map(tmp_path: Path) -> Path:
     path = tmp_path / "map.yaml"
-    path.write_text(yaml.safe_dump({
-        "robots": {"usv": "usv", "auv1": "auv"},
-        "topics": {"/velodyne_packets": "/usv/velodyne/packets", "/sonar/raw": "/auv1/oculus/raw"},
-        "extrinsics": {"usv.velodyne": "0 0 1.8 0 0 0", "auv1.oculus": "0.6 0 0.1 0 0.1745 0"},
-    }))
+    path.write_text(
+        yaml.safe_dump(
+            {
+                "robots": {"usv": "usv", "auv1": "auv"},
+                "topics": {"/velodyne_packets": "/usv/velodyne/packets", "/sonar/raw": "/auv1/oculus/raw"},
+                "extrinsics": {"usv.velodyne": "0 0 1.8 0 0 0", "auv1.oculus": "0.6 0 0.1 0 0.1745 0"},
+            }
+        )
+    )
     return path
 
 
@@ -151,8 +174,13 @@ def test_default_map_takes_the_velodyne_driver_topic(real_dir: Path, tmp_path: P
 def test_unknown_types_are_listed_and_nothing_is_written(real_dir: Path, tmp_path: Path) -> None:
     store = _store(False)
     text = store.types["std_msgs/msg/String"](data="$VNYMR,...")
-    bag = write_bag(tmp_path / "bag", "ros2_dir_db3", real_dir / PCAPS["vlp16"], real_dir.joinpath("oculus_one_ping_8bit.raw").read_bytes(),
-                    extra={"/imu/data": ("std_msgs/msg/String", text)})
+    bag = write_bag(
+        tmp_path / "bag",
+        "ros2_dir_db3",
+        real_dir / PCAPS["vlp16"],
+        real_dir.joinpath("oculus_one_ping_8bit.raw").read_bytes(),
+        extra={"/imu/data": ("std_msgs/msg/String", text)},
+    )
     m = yaml.safe_load(_map(tmp_path).read_text())
     m["topics"]["/imu/data"] = "/usv/imu/raw"
     (tmp_path / "map.yaml").write_text(yaml.safe_dump(m))
@@ -167,7 +195,9 @@ def test_bad_inputs_are_data_errors(tmp_path: Path) -> None:
     assert r.exit_code == 2 and "no such bag" in r.output
     (tmp_path / "map.yaml").write_text("robots: {usv: usv}\ntopics: {/a: /auv9/oculus/raw}\n")
     (tmp_path / "x.bag").write_bytes(b"not a bag")
-    r = runner.invoke(app, ["import", str(tmp_path / "x.bag"), "--out", str(tmp_path / "o.mcap"), "--map", str(tmp_path / "map.yaml")])
+    r = runner.invoke(
+        app, ["import", str(tmp_path / "x.bag"), "--out", str(tmp_path / "o.mcap"), "--map", str(tmp_path / "map.yaml")]
+    )
     assert r.exit_code == 2 and "auv9" in r.output
     r = runner.invoke(app, ["import", str(tmp_path / "x.bag"), "--out", str(tmp_path / "o.mcap")])
     assert r.exit_code == 2 and "cannot read the bag" in r.output
@@ -190,8 +220,18 @@ def test_pose_topic_becomes_ground_truth(real_dir: Path, tmp_path: Path) -> None
             orientation=store.types["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
         ),
     )
-    bag = write_bag(tmp_path / "bag", "ros2_mcap_file", real_dir / PCAPS["vlp16"], ping=None, extra={"/rtk/pose": ("geometry_msgs/msg/PoseStamped", pose)})
-    (tmp_path / "map.yaml").write_text(yaml.safe_dump({"robots": {"usv": "usv"}, "topics": {"/velodyne_packets": "/usv/velodyne/packets", "/rtk/pose": "/usv/ground_truth"}}))
+    bag = write_bag(
+        tmp_path / "bag",
+        "ros2_mcap_file",
+        real_dir / PCAPS["vlp16"],
+        ping=None,
+        extra={"/rtk/pose": ("geometry_msgs/msg/PoseStamped", pose)},
+    )
+    (tmp_path / "map.yaml").write_text(
+        yaml.safe_dump(
+            {"robots": {"usv": "usv"}, "topics": {"/velodyne_packets": "/usv/velodyne/packets", "/rtk/pose": "/usv/ground_truth"}}
+        )
+    )
     out = tmp_path / "imported.mcap"
     r = runner.invoke(app, ["import", str(bag), "--out", str(out), "--map", str(tmp_path / "map.yaml")])
     assert r.exit_code == 0, r.output

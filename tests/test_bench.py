@@ -19,7 +19,19 @@ from protocol.errors import ConfigError
 from tools.cli import PLUGIN_GROUP, add_plugin_commands, app
 
 ROOT = Path(__file__).parents[1]
-ROW_KEYS = {"module", "case", "calls", "median_ms", "p90_ms", "max_ms", "budget_ms", "target_ms", "extra", "margin", "meets_target"}
+ROW_KEYS = {
+    "module",
+    "case",
+    "calls",
+    "median_ms",
+    "p90_ms",
+    "max_ms",
+    "budget_ms",
+    "target_ms",
+    "extra",
+    "margin",
+    "meets_target",
+}
 
 
 def _declared_commands() -> list[EntryPoint]:
@@ -37,7 +49,13 @@ def test_bench_is_a_declared_plugin_command_and_tools_never_import_benchmarks() 
     assert "bench" in {ep.name for ep in _declared_commands()}
     for path in sorted((ROOT / "tools").rglob("*.py")):
         for node in ast.walk(ast.parse(path.read_text(), str(path))):
-            names = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module or ""] if isinstance(node, ast.ImportFrom) else []
+            names = (
+                [a.name for a in node.names]
+                if isinstance(node, ast.Import)
+                else [node.module or ""]
+                if isinstance(node, ast.ImportFrom)
+                else []
+            )
             assert not any(n == "benchmarks" or n.startswith("benchmarks.") for n in names), f"{path} imports {names}"
 
 

@@ -50,7 +50,15 @@ def test_decode_mavlink_depth_readings(real_dir: Path) -> None:
 
 
 def test_decode_velodyne_writes_scans(real_dir: Path, tmp_path: Path) -> None:
-    lines = _run("decode", "velodyne", str(real_dir / "vlp32c_nebula_5scans.pcap"), "--out", str(tmp_path), "--calibration", str(real_dir / "vlp32c_calibration_nebula.yaml"))
+    lines = _run(
+        "decode",
+        "velodyne",
+        str(real_dir / "vlp32c_nebula_5scans.pcap"),
+        "--out",
+        str(tmp_path),
+        "--calibration",
+        str(real_dir / "vlp32c_calibration_nebula.yaml"),
+    )
     files = sorted(tmp_path.glob("scan_*.npy"))
     assert len(files) == lines[-1]["summary"]["scans"] >= 5
     scan = np.load(files[1])

@@ -73,7 +73,10 @@ def test_provenance_records_config_version_command_and_hashed_inputs(tmp_path: P
 def _mission_and_run(tmp_path: Path) -> tuple[Path, Path]:
     """A recording with ground truth of a USV and an AUV, and a run folder whose estimates are truth + offsets."""
     mission = tmp_path / "mission.mcap"
-    truth = {r: [(T0 + k * 100_000_000, (float(k), 0.5 * k, -2.0 if r == "auv1" else 0.0), 0.1 * k) for k in range(50)] for r in ("usv", "auv1")}
+    truth = {
+        r: [(T0 + k * 100_000_000, (float(k), 0.5 * k, -2.0 if r == "auv1" else 0.0), 0.1 * k) for k in range(50)]
+        for r in ("usv", "auv1")
+    }
     with Recorder(mission, {"usv": "usv", "auv1": "auv"}) as rec:
         for robot, poses in truth.items():
             for t, xyz, yaw in poses:
@@ -112,5 +115,12 @@ def test_eval_rows_name_an_unmerged_auvs_own_frame_row() -> None:
     from tools.evaluate import eval_rows
 
     stats = {"mae": 1.0, "rmse": 1.0, "final": 1.0, "n": 3}
-    result = {"multi_robot": {"auv1": {"self_aligned": stats, "in_usv_frame": False}}, "dead_reckoning": {"auv1": {"self_aligned": stats}}, "single_robot": {}}
-    assert [(r["method"], r["alignment"]) for r in eval_rows(result)] == [("not merged (own frame)", "own SE(2) fit"), ("dead reckoning", "own SE(2) fit")]
+    result = {
+        "multi_robot": {"auv1": {"self_aligned": stats, "in_usv_frame": False}},
+        "dead_reckoning": {"auv1": {"self_aligned": stats}},
+        "single_robot": {},
+    }
+    assert [(r["method"], r["alignment"]) for r in eval_rows(result)] == [
+        ("not merged (own frame)", "own SE(2) fit"),
+        ("dead reckoning", "own SE(2) fit"),
+    ]

@@ -31,7 +31,9 @@ def test_clock_offsets_leave_the_estimate_unchanged(tmp_path: Path) -> None:
     shift = {r: model.clocks[r].offset_s for r in ("usv", "auv1")}
     assert abs(shift["usv"] - shift["auv1"]) > 1.0  # the robots really disagree about the time
     cfg = WaterlineConfig()
-    cfg = cfg.model_copy(update={"usv": cfg.usv.model_copy(update={"odometry": cfg.usv.odometry.model_copy(update={"max_num_threads": 1})})})
+    cfg = cfg.model_copy(
+        update={"usv": cfg.usv.model_copy(update={"odometry": cfg.usv.odometry.model_copy(update={"max_num_threads": 1})})}
+    )
     a, b = run_replay([synced], tmp_path / "a", cfg), run_replay([offset], tmp_path / "b", cfg)
     assert a.metrics["keyframes"] == b.metrics["keyframes"] and a.metrics["keyframes"]["auv1"] >= 5
     assert a.metrics["messages_received"] == b.metrics["messages_received"]
@@ -43,7 +45,9 @@ def test_clock_offsets_leave_the_estimate_unchanged(tmp_path: Path) -> None:
     ua, ub = (read_tum(tmp_path / d / "trajectories" / "usv.tum") for d in ("a", "b"))
     np.testing.assert_allclose(ub.stamp - ua.stamp, shift["usv"], atol=0.35)
     np.testing.assert_allclose(ub.xy, ua.xy, atol=0.25)
-    assert [(c["auv_index"], c["usv_index"]) for c in _closures(tmp_path / "a")] == [(c["auv_index"], c["usv_index"]) for c in _closures(tmp_path / "b")]
+    assert [(c["auv_index"], c["usv_index"]) for c in _closures(tmp_path / "a")] == [
+        (c["auv_index"], c["usv_index"]) for c in _closures(tmp_path / "b")
+    ]
 
 
 def _closures(out: Path) -> list[dict[str, float]]:

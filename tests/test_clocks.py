@@ -21,7 +21,9 @@ def test_clock_model_round_trips_and_recovers_t0_from_first_log_times() -> None:
             assert model.to_reference(robot, model.to_robot(robot, t)) == pytest.approx(t, abs=1e-6)
     assert model.to_robot("usv", t0 + 1000.0) == pytest.approx(t0 + 1000.0 - 90.0 + 0.04)
     assert model.to_robot("auv2", t0 + 5.0) == t0 + 5.0  # not listed: the reference clock
-    assert model.robot_to_robot("auv1", "usv", model.to_robot("auv1", t0 + 50.0)) == pytest.approx(model.to_robot("usv", t0 + 50.0))
+    assert model.robot_to_robot("auv1", "usv", model.to_robot("auv1", t0 + 50.0)) == pytest.approx(
+        model.to_robot("usv", t0 + 50.0)
+    )
     # a file whose robots all start logging at reference t0 + 0 .. 2 s
     first = {"usv": model.to_robot("usv", t0 + 2.0), "auv1": model.to_robot("auv1", t0)}
     again = ClockModel.from_metadata(model.metadata(), first)

@@ -36,8 +36,13 @@ def test_sigkill_recorder_keeps_every_complete_chunk(tmp_path: Path) -> None:
     rng = np.random.default_rng(int(time.time()))
     for run in range(3):
         path = tmp_path / f"rec{run}.mcap"
-        child = subprocess.Popen([sys.executable, "-c", CHILD, str(path)], cwd=ROOT, stdout=subprocess.PIPE, text=True,
-                                 env={**os.environ, "PYTHONPATH": str(ROOT)})
+        child = subprocess.Popen(
+            [sys.executable, "-c", CHILD, str(path)],
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            text=True,
+            env={**os.environ, "PYTHONPATH": str(ROOT)},
+        )
         assert child.stdout is not None
         try:
             port = int(child.stdout.readline())

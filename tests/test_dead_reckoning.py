@@ -26,7 +26,13 @@ D = math.radians
 DVL_DOWN = Extrinsic(0.3, 0.1, -0.25, math.pi, 0.0, D(45))  # facing down, turned 45 deg, off the body origin
 IMU_DOWN = Extrinsic(0.0, 0.0, 0.1, math.pi, 0.0, D(-30))  # upside down, turned
 DEPTH_AFT = Extrinsic(-0.4, 0.0, 0.1)
-NOISE = {"dvl_noise_mps": 0.01, "attitude_noise_rad": D(0.05), "yaw_noise_rad": D(0.2), "rate_noise_radps": 0.002, "depth_noise_m": 0.01}
+NOISE = {
+    "dvl_noise_mps": 0.01,
+    "attitude_noise_rad": D(0.05),
+    "yaw_noise_rad": D(0.2),
+    "rate_noise_radps": 0.002,
+    "depth_noise_m": 0.01,
+}
 
 
 def ekf_track(case: NavCase, water_sound_speed_mps: float | None = None) -> tuple[np.ndarray, np.ndarray, AuvPipeline]:
@@ -95,10 +101,27 @@ def test_sound_speed_of_the_water_rescales_the_dvl() -> None:
 
 
 NOISY = [
-    NavCase("noisy_turn_pitch_mounts", duration_s=60.0, speed_mps=0.5, yaw_rate_radps=0.1, pitch_rad=D(3.0),
-            dvl=DVL_DOWN, imu=IMU_DOWN, depth_sensor=DEPTH_AFT, **NOISE),  # type: ignore[arg-type]
-    NavCase("noisy_outage_in_a_turn", duration_s=60.0, speed_mps=0.5, yaw_rate_radps=0.1, dvl=DVL_DOWN,
-            dropouts_s=((20.0, 26.0), (40.0, 43.0)), seed=1, **NOISE),  # type: ignore[arg-type]
+    NavCase(
+        "noisy_turn_pitch_mounts",
+        duration_s=60.0,
+        speed_mps=0.5,
+        yaw_rate_radps=0.1,
+        pitch_rad=D(3.0),
+        dvl=DVL_DOWN,
+        imu=IMU_DOWN,
+        depth_sensor=DEPTH_AFT,
+        **NOISE,
+    ),  # type: ignore[arg-type]
+    NavCase(
+        "noisy_outage_in_a_turn",
+        duration_s=60.0,
+        speed_mps=0.5,
+        yaw_rate_radps=0.1,
+        dvl=DVL_DOWN,
+        dropouts_s=((20.0, 26.0), (40.0, 43.0)),
+        seed=1,
+        **NOISE,
+    ),  # type: ignore[arg-type]
 ]
 
 
@@ -153,4 +176,7 @@ def test_plain_integration_drops_repeated_and_late_samples_and_needs_attitude() 
     np.testing.assert_allclose(got.xyz_m, clean.xyz_m, atol=1e-12)
     rec = nav_records(msgs, ROBOT, case.info, None)
     with pytest.raises(WaterlineError):
-        integrate(NavRecords(rec.dvl_t_s, rec.vel_dvl_mps, rec.dvl_valid, rec.att_t_s[:1], rec.rpy_rad[:1], rec.rate_radps[:1]), case.dvl)
+        integrate(
+            NavRecords(rec.dvl_t_s, rec.vel_dvl_mps, rec.dvl_valid, rec.att_t_s[:1], rec.rpy_rad[:1], rec.rate_radps[:1]),
+            case.dvl,
+        )

@@ -62,8 +62,11 @@ def events(truth: Truth, duration: float, seed: int, outage: tuple[float, float]
 
 def make_ekf() -> AuvEkf:
     cfg = EkfConfig(
-        dvl_noise_mps=NOISE["dvl"], roll_pitch_noise_rad=NOISE["rp"], yaw_noise_rad=NOISE["yaw"],
-        rate_noise_radps=NOISE["rate"], depth_noise_m=NOISE["depth"],
+        dvl_noise_mps=NOISE["dvl"],
+        roll_pitch_noise_rad=NOISE["rp"],
+        yaw_noise_rad=NOISE["yaw"],
+        rate_noise_radps=NOISE["rate"],
+        depth_noise_m=NOISE["depth"],
     )
     return AuvEkf(cfg, DVL, initial_position=(0.0, 0.0, -DEPTH))
 
@@ -127,7 +130,7 @@ def test_lost_bottom_lock_grows_covariance_without_a_jump() -> None:
     assert abs(shift) < math.sqrt(var_xy[before])
     assert ekf.stats.dvl_invalid == inside.sum()
     assert np.linalg.norm(log[-1][1][:2]) < 3.0
-    after = (t > 105.0)
+    after = t > 105.0
     assert var_xy[after][-1] < var_xy[inside][-1]  # velocity fixes are back; growth slows to the lock rate
 
 

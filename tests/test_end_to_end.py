@@ -28,7 +28,13 @@ def test_sim_mission_follows_the_contract_and_decodes(mission: Path) -> None:
     assert src.info.roles == {"usv": "usv", "auv1": "auv"}
     counts = src.topic_counts()
     assert counts["/usv/velodyne/packets"] > 4 * 1400
-    for sensor, topic in (("velodyne", "/usv/velodyne/packets"), ("oculus", "/auv1/oculus/raw"), ("dvl", "/auv1/dvl/raw"), ("imu", "/auv1/imu/raw"), ("mavlink", "/auv1/mavlink/raw")):
+    for sensor, topic in (
+        ("velodyne", "/usv/velodyne/packets"),
+        ("oculus", "/auv1/oculus/raw"),
+        ("dvl", "/auv1/dvl/raw"),
+        ("imu", "/auv1/imu/raw"),
+        ("mavlink", "/auv1/mavlink/raw"),
+    ):
         r = runner.invoke(app, ["decode", sensor, str(mission), "--topic", topic])
         assert r.exit_code == 0, r.output
         summary = json.loads(r.stdout.splitlines()[-1])["summary"]
@@ -39,7 +45,15 @@ def test_replay_writes_every_output_and_eval_runs(mission: Path, tmp_path: Path)
     out = tmp_path / "run"
     r = runner.invoke(app, ["replay", str(mission), "--out", str(out)])
     assert r.exit_code == 0, r.output
-    for name in ("metrics.json", "closures.json", "map.png", "results.mcap", "trajectories/usv.tum", "trajectories/auv1.tum", "baselines/auv1.dead_reckoning.tum"):
+    for name in (
+        "metrics.json",
+        "closures.json",
+        "map.png",
+        "results.mcap",
+        "trajectories/usv.tum",
+        "trajectories/auv1.tum",
+        "baselines/auv1.dead_reckoning.tum",
+    ):
         assert (out / name).is_file(), name
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["keyframes"]["usv"] >= 1 and metrics["scans"] >= 30

@@ -77,7 +77,10 @@ def test_truth_at_interpolates_yaw_across_the_wrap() -> None:
 
 def test_truth_at_takes_the_heading_of_a_tilted_body() -> None:
     q = Rotation.from_euler("ZYX", [1.0, 0.2, -0.3]).as_quat()  # yaw 1.0 rad, pitched and rolled
-    truth = [GroundTruthPose(round(T0 * 1e9), (1.0, 2.0, -5.0), tuple(q)), GroundTruthPose(round((T0 + 1) * 1e9), (1.0, 2.0, -5.0), tuple(q))]
+    truth = [
+        GroundTruthPose(round(T0 * 1e9), (1.0, 2.0, -5.0), tuple(q)),
+        GroundTruthPose(round((T0 + 1) * 1e9), (1.0, 2.0, -5.0), tuple(q)),
+    ]
     np.testing.assert_allclose(truth_at(truth, np.array([T0 + 0.5])), [[1.0, 2.0, 1.0]], atol=1e-6)
 
 
@@ -100,7 +103,10 @@ def test_evaluate_trajectories_aligns_everything_in_the_usv_frame_with_the_usv_f
     t = T0 + np.arange(0.0, 10.0, 1.0)
     usv_true = np.column_stack([2.0 * (t - T0), np.zeros_like(t)])
     auv_true = np.column_stack([10.0 * np.ones_like(t), -(t - T0)])
-    truth = {r: [gt(tt, *p, 0.0) for tt, p in zip(t, xy, strict=True)] for r, xy in (("usv", usv_true), ("auv1", auv_true), ("auv2", auv_true))}
+    truth = {
+        r: [gt(tt, *p, 0.0) for tt, p in zip(t, xy, strict=True)]
+        for r, xy in (("usv", usv_true), ("auv1", auv_true), ("auv2", auv_true))
+    }
     frame = (5.0, -3.0, 0.4)  # the estimate's frame in the truth's: est = frame^-1 * truth
     c, s = math.cos(frame[2]), math.sin(frame[2])
     to_est = lambda xy: (xy - frame[:2]) @ np.array([[c, -s], [s, c]])  # noqa: E731
@@ -147,8 +153,13 @@ def test_closure_truth_within_the_tolerances(closure_world: dict[str, list[Groun
 
 
 def test_closure_scores_by_hand(closure_world: dict[str, list[GroundTruthPose]]) -> None:
-    closures = [_closure((3.0, 0.0, 0.1)), _closure((3.1, 0.2, 0.1)), _closure((0.0, 0.0, 0.1)),
-                _closure((3.0, 0.0, 0.12), accepted=False), _closure((9.0, 0.0, 0.1), accepted=False)]
+    closures = [
+        _closure((3.0, 0.0, 0.1)),
+        _closure((3.1, 0.2, 0.1)),
+        _closure((0.0, 0.0, 0.1)),
+        _closure((3.0, 0.0, 0.12), accepted=False),
+        _closure((9.0, 0.0, 0.1), accepted=False),
+    ]
     s = closure_scores(closures, closure_world, "usv")
     assert (s["tried"], s["accepted"], s["accepted_correct"], s["accepted_false"], s["correct_tried"]) == (5, 3, 2, 1, 3)
     assert s["precision"] == pytest.approx(2 / 3) and s["recall"] == pytest.approx(2 / 3)

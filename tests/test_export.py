@@ -51,7 +51,9 @@ def real_recording(real_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> 
             t += 10_000_000
             rec.write(RawMessage("/auv1/imu/raw", unit, t))
         rec.write(RawMessage("/auv1/dvl/raw", (real_dir / "nortek_dvl_df21_pass.bin").read_bytes(), t + 1))  # in air: invalid
-        df21 = encode_df21(serial=1, stamp_unix=1.7e9, vel_xyz=np.array([0.5, -0.25, 0.01]), valid=True, dist_beam=np.full(4, 5.0))
+        df21 = encode_df21(
+            serial=1, stamp_unix=1.7e9, vel_xyz=np.array([0.5, -0.25, 0.01]), valid=True, dist_beam=np.full(4, 5.0)
+        )
         rec.write(RawMessage("/auv1/dvl/raw", df21, t + 2))
         for frame in _depth_frames(real_dir):
             t += 10_000_000
@@ -100,7 +102,9 @@ def test_export_reads_back_in_rosbags_and_mcap(real_recording: Path, tmp_path: P
     np.testing.assert_array_equal(img.data.reshape(703, 256), ping.image)  # type: ignore[union-attr]
     axes = got["/auv1/oculus/axes"][0]
     assert [(d.label, d.size) for d in axes.layout.dim] == [("bearing_rad", 256), ("range_m", 703)]
-    assert np.rad2deg(axes.data[0]) == pytest.approx(-30.0, abs=0.1) and np.rad2deg(axes.data[255]) == pytest.approx(30.0, abs=0.1)
+    assert np.rad2deg(axes.data[0]) == pytest.approx(-30.0, abs=0.1) and np.rad2deg(axes.data[255]) == pytest.approx(
+        30.0, abs=0.1
+    )
     assert len(got["/auv1/imu/data"]) == 99
     q = got["/auv1/imu/data"][0].orientation
     assert q.x**2 + q.y**2 + q.z**2 + q.w**2 == pytest.approx(1.0)
@@ -112,7 +116,12 @@ def test_export_reads_back_in_rosbags_and_mcap(real_recording: Path, tmp_path: P
 
     # the mcap library's own ROS 2 decoder reads the same file
     with open(out, "rb") as f:
-        widths = [m.width for _, ch, _, m in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(topics=["/usv/velodyne/points"])]
+        widths = [
+            m.width
+            for _, ch, _, m in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
+                topics=["/usv/velodyne/points"]
+            )
+        ]
     assert widths == [s["points"] for s in scans]
 
 
@@ -129,8 +138,18 @@ def test_export_of_a_simulated_mission_has_every_revolution(short_mission: Path,
     r = runner.invoke(app, ["export", str(short_mission), "--out", str(out)])
     assert r.exit_code == 0, r.output
     counts = json.loads(r.stdout)["messages"]
-    for topic in ("/usv/velodyne/points", "/usv/imu/data", "/auv1/oculus/image", "/auv1/oculus/axes", "/auv1/imu/data", "/auv1/dvl/twist", "/auv1/depth/pressure"):
+    for topic in (
+        "/usv/velodyne/points",
+        "/usv/imu/data",
+        "/auv1/oculus/image",
+        "/auv1/oculus/axes",
+        "/auv1/imu/data",
+        "/auv1/dvl/twist",
+        "/auv1/depth/pressure",
+    ):
         assert counts.get(topic, 0) > 0, topic
     with AnyReader([out], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
-        widths = [reader.deserialize(raw, c.msgtype).width for c, _, raw in reader.messages() if c.topic == "/usv/velodyne/points"]
+        widths = [
+            reader.deserialize(raw, c.msgtype).width for c, _, raw in reader.messages() if c.topic == "/usv/velodyne/points"
+        ]
     assert widths == [s["points"] for s in _decoded_scans(short_mission)]

@@ -178,7 +178,18 @@ def test_random_bytes_never_raise(data: bytes, key: str | None) -> None:
 
 
 @settings(max_examples=100, deadline=None)
-@given(st.lists(st.tuples(st.integers(0, 255), st.integers(0, 2**32 - 1), st.integers(0, 255), st.integers(0, 255), st.binary(min_size=52, max_size=52)), max_size=60))
+@given(
+    st.lists(
+        st.tuples(
+            st.integers(0, 255),
+            st.integers(0, 2**32 - 1),
+            st.integers(0, 255),
+            st.integers(0, 255),
+            st.binary(min_size=52, max_size=52),
+        ),
+        max_size=60,
+    )
+)
 def test_adversarial_valid_crc_frames_keep_memory_bounded(headers) -> None:  # type: ignore[no-untyped-def]
     c = cfg(64, max_pending_messages=8, replay_window=4)
     r = Reassembler(c)
@@ -248,7 +259,15 @@ def test_cli_round_trip(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> N
     lines = _lines(capsys)
     # erasure-coded by default (parity 1.0): the data fragments come first and complete each message, so its
     # parity fragments are surplus (counted as duplicates)
-    assert lines[-1] == {"summary": {"frames": enc["frames"], "accepted": enc["frames"] // 2, "rejected": enc["frames"] // 2, "messages": 2, "incomplete": 0}}
+    assert lines[-1] == {
+        "summary": {
+            "frames": enc["frames"],
+            "accepted": enc["frames"] // 2,
+            "rejected": enc["frames"] // 2,
+            "messages": 2,
+            "incomplete": 0,
+        }
+    }
     assert [d["seq"] for d in lines[:-1]] == [42, 7]
     for want, got in zip([doc, second], lines[:-1], strict=True):
         assert got["contacts"] == want["contacts"] and got["keyframe_index"] == want["keyframe_index"]
@@ -267,7 +286,13 @@ def test_cli_round_trip(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> N
     frame_decode(out, 32, KEY, cells=False)
     lines = _lines(capsys)
     # the parity fragments make up for both: each message still completes from as many frames as it has data
-    assert lines[-1]["summary"] == {"frames": enc["frames"] - 1, "accepted": enc["frames"] // 2, "rejected": enc["frames"] - 1 - enc["frames"] // 2, "messages": 2, "incomplete": 0}
+    assert lines[-1]["summary"] == {
+        "frames": enc["frames"] - 1,
+        "accepted": enc["frames"] // 2,
+        "rejected": enc["frames"] - 1 - enc["frames"] // 2,
+        "messages": 2,
+        "incomplete": 0,
+    }
 
     frame_encode(src, 64, out, None)
     capsys.readouterr()

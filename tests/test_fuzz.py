@@ -106,5 +106,7 @@ def test_atheris_harness_lists_seeds_and_reruns_without_atheris(tmp_path: Path) 
     listed = subprocess.run([sys.executable, str(harness), "--list"], capture_output=True, text=True, check=True)
     assert listed.stdout.split() == sorted(TARGETS)
     subprocess.run([sys.executable, str(harness), "frames", "--seed", str(tmp_path)], check=True)
-    rerun = subprocess.run([sys.executable, str(harness), "frames", "--run", str(tmp_path / "seed")], capture_output=True, text=True)
+    rerun = subprocess.run(
+        [sys.executable, str(harness), "frames", "--run", str(tmp_path / "seed")], capture_output=True, text=True
+    )
     assert rerun.returncode == 0 and rerun.stdout.strip().endswith(": ok")

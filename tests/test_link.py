@@ -23,7 +23,7 @@ def test_ideal_link_serialises_frames_and_adds_latency() -> None:
     assert [f for _, f in got] == frames
     np.testing.assert_allclose([t for t, _ in got], np.array(ends) + 0.5)
     link.send(b"x" * 64, 200.0, range_m=3000.0)  # an idle modem starts at once; delay from the range
-    (t, _), = link.deliver_until(300.0)
+    ((t, _),) = link.deliver_until(300.0)
     assert t == pytest.approx(200.512 + 2.0)
     assert link.stats.sent == 6 and link.stats.delivered == 6 and link.stats.lost == 0
 
@@ -42,6 +42,7 @@ def test_fault_rates_and_counters() -> None:
     assert s.duplicated / (n - s.lost) == pytest.approx(0.2, abs=0.03)
     assert s.reordered / (n - s.lost) == pytest.approx(0.25, abs=0.03)
     assert s.corrupted / len(got) == pytest.approx(0.1, abs=0.02)
+
     def ident(f: bytes) -> int:  # 8 copies of the index and at most 3 flipped bits: the majority is right
         return Counter(f[k : k + 4] for k in range(0, 32, 4)).most_common(1)[0][0]
 

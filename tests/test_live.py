@@ -42,12 +42,17 @@ T0 = 1_765_000_000_000_000_000
 
 # ---------------------------------------------------------------------------------------------- real units
 
+
 def real_recording(path: Path) -> dict[str, list[bytes]]:
     """A recording of real captured units: Oculus ping, DVL records (one broken), VN-100, ArduSub MAVLink, VLP-32C."""
     vn = VectorNavFramer().feed((REAL / "vn100_binary_F00294.bin").read_bytes())
     units = {
         "/auv1/oculus/raw": [(REAL / "oculus_one_ping_8bit.raw").read_bytes()] * 2,
-        "/auv1/dvl/raw": [(REAL / "nortek_dvl_df21_pass.bin").read_bytes(), (REAL / "nortek_dvl_df21_fail.bin").read_bytes(), (REAL / "nortek_dvl_df21_pass.bin").read_bytes()],
+        "/auv1/dvl/raw": [
+            (REAL / "nortek_dvl_df21_pass.bin").read_bytes(),
+            (REAL / "nortek_dvl_df21_fail.bin").read_bytes(),
+            (REAL / "nortek_dvl_df21_pass.bin").read_bytes(),
+        ],
         "/auv1/imu/raw": vn,
         "/auv1/mavlink/raw": [r.frame for _, r in zip(range(200), TlogReader(REAL / "ardusub_small.tlog"))],
         "/usv/velodyne/packets": [d for _, _, d in read_udp(REAL / "vlp32c_nebula_5scans.pcap", {2368})][:300],
@@ -85,8 +90,13 @@ def test_play_record_gives_the_same_units_byte_exact(tmp_path: Path) -> None:
     player = Player([src], {r: targets_from_config(lc, r) for r in ("auv1", "usv")})
     try:
         assert {t: e.split()[0] for t, e in player.endpoints().items()} == {
-            "/auv1/oculus/raw": "tcp", "/auv1/dvl/raw": "pty", "/auv1/imu/raw": "pty", "/auv1/mavlink/raw": "udp",
-            "/usv/velodyne/packets": "udp", "/usv/imu/raw": "pty"}
+            "/auv1/oculus/raw": "tcp",
+            "/auv1/dvl/raw": "pty",
+            "/auv1/imu/raw": "pty",
+            "/auv1/mavlink/raw": "udp",
+            "/usv/velodyne/packets": "udp",
+            "/usv/imu/raw": "pty",
+        }
         rec = Cli("record", "--config", str(cfg_path), "--out", str(tmp_path / "auv1.mcap"), "--robot", "auv1", "--role", "auv")
         usv_src = LiveSource(lc, {"usv": "usv"}, 64)
         assert rec.wait_ready()["topics"] == ["/auv1/oculus/raw", "/auv1/dvl/raw", "/auv1/imu/raw", "/auv1/mavlink/raw"]
@@ -130,12 +140,23 @@ def test_waterline_play_cli_and_a_killed_recorder_keeps_complete_chunks(tmp_path
     """`waterline play --config` to a `waterline record` that is SIGKILLed: every complete chunk survives."""
     src = tmp_path / "real.mcap"
     sent = real_recording(src)
-    live = {"robots": {"usv": {"velodyne": {"host": "127.0.0.1", "port": free_port()},
-                               "imu": {"port": str(tmp_path / "usv_imu"), "binary_fields": [], "ascii_off": False}}}}
+    live = {
+        "robots": {
+            "usv": {
+                "velodyne": {"host": "127.0.0.1", "port": free_port()},
+                "imu": {"port": str(tmp_path / "usv_imu"), "binary_fields": [], "ascii_off": False},
+            }
+        }
+    }
     cfg = tmp_path / "live.yaml"
     cfg.write_text(yaml.safe_dump({"live": live, "recording": {"chunk_seconds": 0.1}}))
-    play = subprocess.Popen([sys.executable, "-m", "tools.cli", "play", str(src), "--config", str(cfg), "--robot", "usv", "--speed", "2", "--hold"],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    play = subprocess.Popen(
+        [sys.executable, "-m", "tools.cli", "play", str(src), "--config", str(cfg), "--robot", "usv", "--speed", "2", "--hold"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     assert play.stdout is not None
     endpoints = json.loads(play.stdout.readline())["endpoints"]  # printed once the ptys exist
     assert endpoints["/usv/imu/raw"].startswith("pty /dev/pts/") and str(tmp_path / "usv_imu") in endpoints["/usv/imu/raw"]
@@ -183,7 +204,9 @@ def test_modem_sink_and_rx_over_a_pty_and_udp(tmp_path: Path) -> None:
     assert got[0] == frames[0] and got[-(len(frames) - 2) :] == frames[2:]
     assert framer.stats.skipped_bytes > 0
     port = free_port()
-    lc = LiveConfig.model_validate({"robots": {"usv": {"modem": {"transport": "udp", "listen_host": "127.0.0.1", "listen_port": port}}}})
+    lc = LiveConfig.model_validate(
+        {"robots": {"usv": {"modem": {"transport": "udp", "listen_host": "127.0.0.1", "listen_port": port}}}}
+    )
     src = LiveSource(lc, {"usv": "usv"}, 32, idle_timeout_s=0.5)
     tx = ModemSink(ModemEndpoint(transport="udp", send_port=port), 32)
     for f in frames:
@@ -195,6 +218,7 @@ def test_modem_sink_and_rx_over_a_pty_and_udp(tmp_path: Path) -> None:
 
 
 # ---------------------------------------------------------------------------------------------- mission
+
 
 @pytest.fixture(scope="module")
 def mission(short_mission: Path) -> Path:
@@ -209,8 +233,21 @@ def test_play_auv_run_usv_run_live_end_to_end(mission: Path, tmp_path: Path) -> 
     lc = LiveConfig.model_validate(live)
     player = Player([mission], {r: targets_from_config(lc, r) for r in ("usv", "auv1")})
     try:
-        usv = Cli("usv", "run", "--config", str(cfg), "--record", str(tmp_path / "usv.mcap"), "--out", str(tmp_path / "out"), "--duration", "40")
-        auv = Cli("auv", "run", "--config", str(cfg), "--robot", "auv1", "--record", str(tmp_path / "auv1.mcap"), "--duration", "40")
+        usv = Cli(
+            "usv",
+            "run",
+            "--config",
+            str(cfg),
+            "--record",
+            str(tmp_path / "usv.mcap"),
+            "--out",
+            str(tmp_path / "out"),
+            "--duration",
+            "40",
+        )
+        auv = Cli(
+            "auv", "run", "--config", str(cfg), "--robot", "auv1", "--record", str(tmp_path / "auv1.mcap"), "--duration", "40"
+        )
         assert usv.wait_ready()["auvs"] == {"auv1": 1}
         auv.wait_ready()
         stats = player.run(wait_s=15.0)
@@ -236,7 +273,15 @@ def test_play_auv_run_usv_run_live_end_to_end(mission: Path, tmp_path: Path) -> 
     assert usv_res["messages"] == {"auv1": len(msgs)} and usv_res["scans"] >= 20
     assert check_recording([str(tmp_path / "auv1.mcap"), str(tmp_path / "usv.mcap")]) == 0
     out = tmp_path / "out"
-    for name in ("metrics.json", "closures.json", "map.png", "results.mcap", "trajectories/usv.tum", "trajectories/auv1.tum", "baselines/auv1.dead_reckoning.tum"):
+    for name in (
+        "metrics.json",
+        "closures.json",
+        "map.png",
+        "results.mcap",
+        "trajectories/usv.tum",
+        "trajectories/auv1.tum",
+        "baselines/auv1.dead_reckoning.tum",
+    ):
         assert (out / name).is_file(), name
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["auvs"]["auv1"]["keyframes_received"] == len(msgs) and metrics["keyframes"]["usv"] >= 1
@@ -245,7 +290,9 @@ def test_play_auv_run_usv_run_live_end_to_end(mission: Path, tmp_path: Path) -> 
 
 def test_live_errors_are_one_line(tmp_path: Path) -> None:
     cfg = write_config(tmp_path / "bad.yaml", {"robots": {"auv1": {"imu": {"port": "/dev/does-not-exist-waterline"}}}})
-    r = CliRunner().invoke(app, ["record", "--config", str(cfg), "--out", str(tmp_path / "x.mcap"), "--robot", "auv1", "--role", "auv"])
+    r = CliRunner().invoke(
+        app, ["record", "--config", str(cfg), "--out", str(tmp_path / "x.mcap"), "--robot", "auv1", "--role", "auv"]
+    )
     assert r.exit_code == 2 and "does-not-exist-waterline" in r.output
     r = CliRunner().invoke(app, ["auv", "run", "--config", str(cfg), "--robot", "auv9"])
     assert r.exit_code == 2 and "no robot 'auv9'" in r.output

@@ -103,7 +103,15 @@ def must_be_closed(outs: dict[str, Stamped], topics: tuple[str, ...], kill_ns: i
     return must
 
 
-def check_killed_recording(path: Path, sent: dict[str, list[bytes]], outs: dict[str, Stamped], topics: tuple[str, ...], kill_ns: int, rec: RecordingConfig, why: str) -> dict[str, list[bytes]]:
+def check_killed_recording(
+    path: Path,
+    sent: dict[str, list[bytes]],
+    outs: dict[str, Stamped],
+    topics: tuple[str, ...],
+    kill_ns: int,
+    rec: RecordingConfig,
+    why: str,
+) -> dict[str, list[bytes]]:
     """Readable without a summary; per topic an in-order byte-exact prefix of what was sent before the kill,
     holding at least what must have been in closed chunks."""
     rs = ReplaySource([path])
@@ -114,7 +122,9 @@ def check_killed_recording(path: Path, sent: dict[str, list[bytes]], outs: dict[
         units = got.get(topic, [])
         before_kill = sum(s < kill_ns for s in outs[topic].times)
         assert units == sent[topic][: len(units)], f"{topic}: not a prefix of what was sent; {why}"
-        assert must[topic] <= len(units) <= before_kill, f"{topic}: {len(units)} recovered, {must[topic]} closed, {before_kill} sent; {why}"
+        assert must[topic] <= len(units) <= before_kill, (
+            f"{topic}: {len(units)} recovered, {must[topic]} closed, {before_kill} sent; {why}"
+        )
         print(f"{path.name} {topic}: recovered {len(units)}, must {must[topic]}, sent before kill {before_kill}")
     return got
 
@@ -165,8 +175,30 @@ def test_sigkilled_live_pipelines_keep_their_chunks_and_the_usv_resumes(short_mi
     procs: list[Cli] = []
     play = threading.Thread(target=player.run, kwargs={"wait_s": 15.0})
     try:
-        usv = Cli("usv", "run", "--config", str(cfg), "--record", str(tmp_path / "usv_killed.mcap"), "--out", str(tmp_path / "out_killed"), "--duration", "40")
-        auv = Cli("auv", "run", "--config", str(cfg), "--robot", "auv1", "--record", str(tmp_path / "auv1_killed.mcap"), "--duration", "40")
+        usv = Cli(
+            "usv",
+            "run",
+            "--config",
+            str(cfg),
+            "--record",
+            str(tmp_path / "usv_killed.mcap"),
+            "--out",
+            str(tmp_path / "out_killed"),
+            "--duration",
+            "40",
+        )
+        auv = Cli(
+            "auv",
+            "run",
+            "--config",
+            str(cfg),
+            "--robot",
+            "auv1",
+            "--record",
+            str(tmp_path / "auv1_killed.mcap"),
+            "--duration",
+            "40",
+        )
         procs += [usv, auv]
         usv.wait_ready()
         auv.wait_ready()
@@ -218,7 +250,20 @@ def test_sigkilled_live_pipelines_keep_their_chunks_and_the_usv_resumes(short_mi
     n_rest = rest_recording(rest, short_mission, n_vlp)
     player = Player([rest], {"usv": targets_from_config(lc, "usv")})
     try:
-        usv2 = Cli("usv", "run", "--config", str(cfg), "--resume", str(tmp_path / "usv_killed.mcap"), "--record", str(tmp_path / "usv_restarted.mcap"), "--out", str(tmp_path / "out"), "--duration", "40")
+        usv2 = Cli(
+            "usv",
+            "run",
+            "--config",
+            str(cfg),
+            "--resume",
+            str(tmp_path / "usv_killed.mcap"),
+            "--record",
+            str(tmp_path / "usv_restarted.mcap"),
+            "--out",
+            str(tmp_path / "out"),
+            "--duration",
+            "40",
+        )
         procs = [usv2]
         usv2.wait_ready()
         t0 = time.monotonic()

@@ -19,10 +19,16 @@ from tools.config import WaterlineConfig
 from tools.live_view import LiveView
 from tools.mission_replay import run_replay
 
-KINDS = {"/tf": "tf2_msgs/msg/TFMessage", "/usv/path": "nav_msgs/msg/Path", "/auv1/path": "nav_msgs/msg/Path",
-         "/map/lidar": "sensor_msgs/msg/PointCloud2", "/map/sonar/auv1": "sensor_msgs/msg/PointCloud2",
-         "/loop_closures": "visualization_msgs/msg/MarkerArray", "/stats/auv1": "waterline_msgs/msg/AuvStats",
-         "/stats/link": "waterline_msgs/msg/LinkUse"}
+KINDS = {
+    "/tf": "tf2_msgs/msg/TFMessage",
+    "/usv/path": "nav_msgs/msg/Path",
+    "/auv1/path": "nav_msgs/msg/Path",
+    "/map/lidar": "sensor_msgs/msg/PointCloud2",
+    "/map/sonar/auv1": "sensor_msgs/msg/PointCloud2",
+    "/loop_closures": "visualization_msgs/msg/MarkerArray",
+    "/stats/auv1": "waterline_msgs/msg/AuvStats",
+    "/stats/link": "waterline_msgs/msg/LinkUse",
+}
 
 
 def test_a_websocket_client_receives_every_kind_of_snapshot_message(short_mission: Path, tmp_path: Path) -> None:
@@ -61,7 +67,9 @@ def test_a_websocket_client_receives_every_kind_of_snapshot_message(short_missio
             ch = channels[sub]
             if ch["topic"] in KINDS and ch["topic"] not in received:
                 assert ch["encoding"] == "cdr" and ch["schemaEncoding"] == "ros2msg" and ch["schemaName"] == KINDS[ch["topic"]]
-                decode = decoders.decoder_for("cdr", Schema(id=sub, name=ch["schemaName"], encoding="ros2msg", data=ch["schema"].encode()))
+                decode = decoders.decoder_for(
+                    "cdr", Schema(id=sub, name=ch["schemaName"], encoding="ros2msg", data=ch["schema"].encode())
+                )
                 assert decode is not None
                 received[ch["topic"]] = decode(bytes(frame[13:]))
         worker.join(timeout=120)

@@ -19,7 +19,9 @@ from tools.config import WaterlineConfig
 def test_usv_keeps_voxelised_slices_and_only_a_window_of_full_ones(short_mission: Path) -> None:
     cfg = WaterlineConfig()
     # a keyframe every 0.3 m so that the 4 s mission makes many more keyframes than the window holds
-    usv_cfg = cfg.usv.model_copy(update={"keyframes": cfg.usv.keyframes.model_copy(update={"translation_m": 0.3, "min_interval_s": 0.2})})
+    usv_cfg = cfg.usv.model_copy(
+        update={"keyframes": cfg.usv.keyframes.model_copy(update={"translation_m": 0.3, "min_interval_s": 0.2})}
+    )
     src = ReplaySource([short_mission])
     pipe = UsvPipeline("usv", src.info, usv_cfg, cfg.frames, {1: "auv1"})
     full_sizes = []
@@ -34,7 +36,9 @@ def test_usv_keeps_voxelised_slices_and_only_a_window_of_full_ones(short_mission
     n = len(pipe.lidar.keyframes)
     assert n >= window + 4, n
     assert len(pipe.lidar._recent_slices) == window + 1  # the window, not every keyframe
-    assert all(kf.submap.ndim == 2 and kf.submap.shape[1] == 2 for kf in pipe.lidar.keyframes)  # each keyframe has its submap (a match target)
+    assert all(
+        kf.submap.ndim == 2 and kf.submap.shape[1] == 2 for kf in pipe.lidar.keyframes
+    )  # each keyframe has its submap (a match target)
     assert sum(len(kf.submap) for kf in pipe.lidar.keyframes) > 0
     cell = usv_cfg.submaps.cell_m
     kept = 0
@@ -47,7 +51,9 @@ def test_usv_keeps_voxelised_slices_and_only_a_window_of_full_ones(short_mission
 
 def test_auv_submaps_beyond_the_cache_are_rebuilt_identically(short_mission: Path) -> None:
     cfg = WaterlineConfig()
-    auv_cfg = cfg.auv.model_copy(update={"keyframes": cfg.auv.keyframes.model_copy(update={"translation_m": 0.3, "min_interval_s": 0.3})})
+    auv_cfg = cfg.auv.model_copy(
+        update={"keyframes": cfg.auv.keyframes.model_copy(update={"translation_m": 0.3, "min_interval_s": 0.3})}
+    )
     src = ReplaySource([short_mission])
     auv = AuvPipeline("auv1", 1, src.info, auv_cfg, cfg.frames)
     frames = [f for m in src if m.robot == "auv1" for f in auv.process(m)]
@@ -66,7 +72,9 @@ def test_auv_submaps_beyond_the_cache_are_rebuilt_identically(short_mission: Pat
 
 def test_auv_keyframes_share_one_bearing_table_while_the_sonar_setup_is_unchanged(short_mission: Path) -> None:
     cfg = WaterlineConfig()
-    auv_cfg = cfg.auv.model_copy(update={"keyframes": cfg.auv.keyframes.model_copy(update={"translation_m": 0.3, "min_interval_s": 0.3})})
+    auv_cfg = cfg.auv.model_copy(
+        update={"keyframes": cfg.auv.keyframes.model_copy(update={"translation_m": 0.3, "min_interval_s": 0.3})}
+    )
     src = ReplaySource([short_mission])
     auv = AuvPipeline("auv1", 1, src.info, auv_cfg, cfg.frames)
     for m in src:

@@ -79,7 +79,9 @@ def test_random_bytes_raise_only_frame_error(data: bytes) -> None:
 
 
 def test_truncations_and_bit_flips_of_a_real_message_raise_frame_error_or_decode() -> None:
-    msg = KeyframeMessage(2, 5, 1.7e9, (1, 2, 3, 0, 0, 1), np.eye(3), b"\x01" * 40, SonarGeometry.from_centidegrees(real_bearings(), 0.003, 703))
+    msg = KeyframeMessage(
+        2, 5, 1.7e9, (1, 2, 3, 0, 0, 1), np.eye(3), b"\x01" * 40, SonarGeometry.from_centidegrees(real_bearings(), 0.003, 703)
+    )
     data = encode_message(msg)
     for cut in range(len(data)):
         with pytest.raises(FrameError):
@@ -123,8 +125,13 @@ def test_fields_are_rounded_to_wire_precision_and_validated() -> None:
     assert msg.pose[0] == float(np.float32(0.1)) and msg.stamp == 1.7e9 + 0.123456
     assert msg.pose_se2 == (msg.pose[0], 0.0, 0.0)
     for bad in (
-        dict(robot_id=256), dict(keyframe_index=-1), dict(stamp=math.nan), dict(pose=(0, 0, 0)),
-        dict(covariance=[[1, 1, 0], [0, 1, 0], [0, 0, 1]]), dict(covariance=-np.eye(3)), dict(contacts="text"),
+        dict(robot_id=256),
+        dict(keyframe_index=-1),
+        dict(stamp=math.nan),
+        dict(pose=(0, 0, 0)),
+        dict(covariance=[[1, 1, 0], [0, 1, 0], [0, 0, 1]]),
+        dict(covariance=-np.eye(3)),
+        dict(contacts="text"),
     ):
         kw = dict(robot_id=1, keyframe_index=1, stamp=0.0, pose=(0,) * 6, covariance=np.eye(3), contacts=b"", sonar=geo) | bad
         with pytest.raises(FrameError):
@@ -155,7 +162,9 @@ def test_example_file_with_cells_round_trips_through_the_contacts_codec() -> Non
 
 
 def test_json_alternatives_and_errors() -> None:
-    base = message_to_json(KeyframeMessage(1, 2, 3.0, (0,) * 6, np.eye(3), b"xy", SonarGeometry.from_centidegrees([-100, 0, 100], 0.01, 50)))
+    base = message_to_json(
+        KeyframeMessage(1, 2, 3.0, (0,) * 6, np.eye(3), b"xy", SonarGeometry.from_centidegrees([-100, 0, 100], 0.01, 50))
+    )
     deg = json.loads(json.dumps(base))
     deg["sonar"]["bearings_deg"] = [-1.0, 0.0, 1.0]
     del deg["sonar"]["bearings_centideg"]

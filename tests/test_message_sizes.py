@@ -26,7 +26,7 @@ from tools.message_sizes import (
 
 @pytest.mark.parametrize(
     ("order", "values", "bits"),
-    [(0, [0, 1, 2, 3, 6], "1" "010" "011" "00100" "00111"), (1, [0, 1, 2, 5], "10" "11" "0100" "0111"), (3, [0, 9], "1000" "010001")],
+    [(0, [0, 1, 2, 3, 6], "10100110010000111"), (1, [0, 1, 2, 5], "101101000111"), (3, [0, 9], "1000010001")],
 )
 def test_exp_golomb_codes_by_hand(order: int, values: list[int], bits: str) -> None:
     assert exp_golomb_encode(values, order) == bits

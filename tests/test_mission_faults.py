@@ -44,11 +44,13 @@ def _cfg(key: str | None = None, **link: float) -> WaterlineConfig:
     for these tests to count and delivers others whole."""
     cfg = WaterlineConfig()
     kf = cfg.auv.keyframes.model_copy(update={"translation_m": 0.2, "min_interval_s": 0.3})
-    return cfg.model_copy(update={
-        "replay": cfg.replay.model_copy(update={"link": cfg.replay.link.model_copy(update=link)}),
-        "auv": cfg.auv.model_copy(update={"keyframes": kf}),
-        "frames": FrameConfig(key=key, parity=0.0, frame_size=256),
-    })
+    return cfg.model_copy(
+        update={
+            "replay": cfg.replay.model_copy(update={"link": cfg.replay.link.model_copy(update=link)}),
+            "auv": cfg.auv.model_copy(update={"keyframes": kf}),
+            "frames": FrameConfig(key=key, parity=0.0, frame_size=256),
+        }
+    )
 
 
 @pytest.fixture(scope="module")
@@ -58,7 +60,7 @@ def faulty(mission: Path, tmp_path_factory: pytest.TempPathFactory) -> ReplayRes
 
 @pytest.mark.slow
 def test_lossy_link_with_a_key_completes_and_accepts_only_what_was_sent(faulty: ReplayResult) -> None:
-    (robot, auv), = faulty.auv_pipes.items()
+    ((robot, auv),) = faulty.auv_pipes.items()
     sent = {k.message.keyframe_index: decode_message(encode_message(k.message)) for k in auv.keyframes}
     got = faulty.result.auv_keyframes[robot]
     assert len(sent) >= 8 and 1 <= len(got) < len(sent)  # 30 % frame loss loses most multi-frame messages
@@ -82,7 +84,7 @@ def test_lossy_link_with_a_key_completes_and_accepts_only_what_was_sent(faulty: 
 
 @pytest.mark.slow
 def test_usv_with_a_key_rejects_and_counts_strangers_frames(mission: Path, faulty: ReplayResult) -> None:
-    (robot, auv), = faulty.auv_pipes.items()
+    ((robot, auv),) = faulty.auv_pipes.items()
     robot_id = auv.robot_id
     payloads = [encode_message(k.message) for k in auv.keyframes]
     usv = UsvPipeline(faulty.usv, ReplaySource([mission]).info, _cfg().usv, FrameConfig(key=KEY), {robot_id: robot})
@@ -109,8 +111,19 @@ def test_sigkill_of_waterline_replay_leaves_the_input_intact(mission: Path, tmp_
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     for k, delay in enumerate(rng.uniform([1.0, 3.0], [3.0, 6.0])):
         proc = subprocess.Popen(
-            [sys.executable, "-c", "from tools.cli import main; main()", "replay", str(mission), "--out", str(tmp_path / f"run{k}")],
-            cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            [
+                sys.executable,
+                "-c",
+                "from tools.cli import main; main()",
+                "replay",
+                str(mission),
+                "--out",
+                str(tmp_path / f"run{k}"),
+            ],
+            cwd=ROOT,
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
         )
         try:
             time.sleep(float(delay))

@@ -124,8 +124,10 @@ def test_ascii_fields():
 
 
 def test_tagged_sentence():
-    body = ("PNORBT8,TIME=1452244916.7508,DT1=1.234,DT2=-1.234,VX=0.5,VY=-0.25,VZ=0.125,FOM=0.01,D1=3.0,D2=3.1,"
-            "D3=3.2,D4=3.3,BATT=23.4,SS=1500.0,PRESS=1.2,TEMP=12.3,STAT=0x0000F000")
+    body = (
+        "PNORBT8,TIME=1452244916.7508,DT1=1.234,DT2=-1.234,VX=0.5,VY=-0.25,VZ=0.125,FOM=0.01,D1=3.0,D2=3.1,"
+        "D3=3.2,D4=3.3,BATT=23.4,SS=1500.0,PRESS=1.2,TEMP=12.3,STAT=0x0000F000"
+    )
     line = f"${body}*{nmea_checksum(body.encode()):02X}\r\n"
     rec = decode_sentence(line)
     assert rec.vel_xyz == (0.5, -0.25, 0.125) and rec.dist_beam == (3.0, 3.1, 3.2, 3.3) and rec.status == 0xF000
@@ -143,8 +145,14 @@ def test_mixed_stream_with_banner():
 
 def test_encode_df21_valid_round_trip():
     t = 1_700_000_000.2503
-    rec = encode_df21(serial=4242, stamp_unix=t, vel_xyz=np.array([0.5, -0.2, 0.05]), valid=True,
-                      dist_beam=np.array([10.0, 10.5, 11.0, 0.0]), vel_beam=np.array([0.1, 0.2, 0.3, 0.4]))
+    rec = encode_df21(
+        serial=4242,
+        stamp_unix=t,
+        vel_xyz=np.array([0.5, -0.2, 0.05]),
+        valid=True,
+        dist_beam=np.array([10.0, 10.5, 11.0, 0.0]),
+        vel_beam=np.array([0.1, 0.2, 0.3, 0.4]),
+    )
     assert len(rec) == 222
     assert nortek_checksum(rec[:8]) == struct.unpack_from("<H", rec, 8)[0]
     assert nortek_checksum(rec[10:]) == struct.unpack_from("<H", rec, 6)[0]
@@ -158,8 +166,16 @@ def test_encode_df21_valid_round_trip():
 
 def test_encode_df21_invalid_matches_the_real_record():
     stamp = datetime(2019, 8, 8, 14, 49, 21, 1000, tzinfo=UTC).timestamp()
-    rec = encode_df21(serial=100996, stamp_unix=stamp, vel_xyz=np.zeros(3), valid=False, dist_beam=np.zeros(4),
-                      sound_speed=1500.0, temperature=21.96429443359375, pressure=0.057500001043081284)
+    rec = encode_df21(
+        serial=100996,
+        stamp_unix=stamp,
+        vel_xyz=np.zeros(3),
+        valid=False,
+        dist_beam=np.zeros(4),
+        sound_speed=1500.0,
+        temperature=21.96429443359375,
+        pressure=0.057500001043081284,
+    )
     bt, real = decode_df21(rec), decode_df21(PASS)
     assert not bt.valid and bt.status == real.status == 0x20000000 and bt.time == real.time
     np.testing.assert_array_equal(bt.vel_xyzz, real.vel_xyzz)

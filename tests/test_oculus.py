@@ -36,14 +36,14 @@ REAL = Path(__file__).parent / "data" / "real"
 PING = (REAL / "oculus_one_ping_8bit.raw").read_bytes()
 
 
-def small_ping(ping_id: int = 1, dtype=np.uint8, version: int = 2, gain: bool = False, n_r: int = 7,
-               n_b: int = 5) -> tuple[bytes, np.ndarray, np.ndarray]:
+def small_ping(
+    ping_id: int = 1, dtype=np.uint8, version: int = 2, gain: bool = False, n_r: int = 7, n_b: int = 5
+) -> tuple[bytes, np.ndarray, np.ndarray]:
     rng = np.random.default_rng(ping_id)
     image = rng.integers(0, np.iinfo(dtype).max, (n_r, n_b), endpoint=True).astype(dtype)
     bearings = np.deg2rad(np.linspace(-65.0, 65.0, n_b))
     gains = rng.uniform(0.5, 2.0, n_r).astype(np.float32) if gain else None
-    msg = encode_simple_ping(image, bearings, 0.01, ping_id=ping_id, version=version, range_m=n_r * 0.01,
-                             gain_rows=gains)
+    msg = encode_simple_ping(image, bearings, 0.01, ping_id=ping_id, version=version, range_m=n_r * 0.01, gain_rows=gains)
     return msg, image, gains
 
 
@@ -124,9 +124,22 @@ def test_encoder_round_trip(version, dtype, gain):
 def test_v2_metadata_and_512_beams():
     image = np.arange(4 * 512, dtype=np.uint16).reshape(4, 512)
     b = np.deg2rad(np.linspace(-65, 65, 512))
-    msg = encode_simple_ping(image, b, 0.02, ping_id=9, range_m=40.0, gain_percent=70.0, frequency=1.2e6,
-                             master_mode=2, speed_of_sound=1501.5, ping_start_time=12.25, heading=10.5, pitch=-1.0,
-                             roll=2.0, src_device_id=0x1234)
+    msg = encode_simple_ping(
+        image,
+        b,
+        0.02,
+        ping_id=9,
+        range_m=40.0,
+        gain_percent=70.0,
+        frequency=1.2e6,
+        master_mode=2,
+        speed_of_sound=1501.5,
+        ping_start_time=12.25,
+        heading=10.5,
+        pitch=-1.0,
+        roll=2.0,
+        src_device_id=0x1234,
+    )
     ping = decode_message(msg)
     assert ping.header.msg_version == 2 and ping.header.src_device_id == 0x1234
     assert (ping.heading, ping.pitch, ping.roll) == (10.5, -1.0, 2.0)
@@ -161,8 +174,7 @@ def test_inconsistent_ping_rejected_and_counted():
 
 
 def test_simple_fire_builder_and_decode():
-    v2 = build_simple_fire(25.0, 60.0, 1, 2, data_16bit=True, send_gain=True, beams_512=True, salinity=35.0,
-                           ext_flags=0x200)
+    v2 = build_simple_fire(25.0, 60.0, 1, 2, data_16bit=True, send_gain=True, beams_512=True, salinity=35.0, ext_flags=0x200)
     v1 = build_simple_fire(5.0, 40.0, 2, 0, version=1)
     assert len(v2) == 89 and len(v1) == 53
     assert struct.unpack_from("<HHHHHI", v2) == (0x4F53, 0, 0, 0x15, 2, 73)
@@ -176,9 +188,29 @@ def test_simple_fire_builder_and_decode():
 
 
 def test_status_user_config_and_other():
-    fields = (0x1ED4, 1, 1032, 0, 1, 2, 3, 4, 5, 6, int.from_bytes(bytes([192, 168, 1, 10]), "little"),
-              int.from_bytes(bytes([255, 255, 255, 0]), "little"), 0, 0x00, 0x1B, 0x2C, 0x3D, 0x4E, 0x5F,
-              *[20.0 + k for k in range(8)], 1.5)
+    fields = (
+        0x1ED4,
+        1,
+        1032,
+        0,
+        1,
+        2,
+        3,
+        4,
+        5,
+        6,
+        int.from_bytes(bytes([192, 168, 1, 10]), "little"),
+        int.from_bytes(bytes([255, 255, 255, 0]), "little"),
+        0,
+        0x00,
+        0x1B,
+        0x2C,
+        0x3D,
+        0x4E,
+        0x5F,
+        *[20.0 + k for k in range(8)],
+        1.5,
+    )
     status = HEADER.pack(OCULUS_ID, 0x1ED4, 0, 0x01, 0, STATUS.size, 0) + STATUS.pack(*fields)
     assert len(status) == 142
     s = decode_status(status)

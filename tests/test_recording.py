@@ -100,8 +100,9 @@ def test_truncated_file_yields_complete_chunks_and_says_what_it_skipped(tmp_path
     assert src.info.roles == ROBOTS
 
 
-RECORDER_SCRIPT = textwrap.dedent(
-    """
+RECORDER_SCRIPT = (
+    textwrap.dedent(
+        """
     import sys, time
     from drivers.config import RecordingConfig
     from drivers.record import Recorder
@@ -115,7 +116,9 @@ RECORDER_SCRIPT = textwrap.dedent(
         if i %% 200 == 0:
             time.sleep(0.002)
     """
-) % T0
+    )
+    % T0
+)
 
 
 def test_sigkilled_recorder_leaves_every_complete_chunk_readable(tmp_path: Path) -> None:
@@ -184,7 +187,9 @@ def test_cli_bad_input_is_one_line_exit_2(tmp_path: Path, content: bytes | None)
     path = tmp_path / "bad.mcap"
     if content is not None:
         path.write_bytes(content)
-    r = subprocess.run([sys.executable, "-m", "tools.cli", "info", str(path)], capture_output=True, text=True, cwd=Path(__file__).parents[1])
+    r = subprocess.run(
+        [sys.executable, "-m", "tools.cli", "info", str(path)], capture_output=True, text=True, cwd=Path(__file__).parents[1]
+    )
     if content is None or not content.startswith(b"\x89MCAP"):
         assert r.returncode == 2
         lines = r.stderr.strip().splitlines()

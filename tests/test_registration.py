@@ -25,9 +25,7 @@ def _grids(target):
     return correlative.ScoreGrids(target, CFG.cell_m, CFG.score_radius_m, CFG.translation_levels)
 
 
-@pytest.mark.parametrize(
-    ("seed", "outliers", "noise"), [(0, 0.25, 0.07), (3, 0.2, 0.05), (4, 0.3, 0.1), (7, 0.25, 0.1)]
-)
+@pytest.mark.parametrize(("seed", "outliers", "noise"), [(0, 0.25, 0.07), (3, 0.2, 0.05), (4, 0.3, 0.1), (7, 0.25, 0.1)])
 def test_recovers_unknown_offset_without_a_guess(seed, outliers, noise):
     case = make_case(seed, outlier_fraction=outliers, noise=noise)
     assert math.hypot(*case.truth[:2]) <= 40.0
@@ -88,7 +86,10 @@ def test_every_bound_covers_the_leaves_below_it():
         ty = rng.integers(problem.t_lo[1], problem.t_hi[1] + 1, 30)
         bounds = correlative._bounds(problem, flat, np.column_stack((np.full(30, lvl), rot, tx, ty)))
         for b, r0, x0, y0 in zip(bounds, rot, tx, ty):
-            r, x, y = (a.ravel() for a in np.meshgrid(np.arange(r0, r0 + 2**m), np.arange(x0, x0 + 2**k), np.arange(y0, y0 + 2**k), indexing="ij"))
+            r, x, y = (
+                a.ravel()
+                for a in np.meshgrid(np.arange(r0, r0 + 2**m), np.arange(x0, x0 + 2**k), np.arange(y0, y0 + 2**k), indexing="ij")
+            )
             leaves = correlative._bounds(problem, flat, np.column_stack((np.zeros(len(r), np.int64), r, x, y)))
             assert b >= leaves.max()
 

@@ -37,7 +37,9 @@ def usv_recording(short_mission: Path, tmp_path_factory: pytest.TempPathFactory)
             units += [RawMessage("/usv/modem/rx", f.data, f.log_time + 500_000_000) for f in auv.process(msg)]
     units.sort(key=lambda m: m.log_time)
     path = tmp_path_factory.mktemp("usv_rec") / "usv.mcap"
-    with Recorder(path, {"usv": "usv", "auv1": "auv"}, {k: v for k, v in src.info.extrinsics.items() if k.startswith("usv.")}) as rec:
+    with Recorder(
+        path, {"usv": "usv", "auv1": "auv"}, {k: v for k, v in src.info.extrinsics.items() if k.startswith("usv.")}
+    ) as rec:
         for m in units:
             rec.write(m)
     return path, units
@@ -82,23 +84,40 @@ def _free_udp_port() -> int:
         return int(s.getsockname()[1])
 
 
-def test_a_usv_run_recording_made_from_play_replays_with_its_recorded_link(usv_recording: tuple[Path, list[RawMessage]], tmp_path: Path) -> None:
+def test_a_usv_run_recording_made_from_play_replays_with_its_recorded_link(
+    usv_recording: tuple[Path, list[RawMessage]], tmp_path: Path
+) -> None:
     """play (VLP-32C on UDP, VN-100 on a pty, modem frames on UDP) -> ``usv run --record --out`` -> replay of
     that recording alone: the recorded link, and the live run's estimate."""
     path, _ = usv_recording
     ext = {k.split(".")[1]: e.format() for k, e in ReplaySource([path]).info.extrinsics.items()}
-    live_section = {"idle_timeout_s": 1.5, "robots": {"usv": {
-        "velodyne": {"host": "127.0.0.1", "port": _free_udp_port()},
-        "imu": {"port": str(tmp_path / "usv_imu"), "binary_fields": [], "ascii_off": False},
-        "modem": {"transport": "udp", "listen_host": "127.0.0.1", "listen_port": _free_udp_port()},
-        "extrinsics": ext}}}
+    live_section = {
+        "idle_timeout_s": 1.5,
+        "robots": {
+            "usv": {
+                "velodyne": {"host": "127.0.0.1", "port": _free_udp_port()},
+                "imu": {"port": str(tmp_path / "usv_imu"), "binary_fields": [], "ascii_off": False},
+                "modem": {"transport": "udp", "listen_host": "127.0.0.1", "listen_port": _free_udp_port()},
+                "extrinsics": ext,
+            }
+        },
+    }
     cfg = WaterlineConfig.model_validate({"live": live_section, "team": {"robot_ids": {"auv1": 1}}})
     player = Player([path], {"usv": targets_from_config(cfg.live, "usv")})
     ready, result = threading.Event(), {}
 
     def usv_run() -> None:
-        result.update(run_usv(cfg, cfg.live, "usv", record=tmp_path / "live_usv.mcap", out_dir=tmp_path / "live_out",
-                              duration_s=60.0, ready=lambda _: ready.set()))
+        result.update(
+            run_usv(
+                cfg,
+                cfg.live,
+                "usv",
+                record=tmp_path / "live_usv.mcap",
+                out_dir=tmp_path / "live_out",
+                duration_s=60.0,
+                ready=lambda _: ready.set(),
+            )
+        )
 
     worker = threading.Thread(target=usv_run, daemon=True)
     try:
@@ -111,11 +130,17 @@ def test_a_usv_run_recording_made_from_play_replays_with_its_recorded_link(usv_r
     assert not worker.is_alive() and result["messages"]["auv1"] > 0
     live_metrics = json.loads((tmp_path / "live_out" / "metrics.json").read_text())
 
-    res = run_replay([tmp_path / "live_usv.mcap"], tmp_path / "replay_out", WaterlineConfig.model_validate({"team": {"robot_ids": {"auv1": 1}}}))
+    res = run_replay(
+        [tmp_path / "live_usv.mcap"],
+        tmp_path / "replay_out",
+        WaterlineConfig.model_validate({"team": {"robot_ids": {"auv1": 1}}}),
+    )
     assert res.metrics["link_source"] == "recorded"
     assert res.metrics["messages_received"] == live_metrics["messages_received"] == result["messages"]
     assert res.metrics["keyframes"] == live_metrics["keyframes"]
     for robot in res.trajectories:
         live_tum = read_tum(tmp_path / "live_out" / "trajectories" / f"{robot}.tum")
         mine = res.trajectories[robot]
-        np.testing.assert_allclose(np.column_stack([mine.stamp, mine.se2]), np.column_stack([live_tum.stamp, live_tum.se2]), atol=1e-6)
+        np.testing.assert_allclose(
+            np.column_stack([mine.stamp, mine.se2]), np.column_stack([live_tum.stamp, live_tum.se2]), atol=1e-6
+        )

@@ -51,8 +51,19 @@ def test_every_message_reads_in_rosbags_and_the_file_was_renamed_into_place(repl
             reader.deserialize(raw, conn.msgtype)
             counts[conn.topic] += 1
     assert counts == {t: len(v) for t, v in _decoded(path).items()}
-    for topic in ("/tf", "/tf_static", "/usv/path", "/auv1/path", "/map/lidar", "/map/sonar/auv1", "/loop_closures",
-                  "/stats/auv1", "/stats/link", "/usv/odom", "/auv1/odom"):
+    for topic in (
+        "/tf",
+        "/tf_static",
+        "/usv/path",
+        "/auv1/path",
+        "/map/lidar",
+        "/map/sonar/auv1",
+        "/loop_closures",
+        "/stats/auv1",
+        "/stats/link",
+        "/usv/odom",
+        "/auv1/odom",
+    ):
         assert counts.get(topic, 0) > 0, topic
 
 
@@ -105,8 +116,9 @@ def test_odometry_per_robot_holds_the_final_trajectory(replayed: ReplayResult) -
         odom = [m for _, m in msgs[f"/{robot}/odom"]]
         assert [o.child_frame_id for o in odom] == [f"{robot}/base_link"] * len(tum)
         np.testing.assert_allclose([o.header.stamp.sec + o.header.stamp.nanosec * 1e-9 for o in odom], tum.stamp, atol=1e-6)
-        np.testing.assert_allclose([(o.pose.pose.position.x, o.pose.pose.position.y, o.pose.pose.position.z) for o in odom],
-                                   tum.xyz, atol=1e-9)
+        np.testing.assert_allclose(
+            [(o.pose.pose.position.x, o.pose.pose.position.y, o.pose.pose.position.z) for o in odom], tum.xyz, atol=1e-9
+        )
 
 
 def test_statistics_follow_the_run_and_end_at_its_metrics(replayed: ReplayResult) -> None:
@@ -129,7 +141,14 @@ def test_the_shipped_layout_is_the_one_the_code_builds() -> None:
 
     assert SHIPPED.read_text() == layout_json(SHIPPED_ROBOTS[0], SHIPPED_ROBOTS[1:]) + "\n"
     text = json.dumps(json.loads(SHIPPED.read_text()))
-    for topic in ("/map/lidar", "/map/sonar/auv1", "/usv/path", "/loop_closures", "/stats/link.bytes_heard", "/stats/auv1.closures_kept"):
+    for topic in (
+        "/map/lidar",
+        "/map/sonar/auv1",
+        "/usv/path",
+        "/loop_closures",
+        "/stats/link.bytes_heard",
+        "/stats/auv1.closures_kept",
+    ):
         assert topic in text
     for robot in SHIPPED_ROBOTS:
         assert f'"followTf": "{robot}/base_link"' in text

@@ -92,4 +92,6 @@ def test_background_loop_closure_gives_the_inline_result_and_never_holds_up_the_
     got = _final(live)
     assert got[0] == expected[0] and got[1] == expected[1]
     np.testing.assert_allclose(got[2], expected[2], atol=1e-9)
-    assert live.timings.ms["keyframe_latency"] and len(live.timings.ms["keyframe_latency"]) == len(inline.timings.ms["keyframe_latency"])
+    assert live.timings.ms["keyframe_latency"] and len(live.timings.ms["keyframe_latency"]) == len(
+        inline.timings.ms["keyframe_latency"]
+    )

@@ -9,8 +9,15 @@ from onboard_usv.scheduler import Candidate, RegistrationScheduler
 from protocol.errors import WaterlineError
 
 # 100 ms/s, at most 1 s of unspent budget; a registration of n nodes costs 10 ms + n * 0.01 ms
-CFG = RegistrationConfig(budget_ms_per_s=100.0, budget_burst_s=1.0, cost_base_ms=10.0, cost_ms_per_node=0.01,
-                         cost_estimate_ms=20.0, queue_size=8, candidate_max_age_s=30.0)
+CFG = RegistrationConfig(
+    budget_ms_per_s=100.0,
+    budget_burst_s=1.0,
+    cost_base_ms=10.0,
+    cost_ms_per_node=0.01,
+    cost_estimate_ms=20.0,
+    queue_size=8,
+    candidate_max_age_s=30.0,
+)
 
 
 def cand(auv: int, usv: int, dist: float = 0.5, robot: str = "auv0", auv_v: int = 0, usv_v: int = 0) -> Candidate:
@@ -18,8 +25,9 @@ def cand(auv: int, usv: int, dist: float = 0.5, robot: str = "auv0", auv_v: int 
 
 
 def result(nodes: int, wall_ms: float = 0.0) -> RegistrationResult:
-    return RegistrationResult((0.0, 0.0, 0.0), np.eye(3), 1.0, 0.1, 100, 0.5, True, True, nodes,
-                              {"global_ms": wall_ms, "refine_ms": 0.0})
+    return RegistrationResult(
+        (0.0, 0.0, 0.0), np.eye(3), 1.0, 0.1, 100, 0.5, True, True, nodes, {"global_ms": wall_ms, "refine_ms": 0.0}
+    )
 
 
 def test_nothing_is_released_before_budget_accrues_and_then_at_most_the_budget():

@@ -36,8 +36,14 @@ def _ping(t: float, k: int, blank: bool) -> bytes:
     return oculus.encode_simple_ping(img, BEARINGS, 0.05, ping_id=k, range_m=10.0, ping_start_time=t)
 
 
-def auv_units(duration: float, *, no_lock: tuple[float, float] = (0.0, 0.0), yaw_ned_deg: Callable[[float], float] = lambda t: 90.0,
-              blank: tuple[float, float] = (0.0, 0.0), silent: tuple[float, float] = (0.0, 0.0)) -> Iterator[RawMessage]:
+def auv_units(
+    duration: float,
+    *,
+    no_lock: tuple[float, float] = (0.0, 0.0),
+    yaw_ned_deg: Callable[[float], float] = lambda t: 90.0,
+    blank: tuple[float, float] = (0.0, 0.0),
+    silent: tuple[float, float] = (0.0, 0.0),
+) -> Iterator[RawMessage]:
     """Wire units of a straight run east; DVL without lock, IMU heading and blank pings as asked (mission s)."""
     events = [(t, "dvl") for t in np.arange(0, duration, 0.25)] + [(t, "imu") for t in np.arange(0, duration, 0.1)]
     events += [(t, "depth") for t in np.arange(0, duration, 0.2)] + [(t, "sonar") for t in np.arange(0, duration, 0.5)]
@@ -47,12 +53,22 @@ def auv_units(duration: float, *, no_lock: tuple[float, float] = (0.0, 0.0), yaw
         stamp = T0 + t
         if kind == "dvl":
             lock = not (no_lock[0] <= t < no_lock[1])
-            data = nortek.encode_df21(serial=1, stamp_unix=stamp, vel_xyz=np.array([SPEED, 0.0, 0.0]) if lock else np.full(3, -32.768),
-                                      valid=lock, dist_beam=np.full(4, 5.0))
+            data = nortek.encode_df21(
+                serial=1,
+                stamp_unix=stamp,
+                vel_xyz=np.array([SPEED, 0.0, 0.0]) if lock else np.full(3, -32.768),
+                valid=lock,
+                dist_beam=np.full(4, 5.0),
+            )
             topic = "dvl/raw"
         elif kind == "imu":
-            data = vectornav.encode_binary({"common.time_startup": int(t * 1e9) + 1, "common.ypr": (yaw_ned_deg(t), 0.0, 0.0),
-                                            "common.angular_rate": (0.0, 0.0, 0.0)})
+            data = vectornav.encode_binary(
+                {
+                    "common.time_startup": int(t * 1e9) + 1,
+                    "common.ypr": (yaw_ned_deg(t), 0.0, 0.0),
+                    "common.angular_rate": (0.0, 0.0, 0.0),
+                }
+            )
             topic = "imu/raw"
         elif kind == "depth":
             data = mavlink_depth.encode_scaled_pressure2(int(t * 1e3), 1013.25 + 2.0 * 100.5, 0.0, 1500, seq=k % 256)
@@ -63,7 +79,9 @@ def auv_units(duration: float, *, no_lock: tuple[float, float] = (0.0, 0.0), yaw
         yield RawMessage(f"/auv1/{topic}", data, int(round(stamp * 1e9)))
 
 
-def run_auv(units: Iterator[RawMessage], probe: Callable[[float, AuvPipeline], None] | None = None) -> tuple[AuvPipeline, list[RawMessage]]:
+def run_auv(
+    units: Iterator[RawMessage], probe: Callable[[float, AuvPipeline], None] | None = None
+) -> tuple[AuvPipeline, list[RawMessage]]:
     pipe = AuvPipeline("auv1", 1, RobotInfo({"auv1": "auv"}), AuvConfig(), FrameConfig())
     frames = []
     for u in units:
@@ -113,7 +131,9 @@ def test_blank_sonar_pings_give_keyframes_without_contacts(caplog: pytest.LogCap
         pipe, _ = run_auv(auv_units(60.0, blank=(20.0, 40.0)))
     assert pipe.stats.blank_pings == 40 and pipe.stats.units["oculus"] == 120
     during = [k for k in pipe.keyframes if T0 + 20.6 <= k.message.stamp < T0 + 39.4]
-    others = [k for k in pipe.keyframes if T0 + 1.0 <= k.message.stamp < T0 + 19.4 or k.message.stamp >= T0 + 40.6]  # the first has no ping yet
+    others = [
+        k for k in pipe.keyframes if T0 + 1.0 <= k.message.stamp < T0 + 19.4 or k.message.stamp >= T0 + 40.6
+    ]  # the first has no ping yet
     assert during and all(k.n_contacts == 0 for k in during)
     assert others and all(k.n_contacts > 0 for k in others)
     msgs = [r.message for r in caplog.records]
@@ -139,7 +159,7 @@ def test_rebooted_auv_sequence_numbers_stay_ahead() -> None:
     second, f2 = run_auv(RawMessage(u.topic, u.data, u.log_time + 30 * 10**9) for u in auv_units(20.0))  # rebooted 30 s later
     seq = [int.from_bytes(f.data[2:6], "little") for f in (*f1, *f2)]
     assert seq[0] == initial_sequence(T0) and all(b >= a for a, b in zip(seq, seq[1:]))
-    assert min(seq[len(f1):]) > max(seq[: len(f1)])
+    assert min(seq[len(f1) :]) > max(seq[: len(f1)])
 
 
 def test_dropped_lidar_packets_are_counted_and_the_usv_continues(real_dir, caplog: pytest.LogCaptureFixture) -> None:  # type: ignore[no-untyped-def]

@@ -59,7 +59,7 @@ def test_an_overloaded_queue_drops_by_age_and_counts() -> None:
     cfg = QUIET.model_copy(update={"max_age_s": 10.0})
     ch = _saturate(2, 200.0, cfg)
     offered = len(np.arange(0.0, 200.0, 0.05))
-    for r, s in ch.as_dict().items():
+    for s in ch.as_dict().values():
         assert s["sent"] + s["dropped_age"] == offered
         assert s["dropped_age"] > offered / 2 and s["wait_s_max"] <= 10.0
     assert SharedChannel(QUIET, ["a"], np.random.default_rng(0)).stats["a"].dropped_age == 0
@@ -68,7 +68,7 @@ def test_an_overloaded_queue_drops_by_age_and_counts() -> None:
 def test_range_sets_the_delay_and_the_loss() -> None:
     ch = SharedChannel(LinkConfig(), ["auv1"], np.random.default_rng(1))
     end = ch.send("auv1", FRAME, 0.0, 300.0)
-    (t, robot, _), = ch.deliver_until(10.0)
+    ((t, robot, _),) = ch.deliver_until(10.0)
     assert robot == "auv1" and t == pytest.approx(end + 0.2)
     lost = {}
     for range_m in (50.0, 2000.0):

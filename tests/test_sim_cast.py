@@ -9,8 +9,9 @@ from tools.sim.world import PrismArrays, cast_rays, lane_offsets
 from tools.sim.worlds import ENVIRONMENTS, build_world
 
 
-def brute_force(arr: PrismArrays, o: np.ndarray, u: np.ndarray, t: np.ndarray, max_s: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray]:
+def brute_force(
+    arr: PrismArrays, o: np.ndarray, u: np.ndarray, t: np.ndarray, max_s: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """First hit distance and prism of each ray, testing every ray against every prism (no culling)."""
     best, who = np.full(len(o), np.inf), np.full(len(o), -1)
     for m in range(len(arr.zb)):
@@ -59,8 +60,7 @@ def _rays(world, rng: np.random.Generator, n: int, lidar: bool) -> tuple[np.ndar
     # one batch of rays spans about one revolution of a moving sensor (spread origins, times)
     o = np.column_stack([xy[:1].repeat(n, 0) + rng.normal(0, 0.05, (n, 2)), z]) if lidar else np.column_stack([xy, z])
     t = rng.uniform(10.0, 10.1, n)
-    max_s = np.where(u[:, 2] < 0, np.minimum(100.0, -o[:, 2] / np.minimum(u[:, 2], -1e-12)), 100.0) if lidar \
-        else np.full(n, 30.0)
+    max_s = np.where(u[:, 2] < 0, np.minimum(100.0, -o[:, 2] / np.minimum(u[:, 2], -1e-12)), 100.0) if lidar else np.full(n, 30.0)
     return o, u, t, max_s
 
 

@@ -44,10 +44,14 @@ def test_batched_lidar_encoding_equals_the_per_packet_encoder() -> None:
     for ev, got in zip(events, batch, strict=True):
         d: LidarPacket = ev.data  # type: ignore[assignment]
         stamp = info.robot_time_s(ev.robot, ev.t_sensor)
-        ref = velodyne.encode_packet(np.rint(d.azimuths_deg * 100).astype(np.int64) % 36000,
-                                     np.rint(d.distances_m / calib.distance_resolution).astype(np.uint16),
-                                     d.reflectivity, int(round((stamp % 3600.0) * 1e6)) % 3_600_000_000,
-                                     return_mode=0x37, product=0x28)
+        ref = velodyne.encode_packet(
+            np.rint(d.azimuths_deg * 100).astype(np.int64) % 36000,
+            np.rint(d.distances_m / calib.distance_resolution).astype(np.uint16),
+            d.reflectivity,
+            int(round((stamp % 3600.0) * 1e6)) % 3_600_000_000,
+            return_mode=0x37,
+            product=0x28,
+        )
         assert got == ref
     dec = velodyne.decode_packets(b"".join(batch), calib)
     assert dec.accepted.all()
@@ -65,9 +69,12 @@ def _scipy_blur(a: np.ndarray, s_rows: float, s_cols: float, mode: str) -> np.nd
 def test_sonar_blur_equals_scipy(s_rows: float, s_cols: float) -> None:
     a = np.random.default_rng(0).exponential(1.0, (120, 90))
     a[:, :30] = 0.0
-    np.testing.assert_allclose(_blur(a, s_rows, s_cols, cv2.BORDER_CONSTANT), _scipy_blur(a, s_rows, s_cols, "constant"), atol=1e-12)
-    np.testing.assert_allclose(_blur(a, s_rows, s_cols, cv2.BORDER_REFLECT), _scipy_blur(a, s_rows, s_cols, "reflect"),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        _blur(a, s_rows, s_cols, cv2.BORDER_CONSTANT), _scipy_blur(a, s_rows, s_cols, "constant"), atol=1e-12
+    )
+    np.testing.assert_allclose(
+        _blur(a, s_rows, s_cols, cv2.BORDER_REFLECT), _scipy_blur(a, s_rows, s_cols, "reflect"), atol=1e-12
+    )
     np.testing.assert_allclose(_blur(a, 0.7, 0.7, cv2.BORDER_REFLECT), gaussian_filter(a, 0.7), atol=1e-12)
 
 

@@ -37,6 +37,7 @@ def test_field_worlds_differ_across_the_waterline(env: str) -> None:
             assert p.z_bottom >= 0.0  # above water only
         if p.kind in ("rock", "debris", "tyre"):
             assert p.bottom and p.z_top < -2.0  # on the seabed, never seen by the LiDAR
+
     # what a horizontal ray meets just above the water differs from what it meets 1.5 m below more often
     def differ(w: World) -> float:
         above, below = _horizontal_hits(w, 0.5), _horizontal_hits(w, -1.5)
@@ -49,19 +50,37 @@ def test_field_worlds_differ_across_the_waterline(env: str) -> None:
 def test_field_hulls_taper_pilings_grow_and_docks_float() -> None:
     world = build_world("harbor", 4, True)
     hulls = [p for p in world.prisms if p.kind == "hull"]
-    drafts = sorted({-min(q.z_bottom for q in hulls if np.allclose(np.mean(q.footprint.vertices, axis=0), np.mean(p.footprint.vertices, axis=0)))
-                     for p in hulls})
+    drafts = sorted(
+        {
+            -min(
+                q.z_bottom
+                for q in hulls
+                if np.allclose(np.mean(q.footprint.vertices, axis=0), np.mean(p.footprint.vertices, axis=0))
+            )
+            for p in hulls
+        }
+    )
     assert len(drafts) == 3 and all(1.0 <= d <= 4.0 for d in drafts)
     for p in hulls:  # deeper tiers are narrower
         span = np.ptp(np.array(p.footprint.vertices), axis=0).max()
         if p.z_top <= -0.3:
-            top_tier = next(q for q in hulls if q.z_bottom == -0.3 and np.allclose(np.mean(q.footprint.vertices, axis=0), np.mean(p.footprint.vertices, axis=0)))
+            top_tier = next(
+                q
+                for q in hulls
+                if q.z_bottom == -0.3
+                and np.allclose(np.mean(q.footprint.vertices, axis=0), np.mean(p.footprint.vertices, axis=0))
+            )
             assert span < np.ptp(np.array(top_tier.footprint.vertices), axis=0).max()
     pilings = [p for p in world.prisms if p.kind == "piling"]
     for up in (p for p in pilings if p.z_bottom == -0.3):
         assert isinstance(up.footprint, Circle)
-        down = next(q for q in pilings if q.z_top == -0.3 and isinstance(q.footprint, Circle)
-                    and (q.footprint.cx, q.footprint.cy) == (up.footprint.cx, up.footprint.cy))
+        down = next(
+            q
+            for q in pilings
+            if q.z_top == -0.3
+            and isinstance(q.footprint, Circle)
+            and (q.footprint.cx, q.footprint.cy) == (up.footprint.cx, up.footprint.cy)
+        )
         assert down.footprint.r > up.footprint.r  # type: ignore[union-attr]
     docks = [p for p in world.prisms if p.kind == "floating_dock"]
     assert docks and all(p.z_bottom > 0.0 for p in docks)

@@ -35,8 +35,7 @@ def _straight(x0: float, y0: float, z: float, speed: float, heading: float = 0.0
 
 
 def _piling_world(x: float = 10.0, y: float = 0.0, r: float = 0.3, depth: float = 8.0) -> World:
-    return World("one", 0, depth, (Prism("piling", Circle(x, y, r), -depth, 2.0, reflectivity=60.0),),
-                 (-50.0, -50.0, 50.0, 50.0))
+    return World("one", 0, depth, (Prism("piling", Circle(x, y, r), -depth, 2.0, reflectivity=60.0),), (-50.0, -50.0, 50.0, 50.0))
 
 
 def _revolution_points(world: World, cfg: LidarSimConfig) -> np.ndarray:
@@ -72,8 +71,18 @@ def test_water_reflections_mirror_structure_below_waterline() -> None:
 def test_lidar_reflectivity_and_no_return() -> None:
     world = _piling_world()
     traj = _straight(0.0, 0.0, 0.0, 0.0)
-    pkts = list(lidar_packets(world, traj, Extrinsic(0.0, 0.0, 1.8), VLP32C_TABLE_MODEL, 0.0, 0.1,
-                              LidarSimConfig(water_reflection_prob=0.0), np.random.default_rng(1)))
+    pkts = list(
+        lidar_packets(
+            world,
+            traj,
+            Extrinsic(0.0, 0.0, 1.8),
+            VLP32C_TABLE_MODEL,
+            0.0,
+            0.1,
+            LidarSimConfig(water_reflection_prob=0.0),
+            np.random.default_rng(1),
+        )
+    )
     assert 148 <= len(pkts) <= 152
     dist = np.stack([p.distances_m for p in pkts])
     refl = np.stack([p.reflectivity for p in pkts])
@@ -98,10 +107,10 @@ def test_sonar_peak_at_piling_range_and_bearing() -> None:
     rng_m = r * geom.range_resolution
     assert math.hypot(12.0, 3.0) - 0.5 <= rng_m <= math.hypot(12.0, 3.0) / math.cos(math.radians(20.0)) + 0.2
     # the seabed appears farther out, and the piling casts a shadow on it
-    sea = img[int(22 / geom.range_resolution):]
+    sea = img[int(22 / geom.range_resolution) :]
     noise = img[: int(10.0 / geom.range_resolution)]
     assert sea.mean() > 3 * noise.mean()
-    assert sea[:, b - 1:b + 2].mean() < 0.5 * sea[:, b + 20:b + 40].mean()
+    assert sea[:, b - 1 : b + 2].mean() < 0.5 * sea[:, b + 20 : b + 40].mean()
 
 
 def test_sonar_ping_without_any_echo_is_noise_not_an_error() -> None:
@@ -143,11 +152,17 @@ def test_dvl_lock_and_velocity() -> None:
     dist = np.array([m.dist_beam for m in ms])
     assert np.allclose(dist[valid], 5.8 / math.cos(math.radians(25.0)), atol=0.05)
     # out of range altitude and a structure under the vehicle both lose lock
-    shallow = dvl_measurements(world, traj, ext, t[:20], cfg.model_copy(update={"max_altitude_m": 5.0}), rng, dropouts,
-                               cfg.scale_error, None)
+    shallow = dvl_measurements(
+        world, traj, ext, t[:20], cfg.model_copy(update={"max_altitude_m": 5.0}), rng, dropouts, cfg.scale_error, None
+    )
     assert not any(m.valid for m in shallow)
-    slab = World("slab", 0, 8.0, (Prism("wreck", Polygon(((-1.0, -3.0), (30.0, -3.0), (30.0, 3.0), (-1.0, 3.0))),
-                                        -8.0, -5.0),), world.bounds)
+    slab = World(
+        "slab",
+        0,
+        8.0,
+        (Prism("wreck", Polygon(((-1.0, -3.0), (30.0, -3.0), (30.0, 3.0), (-1.0, 3.0))), -8.0, -5.0),),
+        world.bounds,
+    )
     assert not any(m.valid for m in dvl_measurements(slab, traj, ext, t[:20], cfg, rng, np.zeros((0, 2)), cfg.scale_error, None))
 
 
@@ -167,8 +182,9 @@ def test_imu_bias_and_magnetic_disturbance_near_hulls() -> None:
     world = build_world("harbor", 0, False)
     hull = next(p for p in world.prisms if p.kind == "hull")
     xs = np.array(hull.footprint.vertices)[:, 0]
-    cfg = ImuSimConfig(yaw_bias_deg=0.0, yaw_bias_walk_deg_per_sqrt_s=0.0, yaw_noise_deg=0.0, attitude_noise_deg=0.0,
-                       rate_noise_rps=0.0)
+    cfg = ImuSimConfig(
+        yaw_bias_deg=0.0, yaw_bias_walk_deg_per_sqrt_s=0.0, yaw_noise_deg=0.0, attitude_noise_deg=0.0, rate_noise_rps=0.0
+    )
     t = np.arange(0.0, 2.0, 0.025)
     near = _straight(float(xs.max()) + 1.0, float(np.mean(np.array(hull.footprint.vertices)[:, 1])), -1.0, 0.5, 1.0)
     far = _straight(0.0, -55.0, -1.0, 0.5, 1.0)
@@ -213,8 +229,16 @@ def test_mission_deterministic_ordered_and_complete() -> None:
     t = [e.t for e in a]
     assert t == sorted(t)
     kinds = {(e.robot, e.sensor) for e in a}
-    assert kinds == {("usv", "velodyne"), ("usv", "imu"), ("usv", "ground_truth"), ("auv1", "oculus"),
-                     ("auv1", "dvl"), ("auv1", "imu"), ("auv1", "depth"), ("auv1", "ground_truth")}
+    assert kinds == {
+        ("usv", "velodyne"),
+        ("usv", "imu"),
+        ("usv", "ground_truth"),
+        ("auv1", "oculus"),
+        ("auv1", "dvl"),
+        ("auv1", "imu"),
+        ("auv1", "depth"),
+        ("auv1", "ground_truth"),
+    }
     lat = [e.t - e.t_sensor for e in a if e.sensor != "ground_truth"]
     assert 0 < min(lat) and max(lat) < 0.02
     info = mission_info("waterfront", 5, 2)

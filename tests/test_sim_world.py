@@ -19,8 +19,13 @@ def _toy_world() -> World:
         Prism("piling", Circle(5.0, 0.0, 0.3), -8.0, 2.0),
         Prism("seawall", Polygon(((10.0, -20.0), (11.0, -20.0), (11.0, 20.0), (10.0, 20.0))), -8.0, 2.0),
         Prism("deck", Polygon(((-6.0, -6.0), (-2.0, -6.0), (-2.0, -2.0), (-6.0, -2.0))), 1.5, 2.5),
-        Prism("boat", Polygon(((0.0, 8.0), (6.0, 8.0), (7.0, 9.0), (6.0, 10.0), (0.0, 10.0))), -1.0, 1.0,
-              lane=Lane((1.0, 0.0), 20.0, 2.0, 0.3)),
+        Prism(
+            "boat",
+            Polygon(((0.0, 8.0), (6.0, 8.0), (7.0, 9.0), (6.0, 10.0), (0.0, 10.0))),
+            -1.0,
+            1.0,
+            lane=Lane((1.0, 0.0), 20.0, 2.0, 0.3),
+        ),
     )
     return World("toy", 0, 8.0, prisms, (-30.0, -30.0, 30.0, 30.0))
 
@@ -80,8 +85,11 @@ def test_environments_deterministic_and_distinct(env: str) -> None:
     xmin, ymin, xmax, ymax = a.bounds
     assert 150 <= xmax - xmin <= 250 and 6 <= a.depth <= 11 or env == "waterfront" and 5.5 <= a.depth <= 7
     assert {"seawall", "building", "boat"} <= set(a.kinds())
-    expected = {"bridge": {"pylon", "deck"}, "waterfront": {"piling", "deck", "footbridge"},
-                "harbor": {"pier", "floating_dock", "piling", "hull", "superstructure"}}[env]
+    expected = {
+        "bridge": {"pylon", "deck"},
+        "waterfront": {"piling", "deck", "footbridge"},
+        "harbor": {"pier", "floating_dock", "piling", "hull", "superstructure"},
+    }[env]
     assert expected <= set(a.kinds())
     if env == "harbor":
         assert sum(p.kind == "hull" for p in a.prisms) == 3
@@ -126,7 +134,7 @@ def test_routes_avoid_structures_and_share_structures(env: str, seed: int) -> No
             near_usv = footprint_distance(f, usv_xy).min() < 30.0
             shared += near_auv and near_usv
         assert shared >= 2, f"auv{k + 1} shares {shared} structures with the USV"
-    gaps = [np.linalg.norm(a - b) for i, a in enumerate(starts) for b in starts[i + 1:]]
+    gaps = [np.linalg.norm(a - b) for i, a in enumerate(starts) for b in starts[i + 1 :]]
     assert min(gaps) > 10.0
 
 

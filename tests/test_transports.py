@@ -49,7 +49,7 @@ def test_serial_reader_over_pty():
         assert reader.read_chunk() is None  # nothing sent yet: returns after the timeout
         stream = b"\r\nNortek DVL1000 Data Interface\r\n" + DVL + DVL
         for i in range(0, len(stream), 50):
-            os.write(master, stream[i:i + 50])
+            os.write(master, stream[i : i + 50])
         framer = NortekFramer()
         t0 = time.time_ns()
         chunks = _collect(reader.read_chunk, 10**9, deadline_s=0.5)
@@ -171,8 +171,16 @@ def test_oculus_client_fires_streams_and_reconnects():
         conn.close()
 
     sonar = FakeSonar([ping_then_close, go_silent, ping_and_wait])
-    cfg = OculusConfig(host="127.0.0.1", port=sonar.port, range_m=12.0, gain_percent=40.0, master_mode=2,
-                       ping_rate=3, link_timeout_s=0.4, connect_timeout_s=2.0)
+    cfg = OculusConfig(
+        host="127.0.0.1",
+        port=sonar.port,
+        range_m=12.0,
+        gain_percent=40.0,
+        master_mode=2,
+        ping_rate=3,
+        link_timeout_s=0.4,
+        connect_timeout_s=2.0,
+    )
     client = OculusClient("127.0.0.1", sonar.port, cfg, read_timeout=0.05, retry_interval=0.05)
     t0 = time.time_ns()
     try:
@@ -204,8 +212,24 @@ def test_oculus_client_never_blocks_without_a_sonar():
 
 def test_status_listener_over_loopback():
     listener = OculusStatusListener(0, host="127.0.0.1", timeout=0.05)
-    fields = (0x1ED4, 1, 1032, 0, 0, 0, 0, 0, 0, 0, int.from_bytes(bytes([127, 0, 0, 1]), "little"), 0, 0,
-              *range(6), *[30.0] * 8, 0.0)
+    fields = (
+        0x1ED4,
+        1,
+        1032,
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+        int.from_bytes(bytes([127, 0, 0, 1]), "little"),
+        0,
+        0,
+        *range(6),
+        *[30.0] * 8,
+        0.0,
+    )
     status = HEADER.pack(OCULUS_ID, 0x1ED4, 0, 0x01, 0, STATUS.size, 0) + STATUS.pack(*fields)
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:

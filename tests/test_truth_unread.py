@@ -16,6 +16,7 @@ from tools.config import WaterlineConfig
 from tools.mission_replay import run_replay
 from tools.sim.cli import sim
 
+
 def is_truth_topic(topic: str) -> bool:
     return topic.count("/") == 2 and topic.endswith("/ground_truth")
 
@@ -46,7 +47,11 @@ def mission(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def _outputs(out_dir: Path) -> dict[str, bytes]:
-    files = [*sorted((out_dir / "trajectories").glob("*.tum")), *sorted((out_dir / "baselines").glob("*.tum")), out_dir / "closures.json"]
+    files = [
+        *sorted((out_dir / "trajectories").glob("*.tum")),
+        *sorted((out_dir / "baselines").glob("*.tum")),
+        out_dir / "closures.json",
+    ]
     return {str(p.relative_to(out_dir)): p.read_bytes() for p in files}
 
 
@@ -65,7 +70,9 @@ def test_replay_without_ground_truth_gives_byte_identical_estimates(mission: Pat
     # one KISS-ICP thread: its multi-threaded reductions sum in a varying order, so that two replays of the same
     # file differ in the last bits (~1e-14 m) and only a single-threaded replay is reproducible byte for byte
     odometry = cfg.usv.odometry.model_copy(update={"max_num_threads": 1})
-    cfg = cfg.model_copy(update={"auv": cfg.auv.model_copy(update={"keyframes": kf}), "usv": cfg.usv.model_copy(update={"odometry": odometry})})
+    cfg = cfg.model_copy(
+        update={"auv": cfg.auv.model_copy(update={"keyframes": kf}), "usv": cfg.usv.model_copy(update={"odometry": odometry})}
+    )
     a = run_replay([mission], tmp_path / "with_truth", cfg)
     b = run_replay([stripped], tmp_path / "without_truth", cfg)
     assert a.metrics["auvs"]["auv1"]["keyframes_received"] >= 5

@@ -40,12 +40,10 @@ from protocol.geometry import rotation_rpy
 REAL = Path(__file__).parent / "data" / "real" / "vn100_binary_F00294.bin"
 MANUAL_EXAMPLE = bytes.fromhex("FA01080093502E42833EF13F48B504BB9288")
 ASCII_VECTORS = [
-    b"$VNRRG,27,+006.380,+000.023,-001.953,+1.0640,-0.2531,+3.0614,+00.005,+00.344,-09.758,"
-    b"-0.001222,-0.000450,-0.001218*4F",
+    b"$VNRRG,27,+006.380,+000.023,-001.953,+1.0640,-0.2531,+3.0614,+00.005,+00.344,-09.758,-0.001222,-0.000450,-0.001218*4F",
     b"$VNRRG,15,-0.017057,-0.000767,+0.056534,+0.998255,+1.0670,-0.2568,+3.0696,-00.019,+00.320,-09.802,"
     b"-0.002801,-0.001186,-0.001582*65",
-    b"$VNYMR,+100.949,-007.330,+000.715,-00.0049,-00.2449,+00.5397,-01.258,-00.100,-09.701,-00.000018,"
-    b"+00.001122,-00.000551*69",
+    b"$VNYMR,+100.949,-007.330,+000.715,-00.0049,-00.2449,+00.5397,-01.258,-00.100,-09.701,-00.000018,+00.001122,-00.000551*69",
     b"$VNYPR,+010.071,+000.278,-002.026*60",
     b"$VNRRG,07,40*5C",
 ]
@@ -243,9 +241,7 @@ def test_attitude_from_binary_ascii_and_quaternion_agree() -> None:
 
     q = Rotation.from_matrix(rotation_rpy(r, p, y)).as_quat()  # x, y, z, w
     rate = np.array([0.1, 0.2, 0.3])
-    packet = encode_binary(
-        {"common.time_startup": 1_500_000_000, "common.quaternion": q, "common.angular_rate": rate}
-    )
+    packet = encode_binary({"common.time_startup": 1_500_000_000, "common.quaternion": q, "common.angular_rate": rate})
     a_q = attitude_from(decode_binary(packet))
     a_y = attitude_from(decode_binary(encode_binary({"attitude.ypr": ypr})))
     a_s = attitude_from(decode_ascii(build_sentence("VNYPR,+135.930,-007.080,+014.230")))

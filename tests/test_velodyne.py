@@ -140,9 +140,14 @@ def test_firing_offsets() -> None:
 def test_encoder_is_byte_exact_on_real_packets(vlp32) -> None:
     for pk in vlp32[0][:20]:
         f = np.frombuffer(pk, PACKET_DTYPE)[0]
-        again = encode_packet(f["blocks"]["azimuth"], f["blocks"]["channels"]["distance"],
-                              f["blocks"]["channels"]["reflectivity"], int(f["timestamp"]),
-                              int(f["return_mode"]), int(f["product"]))
+        again = encode_packet(
+            f["blocks"]["azimuth"],
+            f["blocks"]["channels"]["distance"],
+            f["blocks"]["channels"]["reflectivity"],
+            int(f["timestamp"]),
+            int(f["return_mode"]),
+            int(f["product"]),
+        )
         assert again == pk
 
 
@@ -162,7 +167,11 @@ def test_encode_decode_round_trip_through_beam_directions(product: int, mode: in
     assert len(buf) == n * PACKET_SIZE
     dec = decode_packets(buf, calib)
     assert dec.accepted.all()
-    expect = raw[..., None] * calib.distance_resolution * beam_directions(calib, az.reshape(-1) / 100, rate, product).reshape(n, 12, 32, 3)
+    expect = (
+        raw[..., None]
+        * calib.distance_resolution
+        * beam_directions(calib, az.reshape(-1) / 100, rate, product).reshape(n, 12, 32, 3)
+    )
     np.testing.assert_allclose(dec.points[..., :3], expect, atol=3e-3)
     np.testing.assert_array_equal(dec.points[..., 3], refl)
     np.testing.assert_allclose(np.linalg.norm(beam_directions(calib, az[0] / 100, rate, product), axis=-1), 1.0)
@@ -174,7 +183,7 @@ def _dual_packets(n: int = 30) -> tuple[list[bytes], np.ndarray]:
     raw = rng.integers(100, 20000, (n, 12, 32)).astype(np.uint16)
     raw[:, 1::2, :16] = raw[:, 0::2, :16]  # half the channels: strongest == last
     buf = encode_packets(az, raw, np.full((n, 12, 32), 9), np.arange(n) * 1327, DUAL, VLP32C)
-    return [buf[i * PACKET_SIZE:(i + 1) * PACKET_SIZE] for i in range(n)], raw
+    return [buf[i * PACKET_SIZE : (i + 1) * PACKET_SIZE] for i in range(n)], raw
 
 
 @pytest.mark.parametrize("returns,expect", [("strongest", 30 * 6 * 32), ("last", 30 * 6 * 32), ("all", 30 * 6 * 48)])
@@ -228,8 +237,9 @@ def test_bad_calibration_raises_config_error(tmp_path: Path) -> None:
 def test_offsets_follow_the_ros_formula() -> None:
     base = default_calibration()
     n = base.num_lasers
-    cal = dataclasses.replace(base, vert_offset_correction=np.full(n, 0.02), horiz_offset_correction=np.full(n, -0.03),
-                              dist_correction=np.full(n, 0.05))
+    cal = dataclasses.replace(
+        base, vert_offset_correction=np.full(n, 0.02), horiz_offset_correction=np.full(n, -0.03), dist_correction=np.full(n, 0.05)
+    )
     az = np.full(12, 4500)
     raw = np.full((12, 32), 2500, np.uint16)
     dec = decode_packets(encode_packet(az, raw, np.zeros((12, 32)), 0), cal)
@@ -260,7 +270,7 @@ def test_any_chunking_yields_identical_scans(sizes: list[int]) -> None:
     got, i, k = [], 0, 0
     while i < len(packets):
         n = sizes[k % len(sizes)]
-        got += asm.feed(packets[i], times[i]) if n == 1 else asm.feed_many(packets[i:i + n], times[i:i + n])
+        got += asm.feed(packets[i], times[i]) if n == 1 else asm.feed_many(packets[i : i + n], times[i : i + n])
         i, k = i + n, k + 1
     _scans_equal(expect, got + asm.flush())
 

@@ -43,7 +43,12 @@ def _cell(stats: dict[str, Any] | None) -> str:
 
 
 def _case_cfg(cfg: WaterlineConfig, window: int, pcm: bool) -> WaterlineConfig:
-    usv = cfg.usv.model_copy(update={"submaps": cfg.usv.submaps.model_copy(update={"sonar_window": window}), "pcm": cfg.usv.pcm.model_copy(update={"enabled": pcm})})
+    usv = cfg.usv.model_copy(
+        update={
+            "submaps": cfg.usv.submaps.model_copy(update={"sonar_window": window}),
+            "pcm": cfg.usv.pcm.model_copy(update={"enabled": pcm}),
+        }
+    )
     return cfg.model_copy(update={"usv": usv})
 
 
@@ -56,8 +61,9 @@ def parse_seeds(text: str) -> list[int]:
     return list(range(lo, int(m.group(2) or lo) + 1))
 
 
-def _run_mission(out: Path, env: str, seed: int, duration: float, auvs: int, cfg: WaterlineConfig,
-                 log: Callable[[str], None]) -> dict[str, dict[str, Any]]:
+def _run_mission(
+    out: Path, env: str, seed: int, duration: float, auvs: int, cfg: WaterlineConfig, log: Callable[[str], None]
+) -> dict[str, dict[str, Any]]:
     """Simulate (or reuse) one mission and evaluate every case on it."""
     mission = out / "missions" / f"{env}_seed{seed}_{int(duration)}s_{auvs}auv.mcap"
     if not mission.is_file():
@@ -87,16 +93,30 @@ def _column(results: list[dict[str, dict[str, Any]]], robot: str, case: str | No
     mrs = [r[case]["multi_robot"].get(robot, {}) for r in results]
     cells = [mr.get("usv_aligned") if mr.get("in_usv_frame") else None for mr in mrs]
     merged = sum(c is not None for c in cells)
-    return "not merged" if merged == 0 else _mean_cell([c for c in cells if c is not None]) + ("" if merged == len(cells) else f" ({merged}/{len(cells)} merged)")
+    return (
+        "not merged"
+        if merged == 0
+        else _mean_cell([c for c in cells if c is not None])
+        + ("" if merged == len(cells) else f" ({merged}/{len(cells)} merged)")
+    )
 
 
 def _echo_err(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
-def run_ablation(out: Path, envs: Sequence[str], train_seeds: Sequence[int], test_seeds: Sequence[int], duration: float,
-                 auvs: int, cfg: WaterlineConfig, log: Callable[[str], None] = print, workers: int = 1,
-                 scheduler: str | None = None) -> str:
+def run_ablation(
+    out: Path,
+    envs: Sequence[str],
+    train_seeds: Sequence[int],
+    test_seeds: Sequence[int],
+    duration: float,
+    auvs: int,
+    cfg: WaterlineConfig,
+    log: Callable[[str], None] = print,
+    workers: int = 1,
+    scheduler: str | None = None,
+) -> str:
     """Run the grid on the train and the test seeds; return both tables as markdown (also written to
     ``out/ablation.md``): Table I reports the test seeds' mean, the train seeds' beside it in brackets.
 
@@ -105,8 +125,11 @@ def run_ablation(out: Path, envs: Sequence[str], train_seeds: Sequence[int], tes
     if not train_seeds or not test_seeds or set(train_seeds) & set(test_seeds):
         raise ConfigError(f"train seeds {list(train_seeds)} and test seeds {list(test_seeds)} must be non-empty and disjoint")
     serial = workers == 1 and scheduler is None
-    jobs = [(out, env, seed, duration, auvs, cfg, log if serial else _echo_err)
-            for env in envs for seed in (*train_seeds, *test_seeds)]
+    jobs = [
+        (out, env, seed, duration, auvs, cfg, log if serial else _echo_err)
+        for env in envs
+        for seed in (*train_seeds, *test_seeds)
+    ]
     done = dict(zip([(job[1], job[2]) for job in jobs], fan_out(_run_mission, jobs, workers, scheduler), strict=True))
     rows: list[list[str]] = []
     pings: list[tuple[str, np.ndarray]] = []
@@ -117,7 +140,10 @@ def run_ablation(out: Path, envs: Sequence[str], train_seeds: Sequence[int], tes
             row = [env, robot]
             for case, baseline in [(c, None) for c in CASES] + [(None, "single_robot"), (None, "dead_reckoning")]:
                 row.append(f"{_column(split['test'], robot, case, baseline)} ({_column(split['train'], robot, case, baseline)})")
-            lc = [res["case 4"]["loop_closures"]["per_robot"].get(robot, {"accepted_correct": 0, "accepted": 0}) for res in split["test"]]
+            lc = [
+                res["case 4"]["loop_closures"]["per_robot"].get(robot, {"accepted_correct": 0, "accepted": 0})
+                for res in split["test"]
+            ]
             row.append(f"{sum(c['accepted_correct'] for c in lc)}/{sum(c['accepted'] for c in lc)}")
             rows.append(row)
         mission = out / "missions" / f"{env}_seed{test_seeds[0]}_{int(duration)}s_{auvs}auv.mcap"
@@ -131,15 +157,26 @@ def run_ablation(out: Path, envs: Sequence[str], train_seeds: Sequence[int], tes
     table1 = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)] + ["| " + " | ".join(r) + " |" for r in rows]
     sizes = size_rows(pings, cfg.auv.cfar) if pings else []
     table2 = ["| representation | waterline mean kbit | waterline max kbit | paper mean kbit |", "| --- | --- | --- | --- |"]
-    for key, label in (("raw_image", "raw image"), ("jpeg", "JPEG (q 90)"), ("int32_pairs", "CFAR int32 pairs"), ("rectangles_int32", "CFAR + rectangles"), ("encoded", "waterline lossless encoding")):
+    for key, label in (
+        ("raw_image", "raw image"),
+        ("jpeg", "JPEG (q 90)"),
+        ("int32_pairs", "CFAR int32 pairs"),
+        ("rectangles_int32", "CFAR + rectangles"),
+        ("encoded", "waterline lossless encoding"),
+    ):
         vals = [float(r[key]) / 1000 for r in sizes] or [math.nan]
         paper = PAPER_SIZES_KBIT.get(key)
-        table2.append(f"| {label} | {np.mean(vals):.2f} | {np.max(vals):.2f} | {paper if paper is not None else '1.12 (DRACo-SLAM, lossy voxels)'} |")
+        table2.append(
+            f"| {label} | {np.mean(vals):.2f} | {np.max(vals):.2f} | {paper if paper is not None else '1.12 (DRACo-SLAM, lossy voxels)'} |"
+        )
     md = (
         f"Table I — AUV MAE / RMSE (m), {len(envs)} environment(s), {duration:.0f} s missions ({cfg.sim.realism} realism), "
         f"{auvs} AUVs: mean over test seeds {_seed_text(test_seeds)}, in brackets over train seeds {_seed_text(train_seeds)}; "
-        "cases: 1 = window 3, 2 = window 3 + PCM, 3 = window 30, 4 = window 30 + PCM.\n\n" + "\n".join(table1)
-        + f"\n\nTable II — bits per sonar keyframe over {len(pings)} simulated pings of the test seeds (default CFAR).\n\n" + "\n".join(table2) + "\n"
+        "cases: 1 = window 3, 2 = window 3 + PCM, 3 = window 30, 4 = window 30 + PCM.\n\n"
+        + "\n".join(table1)
+        + f"\n\nTable II — bits per sonar keyframe over {len(pings)} simulated pings of the test seeds (default CFAR).\n\n"
+        + "\n".join(table2)
+        + "\n"
     )
     out.mkdir(parents=True, exist_ok=True)
     (out / "ablation.md").write_text(md)
@@ -155,5 +192,7 @@ def write_into_readme(readme: Path, md: str) -> None:
     text = readme.read_text()
     if MARK_START not in text or MARK_END not in text:
         text += f"\n{MARK_START}\n{MARK_END}\n"
-    text = re.sub(re.escape(MARK_START) + ".*?" + re.escape(MARK_END), lambda _: f"{MARK_START}\n{md}{MARK_END}", text, flags=re.S)
+    text = re.sub(
+        re.escape(MARK_START) + ".*?" + re.escape(MARK_END), lambda _: f"{MARK_START}\n{md}{MARK_END}", text, flags=re.S
+    )
     readme.write_text(text)

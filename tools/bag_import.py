@@ -85,9 +85,13 @@ class BagMap(BaseModel):
         for src, dst in self.topics.items():
             parts = dst.split("/", 2)
             if len(parts) != 3 or parts[0] != "" or parts[1] not in self.robots:
-                raise ConfigError(f"map: {src} -> {dst}: want /<robot>/<channel> with a robot of robots: ({', '.join(self.robots)})")
+                raise ConfigError(
+                    f"map: {src} -> {dst}: want /<robot>/<channel> with a robot of robots: ({', '.join(self.robots)})"
+                )
             if parts[2] not in RAW_CHANNELS and parts[2] != "ground_truth":
-                raise ConfigError(f"map: {src} -> {dst}: {parts[2]!r} is not a raw channel ({', '.join(RAW_CHANNELS)}) or ground_truth")
+                raise ConfigError(
+                    f"map: {src} -> {dst}: {parts[2]!r} is not a raw channel ({', '.join(RAW_CHANNELS)}) or ground_truth"
+                )
         for key in self.extrinsics:
             if key.split(".")[0] not in self.robots:
                 raise ConfigError(f"map: extrinsic {key!r} of an unknown robot")
@@ -179,7 +183,10 @@ def _check_types(readers: Mapping[Path, AnyReader], bag_map: BagMap) -> None:
                 bad.append(f"{path}: {c.topic} ({c.msgtype}) -> {target[0]}")
     if bad:
         raise WaterlineError(
-            "cannot import these topics (supported: " + ", ".join(SUPPORTED_TYPES) + "; PoseStamped only as ground_truth): " + "; ".join(bad)
+            "cannot import these topics (supported: "
+            + ", ".join(SUPPORTED_TYPES)
+            + "; PoseStamped only as ground_truth): "
+            + "; ".join(bad)
         )
     if not mapped:
         topics = sorted({f"{c.topic} ({c.msgtype})" for r in readers.values() for c in r.connections})
@@ -200,7 +207,11 @@ def _units(reader: AnyReader, bag_map: BagMap, stats: ImportStats) -> Iterator[_
                 t = _stamp_ns(p.stamp) or t_ns
                 yield _Unit(t, topic, _packet_bytes(p.data, conn.topic))
         elif conn.msgtype in (VELODYNE_PACKET, RAW_PACKET):
-            data = _packet_bytes(msg.data, conn.topic) if conn.msgtype == VELODYNE_PACKET else np.asarray(msg.data, dtype=np.uint8).tobytes()
+            data = (
+                _packet_bytes(msg.data, conn.topic)
+                if conn.msgtype == VELODYNE_PACKET
+                else np.asarray(msg.data, dtype=np.uint8).tobytes()
+            )
             yield _Unit(_stamp_ns(msg.stamp) or t_ns, topic, data)
         elif conn.msgtype in BYTE_ARRAYS:
             yield _Unit(t_ns, topic, np.asarray(msg.data).astype(np.uint8).tobytes())
@@ -243,7 +254,13 @@ def import_bags(bags: Sequence[Path], out: Path, bag_map: BagMap, recording: Rec
         _check_types(readers, bag_map)
         extrinsics = {k: Extrinsic.parse(v) for k, v in bag_map.extrinsics.items()}
         streams = [_reordered(_units(r, bag_map, stats), REORDER_WINDOW_NS) for r in readers.values()]
-        with Recorder(tmp, bag_map.robots, extrinsics, config=recording, extra_metadata={"waterline.import": {str(i): str(p) for i, p in enumerate(bags)}}) as rec:
+        with Recorder(
+            tmp,
+            bag_map.robots,
+            extrinsics,
+            config=recording,
+            extra_metadata={"waterline.import": {str(i): str(p) for i, p in enumerate(bags)}},
+        ) as rec:
             for u in heapq.merge(*streams, key=lambda u: u.t_ns):
                 if u.pose is not None:
                     rec.write_ground_truth(u.topic.split("/")[1], u.t_ns, *u.pose)

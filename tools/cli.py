@@ -98,7 +98,9 @@ def _print_version(value: bool) -> None:
 @app.callback()
 def _main(
     verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Log debug messages.")] = False,
-    version: Annotated[bool, typer.Option("--version", help="Print the version and exit.", callback=_print_version, is_eager=True)] = False,
+    version: Annotated[
+        bool, typer.Option("--version", help="Print the version and exit.", callback=_print_version, is_eager=True)
+    ] = False,
 ) -> None:
     logging.basicConfig(level=logging.DEBUG if verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
 
@@ -128,9 +130,13 @@ def info(files: Annotated[list[Path], typer.Argument(help="MCAP recordings (any 
 def decode(
     sensor: Annotated[Sensor, typer.Argument(help="The sensor whose wire format the capture holds.")],
     file: Annotated[Path, typer.Argument(help="pcap (velodyne), tlog (mavlink), raw byte stream, or an MCAP recording.")],
-    out: Annotated[Path | None, typer.Option("--out", help="velodyne: scan_NNNN.npy per revolution; oculus: ping_NNNN.npy.")] = None,
+    out: Annotated[
+        Path | None, typer.Option("--out", help="velodyne: scan_NNNN.npy per revolution; oculus: ping_NNNN.npy.")
+    ] = None,
     topic: Annotated[str | None, typer.Option("--topic", help="MCAP topic (default: the first /<robot>/<sensor> topic).")] = None,
-    calibration: Annotated[Path | None, typer.Option("--calibration", help="ROS-velodyne calibration yaml (default: by product byte).")] = None,
+    calibration: Annotated[
+        Path | None, typer.Option("--calibration", help="ROS-velodyne calibration yaml (default: by product byte).")
+    ] = None,
 ) -> None:
     """Decode a capture: one JSON object per record, then a last line {"summary": {"decoded": N, "rejected": M, ...}}."""
     from tools.decode import decode_file
@@ -163,15 +169,28 @@ def export(
     from tools.export import export_recording
 
     stats = export_recording(mission, out, load_config(config).recording)
-    typer.echo(json.dumps({"out": str(out), "messages": dict(sorted(stats.messages.items())), "skipped": dict(sorted(stats.skipped.items()))}, indent=2))
+    typer.echo(
+        json.dumps(
+            {"out": str(out), "messages": dict(sorted(stats.messages.items())), "skipped": dict(sorted(stats.skipped.items()))},
+            indent=2,
+        )
+    )
 
 
 @app.command("import")
 @cli_errors
 def import_(
-    bags: Annotated[list[Path], typer.Argument(help="ROS 1 .bag files, ROS 2 bag directories, or ROS 2 .db3 / .mcap files (merged by time).")],
+    bags: Annotated[
+        list[Path], typer.Argument(help="ROS 1 .bag files, ROS 2 bag directories, or ROS 2 .db3 / .mcap files (merged by time).")
+    ],
     out: Annotated[Path, typer.Option("--out", help="The recording to write.")],
-    map_file: Annotated[Path | None, typer.Option("--map", help="YAML: robots (id -> usv|auv), topics (bag topic -> /<robot>/<channel>), extrinsics. Default: the common driver topics (/velodyne_packets -> /usv/velodyne/packets).")] = None,
+    map_file: Annotated[
+        Path | None,
+        typer.Option(
+            "--map",
+            help="YAML: robots (id -> usv|auv), topics (bag topic -> /<robot>/<channel>), extrinsics. Default: the common driver topics (/velodyne_packets -> /usv/velodyne/packets).",
+        ),
+    ] = None,
     config: Annotated[Path | None, typer.Option("--config", help="YAML config (its recording section).")] = None,
 ) -> None:
     """Import ROS bags as a recording per the contract: VelodyneScan unpacked into its packets, raw-byte topics passed through."""
@@ -179,7 +198,12 @@ def import_(
     from tools.config import load_config
 
     stats = import_bags(bags, out, load_map(map_file), load_config(config).recording)
-    typer.echo(json.dumps({"out": str(out), "units": dict(sorted(stats.units.items())), "ignored": dict(sorted(stats.ignored.items()))}, indent=2))
+    typer.echo(
+        json.dumps(
+            {"out": str(out), "units": dict(sorted(stats.units.items())), "ignored": dict(sorted(stats.ignored.items()))},
+            indent=2,
+        )
+    )
 
 
 @config_app.command("dump")
@@ -222,9 +246,17 @@ def sim(
     seed: Annotated[int, typer.Option("--seed", help="Seed: the same seed gives the same mission.")] = 0,
     duration: Annotated[float, typer.Option("--duration", help="Mission length, seconds.")] = 300.0,
     auvs: Annotated[int, typer.Option("--auvs", help="Number of AUVs.")] = 2,
-    split: Annotated[bool, typer.Option("--split", help="One file per robot (OUT's stem + _<robot>.mcap), as each vehicle records.")] = False,
+    split: Annotated[
+        bool, typer.Option("--split", help="One file per robot (OUT's stem + _<robot>.mcap), as each vehicle records.")
+    ] = False,
     config: Annotated[Path | None, typer.Option("--config", help="YAML config (its sim section).")] = None,
-    realism: Annotated[Realism | None, typer.Option("--realism", help="Dead reckoning, clocks and worlds like the field's, or the ideal ones (default: the config's sim.realism, field).")] = None,
+    realism: Annotated[
+        Realism | None,
+        typer.Option(
+            "--realism",
+            help="Dead reckoning, clocks and worlds like the field's, or the ideal ones (default: the config's sim.realism, field).",
+        ),
+    ] = None,
 ) -> None:
     """Simulate a mission and write it as a raw-sensor MCAP recording with ground truth (all five wire formats)."""
     from tools.config import load_config
@@ -234,7 +266,9 @@ def sim(
         raise WaterlineError("--duration must be > 0 and --auvs >= 0")
     cfg = load_config(config)
     sim_cfg = cfg.sim if realism is None else cfg.sim.model_copy(update={"realism": realism.value})
-    for p in _with_progress(f"simulating {env}", duration, lambda cb: run_sim(env.value, seed, duration, auvs, out, split, sim_cfg, progress=cb)):
+    for p in _with_progress(
+        f"simulating {env}", duration, lambda cb: run_sim(env.value, seed, duration, auvs, out, split, sim_cfg, progress=cb)
+    ):
         typer.echo(str(p))
 
 
@@ -242,7 +276,15 @@ def _with_progress(label: str, total: float, job: Callable[[Callable[[float], No
     """Run ``job(progress_callback)`` under a rich progress bar over ``total`` seconds of mission time."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed:.0f}/{task.total:.0f} s"), TimeElapsedColumn(), TimeRemainingColumn(), transient=True, disable=not sys.stderr.isatty()) as bar:
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        TextColumn("{task.completed:.0f}/{task.total:.0f} s"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        transient=True,
+        disable=not sys.stderr.isatty(),
+    ) as bar:
         task = bar.add_task(label, total=total)
         return job(lambda t: bar.update(task, completed=min(t, total)))
 
@@ -264,11 +306,33 @@ def replay(
     link_loss: Annotated[float | None, typer.Option("--link-loss", help="Frame loss probability.")] = None,
     link_dup: Annotated[float | None, typer.Option("--link-dup", help="Frame duplication probability.")] = None,
     link_reorder: Annotated[float | None, typer.Option("--link-reorder", help="Frame reordering probability.")] = None,
-    link_bitflip: Annotated[float | None, typer.Option("--link-bitflip", help="Probability a frame arrives with bit errors.")] = None,
-    follow: Annotated[float | None, typer.Option("--follow", help="Files are still being written: wait for new chunks; end at the footer or after this many seconds without growth.")] = None,
-    solver: Annotated[Solver | None, typer.Option("--solver", help="Merged-graph solver (default: usv.graph.solver of the config).")] = None,
-    link_from: Annotated[LinkFrom, typer.Option("--link", help="The USV hears the /<usv>/modem/rx frames as recorded, or a link simulated from the AUV recordings; auto: recorded when the files hold them.")] = LinkFrom.auto,
-    view: Annotated[bool, typer.Option("--view", help="Serve the growing estimate to Foxglove over a WebSocket (needs the view extra: waterline-slam\\[view]).")] = False,
+    link_bitflip: Annotated[
+        float | None, typer.Option("--link-bitflip", help="Probability a frame arrives with bit errors.")
+    ] = None,
+    follow: Annotated[
+        float | None,
+        typer.Option(
+            "--follow",
+            help="Files are still being written: wait for new chunks; end at the footer or after this many seconds without growth.",
+        ),
+    ] = None,
+    solver: Annotated[
+        Solver | None, typer.Option("--solver", help="Merged-graph solver (default: usv.graph.solver of the config).")
+    ] = None,
+    link_from: Annotated[
+        LinkFrom,
+        typer.Option(
+            "--link",
+            help="The USV hears the /<usv>/modem/rx frames as recorded, or a link simulated from the AUV recordings; auto: recorded when the files hold them.",
+        ),
+    ] = LinkFrom.auto,
+    view: Annotated[
+        bool,
+        typer.Option(
+            "--view",
+            help="Serve the growing estimate to Foxglove over a WebSocket (needs the view extra: waterline-slam\\[view]).",
+        ),
+    ] = False,
     view_port: Annotated[int, typer.Option("--view-port", help="Port of the live view's WebSocket (0: any free port).")] = 8765,
 ) -> None:
     """Run every AUV half and the USV half from recordings, the acoustic link as recorded or simulated.
@@ -285,9 +349,21 @@ def replay(
     cfg = cfg.model_copy(update={"replay": cfg.replay.model_copy(update={"link": link, "follow_s": follow_s})})
     cfg = _with_solver(cfg, solver)
     outs = _live_view(view, view_port)
-    res = _with_progress("replaying", mission_duration(files), lambda cb: run_replay(files, out, cfg, progress=cb, link=link_from.value, view=outs))  # type: ignore[arg-type]
+    res = _with_progress(
+        "replaying", mission_duration(files), lambda cb: run_replay(files, out, cfg, progress=cb, link=link_from.value, view=outs)
+    )  # type: ignore[arg-type]
     _provenance(out, "replay", cfg, [*files, *([config] if config else [])])
-    typer.echo(json.dumps({"out": str(out), "link_source": res.metrics["link_source"], "realtime_factor": round(res.metrics["realtime_factor"], 2), "keyframes": res.metrics["keyframes"], "unmerged_auvs": res.unmerged}))
+    typer.echo(
+        json.dumps(
+            {
+                "out": str(out),
+                "link_source": res.metrics["link_source"],
+                "realtime_factor": round(res.metrics["realtime_factor"], 2),
+                "keyframes": res.metrics["keyframes"],
+                "unmerged_auvs": res.unmerged,
+            }
+        )
+    )
 
 
 def _with_solver(cfg: Any, solver: Solver | None) -> Any:
@@ -333,7 +409,9 @@ def eval_(
 def demo(
     out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("demo_out"),
     config: Annotated[Path | None, typer.Option("--config", help="YAML config.")] = None,
-    solver: Annotated[Solver | None, typer.Option("--solver", help="Merged-graph solver (default: usv.graph.solver of the config).")] = None,
+    solver: Annotated[
+        Solver | None, typer.Option("--solver", help="Merged-graph solver (default: usv.graph.solver of the config).")
+    ] = None,
 ) -> None:
     """Simulate the bundled default mission (deterministic), replay it end to end, evaluate, print the error table."""
     from tools.config import load_config
@@ -347,24 +425,46 @@ def demo(
 @app.command()
 @cli_errors
 def ablation(
-    out: Annotated[Path, typer.Option("--out", help="Output folder (missions are cached under OUT/missions).")] = Path("ablation_out"),
+    out: Annotated[Path, typer.Option("--out", help="Output folder (missions are cached under OUT/missions).")] = Path(
+        "ablation_out"
+    ),
     envs: Annotated[list[Environment] | None, typer.Option("--env", help="Environments (repeatable); default all three.")] = None,
-    train_seeds: Annotated[str, typer.Option("--train-seeds", help="Seeds A-B the configuration may be tuned on (reported beside).")] = "0-0",
-    test_seeds: Annotated[str, typer.Option("--test-seeds", help="Seeds C-D the tables report (disjoint from the train seeds).")] = "1-1",
+    train_seeds: Annotated[
+        str, typer.Option("--train-seeds", help="Seeds A-B the configuration may be tuned on (reported beside).")
+    ] = "0-0",
+    test_seeds: Annotated[
+        str, typer.Option("--test-seeds", help="Seeds C-D the tables report (disjoint from the train seeds).")
+    ] = "1-1",
     duration: Annotated[float, typer.Option("--duration", help="Mission length, seconds.")] = 300.0,
     auvs: Annotated[int, typer.Option("--auvs")] = 2,
     config: Annotated[Path | None, typer.Option("--config", help="YAML config (one for all environments).")] = None,
-    readme: Annotated[Path | None, typer.Option("--readme", help="Write the tables into this README between the ablation markers.")] = None,
-    workers: Annotated[int, typer.Option("--workers", help="Missions in parallel on a local dask cluster of this many workers (1 = serial).")] = 1,
-    scheduler: Annotated[str | None, typer.Option("--scheduler", help="Address of an existing dask scheduler to run the missions on.")] = None,
+    readme: Annotated[
+        Path | None, typer.Option("--readme", help="Write the tables into this README between the ablation markers.")
+    ] = None,
+    workers: Annotated[
+        int, typer.Option("--workers", help="Missions in parallel on a local dask cluster of this many workers (1 = serial).")
+    ] = 1,
+    scheduler: Annotated[
+        str | None, typer.Option("--scheduler", help="Address of an existing dask scheduler to run the missions on.")
+    ] = None,
 ) -> None:
     """Reproduce the paper's Table I grid (cases 1-4 + baselines) and Table II message sizes on simulated missions."""
     from tools.ablation import parse_seeds, run_ablation, write_into_readme
     from tools.config import load_config
 
     chosen = [e.value for e in envs or list(Environment)]
-    md = run_ablation(out, chosen, parse_seeds(train_seeds), parse_seeds(test_seeds), duration, auvs, load_config(config),
-                      log=lambda m: typer.echo(m, err=True), workers=workers, scheduler=scheduler)
+    md = run_ablation(
+        out,
+        chosen,
+        parse_seeds(train_seeds),
+        parse_seeds(test_seeds),
+        duration,
+        auvs,
+        load_config(config),
+        log=lambda m: typer.echo(m, err=True),
+        workers=workers,
+        scheduler=scheduler,
+    )
     typer.echo(md)
     if readme is not None:
         write_into_readme(readme, md)
@@ -377,7 +477,9 @@ def record(
     out: Annotated[Path, typer.Option("--out", help="The MCAP recording to write.")],
     robot: Annotated[str, typer.Option("--robot", help="Robot id (a key of live.robots).")],
     role: Annotated[RoleChoice, typer.Option("--role", help="The robot's role.")],
-    duration: Annotated[float | None, typer.Option("--duration", help="Stop after this many seconds (default: until Ctrl-C / SIGTERM).")] = None,
+    duration: Annotated[
+        float | None, typer.Option("--duration", help="Stop after this many seconds (default: until Ctrl-C / SIGTERM).")
+    ] = None,
     idle_timeout: Annotated[float | None, typer.Option("--idle-timeout", help="Stop after this long without any unit.")] = None,
 ) -> None:
     """Record every unit of the robot's live sensors per the recording contract; Ctrl-C / SIGTERM closes the file cleanly."""
@@ -435,8 +537,17 @@ def usv_run(
     out: Annotated[Path | None, typer.Option("--out", help="On exit, write the replay's outputs here.")] = None,
     duration: Annotated[float | None, typer.Option("--duration", help="Stop after this many seconds.")] = None,
     idle_timeout: Annotated[float | None, typer.Option("--idle-timeout", help="Stop after this long without any unit.")] = None,
-    resume: Annotated[list[Path] | None, typer.Option("--resume", help="Recording(s) of an earlier, killed run of this USV: replayed first, then live goes on.")] = None,
-    view: Annotated[bool, typer.Option("--view", help="Serve the growing estimate to Foxglove over a WebSocket (needs the view extra: waterline-slam\\[view]).")] = False,
+    resume: Annotated[
+        list[Path] | None,
+        typer.Option("--resume", help="Recording(s) of an earlier, killed run of this USV: replayed first, then live goes on."),
+    ] = None,
+    view: Annotated[
+        bool,
+        typer.Option(
+            "--view",
+            help="Serve the growing estimate to Foxglove over a WebSocket (needs the view extra: waterline-slam\\[view]).",
+        ),
+    ] = False,
     view_port: Annotated[int, typer.Option("--view-port", help="Port of the live view's WebSocket (0: any free port).")] = 8765,
 ) -> None:
     """Live VLP-32C, IMU and AUV modem frames -> LiDAR odometry, loop closures, PCM, merged graph."""
@@ -444,7 +555,9 @@ def usv_run(
 
     cfg, live = _live_config(config, idle_timeout)
     outs = _live_view(view, view_port)
-    res = run_usv(cfg, live, robot, record=record_to, out_dir=out, duration_s=duration, ready=_ready, resume=resume or (), view=outs)
+    res = run_usv(
+        cfg, live, robot, record=record_to, out_dir=out, duration_s=duration, ready=_ready, resume=resume or (), view=outs
+    )
     if out is not None:
         _provenance(out, "usv run", cfg, [config, *(resume or ())])
     typer.echo(json.dumps(res))
@@ -466,15 +579,24 @@ def _live_view(view: bool, port: int) -> list[Any]:
 def play(
     files: Annotated[list[Path], typer.Argument(help="MCAP recordings to play (merged by log time).")],
     speed: Annotated[float, typer.Option("--speed", help="Playback speed factor (2 = twice as fast).")] = 1.0,
-    config: Annotated[Path | None, typer.Option("--config", help="Send where this config's live: section listens (ptys linked at its serial paths).")] = None,
+    config: Annotated[
+        Path | None,
+        typer.Option("--config", help="Send where this config's live: section listens (ptys linked at its serial paths)."),
+    ] = None,
     robots: Annotated[list[str] | None, typer.Option("--robot", help="Play only these robots (repeatable).")] = None,
-    host: Annotated[str, typer.Option("--host", help="Destination of UDP channels, address of TCP servers (without --config).")] = "127.0.0.1",
+    host: Annotated[
+        str, typer.Option("--host", help="Destination of UDP channels, address of TCP servers (without --config).")
+    ] = "127.0.0.1",
     velodyne_port: Annotated[int, typer.Option("--velodyne-port")] = 2368,
     oculus_port: Annotated[int, typer.Option("--oculus-port", help="Oculus TCP server port.")] = 52100,
     mavlink_port: Annotated[int, typer.Option("--mavlink-port")] = 14550,
     modem_port: Annotated[int | None, typer.Option("--modem-port", help="Send recorded modem/rx frames here (UDP).")] = None,
-    wait: Annotated[float, typer.Option("--wait", help="Wait this long for TCP clients (the sonar's) before starting the clock.")] = 10.0,
-    hold: Annotated[bool, typer.Option("--hold", help="After opening every endpoint, start only on SIGUSR1 (once readers opened the ptys).")] = False,
+    wait: Annotated[
+        float, typer.Option("--wait", help="Wait this long for TCP clients (the sonar's) before starting the clock.")
+    ] = 10.0,
+    hold: Annotated[
+        bool, typer.Option("--hold", help="After opening every endpoint, start only on SIGUSR1 (once readers opened the ptys).")
+    ] = False,
 ) -> None:
     """Send a recording's raw channels out as the real sensors would, with the original timing.
 
@@ -493,7 +615,15 @@ def play(
         live = load_live_config(config)[1]
         targets = {r: targets_from_config(live, r) for r in names if r in live.robots}
     else:
-        targets = {r: RobotTargets(velodyne=(host, velodyne_port), oculus=(host, oculus_port), mavlink=(host, mavlink_port), modem_rx=(host, modem_port) if modem_port else None) for r in names}
+        targets = {
+            r: RobotTargets(
+                velodyne=(host, velodyne_port),
+                oculus=(host, oculus_port),
+                mavlink=(host, mavlink_port),
+                modem_rx=(host, modem_port) if modem_port else None,
+            )
+            for r in names
+        }
     player = Player(files, targets, speed=speed)
     try:
         go = [not hold]

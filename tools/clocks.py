@@ -76,7 +76,7 @@ class ClockModel:
                         meta |= dict(rec.metadata)
                 first: dict[str, float] = {}
                 summary = reader.get_summary()
-                for ch in (summary.channels.values() if summary else []):
+                for ch in summary.channels.values() if summary else []:
                     robot = ch.topic.split("/")[1]
                     msg = next((m for _, _, m in reader.iter_messages(topics=[ch.topic], log_time_order=True)), None)
                     if msg is not None:

@@ -22,7 +22,9 @@ class TeamConfig(BaseModel):
     """Who is who on the acoustic link."""
 
     model_config = ConfigDict(extra="forbid")
-    robot_ids: dict[str, int] = Field(default_factory=dict, description="Modem id per AUV (1..255); default: the number in its name, e.g. auv2 -> 2.")
+    robot_ids: dict[str, int] = Field(
+        default_factory=dict, description="Modem id per AUV (1..255); default: the number in its name, e.g. auv2 -> 2."
+    )
 
 
 class ReplayConfig(BaseModel):
@@ -31,9 +33,12 @@ class ReplayConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
     link: LinkConfig = Field(default_factory=LinkConfig)
     seed: int = Field(0, description="Seed of the simulated link's randomness.")
-    single_robot_baseline: bool = Field(True, description="Also run single-robot sonar SLAM per AUV (baselines/<robot>.single_robot.tum).")
+    single_robot_baseline: bool = Field(
+        True, description="Also run single-robot sonar SLAM per AUV (baselines/<robot>.single_robot.tum)."
+    )
     follow_s: float = Field(
-        0.0, ge=0.0,
+        0.0,
+        ge=0.0,
         description="Replay recordings that are still being written (a recorder or `waterline sim` at work): wait for "
         "each new chunk, and end at the footer or once a file has not grown for this many seconds (0 = off).",
     )
@@ -46,7 +51,9 @@ class OutputsConfig(BaseModel):
     lidar_map_voxel_m: float = Field(0.3, gt=0, description="Voxel size of the merged LiDAR map in map.png and results.mcap (m).")
     sonar_map_voxel_m: float = Field(0.2, gt=0, description="Voxel size of each AUV's sonar map in map.png and results.mcap (m).")
     snapshot_s: float = Field(
-        5.0, ge=0.5, le=3600.0,
+        5.0,
+        ge=0.5,
+        le=3600.0,
         description="Log time between snapshots of the growing estimate (paths, maps, closures, statistics) in "
         "results.mcap and the live view (s); the final state is always written at the end.",
     )
@@ -95,4 +102,6 @@ def dump_config(cfg: WaterlineConfig) -> str:
 
 def dump_defaults() -> str:
     """YAML text of the default configuration, every parameter included."""
-    return "# waterline configuration: every parameter with its default (waterline config dump)\n" + dump_config(WaterlineConfig())
+    return "# waterline configuration: every parameter with its default (waterline config dump)\n" + dump_config(
+        WaterlineConfig()
+    )

@@ -81,7 +81,15 @@ def decode_velodyne(packets: Iterable[tuple[bytes, int]], calibration: Path | No
     for scan in asm.flush():
         yield emit(scan)
     s = asm.stats
-    yield {"summary": {"decoded": s.accepted, "rejected": s.rejected, "skipped_bytes": s.skipped_bytes, "scans": scans, "position_packets": positions}}
+    yield {
+        "summary": {
+            "decoded": s.accepted,
+            "rejected": s.rejected,
+            "skipped_bytes": s.skipped_bytes,
+            "scans": scans,
+            "position_packets": positions,
+        }
+    }
 
 
 def _stream_json(parser: Any, chunks: Iterable[bytes]) -> Iterator[dict[str, Any]]:
@@ -92,7 +100,9 @@ def _stream_json(parser: Any, chunks: Iterable[bytes]) -> Iterator[dict[str, Any
     yield {"summary": {"decoded": s.accepted, "rejected": s.rejected, "skipped_bytes": s.skipped_bytes}}
 
 
-def decode_file(sensor: Sensor, path: Path, *, out: Path | None = None, topic: str | None = None, calibration: Path | None = None) -> Iterator[dict[str, Any]]:
+def decode_file(
+    sensor: Sensor, path: Path, *, out: Path | None = None, topic: str | None = None, calibration: Path | None = None
+) -> Iterator[dict[str, Any]]:
     """Every record of ``path`` as JSON, then the summary."""
     mcap = is_mcap(path)
     units: Iterable[tuple[bytes, int]] | None = mcap_units(path, sensor, topic) if mcap else None

@@ -30,8 +30,11 @@ def default_mission(cache: Path, cfg: WaterlineConfig, run: Runner) -> Path:
     path = default_mission_path(cache)
     if not path.is_file():
         tmp = path.with_suffix(".partial.mcap")
-        run(f"simulating the default mission ({m['env']}, {m['duration']:.0f} s, {m['auvs']} AUVs)", float(m["duration"]),
-            lambda cb: sim(str(m["env"]), int(m["seed"]), float(m["duration"]), int(m["auvs"]), tmp, False, cfg.sim, progress=cb))
+        run(
+            f"simulating the default mission ({m['env']}, {m['duration']:.0f} s, {m['auvs']} AUVs)",
+            float(m["duration"]),
+            lambda cb: sim(str(m["env"]), int(m["seed"]), float(m["duration"]), int(m["auvs"]), tmp, False, cfg.sim, progress=cb),
+        )
         tmp.rename(path)
     return path
 
@@ -49,6 +52,8 @@ def run_demo(out: Path, cfg: WaterlineConfig, run: Runner) -> dict[str, Any]:
             f"{robot}: closures gated {auv['closures_gated']}, kept by PCM {auv['pcm_kept']}, merged {auv['merged']}; "
             f"link {auv['link_bps_mean']:.0f} bit/s mean, message {auv['message_bits_mean'] / 1000:.2f} kbit mean"
         )
-    console.print(f"replay real-time factor {res.metrics['realtime_factor']:.2f}; outputs in {out}/ (map.png, results.mcap, eval.json, eval_<auv>.png, eval_<auv>_error.png, truth/)")
+    console.print(
+        f"replay real-time factor {res.metrics['realtime_factor']:.2f}; outputs in {out}/ (map.png, results.mcap, eval.json, eval_<auv>.png, eval_<auv>_error.png, truth/)"
+    )
     (out / "demo.json").write_text(json.dumps({"mission": str(mission), **DEFAULT_MISSION}, indent=2) + "\n")
     return ev

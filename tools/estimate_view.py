@@ -57,12 +57,16 @@ def estimate_view(res: UsvResult, o: OutputsConfig) -> EstimateView:
     sonar_points: dict[str, FloatArray] = {}
     for robot in auvs:
         own = pose_of.get(robot, {})
-        per_kf = [(voxel_downsample_2d(transform_points_2d(own[k.index], k.points), o.sonar_map_voxel_m), k.z)
-                  for k in res.auv_keyframes[robot] if k.index in own and len(k.points)]
+        per_kf = [
+            (voxel_downsample_2d(transform_points_2d(own[k.index], k.points), o.sonar_map_voxel_m), k.z)
+            for k in res.auv_keyframes[robot]
+            if k.index in own and len(k.points)
+        ]
         xy = np.vstack([p for p, _ in per_kf]) if per_kf else np.zeros((0, 2))
         sonar_map[robot] = voxel_downsample_2d(xy, o.sonar_map_voxel_m) if len(xy) else xy
-        sonar_points[robot] = (np.vstack([np.column_stack((p, np.full(len(p), z))) for p, z in per_kf])
-                               if per_kf else np.zeros((0, 3)))
+        sonar_points[robot] = (
+            np.vstack([np.column_stack((p, np.full(len(p), z))) for p, z in per_kf]) if per_kf else np.zeros((0, 3))
+        )
     kept = {(a.source.robot, a.source.index, a.target.index) for r in auvs for a in res.kept[r]}
     markers, marker_z = [], []
     for att in res.attempts:

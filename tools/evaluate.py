@@ -51,7 +51,9 @@ def truth_at(gt: Sequence[GroundTruthPose], stamps: FloatArray) -> FloatArray:
     xy = np.array([g.xyz[:2] for g in gt])
     q = np.array([g.quat_xyzw for g in gt])
     yaw = np.unwrap(np.arctan2(2 * (q[:, 3] * q[:, 2] + q[:, 0] * q[:, 1]), 1 - 2 * (q[:, 1] ** 2 + q[:, 2] ** 2)))
-    return np.column_stack([np.interp(stamps, t, xy[:, 0]), np.interp(stamps, t, xy[:, 1]), wrap_angle(np.interp(stamps, t, yaw))])
+    return np.column_stack(
+        [np.interp(stamps, t, xy[:, 0]), np.interp(stamps, t, xy[:, 1]), wrap_angle(np.interp(stamps, t, yaw))]
+    )
 
 
 def fit_se2(src: FloatArray, dst: FloatArray) -> tuple[float, float, float]:
@@ -95,7 +97,10 @@ def evaluate_trajectories(
         true_xy = truth_at(truth[robot], poses.stamp)[:, :2]
         est = poses.xy
         self_align = fit_se2(est, true_xy)
-        res = {"self_aligned": asdict(error_stats(transform_points_2d(self_align, est), true_xy)), "in_usv_frame": robot not in own_frame}
+        res = {
+            "self_aligned": asdict(error_stats(transform_points_2d(self_align, est), true_xy)),
+            "in_usv_frame": robot not in own_frame,
+        }
         if robot not in own_frame:
             res["usv_aligned"] = asdict(error_stats(transform_points_2d(usv_align, est), true_xy))
         out[robot] = res
@@ -115,7 +120,9 @@ def closure_truth(closures: Sequence[Mapping[str, Any]], truth: Mapping[str, Seq
     return verdicts
 
 
-def closure_scores(closures: Sequence[Mapping[str, Any]], truth: Mapping[str, Sequence[GroundTruthPose]], usv: str) -> dict[str, Any]:
+def closure_scores(
+    closures: Sequence[Mapping[str, Any]], truth: Mapping[str, Sequence[GroundTruthPose]], usv: str
+) -> dict[str, Any]:
     """Precision = correct accepted / accepted; recall = correct accepted / correct among all registrations tried."""
     ok = closure_truth(closures, truth, usv)
     accepted = [c.get("accepted", False) for c in closures]
@@ -174,8 +181,10 @@ def eval_table(result: Mapping[str, Any]) -> Any:
     for r in eval_rows(result):
         t.add_row(r["robot"], r["method"], r["alignment"], _fmt(r["mae"]), _fmt(r["rmse"]), _fmt(r["final"]), str(r["n"]))
     lc = result["loop_closures"]
-    t.caption = (f"loop closures: {lc['tried']} tried, {lc['accepted']} accepted, {lc['accepted_correct']} correct "
-                 f"(precision {_fmt(lc['precision'])}, recall {_fmt(lc['recall'])})")
+    t.caption = (
+        f"loop closures: {lc['tried']} tried, {lc['accepted']} accepted, {lc['accepted_correct']} correct "
+        f"(precision {_fmt(lc['precision'])}, recall {_fmt(lc['recall'])})"
+    )
     return t
 
 
@@ -221,7 +230,13 @@ def evaluate_run(out_dir: Path, missions: Sequence[Path]) -> dict[str, Any]:
     return result
 
 
-def _plots(out_dir: Path, merged: Mapping[str, Trajectory], truth: Mapping[str, Sequence[GroundTruthPose]], usv: str, result: Mapping[str, Any]) -> None:
+def _plots(
+    out_dir: Path,
+    merged: Mapping[str, Trajectory],
+    truth: Mapping[str, Sequence[GroundTruthPose]],
+    usv: str,
+    result: Mapping[str, Any],
+) -> None:
     """Per AUV, like the paper's figure: ``eval_<auv>.png`` (truth, dead reckoning, single-robot and
     multi-robot trajectories) and ``eval_<auv>_error.png`` (each one's position error over mission time)."""
     import matplotlib
@@ -238,11 +253,21 @@ def _plots(out_dir: Path, merged: Mapping[str, Trajectory], truth: Mapping[str, 
             est = baselines[name].get(robot)
             if est:
                 xy, true_xy = est.xy, truth_at(truth[robot], est.stamp)[:, :2]
-                curves.append((name.replace("_", " "), colour, est.stamp - t0, transform_points_2d(fit_se2(xy, true_xy), xy), true_xy))
+                curves.append(
+                    (name.replace("_", " "), colour, est.stamp - t0, transform_points_2d(fit_se2(xy, true_xy), xy), true_xy)
+                )
         xy, true_xy = merged[robot].xy, truth_at(truth[robot], merged[robot].stamp)[:, :2]
         in_usv = result["multi_robot"].get(robot, {}).get("in_usv_frame", False)
         al = usv_align if in_usv else fit_se2(xy, true_xy)
-        curves.append(("multi-robot" if in_usv else "multi-robot (not merged)", "tab:blue", merged[robot].stamp - t0, transform_points_2d(al, xy), true_xy))
+        curves.append(
+            (
+                "multi-robot" if in_usv else "multi-robot (not merged)",
+                "tab:blue",
+                merged[robot].stamp - t0,
+                transform_points_2d(al, xy),
+                true_xy,
+            )
+        )
 
         fig, ax = plt.subplots(figsize=(7, 7), dpi=110)
         gt = np.array([g.xyz[:2] for g in truth[robot]])

@@ -49,7 +49,12 @@ FLUID_PRESSURE = "sensor_msgs/msg/FluidPressure"
 POINT_FIELDS = ("x", "y", "z", "intensity", "ring", "time")
 POINT_OFFSETS = (0, 4, 8, 12, 16, 18)
 POINT_DTYPE = np.dtype(
-    {"names": list(POINT_FIELDS), "formats": ["<f4", "<f4", "<f4", "<f4", "<u2", "<f4"], "offsets": list(POINT_OFFSETS), "itemsize": 22}
+    {
+        "names": list(POINT_FIELDS),
+        "formats": ["<f4", "<f4", "<f4", "<f4", "<u2", "<f4"],
+        "offsets": list(POINT_OFFSETS),
+        "itemsize": 22,
+    }
 )
 _FLOAT32, _UINT16 = 7, 4  # sensor_msgs/msg/PointField datatypes
 _IMAGE_ENCODING = {1: "mono8", 2: "mono16"}
@@ -75,7 +80,9 @@ class ExportStats:
 
 def _header(t_ns: int, frame_id: str) -> Any:
     sec, nsec = split_ns(t_ns)
-    return _store.types["std_msgs/msg/Header"](stamp=_store.types["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec), frame_id=frame_id)
+    return _store.types["std_msgs/msg/Header"](
+        stamp=_store.types["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec), frame_id=frame_id
+    )
 
 
 def _vector3(v: Any) -> Any:
@@ -90,11 +97,20 @@ def point_cloud(scan: Scan, frame_id: str) -> Any:
     pts["ring"] = scan.points[:, 4].astype(np.uint16)
     pts["time"] = scan.points[:, 5]
     field_type = _store.types["sensor_msgs/msg/PointField"]
-    fields = [field_type(name=n, offset=o, datatype=_UINT16 if n == "ring" else _FLOAT32, count=1) for n, o in zip(POINT_FIELDS, POINT_OFFSETS, strict=True)]
+    fields = [
+        field_type(name=n, offset=o, datatype=_UINT16 if n == "ring" else _FLOAT32, count=1)
+        for n, o in zip(POINT_FIELDS, POINT_OFFSETS, strict=True)
+    ]
     return _store.types[POINT_CLOUD2](
-        header=_header(scan.stamp_ns, frame_id), height=1, width=len(pts), fields=fields, is_bigendian=False,
-        point_step=POINT_DTYPE.itemsize, row_step=POINT_DTYPE.itemsize * len(pts),
-        data=np.frombuffer(pts.tobytes(), dtype=np.uint8), is_dense=True,
+        header=_header(scan.stamp_ns, frame_id),
+        height=1,
+        width=len(pts),
+        fields=fields,
+        is_bigendian=False,
+        point_step=POINT_DTYPE.itemsize,
+        row_step=POINT_DTYPE.itemsize * len(pts),
+        data=np.frombuffer(pts.tobytes(), dtype=np.uint8),
+        is_dense=True,
     )
 
 
@@ -105,8 +121,13 @@ def sonar_image(ping: OculusPing, t_ns: int, frame_id: str) -> Any:
         raise DecodeError(f"Oculus ping of {8 * ping.sample_bytes}-bit samples has no sensor_msgs/Image encoding")
     img = np.ascontiguousarray(ping.image, dtype="<u2" if ping.sample_bytes == 2 else np.uint8)
     return _store.types[IMAGE](
-        header=_header(t_ns, frame_id), height=ping.n_ranges, width=ping.n_beams, encoding=encoding, is_bigendian=0,
-        step=ping.n_beams * ping.sample_bytes, data=np.frombuffer(img.tobytes(), dtype=np.uint8),
+        header=_header(t_ns, frame_id),
+        height=ping.n_ranges,
+        width=ping.n_beams,
+        encoding=encoding,
+        is_bigendian=0,
+        step=ping.n_beams * ping.sample_bytes,
+        data=np.frombuffer(img.tobytes(), dtype=np.uint8),
     )
 
 
@@ -114,7 +135,10 @@ def sonar_axes(ping: OculusPing) -> Any:
     """The image's column bearings (rad) and row ranges (m) as a ``Float32MultiArray``."""
     dim = _store.types["std_msgs/msg/MultiArrayDimension"]
     layout = _store.types["std_msgs/msg/MultiArrayLayout"](
-        dim=[dim(label="bearing_rad", size=ping.n_beams, stride=ping.n_beams), dim(label="range_m", size=ping.n_ranges, stride=ping.n_ranges)],
+        dim=[
+            dim(label="bearing_rad", size=ping.n_beams, stride=ping.n_beams),
+            dim(label="range_m", size=ping.n_ranges, stride=ping.n_ranges),
+        ],
         data_offset=0,
     )
     data = np.concatenate([ping.bearings_rad, ping.ranges_m]).astype(np.float32)

@@ -23,8 +23,11 @@ def fan_out(fn: Callable[..., T], jobs: Sequence[tuple[Any, ...]], workers: int,
         return [fn(*job) for job in jobs]
     from dask.distributed import Client, LocalCluster
 
-    cluster = None if scheduler is not None else LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                                             dashboard_address=None)
+    cluster = (
+        None
+        if scheduler is not None
+        else LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
+    )
     try:
         with Client(scheduler if scheduler is not None else cluster) as client:
             futures = [client.submit(fn, *job, pure=False) for job in jobs]

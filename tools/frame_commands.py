@@ -30,7 +30,10 @@ def frame_encode(
     frame_size: Annotated[int, typer.Option("--frame-size", help="Bytes per modem frame.")] = 64,
     out: Annotated[Path, typer.Option("--out", "-o", help="Write the concatenated frames here.")] = Path("frames.bin"),
     key: Annotated[str | None, typer.Option("--key", envvar=KEY_ENV, help="Team key: authenticate frames (HMAC tag).")] = None,
-    parity: Annotated[float | None, typer.Option("--parity", help="Reed-Solomon parity fragments per data fragment (default 1.0; 0 = plain frames).")] = None,
+    parity: Annotated[
+        float | None,
+        typer.Option("--parity", help="Reed-Solomon parity fragments per data fragment (default 1.0; 0 = plain frames)."),
+    ] = None,
 ) -> None:
     """Fragment keyframe messages into fixed-size modem frames; the sequence is "seq" if given, else the keyframe index."""
     cfg = _frame_config(frame_size, key, parity)
@@ -49,14 +52,18 @@ def frame_encode(
             raise FrameError(f"{msg_json}: seq must be an integer")
         frames += fragment(encode_message(msg), msg.robot_id, seq, cfg)
     out.write_bytes(b"".join(frames))
-    typer.echo(json.dumps({"messages": len(docs), "frames": len(frames), "frame_size": frame_size, "bytes": frame_size * len(frames)}))
+    typer.echo(
+        json.dumps({"messages": len(docs), "frames": len(frames), "frame_size": frame_size, "bytes": frame_size * len(frames)})
+    )
 
 
 def frame_decode(
     frames_bin: Annotated[Path, typer.Argument(help="Concatenated modem frames.")],
     frame_size: Annotated[int | None, typer.Option("--frame-size", help="Bytes per frame (default: inferred).")] = None,
     key: Annotated[str | None, typer.Option("--key", envvar=KEY_ENV, help="Team key: reject frames without a valid tag.")] = None,
-    cells: Annotated[bool, typer.Option("--cells/--base64", help="Print contacts as [range, beam] cells or as the base64 blob.")] = True,
+    cells: Annotated[
+        bool, typer.Option("--cells/--base64", help="Print contacts as [range, beam] cells or as the base64 blob.")
+    ] = True,
 ) -> None:
     """Reassemble frames and print each decoded message as one JSON line, then a {"summary": ...} line.
 

@@ -65,8 +65,7 @@ class _Faults:
         self.queue: list[tuple[float, int, str, bytes]] = []
         self._order = itertools.count()
 
-    def transmit(self, st: LinkStats, robot: str, frame: bytes, end_s: float, range_m: float | None,
-                 range_loss: bool) -> None:
+    def transmit(self, st: LinkStats, robot: str, frame: bytes, end_s: float, range_m: float | None, range_loss: bool) -> None:
         """A frame whose last bit leaves at end_s: lost (with ``range_loss``, more so the farther it goes), or
         queued for arrival (with its faults)."""
         c, rng = self.cfg, self.rng
@@ -166,8 +165,10 @@ class SharedChannel:
         duration = 8.0 * len(frame) / c.bandwidth_bps
         usable = c.slot_s - c.guard_s
         if duration > usable:
-            raise ConfigError(f"a {len(frame)}-byte frame takes {duration:.3f} s at {c.bandwidth_bps:g} bit/s, more than "
-                              f"a slot's {usable:.3f} s (slot_s - guard_s)")
+            raise ConfigError(
+                f"a {len(frame)}-byte frame takes {duration:.3f} s at {c.bandwidth_bps:g} bit/s, more than "
+                f"a slot's {usable:.3f} s (slot_s - guard_s)"
+            )
         start = max(float(t_ref_s), self._free_at[robot])
         slot = self.slot_start(robot, start)
         if start + duration > slot + usable:

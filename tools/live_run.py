@@ -86,7 +86,16 @@ def _announce(ready: Ready | None, source: LiveSource, **extra: Any) -> None:
         ready({"topics": source.topics, **extra})
 
 
-def record_live(cfg: WaterlineConfig, live: LiveConfig, robot: str, role: Role, out: Path, *, duration_s: float | None = None, ready: Ready | None = None) -> dict[str, Any]:
+def record_live(
+    cfg: WaterlineConfig,
+    live: LiveConfig,
+    robot: str,
+    role: Role,
+    out: Path,
+    *,
+    duration_s: float | None = None,
+    ready: Ready | None = None,
+) -> dict[str, Any]:
     """Record every unit of ``robot``'s configured sensors to ``out`` until stopped; the source's statistics."""
     source = LiveSource(live, {robot: role}, cfg.frames.frame_size)
     sinks = _recorder(out, source.info, cfg)
@@ -99,7 +108,15 @@ def record_live(cfg: WaterlineConfig, live: LiveConfig, robot: str, role: Role, 
     return {"out": str(out), "messages": stats.units, "topics": source.stats()}
 
 
-def run_auv(cfg: WaterlineConfig, live: LiveConfig, robot: str, *, record: Path | None = None, duration_s: float | None = None, ready: Ready | None = None) -> dict[str, Any]:
+def run_auv(
+    cfg: WaterlineConfig,
+    live: LiveConfig,
+    robot: str,
+    *,
+    record: Path | None = None,
+    duration_s: float | None = None,
+    ready: Ready | None = None,
+) -> dict[str, Any]:
     """The AUV half live: sensors -> ``AuvPipeline`` -> frames to the modem; everything recorded."""
     from onboard_auv.pipeline import AuvPipeline
 
@@ -124,7 +141,14 @@ def run_auv(cfg: WaterlineConfig, live: LiveConfig, robot: str, *, record: Path 
     finally:
         _close(sinks)
     st = pipe.stats
-    return {"robot": robot, "keyframes": st.keyframes, "frames_sent": st.frames_sent, "units": st.units, "rejected": st.rejected, "topics": source.stats()}
+    return {
+        "robot": robot,
+        "keyframes": st.keyframes,
+        "frames_sent": st.frames_sent,
+        "units": st.units,
+        "rejected": st.rejected,
+        "topics": source.stats(),
+    }
 
 
 def team_auvs(cfg: WaterlineConfig, live: LiveConfig, usv: str) -> list[str]:
@@ -152,7 +176,18 @@ def _wall_clock_budget(cfg: UsvConfig) -> UsvConfig:
     return cfg.model_copy(update={"registration": reg.model_copy(update={"cost_mode": "wall"})})
 
 
-def run_usv(cfg: WaterlineConfig, live: LiveConfig, usv: str = "usv", *, record: Path | None = None, out_dir: Path | None = None, duration_s: float | None = None, ready: Ready | None = None, resume: Sequence[Path] = (), view: Sequence[MessageOut] = ()) -> dict[str, Any]:
+def run_usv(
+    cfg: WaterlineConfig,
+    live: LiveConfig,
+    usv: str = "usv",
+    *,
+    record: Path | None = None,
+    out_dir: Path | None = None,
+    duration_s: float | None = None,
+    ready: Ready | None = None,
+    resume: Sequence[Path] = (),
+    view: Sequence[MessageOut] = (),
+) -> dict[str, Any]:
     """The USV half live: LiDAR, IMU and modem frames -> ``UsvPipeline``; on exit the replay's outputs.
     ``resume``: the USV's own recordings of an earlier run that was killed; replayed first, then live goes on.
     ``view``: live outputs (tools.live_view) of the estimate's snapshots, which also go to ``out_dir``'s
@@ -178,7 +213,13 @@ def run_usv(cfg: WaterlineConfig, live: LiveConfig, usv: str = "usv", *, record:
     finally:
         _close(sinks)
     res = pipe.result()
-    result: dict[str, Any] = {"robot": usv, "resumed_units": resumed, "scans": res.scans, "messages": dict(res.chains.messages), "topics": source.stats()}
+    result: dict[str, Any] = {
+        "robot": usv,
+        "resumed_units": resumed,
+        "scans": res.scans,
+        "messages": dict(res.chains.messages),
+        "topics": source.stats(),
+    }
     if out_dir is None and snaps is not None:
         snaps.finish(res, stats.last_ns or 0)
     if out_dir is not None:

@@ -41,7 +41,9 @@ class LiveView:
         ch = self._channels.get(msg.topic)
         if ch is None:
             schema = self._foxglove.Schema(name=msg.typename, encoding="ros2msg", data=msg.msgdef.encode())
-            ch = self._channels[msg.topic] = self._foxglove.Channel(msg.topic, schema=schema, message_encoding="cdr", context=self._context)
+            ch = self._channels[msg.topic] = self._foxglove.Channel(
+                msg.topic, schema=schema, message_encoding="cdr", context=self._context
+            )
         ch.log(msg.cdr, log_time=msg.log_time)
 
     def close(self) -> None:

@@ -33,8 +33,8 @@ from drivers.topics import MODEM_RX, MODEM_TX, robot_topic
 from onboard_auv.pipeline import AuvPipeline
 from onboard_usv.pipeline import UsvPipeline
 from protocol.errors import WaterlineError
-from tools.config import WaterlineConfig
 from tools.clocks import CLOCK_OFFSETS_METADATA, ClockModel
+from tools.config import WaterlineConfig
 from tools.link import SharedChannel
 from tools.results_mcap import MessageOut, ResultsMcap, SnapshotPublisher, Snapshots
 from tools.run_loop import Pipeline, run
@@ -112,8 +112,10 @@ def _in_reference_order(paths: Sequence[Path], src: ReplaySource, clocks: ClockM
     by_robot: dict[str, list[str]] = {}
     for topic in sorted(recorded_topics(src)):
         by_robot.setdefault(topic.split("/")[1], []).append(topic)
-    streams = [((clocks.to_reference(robot, m.log_time * 1e-9), k, m) for m in ReplaySource(paths, topics, follow_s))
-               for k, (robot, topics) in enumerate(sorted(by_robot.items()))]
+    streams = [
+        ((clocks.to_reference(robot, m.log_time * 1e-9), k, m) for m in ReplaySource(paths, topics, follow_s))
+        for k, (robot, topics) in enumerate(sorted(by_robot.items()))
+    ]
     for _, _, m in heapq.merge(*streams, key=lambda e: (e[0], e[1])):
         yield m
 
@@ -151,8 +153,15 @@ def _units(units: Iterable[RawMessage], usv: str, source: LinkSource) -> Iterato
         yield m
 
 
-def run_replay(paths: Sequence[Path], out_dir: Path, cfg: WaterlineConfig, progress: Progress | None = None, *,
-               link: LinkChoice = "auto", view: Sequence[MessageOut] = ()) -> ReplayResult:
+def run_replay(
+    paths: Sequence[Path],
+    out_dir: Path,
+    cfg: WaterlineConfig,
+    progress: Progress | None = None,
+    *,
+    link: LinkChoice = "auto",
+    view: Sequence[MessageOut] = (),
+) -> ReplayResult:
     """Run the whole mission and write the results under ``out_dir``; ``view``: live outputs of the snapshots."""
     src = ReplaySource(paths, follow_s=cfg.replay.follow_s)
     usvs = src.info.robots("usv")
@@ -160,7 +169,12 @@ def run_replay(paths: Sequence[Path], out_dir: Path, cfg: WaterlineConfig, progr
         raise WaterlineError(f"a replay needs exactly one USV in waterline.robots, found {usvs or 'none'}")
     usv = usvs[0]
     source = link_source(src, usv, link)
-    log.info("%s: link %s (%s)", usv, source, "modem frames as recorded" if source == "recorded" else "simulated from the AUV recordings")
+    log.info(
+        "%s: link %s (%s)",
+        usv,
+        source,
+        "modem frames as recorded" if source == "recorded" else "simulated from the AUV recordings",
+    )
     auvs = src.info.robots("auv")
     team = sorted(set(auvs) | set(cfg.team.robot_ids))
     if source == "recorded" and not team:
@@ -182,8 +196,13 @@ def run_replay(paths: Sequence[Path], out_dir: Path, cfg: WaterlineConfig, progr
     try:
         units: Iterable[RawMessage] = src if clocks is None else _in_reference_order(paths, src, clocks, cfg.replay.follow_s)
         reference = None if clocks is None else (lambda m: int(round(clocks.to_reference(m.robot, m.log_time * 1e-9) * 1e9)))
-        stats = run(_units(units, usv, source), pipelines, [snaps] if links is None else [links, snaps], progress=progress,
-                    reference_ns=reference)
+        stats = run(
+            _units(units, usv, source),
+            pipelines,
+            [snaps] if links is None else [links, snaps],
+            progress=progress,
+            reference_ns=reference,
+        )
     except BaseException:
         publisher.close()
         raise

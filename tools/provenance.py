@@ -54,7 +54,9 @@ def provenance(inputs: Sequence[Path], argv: Sequence[str]) -> dict[str, Any]:
     }
 
 
-def write_provenance(out_dir: Path, step: str, cfg: WaterlineConfig | None, inputs: Sequence[Path], argv: Sequence[str] | None = None) -> None:
+def write_provenance(
+    out_dir: Path, step: str, cfg: WaterlineConfig | None, inputs: Sequence[Path], argv: Sequence[str] | None = None
+) -> None:
     """Write ``config.yaml`` (the text ``waterline config check`` prints; only for steps that take a config) and
     set ``step``'s entry of ``waterline.json`` in ``out_dir``."""
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -67,8 +67,18 @@ uint32 frames_rejected
 uint32 messages
 """
 # One colour per robot (tab10), RGBA 0..1: the USV first, then the AUVs in order.
-_PALETTE = [(0.12, 0.47, 0.71), (1.0, 0.5, 0.05), (0.17, 0.63, 0.17), (0.84, 0.15, 0.16), (0.58, 0.4, 0.74),
-            (0.55, 0.34, 0.29), (0.89, 0.47, 0.76), (0.5, 0.5, 0.5), (0.74, 0.74, 0.13), (0.09, 0.75, 0.81)]
+_PALETTE = [
+    (0.12, 0.47, 0.71),
+    (1.0, 0.5, 0.05),
+    (0.17, 0.63, 0.17),
+    (0.84, 0.15, 0.16),
+    (0.58, 0.4, 0.74),
+    (0.55, 0.34, 0.29),
+    (0.89, 0.47, 0.76),
+    (0.5, 0.5, 0.5),
+    (0.74, 0.74, 0.13),
+    (0.09, 0.75, 0.81),
+]
 
 
 def _typestore() -> Any:
@@ -131,19 +141,26 @@ class _At:
 
 
 def _poses(tr: Trajectory) -> list[_At]:
-    return [_At(float(t), float(x), float(y), float(z), float(yaw)) for t, (x, y, z), yaw in zip(tr.stamp, tr.xyz, tr.yaw, strict=True)]
+    return [
+        _At(float(t), float(x), float(y), float(z), float(yaw))
+        for t, (x, y, z), yaw in zip(tr.stamp, tr.xyz, tr.yaw, strict=True)
+    ]
 
 
 def _pose(p: _At) -> Any:
-    return _T["geometry_msgs/msg/Pose"](position=_T["geometry_msgs/msg/Point"](x=p.x, y=p.y, z=p.z),
-                                        orientation=_quat(0.0, 0.0, p.yaw))
+    return _T["geometry_msgs/msg/Pose"](
+        position=_T["geometry_msgs/msg/Point"](x=p.x, y=p.y, z=p.z), orientation=_quat(0.0, 0.0, p.yaw)
+    )
 
 
 def _transform(t_ns: int, parent: str, child: str, xyz: tuple[float, float, float], rpy: tuple[float, float, float]) -> Any:
     return _T["geometry_msgs/msg/TransformStamped"](
-        header=_header(t_ns, parent), child_frame_id=child,
-        transform=_T["geometry_msgs/msg/Transform"](translation=_T["geometry_msgs/msg/Vector3"](x=xyz[0], y=xyz[1], z=xyz[2]),
-                                                    rotation=_quat(*rpy)))
+        header=_header(t_ns, parent),
+        child_frame_id=child,
+        transform=_T["geometry_msgs/msg/Transform"](
+            translation=_T["geometry_msgs/msg/Vector3"](x=xyz[0], y=xyz[1], z=xyz[2]), rotation=_quat(*rpy)
+        ),
+    )
 
 
 def base_link(robot: str) -> str:
@@ -168,8 +185,16 @@ def _cloud(t_ns: int, frame: str, pts: NDArray[np.float64], rgb: tuple[float, fl
     fields = [field_t(name=n_, offset=4 * i, datatype=7, count=1) for i, n_ in enumerate("xyz")]
     fields.append(field_t(name="rgba", offset=12, datatype=6, count=1))
     return _T["sensor_msgs/msg/PointCloud2"](
-        header=_header(t_ns, frame), height=1, width=n, fields=fields, is_bigendian=False, point_step=16,
-        row_step=16 * n, data=np.frombuffer(rec.tobytes(), dtype=np.uint8), is_dense=True)
+        header=_header(t_ns, frame),
+        height=1,
+        width=n,
+        fields=fields,
+        is_bigendian=False,
+        point_step=16,
+        row_step=16 * n,
+        data=np.frombuffer(rec.tobytes(), dtype=np.uint8),
+        is_dense=True,
+    )
 
 
 def _markers(t_ns: int, closures: Sequence[ClosureMarker], auv_z: Sequence[float]) -> Any:
@@ -177,19 +202,37 @@ def _markers(t_ns: int, closures: Sequence[ClosureMarker], auv_z: Sequence[float
     markers = []
     pt = _T["geometry_msgs/msg/Point"]
     for ok in (True, False):
-        pts = [p for c, z in zip(closures, auv_z, strict=True) if c.accepted == ok
-               for p in (pt(x=float(c.a[0]), y=float(c.a[1]), z=float(z)), pt(x=float(c.b[0]), y=float(c.b[1]), z=0.0))]
-        markers.append(_T["visualization_msgs/msg/Marker"](
-            header=_header(t_ns, MAP_FRAME), ns="accepted" if ok else "rejected", id=0 if ok else 1, type=5,  # LINE_LIST
-            action=0, pose=_pose(_At(0.0, 0.0, 0.0, 0.0, 0.0)),
-            scale=_T["geometry_msgs/msg/Vector3"](x=0.15, y=0.0, z=0.0),
-            color=_T["std_msgs/msg/ColorRGBA"](r=0.0 if ok else 1.0, g=0.8 if ok else 0.0, b=0.0, a=1.0),
-            lifetime=_T["builtin_interfaces/msg/Duration"](sec=0, nanosec=0), frame_locked=False, points=pts, colors=[],
-            text="", texture_resource="",
-            texture=_T["sensor_msgs/msg/CompressedImage"](header=_header(t_ns, MAP_FRAME), format="", data=np.zeros(0, dtype=np.uint8)),
-            uv_coordinates=[], mesh_resource="",
-            mesh_file=_T["visualization_msgs/msg/MeshFile"](filename="", data=np.zeros(0, dtype=np.uint8)),
-            mesh_use_embedded_materials=False))
+        pts = [
+            p
+            for c, z in zip(closures, auv_z, strict=True)
+            if c.accepted == ok
+            for p in (pt(x=float(c.a[0]), y=float(c.a[1]), z=float(z)), pt(x=float(c.b[0]), y=float(c.b[1]), z=0.0))
+        ]
+        markers.append(
+            _T["visualization_msgs/msg/Marker"](
+                header=_header(t_ns, MAP_FRAME),
+                ns="accepted" if ok else "rejected",
+                id=0 if ok else 1,
+                type=5,  # LINE_LIST
+                action=0,
+                pose=_pose(_At(0.0, 0.0, 0.0, 0.0, 0.0)),
+                scale=_T["geometry_msgs/msg/Vector3"](x=0.15, y=0.0, z=0.0),
+                color=_T["std_msgs/msg/ColorRGBA"](r=0.0 if ok else 1.0, g=0.8 if ok else 0.0, b=0.0, a=1.0),
+                lifetime=_T["builtin_interfaces/msg/Duration"](sec=0, nanosec=0),
+                frame_locked=False,
+                points=pts,
+                colors=[],
+                text="",
+                texture_resource="",
+                texture=_T["sensor_msgs/msg/CompressedImage"](
+                    header=_header(t_ns, MAP_FRAME), format="", data=np.zeros(0, dtype=np.uint8)
+                ),
+                uv_coordinates=[],
+                mesh_resource="",
+                mesh_file=_T["visualization_msgs/msg/MeshFile"](filename="", data=np.zeros(0, dtype=np.uint8)),
+                mesh_use_embedded_materials=False,
+            )
+        )
     return _T["visualization_msgs/msg/MarkerArray"](markers=markers)
 
 
@@ -197,9 +240,13 @@ def _odometry(p: _At, robot: str, frame: str) -> Any:
     cov = np.zeros(36, dtype=np.float64)
     zero = _T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
     return _T["nav_msgs/msg/Odometry"](
-        header=_header(int(round(p.stamp * 1e9)), frame), child_frame_id=base_link(robot),
+        header=_header(int(round(p.stamp * 1e9)), frame),
+        child_frame_id=base_link(robot),
         pose=_T["geometry_msgs/msg/PoseWithCovariance"](pose=_pose(p), covariance=cov),
-        twist=_T["geometry_msgs/msg/TwistWithCovariance"](twist=_T["geometry_msgs/msg/Twist"](linear=zero, angular=zero), covariance=cov.copy()))
+        twist=_T["geometry_msgs/msg/TwistWithCovariance"](
+            twist=_T["geometry_msgs/msg/Twist"](linear=zero, angular=zero), covariance=cov.copy()
+        ),
+    )
 
 
 @dataclass(slots=True)
@@ -231,8 +278,15 @@ class SnapshotPublisher:
             for o in self.outs:
                 o.put(m)
 
-    def snapshot(self, res: UsvResult, t_ns: int, link: LinkUse, link_stats: Mapping[str, Mapping[str, int]] | None = None,
-                 *, final: bool = False) -> EstimateView:
+    def snapshot(
+        self,
+        res: UsvResult,
+        t_ns: int,
+        link: LinkUse,
+        link_stats: Mapping[str, Mapping[str, int]] | None = None,
+        *,
+        final: bool = False,
+    ) -> EstimateView:
         """Publish the estimate ``res`` at log time ``t_ns`` (never before the previous snapshot)."""
         t_ns = max(t_ns, self.last_ns or 0)
         self.last_ns = t_ns
@@ -240,14 +294,27 @@ class SnapshotPublisher:
         self._put(self.messages(view, res, t_ns, link, link_stats or {}, final=final))
         return view
 
-    def messages(self, view: EstimateView, res: UsvResult, t_ns: int, link: LinkUse,
-                 link_stats: Mapping[str, Mapping[str, int]], *, final: bool) -> list[RosMessage]:
+    def messages(
+        self,
+        view: EstimateView,
+        res: UsvResult,
+        t_ns: int,
+        link: LinkUse,
+        link_stats: Mapping[str, Mapping[str, int]],
+        *,
+        final: bool,
+    ) -> list[RosMessage]:
         auvs = list(res.auv_keyframes)
         out: list[RosMessage] = []
         if not self._static_sent:
             self._static_sent = True
-            tfs = [_transform(t_ns, base_link(key.split(".", 1)[0]), "/".join(key.split(".", 1)), (e.x, e.y, e.z), (e.roll, e.pitch, e.yaw))
-                   for key, e in sorted(self.info.extrinsics.items()) if "." in key]
+            tfs = [
+                _transform(
+                    t_ns, base_link(key.split(".", 1)[0]), "/".join(key.split(".", 1)), (e.x, e.y, e.z), (e.roll, e.pitch, e.yaw)
+                )
+                for key, e in sorted(self.info.extrinsics.items())
+                if "." in key
+            ]
             out.append(_msg("/tf_static", "tf2_msgs/msg/TFMessage", _T["tf2_msgs/msg/TFMessage"](transforms=tfs), t_ns))
         robots = sorted(view.trajectories)
         tfs = []
@@ -257,7 +324,10 @@ class SnapshotPublisher:
                 self._tf_until.pop(robot, None)
             since = self._tf_until.get(robot, -math.inf)
             new = [p for p in _poses(view.trajectories[robot]) if p.stamp > since]
-            tfs += [_transform(int(round(p.stamp * 1e9)), frame_of(view, robot), base_link(robot), (p.x, p.y, p.z), (0.0, 0.0, p.yaw)) for p in new]
+            tfs += [
+                _transform(int(round(p.stamp * 1e9)), frame_of(view, robot), base_link(robot), (p.x, p.y, p.z), (0.0, 0.0, p.yaw))
+                for p in new
+            ]
             if new:
                 self._tf_until[robot] = new[-1].stamp
         if tfs:
@@ -266,28 +336,77 @@ class SnapshotPublisher:
         ps = _T["geometry_msgs/msg/PoseStamped"]
         for robot in robots:
             frame = frame_of(view, robot)
-            poses = [ps(header=_header(int(round(p.stamp * 1e9)), frame), pose=_pose(p)) for p in _poses(view.trajectories[robot])]
-            out.append(_msg(f"/{robot}/path", "nav_msgs/msg/Path", _T["nav_msgs/msg/Path"](header=_header(t_ns, frame), poses=poses), t_ns))
-        out.append(_msg("/map/lidar", "sensor_msgs/msg/PointCloud2", _cloud(t_ns, MAP_FRAME, view.lidar_map, self._colour(res.usv, res.usv, auvs)), t_ns))
+            poses = [
+                ps(header=_header(int(round(p.stamp * 1e9)), frame), pose=_pose(p)) for p in _poses(view.trajectories[robot])
+            ]
+            out.append(
+                _msg(
+                    f"/{robot}/path", "nav_msgs/msg/Path", _T["nav_msgs/msg/Path"](header=_header(t_ns, frame), poses=poses), t_ns
+                )
+            )
+        out.append(
+            _msg(
+                "/map/lidar",
+                "sensor_msgs/msg/PointCloud2",
+                _cloud(t_ns, MAP_FRAME, view.lidar_map, self._colour(res.usv, res.usv, auvs)),
+                t_ns,
+            )
+        )
         for robot in auvs:
-            out.append(_msg(f"/map/sonar/{robot}", "sensor_msgs/msg/PointCloud2",
-                            _cloud(t_ns, frame_of(view, robot), view.sonar_points[robot], self._colour(robot, res.usv, auvs)), t_ns))
-        out.append(_msg("/loop_closures", "visualization_msgs/msg/MarkerArray", _markers(t_ns, view.markers, view.marker_z), t_ns))
+            out.append(
+                _msg(
+                    f"/map/sonar/{robot}",
+                    "sensor_msgs/msg/PointCloud2",
+                    _cloud(t_ns, frame_of(view, robot), view.sonar_points[robot], self._colour(robot, res.usv, auvs)),
+                    t_ns,
+                )
+            )
+        out.append(
+            _msg("/loop_closures", "visualization_msgs/msg/MarkerArray", _markers(t_ns, view.markers, view.marker_z), t_ns)
+        )
         for robot in auvs:
             ls = link_stats.get(robot, {})
-            out.append(_msg(f"/stats/{robot}", AUV_STATS, _T[AUV_STATS](
-                stamp=_time(t_ns), robot=robot, merged=robot in view.merged, messages_received=res.chains.messages.get(robot, 0),
-                keyframes_received=len(res.auv_keyframes[robot]), closures_gated=res.gated.get(robot, 0),
-                closures_kept=len(res.kept.get(robot, [])), link_bytes_sent=ls.get("bytes_sent", 0),
-                link_frames_sent=ls.get("sent", 0), link_frames_delivered=ls.get("delivered", 0)), t_ns))
+            out.append(
+                _msg(
+                    f"/stats/{robot}",
+                    AUV_STATS,
+                    _T[AUV_STATS](
+                        stamp=_time(t_ns),
+                        robot=robot,
+                        merged=robot in view.merged,
+                        messages_received=res.chains.messages.get(robot, 0),
+                        keyframes_received=len(res.auv_keyframes[robot]),
+                        closures_gated=res.gated.get(robot, 0),
+                        closures_kept=len(res.kept.get(robot, [])),
+                        link_bytes_sent=ls.get("bytes_sent", 0),
+                        link_frames_sent=ls.get("sent", 0),
+                        link_frames_delivered=ls.get("delivered", 0),
+                    ),
+                    t_ns,
+                )
+            )
         fs = res.frames
-        out.append(_msg("/stats/link", LINK_USE, _T[LINK_USE](
-            stamp=_time(t_ns), frames_heard=link.frames, bytes_heard=link.bytes, frames_accepted=fs.accepted,
-            frames_rejected=fs.rejected, messages=fs.messages), t_ns))
+        out.append(
+            _msg(
+                "/stats/link",
+                LINK_USE,
+                _T[LINK_USE](
+                    stamp=_time(t_ns),
+                    frames_heard=link.frames,
+                    bytes_heard=link.bytes,
+                    frames_accepted=fs.accepted,
+                    frames_rejected=fs.rejected,
+                    messages=fs.messages,
+                ),
+                t_ns,
+            )
+        )
         if final:
             for robot in robots:
-                out += [_msg(f"/{robot}/odom", "nav_msgs/msg/Odometry", _odometry(p, robot, frame_of(view, robot)), t_ns)
-                        for p in _poses(view.trajectories[robot])]
+                out += [
+                    _msg(f"/{robot}/odom", "nav_msgs/msg/Odometry", _odometry(p, robot, frame_of(view, robot)), t_ns)
+                    for p in _poses(view.trajectories[robot])
+                ]
         return out
 
     def close(self) -> None:
@@ -317,8 +436,13 @@ class Snapshots:
     own units' clock) and counts the modem frames the USV hears; ``finish(res)`` publishes the final state and
     closes the outputs."""
 
-    def __init__(self, usv: str, result: Callable[[], UsvResult], publisher: SnapshotPublisher,
-                 link_stats: Callable[[], Mapping[str, Mapping[str, int]]] | None = None) -> None:
+    def __init__(
+        self,
+        usv: str,
+        result: Callable[[], UsvResult],
+        publisher: SnapshotPublisher,
+        link_stats: Callable[[], Mapping[str, Mapping[str, int]]] | None = None,
+    ) -> None:
         self.usv = usv
         self.result = result
         self.publisher = publisher

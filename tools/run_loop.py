@@ -54,8 +54,14 @@ class RunStats:
         return self.duration_s / self.wall_s if self.wall_s > 0 else 0.0
 
 
-def run(units: Iterable[RawMessage], pipelines: Mapping[str, Pipeline], sinks: Sequence[Sink] = (), *,
-        progress: Progress | None = None, reference_ns: Callable[[RawMessage], int] | None = None) -> RunStats:
+def run(
+    units: Iterable[RawMessage],
+    pipelines: Mapping[str, Pipeline],
+    sinks: Sequence[Sink] = (),
+    *,
+    progress: Progress | None = None,
+    reference_ns: Callable[[RawMessage], int] | None = None,
+) -> RunStats:
     """Drive ``units`` (in the order of ``reference_ns``, by default their log time) through the pipelines (by
     robot) and sinks; finish every pipeline."""
     stats = RunStats()

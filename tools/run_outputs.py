@@ -42,12 +42,22 @@ class ReplayResult:
 
 
 def _frame_comment(robot: str, merged: bool, usv: str) -> str:
-    return f"# waterline: {robot} in the merged frame ({usv})" if merged else f"# waterline: {robot} in its own frame (not merged)"
+    return (
+        f"# waterline: {robot} in the merged frame ({usv})" if merged else f"# waterline: {robot} in its own frame (not merged)"
+    )
 
 
-def write_outputs(out_dir: Path, res: UsvResult, run: RunStats, cfg: WaterlineConfig,
-                  auv_pipes: Mapping[str, AuvPipeline] | None = None, link_stats: Mapping[str, dict[str, int]] | None = None,
-                  *, snapshots: Snapshots | None = None, link_source: LinkSource = "recorded") -> ReplayResult:
+def write_outputs(
+    out_dir: Path,
+    res: UsvResult,
+    run: RunStats,
+    cfg: WaterlineConfig,
+    auv_pipes: Mapping[str, AuvPipeline] | None = None,
+    link_stats: Mapping[str, dict[str, int]] | None = None,
+    *,
+    snapshots: Snapshots | None = None,
+    link_source: LinkSource = "recorded",
+) -> ReplayResult:
     """Write the results of a finished USV half under ``out_dir``.
 
     ``snapshots`` (tools.results_mcap) published the estimate while it grew; its final snapshot is published here
@@ -62,7 +72,9 @@ def write_outputs(out_dir: Path, res: UsvResult, run: RunStats, cfg: WaterlineCo
     usv = res.usv
     out_dir.mkdir(parents=True, exist_ok=True)
     if snapshots is None:
-        snapshots = Snapshots(usv, lambda: res, SnapshotPublisher(RobotInfo({}), cfg.outputs, [ResultsMcap(out_dir / "results.mcap")]))
+        snapshots = Snapshots(
+            usv, lambda: res, SnapshotPublisher(RobotInfo({}), cfg.outputs, [ResultsMcap(out_dir / "results.mcap")])
+        )
     view = snapshots.finish(res, snapshots.last_ns if snapshots.last_ns is not None else run.last_ns or 0)
     auvs = list(res.auv_keyframes)
     unmerged = [r for r in auvs if r not in res.merged]
@@ -84,16 +96,31 @@ def write_outputs(out_dir: Path, res: UsvResult, run: RunStats, cfg: WaterlineCo
     for att in res.attempts:
         src, tgt = att.source, att.target
         accepted = (src.robot, src.index, tgt.index) in kept and src.robot in res.merged
-        closures_out.append({"robot": src.robot, "auv_index": src.index, "usv_index": tgt.index, "auv_stamp": src.stamp,
-                             "usv_stamp": tgt.stamp, "pose": list(att.pose), "overlap": att.overlap, "rmse": att.rmse,
-                             "score": att.score, "gate": att.gate, "guided": att.guided, "accepted": accepted})
+        closures_out.append(
+            {
+                "robot": src.robot,
+                "auv_index": src.index,
+                "usv_index": tgt.index,
+                "auv_stamp": src.stamp,
+                "usv_stamp": tgt.stamp,
+                "pose": list(att.pose),
+                "overlap": att.overlap,
+                "rmse": att.rmse,
+                "score": att.score,
+                "gate": att.gate,
+                "guided": att.guided,
+                "accepted": accepted,
+            }
+        )
     (out_dir / "closures.json").write_text(json.dumps(closures_out, indent=1) + "\n")
     metrics = _metrics(res, auv_pipes, link_stats, unmerged, run) | {"link_source": link_source}
     write_metrics(out_dir / "metrics.json", metrics)
     merged = {r: t for r, t in trajectories.items() if r not in unmerged}
     merged_sonar = {r: p for r, p in view.sonar_map.items() if r not in unmerged}
     note = f"; not merged (own frames, not drawn): {', '.join(unmerged)}" if unmerged else ""
-    plot_map(out_dir / "map.png", merged, view.lidar_map, merged_sonar, view.markers, title=f"merged estimate in the {usv} frame{note}")
+    plot_map(
+        out_dir / "map.png", merged, view.lidar_map, merged_sonar, view.markers, title=f"merged estimate in the {usv} frame{note}"
+    )
     return ReplayResult(out_dir, usv, res, trajectories, unmerged, metrics, auv_pipes)
 
 
@@ -131,8 +158,13 @@ def _auv_metrics(pipe: AuvPipeline, duration_s: float) -> dict[str, Any]:
     }
 
 
-def _metrics(res: UsvResult, auv_pipes: Mapping[str, AuvPipeline], link_stats: Mapping[str, dict[str, int]],
-             unmerged: list[str], run: RunStats) -> dict[str, Any]:
+def _metrics(
+    res: UsvResult,
+    auv_pipes: Mapping[str, AuvPipeline],
+    link_stats: Mapping[str, dict[str, int]],
+    unmerged: list[str],
+    run: RunStats,
+) -> dict[str, Any]:
     timings = {k: list(v) for k, v in res.timings_ms.items()}
     for pipe in auv_pipes.values():
         for k, v in pipe.stats.timings_ms.items():

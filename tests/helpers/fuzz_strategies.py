@@ -188,18 +188,60 @@ TARGETS: dict[str, Target] = {
     t.name: t
     for t in (
         Target("oculus", _oculus, lambda: _read("oculus_one_ping_8bit.raw"), length_fields=((10, "<I"), (8, "<H"))),
-        Target("nortek", _nortek, lambda: _read("nortek_dvl_df21_pass.bin") + _read("nortek_dvl_df21_fail.bin"), length_fields=((1, "B"), (4, "<H")), adversarial_bytes=SLOW_BYTES),
-        Target("vectornav", _vectornav, lambda: _read("vn100_binary_F00294.bin", 1000), length_fields=((1, "B"), (2, "<H")), adversarial_bytes=SLOW_BYTES),
+        Target(
+            "nortek",
+            _nortek,
+            lambda: _read("nortek_dvl_df21_pass.bin") + _read("nortek_dvl_df21_fail.bin"),
+            length_fields=((1, "B"), (4, "<H")),
+            adversarial_bytes=SLOW_BYTES,
+        ),
+        Target(
+            "vectornav",
+            _vectornav,
+            lambda: _read("vn100_binary_F00294.bin", 1000),
+            length_fields=((1, "B"), (2, "<H")),
+            adversarial_bytes=SLOW_BYTES,
+        ),
         Target("mavlink", _mavlink, lambda: _tlog_seed()[8:], length_fields=((1, "B"),), adversarial_bytes=SLOW_BYTES),
         Target("tlog", _tlog, _tlog_seed, allowed=(WaterlineError,), length_fields=((9, "B"),), adversarial_bytes=SLOW_BYTES),
         Target("velodyne", _velodyne, _velodyne_seed),
-        Target("pcap", _pcap, lambda: _read("vlp32c_nebula_5scans.pcap", 24 + 3 * 1264), allowed=(DecodeError,), length_fields=((32, "<I"), (36, "<I"))),
+        Target(
+            "pcap",
+            _pcap,
+            lambda: _read("vlp32c_nebula_5scans.pcap", 24 + 3 * 1264),
+            allowed=(DecodeError,),
+            length_fields=((32, "<I"), (36, "<I")),
+        ),
         Target("mcap", _mcap, _mcap_seed, allowed=(RecordingError,), length_fields=((9, "<Q"), (30, "<I"))),
-        Target("frames", _frames, lambda: b"".join(frames.fragment(example_message(), 3, 77, FrameConfig(frame_size=64))), length_fields=((7, "B"), (8, "<H")), adversarial_bytes=1 << 18),
-        Target("coded_frames", _coded_frames, lambda: b"".join(frames.fragment(example_message(), 3, 77, FrameConfig(frame_size=64, parity=1.0))), length_fields=((7, "B"), (8, "<H")), adversarial_bytes=1 << 18),
+        Target(
+            "frames",
+            _frames,
+            lambda: b"".join(frames.fragment(example_message(), 3, 77, FrameConfig(frame_size=64))),
+            length_fields=((7, "B"), (8, "<H")),
+            adversarial_bytes=1 << 18,
+        ),
+        Target(
+            "coded_frames",
+            _coded_frames,
+            lambda: b"".join(frames.fragment(example_message(), 3, 77, FrameConfig(frame_size=64, parity=1.0))),
+            length_fields=((7, "B"), (8, "<H")),
+            adversarial_bytes=1 << 18,
+        ),
         Target("message", _message, example_message, allowed=(FrameError,), length_fields=((1, "B"), (2, "B"), (3, "<H"))),
-        Target("contacts", _contacts, lambda: contacts.encode_contacts([[1, 2], [3, 4], [3, 5], [40, 7]], (100, 16)), allowed=(FrameError,), length_fields=((1, "B"), (2, "B"), (3, "B"))),
-        Target("bearings", _bearings, lambda: message.encode_bearings(message.centidegrees([-0.4, -0.1, 0.2, 0.5])), allowed=(FrameError,), length_fields=((0, "B"), (1, "B"))),
+        Target(
+            "contacts",
+            _contacts,
+            lambda: contacts.encode_contacts([[1, 2], [3, 4], [3, 5], [40, 7]], (100, 16)),
+            allowed=(FrameError,),
+            length_fields=((1, "B"), (2, "B"), (3, "B")),
+        ),
+        Target(
+            "bearings",
+            _bearings,
+            lambda: message.encode_bearings(message.centidegrees([-0.4, -0.1, 0.2, 0.5])),
+            allowed=(FrameError,),
+            length_fields=((0, "B"), (1, "B")),
+        ),
     )
 }
 
@@ -238,10 +280,17 @@ def mutations(seed: bytes, max_edits: int = 8) -> st.SearchStrategy[bytes]:
 def truncations(seed: bytes) -> st.SearchStrategy[bytes]:
     """A prefix, a suffix or an inner slice of the seed (a unit cut by a reboot, a lost packet, a seek)."""
     n = len(seed)
-    return st.tuples(st.integers(0, n), st.integers(0, n)).map(lambda ab: seed[min(ab) : max(ab)]) | st.integers(0, n).map(lambda k: seed[:k])
+    return st.tuples(st.integers(0, n), st.integers(0, n)).map(lambda ab: seed[min(ab) : max(ab)]) | st.integers(0, n).map(
+        lambda k: seed[:k]
+    )
 
 
-ABSURD_U = {"B": (0, 1, 0x7F, 0xFF), "<H": (0, 1, 0x7FFF, 0xFFFF), "<I": (0, 1, 0x7FFFFFFF, 0xFFFFFFFF), "<Q": (0, 1, 2**63 - 1, 2**64 - 1)}
+ABSURD_U = {
+    "B": (0, 1, 0x7F, 0xFF),
+    "<H": (0, 1, 0x7FFF, 0xFFFF),
+    "<I": (0, 1, 0x7FFFFFFF, 0xFFFFFFFF),
+    "<Q": (0, 1, 2**63 - 1, 2**64 - 1),
+}
 
 
 def absurd_lengths(seed: bytes, fields: tuple[tuple[int, str], ...]) -> st.SearchStrategy[bytes]:

@@ -35,8 +35,9 @@ def batch_extent(origins: NDArray[np.float64], times: NDArray[np.float64]) -> tu
 
 
 @numba.njit(cache=True)
-def azimuth_bins(c_ang: NDArray[np.float64], half: NDArray[np.float64], dmin: NDArray[np.float64],
-                 keep: NDArray[np.bool_], n_bins: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+def azimuth_bins(
+    c_ang: NDArray[np.float64], half: NDArray[np.float64], dmin: NDArray[np.float64], keep: NDArray[np.bool_], n_bins: int
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     """CSR lists (starts (n_bins + 1,), items) of the kept prisms whose window [c - half, c + half] overlaps
     each bin of [-pi, pi), every list sorted by dmin."""
     m = c_ang.size
@@ -70,14 +71,31 @@ def azimuth_bins(c_ang: NDArray[np.float64], half: NDArray[np.float64], dmin: ND
 
 
 @numba.njit(cache=True)
-def first_hits(origins: NDArray[np.float64], dirs: NDArray[np.float64], times: NDArray[np.float64],
-               max_s: NDArray[np.float64], min_s: NDArray[np.float64], starts: NDArray[np.int64],
-               items: NDArray[np.int64], dmin: NDArray[np.float64], is_circle: NDArray[np.bool_],
-               center: NDArray[np.float64], radius: NDArray[np.float64], n_edges: NDArray[np.int64],
-               edge_n: NDArray[np.float64], edge_d: NDArray[np.float64], zb: NDArray[np.float64],
-               zt: NDArray[np.float64], lane_dir: NDArray[np.float64], lane_len: NDArray[np.float64],
-               lane_speed: NDArray[np.float64], lane_phase: NDArray[np.float64], best: NDArray[np.float64],
-               prism: NDArray[np.int64], normal: NDArray[np.float64]) -> None:
+def first_hits(
+    origins: NDArray[np.float64],
+    dirs: NDArray[np.float64],
+    times: NDArray[np.float64],
+    max_s: NDArray[np.float64],
+    min_s: NDArray[np.float64],
+    starts: NDArray[np.int64],
+    items: NDArray[np.int64],
+    dmin: NDArray[np.float64],
+    is_circle: NDArray[np.bool_],
+    center: NDArray[np.float64],
+    radius: NDArray[np.float64],
+    n_edges: NDArray[np.int64],
+    edge_n: NDArray[np.float64],
+    edge_d: NDArray[np.float64],
+    zb: NDArray[np.float64],
+    zt: NDArray[np.float64],
+    lane_dir: NDArray[np.float64],
+    lane_len: NDArray[np.float64],
+    lane_speed: NDArray[np.float64],
+    lane_phase: NDArray[np.float64],
+    best: NDArray[np.float64],
+    prism: NDArray[np.int64],
+    normal: NDArray[np.float64],
+) -> None:
     """Fill best (distance, inf = none), prism (-1 = none) and normal (unit, world) of each ray's first hit
     with min_s < s <= max_s."""
     n_bins = starts.size - 1

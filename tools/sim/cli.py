@@ -11,8 +11,16 @@ from tools.sim.encode import GroundTruth, to_raw_messages
 from tools.sim.mission import mission_info, simulate
 
 
-def sim(env: str, seed: int = 0, duration: float = 300.0, auvs: int = 2, out: Path = Path("mission.mcap"),
-        split: bool = False, cfg: SimConfig | None = None, progress: Callable[[float], None] | None = None) -> list[Path]:
+def sim(
+    env: str,
+    seed: int = 0,
+    duration: float = 300.0,
+    auvs: int = 2,
+    out: Path = Path("mission.mcap"),
+    split: bool = False,
+    cfg: SimConfig | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> list[Path]:
     """Simulate a mission in ENV (bridge, waterfront or harbor) and write it as a raw-sensor MCAP recording.
 
     With --split, one file per robot (OUT's stem + _<robot>.mcap), as each vehicle records on board.

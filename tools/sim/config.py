@@ -29,7 +29,9 @@ class LidarSimConfig(_Model):
     range_noise_m: float = Field(0.02, ge=0, description="1-sigma range noise")
     max_range_m: float = Field(100.0, gt=0, description="beyond this: no return (distance 0)")
     min_range_m: float = Field(1.0, ge=0, description="below this: no return")
-    water_reflection_prob: float = Field(0.12, ge=0, le=1, description="fraction of rays hitting the water that reflect specularly")
+    water_reflection_prob: float = Field(
+        0.12, ge=0, le=1, description="fraction of rays hitting the water that reflect specularly"
+    )
     water_reflection_gain: float = Field(0.35, ge=0, le=1, description="intensity factor of a mirrored return")
     intensity_noise: float = Field(4.0, ge=0, description="1-sigma reflectivity noise (0-255 scale)")
     packets_per_batch: int = Field(151, ge=1, description="packets rendered together (vectorisation batch; ~1 revolution)")
@@ -107,14 +109,26 @@ class LatencyConfig(_Model):
 class FieldNavConfig(_Model):
     """Field-like dead-reckoning errors (``realism: field``); ``realism: ideal`` uses none of them."""
 
-    heading_walk_deg_per_sqrt_s: float = Field(0.3, ge=0, description="random walk of the VN-100 heading bias (gyro random walk that the magnetometer does not remove)")
+    heading_walk_deg_per_sqrt_s: float = Field(
+        0.3, ge=0, description="random walk of the VN-100 heading bias (gyro random walk that the magnetometer does not remove)"
+    )
     mag_disturbance_deg: float = Field(12.0, ge=0, description="heading error next to steel (hulls, sheet pile)")
     mag_disturbance_range_m: float = Field(10.0, gt=0, description="decay length of a steel structure's magnetic disturbance")
-    mag_wavelength_m: float = Field(25.0, gt=0, description="spatial wavelength of the disturbance's sign pattern along the structure")
-    dvl_scale_error: tuple[float, float] = Field((0.005, 0.015), description="range of a DVL's scale error magnitude (per robot, sign from the seed)")
-    dvl_structure_dropout_prob: float = Field(0.6, ge=0, le=1, description="probability of a lost ping right next to an underwater structure (multipath)")
-    dvl_structure_dropout_range_m: float = Field(3.0, gt=0, description="decay length of the multipath dropout probability with distance to a structure")
-    dvl_max_slope_deg: float = Field(20.0, gt=0, le=90, description="no bottom lock when the seabed under the four beams is steeper")
+    mag_wavelength_m: float = Field(
+        25.0, gt=0, description="spatial wavelength of the disturbance's sign pattern along the structure"
+    )
+    dvl_scale_error: tuple[float, float] = Field(
+        (0.005, 0.015), description="range of a DVL's scale error magnitude (per robot, sign from the seed)"
+    )
+    dvl_structure_dropout_prob: float = Field(
+        0.6, ge=0, le=1, description="probability of a lost ping right next to an underwater structure (multipath)"
+    )
+    dvl_structure_dropout_range_m: float = Field(
+        3.0, gt=0, description="decay length of the multipath dropout probability with distance to a structure"
+    )
+    dvl_max_slope_deg: float = Field(
+        20.0, gt=0, le=90, description="no bottom lock when the seabed under the four beams is steeper"
+    )
     dvl_outlier_prob: float = Field(0.004, ge=0, le=1, description="probability that a valid ping carries an outlier velocity")
     dvl_outlier_mps: float = Field(0.4, ge=0, description="1-sigma per axis of an outlier's velocity error")
 
@@ -127,7 +141,10 @@ class ClockSimConfig(_Model):
 
 
 class SimConfig(_Model):
-    realism: Literal["field", "ideal"] = Field("field", description="field: world geometry that differs across the waterline, field-like dead-reckoning errors and robot clocks; ideal: vertical prisms, small errors, one clock")
+    realism: Literal["field", "ideal"] = Field(
+        "field",
+        description="field: world geometry that differs across the waterline, field-like dead-reckoning errors and robot clocks; ideal: vertical prisms, small errors, one clock",
+    )
     start_time_unix: float = Field(1_700_000_000.0, description="UNIX time of mission t = 0")
     ground_truth_rate_hz: float = Field(20.0, gt=0, description="rate of ground-truth samples")
     motion: MotionConfig = MotionConfig()

@@ -50,17 +50,15 @@ def _encode_lidar(events: list[SimEvent], info: MissionInfo) -> list[bytes]:
 
     if not events:
         return []
-    t0_unix = info.start_time_unix
     az = np.stack([ev.data.azimuths_deg for ev in events])  # type: ignore[union-attr]
     dist = np.stack([ev.data.distances_m for ev in events])  # type: ignore[union-attr]
     refl = np.stack([ev.data.reflectivity for ev in events])  # type: ignore[union-attr]
     stamp = np.array([info.robot_time_s(ev.robot, ev.t_sensor) for ev in events])
     ts_us = np.array([int(round((s % 3600.0) * 1e6)) % 3_600_000_000 for s in stamp.tolist()], dtype=np.int64)
     raw = np.rint(dist / _distance_resolution()).astype(np.uint16)
-    data = velodyne.encode_packets(np.rint(az * 100).astype(np.int64) % 36000, raw, refl, ts_us,
-                                   return_mode=0x37, product=0x28)
+    data = velodyne.encode_packets(np.rint(az * 100).astype(np.int64) % 36000, raw, refl, ts_us, return_mode=0x37, product=0x28)
     size = len(data) // len(events)
-    return [data[i * size:(i + 1) * size] for i in range(len(events))]
+    return [data[i * size : (i + 1) * size] for i in range(len(events))]
 
 
 def _encode(ev: SimEvent, info: MissionInfo, seq: dict[str, int]) -> bytes:
@@ -70,23 +68,48 @@ def _encode(ev: SimEvent, info: MissionInfo, seq: dict[str, int]) -> bytes:
     stamp = info.robot_time_s(ev.robot, ev.t_sensor)
     if isinstance(d, SonarPing):
         heading, pitch, roll = d.attitude_deg
-        return oculus.encode_simple_ping(d.image, d.bearings_rad, d.range_resolution, ping_id=d.ping_id, version=2,
-                                         range_m=d.range_m, gain_percent=d.gain_percent, frequency=d.frequency_hz,
-                                         master_mode=1, speed_of_sound=d.speed_of_sound, ping_start_time=ev.t_sensor + BOOT_OFFSET_S,
-                                         heading=heading, pitch=pitch, roll=roll)
+        return oculus.encode_simple_ping(
+            d.image,
+            d.bearings_rad,
+            d.range_resolution,
+            ping_id=d.ping_id,
+            version=2,
+            range_m=d.range_m,
+            gain_percent=d.gain_percent,
+            frequency=d.frequency_hz,
+            master_mode=1,
+            speed_of_sound=d.speed_of_sound,
+            ping_start_time=ev.t_sensor + BOOT_OFFSET_S,
+            heading=heading,
+            pitch=pitch,
+            roll=roll,
+        )
     if isinstance(d, DvlMeasurement):
-        return nortek.encode_df21(serial=d.serial, stamp_unix=stamp, vel_xyz=d.vel_xyz, valid=d.valid,
-                                  dist_beam=d.dist_beam, fom=d.fom, sound_speed=d.sound_speed,
-                                  temperature=d.temperature, pressure=d.pressure_dbar)
+        return nortek.encode_df21(
+            serial=d.serial,
+            stamp_unix=stamp,
+            vel_xyz=d.vel_xyz,
+            valid=d.valid,
+            dist_beam=d.dist_beam,
+            fom=d.fom,
+            sound_speed=d.sound_speed,
+            temperature=d.temperature,
+            pressure=d.pressure_dbar,
+        )
     if isinstance(d, ImuMeasurement):
-        return vectornav.encode_binary({"common.time_startup": int(round((ev.t_sensor + BOOT_OFFSET_S) * 1e9)),
-                                        "common.ypr": tuple(float(v) for v in d.ypr_deg),
-                                        "common.angular_rate": tuple(float(v) for v in d.angular_rate_frd)})
+        return vectornav.encode_binary(
+            {
+                "common.time_startup": int(round((ev.t_sensor + BOOT_OFFSET_S) * 1e9)),
+                "common.ypr": tuple(float(v) for v in d.ypr_deg),
+                "common.angular_rate": tuple(float(v) for v in d.angular_rate_frd),
+            }
+        )
     if isinstance(d, DepthMeasurement):
         key = f"{ev.robot}.mavlink"
         seq[key] = (seq.get(key, -1) + 1) % 256
-        return mavlink_depth.encode_scaled_pressure2(int(round((ev.t_sensor + BOOT_OFFSET_S) * 1e3)), d.press_abs_hpa,
-                                                     0.0, int(round(d.temperature_c * 100)), seq=seq[key])
+        return mavlink_depth.encode_scaled_pressure2(
+            int(round((ev.t_sensor + BOOT_OFFSET_S) * 1e3)), d.press_abs_hpa, 0.0, int(round(d.temperature_c * 100)), seq=seq[key]
+        )
     raise TypeError(f"no encoder for {type(d).__name__}")
 
 

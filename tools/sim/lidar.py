@@ -40,8 +40,10 @@ def velodyne_beam_model() -> BeamModel:
     from drivers import velodyne  # the driver owns the calibration and timing tables
 
     calib = velodyne.default_calibration()
-    return BeamModel(lambda az, rate: velodyne.beam_directions(calib, az, rate),
-                     np.asarray(velodyne.firing_offsets_s(0x28, 0x37), dtype=np.float64))
+    return BeamModel(
+        lambda az, rate: velodyne.beam_directions(calib, az, rate),
+        np.asarray(velodyne.firing_offsets_s(0x28, 0x37), dtype=np.float64),
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -54,8 +56,9 @@ class LidarPacket:
     reflectivity: NDArray[np.uint8]  # (12, 32)
 
 
-def render_rays(world: World, origins: FloatArray, dirs: FloatArray, times: FloatArray, cfg: LidarSimConfig,
-                rng: np.random.Generator) -> tuple[FloatArray, FloatArray]:
+def render_rays(
+    world: World, origins: FloatArray, dirs: FloatArray, times: FloatArray, cfg: LidarSimConfig, rng: np.random.Generator
+) -> tuple[FloatArray, FloatArray]:
     """Measured distance (0 = no return) and reflectivity (0-255) of each ray (world-frame origins/dirs)."""
     n = origins.shape[0]
     s_water = plane_distance(origins, dirs, 0.0)
@@ -65,8 +68,9 @@ def render_rays(world: World, origins: FloatArray, dirs: FloatArray, times: Floa
     cos_inc = np.abs(np.einsum("ij,ij->i", hits.normal, dirs))
     refl = np.where(hits.prism >= 0, arr_refl[np.maximum(hits.prism, 0)] * (0.35 + 0.65 * cos_inc), 0.0)
 
-    mirror = np.flatnonzero((hits.prism < 0) & np.isfinite(s_water) & (s_water < cfg.max_range_m)
-                            & (rng.random(n) < cfg.water_reflection_prob))
+    mirror = np.flatnonzero(
+        (hits.prism < 0) & np.isfinite(s_water) & (s_water < cfg.max_range_m) & (rng.random(n) < cfg.water_reflection_prob)
+    )
     if mirror.size:  # the reflected ray is the mirror image (z -> -z) of a ray from the mirrored sensor
         sw = s_water[mirror]
         flip = np.array([1.0, 1.0, -1.0])
@@ -93,8 +97,17 @@ def sensor_poses(traj: Trajectory, ext: Extrinsic, t: FloatArray) -> tuple[Float
     return pos, r_body @ ext.rotation()
 
 
-def lidar_packets(world: World, traj: Trajectory, ext: Extrinsic, beams: BeamModel, t_start: float, t_end: float,
-                  cfg: LidarSimConfig, rng: np.random.Generator, azimuth0_deg: float = 0.0) -> Iterator[LidarPacket]:
+def lidar_packets(
+    world: World,
+    traj: Trajectory,
+    ext: Extrinsic,
+    beams: BeamModel,
+    t_start: float,
+    t_end: float,
+    cfg: LidarSimConfig,
+    rng: np.random.Generator,
+    azimuth0_deg: float = 0.0,
+) -> Iterator[LidarPacket]:
     """Packets from t_start to t_end (mission seconds), rendered in batches of ``cfg.packets_per_batch``."""
     rate = 360.0 * cfg.rotation_hz
     offsets = beams.firing_offsets_s
@@ -115,4 +128,3 @@ def lidar_packets(world: World, traj: Trajectory, ext: Extrinsic, beams: BeamMod
         refl = np.rint(refl).astype(np.uint8).reshape(len(kk), BLOCKS, LASERS)
         for i in range(len(kk)):
             yield LidarPacket(float(t_pkt[i]), az[i], dist[i], refl[i])
-

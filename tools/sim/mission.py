@@ -49,8 +49,9 @@ class GroundTruthSample:
     def quat_xyzw(self) -> np.ndarray:
         r, p, y = self.rpy / 2
         cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-        return np.array([sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
-                         cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy])
+        return np.array(
+            [sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy]
+        )
 
 
 Measurement = LidarPacket | SonarPing | DvlMeasurement | ImuMeasurement | DepthMeasurement | GroundTruthSample
@@ -103,8 +104,12 @@ def mission_info(env: str, seed: int, n_auvs: int, cfg: SimConfig = SimConfig())
     ext = {"usv.velodyne": Extrinsic.parse(e.usv_velodyne), "usv.imu": Extrinsic.parse(e.usv_imu)}
     for r in trajs:
         if r != "usv":
-            ext |= {f"{r}.oculus": Extrinsic.parse(e.auv_oculus), f"{r}.dvl": Extrinsic.parse(e.auv_dvl),
-                    f"{r}.imu": Extrinsic.parse(e.auv_imu), f"{r}.depth": Extrinsic.parse(e.auv_depth)}
+            ext |= {
+                f"{r}.oculus": Extrinsic.parse(e.auv_oculus),
+                f"{r}.dvl": Extrinsic.parse(e.auv_dvl),
+                f"{r}.imu": Extrinsic.parse(e.auv_imu),
+                f"{r}.depth": Extrinsic.parse(e.auv_depth),
+            }
     robots = {r: ("usv" if r == "usv" else "auv") for r in trajs}
     return MissionInfo(env, seed, robots, ext, world, trajs, cfg.start_time_unix, robot_clocks(seed, list(trajs), cfg))
 
@@ -116,9 +121,15 @@ def robot_clocks(seed: int, robots: list[str], cfg: SimConfig) -> ClockModel:
         return ClockModel(cfg.start_time_unix)
     rng = np.random.default_rng([seed, 300])
     c = cfg.clocks
-    return ClockModel(cfg.start_time_unix, {r: RobotClock(float(rng.uniform(-c.max_offset_s, c.max_offset_s)),
-                                                          float(rng.uniform(-c.max_drift_ppm, c.max_drift_ppm)))
-                                            for r in robots})
+    return ClockModel(
+        cfg.start_time_unix,
+        {
+            r: RobotClock(
+                float(rng.uniform(-c.max_offset_s, c.max_offset_s)), float(rng.uniform(-c.max_drift_ppm, c.max_drift_ppm))
+            )
+            for r in robots
+        },
+    )
 
 
 def _receive(rng: np.random.Generator, t_sensor: np.ndarray, cfg: SimConfig) -> np.ndarray:
@@ -140,8 +151,9 @@ def dvl_scale_error(seed: int, robot_index: int, cfg: SimConfig) -> float:
     return float(rng.choice([-1.0, 1.0]) * rng.uniform(*cfg.field_nav.dvl_scale_error))
 
 
-def _stream(info: MissionInfo, robot: str, sensor: str, duration_s: float, cfg: SimConfig,
-            beams: BeamModel | None) -> Iterator[SimEvent]:
+def _stream(
+    info: MissionInfo, robot: str, sensor: str, duration_s: float, cfg: SimConfig, beams: BeamModel | None
+) -> Iterator[SimEvent]:
     """One sensor's events in receive order (receive times monotonic within the stream)."""
     idx = list(info.trajectories).index(robot)
     rng = np.random.default_rng([info.seed, idx, ("velodyne", "oculus", "dvl", "imu", "depth", "ground_truth").index(sensor)])
@@ -172,10 +184,11 @@ def _stream(info: MissionInfo, robot: str, sensor: str, duration_s: float, cfg: 
     if sensor == "oculus":
         times = _sample_times(cfg.sonar.ping_rate_hz, duration_s, float(rng.uniform(0, 1 / cfg.sonar.ping_rate_hz)))
         for i in range(len(times)):
-            yield from emit(times[i:i + 1], sonar_pings(world, traj, ext, times[i:i + 1], cfg.sonar, rng, i + 1))
+            yield from emit(times[i : i + 1], sonar_pings(world, traj, ext, times[i : i + 1], cfg.sonar, rng, i + 1))
         return
-    rate = {"dvl": cfg.dvl.rate_hz, "imu": cfg.imu.rate_hz, "depth": cfg.depth.rate_hz,
-            "ground_truth": cfg.ground_truth_rate_hz}[sensor]
+    rate = {"dvl": cfg.dvl.rate_hz, "imu": cfg.imu.rate_hz, "depth": cfg.depth.rate_hz, "ground_truth": cfg.ground_truth_rate_hz}[
+        sensor
+    ]
     times = _sample_times(rate, duration_s, 0.0 if sensor == "ground_truth" else float(rng.uniform(0, 1 / rate)))
     dropouts = episodes(rng, cfg.dvl.dropout_rate_per_s, cfg.dvl.dropout_duration_s, duration_s) if sensor == "dvl" else None
     field = cfg.field_nav if cfg.field else None
@@ -195,16 +208,26 @@ def _stream(info: MissionInfo, robot: str, sensor: str, duration_s: float, cfg: 
         yield from emit(ts, items)
 
 
-def simulate(env: str, seed: int, duration_s: float, n_auvs: int, cfg: SimConfig = SimConfig(),
-             beams: BeamModel | None = None, info: MissionInfo | None = None) -> Iterator[SimEvent]:
+def simulate(
+    env: str,
+    seed: int,
+    duration_s: float,
+    n_auvs: int,
+    cfg: SimConfig = SimConfig(),
+    beams: BeamModel | None = None,
+    info: MissionInfo | None = None,
+) -> Iterator[SimEvent]:
     """Every sensor event and ground-truth sample of the mission, in the order of their receive times on
     their robots' own clocks (as a merged recording's log times run).
 
     `beams` is the LiDAR beam model (default: the VLP-32C calibration from ``drivers.velodyne``).
     """
     info = info or mission_info(env, seed, n_auvs, cfg)
-    streams = [_stream(info, robot, sensor, duration_s, cfg, beams)
-               for robot, role in info.robots.items() for sensor in (*STREAMS[role], "ground_truth")]
+    streams = [
+        _stream(info, robot, sensor, duration_s, cfg, beams)
+        for robot, role in info.robots.items()
+        for sensor in (*STREAMS[role], "ground_truth")
+    ]
     if not info.clocks.clocks:
         yield from heapq.merge(*streams, key=lambda e: e.t)
         return

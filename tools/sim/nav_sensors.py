@@ -75,9 +75,17 @@ def in_episodes(t: FloatArray, ep: FloatArray) -> NDArray[np.bool_]:
     return ((t[:, None] >= ep[None, :, 0]) & (t[:, None] < ep[None, :, 1])).any(axis=1) if len(ep) else np.zeros(len(t), bool)
 
 
-def dvl_measurements(world: World, traj: Trajectory, ext: Extrinsic, times: FloatArray, cfg: DvlSimConfig,
-                     rng: np.random.Generator, dropouts: FloatArray, scale_error: float,
-                     field: FieldNavConfig | None) -> list[DvlMeasurement]:
+def dvl_measurements(
+    world: World,
+    traj: Trajectory,
+    ext: Extrinsic,
+    times: FloatArray,
+    cfg: DvlSimConfig,
+    rng: np.random.Generator,
+    dropouts: FloatArray,
+    scale_error: float,
+    field: FieldNavConfig | None,
+) -> list[DvlMeasurement]:
     """Bottom-track records at `times`; invalid during `dropouts` episodes, when a beam meets a structure
     before the seabed, or when the altitude is out of range.
 
@@ -98,19 +106,31 @@ def dvl_measurements(world: World, traj: Trajectory, ext: Extrinsic, times: Floa
     origins = np.repeat(pos, 4, axis=0)
     hits = world.cast(origins, beams_w, np.repeat(times, 4), 2.0 * cfg.max_altitude_m, seabed=True)
     bottom_prism = np.array([p.bottom for p in world.prisms], dtype=bool)
-    on_clutter = ((hits.prism >= 0) & bottom_prism[np.maximum(hits.prism, 0)] if len(bottom_prism)
-                  else np.zeros(len(hits.prism), dtype=bool))
+    on_clutter = (
+        (hits.prism >= 0) & bottom_prism[np.maximum(hits.prism, 0)]
+        if len(bottom_prism)
+        else np.zeros(len(hits.prism), dtype=bool)
+    )
     on_bottom = ((hits.prism == -2) | (field is not None) & on_clutter).reshape(n, 4)
     dist = np.where(on_bottom, hits.s.reshape(n, 4), 0.0)
     altitude = pos[:, 2] - world.seabed_z(pos[:, :2])
-    lock = (on_bottom.all(axis=1) & (altitude >= cfg.min_altitude_m) & (altitude <= cfg.max_altitude_m)
-            & ~in_episodes(times, dropouts))
+    lock = (
+        on_bottom.all(axis=1)
+        & (altitude >= cfg.min_altitude_m)
+        & (altitude <= cfg.max_altitude_m)
+        & ~in_episodes(times, dropouts)
+    )
     if field is not None and n:
         pts = (origins + beams_w * np.where(np.isfinite(hits.s), hits.s, 0.0)[:, None]).reshape(n, 4, 3)
         nrm = np.cross(pts[:, 2] - pts[:, 0], pts[:, 3] - pts[:, 1])
         tilt = np.degrees(np.arccos(np.clip(np.abs(nrm[:, 2]) / np.maximum(np.linalg.norm(nrm, axis=1), 1e-12), 0.0, 1.0)))
-        d_struct = world.horizontal_distance(pos[:, :2], (float(pos[:, 2].min()) - 1.0, float(pos[:, 2].max()) + 1.0),
-                                             float(times.mean()), static_only=True, exclude_bottom=True)
+        d_struct = world.horizontal_distance(
+            pos[:, :2],
+            (float(pos[:, 2].min()) - 1.0, float(pos[:, 2].max()) + 1.0),
+            float(times.mean()),
+            static_only=True,
+            exclude_bottom=True,
+        )
         multipath = rng.random(n) < field.dvl_structure_dropout_prob * np.exp(-d_struct / field.dvl_structure_dropout_range_m)
         lock &= (tilt <= field.dvl_max_slope_deg) & ~multipath
         outlier = rng.random(n) < field.dvl_outlier_prob
@@ -119,11 +139,19 @@ def dvl_measurements(world: World, traj: Trajectory, ext: Extrinsic, times: Floa
     out = []
     for i in range(n):
         ok = bool(lock[i])
-        out.append(DvlMeasurement(
-            float(times[i]), vel[i] if ok else np.full(3, NORTEK_INVALID_VELOCITY), ok,
-            dist[i] if ok else np.zeros(4),
-            cfg.noise_mps if ok else 10.0, cfg.sound_speed, cfg.temperature_c,
-            float(depth[i] * 1025.0 * GRAVITY / 1e4), cfg.serial))
+        out.append(
+            DvlMeasurement(
+                float(times[i]),
+                vel[i] if ok else np.full(3, NORTEK_INVALID_VELOCITY),
+                ok,
+                dist[i] if ok else np.zeros(4),
+                cfg.noise_mps if ok else 10.0,
+                cfg.sound_speed,
+                cfg.temperature_c,
+                float(depth[i] * 1025.0 * GRAVITY / 1e4),
+                cfg.serial,
+            )
+        )
     return out
 
 
@@ -144,8 +172,9 @@ def yaw_bias_series(rng: np.random.Generator, cfg: ImuSimConfig, times: FloatArr
     return sign * np.radians(cfg.yaw_bias_deg) + walk
 
 
-def magnetic_disturbance(world: World, xy: FloatArray, amplitude_deg: float, range_m: float,
-                         wavelength_m: float | None) -> FloatArray:
+def magnetic_disturbance(
+    world: World, xy: FloatArray, amplitude_deg: float, range_m: float, wavelength_m: float | None
+) -> FloatArray:
     """Heading error (rad) at points xy (N, 2) from the steel structures: decays with the distance to the
     nearest one; its sign varies with position (with the direction from the origin, or, given a
     wavelength, along a pattern of that spatial period)."""
@@ -158,8 +187,15 @@ def magnetic_disturbance(world: World, xy: FloatArray, amplitude_deg: float, ran
     return np.radians(amplitude_deg) * np.exp(-d_steel / range_m) * pattern
 
 
-def imu_measurements(world: World, traj: Trajectory, ext: Extrinsic, times: FloatArray, cfg: ImuSimConfig,
-                     rng: np.random.Generator, field: FieldNavConfig | None) -> list[ImuMeasurement]:
+def imu_measurements(
+    world: World,
+    traj: Trajectory,
+    ext: Extrinsic,
+    times: FloatArray,
+    cfg: ImuSimConfig,
+    rng: np.random.Generator,
+    field: FieldNavConfig | None,
+) -> list[ImuMeasurement]:
     """VN-100 samples at sorted `times`: true attitude of the sensor + yaw bias + magnetic disturbance near
     steel + noise; rates in the sensor's FRD frame. `field` errors replace the bias walk and disturbance."""
     times = np.asarray(times, dtype=np.float64)
@@ -174,8 +210,9 @@ def imu_measurements(world: World, traj: Trajectory, ext: Extrinsic, times: Floa
         mag = magnetic_disturbance(world, poses.xyz[:, :2], cfg.mag_disturbance_deg, cfg.mag_disturbance_range_m, None)
         walk = cfg.yaw_bias_walk_deg_per_sqrt_s
     else:
-        mag = magnetic_disturbance(world, poses.xyz[:, :2], field.mag_disturbance_deg, field.mag_disturbance_range_m,
-                                   field.mag_wavelength_m)
+        mag = magnetic_disturbance(
+            world, poses.xyz[:, :2], field.mag_disturbance_deg, field.mag_disturbance_range_m, field.mag_wavelength_m
+        )
         walk = field.heading_walk_deg_per_sqrt_s
     ypr[:, 0] += yaw_bias_series(rng, cfg, times, walk) + mag + rng.normal(0.0, np.radians(cfg.yaw_noise_deg), n)
     ypr[:, 1:] += rng.normal(0.0, np.radians(cfg.attitude_noise_deg), (n, 2))
@@ -185,8 +222,9 @@ def imu_measurements(world: World, traj: Trajectory, ext: Extrinsic, times: Floa
     return [ImuMeasurement(float(times[i]), ypr_deg[i], rates[i]) for i in range(n)]
 
 
-def depth_measurements(traj: Trajectory, ext: Extrinsic, times: FloatArray, cfg: DepthSimConfig,
-                       rng: np.random.Generator) -> list[DepthMeasurement]:
+def depth_measurements(
+    traj: Trajectory, ext: Extrinsic, times: FloatArray, cfg: DepthSimConfig, rng: np.random.Generator
+) -> list[DepthMeasurement]:
     """Bar02 absolute pressure = surface + rho g depth, with depth-equivalent noise."""
     times = np.asarray(times, dtype=np.float64)
     pos, _ = sensor_poses(traj, ext, times)

@@ -56,8 +56,9 @@ class SonarPing:
     speed_of_sound: float
 
 
-def fan_directions(geom: SonarGeometry, cfg: SonarSimConfig, rng: np.random.Generator
-                   ) -> tuple[FloatArray, FloatArray, FloatArray]:
+def fan_directions(
+    geom: SonarGeometry, cfg: SonarSimConfig, rng: np.random.Generator
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Unit rays (n_beams * n_elev, 3) in the sonar frame (x forward, y left, z up), their elevations, and
     the derivative of each ray direction with respect to elevation.
 
@@ -74,8 +75,15 @@ def fan_directions(geom: SonarGeometry, cfg: SonarSimConfig, rng: np.random.Gene
     return d.reshape(-1, 3), elev.ravel(), dd.reshape(-1, 3)
 
 
-def render_ping(world: World, origin: FloatArray, rot: FloatArray, t: float, geom: SonarGeometry,
-                cfg: SonarSimConfig, rng: np.random.Generator) -> NDArray[np.unsignedinteger]:
+def render_ping(
+    world: World,
+    origin: FloatArray,
+    rot: FloatArray,
+    t: float,
+    geom: SonarGeometry,
+    cfg: SonarSimConfig,
+    rng: np.random.Generator,
+) -> NDArray[np.unsignedinteger]:
     """Polar image (n_ranges, n_beams) of the sonar at `origin` with sensor-to-world rotation `rot` at time t."""
     n_b, n_r, n_e = geom.bearings_rad.size, geom.n_ranges, cfg.elevation_samples
     d_s, elev, dd_s = fan_directions(geom, cfg, rng)
@@ -84,8 +92,7 @@ def render_ping(world: World, origin: FloatArray, rot: FloatArray, t: float, geo
     hits = world.cast(np.broadcast_to(origin, (n, 3)), d_w, t, cfg.range_m, seabed=True, surface=True)
     structure = hits.prism >= 0
     echo = structure | (hits.prism == -2)  # structures and the seabed; the surface ends a ray silently
-    strength = np.append(np.array([p.sonar_strength for p in world.prisms]) * cfg.structure_strength,
-                         cfg.seabed_strength)
+    strength = np.append(np.array([p.sonar_strength for p in world.prisms]) * cfg.structure_strength, cfg.seabed_strength)
     sigma = strength[np.where(structure, hits.prism, len(world.prisms))]
     k = np.where(structure, cfg.incidence_exponent, cfg.seabed_incidence_exponent)
     n_dot_d = np.einsum("ij,ij->i", hits.normal, d_w)
@@ -108,8 +115,9 @@ def render_ping(world: World, origin: FloatArray, rot: FloatArray, t: float, geo
     img_t = np.cumsum(diff.reshape(n_b, n_r + 1), axis=1)[:, :n_r]
     beam_step = np.degrees(np.abs(np.diff(geom.bearings_rad)).mean())
     # the image, its speckle and noise in float32: an 8- or 16-bit image needs no more
-    img = np.ascontiguousarray(_blur(img_t.astype(np.float32), 1.0, cfg.horizontal_beamwidth_deg / 2.355 / beam_step,
-                                     cv2.BORDER_CONSTANT).T)
+    img = np.ascontiguousarray(
+        _blur(img_t.astype(np.float32), 1.0, cfg.horizontal_beamwidth_deg / 2.355 / beam_step, cv2.BORDER_CONSTANT).T
+    )
     speckle = rng.standard_exponential(img.shape, dtype=np.float32)
     if cfg.speckle_smoothing > 0:
         speckle = _blur(speckle, cfg.speckle_smoothing, cfg.speckle_smoothing, cv2.BORDER_REFLECT)
@@ -136,12 +144,24 @@ def _blur(a: FloatArray, sigma_rows: float, sigma_cols: float, border: int) -> F
     """
     f32 = a.dtype == np.float32
     kr, kc = _gaussian_kernel(sigma_rows), _gaussian_kernel(sigma_cols)
-    return cv2.sepFilter2D(np.ascontiguousarray(a), cv2.CV_32F if f32 else cv2.CV_64F,
-                           kr.astype(np.float32) if f32 else kr, kc.astype(np.float32) if f32 else kc, borderType=border)
+    return cv2.sepFilter2D(
+        np.ascontiguousarray(a),
+        cv2.CV_32F if f32 else cv2.CV_64F,
+        kr.astype(np.float32) if f32 else kr,
+        kc.astype(np.float32) if f32 else kc,
+        borderType=border,
+    )
 
 
-def sonar_pings(world: World, traj: Trajectory, ext: Extrinsic, times: FloatArray, cfg: SonarSimConfig,
-                rng: np.random.Generator, first_ping_id: int = 1) -> list[SonarPing]:
+def sonar_pings(
+    world: World,
+    traj: Trajectory,
+    ext: Extrinsic,
+    times: FloatArray,
+    cfg: SonarSimConfig,
+    rng: np.random.Generator,
+    first_ping_id: int = 1,
+) -> list[SonarPing]:
     """Pings at mission times `times` (s)."""
     geom = SonarGeometry.from_config(cfg)
     pos, rot = sensor_poses(traj, ext, np.asarray(times, dtype=np.float64))
@@ -151,6 +171,18 @@ def sonar_pings(world: World, traj: Trajectory, ext: Extrinsic, times: FloatArra
         img = render_ping(world, pos[i], rot[i], float(t), geom, cfg, rng)
         heading = (90.0 - np.degrees(rpy[i, 2])) % 360.0
         att = (float(heading), float(-np.degrees(rpy[i, 1])), float(np.degrees(rpy[i, 0])))
-        out.append(SonarPing(float(t), first_ping_id + i, img, geom.bearings_rad, geom.range_resolution,
-                             cfg.range_m, att, cfg.gain_percent, cfg.frequency_hz, cfg.speed_of_sound))
+        out.append(
+            SonarPing(
+                float(t),
+                first_ping_id + i,
+                img,
+                geom.bearings_rad,
+                geom.range_resolution,
+                cfg.range_m,
+                att,
+                cfg.gain_percent,
+                cfg.frequency_hz,
+                cfg.speed_of_sound,
+            )
+        )
     return out

@@ -94,11 +94,14 @@ def rotations_rpy(rpy: FloatArray) -> FloatArray:
     cr, sr = np.cos(rpy[:, 0]), np.sin(rpy[:, 0])
     cp, sp = np.cos(rpy[:, 1]), np.sin(rpy[:, 1])
     cy, sy = np.cos(rpy[:, 2]), np.sin(rpy[:, 2])
-    return np.stack([
-        np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], axis=-1),
-        np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], axis=-1),
-        np.stack([-sp, cp * sr, cp * cr], axis=-1),
-    ], axis=1)
+    return np.stack(
+        [
+            np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], axis=-1),
+            np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], axis=-1),
+            np.stack([-sp, cp * sr, cp * cr], axis=-1),
+        ],
+        axis=1,
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -165,11 +168,13 @@ class Trajectory:
         rate = (np.unwrap(np.stack([a, c]), axis=0)[1] - np.unwrap(np.stack([a, c]), axis=0)[0]) / (2 * _FD_DT)
         roll, pitch = b[:, 0], b[:, 1]
         dr, dp, dy = rate.T
-        return np.column_stack([
-            dr - dy * np.sin(pitch),
-            dp * np.cos(roll) + dy * np.cos(pitch) * np.sin(roll),
-            -dp * np.sin(roll) + dy * np.cos(pitch) * np.cos(roll),
-        ])
+        return np.column_stack(
+            [
+                dr - dy * np.sin(pitch),
+                dp * np.cos(roll) + dy * np.cos(pitch) * np.sin(roll),
+                -dp * np.sin(roll) + dy * np.cos(pitch) * np.cos(roll),
+            ]
+        )
 
 
 def usv_trajectory(world: World, rng: np.random.Generator, cfg: MotionConfig) -> Trajectory:
@@ -177,12 +182,17 @@ def usv_trajectory(world: World, rng: np.random.Generator, cfg: MotionConfig) ->
     path = LoopPath.from_corners(world.usv_route, 5.0)
     deg = math.radians
     return Trajectory(
-        "usv", path, cfg.usv_speed_mps, float(rng.uniform(0, 5)),
+        "usv",
+        path,
+        cfg.usv_speed_mps,
+        float(rng.uniform(0, 5)),
         Wave.random(rng, 0.05 * cfg.usv_speed_mps * 20 / (2 * np.pi), 0.05),
-        0.0, Wave.random(rng, cfg.heave_m, cfg.wave_freq_hz),
+        0.0,
+        Wave.random(rng, cfg.heave_m, cfg.wave_freq_hz),
         Wave.random(rng, deg(cfg.wave_roll_deg), cfg.wave_freq_hz),
         Wave.random(rng, deg(cfg.wave_pitch_deg), cfg.wave_freq_hz),
-        Wave.random(rng, deg(1.5), 0.01), pitch_from_climb=False,
+        Wave.random(rng, deg(1.5), 0.01),
+        pitch_from_climb=False,
     )
 
 
@@ -195,12 +205,17 @@ def auv_trajectory(world: World, index: int, rng: np.random.Generator, cfg: Moti
     depth = float(rng.uniform(*cfg.auv_depth_m))
     wander = min(cfg.auv_depth_wander_m, depth - cfg.auv_depth_m[0] + 0.05, cfg.auv_depth_m[1] - depth + 0.05)
     return Trajectory(
-        f"auv{index + 1}", path, cfg.auv_speed_mps, path.length * (0.37 * lap + 0.3 * (index % len(routes)) + rng.uniform(0, 0.1)),
+        f"auv{index + 1}",
+        path,
+        cfg.auv_speed_mps,
+        path.length * (0.37 * lap + 0.3 * (index % len(routes)) + rng.uniform(0, 0.1)),
         Wave.random(rng, 0.05 * cfg.auv_speed_mps * 30 / (2 * np.pi), 1 / 30),
-        -depth, Wave.random(rng, max(wander, 0.0), 1 / 90),
+        -depth,
+        Wave.random(rng, max(wander, 0.0), 1 / 90),
         Wave.random(rng, deg(cfg.auv_attitude_wobble_deg), 0.1),
         Wave.random(rng, deg(cfg.auv_attitude_wobble_deg), 0.08),
-        Wave.random(rng, deg(4.0), 1 / 60), pitch_from_climb=True,
+        Wave.random(rng, deg(4.0), 1 / 60),
+        pitch_from_climb=True,
     )
 
 

@@ -65,8 +65,9 @@ class Lane:
         return lane_offsets(np.asarray(self.direction), self.length, self.speed, self.phase, np.asarray(t, dtype=np.float64))
 
 
-def lane_offsets(direction: FloatArray, length: float | FloatArray, speed: float | FloatArray,
-                 phase: float | FloatArray, t: FloatArray) -> FloatArray:
+def lane_offsets(
+    direction: FloatArray, length: float | FloatArray, speed: float | FloatArray, phase: float | FloatArray, t: FloatArray
+) -> FloatArray:
     """(..., 2) offsets of lanes at times t (broadcast)."""
     u = np.mod(phase + speed * t / length, 2.0)
     pos = np.where(u < 1.0, u, 2.0 - u) * length
@@ -129,8 +130,17 @@ class World:
     def kinds(self) -> list[str]:
         return sorted({p.kind for p in self.prisms})
 
-    def cast(self, origins: FloatArray, dirs: FloatArray, times: FloatArray | float, max_s: FloatArray | float,
-             *, seabed: bool = False, surface: bool = False, min_s: FloatArray | None = None) -> Hits:
+    def cast(
+        self,
+        origins: FloatArray,
+        dirs: FloatArray,
+        times: FloatArray | float,
+        max_s: FloatArray | float,
+        *,
+        seabed: bool = False,
+        surface: bool = False,
+        min_s: FloatArray | None = None,
+    ) -> Hits:
         """First hit of each ray among the prisms (and, optionally, the seabed plane and the water surface).
 
         Seabed hits have prism index -2, surface hits -3. Hits closer than min_s (N,) are ignored.
@@ -173,13 +183,23 @@ class World:
                 continue
             dx, dy = p.lane.offset(t)
             f = p.footprint
-            out.append(Circle(f.cx + dx, f.cy + dy, f.r) if isinstance(f, Circle)
-                       else Polygon(tuple((x + dx, y + dy) for x, y in f.vertices)))
+            out.append(
+                Circle(f.cx + dx, f.cy + dy, f.r)
+                if isinstance(f, Circle)
+                else Polygon(tuple((x + dx, y + dy) for x, y in f.vertices))
+            )
         return out
 
-    def horizontal_distance(self, xy: FloatArray, z_range: tuple[float, float], t: float = 0.0,
-                            kinds: set[str] | None = None, steel_only: bool = False,
-                            static_only: bool = False, exclude_bottom: bool = False) -> FloatArray:
+    def horizontal_distance(
+        self,
+        xy: FloatArray,
+        z_range: tuple[float, float],
+        t: float = 0.0,
+        kinds: set[str] | None = None,
+        steel_only: bool = False,
+        static_only: bool = False,
+        exclude_bottom: bool = False,
+    ) -> FloatArray:
         """Distance (N,) from points xy (N, 2) to the nearest footprint of prisms overlapping z_range (0 inside)."""
         xy = np.atleast_2d(np.asarray(xy, dtype=np.float64))
         best = np.full(xy.shape[0], np.inf)
@@ -266,15 +286,16 @@ class PrismArrays:
                 lane_speed[i], lane_phase[i] = p.lane.speed, p.lane.phase
         zb = np.array([p.z_bottom for p in prisms])
         zt = np.array([p.z_top for p in prisms])
-        return cls(is_circle, center, radius, verts, edge_n, edge_d, n_edges, zb, zt, lane_dir, lane_len, lane_speed,
-                   lane_phase)
+        return cls(is_circle, center, radius, verts, edge_n, edge_d, n_edges, zb, zt, lane_dir, lane_len, lane_speed, lane_phase)
 
     def offsets(self, idx: NDArray[np.int64], t: FloatArray) -> FloatArray:
         """(P, 2) footprint offsets of prisms idx at times t (zero for static prisms)."""
         return lane_offsets(self.lane_dir[idx], self.lane_len[idx], self.lane_speed[idx], self.lane_phase[idx], t)
 
 
-def _azimuth_windows(arr: PrismArrays, ref: FloatArray, t_ref: float, margin: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+def _azimuth_windows(
+    arr: PrismArrays, ref: FloatArray, t_ref: float, margin: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Per prism: centre azimuth, half-width (pi = all) seen from ref, and a horizontal distance lower bound."""
     off = arr.offsets(np.arange(len(arr.zb)), np.full(len(arr.zb), t_ref))
     verts = arr.verts + off[:, None, :] - ref  # ref at the origin
@@ -300,8 +321,9 @@ def _azimuth_windows(arr: PrismArrays, ref: FloatArray, t_ref: float, margin: Fl
     return c_ang, np.where(full, np.pi, np.minimum(half, np.pi)), dmin
 
 
-def cast_rays(arr: PrismArrays, origins: FloatArray, dirs: FloatArray, times: FloatArray, max_s: FloatArray,
-              min_s: FloatArray | None = None) -> Hits:
+def cast_rays(
+    arr: PrismArrays, origins: FloatArray, dirs: FloatArray, times: FloatArray, max_s: FloatArray, min_s: FloatArray | None = None
+) -> Hits:
     """First hit (min_s < s <= max_s; min_s defaults to 0) of each ray among the prisms.
 
     origins (N, 3), unit dirs (N, 3), times (N,) select the position of moving prisms. The prisms are binned
@@ -320,8 +342,29 @@ def cast_rays(arr: PrismArrays, origins: FloatArray, dirs: FloatArray, times: Fl
     c_ang, half, dmin = _azimuth_windows(arr, np.array([rx, ry]), t_ref, margin)
     keep = dmin <= max_s.max()
     starts, items = azimuth_bins(c_ang, half, dmin, keep, _AZIMUTH_BINS)
-    first_hits(origins, np.ascontiguousarray(dirs, dtype=np.float64), times, np.ascontiguousarray(max_s, dtype=np.float64),
-               np.zeros(n) if min_s is None else np.ascontiguousarray(min_s, dtype=np.float64), starts, items, dmin,
-               arr.is_circle, arr.center, arr.radius, arr.n_edges, arr.edge_n, arr.edge_d, arr.zb, arr.zt,
-               arr.lane_dir, arr.lane_len, arr.lane_speed, arr.lane_phase, best, prism, normal)
+    first_hits(
+        origins,
+        np.ascontiguousarray(dirs, dtype=np.float64),
+        times,
+        np.ascontiguousarray(max_s, dtype=np.float64),
+        np.zeros(n) if min_s is None else np.ascontiguousarray(min_s, dtype=np.float64),
+        starts,
+        items,
+        dmin,
+        arr.is_circle,
+        arr.center,
+        arr.radius,
+        arr.n_edges,
+        arr.edge_n,
+        arr.edge_d,
+        arr.zb,
+        arr.zt,
+        arr.lane_dir,
+        arr.lane_len,
+        arr.lane_speed,
+        arr.lane_phase,
+        best,
+        prism,
+        normal,
+    )
     return Hits(best, prism, normal)

@@ -16,12 +16,11 @@ and railings exist above the water only, and the seabed slopes and carries rocks
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
 from protocol.errors import ConfigError
-from dataclasses import replace
-
 from tools.sim.world import Circle, Footprint, Lane, Polygon, Prism, World
 
 ENVIRONMENTS = ("bridge", "waterfront", "harbor")
@@ -54,8 +53,16 @@ def _prism(kind: str, fp: Circle | Polygon, zb: float, zt: float, mat: tuple[flo
     return Prism(kind, fp, zb, zt, reflectivity=mat[0], sonar_strength=mat[1], **kw)
 
 
-def _shore(rng: np.random.Generator, depth: float, y_wall: float, x0: float, x1: float, north: bool,
-           n_buildings: int, setback: tuple[float, float]) -> list[Prism]:
+def _shore(
+    rng: np.random.Generator,
+    depth: float,
+    y_wall: float,
+    x0: float,
+    x1: float,
+    north: bool,
+    n_buildings: int,
+    setback: tuple[float, float],
+) -> list[Prism]:
     """A straight seawall (1 m thick, seabed to +2 m) and buildings on the land behind it."""
     sgn = 1.0 if north else -1.0
     wall = rect(x0, min(y_wall, y_wall + sgn), x1, max(y_wall, y_wall + sgn))
@@ -66,30 +73,56 @@ def _shore(rng: np.random.Generator, depth: float, y_wall: float, x0: float, x1:
     for x in xs:
         length, width = rng.uniform(8, 20), rng.uniform(8, 15)
         y = y_wall + sgn * (rng.uniform(*setback) + width / 2)
-        out.append(_prism("building", box(float(x), float(y), length, width, rng.uniform(-0.2, 0.2)), 2.0,
-                          float(rng.uniform(6, 25)), (float(rng.uniform(40, 110)), 1.0)))
+        out.append(
+            _prism(
+                "building",
+                box(float(x), float(y), length, width, rng.uniform(-0.2, 0.2)),
+                2.0,
+                float(rng.uniform(6, 25)),
+                (float(rng.uniform(40, 110)), 1.0),
+            )
+        )
     return out
 
 
-def _pier_on_pilings(rng: np.random.Generator, depth: float, xc: float, y0: float, y1: float, width: float,
-                     deck_z: tuple[float, float], rows: int, spacing: float, kind: str = "deck") -> list[Prism]:
+def _pier_on_pilings(
+    rng: np.random.Generator,
+    depth: float,
+    xc: float,
+    y0: float,
+    y1: float,
+    width: float,
+    deck_z: tuple[float, float],
+    rows: int,
+    spacing: float,
+    kind: str = "deck",
+) -> list[Prism]:
     """A deck on rows of small pilings; nothing but the pilings under water."""
     out = [_prism(kind, rect(xc - width / 2, y0, xc + width / 2, y1), deck_z[0], deck_z[1], WOOD)]
     xs = np.linspace(xc - width / 2 + 0.5, xc + width / 2 - 0.5, rows)
     ys = np.arange(y0 + 1.0, y1 - 0.5, spacing)
     for x in xs:
         for y in ys:
-            out.append(_prism("piling", Circle(float(x + rng.normal(0, 0.1)), float(y + rng.normal(0, 0.1)),
-                                               float(rng.uniform(0.15, 0.3))), -depth, deck_z[0], WOOD))
+            out.append(
+                _prism(
+                    "piling",
+                    Circle(float(x + rng.normal(0, 0.1)), float(y + rng.normal(0, 0.1)), float(rng.uniform(0.15, 0.3))),
+                    -depth,
+                    deck_z[0],
+                    WOOD,
+                )
+            )
     return out
 
 
-def _boat(rng: np.random.Generator, start: tuple[float, float], direction: tuple[float, float], length: float,
-          speed: float) -> Prism:
+def _boat(
+    rng: np.random.Generator, start: tuple[float, float], direction: tuple[float, float], length: float, speed: float
+) -> Prism:
     d = np.asarray(direction, dtype=np.float64) / np.hypot(*direction)
     fp = hull(start[0], start[1], float(rng.uniform(6, 9)), float(rng.uniform(2.2, 3.0)), math.atan2(d[1], d[0]))
-    return _prism("boat", fp, -0.6, 1.2, FIBREGLASS, lane=Lane((float(d[0]), float(d[1])), length, speed,
-                                                                float(rng.uniform(0, 2))))
+    return _prism(
+        "boat", fp, -0.6, 1.2, FIBREGLASS, lane=Lane((float(d[0]), float(d[1])), length, speed, float(rng.uniform(0, 2)))
+    )
 
 
 def bridge(seed: int) -> World:
@@ -109,9 +142,11 @@ def bridge(seed: int) -> World:
     p.append(_boat(rng, (-100.0, -8.0), (1.0, 0.0), 200.0, float(rng.uniform(2, 3))))
     p.append(_boat(rng, (100.0, 8.0), (-1.0, 0.0), 200.0, float(rng.uniform(1.5, 2.5))))
     usv = ((-95.0, -32.0), (95.0, -32.0), (95.0, 32.0), (-95.0, 32.0))
-    auvs = (((-70.0, -33.0), (-70.0, 0.0), (10.0, 0.0), (10.0, -33.0)),
-            ((90.0, 30.0), (10.0, 30.0), (10.0, 8.0), (90.0, 8.0)),
-            ((-85.0, 5.0), (-85.0, 33.0), (-10.0, 33.0), (-10.0, 5.0)))
+    auvs = (
+        ((-70.0, -33.0), (-70.0, 0.0), (10.0, 0.0), (10.0, -33.0)),
+        ((90.0, 30.0), (10.0, 30.0), (10.0, 8.0), (90.0, 8.0)),
+        ((-85.0, 5.0), (-85.0, 33.0), (-10.0, 33.0), (-10.0, 5.0)),
+    )
     return World("bridge", seed, depth, tuple(p), (-110.0, -85.0, 110.0, 85.0), usv, auvs)
 
 
@@ -121,19 +156,44 @@ def waterfront(seed: int) -> World:
     p: list[Prism] = []
     p += _shore(rng, depth, 50.0, -110, 110, True, 7, (4, 14))
     for xc in (-50.0, 0.0, 50.0):
-        p += _pier_on_pilings(rng, depth, xc + rng.uniform(-2, 2), 5.0 + rng.uniform(-3, 3), 50.0, 8.0,
-                              (1.8, 2.4), 3, float(rng.uniform(4.0, 5.0)))
+        p += _pier_on_pilings(
+            rng, depth, xc + rng.uniform(-2, 2), 5.0 + rng.uniform(-3, 3), 50.0, 8.0, (1.8, 2.4), 3, float(rng.uniform(4.0, 5.0))
+        )
     p += _pier_on_pilings(rng, depth, -90.0, -10.0, 50.0, 2.5, (1.5, 2.0), 2, 6.0, kind="footbridge")
     p.append(_boat(rng, (-100.0, -38.0), (1.0, 0.0), 200.0, float(rng.uniform(2, 3))))
     p.append(_boat(rng, (100.0, -48.0), (-1.0, 0.0), 200.0, float(rng.uniform(1.5, 2.5))))
-    usv = ((-76.0, -20.0), (-76.0, 38.0), (-65.0, 38.0), (-65.0, -5.0), (-31.0, -5.0), (-31.0, 38.0),
-           (-19.0, 38.0), (-19.0, -5.0), (19.0, -5.0), (19.0, 38.0), (31.0, 38.0), (31.0, -5.0),
-           (69.0, -5.0), (69.0, 38.0), (81.0, 38.0), (81.0, -20.0))
-    auvs = (((-74.0, -12.0), (-74.0, 40.0), (-66.0, 40.0), (-66.0, -2.0), (-29.0, -2.0), (-29.0, 40.0),
-             (-21.0, 40.0), (-21.0, -12.0)),
-            ((79.0, -12.0), (79.0, 40.0), (71.0, 40.0), (71.0, -2.0), (29.0, -2.0), (29.0, 40.0),
-             (21.0, 40.0), (21.0, -12.0)),
-            ((-72.0, -12.0), (75.0, -12.0), (75.0, -3.0), (-72.0, -3.0)))
+    usv = (
+        (-76.0, -20.0),
+        (-76.0, 38.0),
+        (-65.0, 38.0),
+        (-65.0, -5.0),
+        (-31.0, -5.0),
+        (-31.0, 38.0),
+        (-19.0, 38.0),
+        (-19.0, -5.0),
+        (19.0, -5.0),
+        (19.0, 38.0),
+        (31.0, 38.0),
+        (31.0, -5.0),
+        (69.0, -5.0),
+        (69.0, 38.0),
+        (81.0, 38.0),
+        (81.0, -20.0),
+    )
+    auvs = (
+        (
+            (-74.0, -12.0),
+            (-74.0, 40.0),
+            (-66.0, 40.0),
+            (-66.0, -2.0),
+            (-29.0, -2.0),
+            (-29.0, 40.0),
+            (-21.0, 40.0),
+            (-21.0, -12.0),
+        ),
+        ((79.0, -12.0), (79.0, 40.0), (71.0, 40.0), (71.0, -2.0), (29.0, -2.0), (29.0, 40.0), (21.0, 40.0), (21.0, -12.0)),
+        ((-72.0, -12.0), (75.0, -12.0), (75.0, -3.0), (-72.0, -3.0)),
+    )
     return World("waterfront", seed, depth, tuple(p), (-110.0, -60.0, 110.0, 90.0), usv, auvs)
 
 
@@ -151,8 +211,16 @@ def harbor(seed: int) -> World:
         heading = math.pi / 2 if rng.uniform() < 0.5 else -math.pi / 2
         p.append(_prism("hull", hull(cx, cy, length, beam, heading), -draft, freeboard, STEEL, steel=True))
         stern_y = cy - math.sin(heading) * length * 0.3
-        p.append(_prism("superstructure", box(cx, stern_y, length * 0.2, beam * 0.8, math.pi / 2), freeboard,
-                        freeboard + float(rng.uniform(5, 9)), STEEL, steel=True))
+        p.append(
+            _prism(
+                "superstructure",
+                box(cx, stern_y, length * 0.2, beam * 0.8, math.pi / 2),
+                freeboard,
+                freeboard + float(rng.uniform(5, 9)),
+                STEEL,
+                steel=True,
+            )
+        )
     for xd in (-95.0, -75.0):
         p.append(_prism("floating_dock", rect(xd - 1.5, 30.0, xd + 1.5, 59.5), -0.5, 0.4, PLASTIC))
         for y in (32.0, 45.0, 58.0):
@@ -164,11 +232,25 @@ def harbor(seed: int) -> World:
             p.append(_prism("piling", Circle(cx + 0.9 * math.cos(a), cy + 0.9 * math.sin(a), 0.3), -depth, 3.0, WOOD))
     p.append(_boat(rng, (-100.0, -48.0), (1.0, 0.0), 200.0, float(rng.uniform(2, 3))))
     p.append(_boat(rng, (0.0, -40.0), (0.0, 1.0), 80.0, float(rng.uniform(1.0, 1.5))))
-    usv = ((-12.0, -25.0), (-12.0, 45.0), (12.0, 45.0), (12.0, -20.0), (72.0, -20.0), (72.0, 45.0),
-           (90.0, 45.0), (90.0, -35.0), (-85.0, -35.0), (-85.0, 15.0), (-62.0, 15.0), (-62.0, -25.0))
-    auvs = (((-20.0, -15.0), (-20.0, 40.0), (20.0, 40.0), (20.0, -15.0)),
-            ((66.0, 48.0), (66.0, -12.0), (82.0, -12.0), (82.0, 48.0)),
-            ((-88.0, -25.0), (-88.0, 12.0), (-60.0, 12.0), (-60.0, -25.0)))
+    usv = (
+        (-12.0, -25.0),
+        (-12.0, 45.0),
+        (12.0, 45.0),
+        (12.0, -20.0),
+        (72.0, -20.0),
+        (72.0, 45.0),
+        (90.0, 45.0),
+        (90.0, -35.0),
+        (-85.0, -35.0),
+        (-85.0, 15.0),
+        (-62.0, 15.0),
+        (-62.0, -25.0),
+    )
+    auvs = (
+        ((-20.0, -15.0), (-20.0, 40.0), (20.0, 40.0), (20.0, -15.0)),
+        ((66.0, 48.0), (66.0, -12.0), (82.0, -12.0), (82.0, 48.0)),
+        ((-88.0, -25.0), (-88.0, 12.0), (-60.0, 12.0), (-60.0, -25.0)),
+    )
     return World("harbor", seed, depth, tuple(p), (-110.0, -60.0, 110.0, 100.0), usv, auvs)
 
 
@@ -190,15 +272,21 @@ def _grown(p: Prism, depth: float, rng: np.random.Generator) -> list[Prism]:
     growth = float(rng.uniform(0.05, 0.15)) if p.kind == "piling" else float(rng.uniform(0.1, 0.3))
     f = p.footprint
     below = Circle(f.cx, f.cy, f.r + growth)
-    return [replace(p, z_bottom=-0.3), replace(p, footprint=below, z_bottom=-depth - _BURIED_M, z_top=-0.3,
-                                               reflectivity=30.0, sonar_strength=p.sonar_strength * 1.3)]
+    return [
+        replace(p, z_bottom=-0.3),
+        replace(
+            p, footprint=below, z_bottom=-depth - _BURIED_M, z_top=-0.3, reflectivity=30.0, sonar_strength=p.sonar_strength * 1.3
+        ),
+    ]
 
 
 def _tapered(p: Prism, draft_m: float, waterline_m: float) -> list[Prism]:
     """A hull: its full footprint from just below the water up, then two narrower tiers down to the draft."""
-    return [replace(p, z_bottom=-waterline_m),
-            replace(p, footprint=shrink(p.footprint, 0.85), z_bottom=-0.55 * draft_m, z_top=-waterline_m),
-            replace(p, footprint=shrink(p.footprint, 0.6), z_bottom=-draft_m, z_top=-0.55 * draft_m)]
+    return [
+        replace(p, z_bottom=-waterline_m),
+        replace(p, footprint=shrink(p.footprint, 0.85), z_bottom=-0.55 * draft_m, z_top=-waterline_m),
+        replace(p, footprint=shrink(p.footprint, 0.6), z_bottom=-draft_m, z_top=-0.55 * draft_m),
+    ]
 
 
 def _seawall(p: Prism, depth: float, rng: np.random.Generator) -> list[Prism]:
@@ -214,8 +302,17 @@ def _seawall(p: Prism, depth: float, rng: np.random.Generator) -> list[Prism]:
         xs.append(min(float(x1), xs[-1] + float(rng.uniform(35.0, 70.0))))
     for a, b in zip(xs[:-1], xs[1:], strict=False):
         if rng.uniform() < 0.5:
-            out.append(replace(p, footprint=rect(a, y0, b, y1), z_bottom=-depth - _BURIED_M, reflectivity=STEEL[0],
-                               sonar_strength=STEEL[1], steel=True, kind="sheet_pile"))
+            out.append(
+                replace(
+                    p,
+                    footprint=rect(a, y0, b, y1),
+                    z_bottom=-depth - _BURIED_M,
+                    reflectivity=STEEL[0],
+                    sonar_strength=STEEL[1],
+                    steel=True,
+                    kind="sheet_pile",
+                )
+            )
             continue
         out.append(replace(p, footprint=rect(a, y0, b, y1), z_bottom=1.0))
         slope = math.radians(float(rng.uniform(35.0, 45.0)))
@@ -223,8 +320,17 @@ def _seawall(p: Prism, depth: float, rng: np.random.Generator) -> list[Prism]:
         for z_top in tops:
             reach = (1.0 - z_top) / math.tan(slope)
             ya, yb = sorted((face, face + toward_water * reach))
-            out.append(Prism("riprap", rect(a, ya, b, yb), -depth - _BURIED_M, float(z_top), reflectivity=ROCK[0],
-                             sonar_strength=ROCK[1], bottom=True))
+            out.append(
+                Prism(
+                    "riprap",
+                    rect(a, ya, b, yb),
+                    -depth - _BURIED_M,
+                    float(z_top),
+                    reflectivity=ROCK[0],
+                    sonar_strength=ROCK[1],
+                    bottom=True,
+                )
+            )
     return out
 
 
@@ -237,9 +343,20 @@ def _above_water_fittings(p: Prism, rng: np.random.Generator) -> list[Prism]:
         for y in np.arange(y0 + 3.0, y1 - 2.0, float(rng.uniform(6.0, 9.0))):
             out.append(_prism("fender", Circle(float(x_side + sgn * 0.3), float(y), 0.3), 0.2, max(p.z_top - 0.2, 0.6), RUBBER))
         if p.z_top - p.z_bottom < 3.0:  # a deck: railings along its edges
-            out.append(_prism("railing", rect(float(x_side) - 0.05 if sgn < 0 else float(x_side) - 0.1, y0 + 1.0,
-                                              float(x_side) + 0.1 if sgn < 0 else float(x_side) + 0.05, y1 - 1.0),
-                              p.z_top, p.z_top + 1.0, STEEL))
+            out.append(
+                _prism(
+                    "railing",
+                    rect(
+                        float(x_side) - 0.05 if sgn < 0 else float(x_side) - 0.1,
+                        y0 + 1.0,
+                        float(x_side) + 0.1 if sgn < 0 else float(x_side) + 0.05,
+                        y1 - 1.0,
+                    ),
+                    p.z_top,
+                    p.z_top + 1.0,
+                    STEEL,
+                )
+            )
     xl = float(rng.uniform(x0 + 1.0, x1 - 1.0))  # the ladder hangs from the southern (seaward) end
     out.append(_prism("ladder", rect(xl - 0.25, y0 - 0.15, xl + 0.25, y0), 0.0, p.z_top, STEEL))
     return out
@@ -252,8 +369,11 @@ def _floating_dock(p: Prism) -> list[Prism]:
     out = [replace(p, z_bottom=0.05)]
     xc = (x0 + x1) / 2
     for y in np.arange(y0 + 1.5, y1 - 0.5, 3.0):
-        out.append(_prism("pontoon", rect(xc - 0.4 * (x1 - x0), float(y) - 0.6, xc + 0.4 * (x1 - x0), float(y) + 0.6),
-                          -0.6, 0.05, PLASTIC))
+        out.append(
+            _prism(
+                "pontoon", rect(xc - 0.4 * (x1 - x0), float(y) - 0.6, xc + 0.4 * (x1 - x0), float(y) + 0.6), -0.6, 0.05, PLASTIC
+            )
+        )
     return out
 
 
@@ -284,8 +404,17 @@ def _clutter(world: World, rng: np.random.Generator, seabed_grad: tuple[float, f
             fp: Footprint = _rock(rng, float(xy[0]), float(xy[1]), float(rng.uniform(0.3, 1.0)))
             h, mat = float(rng.uniform(0.2, 0.8)), ROCK
         elif kind == "debris":
-            fp, h, mat = box(float(xy[0]), float(xy[1]), float(rng.uniform(0.8, 2.5)), float(rng.uniform(0.3, 1.0)),
-                             float(rng.uniform(0, math.pi))), float(rng.uniform(0.2, 0.6)), STEEL
+            fp, h, mat = (
+                box(
+                    float(xy[0]),
+                    float(xy[1]),
+                    float(rng.uniform(0.8, 2.5)),
+                    float(rng.uniform(0.3, 1.0)),
+                    float(rng.uniform(0, math.pi)),
+                ),
+                float(rng.uniform(0.2, 0.6)),
+                STEEL,
+            )
         else:
             fp, h, mat = Circle(float(xy[0]), float(xy[1]), 0.35), 0.25, RUBBER
         out.append(_prism(kind, fp, z0 - 0.5, z0 + h, mat, bottom=True))
@@ -306,8 +435,9 @@ def field_world(world: World, seed: int) -> World:
             out.append(replace(p, z_bottom=-depth - _BURIED_M))
         elif p.kind == "hull":
             out += _tapered(p, float(rng.uniform(1.0, 4.0)), 0.3)
-            out += [_prism("fender", Circle(float(x), float(y), 0.4), 0.3, 1.5, RUBBER)
-                    for x, y in p.footprint.array()[[0, 1, -1]]]  # type: ignore[union-attr]
+            out += [
+                _prism("fender", Circle(float(x), float(y), 0.4), 0.3, 1.5, RUBBER) for x, y in p.footprint.array()[[0, 1, -1]]
+            ]  # type: ignore[union-attr]
         elif p.kind == "boat":
             out += _tapered(p, -p.z_bottom, 0.1)
         elif p.kind == "floating_dock":
