@@ -13,10 +13,10 @@ import pytest
 from drivers.record import Recorder
 from drivers.replay import ReplaySource
 from drivers.source import RawMessage
-from onboard_auv.pipeline import AuvPipeline
 from onboard_usv.outputs import read_tum
 from onboard_usv.pipeline import UsvPipeline
 from protocol.errors import WaterlineError
+from tests.helpers.missions import usv_units
 from tools.config import WaterlineConfig
 from tools.live_run import run_usv
 from tools.mission_replay import run_replay
@@ -26,16 +26,7 @@ from tools.play import Player, targets_from_config
 @pytest.fixture(scope="module")
 def usv_recording(short_mission: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[RawMessage]]:
     """What ``usv run --record`` keeps: the USV's sensors and the AUV frames its modem heard (0.5 s late)."""
-    cfg = WaterlineConfig()
-    src = ReplaySource([short_mission])
-    auv = AuvPipeline("auv1", 1, src.info, cfg.auv, cfg.frames)
-    units: list[RawMessage] = []
-    for msg in src:
-        if msg.robot == "usv":
-            units.append(msg)
-        else:
-            units += [RawMessage("/usv/modem/rx", f.data, f.log_time + 500_000_000) for f in auv.process(msg)]
-    units.sort(key=lambda m: m.log_time)
+    units, src = usv_units(short_mission, WaterlineConfig())
     path = tmp_path_factory.mktemp("usv_rec") / "usv.mcap"
     with Recorder(
         path, {"usv": "usv", "auv1": "auv"}, {k: v for k, v in src.info.extrinsics.items() if k.startswith("usv.")}

@@ -9,26 +9,10 @@ from pathlib import Path
 import numpy as np
 
 from drivers.record import Recorder
-from drivers.replay import ReplaySource
-from drivers.source import RawMessage
-from onboard_auv.pipeline import AuvPipeline
 from onboard_usv.pipeline import UsvPipeline
+from tests.helpers.missions import usv_units
 from tools.config import WaterlineConfig
 from tools.live_run import resume_from
-
-
-def _usv_units(mission: Path, cfg: WaterlineConfig) -> tuple[list[RawMessage], ReplaySource]:
-    """What the USV's recorder would hold: its own sensors plus the AUV frames it received."""
-    src = ReplaySource([mission])
-    auv = AuvPipeline("auv1", 1, src.info, cfg.auv, cfg.frames)
-    units = []
-    for msg in src:
-        if msg.robot == "usv":
-            units.append(msg)
-        else:
-            units += [RawMessage("/usv/modem/rx", f.data, f.log_time + 500_000_000) for f in auv.process(msg)]
-    units.sort(key=lambda m: m.log_time)
-    return units, src
 
 
 def _final(pipe: UsvPipeline) -> tuple[int, dict[str, int], np.ndarray]:
@@ -39,7 +23,7 @@ def _final(pipe: UsvPipeline) -> tuple[int, dict[str, int], np.ndarray]:
 
 def test_restarted_usv_resumes_from_its_own_recording(short_mission: Path, tmp_path: Path) -> None:
     cfg = WaterlineConfig()
-    units, src = _usv_units(short_mission, cfg)
+    units, src = usv_units(short_mission, cfg)
     ids = {1: "auv1"}
     whole = UsvPipeline("usv", src.info, cfg.usv, cfg.frames, ids)
     for m in units:
@@ -65,7 +49,7 @@ def test_background_loop_closure_gives_the_inline_result_and_never_holds_up_the_
     cfg = WaterlineConfig()
     kf = cfg.usv.keyframes.model_copy(update={"translation_m": 0.3, "min_interval_s": 0.2})  # many USV keyframes
     cfg = cfg.model_copy(update={"usv": cfg.usv.model_copy(update={"keyframes": kf})})
-    units, src = _usv_units(short_mission, cfg)
+    units, src = usv_units(short_mission, cfg)
     ids = {1: "auv1"}
     inline = UsvPipeline("usv", src.info, cfg.usv, cfg.frames, ids)
     for m in units:

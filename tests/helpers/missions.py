@@ -3,6 +3,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
+
+from drivers.replay import ReplaySource
+from drivers.source import RawMessage
+from onboard_auv.pipeline import AuvPipeline
+from tools.config import WaterlineConfig
 
 # a lossy, duplicating, reordering and corrupting acoustic link (``replay.link`` overrides)
 FAULTS = {"loss": 0.3, "dup": 0.1, "reorder": 0.1, "bitflip": 0.1}
@@ -23,3 +29,18 @@ class SimMission:
 
 # harbour, seed 0, 90 s, one AUV: it passes the quay the USV scans and merges after about 80 s
 MERGING_MISSION = SimMission("harbor", 0, 90.0, 1)
+
+
+def usv_units(mission: Path, cfg: WaterlineConfig, delay_ns: int = 500_000_000) -> tuple[list[RawMessage], ReplaySource]:
+    """What the USV's recorder would hold of a one-AUV mission of one clock: its own sensors plus the frames
+    the AUV's pipeline sends, heard ``delay_ns`` later as ``/usv/modem/rx``; in log-time order."""
+    src = ReplaySource([mission])
+    auv = AuvPipeline("auv1", 1, src.info, cfg.auv, cfg.frames)
+    units: list[RawMessage] = []
+    for msg in src:
+        if msg.robot == "usv":
+            units.append(msg)
+        else:
+            units += [RawMessage("/usv/modem/rx", f.data, f.log_time + delay_ns) for f in auv.process(msg)]
+    units.sort(key=lambda m: m.log_time)
+    return units, src
