@@ -31,6 +31,7 @@ from protocol.message import KeyframeMessage, SonarGeometry, canonical_covarianc
 from protocol.trajectory import Trajectory
 
 log = logging.getLogger(__name__)
+LOCK_WARN_S = 1.0  # a bottom-lock outage this long is warned of; shorter ones are counted only
 
 
 @dataclass(frozen=True, slots=True)
@@ -94,6 +95,7 @@ class AuvPipeline:
         self.keyframes: list[Keyframe] = []
         self._seq: int | None = None  # from the first keyframe's time, so it stays ahead across reboots
         self._lock_lost_at: float | None = None
+        self._lock_warned = False
         self._last_yaw: float | None = None
         self._blank_run = 0
         self._tx_topic = robot_topic(robot, MODEM_TX)
@@ -136,19 +138,27 @@ class AuvPipeline:
         return self._maybe_keyframe(t)
 
     def _track_lock(self, t: float, valid: bool) -> None:
-        """Count bottom-lock losses and their durations; log when lock is lost and regained."""
+        """Count bottom-lock losses and their durations; warn of an outage once it lasts ``LOCK_WARN_S`` (the
+        pings lost next to structures and over steep seabed are only counted) and when lock comes back."""
         st = self.stats
         if not valid:
             st.dvl_invalid += 1
             if self._lock_lost_at is None:
-                self._lock_lost_at = t
+                self._lock_lost_at, self._lock_warned = t, False
                 st.dvl_lock_losses += 1
-                log.warning("%s: DVL lost bottom lock at t=%.3f; dead reckoning on the IMU and depth only", self.robot, t)
+                log.debug("%s: DVL lost bottom lock at t=%.3f", self.robot, t)
+            elif not self._lock_warned and t - self._lock_lost_at >= LOCK_WARN_S:
+                self._lock_warned = True
+                log.warning(
+                    "%s: DVL lost bottom lock at t=%.3f; dead reckoning on the IMU and depth only", self.robot, self._lock_lost_at
+                )
         elif self._lock_lost_at is not None:
             outage = t - self._lock_lost_at
             st.dvl_longest_outage_s = max(st.dvl_longest_outage_s, outage)
             self._lock_lost_at = None
-            log.warning("%s: DVL regained bottom lock at t=%.3f after %.1f s", self.robot, t, outage)
+            (log.warning if self._lock_warned else log.debug)(
+                "%s: DVL regained bottom lock at t=%.3f after %.1f s", self.robot, t, outage
+            )
 
     def _imu(self, t: float, data: bytes) -> None:
         body = imu_attitude(data, self.imu_extrinsic)
