@@ -35,6 +35,22 @@ def test_a_websocket_client_receives_every_kind_of_snapshot_message(short_missio
     cfg = WaterlineConfig()
     cfg = cfg.model_copy(update={"outputs": cfg.outputs.model_copy(update={"snapshot_s": 0.5})})
     view = LiveView("127.0.0.1", 0)
+    subscribed = threading.Event()
+
+    class AfterTheFirstSnapshot:
+        """The view, holding the replay after its first snapshot until the client has subscribed (a 4 s mission
+        replays in about a second, which could otherwise end before the subscription lands)."""
+
+        port = view.port
+
+        def put(self, msg: Any) -> None:
+            view.put(msg)
+            if msg.topic == "/stats/link":  # the last message of a snapshot
+                subscribed.wait(30)
+
+        def close(self) -> None:
+            view.close()
+
     channels: dict[int, dict[str, Any]] = {}
     received: dict[str, Any] = {}
     decoders = DecoderFactory()
@@ -45,7 +61,7 @@ def test_a_websocket_client_receives_every_kind_of_snapshot_message(short_missio
 
         def replay() -> None:
             try:
-                run_replay([short_mission], tmp_path / "out", cfg, view=[view])
+                run_replay([short_mission], tmp_path / "out", cfg, view=[AfterTheFirstSnapshot()])
             except BaseException as e:  # noqa: BLE001 - reported by the test thread
                 errors.append(e)
 
@@ -61,6 +77,7 @@ def test_a_websocket_client_receives_every_kind_of_snapshot_message(short_missio
                         channels[ch["id"]] = ch
                         subs.append({"id": ch["id"], "channelId": ch["id"]})
                     ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+                    threading.Timer(0.5, subscribed.set).start()  # the server takes the subscription in its own time
                 continue
             assert frame[0] == 0x01  # message data: subscription id, log time, payload
             sub, _t_ns = struct.unpack_from("<IQ", frame, 1)

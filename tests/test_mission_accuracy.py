@@ -30,7 +30,7 @@ def test_merged_auv_rmse_and_closure_precision_on_a_fixed_mission(merging_missio
     cfg = cfg.model_copy(update={"replay": cfg.replay.model_copy(update={"single_robot_baseline": False})})
     out = tmp_path / "run"
     run_replay([merging_mission], out, cfg)
-    r = CliRunner().invoke(app, ["eval", str(out), str(merging_mission)])
+    r = CliRunner().invoke(app, ["eval", str(out), str(merging_mission), "--json"])
     assert r.exit_code == 0, r.output
     ev = json.loads(r.stdout)
     auv = ev["multi_robot"]["auv1"]

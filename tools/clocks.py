@@ -11,6 +11,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from drivers.topics import GROUND_TRUTH
 from protocol.errors import ConfigError
 
 CLOCK_OFFSETS_METADATA = "waterline.clock_offsets"
@@ -77,7 +78,9 @@ class ClockModel:
                 first: dict[str, float] = {}
                 summary = reader.get_summary()
                 for ch in summary.channels.values() if summary else []:
-                    robot = ch.topic.split("/")[1]
+                    robot, _, channel = ch.topic[1:].partition("/")
+                    if channel == GROUND_TRUTH:  # what the replay runs on must not depend on the truth
+                        continue
                     msg = next((m for _, _, m in reader.iter_messages(topics=[ch.topic], log_time_order=True)), None)
                     if msg is not None:
                         first[robot] = min(first.get(robot, float("inf")), msg.log_time * 1e-9)
