@@ -12,16 +12,15 @@ AUV as both (closures of a robot with itself, proposed by the estimate only).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import cast
 
 import gtsam
 import numpy as np
 
+from onboard_usv.candidates import CandidateProposer, Place, SubmapOf
 from onboard_usv.closure import Closure
 from onboard_usv.config import UsvConfig
-from onboard_usv.descriptors import CandidateIndex, range_histogram
 from onboard_usv.graph import MergedGraph
 from onboard_usv.pcm import pcm_select
 from onboard_usv.pcm_incremental import IncrementalPcm
@@ -29,19 +28,6 @@ from onboard_usv.registration import TargetCache, compass_window, register
 from onboard_usv.scheduler import Candidate, RegistrationScheduler
 from protocol.geometry import FloatArray, Pose2, se2_between, wrap_angle
 from protocol.timings import Timings
-
-SubmapOf = Callable[[str, int], FloatArray]
-
-
-@dataclass(frozen=True, slots=True)
-class Place:
-    """A keyframe a closure can attach to: robot (or AUV segment), keyframe index, stamp (s), and the compass yaw
-    (rad, ENU) of its submap's frame when known (an AUV's own frame is north-aligned, so its own yaw)."""
-
-    robot: str
-    index: int
-    stamp: float
-    heading: float | None
 
 
 @dataclass(frozen=True, slots=True)
@@ -87,11 +73,10 @@ class LoopCloser:
         self.graph = graph
         self.submap_of = submap_of
         self.timings = timings
-        self.use_descriptors = use_descriptors
-        self.exclude_window = exclude_window  # self-closures: target places this close in the chain are skipped
         self.places: dict[str, list[Place]] = {target_robot: []}
-        self._target_index = CandidateIndex(cfg.candidates.n_bins)
-        self.index: dict[str, CandidateIndex] = {}  # per source robot
+        self.candidates = CandidateProposer(
+            target_robot, cfg, graph, self.places, submap_of, use_descriptors=use_descriptors, exclude_window=exclude_window
+        )
         self.attempts: list[Attempt] = []
         self.gated: dict[str, list[Attempt]] = {}  # per source robot: attempts that passed the gates
         self.closures: dict[str, list[Closure]] = {}  # ... and their closures (target place -> source place)
@@ -105,71 +90,28 @@ class LoopCloser:
     def add_robot(self, robot: str) -> None:
         """A source robot (or AUV segment; or the target robot itself, for self-closures): its closures and index."""
         self.places.setdefault(robot, [])
-        if robot != self.target_robot:
-            self.index[robot] = CandidateIndex(self.cfg.candidates.n_bins)
+        self.candidates.add_robot(robot)
         self.gated.setdefault(robot, [])
         self.closures.setdefault(robot, [])
         self.kept.setdefault(robot, [])
         self.pcm.setdefault(robot, IncrementalPcm(self.target_robot, robot, self.cfg.pcm))
 
-    def _descriptor(self, submap: FloatArray) -> FloatArray:
-        return range_histogram(submap, self.cfg.candidates.n_bins, self.cfg.candidates.r_max_m)
-
-    def _query(self, index: CandidateIndex, desc: FloatArray) -> list[tuple[int, float]]:
-        return index.query(desc, self.cfg.candidates.k, self.cfg.candidates.max_distance)
-
     def add_target(self, place: Place, now_s: float) -> bool:
         """A new place of the target robot (its submap is ``submap_of(target_robot, pos)``), matched against every
-        source robot's places by descriptor."""
-        targets = self.places[self.target_robot]
-        targets.append(place)
-        if not self.use_descriptors:
-            return False
-        pos = len(targets) - 1
-        desc = self._descriptor(self.submap_of(self.target_robot, pos))
-        self._target_index.add(pos, desc)
-        for robot, index in self.index.items():
-            if len(index):
-                self._offer(robot, [(p, pos, d) for p, d in self._query(index, desc)], now_s)
+        source robot's places."""
+        self.places[self.target_robot].append(place)
+        for robot, pairs in self.candidates.for_target(len(self.places[self.target_robot]) - 1).items():
+            self._offer(robot, pairs, now_s)
         return self._run_due(now_s)
 
     def add_source(self, place: Place, now_s: float) -> bool:
-        """A new place of a source robot: proposed targets by descriptor and, once the frames are joined, by the
-        estimate. A place of the target robot itself is both (self-closures)."""
+        """A new place of a source robot (a place of the target robot itself is both: self-closures)."""
         places = self.places[place.robot]
         places.append(place)
-        pos = len(places) - 1
-        submap = self.submap_of(place.robot, pos)
-        if len(submap) >= self.cfg.candidates.min_sonar_points:  # else too little structure to tell places apart
-            with self.timings.time("candidates"):
-                hits: list[tuple[int, float]] = []
-                if self.use_descriptors and len(self._target_index):
-                    desc = self._descriptor(submap)
-                    self.index[place.robot].add(pos, desc)
-                    hits = self._query(self._target_index, desc)
-                hits += [(t, 0.0) for t in self._nearby(place, pos)]
-            self._offer(place.robot, [(pos, t, d) for t, d in hits], now_s)
+        with self.timings.time("candidates"):
+            pairs = self.candidates.for_source(place, len(places) - 1)
+        self._offer(place.robot, pairs, now_s)
         return self._run_due(now_s)
-
-    def _nearby(self, place: Place, pos: int) -> list[int]:
-        """Once the source and target frames are joined: target places within ``merged_radius`` of the place's
-        estimate, nearest first (up to k). For self-closures, places of the recent window and submaps too small
-        to match are skipped."""
-        if not self.graph.same_frame(place.robot, self.target_robot):
-            return []
-        a = self.graph.pose(place.robot, place.index)
-        targets = self.places[self.target_robot]
-        if place.robot == self.target_robot:
-            small = self.cfg.candidates.min_sonar_points
-            cands = [t for t in range(max(0, pos - self.exclude_window)) if len(self.submap_of(place.robot, t)) >= small]
-        else:
-            cands = list(range(len(targets)))
-        if a is None or not cands:
-            return []
-        xy = self.graph.positions(self.target_robot, [targets[t].index for t in cands])
-        d = np.hypot(xy[:, 0] - a[0], xy[:, 1] - a[1])
-        order = np.argsort(d, kind="stable")[: self.cfg.candidates.k]
-        return [cands[int(o)] for o in order if d[o] <= self.cfg.candidates.merged_radius_m]
 
     def _offer(self, robot: str, pairs: list[tuple[int, int, float]], now_s: float) -> None:
         """Candidate pairs (source position, target position, descriptor distance) to the scheduler."""

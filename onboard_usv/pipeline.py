@@ -16,10 +16,11 @@ from dataclasses import dataclass, field
 from drivers.source import RawMessage, RobotInfo
 from drivers.topics import MODEM_RX
 from onboard_usv.auv_chains import AuvChains, AuvKeyframe, ChainStats
+from onboard_usv.candidates import Place
 from onboard_usv.config import UsvConfig
 from onboard_usv.graph import MergedGraph
 from onboard_usv.lidar_frontend import LidarFrontEnd, UsvKeyframe
-from onboard_usv.loop_closer import Attempt, CloserStats, LoopCloser, Place
+from onboard_usv.loop_closer import Attempt, CloserStats, LoopCloser
 from onboard_usv.scheduler import SchedulerStats
 from onboard_usv.worker import Worker
 from protocol.config import FrameConfig

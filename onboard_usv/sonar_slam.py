@@ -7,9 +7,10 @@ messages the AUV makes, as BRUCE-style single-robot SLAM would run on board.
 
 from __future__ import annotations
 
+from onboard_usv.candidates import Place
 from onboard_usv.config import UsvConfig
 from onboard_usv.graph import MergedGraph
-from onboard_usv.loop_closer import LoopCloser, Place
+from onboard_usv.loop_closer import LoopCloser
 from onboard_usv.sonar import sonar_points
 from onboard_usv.submaps import build_submap
 from protocol.geometry import FloatArray, Pose2
