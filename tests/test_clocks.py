@@ -57,7 +57,9 @@ def test_field_missions_stamp_each_robot_on_its_own_clock(tmp_path: Path) -> Non
     split = sim("waterfront", 3, 1.0, 1, tmp_path / "s.mcap", split=True, cfg=cfg)
     for paths in ([field], split):
         from_files = ClockModel.from_recordings(paths)
-        assert from_files.clocks == model.clocks and from_files.t0_ref_s == pytest.approx(cfg.start_time_unix, abs=1e-6)
+        # from the sensors' first units alone (ground truth is left out): they arrive a few ms after t0, which moves
+        # a 50 ppm clock by well under a microsecond
+        assert from_files.clocks == model.clocks and from_files.t0_ref_s == pytest.approx(cfg.start_time_unix, abs=0.05)
     ideal = sim("waterfront", 3, 1.0, 1, tmp_path / "i.mcap", cfg=cfg.model_copy(update={"realism": "ideal"}))[0]
     meta, first = _first_log_s(ideal)
     assert CLOCK_OFFSETS_METADATA not in meta and set(first.values()) == {cfg.start_time_unix}
