@@ -21,7 +21,6 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from numpy.typing import NDArray
 
 from onboard_usv.registration import (
     PreparedTarget,
@@ -33,9 +32,7 @@ from onboard_usv.registration import (
 from onboard_usv.registration_config import RegistrationConfig
 from onboard_usv.scheduler import Candidate, RegistrationScheduler
 from onboard_usv.submaps import voxel_downsample_2d
-from protocol.geometry import se2_compose, se2_inverse, transform_points_2d, wrap_angle
-
-FloatArray = NDArray[np.float64]
+from protocol.geometry import FloatArray, se2_compose, se2_inverse, transform_points_2d, wrap_angle
 
 SAMPLE = 0.05  # spacing of the dense structure outlines, m
 

@@ -19,9 +19,8 @@ from scipy.spatial.transform import Rotation, Slerp
 from drivers.source import RawMessage, RobotInfo
 from onboard_auv.nav_inputs import dvl_velocity, imu_attitude
 from protocol.errors import WaterlineError
-from protocol.geometry import Extrinsic
+from protocol.geometry import Extrinsic, FloatArray
 
-FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
 

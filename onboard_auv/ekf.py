@@ -40,14 +40,13 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from filterpy.common import Q_continuous_white_noise
 from filterpy.kalman import ExtendedKalmanFilter
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 from scipy.spatial.transform import Rotation
 
 from onboard_auv.ekf_config import EkfConfig
 from protocol.errors import ConfigError
-from protocol.geometry import Extrinsic, wrap_angle
+from protocol.geometry import Extrinsic, FloatArray, wrap_angle
 
-FloatArray = NDArray[np.float64]
 POS, VEL, ATT, RATE = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12)
 _XY_YAW = [0, 1, 8]
 

@@ -10,12 +10,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
 from drivers import nortek, vectornav
-from protocol.geometry import Extrinsic
-
-FloatArray = NDArray[np.float64]
+from protocol.geometry import Extrinsic, FloatArray
 
 
 @dataclass(frozen=True, slots=True)

@@ -25,8 +25,8 @@ from numpy.typing import NDArray
 from scipy import signal
 
 from protocol.errors import WaterlineError
+from protocol.geometry import FloatArray
 
-FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 MAX_PYRAMID_CELLS = 2**28  # keeps the pyramid under 256 MB and its offsets within int32

@@ -6,12 +6,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-from protocol.geometry import transform_points_2d
-
-FloatArray = NDArray[np.float64]
+from protocol.geometry import FloatArray, transform_points_2d
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,6 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
-from numpy.typing import NDArray
 
 from onboard_usv.correlative import (
     ScoreGrids,
@@ -33,10 +32,7 @@ from onboard_usv.icp2d import TargetModel, refine
 from onboard_usv.registration_config import RegistrationConfig
 from onboard_usv.submaps import voxel_downsample_2d
 from protocol.errors import WaterlineError
-from protocol.geometry import transform_points_2d, wrap_angle
-
-FloatArray = NDArray[np.float64]
-Pose2 = tuple[float, float, float]
+from protocol.geometry import FloatArray, Pose2, transform_points_2d, wrap_angle
 
 
 @dataclass(frozen=True)

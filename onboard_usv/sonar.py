@@ -3,12 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
 
 from protocol.contacts import decode_contacts
+from protocol.geometry import FloatArray
 from protocol.message import KeyframeMessage
-
-FloatArray = NDArray[np.float64]
 
 
 def sonar_points(msg: KeyframeMessage) -> FloatArray:

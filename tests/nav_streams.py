@@ -13,13 +13,11 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import NDArray
 
 from drivers import mavlink_depth, nortek, vectornav
 from drivers.source import RawMessage, RobotInfo
-from protocol.geometry import Extrinsic
+from protocol.geometry import Extrinsic, FloatArray
 
-FloatArray = NDArray[np.float64]
 T0_UNIX = 1_700_000_000.0
 ROBOT = "auv1"
 ENU_TO_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])

@@ -19,16 +19,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from drivers.replay import GroundTruthPose, ReplaySource
 from onboard_usv.outputs import read_tum
 from onboard_usv.segments import base_robot
 from protocol.errors import WaterlineError
-from protocol.geometry import se2_between, transform_points_2d, wrap_angle
+from protocol.geometry import FloatArray, se2_between, transform_points_2d, wrap_angle
 from protocol.trajectory import Trajectory
 
-FloatArray = NDArray[np.float64]
 CLOSURE_TOLERANCE_M = 1.0
 CLOSURE_TOLERANCE_RAD = math.radians(5.0)
 

@@ -13,12 +13,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from protocol.geometry import Extrinsic
+from protocol.geometry import Extrinsic, FloatArray
 from tools.sim.config import LidarSimConfig
 from tools.sim.trajectory import Trajectory
 from tools.sim.world import World, plane_distance
 
-FloatArray = NDArray[np.float64]
 BLOCKS, LASERS = 12, 32
 PACKET_PERIOD_S = 12 * 55.296e-6  # single return mode
 

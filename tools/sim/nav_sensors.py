@@ -11,13 +11,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from protocol.geometry import Extrinsic
+from protocol.geometry import Extrinsic, FloatArray
 from tools.sim.config import DepthSimConfig, DvlSimConfig, FieldNavConfig, ImuSimConfig
 from tools.sim.lidar import sensor_poses
 from tools.sim.trajectory import Trajectory, rotations_rpy
 from tools.sim.world import World
 
-FloatArray = NDArray[np.float64]
 GRAVITY = 9.80665
 NORTEK_INVALID_VELOCITY = -32.768
 ENU_TO_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])

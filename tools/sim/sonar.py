@@ -16,13 +16,11 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from protocol.geometry import Extrinsic
+from protocol.geometry import Extrinsic, FloatArray
 from tools.sim.config import SonarSimConfig
 from tools.sim.lidar import sensor_poses
 from tools.sim.trajectory import Trajectory
 from tools.sim.world import World
-
-FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True, slots=True)

@@ -11,13 +11,12 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
 from protocol.errors import ConfigError
+from protocol.geometry import FloatArray
 from tools.sim.config import MotionConfig
 from tools.sim.world import World
 
-FloatArray = NDArray[np.float64]
 _FD_DT = 1e-3  # finite-difference step for velocities and rates (s)
 
 

@@ -16,9 +16,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from protocol.errors import ConfigError
+from protocol.geometry import FloatArray
 from tools.sim.cast_kernel import azimuth_bins, batch_extent, first_hits
 
-FloatArray = NDArray[np.float64]
 _EPS = 1e-12
 _AZIMUTH_BINS = 720  # prisms are binned by azimuth window in 0.5 deg bins
 
