@@ -112,10 +112,12 @@ def _in_reference_order(paths: Sequence[Path], src: ReplaySource, clocks: ClockM
     by_robot: dict[str, list[str]] = {}
     for topic in sorted(recorded_topics(src)):
         by_robot.setdefault(topic.split("/")[1], []).append(topic)
-    streams = [
-        ((clocks.to_reference(robot, m.log_time * 1e-9), k, m) for m in ReplaySource(paths, topics, follow_s))
-        for k, (robot, topics) in enumerate(sorted(by_robot.items()))
-    ]
+
+    def stream(k: int, robot: str, topics: list[str]) -> Iterator[tuple[float, int, RawMessage]]:
+        for m in ReplaySource(paths, topics, follow_s):
+            yield clocks.to_reference(robot, m.log_time * 1e-9), k, m
+
+    streams = [stream(k, robot, topics) for k, (robot, topics) in enumerate(sorted(by_robot.items()))]
     for _, _, m in heapq.merge(*streams, key=lambda e: (e[0], e[1])):
         yield m
 
