@@ -12,6 +12,7 @@ from typer.testing import CliRunner
 from drivers.replay import ReplaySource
 from onboard_usv.outputs import read_tum
 from tests.contract.check_recording import main as check_recording
+from tests.helpers.missions import REPLAY_OUTPUTS
 from tools.cli import app
 
 runner = CliRunner()
@@ -45,15 +46,7 @@ def test_replay_writes_every_output_and_eval_runs(mission: Path, tmp_path: Path)
     out = tmp_path / "run"
     r = runner.invoke(app, ["replay", str(mission), "--out", str(out)])
     assert r.exit_code == 0, r.output
-    for name in (
-        "metrics.json",
-        "closures.json",
-        "map.png",
-        "results.mcap",
-        "trajectories/usv.tum",
-        "trajectories/auv1.tum",
-        "baselines/auv1.dead_reckoning.tum",
-    ):
+    for name in REPLAY_OUTPUTS:
         assert (out / name).is_file(), name
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["keyframes"]["usv"] >= 1 and metrics["scans"] >= 30

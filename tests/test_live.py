@@ -33,6 +33,7 @@ from protocol.frames import Reassembler, fragment
 from protocol.message import decode_message
 from tests.contract.check_recording import main as check_recording
 from tests.helpers.live import ROOT, Cli, free_port, mission_live, units_by_topic, write_config
+from tests.helpers.missions import REPLAY_OUTPUTS
 from tools.cli import app
 from tools.play import Player, targets_from_config
 
@@ -273,15 +274,7 @@ def test_play_auv_run_usv_run_live_end_to_end(mission: Path, tmp_path: Path) -> 
     assert usv_res["messages"] == {"auv1": len(msgs)} and usv_res["scans"] >= 20
     assert check_recording([str(tmp_path / "auv1.mcap"), str(tmp_path / "usv.mcap")]) == 0
     out = tmp_path / "out"
-    for name in (
-        "metrics.json",
-        "closures.json",
-        "map.png",
-        "results.mcap",
-        "trajectories/usv.tum",
-        "trajectories/auv1.tum",
-        "baselines/auv1.dead_reckoning.tum",
-    ):
+    for name in REPLAY_OUTPUTS:
         assert (out / name).is_file(), name
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["auvs"]["auv1"]["keyframes_received"] == len(msgs) and metrics["keyframes"]["usv"] >= 1

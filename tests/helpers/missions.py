@@ -10,6 +10,17 @@ from drivers.source import RawMessage
 from onboard_auv.pipeline import AuvPipeline
 from tools.config import WaterlineConfig
 
+# what a replay (or `usv run --out`) of a one-AUV mission writes, at least
+REPLAY_OUTPUTS = (
+    "metrics.json",
+    "closures.json",
+    "map.png",
+    "results.mcap",
+    "trajectories/usv.tum",
+    "trajectories/auv1.tum",
+    "baselines/auv1.dead_reckoning.tum",
+)
+
 # a lossy, duplicating, reordering and corrupting acoustic link (``replay.link`` overrides)
 FAULTS = {"loss": 0.3, "dup": 0.1, "reorder": 0.1, "bitflip": 0.1}
 
