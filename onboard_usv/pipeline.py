@@ -42,6 +42,7 @@ class UsvResult:
     auv_keyframes: dict[str, list[AuvKeyframe]]
     attempts: list[Attempt]
     kept: dict[str, list[Attempt]]
+    kept_attempts: frozenset[Attempt]  # every segment's kept closures, for membership tests
     gated: dict[str, int]
     scans: int
     chains: ChainStats
@@ -168,6 +169,7 @@ class UsvPipeline:
             auv_keyframes={s: list(c) for s, c in self.auvs.chains.items()},
             attempts=list(self.closer.attempts),
             kept={s: self.closer.kept.get(s, []) for s in segments},
+            kept_attempts=frozenset(a for s in segments for a in self.closer.kept.get(s, [])),
             gated={s: len(self.closer.gated.get(s, [])) for s in segments},
             scans=self.lidar.scans,
             chains=self.auvs.stats,

@@ -67,12 +67,11 @@ def estimate_view(res: UsvResult, o: OutputsConfig) -> EstimateView:
         sonar_points[robot] = (
             np.vstack([np.column_stack((p, np.full(len(p), z))) for p, z in per_kf]) if per_kf else np.zeros((0, 3))
         )
-    kept = {(a.source.robot, a.source.index, a.target.index) for r in auvs for a in res.kept[r]}
     markers, marker_z = [], []
     for att in res.attempts:
         src, tgt = att.source, att.target
         a, b = pose_of.get(src.robot, {}).get(src.index), usv_pose.get(tgt.index)
         if att.gate and a is not None and b is not None and src.robot in res.merged:
-            markers.append(ClosureMarker(a[:2], b[:2], (src.robot, src.index, tgt.index) in kept))
+            markers.append(ClosureMarker(a[:2], b[:2], att in res.kept_attempts))
             marker_z.append(z_of[src.robot].get(src.index, 0.0))
     return EstimateView(usv, trajectories, res.merged, pose_of, lidar_map, sonar_map, sonar_points, markers, marker_z)

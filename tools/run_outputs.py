@@ -91,11 +91,10 @@ def write_outputs(
         write_tum(out_dir / "baselines" / f"{robot}.dead_reckoning.tum", dr)
         if cfg.replay.single_robot_baseline and pipe is not None:
             write_tum(out_dir / "baselines" / f"{robot}.single_robot.tum", _single_robot(robot, pipe, cfg))
-    kept = {(a.source.robot, a.source.index, a.target.index) for r in auvs for a in res.kept[r]}
     closures_out = []
     for att in res.attempts:
         src, tgt = att.source, att.target
-        accepted = (src.robot, src.index, tgt.index) in kept and src.robot in res.merged
+        accepted = att in res.kept_attempts and src.robot in res.merged
         closures_out.append(
             {
                 "robot": src.robot,
