@@ -291,7 +291,10 @@ def pcm_select(closures: Sequence[Closure], chains: Mapping[str, OdometryChain],
         for robot in (c.robot_a, c.robot_b):
             if robot not in chains:
                 raise GraphError(f"no odometry chain for robot {robot!r}")
-        pair = (c.robot_b, c.robot_a) if (c.robot_b, c.robot_a) in groups else (c.robot_a, c.robot_b)
+        # one orientation per pair, whichever order the closures come in: the first-order loop distance is not
+        # exactly invariant under inverting every closure, so the incremental PCM must agree on it
+        ra, rb = sorted((c.robot_a, c.robot_b))
+        pair = (ra, rb)
         groups.setdefault(pair, []).append(k)
 
     odometry_rejected: list[int] = []

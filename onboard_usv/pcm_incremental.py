@@ -69,7 +69,9 @@ class IncrementalPcm:
     one closure at a time. Closures are stored as given; ``kept_indices`` refer to their arrival order."""
 
     def __init__(self, robot_a: str, robot_b: str, cfg: PcmConfig) -> None:
-        self.robot_a, self.robot_b, self.cfg = robot_a, robot_b, cfg
+        # closures are held oriented from the alphabetically first robot, as pcm_select orients each pair
+        self.robot_a, self.robot_b = sorted((robot_a, robot_b))
+        self.cfg = cfg
         self._closures: list[Closure] = []
         self._group: LieGroup | None = None
         self._store: dict[str, np.ndarray] = {}
