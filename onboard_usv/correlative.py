@@ -59,6 +59,7 @@ class SearchProblem:
     ring: IntArray  # (n_pts,) radius ring of each point: rings get their own rotation dilation
     pyramid: NDArray[np.uint8]  # (levels, rings, H, W); level 0 is the likelihood grid
     schedule: IntArray  # (levels, 2): per level, log2 of the translation block and of the rotation block
+    full_turn: bool = False  # the rotations cover the whole turn (rotation indices wrap around)
 
     @property
     def max_score(self) -> int:
@@ -66,13 +67,30 @@ class SearchProblem:
 
 
 @dataclass(frozen=True)
+class Separation:
+    """What makes a pose another peak than the best: a source-centroid position more than `cells` grid cells
+    from the best's in x or in y, or a rotation more than `rotations` steps from the best's. `floor` (of the
+    best's score) is the lowest second peak searched for: below it, none is reported."""
+
+    cells: int
+    rotations: int
+    floor: float
+
+
+@dataclass(frozen=True)
 class SearchResult:
-    """Best discrete pose: source-to-target (x, y, theta), its score in [0, 1], and the nodes scored."""
+    """Best discrete pose: source-to-target (x, y, theta), its score in [0, 1], and the nodes scored.
+
+    second_score: with a `Separation`, the score of the best pose separated from the best (0.0 when none
+    reaches the separation's floor); its ratio to `score` measures how ambiguous the optimum is (1: another
+    place or heading fits as well, as along a straight wall or between repeated piers).
+    """
 
     pose: tuple[float, float, float]
     score: float
     raw_score: int
     nodes: int
+    second_score: float = 0.0
 
 
 def _levels(n: int) -> int:
@@ -197,7 +215,8 @@ def build_problem(
                 pyramid[lvl, k, dst_lo[0] : dst_hi[0], dst_lo[1] : dst_hi[1]] = block[
                     src_lo[0] : src_hi[0], src_lo[1] : src_hi[1]
                 ]
-    return SearchProblem(cell, first * cell, centre, angles, window.n_rot, qx, qy, t_lo, t_hi, ring, pyramid, schedule)
+    full_turn = window.step * window.n_rot >= 2.0 * math.pi - 1e-9
+    return SearchProblem(cell, first * cell, centre, angles, window.n_rot, qx, qy, t_lo, t_hi, ring, pyramid, schedule, full_turn)
 
 
 def _schedule(trans_levels: int, rot_levels: int) -> IntArray:
@@ -264,8 +283,13 @@ def _bounds(problem: SearchProblem, flat: NDArray[np.int32], nodes: IntArray) ->
     return bounds
 
 
-def branch_and_bound(problem: SearchProblem, batch_size: int) -> SearchResult:
-    """Exact maximiser of the discrete objective by best-first branch and bound, expanding nodes in batches."""
+def branch_and_bound(problem: SearchProblem, batch_size: int, separation: Separation | None = None) -> SearchResult:
+    """Exact maximiser of the discrete objective by best-first branch and bound, expanding nodes in batches.
+
+    With `separation`, the search goes on for the best pose separated from the optimum (`SearchResult.
+    second_score`), from the leaves and the pruned nodes of the first search: nodes whose bound is below the
+    separation's floor are never expanded again, nodes wholly within the separation of the optimum not at all.
+    """
     flat = flat_offsets(problem)
     steps = _child_steps(problem.schedule)
     top = len(problem.schedule) - 1
@@ -276,19 +300,60 @@ def branch_and_bound(problem: SearchProblem, batch_size: int) -> SearchResult:
     grid = np.meshgrid(np.full(1, top), r0, x0, y0, indexing="ij")
     nodes = np.column_stack([g.ravel() for g in grid]).astype(np.int64)
     bound = _bounds(problem, flat, nodes)
+    floor = 0.0 if separation is None else separation.floor
+    best, best_node, scored, kept = _search(problem, flat, steps, nodes, bound, batch_size, -1, None, floor)
+    _, rot, tx, ty = best_node.tolist()
+    second = 0
+    if separation is not None and best > 0:
+        low = math.ceil(separation.floor * best)
+        held_nodes, held_bound = (np.concatenate(k) for k in zip(*kept, strict=True))
+        far = ~_within(problem, held_nodes, best_node, separation)
+        held_nodes, held_bound = held_nodes[far], held_bound[far]
+        leaf = held_nodes[:, 0] == 0
+        second = max(int(held_bound[leaf].max(initial=0)), low - 1)
+        second, _, more, _ = _search(
+            problem, flat, steps, held_nodes[~leaf], held_bound[~leaf], batch_size, second, (best_node, separation), 0.0
+        )
+        scored += more
+        second = second if second >= low else 0
+    return SearchResult(_pose(problem, rot, tx, ty), best / problem.max_score, best, scored, second / problem.max_score)
+
+
+def _search(
+    problem: SearchProblem,
+    flat: NDArray[np.int32],
+    steps: list[IntArray],
+    nodes: IntArray,
+    bound: NDArray[np.int32],
+    batch_size: int,
+    best: int,
+    away_from: tuple[IntArray, Separation] | None,
+    keep_ratio: float,
+) -> tuple[int, IntArray, int, list[tuple[IntArray, NDArray[np.int32]]]]:
+    """Best-first search from `nodes` for the best leaf scoring more than `best` (separated from `away_from`'s
+    node when given): (its score, the leaf, nodes scored, the leaves and pruned nodes whose bound reached
+    `keep_ratio` of the final best; nothing is kept when `keep_ratio` is 0)."""
+    best_node = np.array([0, 0, problem.t_lo[0], problem.t_lo[1]])
     scored = len(bound)
-    best, best_node = -1, np.array([0, 0, problem.t_lo[0], problem.t_lo[1]])
+    kept: list[tuple[IntArray, NDArray[np.int32]]] = []
     while True:
         alive = bound > best
+        if keep_ratio > 0.0 and not alive.all():
+            gone = ~alive & (bound >= keep_ratio * best)
+            kept.append((nodes[gone], bound[gone]))
         nodes, bound = nodes[alive], bound[alive]
         if len(bound) == 0:
             break
         pick = np.zeros(len(bound), bool)
         pick[np.argpartition(-bound, batch_size)[:batch_size] if len(bound) > batch_size else slice(None)] = True
         children = _children(problem, nodes[pick], steps)
+        if away_from is not None:
+            children = children[~_within(problem, children, *away_from)]
         c_bound = _bounds(problem, flat, children)
         scored += len(c_bound)
         leaf = children[:, 0] == 0
+        if keep_ratio > 0.0:
+            kept.append((children[leaf], c_bound[leaf]))
         if leaf.any():
             i = int(np.argmax(np.where(leaf, c_bound, -1)))
             if c_bound[i] > best:
@@ -296,8 +361,25 @@ def branch_and_bound(problem: SearchProblem, batch_size: int) -> SearchResult:
         inner = ~leaf
         nodes = np.concatenate((nodes[~pick], children[inner]))
         bound = np.concatenate((bound[~pick], c_bound[inner]))
-    _, rot, tx, ty = best_node.tolist()
-    return SearchResult(_pose(problem, rot, tx, ty), best / problem.max_score, best, scored)
+    if keep_ratio > 0.0:
+        kept = [(n[b >= keep_ratio * best], b[b >= keep_ratio * best]) for n, b in kept]
+    kept.append((np.zeros((0, 4), np.int64), np.zeros(0, np.int32)))
+    return best, best_node, scored, kept
+
+
+def _within(problem: SearchProblem, nodes: IntArray, centre: IntArray, separation: Separation) -> NDArray[np.bool_]:
+    """Whether every pose of each node (block of rotations x translations) lies within `separation` of `centre`."""
+    blocks = 2 ** problem.schedule[nodes[:, 0]]
+    tb, rb = blocks[:, 0], blocks[:, 1]
+    s, r = separation.cells, separation.rotations
+    inside = np.ones(len(nodes), bool)
+    for axis in (2, 3):
+        inside &= (nodes[:, axis] >= centre[axis] - s) & (nodes[:, axis] + tb - 1 <= centre[axis] + s)
+    d = nodes[:, 1] - (centre[1] - r)
+    if problem.full_turn:
+        d = np.mod(d, problem.n_rot)
+    inside &= (d >= 0) & (d + rb - 1 <= 2 * r)
+    return inside
 
 
 def _child_steps(schedule: IntArray) -> list[IntArray]:

@@ -81,6 +81,8 @@ class MergedGraph:
         self._closures: dict[tuple[str, str], list[Closure]] = {}
         self._closures_dirty = False
         self._merged: set[str] = set()
+        self.merges: dict[str, int] = {}  # per robot: times it joined the merged frame (a second join is a re-merge)
+        self.unmerges: dict[str, int] = {}  # ... and times it left it (its closures were withdrawn)
         self._active: dict[_FactorKey, gtsam.NonlinearFactor] = {}
         self._new: dict[_FactorKey, gtsam.NonlinearFactor] = {}
         self._gone: set[_FactorKey] = set()
@@ -290,6 +292,7 @@ class MergedGraph:
             g = self._estimate_pose(self.key(c.robot_b, c.index_b)).compose(pose.inverse())
             offset = g.compose(r.poses[c.index_a].inverse())
         self._merged.add(name)
+        self.merges[name] = self.merges.get(name, 0) + 1
         for i in r.indices:
             self._add_value(self.key(name, i), offset.compose(r.poses[i]))
         for a, b in zip(r.indices, r.indices[1:]):
@@ -297,6 +300,8 @@ class MergedGraph:
 
     def _unmerge(self, names: set[str]) -> None:
         self._merged -= names
+        for n in names:
+            self.unmerges[n] = self.unmerges.get(n, 0) + 1
         dropped = {self.key(n, i) for n in names for i in self._robot(n).indices}
         for k in [k for k in (*self._active, *self._new) if k[0] == "odo" and k[1] in names]:
             self._remove_factor(k)

@@ -32,8 +32,8 @@ from protocol.timings import Timings
 
 @dataclass(frozen=True, slots=True)
 class Attempt:
-    """One registration tried: the source place's pose in the target place's frame, its quality, and whether it
-    passed the gates (then PCM decides whether it is kept)."""
+    """One registration tried: the source place's pose in the target place's frame, its quality (as
+    `RegistrationResult` measures it), and whether it passed the gates (then PCM decides whether it is kept)."""
 
     source: Place
     target: Place
@@ -41,6 +41,9 @@ class Attempt:
     overlap: float
     rmse: float
     score: float
+    ambiguity: float
+    conditioning: float
+    target_overlap: float
     gate: bool
     guided: bool
 
@@ -148,7 +151,19 @@ class LoopCloser:
         self.timings.add("registration_global", res.timings.get("global_ms", 0.0))
         self.timings.add("registration_refine", res.timings.get("refine_ms", 0.0))
         gate = res.success and self._heading_agrees(src, tgt, res.pose[2])
-        att = Attempt(src, tgt, res.pose, res.overlap, res.rmse, res.score, gate, guess is not None)
+        att = Attempt(
+            src,
+            tgt,
+            res.pose,
+            res.overlap,
+            res.rmse,
+            res.score,
+            res.ambiguity,
+            res.conditioning,
+            res.target_overlap,
+            gate,
+            guess is not None,
+        )
         self.attempts.append(att)
         if gate:
             self.stats.gate_passed += 1

@@ -53,6 +53,8 @@ class UsvResult:
     timings_ms: dict[str, list[float]]
     held_bytes: dict[str, int] = field(default_factory=dict)
     factor_count: int = 0
+    merges: dict[str, int] = field(default_factory=dict)  # per robot: times it joined the merged frame
+    unmerges: dict[str, int] = field(default_factory=dict)  # ... and left it
 
 
 class UsvPipeline:
@@ -180,4 +182,6 @@ class UsvPipeline:
             timings_ms={k: list(v) for k, v in self.timings.ms.items()},
             held_bytes=self.held_bytes(),
             factor_count=self.graph.factor_count(),
+            merges=dict(self.graph.merges),
+            unmerges=dict(self.graph.unmerges),
         )

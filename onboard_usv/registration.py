@@ -20,10 +20,12 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from onboard_usv.correlative import (
     ScoreGrids,
     SearchWindow,
+    Separation,
     branch_and_bound,
     build_problem,
     exhaustive_search,
@@ -45,7 +47,16 @@ class RegistrationResult:
     overlap: O_s, the fraction of source points with a target point within `overlap_radius` after alignment.
     rmse: RMS distance of the ICP pairs (m). n_points: ICP pairs in the final fit.
     score: global-search score in [0, 1] (mean likelihood of the search points at the grid optimum).
-    success: the overlap gate passed, the fit is well posed and (with a rotation window) its rotation lies in it.
+    ambiguity: the best score of a pose separated from the optimum (`ambiguity_separation_m` / `_deg`) over
+        `score`, in [0, 1]; 0 when no separated pose reaches `ambiguity_floor` of the optimum. Near 1 another
+        place or heading fits as well (repeated structure, or sliding along a straight wall).
+    conditioning: smallest over largest eigenvalue of the translational block of `information`, in [0, 1]
+        (near 0: the fit does not fix the position along one direction).
+    target_overlap: O_t, the fraction of target points near the aligned source (within
+        `target_footprint_m` of a source point) that have a source point within `overlap_radius_m`: the
+        overlap seen from the target (1.0 when no target point is near the source).
+    success: every gate passed (overlap, ambiguity, conditioning, target overlap), the fit is well posed and
+        (with a rotation window) its rotation lies in it.
     rotation_window: the global search covered only a rotation window (compass), not the full turn.
     nodes: branch-and-bound nodes scored by the global search (0 when it did not run): a deterministic
         measure of its cost.
@@ -60,6 +71,9 @@ class RegistrationResult:
     n_points: int
     score: float
     success: bool
+    ambiguity: float = 0.0
+    conditioning: float = 0.0
+    target_overlap: float = 0.0
     rotation_window: bool = False
     nodes: int = 0
     timings: dict[str, float] = field(default_factory=dict)
@@ -275,9 +289,7 @@ def register(
     else:
         prepared = prepare_target(target, cfg)
         timings["prepare_ms"] = prepared.prepare_ms
-    failed = RegistrationResult(
-        initial_guess or (0.0, 0.0, 0.0), np.zeros((3, 3)), 0.0, math.inf, 0, 0.0, False, False, 0, timings
-    )
+    failed = RegistrationResult(initial_guess or (0.0, 0.0, 0.0), np.zeros((3, 3)), 0.0, math.inf, 0, 0.0, False, timings=timings)
     if len(src) < cfg.min_points or prepared.grids is None or prepared.model is None:
         return failed
 
@@ -288,20 +300,33 @@ def register(
         return failed
     windowed = initial_guess is None and rotation_window is not None and window.n_rot < math.ceil(2.0 * math.pi / window.step)
     problem = build_problem(pts, prepared.grids, window, cfg.rotation_rings)
-    found = branch_and_bound(problem, cfg.batch_size) if method == "branch_and_bound" else exhaustive_search(problem)
+    if method == "branch_and_bound":
+        found = branch_and_bound(problem, cfg.batch_size, _separation(cfg, window.step))
+    else:
+        found = exhaustive_search(problem)
     t1 = time.perf_counter()
 
     model = prepared.model
     fit = refine(
         src, model, found.pose, cfg.icp_max_iterations, cfg.icp_tolerance, cfg.max_correspondence_distance_m, cfg.huber_delta_m
     )
-    dist, _ = model.tree.query(transform_points_2d(fit.pose, src), k=1, distance_upper_bound=cfg.overlap_radius_m)
+    aligned = transform_points_2d(fit.pose, src)
+    dist, _ = model.tree.query(aligned, k=1, distance_upper_bound=cfg.overlap_radius_m)
     overlap = float(np.mean(np.isfinite(dist)))
+    target_overlap = _target_overlap(aligned, prepared.points, cfg)
     information = _tangent_information(fit.pose, fit.hessian, max(fit.residual_var, cfg.min_residual_sigma_m**2))
+    conditioning = _conditioning(information)
+    ambiguity = found.second_score / found.score if found.score > 0.0 else 1.0
     t2 = time.perf_counter()
 
     well_posed = fit.n_inliers >= cfg.min_points and bool(np.all(np.isfinite(information)))
     in_window = rotation_window is None or not windowed or rotation_window.contains(fit.pose[2])
+    gates = (
+        overlap >= cfg.overlap_min
+        and (cfg.ambiguity_max is None or ambiguity <= cfg.ambiguity_max)
+        and conditioning >= cfg.conditioning_min
+        and target_overlap >= cfg.target_overlap_min
+    )
     return RegistrationResult(
         pose=fit.pose,
         information=information,
@@ -309,11 +334,46 @@ def register(
         rmse=fit.rmse,
         n_points=fit.n_inliers,
         score=found.score,
-        success=well_posed and overlap >= cfg.overlap_min and in_window,
+        success=well_posed and gates and in_window,
+        ambiguity=ambiguity,
+        conditioning=conditioning,
+        target_overlap=target_overlap,
         rotation_window=windowed,
         nodes=found.nodes,
         timings=timings | {"global_ms": 1e3 * (t1 - t0), "refine_ms": 1e3 * (t2 - t1)},
     )
+
+
+def _separation(config: RegistrationConfig, step_rad: float) -> Separation | None:
+    """The global search's notion of another peak, in its own cells and rotation steps (None: not searched)."""
+    if config.ambiguity_floor is None:
+        return None
+    return Separation(
+        math.ceil(config.ambiguity_separation_m / config.cell_m),
+        math.ceil(math.radians(config.ambiguity_separation_deg) / step_rad),
+        config.ambiguity_floor,
+    )
+
+
+def _target_overlap(aligned: FloatArray, target: FloatArray, config: RegistrationConfig) -> float:
+    """O_t: of the target points within `target_footprint_m` of an aligned source point, those within
+    `overlap_radius_m` of one (1.0 when none is near)."""
+    lo, hi = aligned.min(axis=0) - config.target_footprint_m, aligned.max(axis=0) + config.target_footprint_m
+    near = target[np.all((target >= lo) & (target <= hi), axis=1)]
+    if len(near) == 0:
+        return 1.0
+    dist, _ = cKDTree(aligned).query(near, k=1, distance_upper_bound=config.target_footprint_m)
+    seen = np.isfinite(dist)
+    return float(np.mean(dist[seen] <= config.overlap_radius_m)) if seen.any() else 1.0
+
+
+def _conditioning(information: FloatArray) -> float:
+    """Smallest over largest eigenvalue of the translational 2x2 block (0.0 when not finite or not positive)."""
+    block = information[:2, :2]
+    if not np.all(np.isfinite(block)):
+        return 0.0
+    ev = np.linalg.eigvalsh(0.5 * (block + block.T))
+    return float(ev[0] / ev[1]) if ev[1] > 0.0 and ev[0] > 0.0 else 0.0
 
 
 def _tangent_information(pose: Pose2, hessian: FloatArray, residual_var: float) -> FloatArray:

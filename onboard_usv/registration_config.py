@@ -144,6 +144,41 @@ class RegistrationConfig(RenamedKeys):
         description="O_min: registrations with O_s below this fail. Lineage: 0.55; on simulated harbour missions wrong "
         "matches (repeated piers) reached O_s 0.94 while correct ones have O_s ~1, so waterline gates at 0.95.",
     )
+    ambiguity_separation_m: float = Field(
+        2.0,
+        gt=0.0,
+        description="A pose of the global search whose source centroid lies more than this many metres (in x or y) from "
+        "the optimum's is another peak (twice the default score_radius_m: the width of a peak of the likelihood).",
+    )
+    ambiguity_separation_deg: float = Field(
+        5.0, gt=0.0, description="... as is a pose rotated more than this many degrees from the optimum."
+    )
+    ambiguity_floor: float | None = Field(
+        0.5,
+        ge=0.0,
+        le=1.0,
+        description="The search for the second peak stops below this fraction of the optimum's score (ambiguity reads 0 "
+        "then); None: no second peak is searched (ambiguity 0 and ambiguity_max unused).",
+    )
+    ambiguity_max: float | None = Field(
+        None,
+        ge=0.0,
+        le=1.0,
+        description="Registrations whose ambiguity (second peak over the optimum) exceeds this fail. None: no gate.",
+    )
+    conditioning_min: float = Field(
+        0.0,
+        ge=0.0,
+        le=1.0,
+        description="Registrations whose translational information has a smaller eigenvalue ratio than this fail "
+        "(degenerate along a straight wall).",
+    )
+    target_footprint_m: float = Field(
+        3.0, gt=0.0, description="O_t counts target points within this many metres of the aligned source (m)."
+    )
+    target_overlap_min: float = Field(
+        0.0, ge=0.0, le=1.0, description="Registrations whose target-side overlap O_t is below this fail."
+    )
     min_points: int = Field(10, ge=3, description="Fewer source or target points than this: no registration.")
     budget_ms_per_s: float = Field(
         200.0,

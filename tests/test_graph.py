@@ -119,8 +119,10 @@ def test_robust_kernel_limits_an_outlier_closure(kernel, solver):
 
 def test_withdrawn_closures_unmerge_and_rebuild():
     graph, _, _, own = _mission(GraphConfig(**EXACT_USV))
+    assert graph.merges == {"auv1": 1} and graph.unmerges == {}
     graph.set_inter_robot("auv1", [])
     stats = graph.update()
+    assert graph.unmerges == {"auv1": 1}
     assert stats.rebuilt and not graph.is_merged("auv1") and stats.values == N
     est = graph.estimate()["auv1"]
     np.testing.assert_allclose(est.xy, [[p.x(), p.y()] for p in own], atol=1e-9)
@@ -128,6 +130,7 @@ def test_withdrawn_closures_unmerge_and_rebuild():
     graph.add_usv_keyframe(N, 5.5 * N, (0.0, 0.0, 0.0))
     graph.set_inter_robot("auv1", [(10, 10, gtsam.Pose2(1, 0, 0), None)])
     assert graph.update().merged == ("auv1", "usv")
+    assert graph.merges == {"auv1": 2} and graph.unmerges == {"auv1": 1}
 
 
 def test_out_of_order_keyframe_splits_odometry():

@@ -254,3 +254,65 @@ def test_heading_gate_moved_into_registration_and_the_old_key_is_read():
     assert UsvConfig.model_validate({"heading_gate_deg": None}).registration.heading_window_deg is None
     with pytest.raises(ValueError, match="both given"):
         UsvConfig.model_validate({"heading_gate_deg": 12.0, "registration": {"heading_window_deg": 10.0}})
+
+
+def _score_maps(problem):
+    """Every discrete pose's raw score, (n_rot, nx, ny), by the same FFT correlation as the exhaustive search."""
+    from scipy import signal
+
+    grid = problem.pyramid[0, 0].astype(np.float64)
+    nx, ny = (problem.t_hi - problem.t_lo + 1).tolist()
+    out = np.zeros((problem.n_rot, nx, ny))
+    for rot in range(problem.n_rot):
+        q = np.column_stack((problem.cells_x[rot], problem.cells_y[rot]))
+        qmin = q.min(axis=0)
+        span = q.max(axis=0) - qmin + 1
+        counts = np.zeros(span)
+        np.add.at(counts, (q[:, 0] - qmin[0], q[:, 1] - qmin[1]), 1.0)
+        x0, y0 = problem.t_lo + qmin
+        window = grid[x0 : x0 + nx + span[0] - 1, y0 : y0 + ny + span[1] - 1]
+        out[rot] = np.rint(signal.correlate(window, counts, mode="valid", method="fft"))
+    return out
+
+
+@pytest.mark.parametrize(("seed", "guided", "turn"), [(1, False, True), (2, False, False), (5, True, False), (6, False, True)])
+def test_the_second_peak_is_the_best_separated_pose(seed, guided, turn):
+    case = make_case(seed)
+    pts = search_points(case.source, CFG)
+    guess = se2_compose(case.truth, (2.0, -1.0, 0.1)) if guided else None
+    window = None if turn else RotationWindow(case.truth[2], math.radians(30.0))
+    problem = correlative.build_problem(pts, _grids(case.target), search_window(pts, case.target, CFG, guess, window))
+    assert problem.full_turn == turn
+    sep = correlative.Separation(3, 4, 0.3)
+    found = correlative.branch_and_bound(problem, CFG.batch_size, sep)
+    plain = correlative.branch_and_bound(problem, CFG.batch_size)
+    assert found.raw_score == plain.raw_score and found.pose == plain.pose
+    scores = _score_maps(problem)
+    rot, ix, iy = np.unravel_index(int(np.argmax(scores)), scores.shape)
+    assert scores[rot, ix, iy] == found.raw_score
+    r, x, y = np.meshgrid(*(np.arange(n) for n in scores.shape), indexing="ij")
+    dr = np.abs(r - rot)
+    if turn:
+        dr = np.minimum(dr, problem.n_rot - dr)
+    near = (dr <= sep.rotations) & (np.abs(x - ix) <= sep.cells) & (np.abs(y - iy) <= sep.cells)
+    second = scores[~near].max()
+    expected = second if second >= math.ceil(sep.floor * found.raw_score) else 0
+    assert round(found.second_score * problem.max_score) == expected
+    assert 0.0 < found.second_score < found.score
+
+
+def test_a_straight_wall_is_ambiguous_and_ill_conditioned():
+    rng = np.random.default_rng(3)
+    wall = np.column_stack([rng.uniform(-40.0, 40.0, 3000), rng.normal(0.0, 0.03, 3000)])
+    part = wall[np.abs(wall[:, 0] - 5.0) < 12.0][::3]
+    source = part + rng.normal(0.0, 0.05, part.shape)
+    cfg = CFG.model_copy(update={"heading_window_deg": 20.0})
+    result = register(source, wall, cfg, rotation_window=RotationWindow(0.0, math.radians(20.0)))
+    assert result.ambiguity > 0.9
+    wall_conditioning = result.conditioning
+    assert wall_conditioning < 0.1
+    corner = np.vstack([wall, np.column_stack([rng.normal(0.0, 0.03, 800), rng.uniform(0.0, 15.0, 800)])])
+    near = corner[np.hypot(corner[:, 0] - 2.0, corner[:, 1] - 3.0) < 12.0][::2]
+    result = register(near, corner, cfg, rotation_window=RotationWindow(0.0, math.radians(20.0)))
+    assert result.success and result.conditioning > 3 * wall_conditioning
+    assert result.ambiguity < 0.9

@@ -406,6 +406,38 @@ def eval_(
 
 @app.command()
 @cli_errors
+def calibrate(
+    runs: Annotated[list[Path], typer.Argument(help="Evaluated replay folders of train missions (closures.json, eval.json).")],
+    precision: Annotated[
+        float, typer.Option("--precision", min=0.0, max=1.0, help="Fraction of gated registrations that must be correct.")
+    ] = 0.9,
+    out: Annotated[Path | None, typer.Option("--out", help="Write the chosen gates as a YAML config here.")] = None,
+) -> None:
+    """Choose the registration gates (overlap, target overlap, ambiguity, conditioning) on train runs.
+
+    Prints the loosest gates whose passed registrations are correct at --precision or better, and what each gate
+    alone passes; PCM then keeps the consistent ones. Use train seeds only and report test seeds.
+    """
+    import yaml
+
+    from tools.gate_calibration import calibrate as choose
+    from tools.gate_calibration import load_attempts
+
+    attempts = load_attempts(runs)
+    chosen = choose(attempts, precision)
+    typer.echo(
+        f"{len(attempts.correct)} global registrations, {int(attempts.correct.sum())} correct; chosen gates pass "
+        f"{chosen.passed_correct} correct and {chosen.passed_wrong} wrong (precision {chosen.precision:.3f}, "
+        f"recall {chosen.recall:.3f})"
+    )
+    text = yaml.safe_dump({"usv": {"registration": chosen.as_config()}}, sort_keys=False)
+    typer.echo(text)
+    if out is not None:
+        out.write_text(text)
+
+
+@app.command()
+@cli_errors
 def demo(
     out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("demo_out"),
     config: Annotated[Path | None, typer.Option("--config", help="YAML config.")] = None,

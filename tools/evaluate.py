@@ -219,6 +219,7 @@ def evaluate_run(out_dir: Path, missions: Sequence[Path]) -> dict[str, Any]:
         result[name] = evaluate_trajectories(est, truth, usv, own_frame=list(est))
     closures = json.loads((out_dir / "closures.json").read_text()) if (out_dir / "closures.json").is_file() else []
     result["loop_closures"] = closure_scores(closures, truth, usv)
+    result["loop_closures"]["correct"] = closure_truth(closures, truth, usv)  # per entry of closures.json
     result["loop_closures"]["per_robot"] = {
         r: closure_scores([c for c in closures if c["robot"] == r], truth, usv) for r in sorted({c["robot"] for c in closures})
     }

@@ -1,0 +1,82 @@
+"""Choosing the registration gates on evaluated runs: the loosest gates at the wanted precision, clear errors."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from onboard_usv.registration_config import RegistrationConfig
+from protocol.errors import WaterlineError
+from tools.cli import EXIT_DATA_ERROR, app
+from tools.gate_calibration import calibrate, load_attempts, sweep
+
+
+def _run(folder: Path, rows: list[tuple[float, float, float, float, bool, bool]]) -> Path:
+    """A replay folder with closures.json (overlap, target overlap, ambiguity, conditioning, guided) and the
+    eval.json labels."""
+    folder.mkdir(parents=True)
+    closures = [
+        {"overlap": o, "target_overlap": t, "ambiguity": a, "conditioning": c, "guided": g, "robot": "auv1"}
+        for o, t, a, c, _, g in rows
+    ]
+    (folder / "closures.json").write_text(json.dumps(closures))
+    (folder / "eval.json").write_text(json.dumps({"loop_closures": {"correct": [ok for *_, ok, _ in rows]}}))
+    return folder
+
+
+def _mixed(tmp_path: Path) -> list[Path]:
+    """Correct registrations are unambiguous and well conditioned at any overlap; wrong ones reach high overlaps
+    but are ambiguous or degenerate; guided ones are left out of the calibration."""
+    rng = np.random.default_rng(1)
+    good = [(float(rng.uniform(0.4, 0.8)), 0.6, float(rng.uniform(0.6, 0.8)), 0.4, True, False) for _ in range(40)]
+    aliased = [(float(rng.uniform(0.4, 0.9)), 0.7, float(rng.uniform(0.9, 1.0)), 0.4, False, False) for _ in range(60)]
+    degenerate = [(float(rng.uniform(0.5, 0.9)), 0.7, 0.7, float(rng.uniform(0.0, 0.04)), False, False) for _ in range(30)]
+    guided = [(0.99, 1.0, 0.1, 0.9, False, True)] * 10
+    return [_run(tmp_path / "a", good[:20] + aliased[:30] + guided), _run(tmp_path / "b", good[20:] + aliased[30:] + degenerate)]
+
+
+def test_the_chosen_gates_pass_every_correct_registration_and_no_wrong_one(tmp_path: Path) -> None:
+    attempts = load_attempts(_mixed(tmp_path))
+    assert len(attempts.correct) == 130 and int(attempts.correct.sum()) == 40
+    chosen = calibrate(attempts, precision=1.0)
+    assert chosen.passed_correct == 40 and chosen.passed_wrong == 0
+    assert 0.8 <= chosen.ambiguity_max < 0.9 and chosen.conditioning_min >= 0.05
+    assert chosen.overlap_min <= 0.4  # the loosest overlap gate: correct ones reach only 0.4
+    RegistrationConfig(**chosen.as_config())  # valid config values
+    # an overlap gate alone cannot separate them
+    alone = [g for g in sweep(attempts) if g.ambiguity_max == 1.0 and g.conditioning_min == 0.0 and g.target_overlap_min == 0.0]
+    assert all(g.precision < 0.5 for g in alone if g.passed_correct == 40)
+
+
+def test_calibrate_command_writes_the_gates_as_config(tmp_path: Path) -> None:
+    runs = _mixed(tmp_path)
+    out = tmp_path / "gates.yaml"
+    r = CliRunner().invoke(app, ["calibrate", *map(str, runs), "--precision", "0.99", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "40 correct" in r.output
+    gates = yaml.safe_load(out.read_text())["usv"]["registration"]
+    assert set(gates) == {"overlap_min", "ambiguity_max", "conditioning_min", "target_overlap_min"}
+
+
+def test_runs_without_labels_or_features_are_refused(tmp_path: Path) -> None:
+    bare = tmp_path / "bare"
+    bare.mkdir()
+    (bare / "closures.json").write_text("[]")
+    with pytest.raises(WaterlineError, match="waterline eval"):
+        load_attempts([bare])
+    old = _run(tmp_path / "old", [(0.9, 0.9, 0.5, 0.5, True, False)])
+    entries = json.loads((old / "closures.json").read_text())
+    del entries[0]["ambiguity"]
+    (old / "closures.json").write_text(json.dumps(entries))
+    with pytest.raises(WaterlineError, match="older replay"):
+        load_attempts([old])
+    wrong_only = _run(tmp_path / "wrong", [(0.9, 0.9, 0.5, 0.5, False, False)])
+    with pytest.raises(WaterlineError, match="no correct registration"):
+        calibrate(load_attempts([wrong_only]), 0.9)
+    r = CliRunner().invoke(app, ["calibrate", str(bare)])
+    assert r.exit_code == EXIT_DATA_ERROR

@@ -1,0 +1,111 @@
+"""Choose the registration's acceptance gates from evaluated runs of train missions.
+
+Each registration a replay tried is in its ``closures.json`` with what the registration measured (overlap O_s,
+target-side overlap O_t, ambiguity, conditioning) and, after ``waterline eval``, whether it matched the truth
+(``eval.json``: ``loop_closures.correct``). ``calibrate`` sweeps the gates over a grid and keeps the loosest
+combination whose gated registrations are still correct at ``precision`` or better on those runs: what passes
+the gates then goes to PCM, which keeps only mutually consistent closures. Run it on train seeds only; the
+chosen values are then reported on test seeds.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from protocol.errors import WaterlineError
+from protocol.geometry import FloatArray
+
+OVERLAP = tuple(np.round(np.arange(0.30, 0.96, 0.05), 2).tolist())
+AMBIGUITY = (*np.round(np.arange(0.60, 0.99, 0.02), 2).tolist(), 1.0)
+CONDITIONING = (0.0, 0.02, 0.05, 0.1, 0.2, 0.3)
+TARGET_OVERLAP = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5)
+
+
+@dataclass(frozen=True, slots=True)
+class Attempts:
+    """The global (unguided) registrations of some runs: their measurements and whether each was correct."""
+
+    overlap: FloatArray
+    target_overlap: FloatArray
+    ambiguity: FloatArray
+    conditioning: FloatArray
+    correct: np.ndarray
+
+
+@dataclass(frozen=True, slots=True)
+class Gates:
+    """One combination of gates and what it passes on the calibration runs."""
+
+    overlap_min: float
+    ambiguity_max: float
+    conditioning_min: float
+    target_overlap_min: float
+    passed_correct: int
+    passed_wrong: int
+    correct: int  # correct registrations in all
+
+    @property
+    def precision(self) -> float:
+        n = self.passed_correct + self.passed_wrong
+        return self.passed_correct / n if n else 1.0
+
+    @property
+    def recall(self) -> float:
+        return self.passed_correct / self.correct if self.correct else 0.0
+
+    def as_config(self) -> dict[str, float]:
+        """The ``usv.registration`` fields these gates set."""
+        return {
+            "overlap_min": self.overlap_min,
+            "ambiguity_max": self.ambiguity_max,
+            "conditioning_min": self.conditioning_min,
+            "target_overlap_min": self.target_overlap_min,
+        }
+
+
+def load_attempts(run_dirs: Sequence[Path]) -> Attempts:
+    """The global registrations of evaluated replay folders (``closures.json`` and ``eval.json`` in each)."""
+    rows: list[tuple[float, float, float, float, bool]] = []
+    for run in run_dirs:
+        closures_path, eval_path = run / "closures.json", run / "eval.json"
+        if not closures_path.is_file() or not eval_path.is_file():
+            raise WaterlineError(f"{run}: want closures.json and eval.json (run `waterline eval` on it first)")
+        closures = json.loads(closures_path.read_text())
+        correct = json.loads(eval_path.read_text())["loop_closures"].get("correct")
+        if correct is None or len(correct) != len(closures):
+            raise WaterlineError(f"{run}: eval.json does not label every closure (re-run `waterline eval`)")
+        for c, ok in zip(closures, correct, strict=True):
+            if "ambiguity" not in c:
+                raise WaterlineError(f"{run}: closures.json lacks the registration's ambiguity (an older replay)")
+            if not c["guided"]:
+                rows.append((c["overlap"], c["target_overlap"], c["ambiguity"], c["conditioning"], bool(ok)))
+    a = np.array(rows, dtype=np.float64).reshape(-1, 5)
+    return Attempts(a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4].astype(bool))
+
+
+def sweep(attempts: Attempts) -> list[Gates]:
+    """Every combination of the grid with what it passes."""
+    out = []
+    n_correct = int(attempts.correct.sum())
+    for o, a, c, t in itertools.product(OVERLAP, AMBIGUITY, CONDITIONING, TARGET_OVERLAP):
+        ok = (attempts.overlap >= o) & (attempts.ambiguity <= a) & (attempts.conditioning >= c) & (attempts.target_overlap >= t)
+        good = int((ok & attempts.correct).sum())
+        out.append(Gates(o, a, c, t, good, int(ok.sum()) - good, n_correct))
+    return out
+
+
+def calibrate(attempts: Attempts, precision: float) -> Gates:
+    """The combination passing the most correct registrations at ``precision`` or better (ties: the fewest wrong,
+    then the loosest overlap gate)."""
+    if not attempts.correct.any():
+        raise WaterlineError("no correct registration among the calibration runs: nothing to calibrate on")
+    fit = [g for g in sweep(attempts) if g.precision >= precision and g.passed_correct > 0]
+    if not fit:
+        raise WaterlineError(f"no combination of gates reaches precision {precision} on these runs")
+    return max(fit, key=lambda g: (g.passed_correct, -g.passed_wrong, -g.overlap_min))
