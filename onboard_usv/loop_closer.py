@@ -170,6 +170,7 @@ class LoopCloser:
             self.gated[robot].append(att)
             # numpy's stubs widen inv's result to floating[Any]; a float64 matrix inverts to float64
             cov = cast(FloatArray, np.linalg.inv(res.information + 1e-9 * np.eye(3)))
+            cov = cov + np.diag(np.square(rc.accuracy_sigmas))
             self.closures[robot].append(Closure(self.target_robot, tgt.index, robot, src.index, gtsam.Pose2(*res.pose), cov))
         return gate
 

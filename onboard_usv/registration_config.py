@@ -179,6 +179,13 @@ class RegistrationConfig(RenamedKeys):
     target_overlap_min: float = Field(
         0.0, ge=0.0, le=1.0, description="Registrations whose target-side overlap O_t is below this fail."
     )
+    accuracy_sigmas: tuple[float, float, float] = Field(
+        (0.0, 0.0, 0.0),
+        description="Sigmas x, y (m) and theta (rad), in the source keyframe's frame, added in quadrature to the ICP "
+        "covariance of every closure (PCM's consistency test; the graph with closure_noise 'information'): the error a "
+        "fit's residuals cannot see (submaps bent by dead reckoning, structures that differ across the waterline). "
+        "`waterline calibrate` prints the spread of correct registrations on train runs.",
+    )
     min_points: int = Field(10, ge=3, description="Fewer source or target points than this: no registration.")
     budget_ms_per_s: float = Field(
         200.0,

@@ -25,7 +25,9 @@ def _run(folder: Path, rows: list[tuple[float, float, float, float, bool, bool]]
         for o, t, a, c, _, g in rows
     ]
     (folder / "closures.json").write_text(json.dumps(closures))
-    (folder / "eval.json").write_text(json.dumps({"loop_closures": {"correct": [ok for *_, ok, _ in rows]}}))
+    errors = [[0.3, -0.2, 0.02] if ok else [5.0, 1.0, 0.3] for *_, ok, _ in rows]
+    labels = {"correct": [ok for *_, ok, _ in rows], "errors": errors}
+    (folder / "eval.json").write_text(json.dumps({"loop_closures": labels}))
     return folder
 
 
@@ -60,7 +62,8 @@ def test_calibrate_command_writes_the_gates_as_config(tmp_path: Path) -> None:
     assert r.exit_code == 0, r.output
     assert "40 correct" in r.output
     gates = yaml.safe_load(out.read_text())["usv"]["registration"]
-    assert set(gates) == {"overlap_min", "ambiguity_max", "conditioning_min", "target_overlap_min"}
+    assert set(gates) == {"overlap_min", "ambiguity_max", "conditioning_min", "target_overlap_min", "accuracy_sigmas"}
+    assert gates["accuracy_sigmas"] == pytest.approx([0.3, 0.2, 0.02])
 
 
 def test_runs_without_labels_or_features_are_refused(tmp_path: Path) -> None:

@@ -415,22 +415,24 @@ def calibrate(
 ) -> None:
     """Choose the registration gates (overlap, target overlap, ambiguity, conditioning) on train runs.
 
-    Prints the loosest gates whose passed registrations are correct at --precision or better, and what each gate
-    alone passes; PCM then keeps the consistent ones. Use train seeds only and report test seeds.
+    Prints the loosest gates whose passed registrations are correct at --precision or better (PCM then keeps the
+    consistent ones) and the correct registrations' error spread (accuracy_sigmas). Use train seeds only and
+    report test seeds.
     """
     import yaml
 
+    from tools.gate_calibration import accuracy_sigmas, load_attempts
     from tools.gate_calibration import calibrate as choose
-    from tools.gate_calibration import load_attempts
 
     attempts = load_attempts(runs)
     chosen = choose(attempts, precision)
+    sigmas = [round(s, 4) for s in accuracy_sigmas(attempts)]
     typer.echo(
         f"{len(attempts.correct)} global registrations, {int(attempts.correct.sum())} correct; chosen gates pass "
         f"{chosen.passed_correct} correct and {chosen.passed_wrong} wrong (precision {chosen.precision:.3f}, "
         f"recall {chosen.recall:.3f})"
     )
-    text = yaml.safe_dump({"usv": {"registration": chosen.as_config()}}, sort_keys=False)
+    text = yaml.safe_dump({"usv": {"registration": chosen.as_config() | {"accuracy_sigmas": sigmas}}}, sort_keys=False)
     typer.echo(text)
     if out is not None:
         out.write_text(text)

@@ -105,17 +105,21 @@ def evaluate_trajectories(
     return out
 
 
-def closure_truth(closures: Sequence[Mapping[str, Any]], truth: Mapping[str, Sequence[GroundTruthPose]], usv: str) -> list[bool]:
-    """Whether each closure's measured pose (AUV keyframe in the USV keyframe's frame) matches the truth."""
-    verdicts = []
-    for c in closures:
+def closure_errors(closures: Sequence[Mapping[str, Any]], truth: Mapping[str, Sequence[GroundTruthPose]], usv: str) -> FloatArray:
+    """(N, 3) error of each closure's measured pose (AUV keyframe in the USV keyframe's frame) against the truth:
+    x, y (m) in the true source keyframe's frame and theta (rad), i.e. the true pose's inverse composed with it."""
+    out = np.zeros((len(closures), 3))
+    for k, c in enumerate(closures):
         ta = truth_at(truth[c["robot"]], np.array([c["auv_stamp"]]))[0]
         tu = truth_at(truth[usv], np.array([c["usv_stamp"]]))[0]
-        rel = se2_between(tuple(tu), tuple(ta))
-        dx, dy = c["pose"][0] - rel[0], c["pose"][1] - rel[1]
-        dth = abs(float(wrap_angle(c["pose"][2] - rel[2])))
-        verdicts.append(math.hypot(dx, dy) <= CLOSURE_TOLERANCE_M and dth <= CLOSURE_TOLERANCE_RAD)
-    return verdicts
+        out[k] = se2_between(se2_between(tuple(tu), tuple(ta)), tuple(c["pose"]))
+    return out
+
+
+def closure_truth(closures: Sequence[Mapping[str, Any]], truth: Mapping[str, Sequence[GroundTruthPose]], usv: str) -> list[bool]:
+    """Whether each closure's measured pose (AUV keyframe in the USV keyframe's frame) matches the truth."""
+    err = closure_errors(closures, truth, usv)
+    return [bool(math.hypot(e[0], e[1]) <= CLOSURE_TOLERANCE_M and abs(e[2]) <= CLOSURE_TOLERANCE_RAD) for e in err]
 
 
 def closure_scores(
@@ -220,6 +224,7 @@ def evaluate_run(out_dir: Path, missions: Sequence[Path]) -> dict[str, Any]:
     closures = json.loads((out_dir / "closures.json").read_text()) if (out_dir / "closures.json").is_file() else []
     result["loop_closures"] = closure_scores(closures, truth, usv)
     result["loop_closures"]["correct"] = closure_truth(closures, truth, usv)  # per entry of closures.json
+    result["loop_closures"]["errors"] = closure_errors(closures, truth, usv).tolist()
     result["loop_closures"]["per_robot"] = {
         r: closure_scores([c for c in closures if c["robot"] == r], truth, usv) for r in sorted({c["robot"] for c in closures})
     }

@@ -2,10 +2,11 @@
 
 Each registration a replay tried is in its ``closures.json`` with what the registration measured (overlap O_s,
 target-side overlap O_t, ambiguity, conditioning) and, after ``waterline eval``, whether it matched the truth
-(``eval.json``: ``loop_closures.correct``). ``calibrate`` sweeps the gates over a grid and keeps the loosest
+(``eval.json``: ``loop_closures.correct`` and ``errors``). ``calibrate`` sweeps the gates over a grid and keeps the loosest
 combination whose gated registrations are still correct at ``precision`` or better on those runs: what passes
 the gates then goes to PCM, which keeps only mutually consistent closures. Run it on train seeds only; the
-chosen values are then reported on test seeds.
+chosen values are then reported on test seeds. ``accuracy_sigmas`` is the spread of the correct registrations'
+errors, the closures' accuracy beyond what the fit's residuals show (``registration.accuracy_sigmas``).
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ class Attempts:
     ambiguity: FloatArray
     conditioning: FloatArray
     correct: np.ndarray
+    errors: FloatArray  # (N, 3) x, y (m), theta (rad) against the truth, in the true source keyframe's frame
 
 
 @dataclass(frozen=True, slots=True)
@@ -71,22 +73,23 @@ class Gates:
 
 def load_attempts(run_dirs: Sequence[Path]) -> Attempts:
     """The global registrations of evaluated replay folders (``closures.json`` and ``eval.json`` in each)."""
-    rows: list[tuple[float, float, float, float, bool]] = []
+    rows: list[tuple[float, ...]] = []
     for run in run_dirs:
         closures_path, eval_path = run / "closures.json", run / "eval.json"
         if not closures_path.is_file() or not eval_path.is_file():
             raise WaterlineError(f"{run}: want closures.json and eval.json (run `waterline eval` on it first)")
         closures = json.loads(closures_path.read_text())
-        correct = json.loads(eval_path.read_text())["loop_closures"].get("correct")
-        if correct is None or len(correct) != len(closures):
+        labels = json.loads(eval_path.read_text())["loop_closures"]
+        correct, errors = labels.get("correct"), labels.get("errors")
+        if correct is None or errors is None or len(correct) != len(closures) or len(errors) != len(closures):
             raise WaterlineError(f"{run}: eval.json does not label every closure (re-run `waterline eval`)")
-        for c, ok in zip(closures, correct, strict=True):
+        for c, ok, err in zip(closures, correct, errors, strict=True):
             if "ambiguity" not in c:
                 raise WaterlineError(f"{run}: closures.json lacks the registration's ambiguity (an older replay)")
             if not c["guided"]:
-                rows.append((c["overlap"], c["target_overlap"], c["ambiguity"], c["conditioning"], bool(ok)))
-    a = np.array(rows, dtype=np.float64).reshape(-1, 5)
-    return Attempts(a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4].astype(bool))
+                rows.append((c["overlap"], c["target_overlap"], c["ambiguity"], c["conditioning"], float(ok), *err))
+    a = np.array(rows, dtype=np.float64).reshape(-1, 8)
+    return Attempts(a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4].astype(bool), a[:, 5:8])
 
 
 def sweep(attempts: Attempts) -> list[Gates]:
@@ -98,6 +101,15 @@ def sweep(attempts: Attempts) -> list[Gates]:
         good = int((ok & attempts.correct).sum())
         out.append(Gates(o, a, c, t, good, int(ok.sum()) - good, n_correct))
     return out
+
+
+def accuracy_sigmas(attempts: Attempts) -> tuple[float, float, float]:
+    """RMS error per axis (x, y m; theta rad) of the correct registrations: their accuracy beyond the fit's own."""
+    err = attempts.errors[attempts.correct]
+    if len(err) == 0:
+        raise WaterlineError("no correct registration among the calibration runs: nothing to calibrate on")
+    rms = np.sqrt(np.mean(err**2, axis=0))
+    return float(rms[0]), float(rms[1]), float(rms[2])
 
 
 def calibrate(attempts: Attempts, precision: float) -> Gates:
