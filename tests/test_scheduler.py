@@ -26,7 +26,16 @@ def cand(auv: int, usv: int, dist: float = 0.5, robot: str = "auv0", auv_v: int 
 
 def result(nodes: int, wall_ms: float = 0.0) -> RegistrationResult:
     return RegistrationResult(
-        (0.0, 0.0, 0.0), np.eye(3), 1.0, 0.1, 100, 0.5, True, True, nodes, {"global_ms": wall_ms, "refine_ms": 0.0}
+        (0.0, 0.0, 0.0),
+        np.eye(3),
+        1.0,
+        0.1,
+        100,
+        0.5,
+        True,
+        rotation_window=True,
+        nodes=nodes,
+        timings={"global_ms": wall_ms, "refine_ms": 0.0},
     )
 
 
