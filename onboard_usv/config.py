@@ -60,6 +60,20 @@ class LidarOdometryConfig(RenamedKeys):
     max_num_iterations: int = Field(500, ge=1, description="KISS-ICP registration.max_num_iterations.")
     convergence_criterion: float = Field(1e-4, gt=0.0, description="KISS-ICP registration.convergence_criterion.")
     max_num_threads: int = Field(0, ge=0, description="KISS-ICP registration.max_num_threads (0 = all cores).")
+    gyro_heading: bool = Field(
+        True,
+        description="Fuse the IMU's integrated yaw rate into each keyframe step's heading (onboard_usv.gyro_heading), "
+        "weighted against graph.odometry_sigmas' theta; without rates in the IMU records the LiDAR's heading stays.",
+    )
+    gyro_bias_deg_per_h: float = Field(
+        10.0,
+        gt=0.0,
+        description="1-sigma gyro bias over a keyframe step (deg/h): the gyro's heading change over dt seconds has "
+        "sigma bias x dt. 10 deg/h is the VN-100's in-run bias stability class, not fitted to a mission.",
+    )
+    gyro_max_gap_s: float = Field(
+        0.5, gt=0.0, description="A gap between IMU rate samples longer than this (s) breaks the integrated heading."
+    )
 
 
 class UsvConfig(BaseModel):

@@ -23,10 +23,11 @@ from drivers.source import RawMessage, RobotInfo
 from drivers.topics import IMU_RAW, VELODYNE_PACKETS
 from drivers.velodyne import RevolutionAssembler, Scan
 from onboard_usv.config import LidarPreprocessConfig, UsvConfig
+from onboard_usv.gyro_heading import GyroYaw, fuse_step
 from onboard_usv.lidar_odometry import LidarOdometry
 from onboard_usv.lidar_preprocess import preprocess_scan, waterline_slice
 from onboard_usv.submaps import build_submap, voxel_downsample_2d
-from protocol.geometry import Extrinsic, FloatArray, Pose2
+from protocol.geometry import Extrinsic, FloatArray, Pose2, se2_between, se2_compose
 from protocol.keyframes import KeyframeSelector
 from protocol.timings import Timings
 
@@ -96,6 +97,9 @@ class LidarFrontEnd:
         self._recent_slices: deque[FloatArray] = deque(maxlen=cfg.submaps.lidar_window + 1)
         self._roll_pitch = (0.0, 0.0)
         self._heading: float | None = None
+        self.gyro = GyroYaw(cfg.odometry.gyro_max_gap_s)
+        # at the last keyframe: the LiDAR odometry's pose, the gyro's (angle, run), the time both refer to
+        self._last_step: tuple[Pose2, tuple[float, int] | None, float] | None = None
         self._packets: list[bytes] = []
         self._packet_times: list[int] = []
 
@@ -114,6 +118,8 @@ class LidarFrontEnd:
                 body = vectornav.body_attitude(att, self.imu_extrinsic)
                 self._roll_pitch = (body.roll, body.pitch)
                 self._heading = body.yaw
+                if body.angular_rate is not None and self.cfg.odometry.gyro_heading:
+                    self.gyro.feed(msg.log_time * 1e-9, body.roll, body.pitch, body.angular_rate)
         return []
 
     def finish(self) -> list[UsvKeyframe]:
@@ -127,14 +133,17 @@ class LidarFrontEnd:
 
     def _scan(self, scan: Scan) -> UsvKeyframe | None:
         t0 = time.perf_counter()
+        times = scan.points[:, 5] if len(scan.points) else np.zeros(1, np.float32)
+        mid_scan_s = 0.5 * float(times.min() + times.max())  # the deskewed scan's pose refers to its middle
         scan = preprocess_scan(to_body(scan, self.lidar_extrinsic), *self._roll_pitch, self.preprocess_cfg)
         pose4 = self.odometry.register(scan)
         self.timings.add("lidar_odometry", (time.perf_counter() - t0) * 1e3)
         self.scans += 1
-        odom = (float(pose4[0, 3]), float(pose4[1, 3]), math.atan2(pose4[1, 0], pose4[0, 0]))
+        lidar = (float(pose4[0, 3]), float(pose4[1, 3]), math.atan2(pose4[1, 0], pose4[0, 0]))
         stamp = scan.stamp_ns * 1e-9
-        if not self.selector.offer(stamp, odom):
+        if not self.selector.offer(stamp, lidar):
             return None
+        odom = self._gyro_aided(lidar, stamp + mid_scan_s)
         cut = waterline_slice(scan.points, self.preprocess_cfg.h_max_m).astype(np.float64)
         self._recent_slices.append(cut)
         slices = list(self._recent_slices)
@@ -144,6 +153,20 @@ class LidarFrontEnd:
         kf = UsvKeyframe(len(self.keyframes), stamp, odom, voxel_downsample_2d(cut, cell), self._heading, submap)
         self.keyframes.append(kf)
         return kf
+
+    def _gyro_aided(self, lidar: Pose2, t_s: float) -> Pose2:
+        """The keyframe's odometry pose: the previous one composed with the LiDAR odometry's step, its heading change
+        fused with the gyro's over the same step (the poses refer to ``t_s``) when both ends lie in one run of rate
+        samples."""
+        gyro = self.gyro.angle_at(t_s)
+        last, self._last_step = self._last_step, (lidar, gyro, t_s)
+        if last is None or not self.keyframes:
+            return lidar
+        step = se2_between(last[0], lidar)
+        if gyro is not None and last[1] is not None and gyro[1] == last[1][1]:
+            sigma = math.radians(self.cfg.odometry.gyro_bias_deg_per_h / 3600.0) * max(t_s - last[2], 0.0)
+            step = fuse_step(step, gyro[0] - last[1][0], self.cfg.graph.odometry_sigmas[2], sigma)
+        return se2_compose(self.keyframes[-1].odom, step)
 
     def held_bytes(self) -> dict[str, int]:
         """Bytes of point data held, by store."""

@@ -160,8 +160,8 @@ def test_closure_scores_by_hand(closure_world: dict[str, list[GroundTruthPose]])
         _closure((3.0, 0.0, 0.12), accepted=False),
         _closure((9.0, 0.0, 0.1), accepted=False),
     ]
-    s = closure_scores(closures, closure_world, "usv")
+    s = closure_scores(closures, closure_truth(closures, closure_world, "usv"))
     assert (s["tried"], s["accepted"], s["accepted_correct"], s["accepted_false"], s["correct_tried"]) == (5, 3, 2, 1, 3)
     assert s["precision"] == pytest.approx(2 / 3) and s["recall"] == pytest.approx(2 / 3)
-    none = closure_scores([], closure_world, "usv")
+    none = closure_scores([], [])
     assert none["precision"] is None and none["recall"] is None

@@ -109,28 +109,34 @@ def closure_errors(closures: Sequence[Mapping[str, Any]], truth: Mapping[str, Se
     """(N, 3) error of each closure's measured pose (AUV keyframe in the USV keyframe's frame) against the truth:
     x, y (m) in the true source keyframe's frame and theta (rad), i.e. the true pose's inverse composed with it."""
     out = np.zeros((len(closures), 3))
+    if not closures:
+        return out
+    tu = truth_at(truth[usv], np.array([c["usv_stamp"] for c in closures]))
+    ta = np.zeros_like(tu)
+    for robot in {c["robot"] for c in closures}:
+        rows = [k for k, c in enumerate(closures) if c["robot"] == robot]
+        ta[rows] = truth_at(truth[robot], np.array([closures[k]["auv_stamp"] for k in rows]))
     for k, c in enumerate(closures):
-        ta = truth_at(truth[c["robot"]], np.array([c["auv_stamp"]]))[0]
-        tu = truth_at(truth[usv], np.array([c["usv_stamp"]]))[0]
-        out[k] = se2_between(se2_between(tuple(tu), tuple(ta)), tuple(c["pose"]))
+        out[k] = se2_between(se2_between(tuple(tu[k]), tuple(ta[k])), tuple(c["pose"]))
     return out
 
 
 def closure_truth(closures: Sequence[Mapping[str, Any]], truth: Mapping[str, Sequence[GroundTruthPose]], usv: str) -> list[bool]:
     """Whether each closure's measured pose (AUV keyframe in the USV keyframe's frame) matches the truth."""
-    err = closure_errors(closures, truth, usv)
-    return [bool(math.hypot(e[0], e[1]) <= CLOSURE_TOLERANCE_M and abs(e[2]) <= CLOSURE_TOLERANCE_RAD) for e in err]
+    return _verdicts(closure_errors(closures, truth, usv))
 
 
-def closure_scores(
-    closures: Sequence[Mapping[str, Any]], truth: Mapping[str, Sequence[GroundTruthPose]], usv: str
-) -> dict[str, Any]:
-    """Precision = correct accepted / accepted; recall = correct accepted / correct among all registrations tried."""
-    ok = closure_truth(closures, truth, usv)
+def _verdicts(errors: FloatArray) -> list[bool]:
+    return [bool(math.hypot(e[0], e[1]) <= CLOSURE_TOLERANCE_M and abs(e[2]) <= CLOSURE_TOLERANCE_RAD) for e in errors]
+
+
+def closure_scores(closures: Sequence[Mapping[str, Any]], correct: Sequence[bool]) -> dict[str, Any]:
+    """Precision = correct accepted / accepted; recall = correct accepted / correct among all registrations tried
+    (``correct``: each closure's verdict, ``closure_truth``)."""
     accepted = [c.get("accepted", False) for c in closures]
-    tp = sum(1 for a, o in zip(accepted, ok, strict=True) if a and o)
+    tp = sum(1 for a, o in zip(accepted, correct, strict=True) if a and o)
     n_acc = sum(accepted)
-    n_true = sum(ok)
+    n_true = sum(correct)
     return {
         "tried": len(closures),
         "accepted": n_acc,
@@ -222,11 +228,16 @@ def evaluate_run(out_dir: Path, missions: Sequence[Path]) -> dict[str, Any]:
         est = _load_dir(out_dir, "baselines", f".{name}.tum")
         result[name] = evaluate_trajectories(est, truth, usv, own_frame=list(est))
     closures = json.loads((out_dir / "closures.json").read_text()) if (out_dir / "closures.json").is_file() else []
-    result["loop_closures"] = closure_scores(closures, truth, usv)
-    result["loop_closures"]["correct"] = closure_truth(closures, truth, usv)  # per entry of closures.json
-    result["loop_closures"]["errors"] = closure_errors(closures, truth, usv).tolist()
+    errors = closure_errors(closures, truth, usv)
+    correct = _verdicts(errors)
+    result["loop_closures"] = closure_scores(closures, correct)
+    result["loop_closures"]["correct"] = correct  # per entry of closures.json
+    result["loop_closures"]["errors"] = errors.tolist()
     result["loop_closures"]["per_robot"] = {
-        r: closure_scores([c for c in closures if c["robot"] == r], truth, usv) for r in sorted({c["robot"] for c in closures})
+        r: closure_scores(
+            [c for c in closures if c["robot"] == r], [ok for c, ok in zip(closures, correct, strict=True) if c["robot"] == r]
+        )
+        for r in sorted({c["robot"] for c in closures})
     }
     (out_dir / "eval.json").write_text(json.dumps(result, indent=2) + "\n")
     write_truth(out_dir, {r: truth[r] for r in src.info.roles})

@@ -1,0 +1,72 @@
+"""Gyro-aided heading for the USV's LiDAR odometry.
+
+The IMU's angular rates, integrated, give the heading change between two keyframes with an error that grows
+only with the gyro's bias over that interval (a VN-100: ~10 deg/h in run), while a LiDAR odometry's heading
+error accumulates per keyframe and grows fastest where the scene is poor (one straight seawall, open water,
+moving hulls). ``GyroYaw`` integrates the yaw rate of the levelled body; ``fuse_step`` combines a keyframe step
+of LiDAR odometry with the gyro's heading change for that step by their variances. The compass's absolute
+heading is not used (near steel it is off by degrees).
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from collections import deque
+
+import numpy as np
+
+from protocol.geometry import FloatArray, Pose2, wrap_angle
+
+
+class GyroYaw:
+    """``feed`` body attitude and FLU rates (rad/s) at host times (s); ``angle_at(t)`` is the integrated yaw (rad)
+    of the body about the world vertical at time t and the run it belongs to. A gap longer than ``max_gap_s``
+    between rate samples starts a new run: angles of different runs are not comparable. The last ``history``
+    samples are held for interpolation."""
+
+    def __init__(self, max_gap_s: float, history: int = 2048) -> None:
+        self.max_gap_s = max_gap_s
+        self._samples: deque[tuple[float, float, float, int]] = deque(maxlen=history)  # t, angle, yaw rate, run
+        self.run = 0
+        self.gaps = 0
+
+    def feed(self, t_s: float, roll_rad: float, pitch_rad: float, rate_flu: FloatArray) -> None:
+        p, q, r = (float(v) for v in np.asarray(rate_flu, dtype=np.float64).reshape(3))
+        # Euler yaw rate of R = Rz Ry Rx from body rates
+        yaw_rate = (q * math.sin(roll_rad) + r * math.cos(roll_rad)) / max(math.cos(pitch_rad), 1e-6)
+        if not self._samples:
+            self._samples.append((t_s, 0.0, yaw_rate, self.run))
+            return
+        t0, angle, rate0, _ = self._samples[-1]
+        if t_s <= t0:
+            return  # out of order or repeated: the integral only moves forward
+        if t_s - t0 > self.max_gap_s:
+            self.run += 1
+            self.gaps += 1
+        else:
+            angle += 0.5 * (yaw_rate + rate0) * (t_s - t0)
+        self._samples.append((t_s, angle, yaw_rate, self.run))
+
+    def angle_at(self, t_s: float) -> tuple[float, int] | None:
+        """(integrated yaw, run) at ``t_s``: interpolated between held samples of one run, or extrapolated by the
+        last rate up to ``max_gap_s`` past the last sample; None outside that or across a gap."""
+        if not self._samples or t_s < self._samples[0][0]:
+            return None
+        t1, a1, w1, run1 = self._samples[-1]
+        if t_s >= t1:
+            return (a1 + w1 * (t_s - t1), run1) if t_s - t1 <= self.max_gap_s else None
+        times = [s[0] for s in self._samples]
+        k = bisect.bisect_right(times, t_s)
+        (ta, aa, _, ra), (tb, ab, _, rb) = self._samples[k - 1], self._samples[k]
+        if ra != rb:
+            return None
+        return aa + (ab - aa) * (t_s - ta) / (tb - ta), ra
+
+
+def fuse_step(step: Pose2, gyro_dyaw_rad: float, odometry_sigma_rad: float, gyro_sigma_rad: float) -> Pose2:
+    """A keyframe step (x, y, theta in the previous keyframe's frame) whose rotation is the variance-weighted
+    mean of the odometry's and the gyro's heading change; its translation is the odometry's."""
+    w = odometry_sigma_rad**2 / (odometry_sigma_rad**2 + gyro_sigma_rad**2)  # the gyro's weight
+    innovation = float(wrap_angle(gyro_dyaw_rad - step[2]))
+    return step[0], step[1], float(wrap_angle(step[2] + w * innovation))
