@@ -82,9 +82,9 @@ class GraphConfig(BaseModel):
         (0.1, 0.1, 0.01), description="Inter-robot (registration) factors when closure_noise is 'fixed'."
     )
     closure_noise: Literal["fixed", "information"] = Field(
-        "fixed",
-        description="'fixed': registration_sigmas for every closure (lineage); "
-        "'information': the information matrix the registration reported.",
+        "information",
+        description="'fixed': registration_sigmas for every closure (lineage); 'information': the covariance the "
+        "closure carries (the registration's fit plus registration.accuracy_sigmas), as PCM tests it.",
     )
     robust_kernel: Literal["none", "huber", "cauchy"] = Field(
         "none", description="Robust kernel on loop-closure factors (odometry and prior stay Gaussian)."

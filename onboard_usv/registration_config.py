@@ -138,11 +138,11 @@ class RegistrationConfig(RenamedKeys):
     )
     overlap_radius_m: float = Field(1.0, gt=0.0, description="O_s counts source points with a target neighbour this close (m).")
     overlap_min: float = Field(
-        0.95,
+        0.9,
         ge=0.0,
         le=1.0,
-        description="O_min: registrations with O_s below this fail. Lineage: 0.55; on simulated harbour missions wrong "
-        "matches (repeated piers) reached O_s 0.94 while correct ones have O_s ~1, so waterline gates at 0.95.",
+        description="O_min: registrations with O_s below this fail. Lineage: 0.55. Chosen with ambiguity_max by "
+        "`waterline calibrate --precision 0.9` on field missions of harbour and bridge, seed 0, 600 s (train seeds).",
     )
     ambiguity_separation_m: float = Field(
         2.0,
@@ -161,10 +161,11 @@ class RegistrationConfig(RenamedKeys):
         "then); None: no second peak is searched (ambiguity 0 and ambiguity_max unused).",
     )
     ambiguity_max: float | None = Field(
-        None,
+        0.92,
         ge=0.0,
         le=1.0,
-        description="Registrations whose ambiguity (second peak over the optimum) exceeds this fail. None: no gate.",
+        description="Registrations whose ambiguity (second peak over the optimum) exceeds this fail (chosen with "
+        "overlap_min on the train seeds). None: no gate.",
     )
     conditioning_min: float = Field(
         0.0,
@@ -180,11 +181,11 @@ class RegistrationConfig(RenamedKeys):
         0.0, ge=0.0, le=1.0, description="Registrations whose target-side overlap O_t is below this fail."
     )
     accuracy_sigmas: tuple[float, float, float] = Field(
-        (0.0, 0.0, 0.0),
+        (0.39, 0.35, 0.035),
         description="Sigmas x, y (m) and theta (rad), in the source keyframe's frame, added in quadrature to the ICP "
         "covariance of every closure (PCM's consistency test; the graph with closure_noise 'information'): the error a "
         "fit's residuals cannot see (submaps bent by dead reckoning, structures that differ across the waterline). "
-        "`waterline calibrate` prints the spread of correct registrations on train runs.",
+        "The RMS error of the correct registrations on the train seeds (`waterline calibrate`).",
     )
     min_points: int = Field(10, ge=3, description="Fewer source or target points than this: no registration.")
     budget_ms_per_s: float = Field(

@@ -18,7 +18,9 @@ def _closure_covariance(accuracy_sigmas: tuple[float, float, float]) -> np.ndarr
     cfg = UsvConfig()
     cfg = cfg.model_copy(
         update={
-            "registration": cfg.registration.model_copy(update={"overlap_min": 0.55, "accuracy_sigmas": accuracy_sigmas}),
+            "registration": cfg.registration.model_copy(
+                update={"overlap_min": 0.55, "ambiguity_max": None, "accuracy_sigmas": accuracy_sigmas}
+            ),
             "candidates": cfg.candidates.model_copy(update={"min_sonar_points": 1}),
         }
     )

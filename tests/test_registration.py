@@ -18,7 +18,7 @@ from onboard_usv.registration_config import RegistrationConfig
 from protocol.errors import WaterlineError
 from protocol.geometry import se2_compose, se2_inverse, transform_points_2d, wrap_angle
 
-CFG = RegistrationConfig(overlap_min=0.55)  # the lineage gate: these scenes carry 20-30 % outliers on purpose
+CFG = RegistrationConfig(overlap_min=0.55, ambiguity_max=None)  # the lineage gate: these scenes carry 20-30 % outliers on purpose
 
 
 def _grids(target):
