@@ -120,3 +120,29 @@ def test_rows_from_timings_and_the_table() -> None:
     table = format_table([row])
     assert table.splitlines()[2] == "| m | case | 4 | 2.5 | 7.9 | 10 | 100 | 40x | 2 MISSED | hits=3 |"
     assert set(MODULES) == {"velodyne", "lidar", "cfar", "compression", "candidates", "registration", "pcm", "graph", "replay"}
+
+
+def test_field_table_rows_from_an_evaluated_run(tmp_path, capsys) -> None:
+    import json
+
+    from benchmarks import field_table
+
+    stats = {"mae": 1.0, "rmse": 1.25, "final": 2.0, "n": 10}
+    ev = {
+        "multi_robot": {
+            "usv": {"self_aligned": stats | {"rmse": 0.5}, "usv_aligned": stats | {"rmse": 0.5}, "in_usv_frame": True},
+            "auv1": {"self_aligned": stats, "usv_aligned": stats | {"rmse": 0.75}, "in_usv_frame": True},
+            "auv2": {"self_aligned": stats, "in_usv_frame": False},
+        },
+        "dead_reckoning": {"auv1": {"self_aligned": stats | {"rmse": 1.5}}, "auv2": {"self_aligned": stats}},
+        "single_robot": {"auv1": {"self_aligned": stats | {"rmse": 1.4}}},
+        "loop_closures": {"per_robot": {"auv1": {"accepted_correct": 9, "accepted": 10}}},
+    }
+    metrics = {"keyframes": {}, "merges": {"auv1": 2}, "unmerges": {"auv1": 1}, "realtime_factor": 0.5}
+    (tmp_path / "eval.json").write_text(json.dumps(ev))
+    (tmp_path / "metrics.json").write_text(json.dumps(metrics))
+    field_table.main([f"harbour s1={tmp_path}"])
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[2] == "| harbour s1 | auv1 | yes | 0.75 | 1.50 | 1.40 | 9/10 | 0.50 | 2 / 1 | 0.50 |"
+    assert lines[3] == "| harbour s1 | auv2 | no | - | 1.25 | - | 0/0 | 0.50 | 0 / 0 | 0.50 |"
+    assert lines[-1].startswith("printed on: ")
