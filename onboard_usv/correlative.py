@@ -411,20 +411,27 @@ def _children(problem: SearchProblem, nodes: IntArray, steps: list[IntArray]) ->
     return out[ok]
 
 
-def exhaustive_search(problem: SearchProblem) -> SearchResult:
-    """Reference: score every (rotation, translation) of the same discrete set (per rotation, one FFT correlation)."""
+def score_map(problem: SearchProblem, rot: int) -> NDArray[np.float64]:
+    """Raw score of every translation of rotation `rot` (translations t_lo..t_hi in cells), one FFT correlation."""
     grid = problem.pyramid[0, 0].astype(np.float64)
+    nx, ny = (problem.t_hi - problem.t_lo + 1).tolist()
+    q = np.column_stack((problem.cells_x[rot], problem.cells_y[rot]))
+    qmin = q.min(axis=0)
+    span = q.max(axis=0) - qmin + 1
+    counts = np.zeros(span)
+    np.add.at(counts, (q[:, 0] - qmin[0], q[:, 1] - qmin[1]), 1.0)
+    x0, y0 = problem.t_lo + qmin
+    window = grid[x0 : x0 + nx + span[0] - 1, y0 : y0 + ny + span[1] - 1]
+    scores: NDArray[np.float64] = np.rint(signal.correlate(window, counts, mode="valid", method="fft"))
+    return scores
+
+
+def exhaustive_search(problem: SearchProblem) -> SearchResult:
+    """Reference: score every (rotation, translation) of the same discrete set (`score_map` per rotation)."""
     nx, ny = (problem.t_hi - problem.t_lo + 1).tolist()
     best, best_node = -1, (0, 0, 0)
     for rot in range(problem.n_rot):
-        q = np.column_stack((problem.cells_x[rot], problem.cells_y[rot]))
-        qmin = q.min(axis=0)
-        span = q.max(axis=0) - qmin + 1
-        counts = np.zeros(span)
-        np.add.at(counts, (q[:, 0] - qmin[0], q[:, 1] - qmin[1]), 1.0)
-        x0, y0 = problem.t_lo + qmin
-        window = grid[x0 : x0 + nx + span[0] - 1, y0 : y0 + ny + span[1] - 1]
-        scores = np.rint(signal.correlate(window, counts, mode="valid", method="fft"))
+        scores = score_map(problem, rot)
         i = int(np.argmax(scores))
         if scores.flat[i] > best:
             ix, iy = np.unravel_index(i, scores.shape)

@@ -257,22 +257,8 @@ def test_heading_gate_moved_into_registration_and_the_old_key_is_read():
 
 
 def _score_maps(problem):
-    """Every discrete pose's raw score, (n_rot, nx, ny), by the same FFT correlation as the exhaustive search."""
-    from scipy import signal
-
-    grid = problem.pyramid[0, 0].astype(np.float64)
-    nx, ny = (problem.t_hi - problem.t_lo + 1).tolist()
-    out = np.zeros((problem.n_rot, nx, ny))
-    for rot in range(problem.n_rot):
-        q = np.column_stack((problem.cells_x[rot], problem.cells_y[rot]))
-        qmin = q.min(axis=0)
-        span = q.max(axis=0) - qmin + 1
-        counts = np.zeros(span)
-        np.add.at(counts, (q[:, 0] - qmin[0], q[:, 1] - qmin[1]), 1.0)
-        x0, y0 = problem.t_lo + qmin
-        window = grid[x0 : x0 + nx + span[0] - 1, y0 : y0 + ny + span[1] - 1]
-        out[rot] = np.rint(signal.correlate(window, counts, mode="valid", method="fft"))
-    return out
+    """Every discrete pose's raw score, (n_rot, nx, ny)."""
+    return np.stack([correlative.score_map(problem, rot) for rot in range(problem.n_rot)])
 
 
 @pytest.mark.parametrize(("seed", "guided", "turn"), [(1, False, True), (2, False, False), (5, True, False), (6, False, True)])
