@@ -51,6 +51,14 @@ class PcmConfig(BaseModel):
         description="A robot pair's maximum clique smaller than this is rejected as a whole (an AUV merges only on "
         "at least this many mutually consistent closures).",
     )
+    min_independent_submaps: int = Field(
+        3,
+        ge=1,
+        description="... and only when the kept closures come from at least this many source submaps that share no "
+        "keyframe (source keyframes more than submaps.sonar_window apart): one sonar submap matched to several "
+        "LiDAR keyframes, or submaps of overlapping windows, repeat one registration hypothesis (an alias of "
+        "evenly spaced pilings is consistent with itself), so they count once.",
+    )
 
 
 class GraphConfig(BaseModel):

@@ -4,7 +4,8 @@ candidates (range-histogram descriptors, and places near the current estimate on
 -> a scheduler that spends at most ``registration.budget_ms_per_s`` of registration per second of mission, best
 candidates first (onboard_usv.scheduler) -> registration (global without a guess, within the compass window when
 both headings are known; around the estimate once joined; each target's score grids built once and cached) ->
-gates (the registration's own, then the compass heading) -> PCM per robot pair -> the graph's closures. The USV runs it with its LiDAR
+gates (the registration's own, then the compass heading) -> PCM per robot pair -> the graph's closures, once a source robot's
+rest on enough independent source submaps (``pcm.min_independent_submaps``). The USV runs it with its LiDAR
 keyframes as targets and the AUV segments as sources; the single-robot sonar SLAM baseline runs it with one
 AUV as both (closures of a robot with itself, proposed by the estimate only).
 """
@@ -202,6 +203,21 @@ class LoopCloser:
                 kept = list(update.kept_indices)
             else:
                 kept = list(pcm_select(closures, chains, self.cfg.pcm).kept_indices)
+        chosen = [closures[k] for k in kept]
+        support = independent_submaps([c.index_b for c in chosen], self.cfg.submaps.sonar_window)
+        if robot != self.target_robot and support < self.cfg.pcm.min_independent_submaps:
+            chosen, kept = [], []  # not enough independent evidence to join the frames (yet)
         self.kept[robot] = [self.gated[robot][k] for k in kept]
-        self.graph.set_closures(self.target_robot, robot, [closures[k] for k in kept])
+        self.graph.set_closures(self.target_robot, robot, chosen)
         return True
+
+
+def independent_submaps(source_indices: list[int], window: int) -> int:
+    """How many of the source keyframes have submaps (keyframes i-window..i) that share no keyframe with each
+    other: the most that can be picked with consecutive picks more than `window` apart (greedy, which is optimal
+    on a line)."""
+    count, last = 0, None
+    for i in sorted(set(source_indices)):
+        if last is None or i - last > window:
+            count, last = count + 1, i
+    return count

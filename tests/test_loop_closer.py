@@ -45,3 +45,46 @@ def test_the_accuracy_floor_is_added_to_the_fit_covariance() -> None:
     floored = _closure_covariance((0.4, 0.3, 0.05))
     np.testing.assert_allclose(floored - plain, np.diag([0.16, 0.09, 0.0025]), atol=1e-12)
     assert np.all(np.linalg.eigvalsh(plain) > 0.0)
+
+
+def test_independent_submaps_share_no_keyframe() -> None:
+    from onboard_usv.loop_closer import independent_submaps
+
+    assert independent_submaps([], 30) == 0
+    assert independent_submaps([45, 45, 45, 45], 30) == 1  # one submap matched to several LiDAR keyframes
+    assert independent_submaps([42, 44, 42], 30) == 1  # overlapping windows
+    assert independent_submaps([10, 41, 72], 30) == 3
+    assert independent_submaps([10, 40, 71, 100], 30) == 2  # 40 shares keyframe 10 with the first submap
+    assert independent_submaps([100, 10, 41], 30) == 3  # order of arrival does not matter
+
+
+def _repeated_hypothesis(min_independent: int) -> LoopCloser:
+    """One sonar submap registered against three LiDAR keyframes at the same place: three mutually consistent
+    closures that are one registration hypothesis."""
+    case = make_case(0)
+    cfg = UsvConfig()
+    cfg = cfg.model_copy(
+        update={
+            "registration": cfg.registration.model_copy(update={"overlap_min": 0.55, "ambiguity_max": None}),
+            "candidates": cfg.candidates.model_copy(update={"min_sonar_points": 1}),
+            "pcm": cfg.pcm.model_copy(update={"min_independent_submaps": min_independent}),
+        }
+    )
+    graph = MergedGraph(cfg.graph, anchor="usv")
+    closer = LoopCloser("usv", cfg, graph, lambda robot, pos: case.target if robot == "usv" else case.source, Timings())
+    closer.add_robot("auv1")
+    for i in range(3):
+        graph.add_usv_keyframe(i, float(i), (0.0, 0.0, 0.0))
+        closer.add_target(Place("usv", i, float(i), None), float(i))
+    graph.add_auv_keyframe("auv1", 0, 3.0, (0.0, 0.0, 0.0))
+    closer.add_source(Place("auv1", 0, 3.0, None), 30.0)
+    graph.update()
+    assert closer.stats.gate_passed == 3
+    return closer
+
+
+def test_one_submap_against_several_lidar_keyframes_does_not_merge() -> None:
+    alone = _repeated_hypothesis(3)
+    assert not alone.graph.is_merged("auv1") and alone.kept["auv1"] == []
+    counted_once = _repeated_hypothesis(1)
+    assert counted_once.graph.is_merged("auv1") and len(counted_once.kept["auv1"]) == 3
