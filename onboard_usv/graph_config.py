@@ -52,7 +52,7 @@ class PcmConfig(BaseModel):
         "at least this many mutually consistent closures).",
     )
     min_independent_submaps: int = Field(
-        3,
+        2,
         ge=1,
         description="... and only when the kept closures come from at least this many source submaps that share no "
         "keyframe (source keyframes more than submaps.sonar_window apart): one sonar submap matched to several "

@@ -9,16 +9,13 @@ from pathlib import Path
 import pytest
 
 from benchmarks.link_faults import compare
-from tests.helpers.missions import FAULTS
-from tools.config import WaterlineConfig
+from tests.helpers.missions import FAULTS, merging_config
 
 pytestmark = pytest.mark.slow
 
 
 def test_rmse_under_link_faults_within_1_5x_of_lossless(merging_mission: Path, tmp_path: Path) -> None:
-    cfg = WaterlineConfig()
-    cfg = cfg.model_copy(update={"replay": cfg.replay.model_copy(update={"single_robot_baseline": False})})
-    rows = compare(merging_mission, tmp_path, FAULTS, base=cfg)
+    rows = compare(merging_mission, tmp_path, FAULTS, base=merging_config())
     (row,) = rows
     print(row)
     assert row["rmse_lossless"] is not None, "the AUV should merge on this mission"

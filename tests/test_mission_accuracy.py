@@ -14,11 +14,11 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
+from tests.helpers.missions import merging_config
 from tools.cli import app
-from tools.config import WaterlineConfig
 from tools.mission_replay import run_replay
 
-# measured on this mission: auv1 RMSE 0.31 m over 15 keyframes in the USV's frame, 14 of 14 accepted closures correct
+# measured on this mission: auv1 RMSE 0.36 m over 15 keyframes in the USV's frame, 18 of 18 accepted closures correct
 RMSE_BOUND_M = 0.6
 MIN_PRECISION = 0.95
 MIN_KEYFRAMES = 10
@@ -26,10 +26,8 @@ MIN_KEYFRAMES = 10
 
 @pytest.mark.slow
 def test_merged_auv_rmse_and_closure_precision_on_a_fixed_mission(merging_mission: Path, tmp_path: Path) -> None:
-    cfg = WaterlineConfig()
-    cfg = cfg.model_copy(update={"replay": cfg.replay.model_copy(update={"single_robot_baseline": False})})
     out = tmp_path / "run"
-    run_replay([merging_mission], out, cfg)
+    run_replay([merging_mission], out, merging_config())
     r = CliRunner().invoke(app, ["eval", str(out), str(merging_mission), "--json"])
     assert r.exit_code == 0, r.output
     ev = json.loads(r.stdout)

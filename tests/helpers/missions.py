@@ -42,6 +42,16 @@ class SimMission:
 MERGING_MISSION = SimMission("harbor", 0, 90.0, 1)
 
 
+def merging_config() -> WaterlineConfig:
+    """The config the merging mission is replayed with: the defaults, except that every source submap counts as
+    independent evidence (``pcm.min_independent_submaps`` 1). The AUV's 15 keyframes over 90 s lie within one
+    sonar window, so no two of its submaps are disjoint and the default rule could not merge it there. No
+    single-robot baseline (the tests do not read it)."""
+    cfg = WaterlineConfig()
+    usv = cfg.usv.model_copy(update={"pcm": cfg.usv.pcm.model_copy(update={"min_independent_submaps": 1})})
+    return cfg.model_copy(update={"usv": usv, "replay": cfg.replay.model_copy(update={"single_robot_baseline": False})})
+
+
 def usv_units(mission: Path, cfg: WaterlineConfig, delay_ns: int = 500_000_000) -> tuple[list[RawMessage], ReplaySource]:
     """What the USV's recorder would hold of a one-AUV mission of one clock: its own sensors plus the frames
     the AUV's pipeline sends, heard ``delay_ns`` later as ``/usv/modem/rx``; in log-time order."""
