@@ -159,3 +159,20 @@ def test_the_shipped_layout_is_the_one_the_code_builds() -> None:
 
     tabs = [t["layout"] for p in panels(layout["layout"]) if p.startswith("Tab!") for t in layout["configById"][p]["tabs"]]
     assert set(panels(layout["layout"])) | set(tabs) == set(layout["configById"])
+
+
+def test_the_rendered_view_draws_the_latest_map_messages(replayed: ReplayResult, tmp_path: Path) -> None:
+    from tools.foxglove.render import main, read_view
+
+    path = replayed.out_dir / "results.mcap"
+    decoded = _decoded(path)
+    view = read_view(path)
+    lidar = _cloud_points(decoded["/map/lidar"][-1][1])
+    assert len(view.clouds["/map/lidar"][0]) == len(lidar)
+    np.testing.assert_allclose(view.clouds["/map/lidar"][0], np.column_stack([lidar["x"], lidar["y"]]))
+    assert "/usv/path" in view.paths and np.all(np.isfinite(view.paths["/usv/path"]))
+    early = read_view(path, at_s=0.0)  # the first snapshot: no more than the end shows
+    assert len(early.clouds.get("/map/lidar", (np.zeros((0, 2)),))[0]) <= len(lidar)
+    out = tmp_path / "view.png"
+    main([str(path), "--out", str(out)])
+    assert out.is_file() and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
