@@ -105,6 +105,16 @@ def _main(
     logging.basicConfig(level=logging.DEBUG if verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
 
 
+# the live view's options, shared by `replay` and `usv run`
+ViewFlag = Annotated[
+    bool,
+    typer.Option(
+        "--view", help="Serve the growing estimate to Foxglove over a WebSocket (needs the view extra: waterline-slam\\[view])."
+    ),
+]
+ViewPort = Annotated[int, typer.Option("--view-port", help="Port of the live view's WebSocket (0: any free port).")]
+
+
 @app.command()
 @cli_errors
 def info(files: Annotated[list[Path], typer.Argument(help="MCAP recordings (any number).")]) -> None:
@@ -326,14 +336,8 @@ def replay(
             help="The USV hears the /<usv>/modem/rx frames as recorded, or a link simulated from the AUV recordings; auto: recorded when the files hold them.",
         ),
     ] = LinkFrom.auto,
-    view: Annotated[
-        bool,
-        typer.Option(
-            "--view",
-            help="Serve the growing estimate to Foxglove over a WebSocket (needs the view extra: waterline-slam\\[view]).",
-        ),
-    ] = False,
-    view_port: Annotated[int, typer.Option("--view-port", help="Port of the live view's WebSocket (0: any free port).")] = 8765,
+    view: ViewFlag = False,
+    view_port: ViewPort = 8765,
 ) -> None:
     """Run every AUV half and the USV half from recordings, the acoustic link as recorded or simulated.
 
@@ -575,14 +579,8 @@ def usv_run(
         list[Path] | None,
         typer.Option("--resume", help="Recording(s) of an earlier, killed run of this USV: replayed first, then live goes on."),
     ] = None,
-    view: Annotated[
-        bool,
-        typer.Option(
-            "--view",
-            help="Serve the growing estimate to Foxglove over a WebSocket (needs the view extra: waterline-slam\\[view]).",
-        ),
-    ] = False,
-    view_port: Annotated[int, typer.Option("--view-port", help="Port of the live view's WebSocket (0: any free port).")] = 8765,
+    view: ViewFlag = False,
+    view_port: ViewPort = 8765,
 ) -> None:
     """Live VLP-32C, IMU and AUV modem frames -> LiDAR odometry, loop closures, PCM, merged graph."""
     from tools.live_run import run_usv
