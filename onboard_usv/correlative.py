@@ -362,7 +362,8 @@ def _search(
         nodes = np.concatenate((nodes[~pick], children[inner]))
         bound = np.concatenate((bound[~pick], c_bound[inner]))
     if keep_ratio > 0.0:
-        kept = [(n[b >= keep_ratio * best], b[b >= keep_ratio * best]) for n, b in kept]
+        low = keep_ratio * best
+        kept = [(n[b >= low], b[b >= low]) for n, b in kept]
     kept.append((np.zeros((0, 4), np.int64), np.zeros(0, np.int32)))
     return best, best_node, scored, kept
 

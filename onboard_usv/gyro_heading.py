@@ -22,13 +22,12 @@ from protocol.geometry import FloatArray, Pose2, wrap_angle
 class GyroYaw:
     """``feed`` body attitude and FLU rates (rad/s) at host times (s); ``angle_at(t)`` is the integrated yaw (rad)
     of the body about the world vertical at time t and the run it belongs to. A gap longer than ``max_gap_s``
-    between rate samples starts a new run: angles of different runs are not comparable. The last ``history``
-    samples are held for interpolation."""
+    between rate samples starts a new run (runs are numbered by the gaps before them, ``gaps``): angles of
+    different runs are not comparable. The last ``history`` samples are held for interpolation."""
 
     def __init__(self, max_gap_s: float, history: int = 2048) -> None:
         self.max_gap_s = max_gap_s
         self._samples: deque[tuple[float, float, float, int]] = deque(maxlen=history)  # t, angle, yaw rate, run
-        self.run = 0
         self.gaps = 0
 
     def feed(self, t_s: float, roll_rad: float, pitch_rad: float, rate_flu: FloatArray) -> None:
@@ -36,17 +35,16 @@ class GyroYaw:
         # Euler yaw rate of R = Rz Ry Rx from body rates
         yaw_rate = (q * math.sin(roll_rad) + r * math.cos(roll_rad)) / max(math.cos(pitch_rad), 1e-6)
         if not self._samples:
-            self._samples.append((t_s, 0.0, yaw_rate, self.run))
+            self._samples.append((t_s, 0.0, yaw_rate, self.gaps))
             return
         t0, angle, rate0, _ = self._samples[-1]
         if t_s <= t0:
             return  # out of order or repeated: the integral only moves forward
         if t_s - t0 > self.max_gap_s:
-            self.run += 1
             self.gaps += 1
         else:
             angle += 0.5 * (yaw_rate + rate0) * (t_s - t0)
-        self._samples.append((t_s, angle, yaw_rate, self.run))
+        self._samples.append((t_s, angle, yaw_rate, self.gaps))
 
     def angle_at(self, t_s: float) -> tuple[float, int] | None:
         """(integrated yaw, run) at ``t_s``: interpolated between held samples of one run, or extrapolated by the

@@ -160,7 +160,7 @@ class LidarFrontEnd:
         samples."""
         gyro = self.gyro.angle_at(t_s)
         last, self._last_step = self._last_step, (lidar, gyro, t_s)
-        if last is None or not self.keyframes:
+        if last is None:  # the first keyframe
             return lidar
         step = se2_between(last[0], lidar)
         if gyro is not None and last[1] is not None and gyro[1] == last[1][1]:
