@@ -51,8 +51,13 @@ def main(argv: list[str]) -> None:
         label, _, path = arg.partition("=")
         for row in rows(label, Path(path)):
             print(row)
+    print(f"\nprinted on: {machine()}")
+
+
+def machine() -> str:
+    """The CPU model, its core count and the Python version, for the line under a printed table."""
     cpu = next((ln.split(":", 1)[1].strip() for ln in _cpuinfo() if ln.startswith("model name")), platform.machine())
-    print(f"\nprinted on: {cpu}, {os.cpu_count()} CPUs, Python {platform.python_version()}")
+    return f"{cpu}, {os.cpu_count()} CPUs, Python {platform.python_version()}"
 
 
 def _cpuinfo() -> list[str]:

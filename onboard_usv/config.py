@@ -60,6 +60,21 @@ class LidarOdometryConfig(RenamedKeys):
     max_num_iterations: int = Field(500, ge=1, description="KISS-ICP registration.max_num_iterations.")
     convergence_criterion: float = Field(1e-4, gt=0.0, description="KISS-ICP registration.convergence_criterion.")
     max_num_threads: int = Field(0, ge=0, description="KISS-ICP registration.max_num_threads (0 = all cores).")
+    static_confirm_s: float = Field(
+        10.0,
+        ge=0.0,
+        le=120.0,
+        description="A voxel (voxel_size_m) of the odometry frame must have held returns without a gap for this long "
+        "(s) before its points enter the odometry's local map and the loop-closure submaps "
+        "(onboard_usv.static_voxels): longer than a moving hull takes to pass over one spot (a 9 m hull at 1 m/s "
+        "takes about 10 s), so boats never become map or registration targets. 0 keeps every point.",
+    )
+    static_gap_s: float = Field(
+        1.0,
+        gt=0.0,
+        le=30.0,
+        description="A voxel not hit for longer than this (s) starts its static confirmation again.",
+    )
     gyro_heading: bool = Field(
         True,
         description="Fuse the IMU's integrated yaw rate into each keyframe step's heading (onboard_usv.gyro_heading), "

@@ -1,8 +1,8 @@
 """The USV's LiDAR front end: VLP-32C packets and VN-100 attitude in, keyframes with their LiDAR submaps out.
 
 packets -> revolutions -> body frame -> levelled, waterline-cropped scans -> KISS-ICP -> keyframes, each with a
-2-D slice near the waterline; the newest keyframe's submap stacks the slices of the ``submaps.lidar_window``
-keyframes before it. The LiDAR's height above the water is its extrinsic's z: a USV's body origin lies on the
+2-D slice near the waterline of the points on voxels confirmed static (moving boats left out); the newest
+keyframe's submap stacks the slices of the ``submaps.lidar_window`` keyframes before it. The LiDAR's height above the water is its extrinsic's z: a USV's body origin lies on the
 water plane (docs/RECORDING.md).
 """
 
@@ -144,7 +144,8 @@ class LidarFrontEnd:
         if not self.selector.offer(stamp, lidar):
             return None
         odom = self._gyro_aided(lidar, stamp + mid_scan_s)
-        cut = waterline_slice(scan.points, self.preprocess_cfg.h_max_m).astype(np.float64)
+        static = scan.points[self.odometry.static_mask(scan.points, pose4, scan.stamp_ns)]
+        cut = waterline_slice(static, self.preprocess_cfg.h_max_m).astype(np.float64)
         self._recent_slices.append(cut)
         slices = list(self._recent_slices)
         poses = [k.odom for k in self.keyframes[len(self.keyframes) + 1 - len(slices) :]] + [odom]

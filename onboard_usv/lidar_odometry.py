@@ -1,8 +1,16 @@
-"""LiDAR odometry: a thin wrapper over the KISS-ICP library, one revolution at a time."""
+"""LiDAR odometry: the KISS-ICP library, one revolution at a time, with a local map of fixed structure only.
+
+``StaticKissICP`` is KISS-ICP's own ``KissICP.register_frame`` with one change: the points added to the local map
+are those of voxels confirmed static (:mod:`onboard_usv.static_voxels`), so moving boats neither enter the map nor
+drag the registration along with them. Until the first voxels are confirmed (``static_confirm_s`` after the first
+scan) the map takes every point, as plain KISS-ICP's; then it is cleared and rebuilt from confirmed points only,
+so a boat seen at the start does not stay in it.
+"""
 
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import numpy as np
 from kiss_icp.config import KISSConfig
@@ -12,6 +20,7 @@ from numpy.typing import NDArray
 
 from drivers.velodyne import Scan
 from onboard_usv.config import LidarOdometryConfig
+from onboard_usv.static_voxels import BoolArray, StaticVoxels
 
 
 def kiss_config(cfg: LidarOdometryConfig) -> KISSConfig:
@@ -28,6 +37,48 @@ def kiss_config(cfg: LidarOdometryConfig) -> KISSConfig:
     )
 
 
+class StaticKissICP:
+    """KISS-ICP's ``KissICP.register_frame`` with the local map's update limited to the points of voxels ``static``
+    has confirmed (every point when ``static`` is None); ``kiss`` is the library's object whose parts it runs."""
+
+    def __init__(self, config: KISSConfig, static: StaticVoxels | None) -> None:
+        self.kiss: Any = KissICP(config)
+        self.static = static
+        self._bootstrap = True  # nothing confirmed yet: the map takes every point, as plain KISS-ICP's
+
+    def register_frame(self, frame: NDArray[np.float64], timestamps: NDArray[np.float64], stamp_s: float) -> None:
+        """Register one frame (points, per-point times in [0, 1]) taken at ``stamp_s`` (s)."""
+        k = self.kiss
+        deskewed = k.preprocessor.preprocess(frame, timestamps, k.last_delta)
+        source, frame_downsample = k.voxelize(deskewed)
+        sigma = k.adaptive_threshold.get_threshold()
+        initial_guess = k.last_pose @ k.last_delta
+        new_pose = k.registration.align_points_to_map(
+            points=source,
+            voxel_map=k.local_map,
+            initial_guess=initial_guess,
+            max_correspondance_distance=3 * sigma,
+            kernel=sigma,
+        )
+        k.adaptive_threshold.update_model_deviation(np.linalg.inv(initial_guess) @ new_pose)
+        if self.static is not None:
+            self.static.observe(transform(frame, new_pose), stamp_s)
+            keep = self.static.confirmed(transform(frame_downsample, new_pose), stamp_s)
+            if self._bootstrap and keep.any():  # the first confirmed points: rebuild the map from them only
+                k.local_map.clear()
+                self._bootstrap = False
+            if not self._bootstrap:
+                frame_downsample = frame_downsample[keep]
+        k.local_map.update(frame_downsample, new_pose)
+        k.last_delta = np.linalg.inv(k.last_pose) @ new_pose
+        k.last_pose = new_pose
+
+
+def transform(xyz: NDArray[np.float64], pose: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(N, 3) points through a 4x4 pose."""
+    return np.asarray(xyz @ pose[:3, :3].T + pose[:3, 3], dtype=np.float64)
+
+
 class LidarOdometry:
     """Feed scans in order; each ``register`` returns the 4x4 pose of that scan's frame in the first scan's frame.
 
@@ -36,13 +87,22 @@ class LidarOdometry:
 
     def __init__(self, cfg: LidarOdometryConfig | None = None) -> None:
         self.config = cfg or LidarOdometryConfig()
-        self._kiss = KissICP(kiss_config(self.config))
+        c = self.config
+        static = (
+            StaticVoxels(c.voxel_size_m, c.static_confirm_s, c.static_gap_s, c.max_range_m) if c.static_confirm_s > 0 else None
+        )
+        self._kiss = StaticKissICP(kiss_config(c), static)
         self.timings_s: list[float] = []
 
     @property
     def pose(self) -> NDArray[np.float64]:
         """The latest 4x4 pose (identity before the first scan)."""
-        return np.array(self._kiss.last_pose, dtype=np.float64)
+        return np.array(self._kiss.kiss.last_pose, dtype=np.float64)
+
+    @property
+    def map_points(self) -> NDArray[np.float64]:
+        """(N, 3) points of KISS-ICP's local map, in the odometry frame."""
+        return np.asarray(self._kiss.kiss.local_map.point_cloud(), dtype=np.float64)
 
     def register(self, scan: Scan) -> NDArray[np.float64]:
         """Register one scan (per-point times used for deskewing); return its 4x4 pose."""
@@ -51,6 +111,14 @@ class LidarOdometry:
         times = scan.points[:, 5].astype(np.float64) if scan.points.shape[1] > 5 else np.zeros(len(xyz))
         span = float(times.max() - times.min()) if len(times) else 0.0
         normalised = (times - times.min()) / span if span > 0 else np.zeros_like(times)  # KISS-ICP wants [0, 1]
-        self._kiss.register_frame(xyz, normalised)
+        self._kiss.register_frame(xyz, normalised, scan.stamp_ns * 1e-9)
         self.timings_s.append(time.perf_counter() - t0)
         return self.pose
+
+    def static_mask(self, xyz: NDArray[np.floating], pose: NDArray[np.float64], stamp_ns: int) -> BoolArray:
+        """(N,) True for the points (scan frame, placed by the 4x4 ``pose``) on voxels confirmed static at the
+        scan's time; all True when the filter is off."""
+        static = self._kiss.static
+        if static is None:
+            return np.ones(len(xyz), dtype=bool)
+        return static.confirmed(transform(np.asarray(xyz[:, :3], dtype=np.float64), pose), stamp_ns * 1e-9)

@@ -1,0 +1,87 @@
+"""Drift of the USV's LiDAR front end alone (KISS-ICP, static-voxel map, gyro-aided heading) on simulated missions.
+
+Each mission's USV topics run through :class:`onboard_usv.lidar_frontend.LidarFrontEnd` exactly as in a replay
+(no loop closure, no graph); the keyframes' odometry poses are compared with ground truth after one SE(2) fit:
+RMSE and final error (m), and the largest per-keyframe step error (m) that a moving boat's drag shows up as.
+Each ``--static-confirm-s`` value is one run (0 = every point in the map, as plain KISS-ICP).
+
+    python -m benchmarks.lidar_drift MISSION.mcap [...] [--static-confirm-s 0 10]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks.field_table import machine
+from drivers.replay import ReplaySource
+from drivers.topics import IMU_RAW, VELODYNE_PACKETS, robot_topic
+from onboard_usv.lidar_frontend import LidarFrontEnd
+from protocol.geometry import se2_between
+from protocol.timings import Timings
+from tools.config import WaterlineConfig
+from tools.evaluate import error_stats, fit_se2, truth_at
+
+
+@dataclass(frozen=True)
+class DriftRow:
+    mission: str
+    static_confirm_s: float
+    keyframes: int
+    rmse_m: float
+    final_m: float
+    worst_step_m: float
+
+
+def front_end_drift(mission: Path, cfg: WaterlineConfig) -> DriftRow:
+    """Run the USV's LiDAR front end over one mission and measure its drift against ground truth."""
+    src = ReplaySource([mission])
+    usv = src.info.robots("usv")[0]
+    src.topics = [robot_topic(usv, VELODYNE_PACKETS), robot_topic(usv, IMU_RAW)]
+    front = LidarFrontEnd(usv, src.info, cfg.usv, Timings())
+    for msg in src:
+        front.feed(msg)
+    keyframes = front.keyframes + front.finish()
+    est = np.array([k.odom for k in keyframes])
+    true = truth_at(src.ground_truth(usv), np.array([k.stamp for k in keyframes]))
+    x, y, th = fit_se2(est[:, :2], true[:, :2])
+    c, s = np.cos(th), np.sin(th)
+    aligned = est[:, :2] @ np.array([[c, s], [-s, c]]) + np.array([x, y])
+    stats = error_stats(aligned, true[:, :2])
+    poses = [(tuple(map(float, e)), tuple(map(float, t))) for e, t in zip(est, true, strict=True)]
+    steps = [
+        math.dist(se2_between(e0, e1)[:2], se2_between(t0, t1)[:2])  # type: ignore[arg-type]
+        for (e0, t0), (e1, t1) in zip(poses[:-1], poses[1:], strict=True)
+    ]
+    return DriftRow(
+        mission.stem, cfg.usv.odometry.static_confirm_s, len(keyframes), stats.rmse, stats.final, float(max(steps, default=0.0))
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("missions", nargs="+", type=Path)
+    ap.add_argument("--static-confirm-s", type=float, nargs="+", default=[0.0, 10.0])
+    args = ap.parse_args()
+    print("| mission | static_confirm_s | keyframes | RMSE (m) | final (m) | worst step (m) |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    for mission in args.missions:
+        for confirm in args.static_confirm_s:
+            cfg = WaterlineConfig()
+            odometry = cfg.usv.odometry.model_copy(update={"static_confirm_s": confirm})
+            cfg = cfg.model_copy(update={"usv": cfg.usv.model_copy(update={"odometry": odometry})})
+            r = front_end_drift(mission, cfg)
+            print(
+                f"| {r.mission} | {r.static_confirm_s:g} | {r.keyframes} | {r.rmse_m:.2f} | {r.final_m:.2f} | "
+                f"{r.worst_step_m:.2f} |",
+                flush=True,
+            )
+    print(f"\nprinted on: {machine()}")
+
+
+if __name__ == "__main__":
+    main()
