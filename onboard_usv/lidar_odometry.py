@@ -3,8 +3,9 @@
 ``StaticKissICP`` is KISS-ICP's own ``KissICP.register_frame`` with one change: the points added to the local map
 are those of voxels confirmed static (:mod:`onboard_usv.static_voxels`), so moving boats neither enter the map nor
 drag the registration along with them. Until the first voxels are confirmed (``static_confirm_s`` after the first
-scan) the map takes every point, as plain KISS-ICP's; then it is cleared and rebuilt from confirmed points only,
-so a boat seen at the start does not stay in it.
+scan) the map takes every point, as plain KISS-ICP's; those points stay until KISS-ICP drops them for distance.
+Clearing them then would leave only the confirmed part of the view (10 s behind it): along a straight seawall
+that starves the registration of everything that holds it along the wall.
 """
 
 from __future__ import annotations
@@ -64,9 +65,7 @@ class StaticKissICP:
         if self.static is not None:
             self.static.observe(transform(frame, new_pose), stamp_s)
             keep = self.static.confirmed(transform(frame_downsample, new_pose), stamp_s)
-            if self._bootstrap and keep.any():  # the first confirmed points: rebuild the map from them only
-                k.local_map.clear()
-                self._bootstrap = False
+            self._bootstrap = self._bootstrap and not keep.any()
             if not self._bootstrap:
                 frame_downsample = frame_downsample[keep]
         k.local_map.update(frame_downsample, new_pose)

@@ -68,11 +68,12 @@ BUILDINGS = ((-30, 25, 12, 8), (0, 28, 10, 14), (25, 24, 8, 6), (55, 30, 14, 10)
 
 
 def _scene_scan(t: float, rng: np.random.Generator) -> Scan:
-    """The sensor moves along +x at 1 m/s among buildings on both banks; a hull overtakes at 2.5 m/s 6 m to
-    starboard, as the simulator's boats do in their lanes."""
+    """The sensor moves along +x at 1 m/s among buildings on both banks; from 12 s (after the map's first
+    ``static_confirm_s``, when it takes every point) a hull overtakes at 2.5 m/s 6 m to starboard, as the
+    simulator's boats do in their lanes."""
     x0 = 1.0 * t
     static = [_box((cx, cy), length, beam, rng, 300) for cx, cy, length, beam in BUILDINGS if abs(cx - x0) < 55]
-    hull = _box((-20.0 + 2.5 * t, -6.0), 8.0, 3.0, rng, 1500)
+    hull = _box((-20.0 + 2.5 * t, -6.0), 8.0, 3.0, rng, 1500 if t >= 12.0 else 0)
     world = np.vstack([*static, hull])
     pts = np.zeros((len(world), 6), dtype=np.float32)
     pts[:, :3] = world - np.array([x0, 0.0, 0.0])
