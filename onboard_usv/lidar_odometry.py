@@ -45,7 +45,7 @@ class StaticKissICP:
     def __init__(self, config: KISSConfig, static: StaticVoxels | None) -> None:
         self.kiss: Any = KissICP(config)
         self.static = static
-        self._bootstrap = True  # nothing confirmed yet: the map takes every point, as plain KISS-ICP's
+        self.bootstrap = True  # nothing confirmed yet: the map takes every point, as plain KISS-ICP's
 
     def register_frame(self, frame: NDArray[np.float64], timestamps: NDArray[np.float64], stamp_s: float) -> None:
         """Register one frame (points, per-point times in [0, 1]) taken at ``stamp_s`` (s)."""
@@ -65,8 +65,8 @@ class StaticKissICP:
         if self.static is not None:
             self.static.observe(transform(frame, new_pose), stamp_s)
             keep = self.static.confirmed(transform(frame_downsample, new_pose), stamp_s)
-            self._bootstrap = self._bootstrap and not keep.any()
-            if not self._bootstrap:
+            self.bootstrap = self.bootstrap and not keep.any()
+            if not self.bootstrap:
                 frame_downsample = frame_downsample[keep]
         k.local_map.update(frame_downsample, new_pose)
         k.last_delta = np.linalg.inv(k.last_pose) @ new_pose
@@ -116,8 +116,8 @@ class LidarOdometry:
 
     def static_mask(self, xyz: NDArray[np.floating], pose: NDArray[np.float64], stamp_ns: int) -> BoolArray:
         """(N,) True for the points (scan frame, placed by the 4x4 ``pose``) on voxels confirmed static at the
-        scan's time; all True when the filter is off."""
+        scan's time; all True when the filter is off or nothing is confirmed yet (the map's first seconds)."""
         static = self._kiss.static
-        if static is None:
+        if static is None or self._kiss.bootstrap:
             return np.ones(len(xyz), dtype=bool)
         return static.confirmed(transform(np.asarray(xyz[:, :3], dtype=np.float64), pose), stamp_ns * 1e-9)

@@ -86,8 +86,10 @@ def test_a_passing_hull_stays_out_of_the_static_map(confirm_s: float) -> None:
     odo = LidarOdometry(
         LidarOdometryConfig(max_range_m=60.0, voxel_size_m=1.0, deskew=False, max_num_threads=1, static_confirm_s=confirm_s)
     )
+    first = _scene_scan(0.0, rng)
+    assert odo.static_mask(first.points, odo.register(first), first.stamp_ns).all()  # nothing confirmed yet
     steps = 300
-    for k in range(steps):
+    for k in range(1, steps):
         pose = odo.register(_scene_scan(0.1 * k, rng))
     assert abs(pose[0, 3] - 0.1 * (steps - 1)) < 0.3 and abs(pose[1, 3]) < 0.3
     cloud = odo.map_points
