@@ -68,6 +68,7 @@ class _Robot:
     stamps: dict[int, float] = field(default_factory=dict)
     poses: dict[int, gtsam.Pose2] = field(default_factory=dict)
     covariances: dict[int, np.ndarray | None] = field(default_factory=dict)
+    steps: dict[int, tuple[float, float, float]] = field(default_factory=dict)  # sigmas of the step into a keyframe
 
 
 class MergedGraph:
@@ -128,9 +129,14 @@ class MergedGraph:
         return robot_a == robot_b or (robot_a in self._merged and robot_b in self._merged)
 
     # ----------------------------------------------------------------- keyframes
-    def add_usv_keyframe(self, index: int, stamp: float, odom_pose: PoseLike) -> bool:
-        """A LiDAR-odometry keyframe of the anchor robot (its pose in the odometry frame)."""
+    def add_usv_keyframe(
+        self, index: int, stamp: float, odom_pose: PoseLike, step_sigmas: tuple[float, float, float] | None = None
+    ) -> bool:
+        """A LiDAR-odometry keyframe of the anchor robot (its pose in the odometry frame) and the sigmas (x, y m,
+        theta rad) of the odometry step from keyframe ``index - 1`` (default ``odometry_sigmas``)."""
         robot = self._ensure_robot(self.anchor, self.cfg.odometry_sigmas)
+        if step_sigmas is not None:
+            robot.steps[int(index)] = step_sigmas
         return self._add_keyframe(self.anchor, robot, index, stamp, _pose2(odom_pose), None)
 
     def add_auv_keyframe(self, robot: str, index: int, stamp: float, own_pose: PoseLike, cov: np.ndarray | None = None) -> bool:
@@ -172,6 +178,8 @@ class MergedGraph:
 
     def _step_covariance(self, r: _Robot, a: int, b: int) -> FloatArray:
         """Covariance of the odometry a -> b (right perturbation, GTSAM order)."""
+        if b == a + 1 and b in r.steps:
+            return np.diag(np.square(r.steps[b]))
         ca, cb = r.covariances[a], r.covariances[b]
         if ca is None or cb is None or self.cfg.auv_odometry_covariance == "config":
             return np.diag(np.square(r.step_sigmas)) * abs(b - a)

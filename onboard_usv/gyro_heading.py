@@ -62,9 +62,11 @@ class GyroYaw:
         return aa + (ab - aa) * (t_s - ta) / (tb - ta), ra
 
 
-def fuse_step(step: Pose2, gyro_dyaw_rad: float, odometry_sigma_rad: float, gyro_sigma_rad: float) -> Pose2:
+def fuse_step(step: Pose2, gyro_dyaw_rad: float, odometry_sigma_rad: float, gyro_sigma_rad: float) -> tuple[Pose2, float]:
     """A keyframe step (x, y, theta in the previous keyframe's frame) whose rotation is the variance-weighted
-    mean of the odometry's and the gyro's heading change; its translation is the odometry's."""
-    w = odometry_sigma_rad**2 / (odometry_sigma_rad**2 + gyro_sigma_rad**2)  # the gyro's weight
+    mean of the odometry's and the gyro's heading change, and that rotation's sigma (rad); its translation is the
+    odometry's."""
+    vo, vg = odometry_sigma_rad**2, gyro_sigma_rad**2
+    w = vo / (vo + vg)  # the gyro's weight
     innovation = float(wrap_angle(gyro_dyaw_rad - step[2]))
-    return step[0], step[1], float(wrap_angle(step[2] + w * innovation))
+    return (step[0], step[1], float(wrap_angle(step[2] + w * innovation))), math.sqrt(vo * vg / (vo + vg))

@@ -37,7 +37,8 @@ log = logging.getLogger(__name__)
 @dataclass(slots=True)
 class UsvKeyframe:
     """One LiDAR keyframe: its odometry pose, the voxelised waterline slice kept for the map, the compass yaw
-    (ENU) of the body when the USV has an IMU, and the submap loop closure matches against."""
+    (ENU) of the body when the USV has an IMU, the submap loop closure matches against, and the sigmas (x, y m,
+    theta rad) of the odometry step from the previous keyframe (theta fused with the gyro's)."""
 
     index: int
     stamp: float
@@ -45,6 +46,7 @@ class UsvKeyframe:
     map_points: FloatArray
     heading: float | None
     submap: FloatArray
+    step_sigmas: tuple[float, float, float]
 
 
 def lidar_preprocess_config(robot: str, info: RobotInfo, cfg: LidarPreprocessConfig) -> LidarPreprocessConfig:
@@ -143,7 +145,7 @@ class LidarFrontEnd:
         stamp = scan.stamp_ns * 1e-9
         if not self.selector.offer(stamp, lidar):
             return None
-        odom = self._gyro_aided(lidar, stamp + mid_scan_s)
+        odom, step_sigmas = self._gyro_aided(lidar, stamp + mid_scan_s)
         static = scan.points[self.odometry.static_mask(scan.points, pose4, scan.stamp_ns)]
         cut = waterline_slice(static, self.preprocess_cfg.h_max_m).astype(np.float64)
         self._recent_slices.append(cut)
@@ -151,23 +153,24 @@ class LidarFrontEnd:
         poses = [k.odom for k in self.keyframes[len(self.keyframes) + 1 - len(slices) :]] + [odom]
         cell = self.cfg.submaps.cell_m
         submap = build_submap(poses, slices, len(slices) - 1, self.cfg.submaps.lidar_window, cell)
-        kf = UsvKeyframe(len(self.keyframes), stamp, odom, voxel_downsample_2d(cut, cell), self._heading, submap)
+        kf = UsvKeyframe(len(self.keyframes), stamp, odom, voxel_downsample_2d(cut, cell), self._heading, submap, step_sigmas)
         self.keyframes.append(kf)
         return kf
 
-    def _gyro_aided(self, lidar: Pose2, t_s: float) -> Pose2:
-        """The keyframe's odometry pose: the previous one composed with the LiDAR odometry's step, its heading change
-        fused with the gyro's over the same step (the poses refer to ``t_s``) when both ends lie in one run of rate
-        samples."""
+    def _gyro_aided(self, lidar: Pose2, t_s: float) -> tuple[Pose2, tuple[float, float, float]]:
+        """The keyframe's odometry pose and its step's sigmas: the previous pose composed with the LiDAR odometry's
+        step (``graph.odometry_sigmas``), its heading change fused with the gyro's over the same step (the poses
+        refer to ``t_s``) when both ends lie in one run of rate samples."""
+        sx, sy, stheta = self.cfg.graph.odometry_sigmas
         gyro = self.gyro.angle_at(t_s)
         last, self._last_step = self._last_step, (lidar, gyro, t_s)
         if last is None:  # the first keyframe
-            return lidar
+            return lidar, (sx, sy, stheta)
         step = se2_between(last[0], lidar)
         if gyro is not None and last[1] is not None and gyro[1] == last[1][1]:
             sigma = math.radians(self.cfg.odometry.gyro_bias_deg_per_h / 3600.0) * max(t_s - last[2], 0.0)
-            step = fuse_step(step, gyro[0] - last[1][0], self.cfg.graph.odometry_sigmas[2], sigma)
-        return se2_compose(self.keyframes[-1].odom, step)
+            step, stheta = fuse_step(step, gyro[0] - last[1][0], stheta, sigma)
+        return se2_compose(self.keyframes[-1].odom, step), (sx, sy, stheta)
 
     def held_bytes(self) -> dict[str, int]:
         """Bytes of point data held, by store."""

@@ -136,7 +136,7 @@ class UsvPipeline:
         self.timings.add("keyframe_latency", (time.perf_counter() - t0) * 1e3)
 
     def _usv_keyframe(self, kf: UsvKeyframe) -> None:
-        self.graph.add_usv_keyframe(kf.index, kf.stamp, kf.odom)
+        self.graph.add_usv_keyframe(kf.index, kf.stamp, kf.odom, kf.step_sigmas)
         self.closer.add_target(Place(self.robot, kf.index, kf.stamp, kf.heading), kf.stamp)
         self._update()
 

@@ -195,3 +195,26 @@ def test_bad_closure_inputs_raise():
     graph.set_closures("usv", "auv9", [Closure("usv", 0, "auv9", 0, gtsam.Pose3())])
     with pytest.raises(GraphError, match="Pose3"):
         graph.update()  # the planar graph cannot take a 3-D closure
+
+
+@pytest.mark.parametrize("gyro_sigma_rad", [None, 1e-4])
+def test_a_usv_step_sigma_from_the_gyro_keeps_an_auvs_heading_drift_out_of_the_usv(gyro_sigma_rad) -> None:
+    """An AUV whose dead reckoning turns 0.3 deg per step more than it does, claiming 0.002 rad per step, joined
+    to a USV going straight by closures: with the LiDAR's step sigmas the USV takes a share of the false turn;
+    with a gyro-fused heading sigma per step it keeps its heading."""
+    usv = _walk(gtsam.Pose2(0, 0, 0), gtsam.Pose2(2.0, 0.0, 0.0), 40)
+    auv = _walk(gtsam.Pose2(0, -5, 0), gtsam.Pose2(2.0, 0.0, 0.0), 40)
+    own = _walk(gtsam.Pose2(0, -5, 0), gtsam.Pose2(2.0, 0.0, np.radians(0.3)), 40)
+    graph = MergedGraph(GraphConfig(dvl_odometry_sigmas=(0.02, 0.02, 0.002)))
+    steps = None if gyro_sigma_rad is None else (0.2, 0.2, gyro_sigma_rad)
+    for k in range(40):
+        graph.add_usv_keyframe(k, float(k), usv[k], steps)
+        graph.add_auv_keyframe("auv1", k, float(k), own[k])
+        if k % 5 == 4:
+            graph.add_inter_robot("auv1", k, k, usv[k].between(auv[k]), np.diag([0.1, 0.1, 0.01]) ** 2)
+        graph.update()
+    turn = float(np.degrees(np.ptp(graph.estimate()["usv"].yaw)))  # the USV's estimated heading change
+    if gyro_sigma_rad is None:
+        assert turn > 2.0
+    else:
+        assert turn < 0.2

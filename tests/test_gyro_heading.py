@@ -45,12 +45,15 @@ def test_rolled_body_rates_give_the_yaw_rate_about_the_vertical() -> None:
 
 def test_fusion_weights_by_variance() -> None:
     step = (1.0, 0.5, 0.10)
-    assert fuse_step(step, 0.20, 0.02, 0.02)[2] == pytest.approx(0.15)
-    assert fuse_step(step, 0.20, 0.02, 1e-6)[2] == pytest.approx(0.20, abs=1e-6)
-    assert fuse_step(step, 0.20, 0.02, 1e3)[2] == pytest.approx(0.10, abs=1e-6)
-    assert fuse_step(step, 0.20, 0.02, 0.02)[:2] == (1.0, 0.5)
+    assert fuse_step(step, 0.20, 0.02, 0.02)[0][2] == pytest.approx(0.15)
+    assert fuse_step(step, 0.20, 0.02, 0.02)[1] == pytest.approx(0.02 / math.sqrt(2.0))
+    assert fuse_step(step, 0.20, 0.02, 1e-6)[0][2] == pytest.approx(0.20, abs=1e-6)
+    assert fuse_step(step, 0.20, 0.02, 1e-6)[1] == pytest.approx(1e-6, rel=1e-3)
+    assert fuse_step(step, 0.20, 0.02, 1e3)[0][2] == pytest.approx(0.10, abs=1e-6)
+    assert fuse_step(step, 0.20, 0.02, 1e3)[1] == pytest.approx(0.02, rel=1e-3)
+    assert fuse_step(step, 0.20, 0.02, 0.02)[0][:2] == (1.0, 0.5)
     across = fuse_step((0.0, 0.0, math.pi - 0.05), -math.pi + 0.05, 0.02, 0.02)  # wraps the short way
-    assert abs(float(wrap_angle(across[2] - math.pi))) < 1e-9
+    assert abs(float(wrap_angle(across[0][2] - math.pi))) < 1e-9
 
 
 @pytest.fixture(scope="module")
