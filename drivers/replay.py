@@ -254,18 +254,24 @@ class ReplaySource:
                 yield it.log_time, index, RawMessage(it.topic, data, it.log_time)
 
     def ground_truth(self, robot: str) -> list[GroundTruthPose]:
-        """Ground truth of ``robot`` from every file, by time. For evaluation only."""
-        out: list[GroundTruthPose] = []
+        """Ground truth of ``robot`` from every file, by time. For evaluation and link simulation only."""
+        return self.ground_truths([robot])[robot]
+
+    def ground_truths(self, robots: Iterable[str]) -> dict[str, list[GroundTruthPose]]:
+        """Ground truth of each robot, by time, read in one pass over the files (empty lists without any)."""
+        topics = {robot_topic(r, GROUND_TRUTH): r for r in robots}
+        out: dict[str, list[GroundTruthPose]] = {r: [] for r in topics.values()}
         for f in self.files:
-            for it in f.items([robot_topic(robot, GROUND_TRUTH)]):
+            for it in f.items(list(topics)):
                 m = decode_dynamic(POSE_STAMPED, it.schema_text, it.data)
                 p, q = m.pose.position, m.pose.orientation
-                out.append(
+                out[topics[it.topic]].append(
                     GroundTruthPose(
                         m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, (p.x, p.y, p.z), (q.x, q.y, q.z, q.w)
                     )
                 )
-        out.sort(key=lambda g: g.t_ns)
+        for poses in out.values():
+            poses.sort(key=lambda g: g.t_ns)
         return out
 
     def topic_counts(self) -> dict[str, int]:

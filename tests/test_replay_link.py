@@ -135,3 +135,37 @@ def test_a_usv_run_recording_made_from_play_replays_with_its_recorded_link(
         np.testing.assert_allclose(
             np.column_stack([mine.stamp, mine.se2]), np.column_stack([live_tum.stamp, live_tum.se2]), atol=1e-6
         )
+
+
+def test_simulated_frames_travel_the_true_range(short_mission: Path) -> None:
+    """The replay's channel delays each frame by the AUV-USV range of the ground truth over the speed of sound."""
+    from tools.link import SharedChannel
+    from tools.mission_replay import SimulatedChannel, TruthRanges, clock_model
+
+    src = ReplaySource([short_mission])
+    clocks = clock_model([short_mission])
+    ranges = TruthRanges(src, "usv", ["auv1"], clocks)
+    assert ranges and ranges("auv2", 0.0) is None
+
+    def on_reference(robot: str, t_ns: int) -> float:
+        return t_ns * 1e-9 if clocks is None else clocks.to_reference(robot, t_ns * 1e-9)
+
+    truth = src.ground_truths(["usv", "auv1"])
+    mid = truth["usv"][len(truth["usv"]) // 2]
+    t_ref = on_reference("usv", mid.t_ns)
+    auv_t = np.array([on_reference("auv1", g.t_ns) for g in truth["auv1"]])
+    auv_xyz = np.array([g.xyz for g in truth["auv1"]])
+    auv_at = [np.interp(t_ref, auv_t, auv_xyz[:, k]) for k in range(3)]
+    assert ranges("auv1", t_ref) == pytest.approx(float(np.linalg.norm(np.subtract(auv_at, mid.xyz))), abs=1e-6)
+
+    cfg = WaterlineConfig().replay.link.model_copy(
+        update={"loss": 0.0, "loss_range_m": 0.0, "dup": 0.0, "reorder": 0.0, "bitflip": 0.0}
+    )
+    arrivals = []
+    for metres in (150.0, 1500.0):
+        channel = SharedChannel(cfg, ["auv1"], np.random.default_rng(0))
+        link = SimulatedChannel("usv", channel, None, lambda robot, t, m=metres: m)
+        link.write(RawMessage("/auv1/modem/tx", b"x" * 64, 1_000_000_000))
+        (rx,) = link.due(None)
+        arrivals.append(rx.log_time * 1e-9)
+    assert arrivals[1] - arrivals[0] == pytest.approx(1350.0 / cfg.sound_speed_mps)

@@ -214,7 +214,7 @@ def evaluate_run(out_dir: Path, missions: Sequence[Path]) -> dict[str, Any]:
     if len(usvs) != 1:
         raise WaterlineError(f"want exactly one USV in the missions, found {usvs}")
     usv = usvs[0]
-    truth = {r: src.ground_truth(r) for r in src.info.roles}
+    truth = src.ground_truths(src.info.roles)
     missing = [r for r, g in truth.items() if not g]
     if missing:
         raise WaterlineError(f"no ground truth for {missing} in the missions")

@@ -13,8 +13,10 @@ Each AUV's units go to its ``AuvPipeline``. The USV hears the link one of two wa
   their arrival time in its clock;
 - ``auto``: ``recorded`` when the files hold ``/<usv>/modem/rx``, else ``simulated``.
 
-Ground truth is never read here. The growing estimate is published every ``outputs.snapshot_s`` into
-``results.mcap`` and, with a view, to a live Foxglove WebSocket.
+Ground truth serves the simulated channel only: where the recordings carry it (simulated missions), each frame
+travels the true AUV-USV range (propagation delay and range loss); without it, ``replay.link.latency_s``. The
+estimator never sees it. The growing estimate is published every ``outputs.snapshot_s`` into ``results.mcap``
+and, with a view, to a live Foxglove WebSocket.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ import numpy as np
 
 from drivers.replay import ReplaySource
 from drivers.source import RawMessage
-from drivers.topics import MODEM_RX, MODEM_TX, robot_topic
+from drivers.topics import GROUND_TRUTH, MODEM_RX, MODEM_TX, robot_topic
 from onboard_auv.pipeline import AuvPipeline
 from onboard_usv.pipeline import UsvPipeline
 from protocol.errors import WaterlineError
@@ -62,16 +64,48 @@ def mission_duration(paths: Sequence[Path]) -> float:
     return (max(ends) - min(starts)) * 1e-9 if starts else 0.0
 
 
+RangeAt = Callable[[str, float], "float | None"]  # (AUV, reference time s) -> range to the USV (m), or unknown
+
+
+class TruthRanges:
+    """Ranges between each AUV and the USV from the recordings' ground truth (each robot's poses stamped in its
+    own clock, put on the reference clock by ``clocks``), interpolated in time; None for a robot without truth."""
+
+    def __init__(self, src: ReplaySource, usv: str, auvs: Sequence[str], clocks: ClockModel | None) -> None:
+        self._usv = usv
+        self._tracks: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        for robot, poses in src.ground_truths([usv, *auvs]).items():
+            if poses:
+                t = np.array([g.t_ns * 1e-9 for g in poses])
+                if clocks is not None:
+                    t = np.array([clocks.to_reference(robot, x) for x in t])
+                self._tracks[robot] = (t, np.array([g.xyz for g in poses]))
+
+    def __bool__(self) -> bool:
+        return self._usv in self._tracks and len(self._tracks) > 1
+
+    def _at(self, robot: str, t_s: float) -> np.ndarray:
+        t, xyz = self._tracks[robot]
+        return np.array([np.interp(t_s, t, xyz[:, k]) for k in range(3)])
+
+    def __call__(self, robot: str, t_ref_s: float) -> float | None:
+        if robot not in self._tracks or self._usv not in self._tracks:
+            return None
+        return float(np.linalg.norm(self._at(robot, t_ref_s) - self._at(self._usv, t_ref_s)))
+
+
 class SimulatedChannel:
     """A ``Sink`` of the AUVs' ``modem/tx`` frames: one shared acoustic channel (tools.link.SharedChannel) that
     delivers them to the USV later as ``modem/rx``, stamped in the USV's clock. Each robot stamps with its own
     clock; ``clocks`` (the recordings' ``waterline.clock_offsets``, simulation only) puts the frames on the
-    channel's reference clock and back. The estimator never sees it."""
+    channel's reference clock and back; ``ranges`` (simulation only) gives each frame its AUV-USV range. The
+    estimator never sees either."""
 
-    def __init__(self, usv: str, channel: SharedChannel, clocks: ClockModel | None) -> None:
+    def __init__(self, usv: str, channel: SharedChannel, clocks: ClockModel | None, ranges: RangeAt | None = None) -> None:
         self.usv = usv
         self.channel = channel
         self.clocks = clocks
+        self.ranges = ranges
         self._rx_topic = robot_topic(usv, MODEM_RX)
 
     def _reference_s(self, robot: str, t_ns: int) -> float:
@@ -79,7 +113,8 @@ class SimulatedChannel:
 
     def write(self, msg: RawMessage) -> None:
         if msg.channel == MODEM_TX and msg.robot in self.channel.stats:
-            self.channel.send(msg.robot, msg.data, self._reference_s(msg.robot, msg.log_time))
+            t = self._reference_s(msg.robot, msg.log_time)
+            self.channel.send(msg.robot, msg.data, t, None if self.ranges is None else self.ranges(msg.robot, t))
 
     def due(self, t_ref_ns: int | None) -> list[RawMessage]:
         t = float("inf") if t_ref_ns is None else t_ref_ns * 1e-9
@@ -186,7 +221,10 @@ def run_replay(
     usv_pipe = UsvPipeline(usv, src.info, cfg.usv, cfg.frames, {i: r for r, i in ids.items()})
     rng = np.random.default_rng(cfg.replay.seed)
     clocks = clock_model(paths)
-    links = SimulatedChannel(usv, SharedChannel(cfg.replay.link, auvs, rng), clocks) if source == "simulated" and auvs else None
+    links = None
+    if source == "simulated" and auvs:
+        ranges = TruthRanges(src, usv, auvs, clocks) if robot_topic(usv, GROUND_TRUTH) in recorded_topics(src) else None
+        links = SimulatedChannel(usv, SharedChannel(cfg.replay.link, auvs, rng), clocks, ranges or None)
 
     def link_stats() -> dict[str, dict[str, float]]:
         return links.channel.as_dict() if links is not None else {}
