@@ -43,8 +43,8 @@ class StaticVoxels:
 
     def _slots(self, xyz: FloatArray) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
         """Each point's voxel key (i, j packed in one int64) and flat slot index."""
-        ij = np.floor(xyz[:, :2] * (1.0 / self.voxel_m)).astype(np.int64)
-        k = np.clip(np.floor(xyz[:, 2] * (1.0 / self.voxel_m)).astype(np.int64), 0, self.layers - 1)
+        ij = np.floor(xyz[:, :2] / self.voxel_m).astype(np.int64)
+        k = np.clip(np.floor(xyz[:, 2] / self.voxel_m).astype(np.int64), 0, self.layers - 1)
         key = (ij[:, 0] << 32) ^ (ij[:, 1] & 0xFFFFFFFF)
         slot = ((ij[:, 0] % self.n) * self.n + ij[:, 1] % self.n) * self.layers + k
         return key, slot
