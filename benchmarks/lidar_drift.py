@@ -21,7 +21,7 @@ from benchmarks.field_table import machine
 from drivers.replay import ReplaySource
 from drivers.topics import IMU_RAW, VELODYNE_PACKETS, robot_topic
 from onboard_usv.lidar_frontend import LidarFrontEnd
-from protocol.geometry import se2_between
+from protocol.geometry import se2_between, transform_points_2d
 from protocol.timings import Timings
 from tools.config import WaterlineConfig
 from tools.evaluate import error_stats, fit_se2, truth_at
@@ -48,10 +48,7 @@ def front_end_drift(mission: Path, cfg: WaterlineConfig) -> DriftRow:
     keyframes = front.keyframes + front.finish()
     est = np.array([k.odom for k in keyframes])
     true = truth_at(src.ground_truth(usv), np.array([k.stamp for k in keyframes]))
-    x, y, th = fit_se2(est[:, :2], true[:, :2])
-    c, s = np.cos(th), np.sin(th)
-    aligned = est[:, :2] @ np.array([[c, s], [-s, c]]) + np.array([x, y])
-    stats = error_stats(aligned, true[:, :2])
+    stats = error_stats(transform_points_2d(fit_se2(est[:, :2], true[:, :2]), est[:, :2]), true[:, :2])
     poses = [(tuple(map(float, e)), tuple(map(float, t))) for e, t in zip(est, true, strict=True)]
     steps = [
         math.dist(se2_between(e0, e1)[:2], se2_between(t0, t1)[:2])  # type: ignore[arg-type]

@@ -2,8 +2,8 @@
 
 packets -> revolutions -> body frame -> levelled, waterline-cropped scans -> KISS-ICP -> keyframes, each with a
 2-D slice near the waterline of the points on voxels confirmed static (moving boats left out); the newest
-keyframe's submap stacks the slices of the ``submaps.lidar_window`` keyframes before it. The LiDAR's height above the water is its extrinsic's z: a USV's body origin lies on the
-water plane (docs/RECORDING.md).
+keyframe's submap stacks the slices of the ``submaps.lidar_window`` keyframes before it. The LiDAR's height above
+the water is its extrinsic's z: a USV's body origin lies on the water plane (docs/RECORDING.md).
 """
 
 from __future__ import annotations

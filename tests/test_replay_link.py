@@ -145,7 +145,7 @@ def test_simulated_frames_travel_the_true_range(short_mission: Path) -> None:
     src = ReplaySource([short_mission])
     clocks = clock_model([short_mission])
     ranges = TruthRanges(src, "usv", ["auv1"], clocks)
-    assert ranges and ranges("auv2", 0.0) is None
+    assert ranges("auv2", 0.0) is None  # no truth for it: the channel's fixed latency
 
     def on_reference(robot: str, t_ns: int) -> float:
         return t_ns * 1e-9 if clocks is None else clocks.to_reference(robot, t_ns * 1e-9)

@@ -31,7 +31,7 @@ import numpy as np
 
 from drivers.replay import ReplaySource
 from drivers.source import RawMessage
-from drivers.topics import GROUND_TRUTH, MODEM_RX, MODEM_TX, robot_topic
+from drivers.topics import MODEM_RX, MODEM_TX, robot_topic
 from onboard_auv.pipeline import AuvPipeline
 from onboard_usv.pipeline import UsvPipeline
 from protocol.errors import WaterlineError
@@ -80,9 +80,6 @@ class TruthRanges:
                 if clocks is not None:
                     t = np.array([clocks.to_reference(robot, x) for x in t])
                 self._tracks[robot] = (t, np.array([g.xyz for g in poses]))
-
-    def __bool__(self) -> bool:
-        return self._usv in self._tracks and len(self._tracks) > 1
 
     def _at(self, robot: str, t_s: float) -> np.ndarray:
         t, xyz = self._tracks[robot]
@@ -221,10 +218,11 @@ def run_replay(
     usv_pipe = UsvPipeline(usv, src.info, cfg.usv, cfg.frames, {i: r for r, i in ids.items()})
     rng = np.random.default_rng(cfg.replay.seed)
     clocks = clock_model(paths)
-    links = None
-    if source == "simulated" and auvs:
-        ranges = TruthRanges(src, usv, auvs, clocks) if robot_topic(usv, GROUND_TRUTH) in recorded_topics(src) else None
-        links = SimulatedChannel(usv, SharedChannel(cfg.replay.link, auvs, rng), clocks, ranges or None)
+    links = (
+        SimulatedChannel(usv, SharedChannel(cfg.replay.link, auvs, rng), clocks, TruthRanges(src, usv, auvs, clocks))
+        if source == "simulated" and auvs
+        else None
+    )
 
     def link_stats() -> dict[str, dict[str, float]]:
         return links.channel.as_dict() if links is not None else {}
