@@ -440,7 +440,8 @@ def ned_frd_to_enu_flu(yaw: float, pitch: float, roll: float) -> tuple[float, fl
 
 def rotation_ned_frd_to_enu_flu(r_ned_frd: np.ndarray) -> np.ndarray:
     """A body-FRD-to-NED rotation matrix as the body-FLU-to-ENU rotation."""
-    return _T_ENU_NED @ np.asarray(r_ned_frd, dtype=np.float64) @ _B_FRD_FLU
+    out: np.ndarray = _T_ENU_NED @ np.asarray(r_ned_frd, dtype=np.float64) @ _B_FRD_FLU
+    return out
 
 
 def rates_frd_to_flu(w: Sequence[float] | np.ndarray) -> np.ndarray:

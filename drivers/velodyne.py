@@ -477,7 +477,7 @@ class RevolutionAssembler:
             base = self._clock_us
         first = 1 if self._clock_us is None else 0
         self._count_gaps(step[first:], jump[first:])
-        clock = base + np.cumsum(step)
+        clock: NDArray[np.int64] = base + np.cumsum(step)
         self._clock_us, self._last_ts_us, self._last_recv_ns = int(clock[-1]), int(ts_us[-1]), int(recv_ns[-1])
         return clock
 

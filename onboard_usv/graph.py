@@ -182,7 +182,8 @@ class MergedGraph:
             return np.diag(np.square(r.steps[b]))
         ca, cb = r.covariances[a], r.covariances[b]
         if ca is None or cb is None or self.cfg.auv_odometry_covariance == "config":
-            return np.diag(np.square(r.step_sigmas)) * abs(b - a)
+            scaled: FloatArray = np.diag(np.square(r.step_sigmas)) * abs(b - a)
+            return scaled
         pa, pb = r.poses[a], r.poses[b]
         to_body = [np.diag([1.0, 1.0, 1.0]) for _ in range(2)]
         for m, p in zip(to_body, (pa, pb)):

@@ -85,7 +85,8 @@ def _so3_log(r: FloatArray) -> FloatArray:
     theta = 2.0 * np.arctan2(sin_half, q[..., 0])
     small = sin_half < _SMALL
     scale = np.where(small, 2.0 / np.maximum(q[..., 0], _SMALL), theta / np.where(small, 1.0, sin_half))
-    return scale[..., None] * v
+    out: FloatArray = scale[..., None] * v
+    return out
 
 
 def _se3_adjoint(t: FloatArray) -> FloatArray:

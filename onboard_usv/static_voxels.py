@@ -66,4 +66,5 @@ class StaticVoxels:
             return np.zeros(0, dtype=bool)
         key, slot = self._slots(xyz)
         held: BoolArray = self._key[slot] == key
-        return held & (t_s - self._last[slot] <= self.gap_s) & (t_s - self._first[slot] >= self.confirm_s)
+        out: BoolArray = held & (t_s - self._last[slot] <= self.gap_s) & (t_s - self._first[slot] >= self.confirm_s)
+        return out
