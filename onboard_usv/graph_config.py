@@ -59,6 +59,14 @@ class PcmConfig(BaseModel):
         "LiDAR keyframes, or submaps of overlapping windows, repeat one registration hypothesis (an alias of "
         "evenly spaced pilings is consistent with itself), so they count once.",
     )
+    rival_ratio: float | None = Field(
+        None,
+        ge=1.0,
+        description="... and only while the kept clique's closures come from at least this many times as many source "
+        "places (distinct keyframes) as the largest rival clique: closures consistent with none of the kept ones, "
+        "i.e. another frame offset the same kind of evidence supports (a repeated structure's alias). Re-tested as "
+        "closures arrive, so an AUV whose rival overtakes its clique leaves the merged frame. None: no rival test.",
+    )
 
 
 class GraphConfig(BaseModel):

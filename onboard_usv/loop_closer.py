@@ -5,7 +5,8 @@ candidates (range-histogram descriptors, and places near the current estimate on
 candidates first (onboard_usv.scheduler) -> registration (global without a guess, within the compass window when
 both headings are known; around the estimate once joined; each target's score grids built once and cached) ->
 gates (the registration's own, then the compass heading) -> PCM per robot pair -> the graph's closures, once a source robot's
-rest on enough independent source submaps (``pcm.min_independent_submaps``). The USV runs it with its LiDAR
+rest on enough independent source submaps (``pcm.min_independent_submaps``) and outweigh any rival frame offset
+(``pcm.rival_ratio``). The USV runs it with its LiDAR
 keyframes as targets and the AUV segments as sources; the single-robot sonar SLAM baseline runs it with one
 AUV as both (closures of a robot with itself, proposed by the estimate only).
 """
@@ -23,7 +24,7 @@ from onboard_usv.candidates import CandidateProposer, Place, SubmapOf
 from onboard_usv.closure import Closure
 from onboard_usv.config import UsvConfig
 from onboard_usv.graph import MergedGraph
-from onboard_usv.pcm import pcm_select
+from onboard_usv.pcm import pcm_select, rival_clique
 from onboard_usv.pcm_incremental import IncrementalPcm
 from onboard_usv.registration import TargetCache, compass_window, register
 from onboard_usv.scheduler import Candidate, RegistrationScheduler
@@ -191,24 +192,35 @@ class LoopCloser:
 
     def _select(self, robot: str, new: int) -> bool:
         """PCM over this robot's gated closures, the ``new`` latest added: incrementally (``pcm.incremental``), or
-        the exact maximum clique over all of them. When the kept set changed, it replaces the pair's closures in
-        the graph; returns whether it did."""
+        the exact maximum clique over all of them. A source robot's clique joins the frames only on enough independent
+        submaps and, with ``pcm.rival_ratio``, well ahead of its strongest rival. When the kept set changed, it
+        replaces the pair's closures in the graph (which counts merges and un-merges); returns whether it did."""
+        pc = self.cfg.pcm
         with self.timings.time("pcm"):
             closures = self.closures[robot]
             chains = {r: self.graph.odometry_chain(r) for r in (self.target_robot, robot)}
-            if self.cfg.pcm.incremental:
+            if pc.incremental:
                 update = self.pcm[robot].extend(closures[len(closures) - new :], chains)
-                if not update.changed:
+                if not update.changed and pc.rival_ratio is None:
                     return False
                 kept = list(update.kept_indices)
+                consistency = self.pcm[robot].consistency if pc.rival_ratio is not None else None
             else:
-                kept = list(pcm_select(closures, chains, self.cfg.pcm).kept_indices)
-        chosen = [closures[k] for k in kept]
-        support = independent_submaps([c.index_b for c in chosen], self.cfg.submaps.sonar_window)
-        if robot != self.target_robot and support < self.cfg.pcm.min_independent_submaps:
-            chosen, kept = [], []  # not enough independent evidence to join the frames (yet)
-        self.kept[robot] = [self.gated[robot][k] for k in kept]
-        self.graph.set_closures(self.target_robot, robot, chosen)
+                res = pcm_select(closures, chains, pc)
+                kept, consistency = list(res.kept_indices), res.consistency
+            if robot != self.target_robot and kept:
+                sources = [c.index_b for c in closures]
+                if independent_submaps([sources[k] for k in kept], self.cfg.submaps.sonar_window) < pc.min_independent_submaps:
+                    kept = []  # not enough independent evidence to join the frames (yet)
+                elif pc.rival_ratio is not None and consistency is not None:
+                    rival = rival_clique(consistency, kept)
+                    if len({sources[k] for k in kept}) < pc.rival_ratio * len({sources[k] for k in rival}):
+                        kept = []  # another frame offset is nearly as well supported: an alias, or not decided yet
+        attempts = [self.gated[robot][k] for k in kept]
+        if attempts == self.kept[robot]:
+            return False
+        self.kept[robot] = attempts
+        self.graph.set_closures(self.target_robot, robot, [closures[k] for k in kept])
         return True
 
 

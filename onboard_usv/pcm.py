@@ -331,3 +331,18 @@ def pcm_select(closures: Sequence[Closure], chains: Mapping[str, OdometryChain],
     return PcmResult(
         tuple(sorted(kept)), tuple(sorted(odometry_rejected)), consistency, distances, odo, pair_bound, odo_bound, timings
     )
+
+
+def rival_clique(consistency: np.ndarray, kept: Sequence[int]) -> list[int]:
+    """A maximum clique (ascending indices) among the closures consistent with none of ``kept``: the strongest
+    frame offset that competes with the kept one (empty when every closure agrees with some kept closure)."""
+    adj = np.asarray(consistency, dtype=bool)
+    kept_arr = np.asarray(kept, dtype=np.int64)
+    outside = np.ones(len(adj), dtype=bool)
+    outside[kept_arr] = False
+    if len(kept_arr):
+        outside &= ~adj[:, kept_arr].any(axis=1)
+    idx = np.flatnonzero(outside)
+    if not len(idx):
+        return []
+    return [int(i) for i in idx[maximum_clique(adj[np.ix_(idx, idx)])]]

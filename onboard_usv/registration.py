@@ -321,8 +321,9 @@ def register(
 
     well_posed = fit.n_inliers >= cfg.min_points and bool(np.all(np.isfinite(information)))
     in_window = rotation_window is None or not windowed or rotation_window.contains(fit.pose[2])
+    overlap_min = cfg.overlap_min if initial_guess is None or cfg.guided_overlap_min is None else cfg.guided_overlap_min
     gates = (
-        overlap >= cfg.overlap_min
+        overlap >= overlap_min
         and (cfg.ambiguity_max is None or ambiguity <= cfg.ambiguity_max)
         and conditioning >= cfg.conditioning_min
         and target_overlap >= cfg.target_overlap_min

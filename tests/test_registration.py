@@ -302,3 +302,16 @@ def test_a_straight_wall_is_ambiguous_and_ill_conditioned():
     result = register(near, corner, cfg, rotation_window=RotationWindow(0.0, math.radians(20.0)))
     assert result.success and result.conditioning > 3 * wall_conditioning
     assert result.ambiguity < 0.9
+
+
+def test_guided_registrations_have_their_own_overlap_gate():
+    case = make_case(5)
+    guess = se2_compose(case.truth, (1.0, -1.0, math.radians(3.0)))
+    free = register(case.source, case.target, CFG)
+    strict = CFG.model_copy(update={"overlap_min": min(1.0, free.overlap + 0.05)})
+    assert not register(case.source, case.target, strict).success
+    assert not register(case.source, case.target, strict, initial_guess=guess).success  # None: overlap_min for both
+    guided_gate = strict.model_copy(update={"guided_overlap_min": free.overlap - 0.05})
+    guided = register(case.source, case.target, guided_gate, initial_guess=guess)
+    assert guided.success and guided.overlap == pytest.approx(free.overlap, abs=0.02)
+    assert not register(case.source, case.target, guided_gate).success  # the global search keeps overlap_min
