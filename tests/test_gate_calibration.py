@@ -10,10 +10,12 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
+from onboard_usv.outputs import write_tum
 from onboard_usv.registration_config import RegistrationConfig
 from protocol.errors import WaterlineError
+from protocol.trajectory import Trajectory
 from tools.cli import EXIT_DATA_ERROR, app
-from tools.gate_calibration import calibrate, load_attempts, sweep
+from tools.gate_calibration import calibrate, dead_reckoning_step_sigmas, guided_overlap_min, load_attempts, sweep
 
 
 def _run(folder: Path, rows: list[tuple[float, float, float, float, bool, bool]]) -> Path:
@@ -28,7 +30,19 @@ def _run(folder: Path, rows: list[tuple[float, float, float, float, bool, bool]]
     errors = [[0.3, -0.2, 0.02] if ok else [5.0, 1.0, 0.3] for *_, ok, _ in rows]
     labels = {"correct": [ok for *_, ok, _ in rows], "errors": errors}
     (folder / "eval.json").write_text(json.dumps({"loop_closures": labels}))
+    _dead_reckoning(folder)
     return folder
+
+
+def _dead_reckoning(folder: Path) -> None:
+    """auv1 on a straight line at 3 m per keyframe; its dead reckoning has the true positions but a heading off by
+    +-0.01 rad in turn, so each step's heading is off by 0.02 rad and its sideways motion by 3 sin(0.01) m."""
+    n = 20
+    truth = Trajectory.from_se2(np.arange(n) * 6.0, np.column_stack([3.0 * np.arange(n), np.zeros(n), np.zeros(n)]))
+    yaw = np.where(np.arange(n) % 2 == 0, 0.01, -0.01)
+    dr = Trajectory.from_se2(np.arange(n) * 6.0, np.column_stack([3.0 * np.arange(n), np.zeros(n), yaw]))
+    write_tum(folder / "truth" / "auv1.tum", truth)
+    write_tum(folder / "baselines" / "auv1.dead_reckoning.tum", dr)
 
 
 def _mixed(tmp_path: Path) -> list[Path]:
@@ -64,6 +78,20 @@ def test_calibrate_command_writes_the_gates_as_config(tmp_path: Path) -> None:
     gates = yaml.safe_load(out.read_text())["usv"]["registration"]
     assert set(gates) == {"overlap_min", "ambiguity_max", "conditioning_min", "target_overlap_min", "accuracy_sigmas"}
     assert gates["accuracy_sigmas"] == pytest.approx([0.3, 0.2, 0.02])
+    step = yaml.safe_load(out.read_text())["usv"]["graph"]["min_odometry_sigmas"]
+    assert step == pytest.approx([0.0, 3.0 * np.sin(0.01), 0.02], abs=2e-4)
+
+
+def test_the_guided_gate_is_the_loosest_at_the_wanted_precision(tmp_path: Path) -> None:
+    rng = np.random.default_rng(2)
+    right = [(float(rng.uniform(0.72, 0.95)), 0.8, 0.9, 0.5, True, True) for _ in range(30)]
+    near_misses = [(float(rng.uniform(0.3, 0.62)), 0.8, 0.9, 0.5, False, True) for _ in range(30)]
+    guided = load_attempts([_run(tmp_path / "g", right + near_misses)], guided=True)
+    assert len(guided.correct) == 60
+    gate = guided_overlap_min(guided, 0.99)
+    assert gate is not None and max(o for o, *_ in near_misses) < gate <= min(o for o, *_ in right)
+    assert guided_overlap_min(load_attempts([_run(tmp_path / "w", near_misses)], guided=True), 0.99) is None
+    assert dead_reckoning_step_sigmas([tmp_path / "g"])[2] == pytest.approx(0.02, abs=1e-9)
 
 
 def test_runs_without_labels_or_features_are_refused(tmp_path: Path) -> None:

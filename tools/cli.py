@@ -420,23 +420,30 @@ def calibrate(
     """Choose the registration gates (overlap, target overlap, ambiguity, conditioning) on train runs.
 
     Prints the loosest gates whose passed registrations are correct at --precision or better (PCM then keeps the
-    consistent ones) and the correct registrations' error spread (accuracy_sigmas). Use train seeds only and
-    report test seeds.
+    consistent ones), the correct registrations' error spread (accuracy_sigmas), the overlap gate of registrations
+    around the estimate by the same rule (guided_overlap_min, when some AUV joined a frame) and the AUVs'
+    dead-reckoning error per keyframe step (graph.min_odometry_sigmas). Use train seeds only and report test seeds.
     """
     import yaml
 
-    from tools.gate_calibration import accuracy_sigmas, load_attempts
+    from tools.gate_calibration import accuracy_sigmas, dead_reckoning_step_sigmas, guided_overlap_min, load_attempts
     from tools.gate_calibration import calibrate as choose
 
     attempts = load_attempts(runs)
     chosen = choose(attempts, precision)
     sigmas = [round(s, 4) for s in accuracy_sigmas(attempts)]
+    guided = load_attempts(runs, guided=True)
+    guided_gate = guided_overlap_min(guided, precision)
     typer.echo(
         f"{len(attempts.correct)} global registrations, {int(attempts.correct.sum())} correct; chosen gates pass "
         f"{chosen.passed_correct} correct and {chosen.passed_wrong} wrong (precision {chosen.precision:.3f}, "
-        f"recall {chosen.recall:.3f})"
+        f"recall {chosen.recall:.3f}); {len(guided.correct)} guided registrations, {int(guided.correct.sum())} correct"
     )
-    text = yaml.safe_dump({"usv": {"registration": chosen.as_config() | {"accuracy_sigmas": sigmas}}}, sort_keys=False)
+    registration = chosen.as_config() | {"accuracy_sigmas": sigmas}
+    if guided_gate is not None:
+        registration["guided_overlap_min"] = guided_gate
+    step = [round(s, 4) for s in dead_reckoning_step_sigmas(runs)]
+    text = yaml.safe_dump({"usv": {"registration": registration, "graph": {"min_odometry_sigmas": step}}}, sort_keys=False)
     typer.echo(text)
     if out is not None:
         out.write_text(text)

@@ -7,6 +7,10 @@ combination whose gated registrations are still correct at ``precision`` or bett
 the gates then goes to PCM, which keeps only mutually consistent closures. Run it on train seeds only; the
 chosen values are then reported on test seeds. ``accuracy_sigmas`` is the spread of the correct registrations'
 errors, the closures' accuracy beyond what the fit's residuals show (``registration.accuracy_sigmas``).
+``guided_overlap_min`` is the same precision rule on the registrations made around the estimate once an AUV
+joined the frame (``registration.guided_overlap_min``), and ``dead_reckoning_step_sigmas`` the RMS error of the
+AUVs' dead reckoning over one keyframe step against the truth (``graph.min_odometry_sigmas``): the EKF's own
+covariance treats the compass as white noise, which a magnetic disturbance along a structure is not.
 """
 
 from __future__ import annotations
@@ -71,8 +75,9 @@ class Gates:
         }
 
 
-def load_attempts(run_dirs: Sequence[Path]) -> Attempts:
-    """The global registrations of evaluated replay folders (``closures.json`` and ``eval.json`` in each)."""
+def load_attempts(run_dirs: Sequence[Path], guided: bool = False) -> Attempts:
+    """The global registrations (``guided``: those with an initial guess) of evaluated replay folders
+    (``closures.json`` and ``eval.json`` in each)."""
     rows: list[tuple[float, ...]] = []
     for run in run_dirs:
         closures_path, eval_path = run / "closures.json", run / "eval.json"
@@ -86,7 +91,7 @@ def load_attempts(run_dirs: Sequence[Path]) -> Attempts:
         for c, ok, err in zip(closures, correct, errors, strict=True):
             if "ambiguity" not in c:
                 raise WaterlineError(f"{run}: closures.json lacks the registration's ambiguity (an older replay)")
-            if not c["guided"]:
+            if c["guided"] == guided:
                 rows.append((c["overlap"], c["target_overlap"], c["ambiguity"], c["conditioning"], float(ok), *err))
     a = np.array(rows, dtype=np.float64).reshape(-1, 8)
     return Attempts(a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4].astype(bool), a[:, 5:8])
@@ -121,3 +126,47 @@ def calibrate(attempts: Attempts, precision: float) -> Gates:
     if not fit:
         raise WaterlineError(f"no combination of gates reaches precision {precision} on these runs")
     return max(fit, key=lambda g: (g.passed_correct, -g.passed_wrong, -g.overlap_min))
+
+
+def guided_overlap_min(guided: Attempts, precision: float) -> float | None:
+    """The loosest overlap gate (of the ``OVERLAP`` grid) whose guided registrations are correct at ``precision`` or
+    better; None when the runs hold no correct guided registration (no AUV joined a frame)."""
+    if not guided.correct.any():
+        return None
+    for o in OVERLAP:
+        passed = guided.overlap >= o
+        if passed.any() and float(guided.correct[passed].mean()) >= precision:
+            return float(o)
+    return None
+
+
+def dead_reckoning_step_sigmas(run_dirs: Sequence[Path]) -> tuple[float, float, float]:
+    """RMS error (x, y m in the first keyframe's frame; theta rad) of every AUV's dead reckoning between consecutive
+    keyframes against the truth: ``baselines/<auv>.dead_reckoning.tum`` and ``truth/<auv>.tum`` (``waterline eval``)."""
+    from onboard_usv.outputs import read_tum
+
+    errors = []
+    for run in run_dirs:
+        for path in sorted((run / "baselines").glob("*.dead_reckoning.tum")):
+            robot = path.name.split(".")[0]
+            truth_path = run / "truth" / f"{robot}.tum"
+            if not truth_path.is_file():
+                raise WaterlineError(f"{run}: no {truth_path.name} (run `waterline eval` on it first)")
+            dr, truth = read_tum(path), read_tum(truth_path)
+            if len(dr.stamp) < 2:
+                continue
+            k = np.clip(np.searchsorted(truth.stamp, dr.stamp), 0, len(truth.stamp) - 1)
+            errors.append(_step_errors(dr.xyz[:, :2], dr.yaw) - _step_errors(truth.xyz[k, :2], truth.yaw[k]))
+    if not errors:
+        raise WaterlineError("no AUV dead reckoning with two keyframes among the calibration runs")
+    err = np.concatenate(errors)
+    err[:, 2] = np.angle(np.exp(1j * err[:, 2]))
+    rms = np.sqrt(np.mean(err**2, axis=0))
+    return float(rms[0]), float(rms[1]), float(rms[2])
+
+
+def _step_errors(xy: FloatArray, yaw: FloatArray) -> FloatArray:
+    """(N-1, 3) motion from each pose to the next in the first one's frame."""
+    c, s = np.cos(yaw[:-1]), np.sin(yaw[:-1])
+    d = np.diff(xy, axis=0)
+    return np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], np.diff(yaw)])
