@@ -60,12 +60,14 @@ class PcmConfig(BaseModel):
         "evenly spaced pilings is consistent with itself), so they count once.",
     )
     rival_ratio: float | None = Field(
-        None,
+        2.0,
         ge=1.0,
         description="... and only while the kept clique's closures come from at least this many times as many source "
         "places (distinct keyframes) as the largest rival clique: closures consistent with none of the kept ones, "
         "i.e. another frame offset the same kind of evidence supports (a repeated structure's alias). Re-tested as "
-        "closures arrive, so an AUV whose rival overtakes its clique leaves the merged frame. None: no rival test.",
+        "closures arrive, so an AUV whose rival overtakes its clique leaves the merged frame. None: no rival test. 2: at the default "
+        "gates it changes nothing on the train seeds; at overlap_min 0.7 without the ambiguity gate it removed one of "
+        "their false merges (`python -m benchmarks.acceptance_sweep`).",
     )
 
 
@@ -91,8 +93,10 @@ class GraphConfig(BaseModel):
         "'config': from dvl_odometry_sigmas.",
     )
     min_odometry_sigmas: Sigmas = Field(
-        (0.01, 0.01, 0.001),
-        description="Floor on the DVL-odometry sigmas derived from keyframe covariances: x, y (m), theta (rad).",
+        (0.038, 0.042, 0.018),
+        description="Added in quadrature to the DVL-odometry sigmas derived from keyframe covariances: x, y (m), theta "
+        "(rad) per keyframe step. The EKF treats the compass as white noise, which a magnetic disturbance along a "
+        "structure is not: the dead reckoning's RMS error per keyframe step on the train seeds (`waterline calibrate`).",
     )
     registration_sigmas: Sigmas = Field(
         (0.1, 0.1, 0.01), description="Inter-robot (registration) factors when closure_noise is 'fixed'."

@@ -14,6 +14,7 @@ AUV as both (closures of a robot with itself, proposed by the estimate only).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import cast
 
@@ -24,6 +25,7 @@ from onboard_usv.candidates import CandidateProposer, Place, SubmapOf
 from onboard_usv.closure import Closure
 from onboard_usv.config import UsvConfig
 from onboard_usv.graph import MergedGraph
+from onboard_usv.graph_config import PcmConfig
 from onboard_usv.pcm import pcm_select, rival_clique
 from onboard_usv.pcm_incremental import IncrementalPcm
 from onboard_usv.registration import TargetCache, compass_window, register
@@ -208,14 +210,8 @@ class LoopCloser:
             else:
                 res = pcm_select(closures, chains, pc)
                 kept, consistency = list(res.kept_indices), res.consistency
-            if robot != self.target_robot and kept:
-                sources = [c.index_b for c in closures]
-                if independent_submaps([sources[k] for k in kept], self.cfg.submaps.sonar_window) < pc.min_independent_submaps:
-                    kept = []  # not enough independent evidence to join the frames (yet)
-                elif pc.rival_ratio is not None and consistency is not None:
-                    rival = rival_clique(consistency, kept)
-                    if len({sources[k] for k in kept}) < pc.rival_ratio * len({sources[k] for k in rival}):
-                        kept = []  # another frame offset is nearly as well supported: an alias, or not decided yet
+            if robot != self.target_robot:
+                kept = joining(kept, consistency, [c.index_b for c in closures], pc, self.cfg.submaps.sonar_window)
         attempts = [self.gated[robot][k] for k in kept]
         if attempts == self.kept[robot]:
             return False
@@ -224,7 +220,21 @@ class LoopCloser:
         return True
 
 
-def independent_submaps(source_indices: list[int], window: int) -> int:
+def joining(kept: list[int], consistency: np.ndarray | None, sources: Sequence[int], cfg: PcmConfig, window: int) -> list[int]:
+    """A source robot's kept clique (indices into its closures, ``sources`` their source keyframes) if it may join
+    the target's frame, else nothing: its closures must come from ``cfg.min_independent_submaps`` submaps that share
+    no keyframe and, with ``cfg.rival_ratio`` (and the closures' ``consistency``), from that many times as many source
+    places as the best rival clique (another frame offset: an alias, or not decided yet)."""
+    if not kept or independent_submaps([sources[k] for k in kept], window) < cfg.min_independent_submaps:
+        return []
+    if cfg.rival_ratio is not None and consistency is not None:
+        rival = rival_clique(consistency, kept)
+        if len({sources[k] for k in kept}) < cfg.rival_ratio * len({sources[k] for k in rival}):
+            return []
+    return kept
+
+
+def independent_submaps(source_indices: Sequence[int], window: int) -> int:
     """How many of the source keyframes have submaps (keyframes i-window..i) that share no keyframe with each
     other: the most that can be picked with consecutive picks more than `window` apart (greedy, which is optimal
     on a line)."""

@@ -145,12 +145,13 @@ class RegistrationConfig(RenamedKeys):
         "`waterline calibrate --precision 0.9` on field missions of harbour and bridge, seed 0, 600 s (train seeds).",
     )
     guided_overlap_min: float | None = Field(
-        None,
+        0.7,
         ge=0.0,
         le=1.0,
         description="O_min of registrations with an initial guess (places of robots already in one frame): their search "
         "window (search_radius_m) excludes the aliases of repeated structure that overlap_min guards the global search "
-        "against, and PCM tests them against the clique that joined the frames. None: overlap_min.",
+        "against, and PCM tests them against the clique that joined the frames. None: overlap_min. 0.7: `waterline "
+        "calibrate --precision 0.9` on the train seeds' guided registrations.",
     )
     ambiguity_separation_m: float = Field(
         2.0,

@@ -308,7 +308,7 @@ def test_guided_registrations_have_their_own_overlap_gate():
     case = make_case(5)
     guess = se2_compose(case.truth, (1.0, -1.0, math.radians(3.0)))
     free = register(case.source, case.target, CFG)
-    strict = CFG.model_copy(update={"overlap_min": min(1.0, free.overlap + 0.05)})
+    strict = CFG.model_copy(update={"overlap_min": min(1.0, free.overlap + 0.05), "guided_overlap_min": None})
     assert not register(case.source, case.target, strict).success
     assert not register(case.source, case.target, strict, initial_guess=guess).success  # None: overlap_min for both
     guided_gate = strict.model_copy(update={"guided_overlap_min": free.overlap - 0.05})
