@@ -14,7 +14,10 @@ from onboard_usv.pcm import GraphError, pcm_select
 N = 60
 OFFSET = gtsam.Pose2(40.0, -25.0, 1.1)  # AUV frame in the USV frame: unknown to the graph
 DR_SIGMA = np.array([0.02, 0.02, 0.002])  # AUV dead-reckoning noise per keyframe step
-EXACT_USV = dict(odometry_sigmas=(0.001, 0.001, 0.0001), registration_sigmas=(0.02, 0.02, 0.002))  # as simulated
+# as simulated: the USV's odometry and the closures this exact, the AUV's dead reckoning exactly as its covariance says
+EXACT_USV = dict(
+    odometry_sigmas=(0.001, 0.001, 0.0001), registration_sigmas=(0.02, 0.02, 0.002), min_odometry_sigmas=(0.01, 0.01, 0.001)
+)
 
 
 def _walk(start: gtsam.Pose2, step: gtsam.Pose2, n: int = N) -> list[gtsam.Pose2]:
