@@ -94,14 +94,17 @@ class CandidateProposer:
             return []
         a = self.graph.pose(place.robot, place.index)
         targets = self.places[self.target_robot]
-        if place.robot == self.target_robot:
-            small = self.cfg.candidates.min_sonar_points
-            cands = [t for t in range(max(0, pos - self.exclude_window)) if len(self.submap_of(place.robot, t)) >= small]
-        else:
-            cands = list(range(len(targets)))
+        own = place.robot == self.target_robot
+        cands = list(range(max(0, pos - self.exclude_window) if own else len(targets)))
         if a is None or not cands:
             return []
         xy = self.graph.positions(self.target_robot, [targets[t].index for t in cands])
         d = np.hypot(xy[:, 0] - a[0], xy[:, 1] - a[1])
-        order = np.argsort(d, kind="stable")[: self.cfg.candidates.k]
-        return [cands[int(o)] for o in order if d[o] <= self.cfg.candidates.merged_radius_m]
+        near: list[int] = []
+        for o in np.argsort(d, kind="stable"):  # nearest first; a submap is built only for a place in reach
+            if len(near) == self.cfg.candidates.k or d[o] > self.cfg.candidates.merged_radius_m:
+                break
+            t = cands[int(o)]
+            if not own or len(self.submap_of(place.robot, t)) >= self.cfg.candidates.min_sonar_points:
+                near.append(t)
+        return near

@@ -112,6 +112,12 @@ class UsvConfig(BaseModel):
     registration: RegistrationConfig = Field(default_factory=RegistrationConfig)
     pcm: PcmConfig = Field(default_factory=PcmConfig, description="PCM of the loop closures of each robot pair.")
     graph: GraphConfig = Field(default_factory=GraphConfig)
+    auv_revisits: bool = Field(
+        True,
+        description="An AUV's own revisits (sonar-to-sonar closures within one AUV segment, proposed near its estimate "
+        "as the single-robot baseline finds them, with PCM's odometry check) become factors of the merged graph once "
+        "the AUV is merged: the drift its dead reckoning built between revisits is corrected there too.",
+    )
 
     @model_validator(mode="before")
     @classmethod

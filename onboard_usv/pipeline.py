@@ -55,6 +55,7 @@ class UsvResult:
     factor_count: int = 0
     merges: dict[str, int] = field(default_factory=dict)  # per robot: times it joined the merged frame
     unmerges: dict[str, int] = field(default_factory=dict)  # ... and left it
+    revisits: dict[str, int] = field(default_factory=dict)  # per AUV segment: closures within it kept (usv.auv_revisits)
 
 
 class UsvPipeline:
@@ -88,8 +89,19 @@ class UsvPipeline:
         self.lidar = LidarFrontEnd(robot, info, cfg, self.timings)
         self.auvs = AuvChains(robot, cfg, frame_cfg, auv_ids)
         self.closer = LoopCloser(robot, cfg, self.graph, self._submap, self.timings)
+        self.revisits: dict[str, LoopCloser] = {}  # per AUV segment (usv.auv_revisits): closures within it
         for seg in self.auvs.chains:
-            self.closer.add_robot(seg)
+            self._add_segment(seg)
+
+    def _add_segment(self, segment: str) -> None:
+        self.closer.add_robot(segment)
+        if self.cfg.auv_revisits:
+            w = self.cfg.submaps.sonar_window
+            own = LoopCloser(
+                segment, self.cfg, self.graph, self._submap, self.timings, use_descriptors=False, exclude_window=w + 1
+            )
+            own.add_robot(segment)
+            self.revisits[segment] = own
 
     def _submap(self, robot: str, pos: int) -> FloatArray:
         return self.lidar.keyframes[pos].submap if robot == self.robot else self.auvs.submap(robot, pos)
@@ -143,9 +155,12 @@ class UsvPipeline:
     def _auv_keyframe(self, segment: str, kf: AuvKeyframe, now_s: float) -> None:
         """An AUV keyframe that arrived at ``now_s`` (the USV's clock; the keyframe's stamp is the AUV's)."""
         if segment not in self.closer.places:
-            self.closer.add_robot(segment)
+            self._add_segment(segment)
         self.graph.add_auv_keyframe(segment, kf.index, kf.stamp, kf.own, kf.covariance)
-        self.closer.add_source(Place(segment, kf.index, kf.stamp, kf.own[2]), now_s)
+        place = Place(segment, kf.index, kf.stamp, kf.own[2])
+        self.closer.add_source(place, now_s)
+        if segment in self.revisits:
+            self.revisits[segment].add_source(place, now_s)
         self._update()
 
     def _update(self) -> None:
@@ -184,4 +199,5 @@ class UsvPipeline:
             factor_count=self.graph.factor_count(),
             merges=dict(self.graph.merges),
             unmerges=dict(self.graph.unmerges),
+            revisits={s: len(c.kept.get(s, [])) for s, c in self.revisits.items()},
         )

@@ -221,3 +221,44 @@ def test_a_usv_step_sigma_from_the_gyro_keeps_an_auvs_heading_drift_out_of_the_u
         assert turn > 2.0
     else:
         assert turn < 0.2
+
+
+def test_an_auvs_own_revisits_correct_its_drift_once_it_is_merged():
+    """auv1 merges on closures near its start, then drifts (a heading bias in its dead reckoning); closures of it
+    with itself where it passes its first keyframes again (usv.auv_revisits) pull its far end back, and stay out of
+    the solve while it is not merged."""
+    truth = _walk(gtsam.Pose2(4, 2, 0.0), gtsam.Pose2(1.5, 0.0, 2 * np.pi / N), N)  # one full circle
+    bias = gtsam.Pose2(0.0, 0.0, 0.004)  # per step: 14 degrees over the circle
+    own = [OFFSET.inverse().compose(truth[0])]
+    for a, b in zip(truth, truth[1:]):
+        own.append(own[-1].compose(a.between(b)).compose(bias))
+    cov = np.diag([0.0004, 0.0004, 1e-6])
+
+    def mission(revisits: bool, merged: bool) -> MergedGraph:
+        graph = MergedGraph(GraphConfig(odometry_sigmas=(0.001, 0.001, 0.0001), min_odometry_sigmas=(0.02, 0.02, 0.005)))
+        for k in range(N):
+            graph.add_usv_keyframe(k, float(k), (0.0, 0.5 * k, 0.0))
+            graph.add_auv_keyframe("auv1", k, float(k) + 0.2, own[k], cov)
+        usv = [gtsam.Pose2(0.0, 0.5 * k, 0.0) for k in range(N)]
+        if merged:
+            inter = [(k, k, usv[k].between(truth[k]), None) for k in range(4)]
+            graph.set_inter_robot("auv1", inter)
+        if revisits:
+            noise = np.diag([1e-4, 1e-4, 1e-6])
+            same = [Closure("auv1", j, "auv1", N - 4 + j, truth[j].between(truth[N - 4 + j]), noise) for j in range(4)]
+            graph.set_closures("auv1", "auv1", same)
+        graph.update()
+        return graph
+
+    plain, corrected = mission(False, True), mission(True, True)
+    assert corrected.is_merged("auv1") and plain.is_merged("auv1")
+    far = slice(N // 2 - 5, N // 2 + 5)
+    assert _err(plain.estimate()["auv1"], truth) > 2.0 * _err(corrected.estimate()["auv1"], truth)
+    err_far = [
+        np.hypot(*(g.estimate()["auv1"].xy[far] - np.array([[p.x(), p.y()] for p in truth[far]])).T).mean()
+        for g in (plain, corrected)
+    ]
+    assert err_far[1] < 0.5 * err_far[0]
+    alone = mission(True, False)  # not merged: its own-frame poses, the revisits wait for the merge
+    assert not alone.is_merged("auv1")
+    np.testing.assert_allclose(alone.estimate()["auv1"].se2, [[p.x(), p.y(), p.theta()] for p in own])

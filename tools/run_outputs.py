@@ -178,7 +178,12 @@ def _metrics(
             per_auv[r] |= _auv_metrics(auv_pipes[r], run.duration_s)
         if r in link_stats:
             per_auv[r]["link"] = link_stats[r]
-        per_auv[r] |= {"closures_gated": res.gated[r], "pcm_kept": len(res.kept[r]), "merged": r not in unmerged}
+        per_auv[r] |= {
+            "closures_gated": res.gated[r],
+            "pcm_kept": len(res.kept[r]),
+            "revisit_closures": res.revisits.get(r, 0),
+            "merged": r not in unmerged,
+        }
     c = res.chains
     return {
         "usv": res.usv,
