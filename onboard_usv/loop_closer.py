@@ -94,6 +94,13 @@ class LoopCloser:
         self.targets = TargetCache(cfg.registration)
         self._now_s = -float("inf")
 
+    @classmethod
+    def revisits(cls, robot: str, cfg: UsvConfig, graph: MergedGraph, submap_of: SubmapOf, timings: Timings) -> LoopCloser:
+        """Closures of one robot with itself: places near its estimate, outside its current submap's window."""
+        closer = cls(robot, cfg, graph, submap_of, timings, use_descriptors=False, exclude_window=cfg.submaps.sonar_window + 1)
+        closer.add_robot(robot)
+        return closer
+
     def add_robot(self, robot: str) -> None:
         """A source robot (or AUV segment; or the target robot itself, for self-closures): its closures and index."""
         self.places.setdefault(robot, [])

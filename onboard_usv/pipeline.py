@@ -96,12 +96,7 @@ class UsvPipeline:
     def _add_segment(self, segment: str) -> None:
         self.closer.add_robot(segment)
         if self.cfg.auv_revisits:
-            w = self.cfg.submaps.sonar_window
-            own = LoopCloser(
-                segment, self.cfg, self.graph, self._submap, self.timings, use_descriptors=False, exclude_window=w + 1
-            )
-            own.add_robot(segment)
-            self.revisits[segment] = own
+            self.revisits[segment] = LoopCloser.revisits(segment, self.cfg, self.graph, self._submap, self.timings)
 
     def _submap(self, robot: str, pos: int) -> FloatArray:
         return self.lidar.keyframes[pos].submap if robot == self.robot else self.auvs.submap(robot, pos)

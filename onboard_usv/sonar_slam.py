@@ -27,9 +27,7 @@ class SonarSlam:
         self.cfg = cfg
         self.graph = MergedGraph(cfg.graph, anchor=robot)
         self.timings = Timings()
-        w = cfg.submaps.sonar_window
-        self.closer = LoopCloser(robot, cfg, self.graph, self._submap, self.timings, use_descriptors=False, exclude_window=w + 1)
-        self.closer.add_robot(robot)
+        self.closer = LoopCloser.revisits(robot, cfg, self.graph, self._submap, self.timings)
         self._poses: list[Pose2] = []
         self._points: list[FloatArray] = []
         self._submaps: list[FloatArray] = []
