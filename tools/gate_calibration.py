@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from protocol.errors import WaterlineError
-from protocol.geometry import FloatArray
+from protocol.geometry import FloatArray, wrap_angle
 
 OVERLAP = tuple(np.round(np.arange(0.30, 0.96, 0.05), 2).tolist())
 AMBIGUITY = (*np.round(np.arange(0.60, 0.99, 0.02), 2).tolist(), 1.0)
@@ -160,7 +160,7 @@ def dead_reckoning_step_sigmas(run_dirs: Sequence[Path]) -> tuple[float, float, 
     if not errors:
         raise WaterlineError("no AUV dead reckoning with two keyframes among the calibration runs")
     err = np.concatenate(errors)
-    err[:, 2] = np.angle(np.exp(1j * err[:, 2]))
+    err[:, 2] = wrap_angle(err[:, 2])
     rms = np.sqrt(np.mean(err**2, axis=0))
     return float(rms[0]), float(rms[1]), float(rms[2])
 
