@@ -31,6 +31,7 @@ from onboard_usv.outputs import read_tum
 from onboard_usv.pcm import OdometryChain, pcm_select
 from protocol.errors import WaterlineError
 from protocol.trajectory import Trajectory
+from tools.evaluate import load_trajectories
 
 
 @dataclass(frozen=True, slots=True)
@@ -76,9 +77,7 @@ def outcomes(
     pcm_cfg = cfg.pcm.model_copy(update={"rival_ratio": rival_ratio, "min_clique_size": 1})
     acc = np.diag(np.square(cfg.registration.accuracy_sigmas))
     out = {}
-    for path in sorted((run / "baselines").glob("*.dead_reckoning.tum")):
-        robot = path.name.split(".")[0]
-        dr = read_tum(path)
+    for robot, dr in load_trajectories(run, "baselines", ".dead_reckoning.tum").items():
         rows = [
             (c, bool(ok))
             for c, ok in zip(closures, correct, strict=True)
@@ -124,19 +123,17 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--ratio", nargs="+", type=_value, default=[None, 2.0])
     args = ap.parse_args(argv)
     cfg = UsvConfig()
-    labels = [f"{run.name}:{robot}" for run in args.runs for robot in _auvs(run)]
-    print("| overlap_min | ambiguity_max | rival_ratio | " + " | ".join(labels) + " |")
-    print("| --- | --- | --- |" + " --- |" * len(labels))
+    header = True
     for o in args.overlap:
         for a in args.ambiguity:
             for r in args.ratio:
-                cells = [v.verdict() for run in args.runs for v in outcomes(run, cfg, o, a, r).values()]
-                print(f"| {o} | {a} | {r} | " + " | ".join(cells) + " |")
+                results = {f"{run.name}:{robot}": v for run in args.runs for robot, v in outcomes(run, cfg, o, a, r).items()}
+                if header:
+                    print("| overlap_min | ambiguity_max | rival_ratio | " + " | ".join(results) + " |")
+                    print("| --- | --- | --- |" + " --- |" * len(results))
+                    header = False
+                print(f"| {o} | {a} | {r} | " + " | ".join(v.verdict() for v in results.values()) + " |")
     print(f"\nprinted on: {machine()}")
-
-
-def _auvs(run: Path) -> list[str]:
-    return [p.name.split(".")[0] for p in sorted((run / "baselines").glob("*.dead_reckoning.tum"))]
 
 
 if __name__ == "__main__":

@@ -200,7 +200,8 @@ def _fmt(v: Any) -> str:
     return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.2f}"
 
 
-def _load_dir(out_dir: Path, sub: str, suffix: str) -> dict[str, Trajectory]:
+def load_trajectories(out_dir: Path, sub: str, suffix: str) -> dict[str, Trajectory]:
+    """Every ``OUT/<sub>/<robot><suffix>`` TUM file of a replay folder by robot (or AUV segment) name; {} without it."""
     folder = out_dir / sub
     return {p.name[: -len(suffix)]: read_tum(p) for p in sorted(folder.glob(f"*{suffix}"))} if folder.is_dir() else {}
 
@@ -219,13 +220,13 @@ def evaluate_run(out_dir: Path, missions: Sequence[Path]) -> dict[str, Any]:
     if missing:
         raise WaterlineError(f"no ground truth for {missing} in the missions")
     metrics = json.loads((out_dir / "metrics.json").read_text()) if (out_dir / "metrics.json").is_file() else {}
-    merged = _load_dir(out_dir, "trajectories", ".tum")
+    merged = load_trajectories(out_dir, "trajectories", ".tum")
     # a restarted AUV's later segments (<robot>.boot<k>) are scored against that AUV's ground truth
     truth |= {name: truth[base_robot(name)] for name in merged if name not in truth and base_robot(name) in truth}
     unmerged = [r for r in metrics.get("unmerged_auvs", [])]
     result: dict[str, Any] = {"multi_robot": evaluate_trajectories(merged, truth, usv, own_frame=unmerged)}
     for name in ("dead_reckoning", "single_robot"):
-        est = _load_dir(out_dir, "baselines", f".{name}.tum")
+        est = load_trajectories(out_dir, "baselines", f".{name}.tum")
         result[name] = evaluate_trajectories(est, truth, usv, own_frame=list(est))
     closures = json.loads((out_dir / "closures.json").read_text()) if (out_dir / "closures.json").is_file() else []
     errors = closure_errors(closures, truth, usv)
@@ -260,7 +261,7 @@ def _plots(
     import matplotlib.pyplot as plt
 
     usv_align = fit_se2(merged[usv].xy, truth_at(truth[usv], merged[usv].stamp)[:, :2]) if merged.get(usv) else (0.0, 0.0, 0.0)
-    baselines = {n: _load_dir(out_dir, "baselines", f".{n}.tum") for n in ("dead_reckoning", "single_robot")}
+    baselines = {n: load_trajectories(out_dir, "baselines", f".{n}.tum") for n in ("dead_reckoning", "single_robot")}
     for robot in sorted(r for r in merged if r != usv):
         t0 = truth[robot][0].t_ns * 1e-9
         curves: list[tuple[str, str, FloatArray, FloatArray, FloatArray]] = []  # label, colour, t (s), aligned xy, true xy

@@ -144,15 +144,16 @@ def dead_reckoning_step_sigmas(run_dirs: Sequence[Path]) -> tuple[float, float, 
     """RMS error (x, y m in the first keyframe's frame; theta rad) of every AUV's dead reckoning between consecutive
     keyframes against the truth: ``baselines/<auv>.dead_reckoning.tum`` and ``truth/<auv>.tum`` (``waterline eval``)."""
     from onboard_usv.outputs import read_tum
+    from onboard_usv.segments import base_robot
+    from tools.evaluate import load_trajectories
 
     errors = []
     for run in run_dirs:
-        for path in sorted((run / "baselines").glob("*.dead_reckoning.tum")):
-            robot = path.name.split(".")[0]
-            truth_path = run / "truth" / f"{robot}.tum"
+        for name, dr in load_trajectories(run, "baselines", ".dead_reckoning.tum").items():
+            truth_path = run / "truth" / f"{base_robot(name)}.tum"  # a restarted AUV's segments share its truth
             if not truth_path.is_file():
                 raise WaterlineError(f"{run}: no {truth_path.name} (run `waterline eval` on it first)")
-            dr, truth = read_tum(path), read_tum(truth_path)
+            truth = read_tum(truth_path)
             if len(dr.stamp) < 2:
                 continue
             k = np.clip(np.searchsorted(truth.stamp, dr.stamp), 0, len(truth.stamp) - 1)
