@@ -1,7 +1,7 @@
 """Which places a new place may close a loop with: range-histogram descriptors (a KD-tree per robot, and one
 over the target robot's places), and, once a source robot's frame is joined to the target's, the target
 places near its estimate. For a robot's loops with itself only the estimate proposes, skipping its recent
-window and submaps too small to match.
+window. Sonar submaps too small to match are never proposed, as source or (between AUVs, within one) as target.
 """
 
 from __future__ import annotations
@@ -44,6 +44,7 @@ class CandidateProposer:
         *,
         use_descriptors: bool,
         exclude_window: int,
+        sonar_target: bool,
     ) -> None:
         self.target_robot = target_robot
         self.cfg = cfg
@@ -52,6 +53,7 @@ class CandidateProposer:
         self.submap_of = submap_of
         self.use_descriptors = use_descriptors
         self.exclude_window = exclude_window  # self-closures: target places this close in the chain are skipped
+        self.sonar_target = sonar_target  # the target's submaps are sonar submaps: too small ones are skipped
         self._target_index = CandidateIndex(cfg.candidates.n_bins)
         self.index: dict[str, CandidateIndex] = {}  # per source robot
 
@@ -69,7 +71,10 @@ class CandidateProposer:
         """The new target place ``pos`` against every source robot's places, by descriptor."""
         if not self.use_descriptors:
             return {}
-        desc = self._descriptor(self.submap_of(self.target_robot, pos))
+        submap = self.submap_of(self.target_robot, pos)
+        if self.sonar_target and len(submap) < self.cfg.candidates.min_sonar_points:
+            return {}
+        desc = self._descriptor(submap)
         self._target_index.add(pos, desc)
         return {robot: [(p, pos, d) for p, d in self._query(index, desc)] for robot, index in self.index.items() if len(index)}
 
@@ -88,8 +93,8 @@ class CandidateProposer:
 
     def _nearby(self, place: Place, pos: int) -> list[int]:
         """Once the source and target frames are joined: target places within ``merged_radius`` of the place's
-        estimate, nearest first (up to k). For self-closures, places of the recent window and submaps too small
-        to match are skipped."""
+        estimate, nearest first (up to k). Sonar submaps too small to match, and for self-closures the places of
+        the recent window, are skipped."""
         if not self.graph.same_frame(place.robot, self.target_robot):
             return []
         a = self.graph.pose(place.robot, place.index)
@@ -105,6 +110,6 @@ class CandidateProposer:
             if len(near) == self.cfg.candidates.k or d[o] > self.cfg.candidates.merged_radius_m:
                 break
             t = cands[int(o)]
-            if not own or len(self.submap_of(place.robot, t)) >= self.cfg.candidates.min_sonar_points:
+            if not self.sonar_target or len(self.submap_of(self.target_robot, t)) >= self.cfg.candidates.min_sonar_points:
                 near.append(t)
         return near

@@ -118,6 +118,12 @@ class UsvConfig(BaseModel):
         "as the single-robot baseline finds them, with PCM's odometry check) become factors of the merged graph once "
         "the AUV is merged: the drift its dead reckoning built between revisits is corrected there too.",
     )
+    inter_auv: bool = Field(
+        True,
+        description="Sonar-to-sonar closures between AUV segments (descriptor candidates, global registration within "
+        "the compass window, the same gates, PCM and joining rule per pair): factors of the merged graph once both "
+        "are merged, and an AUV that never sees the USV's structures joins the frame through another AUV.",
+    )
 
     @model_validator(mode="before")
     @classmethod

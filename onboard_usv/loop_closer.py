@@ -7,8 +7,9 @@ both headings are known; around the estimate once joined; each target's score gr
 gates (the registration's own, then the compass heading) -> PCM per robot pair -> the graph's closures, once a source robot's
 rest on enough independent source submaps (``pcm.min_independent_submaps``) and outweigh any rival frame offset
 (``pcm.rival_ratio``). The USV runs it with its LiDAR
-keyframes as targets and the AUV segments as sources; the single-robot sonar SLAM baseline runs it with one
-AUV as both (closures of a robot with itself, proposed by the estimate only).
+keyframes as targets and the AUV segments as sources, with each AUV segment as target and the later ones as sources
+(sonar to sonar between AUVs), and with each AUV segment as both (its revisits); the single-robot sonar SLAM
+baseline runs the last with one AUV (closures of a robot with itself, proposed by the estimate only).
 """
 
 from __future__ import annotations
@@ -74,6 +75,7 @@ class LoopCloser:
         *,
         use_descriptors: bool = True,
         exclude_window: int = 0,
+        sonar_target: bool = False,
     ) -> None:
         self.target_robot = target_robot
         self.cfg = cfg
@@ -82,7 +84,14 @@ class LoopCloser:
         self.timings = timings
         self.places: dict[str, list[Place]] = {target_robot: []}
         self.candidates = CandidateProposer(
-            target_robot, cfg, graph, self.places, submap_of, use_descriptors=use_descriptors, exclude_window=exclude_window
+            target_robot,
+            cfg,
+            graph,
+            self.places,
+            submap_of,
+            use_descriptors=use_descriptors,
+            exclude_window=exclude_window,
+            sonar_target=sonar_target,
         )
         self.attempts: list[Attempt] = []
         self.gated: dict[str, list[Attempt]] = {}  # per source robot: attempts that passed the gates
@@ -97,9 +106,24 @@ class LoopCloser:
     @classmethod
     def revisits(cls, robot: str, cfg: UsvConfig, graph: MergedGraph, submap_of: SubmapOf, timings: Timings) -> LoopCloser:
         """Closures of one robot with itself: places near its estimate, outside its current submap's window."""
-        closer = cls(robot, cfg, graph, submap_of, timings, use_descriptors=False, exclude_window=cfg.submaps.sonar_window + 1)
+        closer = cls(
+            robot,
+            cfg,
+            graph,
+            submap_of,
+            timings,
+            use_descriptors=False,
+            exclude_window=cfg.submaps.sonar_window + 1,
+            sonar_target=True,
+        )
         closer.add_robot(robot)
         return closer
+
+    @classmethod
+    def between_auvs(cls, target: str, cfg: UsvConfig, graph: MergedGraph, submap_of: SubmapOf, timings: Timings) -> LoopCloser:
+        """Sonar-to-sonar closures of other AUV segments (``add_robot`` each) with the AUV segment ``target``: proposed
+        by descriptors, and by the estimate once both are in one frame."""
+        return cls(target, cfg, graph, submap_of, timings, sonar_target=True)
 
     def add_robot(self, robot: str) -> None:
         """A source robot (or AUV segment; or the target robot itself, for self-closures): its closures and index."""

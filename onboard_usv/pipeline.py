@@ -1,8 +1,8 @@
 """The USV half: VLP-32C packets, VN-100 attitude and modem frames in, one merged estimate out.
 
 A short composition of three stages over one merged GTSAM graph: the LiDAR front end (keyframes with LiDAR
-submaps), the AUV chains (keyframes with sonar submaps, per trajectory segment), and the loop closer (candidates,
-registration, gates, PCM). The same object runs live and in replay; ``result()`` is what the outputs are
+submaps), the AUV chains (keyframes with sonar submaps, per trajectory segment), and the loop closers (candidates,
+registration, gates, PCM): LiDAR to sonar, sonar to sonar between AUV segments, and within each. The same object runs live and in replay; ``result()`` is what the outputs are
 written from.
 """
 
@@ -56,6 +56,9 @@ class UsvResult:
     merges: dict[str, int] = field(default_factory=dict)  # per robot: times it joined the merged frame
     unmerges: dict[str, int] = field(default_factory=dict)  # ... and left it
     revisits: dict[str, int] = field(default_factory=dict)  # per AUV segment: closures within it kept (usv.auv_revisits)
+    inter_auv: dict[str, int] = field(default_factory=dict)  # per AUV segment: closures with other segments kept
+    inter_auv_attempts: list[Attempt] = field(default_factory=list)  # sonar-to-sonar registrations tried (usv.inter_auv)
+    inter_auv_kept: frozenset[Attempt] = frozenset()
 
 
 class UsvPipeline:
@@ -90,6 +93,7 @@ class UsvPipeline:
         self.auvs = AuvChains(robot, cfg, frame_cfg, auv_ids)
         self.closer = LoopCloser(robot, cfg, self.graph, self._submap, self.timings)
         self.revisits: dict[str, LoopCloser] = {}  # per AUV segment (usv.auv_revisits): closures within it
+        self.between: dict[str, LoopCloser] = {}  # per AUV segment (usv.inter_auv): closures with the later ones
         for seg in self.auvs.chains:
             self._add_segment(seg)
 
@@ -97,6 +101,10 @@ class UsvPipeline:
         self.closer.add_robot(segment)
         if self.cfg.auv_revisits:
             self.revisits[segment] = LoopCloser.revisits(segment, self.cfg, self.graph, self._submap, self.timings)
+        if self.cfg.inter_auv:
+            for closer in self.between.values():
+                closer.add_robot(segment)
+            self.between[segment] = LoopCloser.between_auvs(segment, self.cfg, self.graph, self._submap, self.timings)
 
     def _submap(self, robot: str, pos: int) -> FloatArray:
         return self.lidar.keyframes[pos].submap if robot == self.robot else self.auvs.submap(robot, pos)
@@ -156,6 +164,11 @@ class UsvPipeline:
         self.closer.add_source(place, now_s)
         if segment in self.revisits:
             self.revisits[segment].add_source(place, now_s)
+        if segment in self.between:
+            self.between[segment].add_target(place, now_s)
+            for other, closer in self.between.items():
+                if other != segment and segment in closer.places:
+                    closer.add_source(place, now_s)
         self._update()
 
     def _update(self) -> None:
@@ -195,4 +208,10 @@ class UsvPipeline:
             merges=dict(self.graph.merges),
             unmerges=dict(self.graph.unmerges),
             revisits={s: len(c.kept.get(s, [])) for s, c in self.revisits.items()},
+            inter_auv={
+                s: sum(len(kept) for kept in c.kept.values()) + sum(len(o.kept.get(s, [])) for o in self.between.values())
+                for s, c in self.between.items()
+            },
+            inter_auv_attempts=[a for c in self.between.values() for a in c.attempts],
+            inter_auv_kept=frozenset(a for c in self.between.values() for kept in c.kept.values() for a in kept),
         )

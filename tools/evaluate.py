@@ -108,25 +108,38 @@ def evaluate_trajectories(
 def closure_errors(closures: Sequence[Mapping[str, Any]], truth: Mapping[str, Sequence[GroundTruthPose]], usv: str) -> FloatArray:
     """(N, 3) error of each closure's measured pose (AUV keyframe in the USV keyframe's frame) against the truth:
     x, y (m) in the true source keyframe's frame and theta (rad), i.e. the true pose's inverse composed with it."""
+    return pair_closure_errors(
+        [
+            {"robot_a": usv, "stamp_a": c["usv_stamp"], "robot_b": c["robot"], "stamp_b": c["auv_stamp"], "pose": c["pose"]}
+            for c in closures
+        ],
+        truth,
+    )
+
+
+def pair_closure_errors(closures: Sequence[Mapping[str, Any]], truth: Mapping[str, Sequence[GroundTruthPose]]) -> FloatArray:
+    """(N, 3) error of closures between any two robots (``inter_auv_closures.json``: keyframe b of robot_b in the
+    frame of keyframe a of robot_a, stamped in each robot's clock) against the truth, as ``closure_errors``."""
     out = np.zeros((len(closures), 3))
-    if not closures:
-        return out
-    tu = truth_at(truth[usv], np.array([c["usv_stamp"] for c in closures]))
-    ta = np.zeros_like(tu)
-    for robot in {c["robot"] for c in closures}:
-        rows = [k for k, c in enumerate(closures) if c["robot"] == robot]
-        ta[rows] = truth_at(truth[robot], np.array([closures[k]["auv_stamp"] for k in rows]))
+    true_poses = {}
+    for side in ("a", "b"):
+        poses = np.zeros((len(closures), 3))
+        for robot in {c[f"robot_{side}"] for c in closures}:
+            rows = [k for k, c in enumerate(closures) if c[f"robot_{side}"] == robot]
+            poses[rows] = truth_at(truth[robot], np.array([closures[k][f"stamp_{side}"] for k in rows]))
+        true_poses[side] = poses
     for k, c in enumerate(closures):
-        out[k] = se2_between(se2_between(tuple(tu[k]), tuple(ta[k])), tuple(c["pose"]))
+        out[k] = se2_between(se2_between(tuple(true_poses["a"][k]), tuple(true_poses["b"][k])), tuple(c["pose"]))
     return out
 
 
 def closure_truth(closures: Sequence[Mapping[str, Any]], truth: Mapping[str, Sequence[GroundTruthPose]], usv: str) -> list[bool]:
     """Whether each closure's measured pose (AUV keyframe in the USV keyframe's frame) matches the truth."""
-    return _verdicts(closure_errors(closures, truth, usv))
+    return closure_verdicts(closure_errors(closures, truth, usv))
 
 
-def _verdicts(errors: FloatArray) -> list[bool]:
+def closure_verdicts(errors: FloatArray) -> list[bool]:
+    """Whether each closure error ((N, 3): x, y m, theta rad) is within the tolerance of a correct closure."""
     return [bool(math.hypot(e[0], e[1]) <= CLOSURE_TOLERANCE_M and abs(e[2]) <= CLOSURE_TOLERANCE_RAD) for e in errors]
 
 
@@ -193,6 +206,12 @@ def eval_table(result: Mapping[str, Any]) -> Any:
         f"loop closures: {lc['tried']} tried, {lc['accepted']} accepted, {lc['accepted_correct']} correct "
         f"(precision {_fmt(lc['precision'])}, recall {_fmt(lc['recall'])})"
     )
+    ia = result.get("inter_auv_closures")
+    if ia and ia["tried"]:
+        t.caption += (
+            f"; between AUVs: {ia['tried']} tried, {ia['accepted']} accepted, {ia['accepted_correct']} correct "
+            f"(precision {_fmt(ia['precision'])}, recall {_fmt(ia['recall'])})"
+        )
     return t
 
 
@@ -230,7 +249,7 @@ def evaluate_run(out_dir: Path, missions: Sequence[Path]) -> dict[str, Any]:
         result[name] = evaluate_trajectories(est, truth, usv, own_frame=list(est))
     closures = json.loads((out_dir / "closures.json").read_text()) if (out_dir / "closures.json").is_file() else []
     errors = closure_errors(closures, truth, usv)
-    correct = _verdicts(errors)
+    correct = closure_verdicts(errors)
     result["loop_closures"] = closure_scores(closures, correct)
     result["loop_closures"]["correct"] = correct  # per entry of closures.json
     result["loop_closures"]["errors"] = errors.tolist()
@@ -240,6 +259,10 @@ def evaluate_run(out_dir: Path, missions: Sequence[Path]) -> dict[str, Any]:
         )
         for r in sorted({c["robot"] for c in closures})
     }
+    between_file = out_dir / "inter_auv_closures.json"
+    between = json.loads(between_file.read_text()) if between_file.is_file() else []
+    between_correct = closure_verdicts(pair_closure_errors(between, truth))
+    result["inter_auv_closures"] = closure_scores(between, between_correct) | {"correct": between_correct}
     (out_dir / "eval.json").write_text(json.dumps(result, indent=2) + "\n")
     write_truth(out_dir, {r: truth[r] for r in src.info.roles})
     _plots(out_dir, merged, truth, usv, result)

@@ -1,8 +1,8 @@
 """What a finished USV half writes under its output folder (replay or live): docs/RECORDING.md "Results".
 
 ``trajectories/<robot>.tum`` (merged frame; an AUV that never merged stays in its own frame and its file says so
-in a comment line), ``baselines/<robot>.{dead_reckoning,single_robot}.tum``, ``closures.json``, ``metrics.json``,
-``map.png`` and ``results.mcap``.
+in a comment line), ``baselines/<robot>.{dead_reckoning,single_robot}.tum``, ``closures.json`` (LiDAR to sonar),
+``inter_auv_closures.json`` (sonar to sonar between AUV segments), ``metrics.json``, ``map.png`` and ``results.mcap``.
 """
 
 from __future__ import annotations
@@ -115,6 +115,24 @@ def write_outputs(
             }
         )
     (out_dir / "closures.json").write_text(json.dumps(closures_out, indent=1) + "\n")
+    between_out = [
+        {
+            "robot_a": att.target.robot,
+            "index_a": att.target.index,
+            "stamp_a": att.target.stamp,
+            "robot_b": att.source.robot,
+            "index_b": att.source.index,
+            "stamp_b": att.source.stamp,
+            "pose": list(att.pose),
+            "overlap": att.overlap,
+            "ambiguity": att.ambiguity,
+            "gate": att.gate,
+            "guided": att.guided,
+            "accepted": att in res.inter_auv_kept and {att.source.robot, att.target.robot} <= res.merged,
+        }
+        for att in res.inter_auv_attempts
+    ]
+    (out_dir / "inter_auv_closures.json").write_text(json.dumps(between_out, indent=1) + "\n")
     metrics = _metrics(res, auv_pipes, link_stats, unmerged, run) | {"link_source": link_source}
     write_metrics(out_dir / "metrics.json", metrics)
     merged = {r: t for r, t in trajectories.items() if r not in unmerged}
@@ -182,6 +200,7 @@ def _metrics(
             "closures_gated": res.gated[r],
             "pcm_kept": len(res.kept[r]),
             "revisit_closures": res.revisits.get(r, 0),
+            "inter_auv_closures": res.inter_auv.get(r, 0),
             "merged": r not in unmerged,
         }
     c = res.chains
