@@ -6,8 +6,9 @@ factors over its keyframes *as received*, in index order (a late keyframe splits
 closures between any two robots (or one robot and itself) hold the pose of (robot_b, index_b) in the frame of
 (robot_a, index_a). A robot joins the solve only once closures connect it to the anchor: it is then initialised
 into the merged frame through one of them and all its received keyframes enter the graph. Until then it keeps its
-own frame and stays out of the solve, so the system is never indeterminate. If closures are withdrawn and a robot
-loses its connection, the solver is rebuilt without it.
+own frame and stays out of the solve, so the system is never indeterminate; its closures with itself (revisits)
+are solved there, in a small graph of its own held at its first keyframe, and it joins the merged frame with that
+shape. If closures are withdrawn and a robot loses its connection, the solver is rebuilt without it.
 """
 
 from __future__ import annotations
@@ -91,6 +92,7 @@ class MergedGraph:
         self._chains: dict[str, OdometryChain] = {}
         self.timings: list[float] = []
         self._cached: dict[str, Trajectory] | None = None
+        self._own: dict[str, tuple[tuple[Any, ...], dict[int, gtsam.Pose2]]] = {}  # per robot: (inputs, own-frame solve)
         self._reset_solver()
 
     # ----------------------------------------------------------------- keys and robots
@@ -293,17 +295,18 @@ class MergedGraph:
     def _merge(self, name: str, c: Closure) -> None:
         """Initialise robot ``name`` into the merged frame through closure c and add its keyframes and odometry."""
         r = self._robot(name)
+        own = self._own_poses(name)
         pose = _closure_pose2(c)
         if c.robot_b == name:
             g = self._estimate_pose(self.key(c.robot_a, c.index_a)).compose(pose)
-            offset = g.compose(r.poses[c.index_b].inverse())
+            offset = g.compose(own[c.index_b].inverse())
         else:
             g = self._estimate_pose(self.key(c.robot_b, c.index_b)).compose(pose.inverse())
-            offset = g.compose(r.poses[c.index_a].inverse())
+            offset = g.compose(own[c.index_a].inverse())
         self._merged.add(name)
         self.merges[name] = self.merges.get(name, 0) + 1
         for i in r.indices:
-            self._add_value(self.key(name, i), offset.compose(r.poses[i]))
+            self._add_value(self.key(name, i), offset.compose(own[i]))
         for a, b in zip(r.indices, r.indices[1:]):
             self._add_factor(("odo", name, a, b), self._odometry_factor(name, r, a, b))
 
@@ -444,6 +447,7 @@ class MergedGraph:
         out = {}
         for name, r in self._robots.items():
             merged = name in self._merged
+            own = r.poses if merged else self._own_poses(name)
             poses = []
             for i in r.indices:
                 key = self.key(name, i)
@@ -452,9 +456,51 @@ class MergedGraph:
                 elif merged and self._new_values.exists(key):
                     p = self._new_values.atPose2(key)
                 else:
-                    p = r.poses[i]
+                    p = own[i]
                 poses.append((p.x(), p.y(), p.theta()))
             out[name] = Trajectory.from_se2(
                 [r.stamps[i] for i in r.indices], np.array(poses, dtype=float).reshape(-1, 3), index=r.indices
             )
         return out
+
+    def _own_poses(self, name: str) -> dict[int, gtsam.Pose2]:
+        """A robot's keyframes in its own frame: as received, or with its closures with itself solved (batch
+        Levenberg-Marquardt over its odometry and those closures, its first keyframe held at its received pose).
+        Solved again only when its keyframes or those closures change."""
+        r = self._robot(name)
+        closures = self._closures.get((name, name), [])
+        if not closures:
+            return r.poses
+        inputs = (len(r.indices), tuple(c.identity() for c in closures))
+        cached = self._own.get(name)
+        if cached is not None and cached[0] == inputs:
+            return cached[1]
+        graph = gtsam.NonlinearFactorGraph()
+        first = r.indices[0]
+        graph.add(
+            gtsam.PriorFactorPose2(
+                self.key(name, first), r.poses[first], gtsam.noiseModel.Diagonal.Sigmas(np.array(self.cfg.prior_sigmas))
+            )
+        )
+        for a, b in zip(r.indices, r.indices[1:]):
+            graph.add(self._odometry_factor(name, r, a, b))
+        for c in closures:
+            graph.add(self._closure_factor(c))
+        initial = gtsam.Values()
+        previous = cached[1] if cached is not None else {}
+        prev = None
+        for i in r.indices:  # warm start: the last solve, and new keyframes placed by their odometry from it
+            if i in previous:
+                guess = previous[i]
+            elif prev is None:
+                guess = r.poses[i]
+            else:
+                guess = initial.atPose2(self.key(name, prev)).compose(r.poses[prev].between(r.poses[i]))
+            initial.insert(self.key(name, i), guess)
+            prev = i
+        params = gtsam.LevenbergMarquardtParams()
+        params.setMaxIterations(self.cfg.batch_max_iterations)
+        values = gtsam.LevenbergMarquardtOptimizer(graph, initial, params).optimize()
+        solved = {i: values.atPose2(self.key(name, i)) for i in r.indices}
+        self._own[name] = (inputs, solved)
+        return solved

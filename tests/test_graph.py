@@ -223,10 +223,10 @@ def test_a_usv_step_sigma_from_the_gyro_keeps_an_auvs_heading_drift_out_of_the_u
         assert turn < 0.2
 
 
-def test_an_auvs_own_revisits_correct_its_drift_once_it_is_merged():
+def test_an_auvs_own_revisits_correct_its_drift_merged_or_in_its_own_frame():
     """auv1 merges on closures near its start, then drifts (a heading bias in its dead reckoning); closures of it
-    with itself where it passes its first keyframes again (usv.auv_revisits) pull its far end back, and stay out of
-    the solve while it is not merged."""
+    with itself where it passes its first keyframes again (usv.auv_revisits) pull its far end back. Not merged, the
+    same closures are solved in its own frame (held at its first keyframe), which it keeps until it merges."""
     truth = _walk(gtsam.Pose2(4, 2, 0.0), gtsam.Pose2(1.5, 0.0, 2 * np.pi / N), N)  # one full circle
     bias = gtsam.Pose2(0.0, 0.0, 0.004)  # per step: 14 degrees over the circle
     own = [OFFSET.inverse().compose(truth[0])]
@@ -259,6 +259,9 @@ def test_an_auvs_own_revisits_correct_its_drift_once_it_is_merged():
         for g in (plain, corrected)
     ]
     assert err_far[1] < 0.5 * err_far[0]
-    alone = mission(True, False)  # not merged: its own-frame poses, the revisits wait for the merge
-    assert not alone.is_merged("auv1")
-    np.testing.assert_allclose(alone.estimate()["auv1"].se2, [[p.x(), p.y(), p.theta()] for p in own])
+    alone, dead_reckoning = mission(True, False), mission(False, False)
+    assert not alone.is_merged("auv1") and not dead_reckoning.is_merged("auv1")
+    np.testing.assert_allclose(dead_reckoning.estimate()["auv1"].se2, [[p.x(), p.y(), p.theta()] for p in own])
+    in_own_frame = [OFFSET.inverse().compose(p) for p in truth]  # the truth in the frame its dead reckoning starts in
+    assert _err(alone.estimate()["auv1"], in_own_frame) < 0.5 * _err(dead_reckoning.estimate()["auv1"], in_own_frame)
+    np.testing.assert_allclose(alone.estimate()["auv1"].se2[0], dead_reckoning.estimate()["auv1"].se2[0], atol=1e-6)
