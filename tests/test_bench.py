@@ -137,12 +137,16 @@ def test_field_table_rows_from_an_evaluated_run(tmp_path, capsys) -> None:
         "dead_reckoning": {"auv1": {"self_aligned": stats | {"rmse": 1.5}}, "auv2": {"self_aligned": stats}},
         "single_robot": {"auv1": {"self_aligned": stats | {"rmse": 1.4}}},
         "loop_closures": {"per_robot": {"auv1": {"accepted_correct": 9, "accepted": 10}}},
+        "inter_auv_closures": {"correct": [True, False, True]},
     }
+    pair = {"robot_a": "auv1", "robot_b": "auv2"}
+    between = [pair | {"accepted": True}, pair | {"accepted": True}, pair | {"accepted": False}]
+    (tmp_path / "inter_auv_closures.json").write_text(json.dumps(between))
     metrics = {"keyframes": {}, "merges": {"auv1": 2}, "unmerges": {"auv1": 1}, "realtime_factor": 0.5}
     (tmp_path / "eval.json").write_text(json.dumps(ev))
     (tmp_path / "metrics.json").write_text(json.dumps(metrics))
     field_table.main([f"harbour s1={tmp_path}"])
     lines = capsys.readouterr().out.splitlines()
-    assert lines[2] == "| harbour s1 | auv1 | yes | 0.75 | 1.50 | 1.40 | 9/10 | 0.50 | 2 / 1 | 0.50 |"
-    assert lines[3] == "| harbour s1 | auv2 | no | - | 1.25 | - | 0/0 | 0.50 | 0 / 0 | 0.50 |"
+    assert lines[2] == "| harbour s1 | auv1 | yes | 0.75 | 1.50 | 1.40 | 9/10 | 1/2 | 0.50 | 2 / 1 | 0.50 |"
+    assert lines[3] == "| harbour s1 | auv2 | no | 1.25 own | 1.25 | - | 0/0 | 1/2 | 0.50 | 0 / 0 | 0.50 |"
     assert lines[-1].startswith("printed on: ")
