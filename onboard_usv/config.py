@@ -118,6 +118,12 @@ class UsvConfig(BaseModel):
         "as the single-robot baseline finds them, with PCM's odometry check) become factors of the merged graph once "
         "the AUV is merged: the drift its dead reckoning built between revisits is corrected there too.",
     )
+    usv_revisits: bool = Field(
+        True,
+        description="The USV's own revisits: LiDAR-to-LiDAR closures where it passes a place again more than "
+        "submaps.sonar_window keyframes later (proposed near its estimate, registered around it, PCM with its odometry "
+        "check), factors of the merged graph: the LiDAR odometry's drift over a lap is taken out at its end.",
+    )
     inter_auv: bool = Field(
         True,
         description="Sonar-to-sonar closures between AUV segments (descriptor candidates, global registration within "

@@ -8,8 +8,9 @@ gates (the registration's own, then the compass heading) -> PCM per robot pair -
 rest on enough independent source submaps (``pcm.min_independent_submaps``) and outweigh any rival frame offset
 (``pcm.rival_ratio``). The USV runs it with its LiDAR
 keyframes as targets and the AUV segments as sources, with each AUV segment as target and the later ones as sources
-(sonar to sonar between AUVs), and with each AUV segment as both (its revisits); the single-robot sonar SLAM
-baseline runs the last with one AUV (closures of a robot with itself, proposed by the estimate only).
+(sonar to sonar between AUVs), and with each robot as both (its revisits: an AUV segment's, and the USV's own
+LiDAR to LiDAR); the single-robot sonar SLAM baseline runs the last with one AUV (closures of a robot with itself,
+proposed by the estimate only).
 """
 
 from __future__ import annotations
@@ -104,8 +105,11 @@ class LoopCloser:
         self._now_s = -float("inf")
 
     @classmethod
-    def revisits(cls, robot: str, cfg: UsvConfig, graph: MergedGraph, submap_of: SubmapOf, timings: Timings) -> LoopCloser:
-        """Closures of one robot with itself: places near its estimate, outside its current submap's window."""
+    def revisits(
+        cls, robot: str, cfg: UsvConfig, graph: MergedGraph, submap_of: SubmapOf, timings: Timings, *, sonar: bool = True
+    ) -> LoopCloser:
+        """Closures of one robot with itself (an AUV segment's sonar submaps, or with ``sonar`` False the USV's LiDAR
+        ones): places near its estimate, more than ``submaps.sonar_window`` keyframes back."""
         closer = cls(
             robot,
             cfg,
@@ -114,7 +118,7 @@ class LoopCloser:
             timings,
             use_descriptors=False,
             exclude_window=cfg.submaps.sonar_window + 1,
-            sonar_target=True,
+            sonar_target=sonar,
         )
         closer.add_robot(robot)
         return closer

@@ -55,7 +55,7 @@ class UsvResult:
     factor_count: int = 0
     merges: dict[str, int] = field(default_factory=dict)  # per robot: times it joined the merged frame
     unmerges: dict[str, int] = field(default_factory=dict)  # ... and left it
-    revisits: dict[str, int] = field(default_factory=dict)  # per AUV segment: closures within it kept (usv.auv_revisits)
+    revisits: dict[str, int] = field(default_factory=dict)  # per robot: closures within it kept (usv.*_revisits)
     inter_auv: dict[str, int] = field(default_factory=dict)  # per AUV segment: closures with other segments kept
     inter_auv_attempts: list[Attempt] = field(default_factory=list)  # sonar-to-sonar registrations tried (usv.inter_auv)
     inter_auv_kept: frozenset[Attempt] = frozenset()
@@ -93,6 +93,9 @@ class UsvPipeline:
         self.auvs = AuvChains(robot, cfg, frame_cfg, auv_ids)
         self.closer = LoopCloser(robot, cfg, self.graph, self._submap, self.timings)
         self.revisits: dict[str, LoopCloser] = {}  # per AUV segment (usv.auv_revisits): closures within it
+        self.usv_revisits = (  # the USV's own (usv.usv_revisits)
+            LoopCloser.revisits(robot, cfg, self.graph, self._submap, self.timings, sonar=False) if cfg.usv_revisits else None
+        )
         self.between: dict[str, LoopCloser] = {}  # per AUV segment (usv.inter_auv): closures with the later ones
         for seg in self.auvs.chains:
             self._add_segment(seg)
@@ -152,7 +155,10 @@ class UsvPipeline:
 
     def _usv_keyframe(self, kf: UsvKeyframe) -> None:
         self.graph.add_usv_keyframe(kf.index, kf.stamp, kf.odom, kf.step_sigmas)
-        self.closer.add_target(Place(self.robot, kf.index, kf.stamp, kf.heading), kf.stamp)
+        place = Place(self.robot, kf.index, kf.stamp, kf.heading)
+        self.closer.add_target(place, kf.stamp)
+        if self.usv_revisits is not None:
+            self.usv_revisits.add_source(place, kf.stamp)
         self._update()
 
     def _auv_keyframe(self, segment: str, kf: AuvKeyframe, now_s: float) -> None:
@@ -207,7 +213,8 @@ class UsvPipeline:
             factor_count=self.graph.factor_count(),
             merges=dict(self.graph.merges),
             unmerges=dict(self.graph.unmerges),
-            revisits={s: len(c.kept.get(s, [])) for s, c in self.revisits.items()},
+            revisits={s: len(c.kept.get(s, [])) for s, c in self.revisits.items()}
+            | ({} if self.usv_revisits is None else {self.robot: len(self.usv_revisits.kept.get(self.robot, []))}),
             inter_auv={
                 s: sum(len(kept) for kept in c.kept.values()) + sum(len(o.kept.get(s, [])) for o in self.between.values())
                 for s, c in self.between.items()

@@ -8,15 +8,14 @@ import math
 import gtsam
 import numpy as np
 
-from benchmarks.bench_registration import make_scene
 from drivers.replay import GroundTruthPose
 from onboard_usv.candidates import Place
 from onboard_usv.config import UsvConfig
 from onboard_usv.graph import MergedGraph
 from onboard_usv.loop_closer import LoopCloser
-from onboard_usv.submaps import voxel_downsample_2d
 from protocol.geometry import FloatArray
 from protocol.timings import Timings
+from tests.helpers.scenes import scene_points, submap_at
 from tools.evaluate import closure_scores, closure_verdicts, pair_closure_errors
 
 N = 12  # keyframes per AUV
@@ -29,24 +28,10 @@ def _truth(robot: str) -> list[gtsam.Pose2]:
     return [gtsam.Pose2(start[0] + 3.0 * k * math.cos(yaw), start[1] + 3.0 * k * math.sin(yaw), yaw) for k in range(N)]
 
 
-def _world() -> FloatArray:
-    rng = np.random.default_rng(3)
-    pts = np.concatenate(make_scene(rng))
-    return voxel_downsample_2d(pts + rng.normal(0.0, 0.03, pts.shape), 0.25)
-
-
-def _submap(world: FloatArray, pose: gtsam.Pose2, radius_m: float = 25.0) -> FloatArray:
-    """The structure within sonar reach of a keyframe, in that keyframe's frame."""
-    near = world[np.hypot(world[:, 0] - pose.x(), world[:, 1] - pose.y()) < radius_m]
-    c, s = math.cos(pose.theta()), math.sin(pose.theta())
-    d = near - np.array([pose.x(), pose.y()])
-    return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], axis=1)
-
-
 def _mission(auv1_merged: bool) -> tuple[MergedGraph, LoopCloser, dict[str, list[gtsam.Pose2]]]:
     cfg = UsvConfig()
     cfg = cfg.model_copy(update={"submaps": cfg.submaps.model_copy(update={"sonar_window": 2})})
-    world = _world()
+    world = scene_points()
     truth = {r: _truth(r) for r in OWN_OFFSETS}
     graph = MergedGraph(cfg.graph, anchor="usv")
     for k in range(3):
@@ -58,7 +43,7 @@ def _mission(auv1_merged: bool) -> tuple[MergedGraph, LoopCloser, dict[str, list
         for robot in ("auv1", "auv2"):
             own = OWN_OFFSETS[robot].inverse().compose(truth[robot][k])
             graph.add_auv_keyframe(robot, k, 10.0 * k, (own.x(), own.y(), own.theta()), np.diag([0.01, 0.01, 1e-4]))
-            submaps[(robot, k)] = _submap(world, truth[robot][k])
+            submaps[(robot, k)] = submap_at(world, truth[robot][k])
             place = Place(robot, k, 10.0 * k, own.theta())
             closer.add_target(place, 10.0 * k) if robot == "auv1" else closer.add_source(place, 10.0 * k)
         if k == 1 and auv1_merged:  # auv1 seen by the USV's LiDAR (the USV's keyframe 0 is the world origin)

@@ -210,6 +210,7 @@ def _metrics(
         "wall_s": run.wall_s,
         "realtime_factor": run.realtime_factor,
         "keyframes": {res.usv: len(res.usv_keyframes), **{r: len(k) for r, k in res.auv_keyframes.items()}},
+        "usv_revisit_closures": res.revisits.get(res.usv, 0),
         "scans": res.scans,
         "candidates": res.closer.candidates,
         "registrations_tried": res.closer.registrations,

@@ -14,6 +14,7 @@ from tools.config import WaterlineConfig
 REPLAY_OUTPUTS = (
     "metrics.json",
     "closures.json",
+    "inter_auv_closures.json",
     "map.png",
     "results.mcap",
     "trajectories/usv.tum",
