@@ -125,10 +125,13 @@ class UsvConfig(BaseModel):
         "check), factors of the merged graph: the LiDAR odometry's drift over a lap is taken out at its end.",
     )
     inter_auv: bool = Field(
-        True,
+        False,
         description="Sonar-to-sonar closures between AUV segments (descriptor candidates, global registration within "
         "the compass window, the same gates, PCM and joining rule per pair): factors of the merged graph once both "
-        "are merged, and an AUV that never sees the USV's structures joins the frame through another AUV.",
+        "are merged, and an AUV that never sees the USV's structures joins the frame through another AUV. Off: on the "
+        "train harbour mission (seed 0) the two AUVs never come within 46 m of each other, yet 143 of 865 registrations "
+        "passed the gates, all aliases of the harbour's repeated piers, and PCM kept a rigid clique of them (auv1 merged "
+        "89 m off); the LiDAR-to-sonar gates do not carry over to two sonar submaps.",
     )
 
     @model_validator(mode="before")

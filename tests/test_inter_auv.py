@@ -29,7 +29,7 @@ def _truth(robot: str) -> list[gtsam.Pose2]:
 
 
 def _mission(auv1_merged: bool) -> tuple[MergedGraph, LoopCloser, dict[str, list[gtsam.Pose2]]]:
-    cfg = UsvConfig()
+    cfg = UsvConfig(inter_auv=True)
     cfg = cfg.model_copy(update={"submaps": cfg.submaps.model_copy(update={"sonar_window": 2})})
     world = scene_points()
     truth = {r: _truth(r) for r in OWN_OFFSETS}

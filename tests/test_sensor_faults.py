@@ -152,7 +152,7 @@ def test_silent_auv_comes_back_and_the_usv_keeps_its_chain() -> None:
     assert usv.auvs.reassembler.stats.messages == len(pipe.keyframes) and usv.auvs.stats.messages_rejected == 0
     assert usv.graph.odometry_chain("auv1") is not None
     assert len(usv.revisits["auv1"].places["auv1"]) == len(chain)  # every keyframe also offered for its own revisits
-    assert len(usv.between["auv1"].places["auv1"]) == len(chain)  # ... and as a target of the other AUVs' keyframes
+    assert usv.between == {}  # usv.inter_auv is off by default
 
 
 def test_rebooted_auv_sequence_numbers_stay_ahead() -> None:
