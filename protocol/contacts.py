@@ -16,7 +16,7 @@ vertical, horizontal, diagonal - are occupied).
 The coder is exact within chunks of 20 coded bits and a range coder between them: at each chunk start the range
 is renormalised by whole bytes to >= 2^264 and truncated to a multiple of 4096^20, so every split
 ``(range >> 12) * P(0)`` inside the chunk is exact (the truncation costs < 2^-24 of a bit per chunk). A chunk's
-sub-interval is then a pure function of its bits and probabilities, which numpy (groups of 5 bits, in int64)
+sub-interval is then a pure function of its bits and probabilities, which a compiled loop (groups of 5 bits, in int64)
 and Python ints (4 groups nested) compute for all chunks at once; the encoder takes one Python step per chunk.
 The code is the shortest byte string (at most 33 bytes short of the renormalised length, the decoder reading
 zeros past the end) all of whose continuations lie in the final interval, the smallest such; these codes are
@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from protocol import contacts_kernel as kernel
 from protocol.errors import FrameError
 from protocol.varint import get_varint as _get_varint
 from protocol.varint import put_varint as _put_varint
@@ -46,11 +47,9 @@ FORMAT_VERSION = 2
 MAX_SIDE = 65535
 MAX_CONTACTS = 1 << 24  # decoder refuses more cells than this (16.7 M; 256 MB as int64 pairs)
 
-_PROB_BITS = 12
-_PROB_ONE = 1 << _PROB_BITS
-_P_MIN = 16
-_CTX_PER_LEVEL = 128  # 4 children x 4 sibling counts x 8 neighbour patterns
-_GROUP = 5  # coded bits whose exact sub-interval numpy computes: 4096^5 = 2^60 fits an int64
+_PROB_BITS, _PROB_ONE, _P_MIN = kernel.PROB_BITS, kernel.PROB_ONE, kernel.P_MIN
+_CTX_PER_LEVEL = kernel.CTX_PER_LEVEL
+_GROUP = kernel.GROUP  # coded bits whose exact sub-interval the kernel computes in an int64
 _CHUNK = 4 * _GROUP  # coded bits per exact chunk (two doublings of groups, as Python ints)
 _CHUNK_SHIFT = _PROB_BITS * _CHUNK
 _RANGE_BITS = _CHUNK_SHIFT + 24  # range >= 2^264 at every chunk start: truncating it costs < 2^-24 per chunk
@@ -109,27 +108,7 @@ def _depth(n_r: int, n_b: int) -> int:
 
 
 # ------------------------------------------------------------------------------------------ the model
-_CHILD_DR, _CHILD_DB = np.arange(4) >> 1, np.arange(4) & 1
 _DENSE_LIMIT = 1 << 21  # occupancy grids up to this many cells (all levels) are looked up directly
-
-
-def _neighbours(pr: NDArray[np.int64], pb: NDArray[np.int64], level: NDArray[np.int64], n_r: int, n_b: int) -> NDArray[np.bool_]:
-    """occ[1 + sr, 1 + sb, i]: is the neighbour (pr + sr, pb + sb) of parent i occupied (among the given parents
-    of the same level). Each level's parent grid is padded by one cell all round, so neighbours never alias."""
-    lv = np.arange(_depth(n_r, n_b) + 1)
-    heights, widths = ((n_r - 1) >> (lv + 1)) + 3, ((n_b - 1) >> (lv + 1)) + 3
-    offsets = np.concatenate([[0], np.cumsum(heights * widths)])
-    width = widths[level]
-    lin = offsets[level] + (pr + 1) * width + pb + 1
-    query = lin + (np.arange(-1, 2)[:, None, None] * width + np.arange(-1, 2)[None, :, None])
-    if offsets[-1] <= _DENSE_LIMIT:
-        grid = np.zeros(offsets[-1], np.bool_)
-        grid[lin] = True
-        occupied: NDArray[np.bool_] = grid[query]
-        return occupied
-    table = np.sort(lin)  # huge, sparse images: binary search
-    found: NDArray[np.bool_] = table[np.minimum(np.searchsorted(table, query), len(table) - 1)] == query
-    return found
 
 
 def _level_layout(
@@ -137,80 +116,30 @@ def _level_layout(
 ) -> tuple[NDArray[np.bool_], NDArray[np.int64], NDArray[np.int64]]:
     """For occupied parents (pr, pb) of children at ``level`` (one level, or one per parent): which of their
     4 children lie inside the image, each child's context before the sibling count, and each parent's last
-    valid child.
+    valid child (``protocol.contacts_kernel.level_layout``).
 
     Context = (level, child index, occupied parent-level neighbours on the child's side: vertical,
     horizontal, diagonal). The parents of a level are all known before its children are coded."""
-    level = np.broadcast_to(np.asarray(level, np.int64), pr.shape)
-    occ = _neighbours(pr, pb, level, n_r, n_b)
-    sr, sb = 2 * _CHILD_DR, 2 * _CHILD_DB  # each child's side, as an index into occ
-    near = occ[sr, 1].astype(np.int64) * 4 + occ[1, sb] * 2 + occ[sr, sb]  # (4 children, parents)
-    ctx = (level * _CTX_PER_LEVEL)[:, None] + np.arange(4) * 32 + near.T
-    rows_lim = ((n_r - 1) >> level) + 1
-    cols_lim = ((n_b - 1) >> level) + 1
-    valid = (2 * pr[:, None] + _CHILD_DR < rows_lim[:, None]) & (2 * pb[:, None] + _CHILD_DB < cols_lim[:, None])
-    last = 3 - np.argmax(valid[:, ::-1], axis=1)
-    return valid, ctx, last
-
-
-def _p_zero(n0: NDArray[np.int64] | int, n1: NDArray[np.int64] | int) -> NDArray[np.int64] | int:
-    """Krichevsky-Trofimov estimate of P(bit = 0) from the counts seen so far in a context, 12-bit fixed point."""
-    p = ((2 * n0 + 1) << _PROB_BITS) // (2 * (n0 + n1) + 2)
-    return np.clip(p, _P_MIN, _PROB_ONE - _P_MIN) if isinstance(p, np.ndarray) else min(max(p, _P_MIN), _PROB_ONE - _P_MIN)
+    levels = np.ascontiguousarray(np.broadcast_to(np.asarray(level, np.int64), pr.shape))
+    pr, pb = np.ascontiguousarray(pr, np.int64), np.ascontiguousarray(pb, np.int64)
+    return kernel.level_layout(pr, pb, levels, n_r, n_b, _depth(n_r, n_b), _DENSE_LIMIT)
 
 
 def _decisions(cells: NDArray[np.int64], depth: int, n_r: int, n_b: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """Every coded child bit of the quadtree in decoding order (root level first), with its context: all levels
-    at once, each a row of Morton keys shifted to that level (vectorised)."""
+    """Every coded child bit of the quadtree in decoding order (root level first), with its context."""
     keys = _interleave(cells[:, 0], cells[:, 1])
     order = np.argsort(keys)
-    keys, r, b = keys[order], cells[order, 0], cells[order, 1]
-    level = np.arange(depth - 1, -1, -1)  # the child level of each row
-    kc = keys[None, :] >> (2 * level)[:, None]
-    new_child = np.ones(kc.shape, bool)  # first cell of each occupied child
-    new_child[:, 1:] = kc[:, 1:] != kc[:, :-1]
-    kp = kc >> 2
-    new_parent = np.ones(kp.shape, bool)  # first cell of each occupied parent
-    new_parent[:, 1:] = kp[:, 1:] != kp[:, :-1]
-    child_bit = np.where(new_child, 1 << (kc & 3), 0).ravel()
-    starts = np.flatnonzero(new_parent)  # every row starts a parent, so no sum crosses rows
-    pattern = np.add.reduceat(child_bit, starts)  # distinct bits: sum == or
-    row, col = np.divmod(starts, len(keys))
-    lev = level[row]
-    valid, ctx, last = _level_layout(r[col] >> (lev + 1), b[col] >> (lev + 1), lev, n_r, n_b)
-    bit = (pattern[:, None] >> np.arange(4)) & 1
-    ones = np.cumsum(bit, axis=1) - bit
-    coded = valid & ~((np.arange(4)[None, :] == last[:, None]) & (ones == 0))
-    return bit[coded], (ctx + ones * 8)[coded]
+    r, b = np.ascontiguousarray(cells[order, 0]), np.ascontiguousarray(cells[order, 1])
+    return kernel.decisions(keys[order], r, b, depth, n_r, n_b, _DENSE_LIMIT)
 
 
 # ------------------------------------------------------------------------------------------- the coder
-def _adaptive_p_zero(bits: NDArray[np.int64], ctxs: NDArray[np.int64]) -> NDArray[np.int64]:
-    """P(0) of every bit from the counts of the earlier bits in its context (what the decoder will know)."""
-    order = np.argsort(ctxs.astype(np.uint16), kind="stable")  # contexts < 2^16: a fast radix sort
-    c_sorted, b_sorted = ctxs[order], bits[order]
-    start = np.ones(len(order), bool)
-    start[1:] = c_sorted[1:] != c_sorted[:-1]
-    group_start = np.maximum.accumulate(np.where(start, np.arange(len(order)), 0))
-    ones_before = np.cumsum(b_sorted) - b_sorted
-    n1 = ones_before - ones_before[group_start]
-    n0 = np.arange(len(order)) - group_start - n1
-    p0 = np.empty(len(order), np.int64)
-    p0[order] = _p_zero(n0, n1)
-    return p0
-
-
 def _chunk_intervals(bits: NDArray[np.int64], p0: NDArray[np.int64]) -> tuple[list[int], list[int]]:
     """Every chunk's exact sub-interval (low, width), in units of 4096^-_CHUNK of the chunk's range: bit 0 takes
     the lower p0/4096 of the interval, bit 1 the rest. The last chunk is padded with certain bits (width 1)."""
-    pad = -len(bits) % _CHUNK
-    lower = np.concatenate([np.where(bits == 1, p0, 0), np.zeros(pad, np.int64)]).reshape(-1, _GROUP)
-    share = np.concatenate([np.where(bits == 1, _PROB_ONE - p0, p0), np.full(pad, _PROB_ONE, np.int64)]).reshape(-1, _GROUP)
-    low, width = np.zeros(len(lower), np.int64), np.ones(len(lower), np.int64)
-    for j in range(_GROUP):
-        low = (low << _PROB_BITS) + width * lower[:, j]
-        width = width * share[:, j]
-    low, width, n = low.astype(object), width.astype(object), _GROUP  # Python ints from here on
+    groups = -(-len(bits) // _CHUNK) * (_CHUNK // _GROUP)
+    low_int, width_int = kernel.group_intervals(bits, p0, groups)
+    low, width, n = low_int.astype(object), width_int.astype(object), _GROUP  # Python ints from here on
     while n < _CHUNK:  # two adjacent intervals as one: the second nested in the first
         low = (low[0::2] << (_PROB_BITS * n)) + width[0::2] * low[1::2]
         width = width[0::2] * width[1::2]
@@ -241,7 +170,8 @@ def _encode_bits(bits: NDArray[np.int64], ctxs: NDArray[np.int64]) -> bytes:
     out = bytearray()  # the code's bytes above the low register (final but for carries)
     low, rng, n_bytes = 0, 1, 0
     range_min, renorm, window, shift = _RANGE_MIN, _RANGE_BITS + 8, _WINDOW_BITS, _CHUNK_SHIFT  # locals: a hot loop
-    for c_low, c_width in zip(*_chunk_intervals(bits, _adaptive_p_zero(bits, ctxs))):
+    p0 = kernel.adaptive_p_zero(bits, ctxs, int(ctxs.max()) + 1 if len(ctxs) else 1)
+    for c_low, c_width in zip(*_chunk_intervals(bits, p0)):
         if rng < range_min:
             s = (renorm - rng.bit_length()) >> 3
             keep = window - 8 * s
@@ -295,7 +225,7 @@ def _decode_tree(payload: bytes, n_r: int, n_b: int, depth: int, n_cells: int) -
                     left -= 1
                     c = cx[child] + 8 * ones
                     z, o = n0[c], n1[c]
-                    p = ((2 * z + 1) << _PROB_BITS) // (2 * (z + o) + 2)  # _p_zero, inlined for speed
+                    p = ((2 * z + 1) << _PROB_BITS) // (2 * (z + o) + 2)  # as kernel.adaptive_p_zero
                     p = min(max(p, _P_MIN), _PROB_ONE - _P_MIN)
                     bound = (rng >> _PROB_BITS) * p
                     if code < bound:
