@@ -22,7 +22,7 @@ from onboard_auv.config import AuvConfig
 from onboard_auv.ekf import AuvEkf
 from onboard_auv.nav_inputs import dvl_velocity, imu_attitude
 from protocol.config import FrameConfig
-from protocol.contacts import encode_contacts
+from protocol.contacts import encode_contacts, warm_up
 from protocol.errors import WaterlineError
 from protocol.frames import fragment, initial_sequence
 from protocol.geometry import wrap_angle
@@ -99,6 +99,7 @@ class AuvPipeline:
         self._last_yaw: float | None = None
         self._blank_run = 0
         self._tx_topic = robot_topic(robot, MODEM_TX)
+        warm_up()  # the contact coder compiled before the first keyframe
 
     def process(self, msg: RawMessage) -> list[RawMessage]:
         """Consume one raw unit of this robot; return the modem frames it caused."""

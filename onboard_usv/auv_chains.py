@@ -20,6 +20,7 @@ from onboard_usv.segments import base_robot, segment_name
 from onboard_usv.sonar import sonar_points
 from onboard_usv.submaps import build_submap
 from protocol.config import FrameConfig
+from protocol.contacts import warm_up
 from protocol.errors import WaterlineError
 from protocol.frames import Reassembler
 from protocol.geometry import FloatArray, Pose2
@@ -76,6 +77,7 @@ class AuvChains:
         self._submaps: OrderedDict[tuple[str, int], FloatArray] = OrderedDict()
         for r in self.auv_ids.values():
             self._start_segment(r)
+        warm_up()  # the contact decoder compiled before the first message
 
     def feed(self, frame: bytes, t_s: float) -> list[ChainUpdate]:
         return [u for robot_id, _seq, payload in self.reassembler.feed(frame, t_s) if (u := self._message(robot_id, payload))]

@@ -299,3 +299,9 @@ def decode_contacts(blob: bytes) -> tuple[NDArray[np.int64], tuple[int, int]]:
     rows, cols = _decode_tree(payload, n_r, n_b, _depth(n_r, n_b), n_cells)
     cells = np.array([rows, cols], dtype=np.int64).T
     return cells[np.lexsort((cells[:, 1], cells[:, 0]))], shape
+
+
+def warm_up() -> None:
+    """Compile the coder's loops (numba; cached on disk after the first run) by coding a tiny blob: a pipeline
+    calls this when it is built, so that its first keyframe does not stall a live sensor loop for the compile."""
+    decode_contacts(encode_contacts(np.array([[0, 0], [1, 1], [2, 3]]), (4, 4)))
