@@ -40,6 +40,7 @@ def test_usv_keeps_voxelised_slices_and_only_a_window_of_full_ones(short_mission
         kf.submap.ndim == 2 and kf.submap.shape[1] == 2 for kf in pipe.lidar.keyframes
     )  # each keyframe has its submap (a match target)
     assert sum(len(kf.submap) for kf in pipe.lidar.keyframes) > 0
+    assert pipe.usv_revisits is not None and len(pipe.usv_revisits.places["usv"]) == n  # each offered for the USV's revisits
     cell = usv_cfg.submaps.cell_m
     kept = 0
     for kf in pipe.lidar.keyframes:
