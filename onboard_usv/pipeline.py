@@ -2,8 +2,8 @@
 
 A short composition of three stages over one merged GTSAM graph: the LiDAR front end (keyframes with LiDAR
 submaps), the AUV chains (keyframes with sonar submaps, per trajectory segment), and the loop closers (candidates,
-registration, gates, PCM): LiDAR to sonar, sonar to sonar between AUV segments, and within each. The same object runs live and in replay; ``result()`` is what the outputs are
-written from.
+registration, gates, PCM): LiDAR to sonar, each robot with itself (revisits), and optionally sonar to sonar
+between AUV segments. The same object runs live and in replay; ``result()`` is what the outputs are written from.
 """
 
 from __future__ import annotations
