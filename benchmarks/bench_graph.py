@@ -78,12 +78,12 @@ def run_mission(n_auvs: int, duration_s: float, cfg: GraphConfig | None = None, 
     est = graph.estimate()
     err = np.concatenate(
         [
-            np.linalg.norm(est[r].pose[:, :2] - np.array([[p.x(), p.y()] for p in truth[r]])[est[r].index], axis=1)
+            np.linalg.norm(est[r].xy - np.array([[p.x(), p.y()] for p in truth[r]])[est[r].index], axis=1)
             for r in robots
-            if est[r].merged
+            if graph.is_merged(r)
         ]
     )
-    usv_err = np.linalg.norm(est["usv"].pose[:, :2] - np.array([[p.x(), p.y()] for p in usv_truth]), axis=1)
+    usv_err = np.linalg.norm(est["usv"].xy - np.array([[p.x(), p.y()] for p in usv_truth]), axis=1)
     return {
         "update_ms": np.array(update_ms),
         "closures": closures,

@@ -150,3 +150,12 @@ def test_field_table_rows_from_an_evaluated_run(tmp_path, capsys) -> None:
     assert lines[2] == "| harbour s1 | auv1 | yes | 0.75 | 1.50 | 1.40 | 9/10 | 1/2 | 0.50 | 2 / 1 | 0.50 |"
     assert lines[3] == "| harbour s1 | auv2 | no | 1.25 own | 1.25 | - | 0/0 | 1/2 | 0.50 | 0 / 0 | 0.50 |"
     assert lines[-1].startswith("printed on: ")
+
+
+def test_the_graph_benchmark_mission_merges_its_auvs() -> None:
+    from benchmarks.bench_graph import run_mission
+
+    res = run_mission(2, 240.0)
+    assert res["merged"] == 2 and res["closures"] >= 2
+    assert len(res["update_ms"]) == res["keyframes"]
+    assert 0.0 < res["usv_rmse_m"] < 5.0 and 0.0 < res["auv_rmse_m"] < 5.0  # merged keyframes against the truth
