@@ -222,8 +222,15 @@ def test_modem_sink_and_rx_over_a_pty_and_udp(tmp_path: Path) -> None:
 
 
 @pytest.fixture(scope="module")
-def mission(short_mission: Path) -> Path:
-    return short_mission
+def mission(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """12 s of harbour, one AUV, the Oculus pinging at 10 Hz and the VLP-32C at its full 1,507 packets/s (ideal
+    world: one clock, so the USV's recording can be compared with what was played)."""
+    from tools.sim.cli import sim
+    from tools.sim.config import SimConfig, SonarSimConfig
+
+    out = tmp_path_factory.mktemp("live_mission") / "harbor_10hz.mcap"
+    cfg = SimConfig(realism="ideal", sonar=SonarSimConfig(ping_rate_hz=10.0))
+    return sim("harbor", 2, 12.0, 1, out, cfg=cfg)[0]
 
 
 @pytest.mark.slow
@@ -257,6 +264,7 @@ def test_play_auv_run_usv_run_live_end_to_end(mission: Path, tmp_path: Path) -> 
         player.close()
     assert all(v == 0 for v in stats.dropped.values()), stats
     sent = units_by_topic(mission)
+    assert len(sent["/auv1/oculus/raw"]) >= 115 and len(sent["/usv/velodyne/packets"]) >= 12 * 1500  # 10 Hz, full rate
     got_auv = units_by_topic(tmp_path / "auv1.mcap")
     for topic in ("/auv1/oculus/raw", "/auv1/dvl/raw", "/auv1/imu/raw", "/auv1/mavlink/raw"):
         assert got_auv[topic] == sent[topic], topic
