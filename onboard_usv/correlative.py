@@ -427,14 +427,24 @@ def score_map(problem: SearchProblem, rot: int) -> NDArray[np.float64]:
     return scores
 
 
-def exhaustive_search(problem: SearchProblem) -> SearchResult:
-    """Reference: score every (rotation, translation) of the same discrete set (`score_map` per rotation)."""
+def exhaustive_search(problem: SearchProblem, separation: Separation | None = None) -> SearchResult:
+    """Reference: score every (rotation, translation) of the same discrete set (`score_map` per rotation); with
+    `separation`, also the best pose separated from the optimum, as `branch_and_bound` reports it."""
     nx, ny = (problem.t_hi - problem.t_lo + 1).tolist()
-    best, best_node = -1, (0, 0, 0)
-    for rot in range(problem.n_rot):
-        scores = score_map(problem, rot)
-        i = int(np.argmax(scores))
-        if scores.flat[i] > best:
-            ix, iy = np.unravel_index(i, scores.shape)
-            best, best_node = int(scores.flat[i]), (rot, int(problem.t_lo[0] + ix), int(problem.t_lo[1] + iy))
-    return SearchResult(_pose(problem, *best_node), best / problem.max_score, best, problem.n_rot * nx * ny)
+    scores = np.stack([score_map(problem, rot) for rot in range(problem.n_rot)])
+    rot, ix, iy = (int(v) for v in np.unravel_index(int(np.argmax(scores)), scores.shape))
+    best = int(scores[rot, ix, iy])
+    second = 0
+    if separation is not None and best > 0:
+        c, r = separation.cells, separation.rotations
+        d_rot = np.arange(problem.n_rot) - rot
+        if problem.full_turn:
+            d_rot = (d_rot + problem.n_rot // 2) % problem.n_rot - problem.n_rot // 2
+        near = np.abs(d_rot)[:, None, None] <= r
+        near = near & (np.abs(np.arange(nx) - ix) <= c)[None, :, None] & (np.abs(np.arange(ny) - iy) <= c)[None, None, :]
+        second = int(scores[~near].max(initial=0))
+        second = second if second >= math.ceil(separation.floor * best) else 0
+    node = (rot, int(problem.t_lo[0] + ix), int(problem.t_lo[1] + iy))
+    return SearchResult(
+        _pose(problem, *node), best / problem.max_score, best, problem.n_rot * nx * ny, second / problem.max_score
+    )

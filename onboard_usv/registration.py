@@ -303,7 +303,7 @@ def register(
     if method == "branch_and_bound":
         found = branch_and_bound(problem, cfg.batch_size, _separation(cfg, window.step))
     else:
-        found = exhaustive_search(problem)
+        found = exhaustive_search(problem, _separation(cfg, window.step))
     t1 = time.perf_counter()
 
     model = prepared.model

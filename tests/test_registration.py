@@ -74,6 +74,27 @@ def test_branch_and_bound_finds_the_exhaustive_optimum():
         assert fast.nodes < slow.nodes / (100 if guess is None else 2)
 
 
+def test_the_second_peak_of_branch_and_bound_is_the_exhaustive_one():
+    """The ambiguity (best separated peak over the optimum) that branch and bound finds from its pruned nodes is the
+    one scoring every pose finds, on scenes whose repeated pilings make it high and on ones where it is not."""
+    seen = []
+    for seed in (1, 5, 11, 12):
+        case = make_case(seed)
+        pts = search_points(case.source, CFG)
+        window = search_window(pts, case.target, CFG, None)
+        problem = correlative.build_problem(pts, _grids(case.target), window)
+        separation = correlative.Separation(
+            math.ceil(CFG.ambiguity_separation_m / CFG.cell_m),
+            math.ceil(math.radians(CFG.ambiguity_separation_deg) / window.step),
+            0.5,
+        )
+        fast = correlative.branch_and_bound(problem, CFG.batch_size, separation)
+        slow = correlative.exhaustive_search(problem, separation)
+        assert fast.raw_score == slow.raw_score and fast.second_score == pytest.approx(slow.second_score)
+        seen.append(slow.second_score / slow.score)
+    assert max(seen) > 0.9 and min(seen) < max(seen)
+
+
 def test_every_bound_covers_the_leaves_below_it():
     case = make_case(2)
     pts = search_points(case.source, CFG)
