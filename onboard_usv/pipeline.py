@@ -59,6 +59,8 @@ class UsvResult:
     inter_auv: dict[str, int] = field(default_factory=dict)  # per AUV segment: closures with other segments kept
     inter_auv_attempts: list[Attempt] = field(default_factory=list)  # sonar-to-sonar registrations tried (usv.inter_auv)
     inter_auv_kept: frozenset[Attempt] = frozenset()
+    revisit_attempts: list[Attempt] = field(default_factory=list)  # registrations of each robot with itself
+    revisit_kept: frozenset[Attempt] = frozenset()  # ... kept by its PCM (solved in its frame, merged or not)
 
 
 class UsvPipeline:
@@ -181,6 +183,9 @@ class UsvPipeline:
         with self.timings.time("graph_update"):
             self.graph.update()
 
+    def _self_closers(self) -> list[LoopCloser]:
+        return [*self.revisits.values(), *([] if self.usv_revisits is None else [self.usv_revisits])]
+
     def held_bytes(self) -> dict[str, int]:
         """Bytes of point data the USV holds, by store: what grows with the keyframes besides the graph."""
         return {**self.lidar.held_bytes(), **self.auvs.held_bytes()}
@@ -213,12 +218,13 @@ class UsvPipeline:
             factor_count=self.graph.factor_count(),
             merges=dict(self.graph.merges),
             unmerges=dict(self.graph.unmerges),
-            revisits={s: len(c.kept.get(s, [])) for s, c in self.revisits.items()}
-            | ({} if self.usv_revisits is None else {self.robot: len(self.usv_revisits.kept.get(self.robot, []))}),
+            revisits={c.target_robot: len(c.kept.get(c.target_robot, [])) for c in self._self_closers()},
             inter_auv={
                 s: sum(len(kept) for kept in c.kept.values()) + sum(len(o.kept.get(s, [])) for o in self.between.values())
                 for s, c in self.between.items()
             },
             inter_auv_attempts=[a for c in self.between.values() for a in c.attempts],
+            revisit_attempts=[a for c in self._self_closers() for a in c.attempts],
+            revisit_kept=frozenset(a for c in self._self_closers() for kept in c.kept.values() for a in kept),
             inter_auv_kept=frozenset(a for c in self.between.values() for kept in c.kept.values() for a in kept),
         )

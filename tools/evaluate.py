@@ -206,12 +206,13 @@ def eval_table(result: Mapping[str, Any]) -> Any:
         f"loop closures: {lc['tried']} tried, {lc['accepted']} accepted, {lc['accepted_correct']} correct "
         f"(precision {_fmt(lc['precision'])}, recall {_fmt(lc['recall'])})"
     )
-    ia = result.get("inter_auv_closures")
-    if ia and ia["tried"]:
-        t.caption += (
-            f"; between AUVs: {ia['tried']} tried, {ia['accepted']} accepted, {ia['accepted_correct']} correct "
-            f"(precision {_fmt(ia['precision'])}, recall {_fmt(ia['recall'])})"
-        )
+    for name, label in (("inter_auv_closures", "between AUVs"), ("revisit_closures", "revisits")):
+        sc = result.get(name)
+        if sc and sc["tried"]:
+            t.caption += (
+                f"; {label}: {sc['tried']} tried, {sc['accepted']} accepted, {sc['accepted_correct']} correct "
+                f"(precision {_fmt(sc['precision'])}, recall {_fmt(sc['recall'])})"
+            )
     return t
 
 
@@ -259,10 +260,11 @@ def evaluate_run(out_dir: Path, missions: Sequence[Path]) -> dict[str, Any]:
         )
         for r in sorted({c["robot"] for c in closures})
     }
-    between_file = out_dir / "inter_auv_closures.json"
-    between = json.loads(between_file.read_text()) if between_file.is_file() else []
-    between_correct = closure_verdicts(pair_closure_errors(between, truth))
-    result["inter_auv_closures"] = closure_scores(between, between_correct) | {"correct": between_correct}
+    for name in ("inter_auv_closures", "revisit_closures"):  # sonar to sonar between AUVs; each robot with itself
+        path = out_dir / f"{name}.json"
+        rows = json.loads(path.read_text()) if path.is_file() else []
+        verdicts = closure_verdicts(pair_closure_errors(rows, truth))
+        result[name] = closure_scores(rows, verdicts) | {"correct": verdicts}
     (out_dir / "eval.json").write_text(json.dumps(result, indent=2) + "\n")
     write_truth(out_dir, {r: truth[r] for r in src.info.roles})
     _plots(out_dir, merged, truth, usv, result)

@@ -2,7 +2,8 @@
 
 ``trajectories/<robot>.tum`` (merged frame; an AUV that never merged stays in its own frame and its file says so
 in a comment line), ``baselines/<robot>.{dead_reckoning,single_robot}.tum``, ``closures.json`` (LiDAR to sonar),
-``inter_auv_closures.json`` (sonar to sonar between AUV segments), ``metrics.json``, ``map.png`` and ``results.mcap``.
+``inter_auv_closures.json`` (sonar to sonar between AUV segments), ``revisit_closures.json`` (each robot with
+itself), ``metrics.json``, ``map.png`` and ``results.mcap``.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import numpy as np
 
 from drivers.source import RobotInfo
 from onboard_auv.pipeline import AuvPipeline
+from onboard_usv.loop_closer import Attempt
 from onboard_usv.outputs import plot_map, timing_summary, write_metrics, write_tum
 from onboard_usv.pipeline import UsvResult
 from onboard_usv.sonar_slam import SonarSlam
@@ -116,23 +118,12 @@ def write_outputs(
         )
     (out_dir / "closures.json").write_text(json.dumps(closures_out, indent=1) + "\n")
     between_out = [
-        {
-            "robot_a": att.target.robot,
-            "index_a": att.target.index,
-            "stamp_a": att.target.stamp,
-            "robot_b": att.source.robot,
-            "index_b": att.source.index,
-            "stamp_b": att.source.stamp,
-            "pose": list(att.pose),
-            "overlap": att.overlap,
-            "ambiguity": att.ambiguity,
-            "gate": att.gate,
-            "guided": att.guided,
-            "accepted": att in res.inter_auv_kept and {att.source.robot, att.target.robot} <= res.merged,
-        }
+        _pair_row(att, att in res.inter_auv_kept and {att.source.robot, att.target.robot} <= res.merged)
         for att in res.inter_auv_attempts
     ]
     (out_dir / "inter_auv_closures.json").write_text(json.dumps(between_out, indent=1) + "\n")
+    revisits_out = [_pair_row(att, att in res.revisit_kept) for att in res.revisit_attempts]
+    (out_dir / "revisit_closures.json").write_text(json.dumps(revisits_out, indent=1) + "\n")
     metrics = _metrics(res, auv_pipes, link_stats, unmerged, run) | {"link_source": link_source}
     write_metrics(out_dir / "metrics.json", metrics)
     merged = {r: t for r, t in trajectories.items() if r not in unmerged}
@@ -234,4 +225,23 @@ def _metrics(
         "unmerged_auvs": unmerged,
         "auvs": per_auv,
         "timings": timing_summary(timings),
+    }
+
+
+def _pair_row(att: Attempt, accepted: bool) -> dict[str, Any]:
+    """A registration between two keyframes of any robots (``inter_auv_closures.json``, ``revisit_closures.json``):
+    keyframe b of robot_b in the frame of keyframe a of robot_a, both stamps in each robot's clock."""
+    return {
+        "robot_a": att.target.robot,
+        "index_a": att.target.index,
+        "stamp_a": att.target.stamp,
+        "robot_b": att.source.robot,
+        "index_b": att.source.index,
+        "stamp_b": att.source.stamp,
+        "pose": list(att.pose),
+        "overlap": att.overlap,
+        "ambiguity": att.ambiguity,
+        "gate": att.gate,
+        "guided": att.guided,
+        "accepted": accepted,
     }

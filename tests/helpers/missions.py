@@ -15,6 +15,7 @@ REPLAY_OUTPUTS = (
     "metrics.json",
     "closures.json",
     "inter_auv_closures.json",
+    "revisit_closures.json",
     "map.png",
     "results.mcap",
     "trajectories/usv.tum",
