@@ -31,6 +31,7 @@ KINDS = {
 }
 
 
+@pytest.mark.slow
 def test_a_websocket_client_receives_every_kind_of_snapshot_message(short_mission: Path, tmp_path: Path) -> None:
     cfg = WaterlineConfig()
     cfg = cfg.model_copy(update={"outputs": cfg.outputs.model_copy(update={"snapshot_s": 0.5})})

@@ -104,6 +104,7 @@ def test_usv_with_a_key_rejects_and_counts_strangers_frames(mission: Path, fault
     assert [k.index for k in usv.auvs.chains[robot]] == [0] and st.messages == 1
 
 
+@pytest.mark.slow
 def test_sigkill_of_waterline_replay_leaves_the_input_intact(mission: Path, tmp_path: Path) -> None:
     before = hashlib.sha256(mission.read_bytes()).hexdigest()
     n_before = sum(1 for _ in ReplaySource([mission]))

@@ -74,6 +74,7 @@ def test_branch_and_bound_finds_the_exhaustive_optimum():
         assert fast.nodes < slow.nodes / (100 if guess is None else 2)
 
 
+@pytest.mark.slow
 def test_the_second_peak_of_branch_and_bound_is_the_exhaustive_one():
     """The ambiguity (best separated peak over the optimum) that branch and bound finds from its pruned nodes is the
     one scoring every pose finds, on scenes whose repeated pilings make it high and on ones where it is not."""

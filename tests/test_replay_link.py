@@ -75,6 +75,7 @@ def _free_udp_port() -> int:
         return int(s.getsockname()[1])
 
 
+@pytest.mark.slow
 def test_a_usv_run_recording_made_from_play_replays_with_its_recorded_link(
     usv_recording: tuple[Path, list[RawMessage]], tmp_path: Path
 ) -> None:
