@@ -23,7 +23,7 @@ OWN_OFFSETS = {"auv1": gtsam.Pose2(-30.0, 12.0, 0.0), "auv2": gtsam.Pose2(55.0, 
 
 
 def _truth(robot: str) -> list[gtsam.Pose2]:
-    """Both AUVs cross the scene's middle on different headings, 3 m per keyframe."""
+    """Both AUVs pass the same stretch of the scene a few metres apart, on headings 17 degrees apart, 3 m per keyframe."""
     start, yaw = ((-18.0, -8.0), 0.3) if robot == "auv1" else ((-21.0, -13.0), 0.6)
     return [gtsam.Pose2(start[0] + 3.0 * k * math.cos(yaw), start[1] + 3.0 * k * math.sin(yaw), yaw) for k in range(N)]
 
@@ -45,7 +45,10 @@ def _mission(auv1_merged: bool) -> tuple[MergedGraph, LoopCloser, dict[str, list
             graph.add_auv_keyframe(robot, k, 10.0 * k, (own.x(), own.y(), own.theta()), np.diag([0.01, 0.01, 1e-4]))
             submaps[(robot, k)] = submap_at(world, truth[robot][k])
             place = Place(robot, k, 10.0 * k, own.theta())
-            closer.add_target(place, 10.0 * k) if robot == "auv1" else closer.add_source(place, 10.0 * k)
+            if robot == "auv1":
+                closer.add_target(place, 10.0 * k)
+            else:
+                closer.add_source(place, 10.0 * k)
         if k == 1 and auv1_merged:  # auv1 seen by the USV's LiDAR (the USV's keyframe 0 is the world origin)
             graph.set_inter_robot("auv1", [(0, 0, truth["auv1"][0], None)])
         graph.update()
