@@ -55,12 +55,18 @@ class UsvResult:
     factor_count: int = 0
     merges: dict[str, int] = field(default_factory=dict)  # per robot: times it joined the merged frame
     unmerges: dict[str, int] = field(default_factory=dict)  # ... and left it
-    revisits: dict[str, int] = field(default_factory=dict)  # per robot: closures within it kept (usv.*_revisits)
-    inter_auv: dict[str, int] = field(default_factory=dict)  # per AUV segment: closures with other segments kept
     inter_auv_attempts: list[Attempt] = field(default_factory=list)  # sonar-to-sonar registrations tried (usv.inter_auv)
     inter_auv_kept: frozenset[Attempt] = frozenset()
     revisit_attempts: list[Attempt] = field(default_factory=list)  # registrations of each robot with itself
     revisit_kept: frozenset[Attempt] = frozenset()  # ... kept by its PCM (solved in its frame, merged or not)
+
+    def revisits(self, robot: str) -> int:
+        """Closures of the robot (or AUV segment) with itself that its PCM kept (usv.*_revisits)."""
+        return sum(1 for a in self.revisit_kept if a.source.robot == robot)
+
+    def inter_auv(self, robot: str) -> int:
+        """Closures of the AUV segment with other segments that their PCM kept (usv.inter_auv)."""
+        return sum(1 for a in self.inter_auv_kept if robot in (a.source.robot, a.target.robot))
 
 
 class UsvPipeline:
@@ -218,11 +224,6 @@ class UsvPipeline:
             factor_count=self.graph.factor_count(),
             merges=dict(self.graph.merges),
             unmerges=dict(self.graph.unmerges),
-            revisits={c.target_robot: len(c.kept.get(c.target_robot, [])) for c in self._self_closers()},
-            inter_auv={
-                s: sum(len(kept) for kept in c.kept.values()) + sum(len(o.kept.get(s, [])) for o in self.between.values())
-                for s, c in self.between.items()
-            },
             inter_auv_attempts=[a for c in self.between.values() for a in c.attempts],
             revisit_attempts=[a for c in self._self_closers() for a in c.attempts],
             revisit_kept=frozenset(a for c in self._self_closers() for kept in c.kept.values() for a in kept),

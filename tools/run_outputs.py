@@ -190,8 +190,8 @@ def _metrics(
         per_auv[r] |= {
             "closures_gated": res.gated[r],
             "pcm_kept": len(res.kept[r]),
-            "revisit_closures": res.revisits.get(r, 0),
-            "inter_auv_closures": res.inter_auv.get(r, 0),
+            "revisit_closures": res.revisits(r),
+            "inter_auv_closures": res.inter_auv(r),
             "merged": r not in unmerged,
         }
     c = res.chains
@@ -201,7 +201,7 @@ def _metrics(
         "wall_s": run.wall_s,
         "realtime_factor": run.realtime_factor,
         "keyframes": {res.usv: len(res.usv_keyframes), **{r: len(k) for r, k in res.auv_keyframes.items()}},
-        "usv_revisit_closures": res.revisits.get(res.usv, 0),
+        "usv_revisit_closures": res.revisits(res.usv),
         "scans": res.scans,
         "candidates": res.closer.candidates,
         "registrations_tried": res.closer.registrations,
