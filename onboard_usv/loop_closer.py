@@ -2,7 +2,7 @@
 
 candidates (range-histogram descriptors, and places near the current estimate once the two frames are joined)
 -> a scheduler that spends at most ``registration.budget_ms_per_s`` of registration per second of mission, best
-candidates first (onboard_usv.scheduler) -> registration (global without a guess, within the compass window when
+candidates first, one budget for all the closers of a USV (onboard_usv.scheduler) -> registration (global without a guess, within the compass window when
 both headings are known; around the estimate once joined; each target's score grids built once and cached) ->
 gates (the registration's own, then the compass heading) -> PCM per robot pair -> the graph's closures, once a source robot's
 rest on enough independent source submaps (``pcm.min_independent_submaps``) and outweigh any rival frame offset
@@ -31,7 +31,7 @@ from onboard_usv.graph_config import PcmConfig
 from onboard_usv.pcm import pcm_select, rival_clique
 from onboard_usv.pcm_incremental import IncrementalPcm
 from onboard_usv.registration import TargetCache, compass_window, register
-from onboard_usv.scheduler import Candidate, RegistrationScheduler
+from onboard_usv.scheduler import Candidate, RegistrationBudget, RegistrationScheduler
 from protocol.geometry import FloatArray, Pose2, se2_between, wrap_angle
 from protocol.timings import Timings
 
@@ -77,6 +77,7 @@ class LoopCloser:
         use_descriptors: bool = True,
         exclude_window: int = 0,
         sonar_target: bool = False,
+        budget: RegistrationBudget | None = None,
     ) -> None:
         self.target_robot = target_robot
         self.cfg = cfg
@@ -100,13 +101,21 @@ class LoopCloser:
         self.kept: dict[str, list[Attempt]] = {}
         self.pcm: dict[str, IncrementalPcm] = {}  # per source robot: grows the consistent set closure by closure
         self.stats = CloserStats()
-        self.scheduler = RegistrationScheduler(cfg.registration)
+        self.scheduler = RegistrationScheduler(cfg.registration, budget)
         self.targets = TargetCache(cfg.registration)
         self._now_s = -float("inf")
 
     @classmethod
     def revisits(
-        cls, robot: str, cfg: UsvConfig, graph: MergedGraph, submap_of: SubmapOf, timings: Timings, *, sonar: bool = True
+        cls,
+        robot: str,
+        cfg: UsvConfig,
+        graph: MergedGraph,
+        submap_of: SubmapOf,
+        timings: Timings,
+        *,
+        sonar: bool = True,
+        budget: RegistrationBudget | None = None,
     ) -> LoopCloser:
         """Closures of one robot with itself (an AUV segment's sonar submaps, or with ``sonar`` False the USV's LiDAR
         ones): places near its estimate, more than ``submaps.sonar_window`` keyframes back."""
@@ -119,15 +128,25 @@ class LoopCloser:
             use_descriptors=False,
             exclude_window=cfg.submaps.sonar_window + 1,
             sonar_target=sonar,
+            budget=budget,
         )
         closer.add_robot(robot)
         return closer
 
     @classmethod
-    def between_auvs(cls, target: str, cfg: UsvConfig, graph: MergedGraph, submap_of: SubmapOf, timings: Timings) -> LoopCloser:
+    def between_auvs(
+        cls,
+        target: str,
+        cfg: UsvConfig,
+        graph: MergedGraph,
+        submap_of: SubmapOf,
+        timings: Timings,
+        *,
+        budget: RegistrationBudget | None = None,
+    ) -> LoopCloser:
         """Sonar-to-sonar closures of other AUV segments (``add_robot`` each) with the AUV segment ``target``: proposed
         by descriptors, and by the estimate once both are in one frame."""
-        return cls(target, cfg, graph, submap_of, timings, sonar_target=True)
+        return cls(target, cfg, graph, submap_of, timings, sonar_target=True, budget=budget)
 
     def add_robot(self, robot: str) -> None:
         """A source robot (or AUV segment; or the target robot itself, for self-closures): its closures and index."""

@@ -21,7 +21,7 @@ from onboard_usv.config import UsvConfig
 from onboard_usv.graph import MergedGraph
 from onboard_usv.lidar_frontend import LidarFrontEnd, UsvKeyframe
 from onboard_usv.loop_closer import Attempt, CloserStats, LoopCloser
-from onboard_usv.scheduler import SchedulerStats
+from onboard_usv.scheduler import RegistrationBudget, SchedulerStats
 from onboard_usv.worker import Worker
 from protocol.config import FrameConfig
 from protocol.frames import FrameStats
@@ -47,7 +47,7 @@ class UsvResult:
     scans: int
     chains: ChainStats
     closer: CloserStats
-    scheduler: SchedulerStats
+    scheduler: SchedulerStats  # the USV-AUV closer's queue
     frames: FrameStats
     frames_pending: int
     timings_ms: dict[str, list[float]]
@@ -59,6 +59,7 @@ class UsvResult:
     inter_auv_kept: frozenset[Attempt] = frozenset()
     revisit_attempts: list[Attempt] = field(default_factory=list)  # registrations of each robot with itself
     revisit_kept: frozenset[Attempt] = frozenset()  # ... kept by its PCM (solved in its frame, merged or not)
+    registration_cost_ms: float = 0.0  # charged to the budget by every closer
 
     def revisits(self, robot: str) -> int:
         """Closures of the robot (or AUV segment) with itself that its PCM kept (usv.*_revisits)."""
@@ -99,10 +100,13 @@ class UsvPipeline:
         self.graph = MergedGraph(cfg.graph, anchor=robot)
         self.lidar = LidarFrontEnd(robot, info, cfg, self.timings)
         self.auvs = AuvChains(robot, cfg, frame_cfg, auv_ids)
-        self.closer = LoopCloser(robot, cfg, self.graph, self._submap, self.timings)
+        self.budget = RegistrationBudget(cfg.registration)  # every closer's registrations together
+        self.closer = LoopCloser(robot, cfg, self.graph, self._submap, self.timings, budget=self.budget)
         self.revisits: dict[str, LoopCloser] = {}  # per AUV segment (usv.auv_revisits): closures within it
         self.usv_revisits = (  # the USV's own (usv.usv_revisits)
-            LoopCloser.revisits(robot, cfg, self.graph, self._submap, self.timings, sonar=False) if cfg.usv_revisits else None
+            LoopCloser.revisits(robot, cfg, self.graph, self._submap, self.timings, sonar=False, budget=self.budget)
+            if cfg.usv_revisits
+            else None
         )
         self.between: dict[str, LoopCloser] = {}  # per AUV segment (usv.inter_auv): closures with the later ones
         for seg in self.auvs.chains:
@@ -111,11 +115,15 @@ class UsvPipeline:
     def _add_segment(self, segment: str) -> None:
         self.closer.add_robot(segment)
         if self.cfg.auv_revisits:
-            self.revisits[segment] = LoopCloser.revisits(segment, self.cfg, self.graph, self._submap, self.timings)
+            self.revisits[segment] = LoopCloser.revisits(
+                segment, self.cfg, self.graph, self._submap, self.timings, budget=self.budget
+            )
         if self.cfg.inter_auv:
             for closer in self.between.values():
                 closer.add_robot(segment)
-            self.between[segment] = LoopCloser.between_auvs(segment, self.cfg, self.graph, self._submap, self.timings)
+            self.between[segment] = LoopCloser.between_auvs(
+                segment, self.cfg, self.graph, self._submap, self.timings, budget=self.budget
+            )
 
     def _submap(self, robot: str, pos: int) -> FloatArray:
         return self.lidar.keyframes[pos].submap if robot == self.robot else self.auvs.submap(robot, pos)
@@ -164,9 +172,11 @@ class UsvPipeline:
     def _usv_keyframe(self, kf: UsvKeyframe) -> None:
         self.graph.add_usv_keyframe(kf.index, kf.stamp, kf.odom, kf.step_sigmas)
         place = Place(self.robot, kf.index, kf.stamp, kf.heading)
-        self.closer.add_target(place, kf.stamp)
+        # one budget: a robot's revisits (guided, a few ms each) are served first, the search between robots
+        # spends the rest
         if self.usv_revisits is not None:
             self.usv_revisits.add_source(place, kf.stamp)
+        self.closer.add_target(place, kf.stamp)
         self._update()
 
     def _auv_keyframe(self, segment: str, kf: AuvKeyframe, now_s: float) -> None:
@@ -175,9 +185,9 @@ class UsvPipeline:
             self._add_segment(segment)
         self.graph.add_auv_keyframe(segment, kf.index, kf.stamp, kf.own, kf.covariance)
         place = Place(segment, kf.index, kf.stamp, kf.own[2])
-        self.closer.add_source(place, now_s)
         if segment in self.revisits:
             self.revisits[segment].add_source(place, now_s)
+        self.closer.add_source(place, now_s)
         if segment in self.between:
             self.between[segment].add_target(place, now_s)
             for other, closer in self.between.items():
@@ -228,4 +238,5 @@ class UsvPipeline:
             revisit_attempts=[a for c in self._self_closers() for a in c.attempts],
             revisit_kept=frozenset(a for c in self._self_closers() for kept in c.kept.values() for a in kept),
             inter_auv_kept=frozenset(a for c in self.between.values() for kept in c.kept.values() for a in kept),
+            registration_cost_ms=self.budget.charged_ms,
         )

@@ -12,7 +12,9 @@ A pair at the same submap versions is released at most once. What the budget can
 counted once per candidate) until it is released or dropped: the queue holds at most `queue_size` candidates
 (the worst one goes) and a candidate waits at most `candidate_max_age_s`. With `cost_mode="model"` the cost
 charged for a registration is a function of its search nodes, so the same input releases the same candidates
-run to run; `cost_mode="wall"` charges the measured milliseconds (live).
+run to run; `cost_mode="wall"` charges the measured milliseconds (live). Every loop closer of one USV draws on
+one `RegistrationBudget`, so the USV's registrations together stay within the budget however many closers it runs;
+the closers ask in a fixed order (the pipeline's), the first to ask is served first.
 """
 
 from __future__ import annotations
@@ -76,21 +78,54 @@ class _Waiting:
     deferred: bool = False
 
 
-class RegistrationScheduler:
-    """`offer` candidates, take what is `due` at a mission time, register them, `charge` each result."""
+class RegistrationBudget:
+    """The token bucket: `budget_ms_per_s` of registration cost accrues per second of mission time, at most
+    `budget_burst_s` of it unspent; a registration released `reserve`s an estimate of its cost and `settle`s it with
+    the real one. Shared by the schedulers of one USV, whose mission times interleave: time is the latest seen."""
 
     def __init__(self, config: RegistrationConfig) -> None:
         self.config = config
+        self.credit_ms = 0.0  # available now (negative: registrations released cost more than had accrued)
+        self.charged_ms = 0.0
+        self.charges = 0
+        self._clock_s: float | None = None
+
+    def accrue(self, mission_time_s: float) -> None:
+        """Add the budget of the mission time since the latest time seen (an earlier time adds nothing)."""
+        cfg = self.config
+        if self._clock_s is None or mission_time_s > self._clock_s:
+            elapsed = 0.0 if self._clock_s is None else mission_time_s - self._clock_s
+            self._clock_s = mission_time_s
+            self.credit_ms = min(self.credit_ms + cfg.budget_ms_per_s * elapsed, cfg.budget_ms_per_s * cfg.budget_burst_s)
+
+    def reserve(self) -> float:
+        """Take the cost estimate of one registration: `cost_estimate_ms` before any charge, then the mean charge."""
+        estimate = self.charged_ms / self.charges if self.charges else self.config.cost_estimate_ms
+        self.credit_ms -= estimate
+        return estimate
+
+    def settle(self, reserved_ms: float, cost_ms: float) -> None:
+        """Replace a reservation by the registration's real cost."""
+        self.credit_ms += reserved_ms - cost_ms
+        self.charged_ms += cost_ms
+        self.charges += 1
+
+
+class RegistrationScheduler:
+    """`offer` candidates, take what is `due` at a mission time, register them, `charge` each result; the budget
+    is its own unless one shared with other schedulers is given."""
+
+    def __init__(self, config: RegistrationConfig, budget: RegistrationBudget | None = None) -> None:
+        self.config = config
+        self.budget = RegistrationBudget(config) if budget is None else budget
         self.stats = SchedulerStats()
         self._queue: dict[tuple[str, int, int], _Waiting] = {}
         self._done: set[tuple[str, int, int, int, int]] = set()
         self._done_pairs: set[tuple[str, int, int]] = set()
         self._released_per_submap: dict[tuple[str, int, int], int] = {}
         self._reserved: dict[tuple[str, int, int, int, int], float] = {}
-        self._credit_ms = 0.0
         self._clock_s: float | None = None
         self._seq = 0
-        self._charges = 0
 
     def __len__(self) -> int:
         return len(self._queue)
@@ -98,7 +133,7 @@ class RegistrationScheduler:
     @property
     def credit_ms(self) -> float:
         """Budget available now (negative: registrations released cost more than the budget had)."""
-        return self._credit_ms
+        return self.budget.credit_ms
 
     def _order(self, w: _Waiting) -> tuple[int, int, float, int]:
         c = w.candidate
@@ -138,16 +173,13 @@ class RegistrationScheduler:
         """The candidates to register now, best first, as far as the budget accrued up to `mission_time_s` goes.
 
         Each one released reserves an estimate of its cost until `charge` gives the real one: `cost_estimate_ms`
-        before any charge, then the mean cost charged so far.
+        before any charge, then the mean cost charged so far (against the budget, by every scheduler sharing it).
         """
         cfg = self.config
-        if self._clock_s is None:
-            self._clock_s = mission_time_s
-        elapsed = mission_time_s - self._clock_s
-        if elapsed < 0.0:
+        if self._clock_s is not None and mission_time_s < self._clock_s:
             raise WaterlineError(f"registration scheduler: mission time went back from {self._clock_s} s to {mission_time_s} s")
         self._clock_s = mission_time_s
-        self._credit_ms = min(self._credit_ms + cfg.budget_ms_per_s * elapsed, cfg.budget_ms_per_s * cfg.budget_burst_s)
+        self.budget.accrue(mission_time_s)
         for pair in [p for p, w in self._queue.items() if mission_time_s - w.offered_s > cfg.candidate_max_age_s]:
             del self._queue[pair]
             self.stats.dropped_old += 1
@@ -156,16 +188,14 @@ class RegistrationScheduler:
         # submap), so a popped entry whose order changed goes back in with the new one
         heap = [(self._order(w), pair) for pair, w in self._queue.items()]
         heapq.heapify(heap)
-        while heap and self._credit_ms > 0.0:
+        while heap and self.budget.credit_ms > 0.0:
             order, pair = heapq.heappop(heap)
             now = self._order(self._queue[pair])
             if now != order:
                 heapq.heappush(heap, (now, pair))
                 continue
             c = self._queue.pop(pair).candidate
-            estimate = self.stats.charged_ms / self._charges if self._charges else cfg.cost_estimate_ms
-            self._credit_ms -= estimate
-            self._reserved[c.key] = estimate
+            self._reserved[c.key] = self.budget.reserve()
             self._done.add(c.key)
             self._done_pairs.add(c.pair)
             submap = (c.robot, c.auv_index, c.auv_version)
@@ -191,7 +221,6 @@ class RegistrationScheduler:
         if reserved is None:
             raise WaterlineError(f"registration scheduler: {candidate.key} was not released or is already charged")
         cost = self.cost_ms(result)
-        self._credit_ms += reserved - cost
+        self.budget.settle(reserved, cost)
         self.stats.charged_ms += cost
-        self._charges += 1
         return cost

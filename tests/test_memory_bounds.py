@@ -41,6 +41,8 @@ def test_usv_keeps_voxelised_slices_and_only_a_window_of_full_ones(short_mission
     )  # each keyframe has its submap (a match target)
     assert sum(len(kf.submap) for kf in pipe.lidar.keyframes) > 0
     assert pipe.usv_revisits is not None and len(pipe.usv_revisits.places["usv"]) == n  # each offered for the USV's revisits
+    closers = [pipe.closer, pipe.usv_revisits, *pipe.revisits.values()]
+    assert len(closers) == 3 and all(c.scheduler.budget is pipe.budget for c in closers)  # one budget for all
     cell = usv_cfg.submaps.cell_m
     kept = 0
     for kf in pipe.lidar.keyframes:

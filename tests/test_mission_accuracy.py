@@ -37,6 +37,10 @@ def test_merged_auv_rmse_and_closure_precision_on_a_fixed_mission(merging_missio
     assert auv["usv_aligned"]["n"] >= MIN_KEYFRAMES
     assert auv["usv_aligned"]["rmse"] < RMSE_BOUND_M
     assert auv["usv_aligned"]["mae"] <= auv["usv_aligned"]["rmse"]
+    # every closer (the USV's with the AUV, each robot's revisits) spends one budget, reported in metrics.json
+    metrics = json.loads((out / "metrics.json").read_text())
+    reg = merging_config().usv.registration
+    assert 0.0 < metrics["registration_cost_ms"] <= reg.budget_ms_per_s * (metrics["duration_s"] + reg.budget_burst_s) + 1e3
     closures = ev["loop_closures"]
     assert closures["accepted"] >= 5
     assert closures["precision"] >= MIN_PRECISION

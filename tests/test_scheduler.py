@@ -5,7 +5,7 @@ import pytest
 
 from onboard_usv.registration import RegistrationResult
 from onboard_usv.registration_config import RegistrationConfig
-from onboard_usv.scheduler import Candidate, RegistrationScheduler
+from onboard_usv.scheduler import Candidate, RegistrationBudget, RegistrationScheduler
 from protocol.errors import WaterlineError
 
 # 100 ms/s, at most 1 s of unspent budget; a registration of n nodes costs 10 ms + n * 0.01 ms
@@ -201,3 +201,30 @@ def test_misuse_is_refused():
     with pytest.raises(WaterlineError, match="already charged"):
         s.charge(c, result(10))
     assert math.isfinite(s.credit_ms)
+
+
+def test_schedulers_sharing_a_budget_spend_it_once() -> None:
+    budget = RegistrationBudget(CFG)
+    first, second = RegistrationScheduler(CFG, budget), RegistrationScheduler(CFG, budget)
+    alone = RegistrationScheduler(CFG)
+    spent = np.zeros((2, 2))  # [scheduler, half of the run]
+    t = 0.0
+    for step in range(400):  # 40 s; the first has candidates for the first 20 s only
+        t = 0.1 * step
+        for s in (first, second, alone):
+            if s is not first or step < 200:
+                s.offer(cand(step, 0), t)
+                s.offer(cand(step, 1), t)
+        for k, s in enumerate((first, second)):
+            for c in s.due(t + 0.01 * k):  # the second asks just after the first
+                spent[k, int(step >= 200)] += s.charge(c, result(2000))  # 30 ms each
+        for c in alone.due(t):
+            alone.charge(c, result(2000))
+    # together they spend what one scheduler alone spends: the budget, within its burst and one registration
+    assert spent.sum() == pytest.approx(budget.charged_ms)
+    assert abs(spent.sum() - alone.stats.charged_ms) <= 30.0 + CFG.budget_ms_per_s * CFG.budget_burst_s
+    assert spent.sum() <= CFG.budget_ms_per_s * (t + 0.01) + CFG.budget_ms_per_s * CFG.budget_burst_s + 30.0
+    # while both have candidates each is served when the budget has credit at its turn; once the first's are gone
+    # the second has the whole budget
+    assert spent[0, 0] > 0.0 and spent[1, 0] > 0.0
+    assert spent[1, 1] >= CFG.budget_ms_per_s * 20.0 - 8 * 30.0 - 30.0  # all but the first's last queue (8)

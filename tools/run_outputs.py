@@ -210,7 +210,7 @@ def _metrics(
         "registrations_full_turn": res.closer.full_turn,
         "candidates_deferred": res.scheduler.candidates_deferred,
         "candidates_dropped": res.scheduler.candidates_dropped,
-        "registration_cost_ms": res.scheduler.charged_ms,
+        "registration_cost_ms": res.registration_cost_ms,
         "pcm_kept": {r: len(k) for r, k in res.kept.items() if res.gated[r]},
         "messages_received": dict(c.messages),
         "messages_rejected": c.messages_rejected,
