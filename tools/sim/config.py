@@ -157,6 +157,11 @@ class SimConfig(_Model):
     latency: LatencyConfig = LatencyConfig()
     field_nav: FieldNavConfig = FieldNavConfig()
     clocks: ClockSimConfig = ClockSimConfig()
+    parallel_streams: bool = Field(
+        True,
+        description="render the LiDAR and each sonar in their own processes when more than one CPU is available (the "
+        "same mission either way); false: all in one process",
+    )
 
     @property
     def field(self) -> bool:

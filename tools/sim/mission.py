@@ -29,6 +29,7 @@ from tools.sim.nav_sensors import (
     imu_measurements,
 )
 from tools.sim.sonar import SonarPing, sonar_pings
+from tools.sim.stream_process import can_fork_children, in_process
 from tools.sim.trajectory import Trajectory, auv_trajectory, check_clearance, usv_trajectory
 from tools.sim.world import World
 from tools.sim.worlds import build_world
@@ -36,6 +37,7 @@ from tools.sim.worlds import build_world
 Sensor = Literal["velodyne", "oculus", "dvl", "imu", "depth", "ground_truth"]
 STREAMS: dict[str, tuple[str, ...]] = {"usv": ("velodyne", "imu"), "auv": ("oculus", "dvl", "imu", "depth")}
 _CHUNK_S = 10.0  # navigation sensors are rendered this many seconds at a time
+_OWN_PROCESS_BATCH = {"velodyne": 600, "oculus": 10}  # the heavy streams (sim.parallel_streams): events per batch
 
 
 @dataclass(frozen=True, slots=True)
@@ -220,13 +222,19 @@ def simulate(
     """Every sensor event and ground-truth sample of the mission, in the order of their receive times on
     their robots' own clocks (as a merged recording's log times run).
 
-    `beams` is the LiDAR beam model (default: the VLP-32C calibration from ``drivers.velodyne``).
+    `beams` is the LiDAR beam model (default: the VLP-32C calibration from ``drivers.velodyne``). With
+    ``cfg.parallel_streams`` the LiDAR (with the default beam model) and each sonar render in their own processes;
+    the events are the same.
     """
     info = info or mission_info(env, seed, n_auvs, cfg)
+    parallel = cfg.parallel_streams and can_fork_children()
     streams = [
-        _stream(info, robot, sensor, duration_s, cfg, beams)
+        in_process(_stream, args, f"{robot}.{sensor}", _OWN_PROCESS_BATCH[sensor])
+        if parallel and sensor in _OWN_PROCESS_BATCH and (sensor != "velodyne" or beams is None)  # a default beam model
+        else _stream(*args)
         for robot, role in info.robots.items()
         for sensor in (*STREAMS[role], "ground_truth")
+        for args in [(info, robot, sensor, duration_s, cfg, beams)]
     ]
     if not info.clocks.clocks:
         yield from heapq.merge(*streams, key=lambda e: e.t)
