@@ -16,8 +16,8 @@ vertical, horizontal, diagonal - are occupied).
 The coder is exact within chunks of 20 coded bits and a range coder between them: at each chunk start the range
 is renormalised by whole bytes to >= 2^264 and truncated to a multiple of 4096^20, so every split
 ``(range >> 12) * P(0)`` inside the chunk is exact (the truncation costs < 2^-24 of a bit per chunk). A chunk's
-sub-interval is then a pure function of its bits and probabilities, which a compiled loop (groups of 5 bits, in int64)
-and Python ints (4 groups nested) compute for all chunks at once; the encoder takes one Python step per chunk.
+sub-interval is then a pure function of its bits and probabilities (groups of 5 bits exact in an int64, 4 groups
+nested), which the compiled encoder (``contacts_kernel.range_code``) computes in multi-limb integers.
 The code is the shortest byte string (at most 33 bytes short of the renormalised length, the decoder reading
 zeros past the end) all of whose continuations lie in the final interval, the smallest such; these codes are
 prefix-free. The decoder recomputes the code from the interval it decoded and rejects any blob that is not
@@ -49,12 +49,9 @@ MAX_CONTACTS = 1 << 24  # decoder refuses more cells than this (16.7 M; 256 MB a
 
 _PROB_BITS, _PROB_ONE, _P_MIN = kernel.PROB_BITS, kernel.PROB_ONE, kernel.P_MIN
 _CTX_PER_LEVEL = kernel.CTX_PER_LEVEL
-_GROUP = kernel.GROUP  # coded bits whose exact sub-interval the kernel computes in an int64
-_CHUNK = 4 * _GROUP  # coded bits per exact chunk (two doublings of groups, as Python ints)
-_CHUNK_SHIFT = _PROB_BITS * _CHUNK
-_RANGE_BITS = _CHUNK_SHIFT + 24  # range >= 2^264 at every chunk start: truncating it costs < 2^-24 per chunk
+_CHUNK, _CHUNK_SHIFT = kernel.CHUNK, kernel.CHUNK_SHIFT  # coded bits per exact chunk; its scale 2^-240
+_RANGE_BITS, _WINDOW_BITS = kernel.RANGE_BITS, kernel.WINDOW_BITS  # range >= 2^264 at chunk starts; low register
 _RANGE_MIN = 1 << _RANGE_BITS
-_WINDOW_BITS = _RANGE_BITS + 8  # the encoder's low register; bytes above it are final but for carries
 _MAX_PAD = (_RANGE_BITS + 7) // 8  # zero bytes the decoder may read past the payload (the range is < 2^272)
 # Every coded bit narrows the range by >= 4096/4080 (P_MIN), so a byte read carries <= ~1417 bits; every occupied
 # node codes >= 1 bit and has <= 4 children, and the decoder reads < L + _MAX_PAD bytes of an L-byte payload: it
@@ -134,19 +131,6 @@ def _decisions(cells: NDArray[np.int64], depth: int, n_r: int, n_b: int) -> tupl
 
 
 # ------------------------------------------------------------------------------------------- the coder
-def _chunk_intervals(bits: NDArray[np.int64], p0: NDArray[np.int64]) -> tuple[list[int], list[int]]:
-    """Every chunk's exact sub-interval (low, width), in units of 4096^-_CHUNK of the chunk's range: bit 0 takes
-    the lower p0/4096 of the interval, bit 1 the rest. The last chunk is padded with certain bits (width 1)."""
-    groups = -(-len(bits) // _CHUNK) * (_CHUNK // _GROUP)
-    low_int, width_int = kernel.group_intervals(bits, p0, groups)
-    low, width, n = low_int.astype(object), width_int.astype(object), _GROUP  # Python ints from here on
-    while n < _CHUNK:  # two adjacent intervals as one: the second nested in the first
-        low = (low[0::2] << (_PROB_BITS * n)) + width[0::2] * low[1::2]
-        width = width[0::2] * width[1::2]
-        n *= 2
-    return low.tolist(), width.tolist()
-
-
 def _canonical_code(low: int, rng: int, n_bytes: int) -> bytes:
     """The code of the final interval [low, low + rng) (scale 256^-n_bytes): the fewest bytes, and no fewer than
     n_bytes - _MAX_PAD, whose whole span (every continuation) lies in the interval; of those, the smallest value.
@@ -163,33 +147,13 @@ def _canonical_code(low: int, rng: int, n_bytes: int) -> bytes:
 
 
 def _encode_bits(bits: NDArray[np.int64], ctxs: NDArray[np.int64]) -> bytes:
-    """Arithmetic-code the bits, each with P(0) from the counts of earlier bits in the same context.
-
-    Chunks of _CHUNK bits are exact (their sub-intervals come from numpy); between chunks the range is
-    renormalised by whole bytes to >= 2^_RANGE_BITS and truncated to a multiple of 4096^_CHUNK."""
-    out = bytearray()  # the code's bytes above the low register (final but for carries)
-    low, rng, n_bytes = 0, 1, 0
-    range_min, renorm, window, shift = _RANGE_MIN, _RANGE_BITS + 8, _WINDOW_BITS, _CHUNK_SHIFT  # locals: a hot loop
+    """Arithmetic-code the bits, each with P(0) from the counts of earlier bits in the same context: exact chunks of
+    _CHUNK bits, the range renormalised by whole bytes to >= 2^_RANGE_BITS and truncated to a multiple of
+    4096^_CHUNK between them (``kernel.range_code``), then the canonical code of the final interval."""
     p0 = kernel.adaptive_p_zero(bits, ctxs, int(ctxs.max()) + 1 if len(ctxs) else 1)
-    for c_low, c_width in zip(*_chunk_intervals(bits, p0)):
-        if rng < range_min:
-            s = (renorm - rng.bit_length()) >> 3
-            keep = window - 8 * s
-            out += (low >> keep).to_bytes(s, "big")
-            low = (low & ((1 << keep) - 1)) << (8 * s)
-            rng <<= 8 * s
-            n_bytes += s
-        t = rng >> shift
-        low += t * c_low
-        rng = t * c_width
-        if low >> window:  # carry into the bytes already out
-            low -= 1 << window
-            i = len(out) - 1
-            while out[i] == 0xFF:
-                out[i] = 0
-                i -= 1
-            out[i] += 1
-    return _canonical_code(int.from_bytes(out, "big") << _WINDOW_BITS | low, rng, n_bytes)
+    out, low, rng = kernel.range_code(bits, p0)
+    code_low = int.from_bytes(out.tobytes(), "big") << _WINDOW_BITS | int.from_bytes(low.tobytes(), "little")
+    return _canonical_code(code_low, int.from_bytes(rng.tobytes(), "little"), len(out))
 
 
 def _decode_tree(payload: bytes, n_r: int, n_b: int, depth: int, n_cells: int) -> tuple[list[int], list[int]]:

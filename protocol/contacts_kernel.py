@@ -1,7 +1,10 @@
-"""Compiled loops of the contact coder (numba): the quadtree's context model and the coder's exact groups.
+"""Compiled loops of the contact coder (numba): the quadtree's context model and the encoder's range coder.
 
 :mod:`protocol.contacts` defines the format; these are its per-node and per-bit loops, which numpy could only
-vectorise with many temporary arrays. Encoder and decoder share them, so both see the same contexts.
+vectorise with many temporary arrays. Encoder and decoder share the context model, so both see the same contexts.
+The encoder's numbers (a 272-bit low register, ranges below 2^272, chunk intervals below 2^240) are little-endian
+arrays of limbs: 30-bit limbs while a chunk's interval is composed from its groups (60 bits = 2 limbs, so the
+shifts between groups move whole limbs), bytes in the coder (it renormalises by whole bytes).
 """
 
 from __future__ import annotations
@@ -15,6 +18,15 @@ PROB_ONE = 1 << PROB_BITS
 P_MIN = 16
 CTX_PER_LEVEL = 128  # 4 children x 4 sibling counts x 8 neighbour patterns
 GROUP = 5  # coded bits whose exact sub-interval fits an int64: 4096^5 = 2^60
+CHUNK = 4 * GROUP  # coded bits per exact chunk
+CHUNK_SHIFT = PROB_BITS * CHUNK  # a chunk's interval is in units of 2^-240 of the range
+RANGE_BITS = CHUNK_SHIFT + 24  # range >= 2^264 at every chunk start: truncating it costs < 2^-24 per chunk
+WINDOW_BITS = RANGE_BITS + 8  # the encoder's low register; bytes above it are final but for carries
+_LIMB = 30
+_LIMB_MASK = (1 << _LIMB) - 1
+_GROUP_LIMBS = GROUP * PROB_BITS // _LIMB  # 2: a group's low end; its width (<= 2^60) may need a third
+_CHUNK_BYTES = CHUNK_SHIFT // 8  # 30
+_WINDOW_BYTES = WINDOW_BITS // 8  # 34
 
 
 @numba.njit(cache=True)
@@ -146,3 +158,118 @@ def decisions(
                 m += 1
             ones += bit
     return bits[:m], ctxs[:m]
+
+
+@numba.njit(cache=True)
+def _times_group(x: NDArray[np.int64], n: int, w: int, out: NDArray[np.int64]) -> None:
+    """out[: n + 3] = x[:n] * w, in normalised 30-bit limbs (w <= 2^60)."""
+    out[: n + _GROUP_LIMBS + 1] = 0
+    for j in range(_GROUP_LIMBS + 1):
+        wj = (w >> (_LIMB * j)) & _LIMB_MASK
+        if wj:
+            for i in range(n):
+                out[i + j] += x[i] * wj
+    carry = 0
+    for i in range(n + _GROUP_LIMBS + 1):
+        v = out[i] + carry
+        out[i] = v & _LIMB_MASK
+        carry = v >> _LIMB
+
+
+@numba.njit(cache=True)
+def _chunk_interval(
+    low: NDArray[np.int64],
+    width: NDArray[np.int64],
+    g: int,
+    c_low: NDArray[np.int64],
+    c_width: NDArray[np.int64],
+    x: NDArray[np.int64],
+    y: NDArray[np.int64],
+) -> None:
+    """The exact sub-interval of the chunk of groups g..g+3 as bytes (30 each): low = sum_i low_i * prod_{j<i}
+    width_j * 2^(60 (3 - i)) and width = prod_i width_i, the second group nested in the first and so on
+    (x, y: scratch limbs)."""
+    for which in range(2):  # 0: the interval's low end (Horner from the last group), 1: its width
+        x[:] = 0
+        last = (low if which == 0 else width)[g + 3]
+        for k in range(_GROUP_LIMBS + 1):
+            x[k] = (last >> (_LIMB * k)) & _LIMB_MASK
+        n = _GROUP_LIMBS + 1
+        for i in range(2, -1, -1):
+            _times_group(x, n, width[g + i], y)
+            n += _GROUP_LIMBS + 1
+            if which == 0:  # + low_i * 2^(60 (3 - i)): limbs from (3 - i) * 4 up
+                carry, at = 0, (3 - i) * _GROUP_LIMBS
+                for k in range(n - at):
+                    add = (low[g + i] >> (_LIMB * k)) & _LIMB_MASK if k < _GROUP_LIMBS else 0
+                    v = y[at + k] + add + carry
+                    y[at + k] = v & _LIMB_MASK
+                    carry = v >> _LIMB
+            x[:n] = y[:n]
+        dst = c_low if which == 0 else c_width
+        acc, held, j = 0, 0, 0
+        for k in range(n):  # 30-bit limbs to bytes
+            acc |= x[k] << held
+            held += _LIMB
+            while held >= 8 and j < _CHUNK_BYTES:
+                dst[j] = acc & 0xFF
+                acc >>= 8
+                held -= 8
+                j += 1
+
+
+@numba.njit(cache=True)
+def range_code(bits: NDArray[np.int64], p0: NDArray[np.int64]) -> tuple[NDArray[np.uint8], NDArray[np.uint8], NDArray[np.uint8]]:
+    """Range-code the bits (P(0) of each in p0) chunk by chunk: before each chunk the range is renormalised by
+    whole bytes to >= 2^RANGE_BITS, the bytes above the low register going out (carries run back into them),
+    and truncated to a multiple of 2^CHUNK_SHIFT; then the chunk's exact interval scales it. Returns the bytes
+    out, the low register (34 bytes) and the range (34 bytes), both little-endian."""
+    n_groups = -(-bits.shape[0] // CHUNK) * (CHUNK // GROUP)
+    g_low, g_width = group_intervals(bits, p0, n_groups)
+    n_chunks = n_groups // (CHUNK // GROUP)
+    out = np.zeros((n_chunks + 1) * _WINDOW_BYTES, np.int64)
+    n_out = 0
+    low = np.zeros(_WINDOW_BYTES + 1, np.int64)  # the top byte holds a carry out of the register
+    rng = np.zeros(_WINDOW_BYTES, np.int64)
+    rng[0] = 1
+    c_low = np.zeros(_CHUNK_BYTES, np.int64)
+    c_width = np.zeros(_CHUNK_BYTES, np.int64)
+    x = np.zeros(4 * (_GROUP_LIMBS + 1), np.int64)
+    y = np.zeros(4 * (_GROUP_LIMBS + 1), np.int64)
+    for c in range(n_chunks):
+        if rng[_WINDOW_BYTES - 1] == 0:  # range < 2^264: renormalise by s bytes to 2^264..2^272
+            top = _WINDOW_BYTES - 1
+            while rng[top] == 0:
+                top -= 1
+            bit_length = 8 * top
+            v = rng[top]
+            while v:
+                bit_length += 1
+                v >>= 1
+            s = (WINDOW_BITS - bit_length) >> 3
+            for k in range(s):  # low's top s bytes go out, most significant first
+                out[n_out] = low[_WINDOW_BYTES - 1 - k]
+                n_out += 1
+            for k in range(_WINDOW_BYTES - 1, -1, -1):
+                low[k] = low[k - s] if k >= s else 0
+                rng[k] = rng[k - s] if k >= s else 0
+        t = rng[30] | (rng[31] << 8) | (rng[32] << 16) | (rng[33] << 24)  # range >> 240, the rest truncated
+        _chunk_interval(g_low, g_width, 4 * c, c_low, c_width, x, y)
+        carry = 0
+        for k in range(_WINDOW_BYTES + 1):
+            v = low[k] + (t * c_low[k] if k < _CHUNK_BYTES else 0) + carry
+            low[k] = v & 0xFF
+            carry = v >> 8
+        carry = 0
+        for k in range(_WINDOW_BYTES):
+            v = (t * c_width[k] if k < _CHUNK_BYTES else 0) + carry
+            rng[k] = v & 0xFF
+            carry = v >> 8
+        if low[_WINDOW_BYTES]:  # a carry out of the register: into the bytes already out
+            low[_WINDOW_BYTES] = 0
+            i = n_out - 1
+            while out[i] == 0xFF:
+                out[i] = 0
+                i -= 1
+            out[i] += 1
+    return out[:n_out].astype(np.uint8), low[:_WINDOW_BYTES].astype(np.uint8), rng.astype(np.uint8)

@@ -1,6 +1,8 @@
-"""The contact blob format is frozen: small deterministic inputs encode to exactly these bytes."""
+"""The contact blob format is frozen: deterministic inputs encode to exactly these bytes."""
 
 from __future__ import annotations
+
+import hashlib
 
 import numpy as np
 import pytest
@@ -33,3 +35,21 @@ def test_encoding_is_byte_exact(cells: np.ndarray, shape: tuple[int, int], blob:
     decoded, decoded_shape = decode_contacts(bytes.fromhex(blob))
     assert decoded_shape == shape
     assert np.array_equal(decoded, cells[np.lexsort((cells[:, 1], cells[:, 0]))])
+
+
+# Larger inputs: hundreds to thousands of coded chunks, carries into bytes already out; SHA-256 of the blob as the
+# exact (Python-integer) coder wrote it before the coder was compiled.
+GOLDEN_DIGESTS = [
+    (1, (703, 256), 0.01, 1909, "dc7b20ea38a92e79443a7064a65255b169322c54dcc95adec01074cd4a5cf2f9"),
+    (2, (1000, 512), 0.02, 9112, "9d0fc5b16ab6867e1abca3dbfc5a22473fe5889d85019ca0bd82eb0489f1b81d"),
+    (3, (300, 300), 0.5, 11323, "6dd931f0024cd601986da8381535dab2f0ce0d0fc00fb2af081991664433ee81"),
+]
+
+
+@pytest.mark.parametrize(("seed", "shape", "density", "n_bytes", "digest"), GOLDEN_DIGESTS)
+def test_long_encodings_are_byte_exact(seed: int, shape: tuple[int, int], density: float, n_bytes: int, digest: str) -> None:
+    cells = np.argwhere(np.random.default_rng(seed).random(shape) < density)
+    blob = encode_contacts(cells, shape)
+    assert len(blob) == n_bytes and hashlib.sha256(blob).hexdigest() == digest
+    decoded, _ = decode_contacts(blob)
+    assert np.array_equal(decoded, cells)  # argwhere's order is the decoder's: by range, then beam
