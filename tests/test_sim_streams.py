@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import multiprocessing
 import os
+import sys
 from collections.abc import Iterator
 
 import numpy as np
@@ -67,3 +68,19 @@ def test_the_mission_is_the_same_in_one_process_or_several(monkeypatch: pytest.M
     for a, b in zip(one, several, strict=True):
         for f in dataclasses.fields(a.data):
             assert np.array_equal(np.asarray(getattr(a.data, f.name)), np.asarray(getattr(b.data, f.name))), (a.sensor, f.name)
+
+
+def test_the_clis_progress_bar_starts_no_thread(monkeypatch: pytest.MonkeyPatch) -> None:
+    import io
+    import threading
+
+    from tools.cli import _with_progress
+
+    class Tty(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    monkeypatch.setattr(sys, "stderr", Tty())
+    before = threading.active_count()
+    seen = _with_progress("simulating", 10.0, lambda cb: [cb(t) or threading.active_count() for t in (1.0, 5.0, 10.0)])
+    assert seen == [before] * 3  # an enabled bar that redraws itself runs a thread; this one may fork renderers

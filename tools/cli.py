@@ -13,6 +13,7 @@ import functools
 import json
 import logging
 import sys
+import time
 from collections.abc import Callable, Iterable
 from enum import Enum
 from importlib.metadata import EntryPoint, entry_points
@@ -283,7 +284,9 @@ def sim(
 
 
 def _with_progress(label: str, total: float, job: Callable[[Callable[[float], None]], Any]) -> Any:
-    """Run ``job(progress_callback)`` under a rich progress bar over ``total`` seconds of mission time."""
+    """Run ``job(progress_callback)`` under a rich progress bar over ``total`` seconds of mission time. The bar is
+    redrawn from the callback (at most 10 times a second), not by a thread of its own: the simulator forks its
+    render processes only from a process with one thread (tools.sim.stream_process)."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     with Progress(
@@ -293,10 +296,19 @@ def _with_progress(label: str, total: float, job: Callable[[Callable[[float], No
         TimeElapsedColumn(),
         TimeRemainingColumn(),
         transient=True,
+        auto_refresh=False,
         disable=not sys.stderr.isatty(),
     ) as bar:
         task = bar.add_task(label, total=total)
-        return job(lambda t: bar.update(task, completed=min(t, total)))
+        drawn = [0.0]
+
+        def update(t: float) -> None:
+            bar.update(task, completed=min(t, total))
+            if time.monotonic() - drawn[0] >= 0.1:
+                drawn[0] = time.monotonic()
+                bar.refresh()
+
+        return job(update)
 
 
 class LinkFrom(enum.StrEnum):
