@@ -260,10 +260,11 @@ class LoopCloser:
                 if not update.changed and pc.rival_ratio is None:
                     return False
                 kept = list(update.kept_indices)
-                consistency = self.pcm[robot].consistency if pc.rival_ratio is not None else None
+                # without PCM nothing is tested for consistency: there is no rival either
+                consistency = self.pcm[robot].consistency if pc.rival_ratio is not None and pc.enabled else None
             else:
                 res = pcm_select(closures, chains, pc)
-                kept, consistency = list(res.kept_indices), res.consistency
+                kept, consistency = list(res.kept_indices), res.consistency if pc.enabled else None
             if robot != self.target_robot:
                 kept = joining(kept, consistency, [c.index_b for c in closures], pc, self.cfg.submaps.sonar_window)
         attempts = [self.gated[robot][k] for k in kept]

@@ -43,3 +43,37 @@ def test_fan_out_on_a_two_worker_local_cluster_gives_the_serial_results() -> Non
     assert fan_out(_mission_digest, jobs, 2, None) == serial
     with pytest.raises(ConfigError):
         fan_out(_mission_digest, jobs, 0, None)
+
+
+def test_a_grid_that_stopped_resumes_with_the_cases_it_finished(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import json
+
+    import tools.ablation as ablation
+
+    mission = tmp_path / "missions" / "harbor_seed3_60s_1auv.mcap"
+    mission.parent.mkdir()
+    mission.write_bytes(b"a mission")  # present: not simulated
+    replayed: list[Path] = []
+
+    def replay(missions: list[Path], run_dir: Path, cfg: WaterlineConfig) -> None:
+        replayed.append(run_dir)
+        run_dir.mkdir(parents=True, exist_ok=True)
+
+    def evaluate(run_dir: Path, missions: list[Path]) -> dict[str, object]:
+        res = {"case": run_dir.name}
+        (run_dir / "eval.json").write_text(json.dumps(res))
+        return res
+
+    monkeypatch.setattr(ablation, "run_replay", replay)
+    monkeypatch.setattr(ablation, "evaluate_run", evaluate)
+    first = ablation._run_mission(tmp_path, "harbor", 3, 60.0, 1, WaterlineConfig(), lambda _: None)
+    assert len(replayed) == 4 and all((d / ablation.CASE_FILE).is_file() for d in replayed)
+    (replayed[2] / ablation.CASE_FILE).unlink()  # case 3 stopped before its evaluation was complete
+    replayed.clear()
+    again = ablation._run_mission(tmp_path, "harbor", 3, 60.0, 1, WaterlineConfig(), lambda _: None)
+    assert [d.name for d in replayed] == ["case3"] and again == first
+    replayed.clear()
+    other = WaterlineConfig().model_copy(deep=True)
+    other.usv.registration.overlap_min = 0.8  # another configuration: nothing is reused
+    ablation._run_mission(tmp_path, "harbor", 3, 60.0, 1, other, lambda _: None)
+    assert len(replayed) == 4

@@ -38,7 +38,7 @@ def test_the_rival_is_the_largest_clique_that_agrees_with_no_kept_closure() -> N
     assert rival_clique(adj, []) == [0, 1, 2, 3]
 
 
-def _aliased(rival_ratio: float | None) -> LoopCloser:
+def _aliased(rival_ratio: float | None, pcm: bool = True) -> LoopCloser:
     """Two source places 40 keyframes apart (independent submaps), each registered against five LiDAR keyframes
     at one place: three of them hold the scene where it is, two hold it shifted 20 m (a repeated structure seen
     from its other instance). Both places back both frame offsets: 6 closures against 4 from the same places."""
@@ -50,7 +50,7 @@ def _aliased(rival_ratio: float | None) -> LoopCloser:
                 update={"overlap_min": 0.55, "ambiguity_max": None, "budget_burst_s": 1000.0}  # every candidate at once
             ),
             "candidates": cfg.candidates.model_copy(update={"min_sonar_points": 1}),
-            "pcm": cfg.pcm.model_copy(update={"rival_ratio": rival_ratio}),
+            "pcm": cfg.pcm.model_copy(update={"rival_ratio": rival_ratio, "enabled": pcm}),
         }
     )
     shifted = case.target + np.array([20.0, 0.0])
@@ -81,3 +81,8 @@ def test_an_alias_backed_by_the_same_places_keeps_the_frames_apart() -> None:
     guarded = _aliased(1.5)  # 2 places back the kept offset, 2 the rival: not 1.5 times as many
     assert not guarded.graph.is_merged("auv1") and guarded.kept["auv1"] == []
     assert guarded.graph.merges.get("auv1", 0) == 0
+
+
+def test_without_pcm_there_is_no_rival_test_and_every_gated_closure_is_kept() -> None:
+    closer = _aliased(1.5, pcm=False)  # the ablation's cases without PCM, the rival ratio left at its setting
+    assert closer.graph.is_merged("auv1") and len(closer.kept["auv1"]) == 10

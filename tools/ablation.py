@@ -11,6 +11,7 @@ The missions fan out on ``dask.distributed`` (:mod:`tools.fanout`).
 
 from __future__ import annotations
 
+import json
 import math
 import re
 import sys
@@ -24,16 +25,18 @@ from drivers import oculus
 from drivers.replay import ReplaySource
 from drivers.topics import OCULUS_RAW
 from protocol.errors import ConfigError
-from tools.config import WaterlineConfig
+from tools.config import WaterlineConfig, dump_config
 from tools.evaluate import evaluate_run
 from tools.fanout import fan_out
 from tools.message_sizes import size_rows
 from tools.mission_replay import run_replay
+from tools.provenance import waterline_version
 from tools.sim.cli import sim
 
 CASES: dict[str, tuple[int, bool]] = {"case 1": (3, False), "case 2": (3, True), "case 3": (30, False), "case 4": (30, True)}
 PAPER_SIZES_KBIT = {"raw_image": 1978.37, "jpeg": 75.14, "int32_pairs": 14.28, "rectangles_int32": 5.63}
 MARK_START, MARK_END = "<!-- ablation:start -->", "<!-- ablation:end -->"
+CASE_FILE = "ablation_case.json"  # in a case's folder once it is evaluated: what it was run with
 
 
 def _cell(stats: dict[str, Any] | None) -> str:
@@ -61,20 +64,38 @@ def parse_seeds(text: str) -> list[int]:
     return list(range(lo, int(m.group(2) or lo) + 1))
 
 
+def case_key(cfg: WaterlineConfig, mission: Path) -> dict[str, Any]:
+    """What a finished case's results depend on besides the code: the case's config, the mission file, the version."""
+    return {
+        "waterline": waterline_version(),
+        "mission": {"name": mission.name, "bytes": mission.stat().st_size},
+        "config": dump_config(cfg),
+    }
+
+
 def _run_mission(
     out: Path, env: str, seed: int, duration: float, auvs: int, cfg: WaterlineConfig, log: Callable[[str], None]
 ) -> dict[str, dict[str, Any]]:
-    """Simulate (or reuse) one mission and evaluate every case on it."""
+    """Simulate (or reuse) one mission and evaluate every case on it; a case already evaluated in its folder with
+    the same ``case_key`` (``ablation_case.json``, written once its evaluation is complete) is reused, so a grid
+    that stopped part way resumes where it stopped."""
     mission = out / "missions" / f"{env}_seed{seed}_{int(duration)}s_{auvs}auv.mcap"
     if not mission.is_file():
         log(f"simulating {env} seed {seed} ({duration:.0f} s, {auvs} AUVs)")
         sim(env, seed, duration, auvs, mission, False, cfg.sim)
     results: dict[str, dict[str, Any]] = {}
     for case, (window, pcm) in CASES.items():
-        log(f"{env} seed {seed}: {case} (sonar window {window}, PCM {'on' if pcm else 'off'})")
         run_dir = out / env / f"seed{seed}" / case.replace(" ", "")
-        run_replay([mission], run_dir, _case_cfg(cfg, window, pcm))
+        case_cfg = _case_cfg(cfg, window, pcm)
+        key, done = case_key(case_cfg, mission), run_dir / CASE_FILE
+        if done.is_file() and (run_dir / "eval.json").is_file() and json.loads(done.read_text()) == key:
+            log(f"{env} seed {seed}: {case} already evaluated in {run_dir}")
+            results[case] = json.loads((run_dir / "eval.json").read_text())
+            continue
+        log(f"{env} seed {seed}: {case} (sonar window {window}, PCM {'on' if pcm else 'off'})")
+        run_replay([mission], run_dir, case_cfg)
         results[case] = evaluate_run(run_dir, [mission])
+        done.write_text(json.dumps(key, indent=1) + "\n")
     return results
 
 

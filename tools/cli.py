@@ -482,9 +482,14 @@ def demo(
 @app.command()
 @cli_errors
 def ablation(
-    out: Annotated[Path, typer.Option("--out", help="Output folder (missions are cached under OUT/missions).")] = Path(
-        "ablation_out"
-    ),
+    out: Annotated[
+        Path,
+        typer.Option(
+            "--out",
+            help="Output folder: missions are cached under OUT/missions, and a case already evaluated there with the "
+            "same config, mission and version is reused (delete its folder to re-run it after changing the code).",
+        ),
+    ] = Path("ablation_out"),
     envs: Annotated[list[Environment] | None, typer.Option("--env", help="Environments (repeatable); default all three.")] = None,
     train_seeds: Annotated[
         str, typer.Option("--train-seeds", help="Seeds A-B the configuration may be tuned on (reported beside).")
