@@ -7,8 +7,9 @@ Run:
     python -m benchmarks.long_mission --mcap GROWING.mcap --follow 120         # replay while `waterline sim` writes it
 
 Prints, every ``--every`` mission seconds, the process RSS (and Python-traced memory with --tracemalloc) and
-the keyframes so far; at the end peak RSS (``resource.getrusage``), the growth of RSS over the replay and the
-growth per keyframe. The simulator renders every VLP-32C packet, so it runs well below real time: budget
+the replay's real-time factor since the previous sample; at the end peak RSS (``resource.getrusage``), the
+growth of RSS over the replay and per keyframe, and the real-time factor of each quarter of the mission (a
+replay whose cost grows with the mission slows from one quarter to the next). The simulator renders every VLP-32C packet, so it runs well below real time: budget
 simulation time accordingly, or simulate once and replay the file.
 """
 
@@ -43,6 +44,7 @@ def replay_with_sampling(mcap: Path, out: Path, every_s: float, traced: bool, fo
     from tools.mission_replay import run_replay
 
     samples: list[tuple[float, float, float]] = []  # (mission s, RSS MB, traced MB); the first is before any keyframe
+    walls: list[float] = []  # wall seconds of each sample since the replay started
     next_t = [0.0]
 
     def progress(t: float) -> None:
@@ -50,7 +52,9 @@ def replay_with_sampling(mcap: Path, out: Path, every_s: float, traced: bool, fo
             next_t[0] += every_s
             tr = tracemalloc.get_traced_memory()[0] / 2**20 if traced else float("nan")
             samples.append((t, rss_mb(), tr))
-            print(f"t={t:8.1f} s  rss={samples[-1][1]:8.1f} MB  traced={tr:8.1f} MB", flush=True)
+            walls.append(time.perf_counter() - t0)
+            rate = window_rates([x[0] for x in samples[-2:]], walls[-2:], 1)[0] if len(samples) > 1 else float("nan")
+            print(f"t={t:8.1f} s  rss={samples[-1][1]:8.1f} MB  traced={tr:8.1f} MB  rate={rate:5.2f}x", flush=True)
 
     if traced:
         tracemalloc.start()
@@ -70,6 +74,7 @@ def replay_with_sampling(mcap: Path, out: Path, every_s: float, traced: bool, fo
     steady = [x for x in samples if x[0] >= 0.2 * last[0]]
     slope = float(np.polyfit([x[0] for x in steady], [x[1] for x in steady], 1)[0]) if len(steady) >= 2 else float("nan")
     kf_per_s = kf / max(res.metrics["duration_s"], 1e-9)
+    quarters = window_rates([x[0] for x in samples], walls, 4)
     return {
         "mission_s": res.metrics["duration_s"],
         "wall_s": wall,
@@ -85,7 +90,21 @@ def replay_with_sampling(mcap: Path, out: Path, every_s: float, traced: bool, fo
         **{f"held_{k}_mb": v for k, v in res.metrics["held_mb"].items()},
         "usv_keyframes": res.metrics["keyframes"][res.usv],
         "graph_factors": float(res.result.factor_count),
+        **{f"realtime_factor_quarter_{k + 1}": q for k, q in enumerate(quarters)},
     }
+
+
+def window_rates(mission_s: list[float], wall_s: list[float], windows: int) -> list[float]:
+    """Real-time factor (mission seconds per wall second) over each of ``windows`` equal spans of mission time
+    between the first and the last sample (``mission_s`` ascending, ``wall_s`` the wall clock at each sample);
+    a span's ends are interpolated between samples. NaN for a span no wall time elapsed over."""
+    t, w = np.asarray(mission_s, dtype=float), np.asarray(wall_s, dtype=float)
+    if len(t) < 2 or t[-1] <= t[0]:
+        return [float("nan")] * windows
+    edges = np.linspace(t[0], t[-1], windows + 1)
+    at = np.interp(edges, t, w)
+    spent = np.diff(at)
+    return [float(dt / s) if s > 0 else float("nan") for dt, s in zip(np.diff(edges), spent, strict=True)]
 
 
 def main() -> None:
