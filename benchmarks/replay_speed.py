@@ -18,12 +18,12 @@ from tools.config import load_config
 from tools.mission_replay import run_replay
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("missions", nargs="+", type=Path)
     ap.add_argument("--out", type=Path, default=None, help="Keep the replay's outputs here (default: a temporary folder).")
     ap.add_argument("--config", type=Path, default=None)
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     cfg = load_config(args.config)
     with tempfile.TemporaryDirectory() as tmp:
         res = run_replay(args.missions, args.out or Path(tmp) / "replay", cfg)
@@ -38,6 +38,11 @@ def main() -> None:
     )
     for k, ms in sorted(stages.items(), key=lambda kv: -kv[1]):
         print(f"  {k:22s} {ms / 1e3:8.1f} s  {100 * ms / wall_ms:5.1f} %  ({m['timings'][k]['calls']} calls)")
+    measured_ms = sum(stages.get(k, 0.0) for k in ("registration_global", "registration_refine"))
+    print(
+        f"  registration charged to the budget {m['registration_cost_ms'] / 1e3:.1f} s "
+        f"({cfg.usv.registration.cost_mode} cost), measured {measured_ms / 1e3:.1f} s"
+    )
     lat = m["timings"].get("keyframe_latency")
     if lat:
         print(f"  keyframe to graph latency: median {lat['median_ms']:.1f} ms, p99 {lat['p99_ms']:.1f} ms")
