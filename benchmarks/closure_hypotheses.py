@@ -45,13 +45,11 @@ class Hypothesis:
 
 def world_errors(closures: Sequence[Mapping[str, Any]], errors: Sequence[Sequence[float]], truth: Trajectory) -> FloatArray:
     """(N, 2) position error of each closure rotated from its true AUV keyframe's frame into the world frame (the
-    truth's heading at the nearest truth sample to the closure's AUV stamp)."""
+    truth's heading interpolated at the closure's AUV stamp, as `tools.evaluate.truth_at` does)."""
     if not closures:
         return np.zeros((0, 2))
     stamps = np.array([c["auv_stamp"] for c in closures], dtype=float)
-    k = np.clip(np.searchsorted(truth.stamp, stamps), 1, len(truth.stamp) - 1)
-    k = np.where(np.abs(truth.stamp[k - 1] - stamps) < np.abs(truth.stamp[k] - stamps), k - 1, k)
-    yaw = truth.yaw[k]
+    yaw = np.interp(stamps, truth.stamp, np.unwrap(truth.yaw))
     e = np.asarray(errors, dtype=float)[:, :2]
     c, s = np.cos(yaw), np.sin(yaw)
     return np.column_stack([c * e[:, 0] - s * e[:, 1], s * e[:, 0] + c * e[:, 1]])
