@@ -26,6 +26,8 @@ from onboard_usv.outputs import read_tum
 from protocol.geometry import FloatArray
 from protocol.trajectory import Trajectory
 
+RADIUS_M = 3.0  # cluster radius of the world-frame errors, and how near the origin the truth's cluster lies
+
 
 @dataclass(frozen=True, slots=True)
 class Hypothesis:
@@ -40,7 +42,7 @@ class Hypothesis:
 
     @property
     def truth(self) -> bool:
-        return bool(np.hypot(*self.offset_m) <= 3.0)
+        return bool(np.hypot(*self.offset_m) <= RADIUS_M)
 
 
 def world_errors(closures: Sequence[Mapping[str, Any]], errors: Sequence[Sequence[float]], truth: Trajectory) -> FloatArray:
@@ -69,7 +71,7 @@ def clusters(offsets: FloatArray, radius_m: float) -> list[np.ndarray]:
     return out
 
 
-def hypotheses(run: Path, radius_m: float = 3.0) -> dict[str, list[Hypothesis]]:
+def hypotheses(run: Path, radius_m: float = RADIUS_M) -> dict[str, list[Hypothesis]]:
     """Per AUV of an evaluated run, its global registrations' hypotheses, most distinct source keyframes first."""
     closures = json.loads((run / "closures.json").read_text())
     errors = json.loads((run / "eval.json").read_text())["loop_closures"]["errors"]
@@ -98,7 +100,7 @@ def hypotheses(run: Path, radius_m: float = 3.0) -> dict[str, list[Hypothesis]]:
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("runs", nargs="+", type=Path, help="evaluated replay folders (closures.json, eval.json, truth/)")
-    ap.add_argument("--radius", type=float, default=3.0, help="cluster radius of the world-frame errors (m)")
+    ap.add_argument("--radius", type=float, default=RADIUS_M, help="cluster radius of the world-frame errors (m)")
     ap.add_argument("--most", type=int, default=4, help="hypotheses printed per AUV")
     args = ap.parse_args(argv)
     print("| run | AUV | world offset (m) | registrations | source keyframes | gated | overlap median | ambiguity median |")
