@@ -3,10 +3,10 @@
 candidates (range-histogram descriptors, and places near the current estimate once the two frames are joined)
 -> a scheduler that spends at most ``registration.budget_ms_per_s`` of registration per second of mission, best
 candidates first, one budget for all the closers of a USV (onboard_usv.scheduler) -> registration (global
-without a guess, within the compass window when both headings are known; around the estimate once joined; each target's score grids built once and cached) ->
-gates (the registration's own, then the compass heading) -> PCM per robot pair -> the graph's closures, once a source robot's
-rest on enough independent source submaps (``pcm.min_independent_submaps``) and outweigh any rival frame offset
-(``pcm.rival_ratio``). The USV runs it with its LiDAR
+without a guess, within the compass window when both headings are known; around the estimate once joined; each
+target's score grids built once and cached) -> gates (the registration's own, then the compass heading) -> PCM
+per robot pair -> the graph's closures, once a source robot's rest on enough independent source submaps
+(``pcm.min_independent_submaps``) and outweigh any rival frame offset (``pcm.rival_ratio``). The USV runs it with its LiDAR
 keyframes as targets and the AUV segments as sources, with each AUV segment as target and the later ones as sources
 (sonar to sonar between AUVs), and with each robot as both (its revisits: an AUV segment's, and the USV's own
 LiDAR to LiDAR); the single-robot sonar SLAM baseline runs the last with one AUV (closures of a robot with itself,
