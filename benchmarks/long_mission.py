@@ -6,8 +6,8 @@ Run:
     python -m benchmarks.long_mission --mcap /tmp/m60.mcap [--tracemalloc]   # replay an existing recording
     python -m benchmarks.long_mission --mcap GROWING.mcap --follow 120         # replay while `waterline sim` writes it
 
-Prints, every ``--every`` mission seconds, the process RSS (and Python-traced memory with --tracemalloc) and
-the replay's real-time factor since the previous sample; at the end peak RSS (``resource.getrusage``), the
+Prints, every ``--every`` mission seconds, the process RSS (and Python-traced memory with --tracemalloc), the C
+heap's bytes in use and free-but-held (glibc), and the replay's real-time factor since the previous sample; at the end peak RSS (``resource.getrusage``), the
 growth of RSS over the replay and per keyframe, and the real-time factor of each quarter of the mission (a
 replay whose cost grows with the mission slows from one quarter to the next). The simulator renders every
 VLP-32C packet, so it runs well below real time: budget simulation time accordingly, or simulate once and
@@ -17,6 +17,7 @@ replay the file.
 from __future__ import annotations
 
 import argparse
+import ctypes
 import resource
 import time
 import tracemalloc
@@ -40,11 +41,32 @@ def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
+class _MallInfo2(ctypes.Structure):
+    _fields_ = [
+        (name, ctypes.c_size_t)
+        for name in ("arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks", "fsmblks", "uordblks", "fordblks", "keepcost")
+    ]
+
+
+def malloc_mb() -> tuple[float, float]:
+    """The C heap (glibc ``mallinfo2``, every arena): bytes in use (numpy's arrays, GTSAM, OpenCV, SciPy's trees;
+    not Python's small objects, which live in their own arenas) and bytes free but still held from the system
+    (fragmentation). NaN without glibc >= 2.33."""
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallinfo2.restype = _MallInfo2
+    except (OSError, AttributeError):
+        return float("nan"), float("nan")
+    m = libc.mallinfo2()
+    return (m.uordblks + m.hblkhd) / 2**20, m.fordblks / 2**20
+
+
 def replay_with_sampling(mcap: Path, out: Path, every_s: float, traced: bool, follow_s: float = 0.0) -> dict[str, float]:
     """Replay ``mcap`` and sample memory every ``every_s`` mission seconds; returns the summary numbers."""
     from tools.mission_replay import run_replay
 
-    samples: list[tuple[float, float, float]] = []  # (mission s, RSS MB, traced MB); the first is before any keyframe
+    # (mission s, RSS MB, traced MB, C heap in use MB, C heap free but held MB); the first is before any keyframe
+    samples: list[tuple[float, float, float, float, float]] = []
     walls: list[float] = []  # wall seconds of each sample since the replay started
     next_t = [0.0]
 
@@ -52,10 +74,15 @@ def replay_with_sampling(mcap: Path, out: Path, every_s: float, traced: bool, fo
         if t >= next_t[0]:
             next_t[0] += every_s
             tr = tracemalloc.get_traced_memory()[0] / 2**20 if traced else float("nan")
-            samples.append((t, rss_mb(), tr))
+            samples.append((t, rss_mb(), tr, *malloc_mb()))
             walls.append(time.perf_counter() - t0)
             rate = window_rates([x[0] for x in samples[-2:]], walls[-2:], 1)[0] if len(samples) > 1 else float("nan")
-            print(f"t={t:8.1f} s  rss={samples[-1][1]:8.1f} MB  traced={tr:8.1f} MB  rate={rate:5.2f}x", flush=True)
+            _, rss, _, used, held = samples[-1]
+            print(
+                f"t={t:8.1f} s  rss={rss:8.1f} MB  traced={tr:8.1f} MB  heap in use={used:8.1f} MB  "
+                f"heap free held={held:8.1f} MB  rate={rate:5.2f}x",
+                flush=True,
+            )
 
     if traced:
         tracemalloc.start()
@@ -88,6 +115,8 @@ def replay_with_sampling(mcap: Path, out: Path, every_s: float, traced: bool, fo
         "steady_rss_kb_per_keyframe": slope * 1024 / kf_per_s if kf_per_s else float("nan"),
         "traced_peak_mb": traced_peak,
         "traced_growth_kb_per_keyframe": (last[2] - first[2]) * 1024 / max(kf, 1) if traced else float("nan"),
+        "heap_in_use_growth_mb": last[3] - first[3],
+        "heap_free_held_mb": last[4],
         **{f"held_{k}_mb": v for k, v in res.metrics["held_mb"].items()},
         "usv_keyframes": res.metrics["keyframes"][res.usv],
         "graph_factors": float(res.result.factor_count),

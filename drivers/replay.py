@@ -8,18 +8,23 @@ the reader waits for each chunk, and ends at the footer or once the file has not
 
 from __future__ import annotations
 
+import copy
 import heapq
+import io
 import logging
 import os
+import struct
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, BinaryIO, TypeGuard, cast
 
+from mcap.data_stream import ReadDataStream
 from mcap.reader import make_reader
-from mcap.records import Channel, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Chunk, ChunkIndex, Message, MessageIndex, Metadata, Schema
+from mcap.stream_reader import StreamReader, get_chunk_data_stream
+from mcap.summary import Summary
 
 from drivers.record import EXTRINSICS_METADATA, ROBOTS_METADATA
 from drivers.ros2_schemas import POSE_STAMPED, RAW_PACKET, VELODYNE_PACKET, decode_dynamic, decode_raw
@@ -32,6 +37,7 @@ log = logging.getLogger(__name__)
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 RAW_SCHEMAS = frozenset({RAW_PACKET, VELODYNE_PACKET})
+TRUTH_SUFFIX = "/" + GROUND_TRUTH
 
 
 @dataclass(frozen=True, slots=True)
@@ -41,6 +47,9 @@ class GroundTruthPose:
     t_ns: int
     xyz: tuple[float, float, float]
     quat_xyzw: tuple[float, float, float, float]
+
+
+TruthSink = Callable[[str, GroundTruthPose], None]
 
 
 @dataclass(slots=True)
@@ -112,6 +121,7 @@ class McapFile:
         self.report = FileReport(self.path, complete=self.complete)
         self.metadata: dict[str, dict[str, str]] = {}
         self._ordered = False  # complete, and its chunks follow each other in log time: stream it whole
+        self._index: Summary | None = None  # read on the first indexed pass, then shared by every pass
         if self.complete:
             try:
                 with open(self.path, "rb") as f:
@@ -137,6 +147,9 @@ class McapFile:
         file whose chunks are in time order (any waterline recording): streamed, holding one chunk at a time rather
         than the index (about 100 MB for a 16 GB, 1-hour mission). Otherwise the index orders the messages."""
         wanted = set(topics) if topics is not None else None
+        if self.complete and self._ordered and wanted is not None:
+            yield from self._indexed(wanted)
+            return
         if self.complete and not (self._ordered and wanted is None):
             with open(self.path, "rb") as f:
                 reader = make_reader(f)
@@ -180,6 +193,24 @@ class McapFile:
         self.report.messages += len(pending)
         yield from pending
 
+    def _indexed(self, topics: set[str]) -> Iterator[_Item]:
+        """Messages of some topics of a complete file whose chunks are in time order, chunk by chunk: the chunks'
+        message indexes say where each wanted message lies, so only those are parsed (a sparse topic such as the
+        ground truth costs the decompression of its chunks, not the parsing of every message beside it)."""
+        with open(self.path, "rb") as f:
+            try:
+                summary = self._index = self._index or make_reader(f).get_summary()
+                if summary is None:
+                    return
+                ids = {cid for cid, ch in summary.channels.items() if ch.topic in topics}
+                for index in sorted(summary.chunk_indexes, key=lambda c: c.message_start_time):
+                    if ids & index.message_index_offsets.keys():
+                        items = _chunk_messages(f, summary, index, ids)
+                        self.report.messages += len(items)
+                        yield from items
+            except Exception as e:  # noqa: BLE001 - zstd, struct and memory errors of a damaged chunk alike
+                raise RecordingError(f"{self.path}: damaged chunk: {type(e).__name__}: {e}") from None
+
     def _stream_records(self, *, count: bool) -> Iterator[object]:
         """Every complete record; stops at the first broken one, noting what was skipped."""
         with open(self.path, "rb") as f:
@@ -202,6 +233,33 @@ class McapFile:
                         good_end,
                         self.size - good_end,
                     )
+
+
+def _chunk_messages(f: BinaryIO, summary: Summary, index: ChunkIndex, ids: set[int]) -> list[_Item]:
+    """The messages of channels ``ids`` in one chunk, in log-time order, found through its message indexes."""
+    entries: list[tuple[int, int]] = []
+    for cid in ids & index.message_index_offsets.keys():
+        f.seek(index.message_index_offsets[cid] + 1 + 8)  # past the record's opcode and length
+        entries += MessageIndex.read(ReadDataStream(f)).records
+    f.seek(index.chunk_start_offset + 1 + 8)
+    stream, size = get_chunk_data_stream(Chunk.read(ReadDataStream(f)), validate_crc=True)
+    records = stream.read(size)
+    items = []
+    for _, offset in sorted(entries):
+        (length,) = struct.unpack_from("<Q", records, offset + 1)  # a record: opcode, length, body
+        msg = Message.read(ReadDataStream(io.BytesIO(records[offset + 9 : offset + 9 + length])), length)
+        channel = summary.channels[msg.channel_id]
+        schema = summary.schemas.get(channel.schema_id)
+        items.append(
+            _Item(schema.name if schema else "", schema.data.decode() if schema else "", channel.topic, msg.log_time, msg.data)
+        )
+    return items
+
+
+def _ground_truth_pose(item: _Item) -> GroundTruthPose:
+    m = decode_dynamic(POSE_STAMPED, item.schema_text, item.data)
+    p, q = m.pose.position, m.pose.orientation
+    return GroundTruthPose(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, (p.x, p.y, p.z), (q.x, q.y, q.z, q.w))
 
 
 def _is_role(value: str) -> TypeGuard[Role]:
@@ -231,14 +289,24 @@ class ReplaySource:
 
     paths: list[Path]
     topics: list[str] | None = None
+    truth: TruthSink | None = None
     files: list[McapFile] = field(init=False)
     info: RobotInfo = field(init=False)
 
-    def __init__(self, paths: Iterable[str | Path], topics: Iterable[str] | None = None, follow_s: float = 0.0) -> None:
+    def __init__(
+        self,
+        paths: Iterable[str | Path],
+        topics: Iterable[str] | None = None,
+        follow_s: float = 0.0,
+        truth: TruthSink | None = None,
+    ) -> None:
+        """``truth``: called with each ground-truth pose the iteration passes (robot, pose), in the order read;
+        the poses are never yielded as units."""
         self.paths = [Path(p) for p in paths]
         if not self.paths:
             raise RecordingError("no recording given")
         self.topics = list(topics) if topics is not None else None
+        self.truth = truth
         self.files = [McapFile(p, follow_s) for p in self.paths]
         self.info = _robot_info(self.files)
 
@@ -247,11 +315,19 @@ class ReplaySource:
         for _, _, msg in heapq.merge(*streams):
             yield msg
 
+    def select(self, topics: Iterable[str]) -> ReplaySource:
+        """The same files, their indexes read once for all selections, with only ``topics``."""
+        sub = copy.copy(self)
+        sub.topics = list(topics)
+        return sub
+
     def _raw(self, index: int, f: McapFile) -> Iterator[tuple[int, int, RawMessage]]:
         for it in f.items(self.topics):
             if it.schema in RAW_SCHEMAS:
                 _, data = decode_raw(it.schema, it.data)
                 yield it.log_time, index, RawMessage(it.topic, data, it.log_time)
+            elif self.truth is not None and it.schema == POSE_STAMPED and it.topic.endswith(TRUTH_SUFFIX):
+                self.truth(it.topic.split("/")[1], _ground_truth_pose(it))
 
     def ground_truth(self, robot: str) -> list[GroundTruthPose]:
         """Ground truth of ``robot`` from every file, by time. For evaluation and link simulation only."""
@@ -263,13 +339,7 @@ class ReplaySource:
         out: dict[str, list[GroundTruthPose]] = {r: [] for r in topics.values()}
         for f in self.files:
             for it in f.items(list(topics)):
-                m = decode_dynamic(POSE_STAMPED, it.schema_text, it.data)
-                p, q = m.pose.position, m.pose.orientation
-                out[topics[it.topic]].append(
-                    GroundTruthPose(
-                        m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, (p.x, p.y, p.z), (q.x, q.y, q.z, q.w)
-                    )
-                )
+                out[topics[it.topic]].append(_ground_truth_pose(it))
         for poses in out.values():
             poses.sort(key=lambda g: g.t_ns)
         return out

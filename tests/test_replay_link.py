@@ -143,9 +143,11 @@ def test_simulated_frames_travel_the_true_range(short_mission: Path) -> None:
     from tools.link import SharedChannel
     from tools.mission_replay import SimulatedChannel, TruthRanges, clock_model
 
-    src = ReplaySource([short_mission])
     clocks = clock_model([short_mission])
-    ranges = TruthRanges(src, "usv", ["auv1"], clocks)
+    ranges = TruthRanges("usv", clocks, keep=10**6)
+    assert ranges("auv1", 0.0) is None  # nothing read yet
+    src = ReplaySource([short_mission], truth=ranges.add)
+    assert all(not m.channel.endswith("ground_truth") for m in src)  # the truth reaches the sink, never the units
     assert ranges("auv2", 0.0) is None  # no truth for it: the channel's fixed latency
 
     def on_reference(robot: str, t_ns: int) -> float:
@@ -170,3 +172,19 @@ def test_simulated_frames_travel_the_true_range(short_mission: Path) -> None:
         (rx,) = link.due(None)
         arrivals.append(rx.log_time * 1e-9)
     assert arrivals[1] - arrivals[0] == pytest.approx(1350.0 / cfg.sound_speed_mps)
+
+
+def test_truth_ranges_interpolate_the_poses_read_so_far() -> None:
+    """Ranges come from the poses passed so far: interpolated between them, the newest held beyond, the oldest
+    forgotten past ``keep``."""
+    from drivers.replay import GroundTruthPose
+    from tools.mission_replay import TruthRanges
+
+    ranges = TruthRanges("usv", None, keep=3)
+    ranges.add("usv", GroundTruthPose(0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)))
+    assert ranges("auv1", 0.0) is None  # the AUV's truth not read yet
+    for k in range(5):  # the AUV moves 10 m/s along x from x = 100 m
+        ranges.add("auv1", GroundTruthPose(k * 1_000_000_000, (100.0 + 10.0 * k, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)))
+    assert ranges("auv1", 3.5) == pytest.approx(135.0)
+    assert ranges("auv1", 9.0) == pytest.approx(140.0)  # beyond the newest: held
+    assert ranges("auv1", 0.5) == pytest.approx(120.0)  # before the three kept: the oldest kept, at 2 s

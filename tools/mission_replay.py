@@ -13,23 +13,25 @@ Each AUV's units go to its ``AuvPipeline``. The USV hears the link one of two wa
   their arrival time in its clock;
 - ``auto``: ``recorded`` when the files hold ``/<usv>/modem/rx``, else ``simulated``.
 
-Ground truth serves the simulated channel only: where the recordings carry it (simulated missions), each frame
-travels the true AUV-USV range (propagation delay and range loss); without it, ``replay.link.latency_s``. The
-estimator never sees it. The growing estimate is published every ``outputs.snapshot_s`` into ``results.mcap``
+Ground truth serves the simulated channel only: where the recordings carry it (simulated missions), read in the
+same pass as the units, each frame travels the true AUV-USV range (propagation delay and range loss); without it,
+``replay.link.latency_s``. The estimator never sees it. The growing estimate is published every ``outputs.snapshot_s`` into ``results.mcap``
 and, with a view, to a live Foxglove WebSocket.
 """
 
 from __future__ import annotations
 
+import bisect
 import heapq
 import logging
+from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 
-from drivers.replay import ReplaySource
+from drivers.replay import GroundTruthPose, ReplaySource
 from drivers.source import RawMessage
 from drivers.topics import MODEM_RX, MODEM_TX, robot_topic
 from onboard_auv.pipeline import AuvPipeline
@@ -68,25 +70,34 @@ RangeAt = Callable[[str, float], "float | None"]  # (AUV, reference time s) -> r
 
 
 class TruthRanges:
-    """Ranges between each AUV and the USV from the recordings' ground truth (each robot's poses stamped in its
-    own clock, put on the reference clock by ``clocks``), interpolated in time; None for a robot without truth."""
+    """Ranges between each AUV and the USV from the recordings' ground truth as the replay reads it: ``add`` is the
+    replay source's truth sink (each robot's poses, stamped in its own clock, put on the reference clock by
+    ``clocks``), so the truth costs no pass of its own over the files. A range is interpolated between the last
+    ``keep`` poses read of each robot, the newest held beyond them: the frames it times are sent at the replay's
+    present, within a truth period of the newest pose. None for a robot without truth (yet)."""
 
-    def __init__(self, src: ReplaySource, usv: str, auvs: Sequence[str], clocks: ClockModel | None) -> None:
+    def __init__(self, usv: str, clocks: ClockModel | None, keep: int = 64) -> None:
         self._usv = usv
-        self._tracks: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-        for robot, poses in src.ground_truths([usv, *auvs]).items():
-            if poses:
-                t = np.array([g.t_ns * 1e-9 for g in poses])
-                if clocks is not None:
-                    t = np.array([clocks.to_reference(robot, x) for x in t])
-                self._tracks[robot] = (t, np.array([g.xyz for g in poses]))
+        self._clocks = clocks
+        self._keep = keep
+        self._t: dict[str, deque[float]] = {}
+        self._xyz: dict[str, deque[tuple[float, float, float]]] = {}
+
+    def add(self, robot: str, pose: GroundTruthPose) -> None:
+        t = pose.t_ns * 1e-9 if self._clocks is None else self._clocks.to_reference(robot, pose.t_ns * 1e-9)
+        self._t.setdefault(robot, deque(maxlen=self._keep)).append(t)
+        self._xyz.setdefault(robot, deque(maxlen=self._keep)).append(pose.xyz)
 
     def _at(self, robot: str, t_s: float) -> np.ndarray:
-        t, xyz = self._tracks[robot]
-        return np.array([np.interp(t_s, t, xyz[:, k]) for k in range(3)])
+        t, xyz = self._t[robot], self._xyz[robot]
+        i = bisect.bisect_right(t, t_s)
+        if i in (0, len(t)):
+            return np.array(xyz[min(i, len(t) - 1)])
+        w = (t_s - t[i - 1]) / (t[i] - t[i - 1])
+        return (1.0 - w) * np.array(xyz[i - 1]) + w * np.array(xyz[i])
 
     def __call__(self, robot: str, t_ref_s: float) -> float | None:
-        if robot not in self._tracks or self._usv not in self._tracks:
+        if robot not in self._t or self._usv not in self._t:
             return None
         return float(np.linalg.norm(self._at(robot, t_ref_s) - self._at(self._usv, t_ref_s)))
 
@@ -139,14 +150,14 @@ def clock_model(paths: Sequence[Path]) -> ClockModel | None:
     return None
 
 
-def _in_reference_order(paths: Sequence[Path], src: ReplaySource, clocks: ClockModel, follow_s: float) -> Iterator[RawMessage]:
+def _in_reference_order(src: ReplaySource, clocks: ClockModel) -> Iterator[RawMessage]:
     """The recordings' units merged on the reference clock: each robot's units stay in their own order."""
     by_robot: dict[str, list[str]] = {}
     for topic in sorted(recorded_topics(src)):
         by_robot.setdefault(topic.split("/")[1], []).append(topic)
 
     def stream(k: int, robot: str, topics: list[str]) -> Iterator[tuple[float, int, RawMessage]]:
-        for m in ReplaySource(paths, topics, follow_s):
+        for m in src.select(topics):
             yield clocks.to_reference(robot, m.log_time * 1e-9), k, m
 
     streams = [stream(k, robot, topics) for k, (robot, topics) in enumerate(sorted(by_robot.items()))]
@@ -218,11 +229,14 @@ def run_replay(
     usv_pipe = UsvPipeline(usv, src.info, cfg.usv, cfg.frames, {i: r for r, i in ids.items()})
     rng = np.random.default_rng(cfg.replay.seed)
     clocks = clock_model(paths)
+    ranges = TruthRanges(usv, clocks)
     links = (
-        SimulatedChannel(usv, SharedChannel(cfg.replay.link, auvs, rng), clocks, TruthRanges(src, usv, auvs, clocks))
+        SimulatedChannel(usv, SharedChannel(cfg.replay.link, auvs, rng), clocks, ranges)
         if source == "simulated" and auvs
         else None
     )
+    if links is not None:
+        src.truth = ranges.add
 
     def link_stats() -> dict[str, dict[str, float]]:
         return links.channel.as_dict() if links is not None else {}
@@ -232,7 +246,7 @@ def run_replay(
     snaps = Snapshots(usv, usv_pipe.result, publisher, link_stats)
     pipelines: dict[str, Pipeline] = {usv: usv_pipe, **auv_pipes}
     try:
-        units: Iterable[RawMessage] = src if clocks is None else _in_reference_order(paths, src, clocks, cfg.replay.follow_s)
+        units: Iterable[RawMessage] = src if clocks is None else _in_reference_order(src, clocks)
         reference = None if clocks is None else (lambda m: int(round(clocks.to_reference(m.robot, m.log_time * 1e-9) * 1e9)))
         stats = run(
             _units(units, usv, source),
