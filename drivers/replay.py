@@ -193,6 +193,31 @@ class McapFile:
         self.report.messages += len(pending)
         yield from pending
 
+    def first_log_times(self) -> dict[str, int]:
+        """Each robot's first log time (ns) in this file, over its units (its ground truth left out). A complete file
+        answers from its index; a truncated one is read from the start until every robot of its
+        ``waterline.robots`` record has logged (robots whose clocks run ahead appear later in the file)."""
+        first: dict[str, int] = {}
+        if self.complete:
+            with open(self.path, "rb") as f:
+                reader = make_reader(f)
+                summary = reader.get_summary()
+                for ch in summary.channels.values() if summary else []:
+                    robot, _, channel = ch.topic[1:].partition("/")
+                    if channel != GROUND_TRUTH:
+                        msg = next((m for _, _, m in reader.iter_messages(topics=[ch.topic], log_time_order=True)), None)
+                        if msg is not None:
+                            first[robot] = min(first.get(robot, msg.log_time), msg.log_time)
+            return first
+        robots = set(self.metadata.get(ROBOTS_METADATA, {}))
+        for it in self.items():
+            robot, _, channel = it.topic[1:].partition("/")
+            if channel != GROUND_TRUTH:
+                first[robot] = min(first.get(robot, it.log_time), it.log_time)
+                if robots and robots <= first.keys():
+                    break
+        return first
+
     def _indexed(self, topics: set[str]) -> Iterator[_Item]:
         """Messages of some topics of a complete file whose chunks are in time order, chunk by chunk: the chunks'
         message indexes say where each wanted message lies, so only those are parsed (a sparse topic such as the

@@ -64,3 +64,19 @@ def test_field_missions_stamp_each_robot_on_its_own_clock(tmp_path: Path) -> Non
     meta, first = _first_log_s(ideal)
     assert CLOCK_OFFSETS_METADATA not in meta and set(first.values()) == {cfg.start_time_unix}
     assert ClockModel.from_recordings([ideal]).to_robot("usv", cfg.start_time_unix + 5.0) == cfg.start_time_unix + 5.0
+
+
+def test_a_truncated_recording_keeps_its_clocks(tmp_path: Path) -> None:
+    """A recorder killed mid-mission leaves no summary; its clocks come from the metadata written before any chunk
+    and the first units read from the start, as the complete file's do."""
+    from drivers.replay import McapFile, ReplaySource
+    from tools.mission_replay import clock_model
+
+    full = sim("waterfront", 3, 2.0, 1, tmp_path / "f.mcap", cfg=SimConfig())[0]
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(full.read_bytes()[: full.stat().st_size * 2 // 3])
+    assert not McapFile(cut).complete
+    whole, truncated = ClockModel.from_recordings([full]), clock_model(ReplaySource([cut]).files)
+    assert truncated is not None and truncated.clocks == whole.clocks
+    assert truncated.t0_ref_s == pytest.approx(whole.t0_ref_s, abs=0.05)
+    assert McapFile(cut).first_log_times().items() <= McapFile(full).first_log_times().items()

@@ -143,7 +143,7 @@ def test_simulated_frames_travel_the_true_range(short_mission: Path) -> None:
     from tools.link import SharedChannel
     from tools.mission_replay import SimulatedChannel, TruthRanges, clock_model
 
-    clocks = clock_model([short_mission])
+    clocks = clock_model(ReplaySource([short_mission]).files)
     ranges = TruthRanges("usv", clocks, keep=10**6)
     assert ranges("auv1", 0.0) is None  # nothing read yet
     src = ReplaySource([short_mission], truth=ranges.add)

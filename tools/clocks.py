@@ -11,7 +11,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from drivers.topics import GROUND_TRUTH
+from drivers.replay import McapFile
 from protocol.errors import ConfigError
 
 CLOCK_OFFSETS_METADATA = "waterline.clock_offsets"
@@ -61,34 +61,26 @@ class ClockModel:
 
     @classmethod
     def from_recordings(cls, paths: Sequence[Path]) -> ClockModel:
-        """From MCAP recordings (one robot or several per file): their ``waterline.clock_offsets`` records and
-        each robot's first log time. Files of one mission share t0; the earliest is taken (a difference of a
-        second in t0 moves a 50 ppm clock by 50 us)."""
-        from mcap.reader import make_reader
+        """From MCAP recordings (one robot or several per file, complete or truncated): their
+        ``waterline.clock_offsets`` records and each robot's first log time. Files of one mission share t0; the
+        earliest is taken (a difference of a second in t0 moves a 50 ppm clock by 50 us)."""
+        return cls.from_files([McapFile(p) for p in paths])
 
+    @classmethod
+    def from_files(cls, files: Sequence[McapFile]) -> ClockModel:
+        """As ``from_recordings``, from files already opened (a truncated file's metadata is recovered too: the
+        recorder writes it before any chunk)."""
         offsets: dict[str, str] = {}
         t0s: list[float] = []
-        for path in paths:
-            with Path(path).open("rb") as f:
-                reader = make_reader(f)
-                meta: dict[str, str] = {}
-                for rec in reader.iter_metadata():
-                    if rec.name == CLOCK_OFFSETS_METADATA:
-                        meta |= dict(rec.metadata)
-                first: dict[str, float] = {}
-                summary = reader.get_summary()
-                for ch in summary.channels.values() if summary else []:
-                    robot, _, channel = ch.topic[1:].partition("/")
-                    if channel == GROUND_TRUTH:  # what the replay runs on must not depend on the truth
-                        continue
-                    msg = next((m for _, _, m in reader.iter_messages(topics=[ch.topic], log_time_order=True)), None)
-                    if msg is not None:
-                        first[robot] = min(first.get(robot, float("inf")), msg.log_time * 1e-9)
+        for file in files:
+            meta = file.metadata.get(CLOCK_OFFSETS_METADATA, {})
+            # the units only: what the replay runs on must not depend on the truth
+            first = {robot: t_ns * 1e-9 for robot, t_ns in file.first_log_times().items()}
             if first:
                 t0s.append(cls.from_metadata(meta, first).t0_ref_s)
             offsets |= meta
         if not t0s:
-            raise ConfigError(f"no messages in {', '.join(str(p) for p in paths)} to place the clocks' t0")
+            raise ConfigError(f"no messages in {', '.join(str(f.path) for f in files)} to place the clocks' t0")
         return cls(min(t0s), {robot: RobotClock.parse(v) for robot, v in offsets.items()})
 
     def metadata(self) -> dict[str, str]:

@@ -31,7 +31,7 @@ from typing import Literal
 
 import numpy as np
 
-from drivers.replay import GroundTruthPose, ReplaySource
+from drivers.replay import GroundTruthPose, McapFile, ReplaySource
 from drivers.source import RawMessage
 from drivers.topics import MODEM_RX, MODEM_TX, robot_topic
 from onboard_auv.pipeline import AuvPipeline
@@ -136,18 +136,10 @@ class SimulatedChannel:
         pass
 
 
-def clock_model(paths: Sequence[Path]) -> ClockModel | None:
-    """The robots' clocks of recordings that carry ``waterline.clock_offsets`` (None: one clock for all)."""
-    from mcap.reader import make_reader
-
-    for p in paths:
-        try:
-            with open(p, "rb") as f:
-                if any(m.name == CLOCK_OFFSETS_METADATA for m in make_reader(f).iter_metadata()):
-                    return ClockModel.from_recordings(paths)
-        except Exception:  # noqa: BLE001 - a truncated file has no metadata index: it just gives no clocks
-            continue
-    return None
+def clock_model(files: Sequence[McapFile]) -> ClockModel | None:
+    """The robots' clocks of recordings that carry ``waterline.clock_offsets``, complete or truncated (None: one
+    clock for all)."""
+    return ClockModel.from_files(files) if any(CLOCK_OFFSETS_METADATA in f.metadata for f in files) else None
 
 
 def _in_reference_order(src: ReplaySource, clocks: ClockModel) -> Iterator[RawMessage]:
@@ -228,7 +220,7 @@ def run_replay(
     auv_pipes = {r: AuvPipeline(r, ids[r], src.info, cfg.auv, cfg.frames) for r in auvs}
     usv_pipe = UsvPipeline(usv, src.info, cfg.usv, cfg.frames, {i: r for r, i in ids.items()})
     rng = np.random.default_rng(cfg.replay.seed)
-    clocks = clock_model(paths)
+    clocks = clock_model(src.files)
     ranges = TruthRanges(usv, clocks)
     links = (
         SimulatedChannel(usv, SharedChannel(cfg.replay.link, auvs, rng), clocks, ranges)
