@@ -15,7 +15,7 @@ import logging
 import os
 import struct
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, BinaryIO, TypeGuard, cast
@@ -23,7 +23,7 @@ from typing import IO, BinaryIO, TypeGuard, cast
 from mcap.data_stream import ReadDataStream
 from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, ChunkIndex, Message, MessageIndex, Metadata, Schema
-from mcap.stream_reader import StreamReader, get_chunk_data_stream
+from mcap.stream_reader import StreamReader, breakup_chunk, get_chunk_data_stream
 from mcap.summary import Summary
 
 from drivers.record import EXTRINSICS_METADATA, ROBOTS_METADATA
@@ -70,6 +70,12 @@ class _Item:
     topic: str
     log_time: int
     data: bytes
+
+
+@dataclass(frozen=True, slots=True)
+class _ChunkRead:
+    chunk: Chunk
+    start: int  # its offset in the file
 
 
 def _check_file(path: Path) -> int:
@@ -168,30 +174,58 @@ class McapFile:
                 except Exception as e:  # noqa: BLE001 - zstd, struct and memory errors of a damaged chunk alike
                     raise RecordingError(f"{self.path}: damaged chunk: {type(e).__name__}: {e}") from None
             return
+        yield from self._streamed(wanted)
+
+    def _streamed(self, wanted: set[str] | None) -> Iterator[_Item]:
+        """Messages (of ``wanted`` topics, or all) read from the start record by record, chunk by chunk in log-time
+        order. A chunk whose message indexes follow it whole and name only known channels gives just the wanted
+        messages, and is not even decompressed without one; any other chunk is read through. A damaged chunk ends
+        the file there, as a torn record does."""
         schemas: dict[int, Schema] = {}
         channels: dict[int, Channel] = {}
-        pending: list[_Item] = []
-        for rec in self._stream_records(count=True):
-            if isinstance(rec, Schema):
-                schemas[rec.id] = rec
-            elif isinstance(rec, Channel):
-                channels[rec.id] = rec
-            elif isinstance(rec, Message):
-                ch = channels.get(rec.channel_id)
-                if ch is None or (wanted is not None and ch.topic not in wanted):
+        chunk: _ChunkRead | None = None  # the last chunk read, released once its message indexes are complete
+        index: dict[int, list[tuple[int, int]]] = {}
+
+        def release(indexed: bool) -> list[_Item]:
+            assert chunk is not None
+            items = []
+            if wanted is not None and indexed and index and index.keys() <= channels.keys():
+                offsets = sorted(e for cid, entries in index.items() if channels[cid].topic in wanted for e in entries)
+                if offsets:
+                    items = _messages_at(_chunk_records(chunk.chunk), offsets, channels, schemas)
+            else:  # a chunk without (complete) indexes, or one that defines channels: read it through
+                for rec in breakup_chunk(chunk.chunk, validate_crc=True):
+                    if isinstance(rec, Schema):
+                        schemas[rec.id] = rec
+                    elif isinstance(rec, Channel):
+                        channels[rec.id] = rec
+                    elif isinstance(rec, Message):
+                        ch = channels.get(rec.channel_id)
+                        if ch is not None and (wanted is None or ch.topic in wanted):
+                            items.append(_item(ch, schemas, rec))
+                items.sort(key=lambda it: it.log_time)
+            self.report.messages += len(items)
+            return items
+
+        try:
+            for rec in self._stream_records(count=True, emit_chunks=True):
+                if isinstance(rec, MessageIndex):
+                    index[rec.channel_id] = rec.records
                     continue
-                sc = schemas.get(ch.schema_id)
-                pending.append(_Item(sc.name if sc else "", sc.data.decode() if sc else "", ch.topic, rec.log_time, rec.data))
-                continue
-            # a non-message record closes a chunk's run of messages: release them in time order
-            if pending:
-                pending.sort(key=lambda it: it.log_time)
-                self.report.messages += len(pending)
-                yield from pending
-                pending = []
-        pending.sort(key=lambda it: it.log_time)
-        self.report.messages += len(pending)
-        yield from pending
+                if chunk is not None:  # any other record follows a chunk's last message index
+                    yield from release(indexed=True)
+                    chunk, index = None, {}
+                if isinstance(rec, _ChunkRead):
+                    chunk = rec
+                elif isinstance(rec, Schema):
+                    schemas[rec.id] = rec
+                elif isinstance(rec, Channel):
+                    channels[rec.id] = rec
+            if chunk is not None:  # the file ends (or breaks) after it: its indexes may be cut short
+                yield from release(indexed=False)
+        except Exception as e:  # noqa: BLE001 - zstd, CRC, struct and memory errors of a damaged chunk alike
+            assert chunk is not None
+            self._broken(chunk.start, e)
 
     def first_log_times(self) -> dict[str, int]:
         """Each robot's first log time (ns) in this file, over its units (its ground truth left out). A complete file
@@ -236,49 +270,73 @@ class McapFile:
             except Exception as e:  # noqa: BLE001 - zstd, struct and memory errors of a damaged chunk alike
                 raise RecordingError(f"{self.path}: damaged chunk: {type(e).__name__}: {e}") from None
 
-    def _stream_records(self, *, count: bool) -> Iterator[object]:
-        """Every complete record; stops at the first broken one, noting what was skipped."""
+    def _stream_records(self, *, count: bool, emit_chunks: bool = False) -> Iterator[object]:
+        """Every complete record (with ``emit_chunks`` each chunk whole, as a ``_ChunkRead``, else its records);
+        stops at the first broken one, noting what was skipped."""
         with open(self.path, "rb") as f:
             # the reader only calls read; its annotation asks for a full IO
             stream = cast(IO[bytes], _GrowingFile(f, self.follow_s)) if self.follow_s > 0 else f
-            reader = StreamReader(stream, validate_crcs=True, record_size_limit=4 << 30 if self.follow_s > 0 else self.size)
+            reader = StreamReader(
+                stream,
+                emit_chunks=emit_chunks,
+                validate_crcs=True,
+                record_size_limit=4 << 30 if self.follow_s > 0 else self.size,
+            )
             good_end = 0
             try:
                 for rec in reader.records:
+                    if isinstance(rec, Chunk):  # emitted whole (decompressed, and checked, only when read)
+                        rec = _ChunkRead(rec, good_end)
                     good_end = f.tell()
                     yield rec
             except Exception as e:  # noqa: BLE001 - any failure inside a torn record ends recovery
                 if count:
                     self.size = os.fstat(f.fileno()).st_size  # a followed file grew while it was read
-                    self.report.skipped_bytes = self.size - good_end
-                    self.report.error = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
-                    log.warning(
-                        "%s: truncated or damaged after byte %d; recovered every complete chunk, skipped %d bytes",
-                        self.path,
-                        good_end,
-                        self.size - good_end,
-                    )
+                    self._broken(good_end, e)
+
+    def _broken(self, good_end: int, e: Exception) -> None:
+        """Note that the file is torn or damaged from byte ``good_end`` on."""
+        self.report.skipped_bytes = self.size - good_end
+        self.report.error = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
+        log.warning(
+            "%s: truncated or damaged after byte %d; recovered every complete chunk, skipped %d bytes",
+            self.path,
+            good_end,
+            self.size - good_end,
+        )
 
 
 def _chunk_messages(f: BinaryIO, summary: Summary, index: ChunkIndex, ids: set[int]) -> list[_Item]:
-    """The messages of channels ``ids`` in one chunk, in log-time order, found through its message indexes."""
+    """The messages of channels ``ids`` in one chunk of an indexed file, in log-time order."""
     entries: list[tuple[int, int]] = []
     for cid in ids & index.message_index_offsets.keys():
         f.seek(index.message_index_offsets[cid] + 1 + 8)  # past the record's opcode and length
         entries += MessageIndex.read(ReadDataStream(f)).records
     f.seek(index.chunk_start_offset + 1 + 8)
-    stream, size = get_chunk_data_stream(Chunk.read(ReadDataStream(f)), validate_crc=True)
-    records = stream.read(size)
+    return _messages_at(_chunk_records(Chunk.read(ReadDataStream(f))), sorted(entries), summary.channels, summary.schemas)
+
+
+def _chunk_records(chunk: Chunk) -> bytes:
+    """A chunk's records, decompressed and checked against its CRC."""
+    stream, size = get_chunk_data_stream(chunk, validate_crc=True)
+    return stream.read(size)
+
+
+def _messages_at(
+    records: bytes, entries: list[tuple[int, int]], channels: Mapping[int, Channel], schemas: Mapping[int, Schema]
+) -> list[_Item]:
+    """The messages at a chunk's message-index ``entries`` ((log time, offset), in order) of its ``records``."""
     items = []
-    for _, offset in sorted(entries):
+    for _, offset in entries:
         (length,) = struct.unpack_from("<Q", records, offset + 1)  # a record: opcode, length, body
         msg = Message.read(ReadDataStream(io.BytesIO(records[offset + 9 : offset + 9 + length])), length)
-        channel = summary.channels[msg.channel_id]
-        schema = summary.schemas.get(channel.schema_id)
-        items.append(
-            _Item(schema.name if schema else "", schema.data.decode() if schema else "", channel.topic, msg.log_time, msg.data)
-        )
+        items.append(_item(channels[msg.channel_id], schemas, msg))
     return items
+
+
+def _item(channel: Channel, schemas: Mapping[int, Schema], msg: Message) -> _Item:
+    schema = schemas.get(channel.schema_id)
+    return _Item(schema.name if schema else "", schema.data.decode() if schema else "", channel.topic, msg.log_time, msg.data)
 
 
 def _ground_truth_pose(item: _Item) -> GroundTruthPose:
