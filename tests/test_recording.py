@@ -100,6 +100,28 @@ def test_truncated_file_yields_complete_chunks_and_says_what_it_skipped(tmp_path
     assert src.info.roles == ROBOTS
 
 
+def test_one_topic_of_a_truncated_or_damaged_file_reads_as_of_the_complete_one(tmp_path: Path) -> None:
+    """Some topics of a file read from the start (truncated or growing) come through the chunks' message indexes:
+    exactly the complete file's messages of those topics up to the cut, and a damaged chunk ends the file there."""
+    msgs = _messages(4000)
+    _write(tmp_path / "full.mcap", msgs, chunk_size=64 * 1024)
+    dvl = [m for m in msgs if m.channel == "dvl/raw"]
+    assert list(ReplaySource([tmp_path / "full.mcap"], topics=["/auv1/dvl/raw"])) == dvl  # through the index
+    data = bytearray((tmp_path / "full.mcap").read_bytes())
+    (tmp_path / "cut.mcap").write_bytes(data[: int(len(data) * 0.55)])
+    cut = ReplaySource([tmp_path / "cut.mcap"], topics=["/auv1/dvl/raw"])
+    got = list(cut)
+    assert 0 < len(got) < len(dvl)
+    assert got == [m for m in ReplaySource([tmp_path / "cut.mcap"]) if m.channel == "dvl/raw"]  # as read whole
+    at = int(len(data) * 0.3)  # a flipped byte inside a chunk of the truncated file
+    data[at] ^= 0xFF
+    (tmp_path / "bad.mcap").write_bytes(data[: int(len(data) * 0.55)])
+    bad = ReplaySource([tmp_path / "bad.mcap"], topics=["/auv1/dvl/raw"])
+    got = list(bad)
+    assert 0 < len(got) < len(dvl) and got == dvl[: len(got)]
+    assert bad.reports[0].error and bad.reports[0].skipped_bytes >= int(len(data) * 0.55) - at
+
+
 RECORDER_SCRIPT = (
     textwrap.dedent(
         """
