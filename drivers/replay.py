@@ -176,13 +176,26 @@ class McapFile:
             return
         yield from self._streamed(wanted)
 
-    def _streamed(self, wanted: set[str] | None) -> Iterator[_Item]:
+    def topics(self) -> set[str]:
+        """The file's topics: from its summary, or (a truncated file) from the channel records read from the start,
+        which decompresses only the chunks that define channels."""
+        if self.complete:
+            with open(self.path, "rb") as f:
+                summary = self._index or make_reader(f).get_summary()
+            if summary is not None:
+                return {c.topic for c in summary.channels.values()}
+        channels: dict[int, Channel] = {}
+        for _ in self._streamed(set(), channels):
+            pass
+        return {c.topic for c in channels.values()}
+
+    def _streamed(self, wanted: set[str] | None, channels: dict[int, Channel] | None = None) -> Iterator[_Item]:
         """Messages (of ``wanted`` topics, or all) read from the start record by record, chunk by chunk in log-time
         order. A chunk whose message indexes follow it whole and name only known channels gives just the wanted
         messages, and is not even decompressed without one; any other chunk is read through. A damaged chunk ends
-        the file there, as a torn record does."""
+        the file there, as a torn record does. ``channels``: filled with the channels read."""
         schemas: dict[int, Schema] = {}
-        channels: dict[int, Channel] = {}
+        channels = {} if channels is None else channels
         chunk: _ChunkRead | None = None  # the last chunk read, released once its message indexes are complete
         index: dict[int, list[tuple[int, int]]] = {}
 
@@ -426,6 +439,10 @@ class ReplaySource:
         for poses in out.values():
             poses.sort(key=lambda g: g.t_ns)
         return out
+
+    def recorded_topics(self) -> set[str]:
+        """Topics of all files (see ``McapFile.topics``)."""
+        return set().union(*(f.topics() for f in self.files))
 
     def topic_counts(self) -> dict[str, int]:
         """Messages per topic over all files (reads every file once)."""

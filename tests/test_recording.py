@@ -110,6 +110,8 @@ def test_one_topic_of_a_truncated_or_damaged_file_reads_as_of_the_complete_one(t
     data = bytearray((tmp_path / "full.mcap").read_bytes())
     (tmp_path / "cut.mcap").write_bytes(data[: int(len(data) * 0.55)])
     cut = ReplaySource([tmp_path / "cut.mcap"], topics=["/auv1/dvl/raw"])
+    assert cut.recorded_topics() == {"/usv/velodyne/packets", "/auv1/dvl/raw"}  # the truth was written last
+    assert ReplaySource([tmp_path / "full.mcap"]).recorded_topics() == cut.recorded_topics() | {"/auv1/ground_truth"}
     got = list(cut)
     assert 0 < len(got) < len(dvl)
     assert got == [m for m in ReplaySource([tmp_path / "cut.mcap"]) if m.channel == "dvl/raw"]  # as read whole

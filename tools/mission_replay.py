@@ -145,7 +145,7 @@ def clock_model(files: Sequence[McapFile]) -> ClockModel | None:
 def _in_reference_order(src: ReplaySource, clocks: ClockModel) -> Iterator[RawMessage]:
     """The recordings' units merged on the reference clock: each robot's units stay in their own order."""
     by_robot: dict[str, list[str]] = {}
-    for topic in sorted(recorded_topics(src)):
+    for topic in sorted(src.recorded_topics()):
         by_robot.setdefault(topic.split("/")[1], []).append(topic)
 
     def stream(k: int, robot: str, topics: list[str]) -> Iterator[tuple[float, int, RawMessage]]:
@@ -157,26 +157,9 @@ def _in_reference_order(src: ReplaySource, clocks: ClockModel) -> Iterator[RawMe
         yield m
 
 
-def recorded_topics(src: ReplaySource) -> set[str]:
-    """Topics of the recordings: from the summaries, or by reading a file that has none (truncated)."""
-    from mcap.reader import make_reader
-
-    topics: set[str] = set()
-    for p in src.paths:
-        try:
-            with open(p, "rb") as f:
-                summary = make_reader(f).get_summary()
-        except Exception:  # noqa: BLE001 - a truncated file has no summary; read it through instead
-            summary = None
-        if summary is None:
-            return set(src.topic_counts())
-        topics |= {c.topic for c in summary.channels.values()}
-    return topics
-
-
 def link_source(src: ReplaySource, usv: str, choice: LinkChoice) -> LinkSource:
     """Which link the USV hears: ``recorded`` needs ``/<usv>/modem/rx`` in the files."""
-    has_rx = robot_topic(usv, MODEM_RX) in recorded_topics(src)
+    has_rx = robot_topic(usv, MODEM_RX) in src.recorded_topics()
     if choice == "recorded" and not has_rx:
         raise WaterlineError(f"--link recorded: the recordings hold no {robot_topic(usv, MODEM_RX)} frames")
     return "recorded" if choice == "recorded" or (choice == "auto" and has_rx) else "simulated"
