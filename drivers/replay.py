@@ -149,9 +149,11 @@ class McapFile:
     def items(self, topics: Iterable[str] | None = None) -> Iterator[_Item]:
         """Messages (optionally of some topics) in log-time order.
 
-        Some topics of a complete file: through its index (only the chunks holding them are read). All of a complete
-        file whose chunks are in time order (any waterline recording): streamed, holding one chunk at a time rather
-        than the index (about 100 MB for a 16 GB, 1-hour mission). Otherwise the index orders the messages."""
+        Some topics of a complete file whose chunks are in time order (any waterline recording): chunk by chunk
+        through its index, only the wanted messages parsed (``_indexed``; the index, about 100 MB for a 16 GB,
+        1-hour mission, is held while it is read, once for every selection). All of such a file: streamed, holding
+        one chunk at a time. A truncated or growing file: streamed, a chunk's message indexes picking the wanted
+        messages (``_streamed``). Otherwise (chunks overlapping in time) the library's index reader orders them."""
         wanted = set(topics) if topics is not None else None
         if self.complete and self._ordered and wanted is not None:
             yield from self._indexed(wanted)
