@@ -17,7 +17,6 @@ replay the file.
 from __future__ import annotations
 
 import argparse
-import ctypes
 import resource
 import time
 import tracemalloc
@@ -27,6 +26,7 @@ from tempfile import TemporaryDirectory
 import numpy as np
 
 from tools.config import WaterlineConfig
+from tools.heap import malloc_mb
 
 
 def rss_mb() -> float:
@@ -41,31 +41,11 @@ def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-class _MallInfo2(ctypes.Structure):
-    _fields_ = [
-        (name, ctypes.c_size_t)
-        for name in ("arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks", "fsmblks", "uordblks", "fordblks", "keepcost")
-    ]
-
-
-def malloc_mb() -> tuple[float, float]:
-    """The C heap (glibc ``mallinfo2``, every arena): bytes in use (numpy's arrays, GTSAM, OpenCV, SciPy's trees;
-    not Python's small objects, which live in their own arenas) and bytes free but still held from the system
-    (fragmentation). NaN without glibc >= 2.33."""
-    try:
-        libc = ctypes.CDLL("libc.so.6")
-        libc.mallinfo2.restype = _MallInfo2
-    except (OSError, AttributeError):
-        return float("nan"), float("nan")
-    m = libc.mallinfo2()
-    return (m.uordblks + m.hblkhd) / 2**20, m.fordblks / 2**20
-
-
 def replay_with_sampling(mcap: Path, out: Path, every_s: float, traced: bool, follow_s: float = 0.0) -> dict[str, float]:
     """Replay ``mcap`` and sample memory every ``every_s`` mission seconds; returns the summary numbers."""
     from tools.mission_replay import run_replay
 
-    # (mission s, RSS MB, traced MB, C heap in use MB, C heap free but held MB); the first is before any keyframe
+    # (mission s, RSS MB, traced MB, C heap in use MB, C heap free MB); the first is before any keyframe
     samples: list[tuple[float, float, float, float, float]] = []
     walls: list[float] = []  # wall seconds of each sample since the replay started
     next_t = [0.0]
@@ -80,7 +60,7 @@ def replay_with_sampling(mcap: Path, out: Path, every_s: float, traced: bool, fo
             _, rss, _, used, held = samples[-1]
             print(
                 f"t={t:8.1f} s  rss={rss:8.1f} MB  traced={tr:8.1f} MB  heap in use={used:8.1f} MB  "
-                f"heap free held={held:8.1f} MB  rate={rate:5.2f}x",
+                f"heap free={held:8.1f} MB  rate={rate:5.2f}x",
                 flush=True,
             )
 
@@ -116,7 +96,7 @@ def replay_with_sampling(mcap: Path, out: Path, every_s: float, traced: bool, fo
         "traced_peak_mb": traced_peak,
         "traced_growth_kb_per_keyframe": (last[2] - first[2]) * 1024 / max(kf, 1) if traced else float("nan"),
         "heap_in_use_growth_mb": last[3] - first[3],
-        "heap_free_held_mb": last[4],
+        "heap_free_mb": last[4],
         **{f"held_{k}_mb": v for k, v in res.metrics["held_mb"].items()},
         "usv_keyframes": res.metrics["keyframes"][res.usv],
         "graph_factors": float(res.result.factor_count),

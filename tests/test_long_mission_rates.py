@@ -1,10 +1,9 @@
-"""The long-mission benchmark's measures: the real-time factor of each span of mission time, the C heap."""
+"""The long-mission benchmark's steady-rate measure: the real-time factor of each span of mission time."""
 
 from __future__ import annotations
 
 import math
 
-import numpy as np
 import pytest
 
 from benchmarks.long_mission import window_rates
@@ -23,16 +22,3 @@ def test_window_rates_read_each_span_of_mission_time() -> None:
 def test_window_rates_without_elapsed_mission_time_are_nan() -> None:
     assert all(math.isnan(r) for r in window_rates([5.0], [1.0], 3))
     assert all(math.isnan(r) for r in window_rates([5.0, 5.0], [1.0, 2.0], 2))
-
-
-def test_malloc_counts_a_numpy_array_in_the_c_heap() -> None:
-    """An array's buffer is C heap in use while it lives (the long mission's split of RSS relies on it)."""
-    from benchmarks.long_mission import malloc_mb
-
-    before, _ = malloc_mb()
-    block = np.ones(50 * 2**20 // 8)  # 50 MB
-    during, _ = malloc_mb()
-    del block
-    after, _ = malloc_mb()
-    assert during - before == pytest.approx(50.0, abs=2.0)
-    assert during - after == pytest.approx(50.0, abs=2.0)
