@@ -1,12 +1,11 @@
-"""The C heap: its accounting, and free pages handed back to the system."""
+"""The C heap's accounting (the long-mission benchmark splits RSS with it)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from benchmarks.long_mission import rss_mb
-from tools.heap import malloc_mb, release_free
+from tools.heap import malloc_mb
 
 
 def test_malloc_counts_a_numpy_array_in_the_c_heap() -> None:
@@ -18,15 +17,3 @@ def test_malloc_counts_a_numpy_array_in_the_c_heap() -> None:
     after, _ = malloc_mb()
     assert during - before == pytest.approx(50.0, abs=2.0)
     assert during - after == pytest.approx(50.0, abs=2.0)
-
-
-def test_free_pages_between_live_blocks_go_back_to_the_system() -> None:
-    """Blocks below glibc's mmap threshold come from the heap; freeing nine in ten leaves the pages resident
-    (the live tenth pins the heap's top) until ``release_free`` hands them back."""
-    blocks = [np.ones(100 * 1024 // 8) for _ in range(2000)]  # 2,000 x 100 kB
-    keep = blocks[::10]
-    del blocks
-    held = rss_mb()
-    release_free()
-    assert held - rss_mb() > 100.0  # of the ~176 MB freed
-    assert len(keep) == 200

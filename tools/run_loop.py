@@ -5,8 +5,7 @@ carries) and to the pipeline of its robot; what a pipeline emits (an AUV's ``mod
 sink too. Sinks that deliver units later (the simulated acoustic link) are polled before each unit, so a frame
 reaches the USV at its arrival time. Units come in the order of one clock: their log time when the robots share
 one (live, one robot), or a reference clock that ``reference_ns`` maps each robot's log time to (a replay of
-robots with their own clocks). Every ``tools.heap.TRIM_EVERY_S`` of that clock the C heap's free pages go back
-to the system.
+robots with their own clocks).
 """
 
 from __future__ import annotations
@@ -17,7 +16,6 @@ from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 from drivers.source import RawMessage, Sink
-from tools.heap import TRIM_EVERY_S, release_free
 
 Progress = Callable[[float], None]
 
@@ -79,14 +77,10 @@ def run(
                     s.write(out)
 
     wall0 = time.perf_counter()
-    trim_ns = 0  # the run's clock at the next hand-back of the heap's free pages
     for msg in units:
         t_ns = msg.log_time if reference_ns is None else reference_ns(msg)
         if stats.first_ns is None:
             stats.first_ns, wall0 = t_ns, time.perf_counter()
-        if t_ns >= trim_ns:
-            release_free()
-            trim_ns = t_ns + int(TRIM_EVERY_S * 1e9)
         stats.last_ns = t_ns
         stats.units += 1
         for d in delivering:
