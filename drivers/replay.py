@@ -128,6 +128,7 @@ class McapFile:
         self.metadata: dict[str, dict[str, str]] = {}
         self._ordered = False  # complete, and its chunks follow each other in log time: stream it whole
         self._index: Summary | None = None  # read on the first indexed pass, then shared by every pass
+        self._topics: set[str] | None = None
         if self.complete:
             try:
                 with open(self.path, "rb") as f:
@@ -135,6 +136,7 @@ class McapFile:
                     self.metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
                     summary = reader.get_summary()
                     chunks = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset) if summary else []
+                    self._topics = {c.topic for c in summary.channels.values()} if summary else None
                     self._ordered = all(a.message_end_time <= b.message_start_time for a, b in zip(chunks, chunks[1:]))
             except Exception as e:  # noqa: BLE001 - a footer but a broken summary (any library error): stream it
                 log.debug("%s: index unreadable (%s), streaming instead", self.path, e)
@@ -180,16 +182,13 @@ class McapFile:
 
     def topics(self) -> set[str]:
         """The file's topics: from its summary, or (a truncated file) from the channel records read from the start,
-        which decompresses only the chunks that define channels."""
-        if self.complete:
-            with open(self.path, "rb") as f:
-                summary = self._index or make_reader(f).get_summary()
-            if summary is not None:
-                return {c.topic for c in summary.channels.values()}
-        channels: dict[int, Channel] = {}
-        for _ in self._streamed(set(), channels):
-            pass
-        return {c.topic for c in channels.values()}
+        which decompresses only the chunks that define channels (once: a file still growing is read to its end)."""
+        if self._topics is None:
+            channels: dict[int, Channel] = {}
+            for _ in self._streamed(set(), channels):
+                pass
+            self._topics = {c.topic for c in channels.values()}
+        return self._topics
 
     def _streamed(self, wanted: set[str] | None, channels: dict[int, Channel] | None = None) -> Iterator[_Item]:
         """Messages (of ``wanted`` topics, or all) read from the start record by record, chunk by chunk in log-time
