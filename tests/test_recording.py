@@ -115,7 +115,12 @@ def test_one_topic_of_a_truncated_or_damaged_file_reads_as_of_the_complete_one(t
     got = list(cut)
     assert 0 < len(got) < len(dvl)
     assert got == [m for m in ReplaySource([tmp_path / "cut.mcap"]) if m.channel == "dvl/raw"]  # as read whole
-    at = int(len(data) * 0.3)  # a flipped byte inside a chunk of the truncated file
+    with (tmp_path / "full.mcap").open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    chunks = sorted(c.chunk_start_offset for c in summary.chunk_indexes)
+    at = chunks[len(chunks) // 3] + 1024  # a flipped byte in the compressed records of a chunk before the cut
+    assert at < len(data) * 0.55
     data[at] ^= 0xFF
     (tmp_path / "bad.mcap").write_bytes(data[: int(len(data) * 0.55)])
     bad = ReplaySource([tmp_path / "bad.mcap"], topics=["/auv1/dvl/raw"])
