@@ -29,7 +29,7 @@ from mcap.summary import Summary
 from drivers.record import EXTRINSICS_METADATA, ROBOTS_METADATA
 from drivers.ros2_schemas import POSE_STAMPED, RAW_PACKET, VELODYNE_PACKET, decode_dynamic, decode_raw
 from drivers.source import RawMessage, RobotInfo, Role
-from drivers.topics import GROUND_TRUTH, robot_topic
+from drivers.topics import GROUND_TRUTH, robot_topic, split_topic
 from protocol.errors import RecordingError, WaterlineError
 from protocol.geometry import Extrinsic
 
@@ -37,7 +37,6 @@ log = logging.getLogger(__name__)
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 RAW_SCHEMAS = frozenset({RAW_PACKET, VELODYNE_PACKET})
-TRUTH_SUFFIX = "/" + GROUND_TRUTH
 
 
 @dataclass(frozen=True, slots=True)
@@ -251,7 +250,7 @@ class McapFile:
                 reader = make_reader(f)
                 summary = reader.get_summary()
                 for ch in summary.channels.values() if summary else []:
-                    robot, _, channel = ch.topic[1:].partition("/")
+                    robot, channel = split_topic(ch.topic)
                     if channel != GROUND_TRUTH:
                         msg = next((m for _, _, m in reader.iter_messages(topics=[ch.topic], log_time_order=True)), None)
                         if msg is not None:
@@ -259,7 +258,7 @@ class McapFile:
             return first
         robots = set(self.metadata.get(ROBOTS_METADATA, {}))
         for it in self.items():
-            robot, _, channel = it.topic[1:].partition("/")
+            robot, channel = split_topic(it.topic)
             if channel != GROUND_TRUTH:
                 first[robot] = min(first.get(robot, it.log_time), it.log_time)
                 if robots and robots <= first.keys():
@@ -423,8 +422,10 @@ class ReplaySource:
             if it.schema in RAW_SCHEMAS:
                 _, data = decode_raw(it.schema, it.data)
                 yield it.log_time, index, RawMessage(it.topic, data, it.log_time)
-            elif self.truth is not None and it.schema == POSE_STAMPED and it.topic.endswith(TRUTH_SUFFIX):
-                self.truth(it.topic.split("/")[1], _ground_truth_pose(it))
+            elif self.truth is not None and it.schema == POSE_STAMPED:
+                robot, channel = split_topic(it.topic)
+                if channel == GROUND_TRUTH:
+                    self.truth(robot, _ground_truth_pose(it))
 
     def ground_truth(self, robot: str) -> list[GroundTruthPose]:
         """Ground truth of ``robot`` from every file, by time. For evaluation and link simulation only."""

@@ -10,7 +10,7 @@ from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Literal, Protocol, runtime_checkable
 
-from drivers.topics import SENSOR_CHANNEL
+from drivers.topics import SENSOR_CHANNEL, split_topic
 from protocol.geometry import Extrinsic
 
 Role = Literal["usv", "auv"]
@@ -28,12 +28,12 @@ class RawMessage:
     @property
     def robot(self) -> str:
         """The robot id: the first component of ``/<robot>/...``."""
-        return self.topic.split("/", 2)[1]
+        return split_topic(self.topic)[0]
 
     @property
     def channel(self) -> str:
         """The topic without its robot prefix, e.g. ``velodyne/packets``."""
-        return self.topic.split("/", 2)[2]
+        return split_topic(self.topic)[1]
 
 
 @dataclass(frozen=True, slots=True)

@@ -28,3 +28,9 @@ SENSOR_CHANNEL: dict[str, str] = {
 def robot_topic(robot: str, channel: str) -> str:
     """``/<robot>/<channel>``."""
     return f"/{robot}/{channel}"
+
+
+def split_topic(topic: str) -> tuple[str, str]:
+    """``/<robot>/<channel>`` -> (robot, channel), the inverse of ``robot_topic``."""
+    robot, _, channel = topic[1:].partition("/")
+    return robot, channel

@@ -33,7 +33,7 @@ import numpy as np
 
 from drivers.replay import GroundTruthPose, McapFile, ReplaySource
 from drivers.source import RawMessage
-from drivers.topics import MODEM_RX, MODEM_TX, robot_topic
+from drivers.topics import MODEM_RX, MODEM_TX, robot_topic, split_topic
 from onboard_auv.pipeline import AuvPipeline
 from onboard_usv.pipeline import UsvPipeline
 from protocol.errors import WaterlineError
@@ -146,7 +146,7 @@ def _in_reference_order(src: ReplaySource, clocks: ClockModel) -> Iterator[RawMe
     """The recordings' units merged on the reference clock: each robot's units stay in their own order."""
     by_robot: dict[str, list[str]] = {}
     for topic in sorted(src.recorded_topics()):
-        by_robot.setdefault(topic.split("/")[1], []).append(topic)
+        by_robot.setdefault(split_topic(topic)[0], []).append(topic)
 
     def stream(k: int, robot: str, topics: list[str]) -> Iterator[tuple[float, int, RawMessage]]:
         for m in src.select(topics):
