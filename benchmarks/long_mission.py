@@ -8,8 +8,9 @@ Run:
 
 Prints, every ``--every`` mission seconds, the process RSS (and Python-traced memory with --tracemalloc), the C
 heap's bytes in use and free (glibc, ``tools.heap``), and the replay's real-time factor since the previous
-sample; at the end peak RSS (``resource.getrusage``), the growth of RSS over the replay and per keyframe, and the real-time factor of each quarter of the mission (a
-replay whose cost grows with the mission slows from one quarter to the next). The simulator renders every
+sample; at the end peak RSS (``resource.getrusage``), the growth of RSS over the replay and per keyframe, and
+the real-time factor of each quarter of the mission (a replay whose cost grows with the mission slows from one
+quarter to the next). The simulator renders every
 VLP-32C packet, so it runs well below real time: budget simulation time accordingly, or simulate once and
 replay the file.
 """

@@ -15,8 +15,8 @@ Each AUV's units go to its ``AuvPipeline``. The USV hears the link one of two wa
 
 Ground truth serves the simulated channel only: where the recordings carry it (simulated missions), read in the
 same pass as the units, each frame travels the true AUV-USV range (propagation delay and range loss); without it,
-``replay.link.latency_s``. The estimator never sees it. The growing estimate is published every ``outputs.snapshot_s`` into ``results.mcap``
-and, with a view, to a live Foxglove WebSocket.
+``replay.link.latency_s``. The estimator never sees it. The growing estimate is published every
+``outputs.snapshot_s`` into ``results.mcap`` and, with a view, to a live Foxglove WebSocket.
 """
 
 from __future__ import annotations
