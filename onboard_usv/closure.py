@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import gtsam
 import numpy as np
@@ -23,8 +23,13 @@ class Closure:
     index_b: int
     pose: gtsam.Pose2 | gtsam.Pose3
     covariance: FloatArray | None = None
+    _identity: tuple[object, ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        cov = b"" if self.covariance is None else np.asarray(self.covariance, dtype=float).tobytes()
+        pose = tuple(np.asarray(self.pose.matrix()).ravel())
+        object.__setattr__(self, "_identity", (self.robot_a, self.index_a, self.robot_b, self.index_b, pose, cov))
 
     def identity(self) -> tuple[object, ...]:
-        """What makes two closures the same factor."""
-        cov = b"" if self.covariance is None else np.asarray(self.covariance, dtype=float).tobytes()
-        return (self.robot_a, self.index_a, self.robot_b, self.index_b, tuple(np.asarray(self.pose.matrix()).ravel()), cov)
+        """What makes two closures the same factor (computed once: the closure is immutable)."""
+        return self._identity

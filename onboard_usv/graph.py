@@ -32,6 +32,12 @@ PoseLike = gtsam.Pose2 | tuple[float, float, float] | Sequence[float]
 _SYMBOL_CHARS = "uabcdefghijklmnopqrstvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ"
 # a factor's key: ("prior",), ("odo", robot, index_a, index_b) or ("lc", Closure.identity())
 _FactorKey = tuple[Any, ...]
+_SYMBOL_INDEX_BITS = 56
+
+
+def _symbol_key(char: str, index: int | np.ndarray) -> Any:
+    """GTSAM's Symbol encoding (the character in the top 8 bits, the index below), for one index or an array."""
+    return (ord(char) << _SYMBOL_INDEX_BITS) | index
 
 
 def _pose2(p: PoseLike) -> gtsam.Pose2:
@@ -70,6 +76,9 @@ class _Robot:
     poses: dict[int, gtsam.Pose2] = field(default_factory=dict)
     covariances: dict[int, np.ndarray | None] = field(default_factory=dict)
     steps: dict[int, tuple[float, float, float]] = field(default_factory=dict)  # sigmas of the step into a keyframe
+    odometry: dict[tuple[int, int], gtsam.NonlinearFactor] = field(default_factory=dict)  # between factors built
+    step_cov: dict[tuple[int, int], FloatArray] = field(default_factory=dict)  # covariances of the steps a -> b
+    own_version: int = 0  # bumped when its keyframes or its closures with itself change: its own-frame solve
 
 
 class MergedGraph:
@@ -91,14 +100,15 @@ class MergedGraph:
         self._new_values = gtsam.Values()
         self._chains: dict[str, OdometryChain] = {}
         self.timings: list[float] = []
-        self._cached: dict[str, Trajectory] | None = None
-        self._own: dict[str, tuple[tuple[Any, ...], dict[int, gtsam.Pose2]]] = {}  # per robot: (inputs, own-frame solve)
+        self._cached: dict[str, Trajectory] = {}  # per robot, until its keyframes or (merged) the solve change
+        self._solved: tuple[np.ndarray, FloatArray] | None = None  # the solve's keys (ascending) and (x, y, theta)
+        self._own: dict[str, tuple[int, dict[int, gtsam.Pose2]]] = {}  # per robot: (own_version, own-frame solve)
         self._reset_solver()
 
     # ----------------------------------------------------------------- keys and robots
     def key(self, robot: str, index: int) -> int:
-        """The GTSAM key of a robot's keyframe."""
-        return gtsam.Symbol(self._robot(robot).char, int(index)).key()
+        """The GTSAM key of a robot's keyframe: ``gtsam.Symbol(char, index).key()``."""
+        return int(_symbol_key(self._robot(robot).char, int(index)))
 
     def _robot(self, robot: str) -> _Robot:
         if robot not in self._robots:
@@ -157,8 +167,9 @@ class MergedGraph:
         nxt = r.indices[pos] if pos < len(r.indices) else None
         r.indices.insert(pos, index)
         r.stamps[index], r.poses[index], r.covariances[index] = float(stamp), pose, cov
+        r.own_version += 1
         self._chains.pop(name, None)
-        self._cached = None
+        self._cached.pop(name, None)
         if name == self.anchor and not self._merged:
             self._merged.add(name)
             self._add_value(self.key(name, index), pose)
@@ -179,7 +190,13 @@ class MergedGraph:
         return True
 
     def _step_covariance(self, r: _Robot, a: int, b: int) -> FloatArray:
-        """Covariance of the odometry a -> b (right perturbation, GTSAM order)."""
+        """Covariance of the odometry a -> b (right perturbation, GTSAM order; computed once per step)."""
+        cov = r.step_cov.get((a, b))
+        if cov is None:
+            cov = r.step_cov[(a, b)] = self._compute_step_covariance(r, a, b)
+        return cov
+
+    def _compute_step_covariance(self, r: _Robot, a: int, b: int) -> FloatArray:
         if b == a + 1 and b in r.steps:
             return np.diag(np.square(r.steps[b]))
         ca, cb = r.covariances[a], r.covariances[b]
@@ -198,8 +215,13 @@ class MergedGraph:
         return cov
 
     def _odometry_factor(self, name: str, r: _Robot, a: int, b: int) -> gtsam.NonlinearFactor:
-        noise = gtsam.noiseModel.Gaussian.Covariance(self._step_covariance(r, a, b))
-        return gtsam.BetweenFactorPose2(self.key(name, a), self.key(name, b), r.poses[a].between(r.poses[b]), noise)
+        """The between factor a -> b (built once: the received poses and covariances never change)."""
+        factor = r.odometry.get((a, b))
+        if factor is None:
+            noise = gtsam.noiseModel.Gaussian.Covariance(self._step_covariance(r, a, b))
+            factor = gtsam.BetweenFactorPose2(self.key(name, a), self.key(name, b), r.poses[a].between(r.poses[b]), noise)
+            r.odometry[(a, b)] = factor
+        return factor
 
     def odometry_chain(self, robot: str) -> OdometryChain:
         """The robot's received keyframes in its own frame with the graph's odometry covariances (for PCM)."""
@@ -227,8 +249,12 @@ class MergedGraph:
             for name, idx in ((c.robot_a, c.index_a), (c.robot_b, c.index_b)):
                 if idx not in self._robot(name).poses:
                     raise GraphError(f"closure references keyframe {idx} of {name!r}, which was not received")
+        before = [c.identity() for c in self._closures.get(pair, [])]
         self._closures[pair] = list(closures)
         self._closures_dirty = True
+        if pair[0] == pair[1] and before != [c.identity() for c in closures]:
+            self._robot(pair[0]).own_version += 1
+            self._cached.pop(pair[0], None)
 
     def add_inter_robot(
         self, robot: str, auv_index: int, usv_index: int, pose: PoseLike, covariance: np.ndarray | None = None
@@ -356,6 +382,7 @@ class MergedGraph:
     def update(self) -> UpdateStats:
         """Push pending keyframes and closure changes into the solver and optimise."""
         t0 = time.perf_counter()
+        before = set(self._merged)
         joined, lost = self._sync_closures() if self._closures_dirty else (False, False)
         if lost:
             self._rebuild()
@@ -365,7 +392,9 @@ class MergedGraph:
             self._update_isam2(self.cfg.merge_iterations if joined or lost else 0)
         ms = (time.perf_counter() - t0) * 1e3
         self.timings.append(ms)
-        self._cached = None
+        self._solved = None
+        for name in before | self._merged:  # the solve moved the merged robots; the others keep their own frames
+            self._cached.pop(name, None)
         return UpdateStats(ms, len(self._active), self._n_values, tuple(sorted(self._merged)), lost)
 
     def _rebuild(self) -> None:
@@ -421,17 +450,16 @@ class MergedGraph:
 
     # ----------------------------------------------------------------- results
     def estimate(self) -> dict[str, Trajectory]:
-        """Per robot: merged-frame estimates (``is_merged``) or its own-frame received poses (z = 0).
-        Computed once per ``update()`` (or new keyframe) and shared until the next."""
-        if self._cached is None:
-            self._cached = self._compute_estimate()
-        return self._cached
+        """Per robot: merged-frame estimates (``is_merged``) or its own-frame received poses (z = 0). Each
+        robot's trajectory is computed once and shared until its keyframes change or, for a merged robot, the
+        next ``update()``."""
+        return {name: self._trajectory(name) for name in self._robots}
 
     def pose(self, robot: str, index: int) -> tuple[float, float, float] | None:
         """One keyframe's estimate (merged frame, or the robot's own), None if it was not received."""
-        tr = self.estimate().get(robot)
-        if tr is None:
+        if robot not in self._robots:
             return None
+        tr = self._trajectory(robot)
         row = int(np.searchsorted(tr.index, index))
         if row >= len(tr.index) or tr.index[row] != index:
             return None
@@ -439,28 +467,38 @@ class MergedGraph:
 
     def positions(self, robot: str, indices: Sequence[int]) -> np.ndarray:
         """(n, 2) estimated positions of the robot's received keyframes ``indices``."""
-        tr = self.estimate()[robot]
+        tr = self._trajectory(robot)
         return tr.xy[np.searchsorted(tr.index, np.asarray(indices, dtype=np.int64))]
 
-    def _compute_estimate(self) -> dict[str, Trajectory]:
-        values = self._estimate if self.cfg.solver == "batch" else self._isam.calculateEstimate()
-        out = {}
-        for name, r in self._robots.items():
-            merged = name in self._merged
-            own = r.poses if merged else self._own_poses(name)
-            poses = []
-            for i in r.indices:
-                key = self.key(name, i)
-                if merged and values.exists(key):
-                    p = values.atPose2(key)
-                elif merged and self._new_values.exists(key):
-                    p = self._new_values.atPose2(key)
-                else:
-                    p = own[i]
-                poses.append((p.x(), p.y(), p.theta()))
-            out[name] = Trajectory.from_se2(
-                [r.stamps[i] for i in r.indices], np.array(poses, dtype=float).reshape(-1, 3), index=r.indices
-            )
+    def _trajectory(self, name: str) -> Trajectory:
+        tr = self._cached.get(name)
+        if tr is None:
+            r = self._robot(name)
+            poses = self._merged_poses(name, r) if name in self._merged else self._own_rows(name, r)
+            tr = Trajectory.from_se2([r.stamps[i] for i in r.indices], poses, index=r.indices)
+            self._cached[name] = tr
+        return tr
+
+    def _own_rows(self, name: str, r: _Robot) -> FloatArray:
+        own = self._own_poses(name)
+        return np.array([(p.x(), p.y(), p.theta()) for p in (own[i] for i in r.indices)], dtype=float).reshape(-1, 3)
+
+    def _merged_poses(self, name: str, r: _Robot) -> FloatArray:
+        """(n, 3) rows of a merged robot's keyframes: the solve's, or the pending initial value of a keyframe
+        added since."""
+        if self._solved is None:
+            values = self._estimate if self.cfg.solver == "batch" else self._isam.calculateEstimate()
+            self._solved = (np.fromiter(values.keys(), dtype=np.uint64), gtsam.utilities.extractPose2(values))
+        keys, rows = self._solved
+        wanted = _symbol_key(r.char, np.asarray(r.indices, dtype=np.uint64))
+        at = np.minimum(np.searchsorted(keys, wanted), max(len(keys) - 1, 0))
+        found = keys[at] == wanted if len(keys) else np.zeros(len(wanted), dtype=bool)
+        out = np.zeros((len(wanted), 3))
+        out[found] = rows[at[found]]
+        for row in np.flatnonzero(~found):
+            key, i = int(wanted[row]), r.indices[row]
+            p = self._new_values.atPose2(key) if self._new_values.exists(key) else r.poses[i]
+            out[row] = (p.x(), p.y(), p.theta())
         return out
 
     def _own_poses(self, name: str) -> dict[int, gtsam.Pose2]:
@@ -471,9 +509,8 @@ class MergedGraph:
         closures = self._closures.get((name, name), [])
         if not closures:
             return r.poses
-        inputs = (len(r.indices), tuple(c.identity() for c in closures))
         cached = self._own.get(name)
-        if cached is not None and cached[0] == inputs:
+        if cached is not None and cached[0] == r.own_version:
             return cached[1]
         graph = gtsam.NonlinearFactorGraph()
         first = r.indices[0]
@@ -502,5 +539,5 @@ class MergedGraph:
         params.setMaxIterations(self.cfg.batch_max_iterations)
         values = gtsam.LevenbergMarquardtOptimizer(graph, initial, params).optimize()
         solved = {i: values.atPose2(self.key(name, i)) for i in r.indices}
-        self._own[name] = (inputs, solved)
+        self._own[name] = (r.own_version, solved)
         return solved

@@ -265,3 +265,68 @@ def test_an_auvs_own_revisits_correct_its_drift_merged_or_in_its_own_frame():
     in_own_frame = [OFFSET.inverse().compose(p) for p in truth]  # the truth in the frame its dead reckoning starts in
     assert _err(alone.estimate()["auv1"], in_own_frame) < 0.5 * _err(dead_reckoning.estimate()["auv1"], in_own_frame)
     np.testing.assert_allclose(alone.estimate()["auv1"].se2[0], dead_reckoning.estimate()["auv1"].se2[0], atol=1e-6)
+
+
+def test_keys_are_gtsam_symbols():
+    graph = MergedGraph()
+    graph.add_usv_keyframe(0, 0.0, (0, 0, 0))
+    graph.add_auv_keyframe("auv1", 7, 0.0, (0, 0, 0))
+    for robot, index in (("usv", 0), ("usv", 123456), ("auv1", 7), ("auv1", 2**40)):
+        char = chr(gtsam.Symbol(graph.key(robot, 0)).chr())
+        assert graph.key(robot, index) == gtsam.Symbol(char, index).key()
+
+
+def test_an_estimate_read_between_events_is_the_one_read_at_the_end():
+    """Trajectories are cached per robot until its keyframes, its own closures or (merged) the solve change:
+    reading the estimate after every event gives what a graph fed the same events and read once gives, through
+    a merge, an out-of-order keyframe, an own-frame solve, a withdrawal (unmerge) and a re-merge."""
+    rng = np.random.default_rng(3)
+    usv = _walk(gtsam.Pose2(0, 0, 0), gtsam.Pose2(2.0, 0.0, 0.08), 24)
+    auv = _walk(gtsam.Pose2(4, 2, 0.3), gtsam.Pose2(1.5, 0.0, 0.07), 24)
+    own, covs = _dead_reckoning(auv, rng, DR_SIGMA)
+    other = _walk(gtsam.Pose2(0, 5, 0), gtsam.Pose2(1.0, 0.0, 0.1), 24)
+    inter = [(k, k, usv[k].between(auv[k]), None) for k in (3, 7)]
+    revisit = [Closure("auv2", 1, "auv2", 20, other[1].between(other[20]).compose(gtsam.Pose2(0.3, 0, 0.02)), None)]
+    events: list[tuple] = []
+    for k in range(24):
+        if k != 5:
+            events.append(("usv", k, usv[k]))
+        events += [("auv", "auv1", k, own[k], covs[k]), ("auv", "auv2", k, other[k], None)]
+        if k == 8:
+            events += [("usv", 5, usv[5]), ("inter", inter)]
+        if k == 12:
+            events.append(("inter", []))
+        if k == 16:
+            events.append(("inter", inter[:1]))
+        if k == 21:
+            events.append(("own", revisit))
+        if k % 3 == 2:
+            events.append(("update",))
+
+    def apply(graph: MergedGraph, e: tuple) -> None:
+        if e[0] == "usv":
+            graph.add_usv_keyframe(e[1], float(e[1]), e[2])
+        elif e[0] == "auv":
+            graph.add_auv_keyframe(e[1], e[2], float(e[2]), e[3], e[4])
+        elif e[0] == "inter":
+            graph.set_inter_robot("auv1", e[1])
+        elif e[0] == "own":
+            graph.set_closures("auv2", "auv2", e[1])
+        else:
+            graph.update()
+
+    read = MergedGraph(GraphConfig(**EXACT_USV))
+    for n, event in enumerate(events, 1):
+        apply(read, event)
+        once = MergedGraph(GraphConfig(**EXACT_USV))
+        for e in events[:n]:
+            apply(once, e)
+        got, want = read.estimate(), once.estimate()
+        assert got.keys() == want.keys()
+        for robot in want:
+            assert got[robot].index.tolist() == want[robot].index.tolist()
+            np.testing.assert_allclose(got[robot].se2, want[robot].se2, atol=1e-6, err_msg=f"{robot} after event {n}")
+            last = int(want[robot].index[-1])
+            assert read.pose(robot, last) == pytest.approx(tuple(want[robot].se2[-1]), abs=1e-6)
+    assert read.merges == {"auv1": 2} and read.unmerges == {"auv1": 1}
+    assert not read.is_merged("auv2")

@@ -176,3 +176,36 @@ def test_the_rendered_view_draws_the_latest_map_messages(replayed: ReplayResult,
     out = tmp_path / "view.png"
     main([str(path), "--out", str(out)])
     assert out.is_file() and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_orientations_are_the_extrinsic_xyz_euler_angles() -> None:
+    from scipy.spatial.transform import Rotation
+
+    from tools.results_mcap import _quat
+
+    rng = np.random.default_rng(0)
+    for rpy in [(0.0, 0.0, 0.0), (0.0, 0.0, np.pi), (np.pi, 0.0, -2.0), *rng.uniform(-np.pi, np.pi, (20, 3))]:
+        q = _quat(*map(float, rpy))
+        want = Rotation.from_euler("xyz", rpy).as_quat()
+        got = np.array([q.x, q.y, q.z, q.w])
+        assert np.allclose(got, want, atol=1e-12) or np.allclose(got, -want, atol=1e-12)
+
+
+def test_the_view_filters_each_keyframe_s_contacts_once(replayed: ReplayResult) -> None:
+    from tools.estimate_view import estimate_view
+
+    res, o = replayed.result, WaterlineConfig().outputs
+    memo: dict = {}
+    first = estimate_view(res, o, memo)
+    with_points = {(r, k.index) for r, kfs in res.auv_keyframes.items() for k in kfs if len(k.points)}
+    assert set(memo) == with_points
+    kept = {key: id(v) for key, v in memo.items()}
+    again, fresh = estimate_view(res, o, memo), estimate_view(res, o)
+    assert {key: id(v) for key, v in memo.items()} == kept  # reused, not filtered again
+    for view in (again, fresh):
+        for robot in res.auv_keyframes:
+            np.testing.assert_array_equal(view.sonar_points[robot], first.sonar_points[robot])
+            np.testing.assert_array_equal(view.sonar_map[robot], first.sonar_map[robot])
+    assert sum(len(p) for p in first.sonar_points.values()) < sum(
+        len(k.points) for kfs in res.auv_keyframes.values() for k in kfs
+    )

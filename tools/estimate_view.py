@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from onboard_usv.auv_chains import AuvKeyframe
 from onboard_usv.outputs import ClosureMarker
 from onboard_usv.pipeline import UsvResult
 from onboard_usv.submaps import voxel_downsample_2d
@@ -40,8 +41,18 @@ class EstimateView:
         return [r for r in self.trajectories if r not in self.merged]
 
 
-def estimate_view(res: UsvResult, o: OutputsConfig) -> EstimateView:
-    """Draw ``res`` (cheap enough to call at every snapshot: the estimate is cached per graph update)."""
+def estimate_view(res: UsvResult, o: OutputsConfig, filtered: dict[tuple[str, int], FloatArray] | None = None) -> EstimateView:
+    """Draw ``res`` (cheap enough to call at every snapshot: the estimate is cached per graph update). Each AUV
+    keyframe's contacts are voxel-filtered in the keyframe's own frame, once per keyframe when ``filtered`` (a
+    dict the caller keeps between calls, keyed by segment and keyframe index) is given."""
+    memo: dict[tuple[str, int], FloatArray] = {} if filtered is None else filtered
+
+    def contacts(robot: str, k: AuvKeyframe) -> FloatArray:
+        pts = memo.get((robot, k.index))
+        if pts is None:
+            pts = memo[(robot, k.index)] = voxel_downsample_2d(k.points, o.sonar_map_voxel_m)
+        return pts
+
     usv, auvs = res.usv, list(res.auv_keyframes)
     z_of = {r: {k.index: k.z for k in res.auv_keyframes[r]} for r in auvs}
     trajectories: dict[str, Trajectory] = {}
@@ -58,7 +69,7 @@ def estimate_view(res: UsvResult, o: OutputsConfig) -> EstimateView:
     for robot in auvs:
         own = pose_of.get(robot, {})
         per_kf = [
-            (voxel_downsample_2d(transform_points_2d(own[k.index], k.points), o.sonar_map_voxel_m), k.z)
+            (transform_points_2d(own[k.index], contacts(robot, k)), k.z)
             for k in res.auv_keyframes[robot]
             if k.index in own and len(k.points)
         ]

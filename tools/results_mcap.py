@@ -31,7 +31,6 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-from scipy.spatial.transform import Rotation
 
 from drivers.record import McapWriter
 from drivers.ros2_schemas import split_ns
@@ -39,6 +38,7 @@ from drivers.source import RawMessage, RobotInfo
 from drivers.topics import MODEM_RX
 from onboard_usv.outputs import ClosureMarker
 from onboard_usv.pipeline import UsvResult
+from protocol.geometry import FloatArray
 from protocol.trajectory import Trajectory
 from tools.config import OutputsConfig
 from tools.estimate_view import EstimateView, estimate_view
@@ -125,8 +125,16 @@ def _header(t_ns: int, frame: str) -> Any:
 
 
 def _quat(roll: float, pitch: float, yaw: float) -> Any:
-    x, y, z, w = Rotation.from_euler("xyz", [roll, pitch, yaw]).as_quat()
-    return _T["geometry_msgs/msg/Quaternion"](x=float(x), y=float(y), z=float(z), w=float(w))
+    """The quaternion of extrinsic x-y-z (roll, pitch, yaw) rotations, R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return _T["geometry_msgs/msg/Quaternion"](
+        x=sr * cp * cy - cr * sp * sy,
+        y=cr * sp * cy + sr * cp * sy,
+        z=cr * cp * sy - sr * sp * cy,
+        w=cr * cp * cy + sr * sp * sy,
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -267,6 +275,7 @@ class SnapshotPublisher:
     _tf_until: dict[str, float] = field(default_factory=dict)
     _tf_frame: dict[str, str] = field(default_factory=dict)
     _static_sent: bool = False
+    _contacts: dict[tuple[str, int], FloatArray] = field(default_factory=dict)  # AUV keyframes' filtered contacts
     last_ns: int | None = None
 
     def _colour(self, robot: str, usv: str, auvs: Sequence[str]) -> tuple[float, float, float]:
@@ -290,7 +299,7 @@ class SnapshotPublisher:
         """Publish the estimate ``res`` at log time ``t_ns`` (never before the previous snapshot)."""
         t_ns = max(t_ns, self.last_ns or 0)
         self.last_ns = t_ns
-        view = estimate_view(res, self.cfg)
+        view = estimate_view(res, self.cfg, self._contacts)
         self._put(self.messages(view, res, t_ns, link, link_stats or {}, final=final))
         return view
 
