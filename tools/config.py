@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
@@ -41,6 +41,11 @@ class ReplayConfig(BaseModel):
         ge=0.0,
         description="Replay recordings that are still being written (a recorder or `waterline sim` at work): wait for "
         "each new chunk, and end at the footer or once a file has not grown for this many seconds (0 = off).",
+    )
+    auv_halves: Literal["process", "inline"] = Field(
+        "process",
+        description="Where a replay runs the AUV halves of recordings with robot clocks: in a child process beside "
+        "the USV half (one more core, the same results) or inline in one process. Recordings on one clock run inline.",
     )
 
 

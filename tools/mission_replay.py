@@ -3,7 +3,9 @@
 Messages from all files are merged in time and driven through the one run loop (tools.run_loop): by log time
 when the robots share a clock, else on the reference clock of the recordings' ``waterline.clock_offsets`` (each
 robot stamps with its own clock; the offsets, simulation only, serve the link simulation, never the estimator).
-Each AUV's units go to its ``AuvPipeline``. The USV hears the link one of two ways (``link``):
+Each AUV's units go to its ``AuvPipeline``: for recordings with robot clocks in a child process by default
+(``replay.auv_halves``, tools.auv_halves), whose frames join the merge where the AUV's units would have been,
+so the results are those of one process. The USV hears the link one of two ways (``link``):
 
 - ``recorded``: the ``/<usv>/modem/rx`` frames in the files (a USV's own field or live recording) reach the
   ``UsvPipeline`` at their log times, as they were heard; what the AUV halves send here goes nowhere;
@@ -33,10 +35,11 @@ import numpy as np
 
 from drivers.replay import GroundTruthPose, McapFile, ReplaySource
 from drivers.source import RawMessage
-from drivers.topics import MODEM_RX, MODEM_TX, robot_topic, split_topic
+from drivers.topics import MODEM_RX, MODEM_TX, robot_topic
 from onboard_auv.pipeline import AuvPipeline
 from onboard_usv.pipeline import UsvPipeline
 from protocol.errors import WaterlineError
+from tools.auv_halves import AuvHalves, keyed_units, robot_streams
 from tools.clocks import CLOCK_OFFSETS_METADATA, ClockModel
 from tools.config import WaterlineConfig
 from tools.link import SharedChannel
@@ -142,19 +145,27 @@ def clock_model(files: Sequence[McapFile]) -> ClockModel | None:
     return ClockModel.from_files(files) if any(CLOCK_OFFSETS_METADATA in f.metadata for f in files) else None
 
 
-def _in_reference_order(src: ReplaySource, clocks: ClockModel) -> Iterator[RawMessage]:
-    """The recordings' units merged on the reference clock: each robot's units stay in their own order."""
-    by_robot: dict[str, list[str]] = {}
-    for topic in sorted(src.recorded_topics()):
-        by_robot.setdefault(split_topic(topic)[0], []).append(topic)
+def _in_reference_order(src: ReplaySource, clocks: ClockModel, keep: Callable[[RawMessage], bool]) -> Iterator[RawMessage]:
+    """The recordings' units merged on the reference clock (those ``keep`` keeps): each robot's units stay in their
+    own order."""
+    for _, m in keyed_units(src, clocks, robot_streams(src)):
+        if keep(m):
+            yield m
 
-    def stream(k: int, robot: str, topics: list[str]) -> Iterator[tuple[float, int, RawMessage]]:
-        for m in src.select(topics):
-            yield clocks.to_reference(robot, m.log_time * 1e-9), k, m
 
-    streams = [stream(k, robot, topics) for k, (robot, topics) in enumerate(sorted(by_robot.items()))]
-    for _, _, m in heapq.merge(*streams, key=lambda e: (e[0], e[1])):
-        yield m
+def _beside_auv_halves(
+    src: ReplaySource, clocks: ClockModel, keep: Callable[[RawMessage], bool], halves: AuvHalves
+) -> Iterator[RawMessage]:
+    """As ``_in_reference_order`` with the AUVs' units run by ``halves``: the frames they sent join the merge at
+    the key of the unit that sent them, as units, and the truth their streams passed goes to ``src.truth`` there."""
+    streams = {r: s for r, s in robot_streams(src).items() if r not in halves.robots}
+    mine = ((key, "unit", m) for key, m in keyed_units(src, clocks, streams) if keep(m))
+    theirs = ((key, kind, payload) for kind, key, payload in halves.items())
+    for _, kind, payload in heapq.merge(mine, theirs, key=lambda e: e[0]):
+        if kind != "truth":
+            yield payload
+        elif src.truth is not None:
+            src.truth(*payload)
 
 
 def link_source(src: ReplaySource, usv: str, choice: LinkChoice) -> LinkSource:
@@ -165,12 +176,10 @@ def link_source(src: ReplaySource, usv: str, choice: LinkChoice) -> LinkSource:
     return "recorded" if choice == "recorded" or (choice == "auto" and has_rx) else "simulated"
 
 
-def _units(units: Iterable[RawMessage], usv: str, source: LinkSource) -> Iterator[RawMessage]:
-    """The recordings' units: sensors always; the USV's received frames only when the link is the recorded one."""
-    for m in units:
-        if m.channel == MODEM_TX or (m.channel == MODEM_RX and (source == "simulated" or m.robot != usv)):
-            continue
-        yield m
+def _replayed(m: RawMessage, usv: str, source: LinkSource) -> bool:
+    """Which recorded units a replay runs: sensors always; the USV's received frames only when the link is the
+    recorded one."""
+    return not (m.channel == MODEM_TX or (m.channel == MODEM_RX and (source == "simulated" or m.robot != usv)))
 
 
 def run_replay(
@@ -200,10 +209,15 @@ def run_replay(
     if source == "recorded" and not team:
         raise WaterlineError("--link recorded: no AUV named in waterline.robots or team.robot_ids to attribute the frames to")
     ids = robot_ids(team, cfg.team.robot_ids)
-    auv_pipes = {r: AuvPipeline(r, ids[r], src.info, cfg.auv, cfg.frames) for r in auvs}
+    clocks = clock_model(src.files)
+    halves = (
+        AuvHalves(paths, cfg, {r: ids[r] for r in auvs}, truth=source == "simulated")
+        if auvs and clocks is not None and cfg.replay.auv_halves == "process"
+        else None
+    )
+    auv_pipes = {} if halves is not None else {r: AuvPipeline(r, ids[r], src.info, cfg.auv, cfg.frames) for r in auvs}
     usv_pipe = UsvPipeline(usv, src.info, cfg.usv, cfg.frames, {i: r for r, i in ids.items()})
     rng = np.random.default_rng(cfg.replay.seed)
-    clocks = clock_model(src.files)
     ranges = TruthRanges(usv, clocks)
     links = (
         SimulatedChannel(usv, SharedChannel(cfg.replay.link, auvs, rng), clocks, ranges)
@@ -220,18 +234,28 @@ def run_replay(
     publisher = SnapshotPublisher(src.info, cfg.outputs, [ResultsMcap(out_dir / "results.mcap"), *view])
     snaps = Snapshots(usv, usv_pipe.result, publisher, link_stats)
     pipelines: dict[str, Pipeline] = {usv: usv_pipe, **auv_pipes}
+
+    def keep(m: RawMessage) -> bool:
+        return _replayed(m, usv, source)
+
     try:
-        units: Iterable[RawMessage] = src if clocks is None else _in_reference_order(src, clocks)
+        units: Iterable[RawMessage]
+        if clocks is None:
+            units = (m for m in src if keep(m))
+        elif halves is None:
+            units = _in_reference_order(src, clocks, keep)
+        else:
+            units = _beside_auv_halves(src, clocks, keep, halves)
         reference = None if clocks is None else (lambda m: int(round(clocks.to_reference(m.robot, m.log_time * 1e-9) * 1e9)))
-        stats = run(
-            _units(units, usv, source),
-            pipelines,
-            [snaps] if links is None else [links, snaps],
-            progress=progress,
-            reference_ns=reference,
-        )
+        stats = run(units, pipelines, [snaps] if links is None else [links, snaps], progress=progress, reference_ns=reference)
     except BaseException:
         publisher.close()
         raise
+    finally:
+        if halves is not None:
+            halves.close()
+    if halves is not None:  # the run loop counted the frames as units, the child the AUVs' units
+        auv_pipes = halves.pipes
+        stats = halves.span.joined(stats, frames=sum(p.stats.frames_sent for p in auv_pipes.values()))
     ran = {r: p for r, p in auv_pipes.items() if p.stats.units}  # AUVs with sensors in the files
     return write_outputs(out_dir, usv_pipe.result(), stats, cfg, ran, link_stats(), snapshots=snaps, link_source=source)
