@@ -7,8 +7,8 @@ Run:
     python -m benchmarks.long_mission --mcap GROWING.mcap --follow 120         # replay while `waterline sim` writes it
 
 Prints, every ``--every`` mission seconds, the process RSS (and Python-traced memory with --tracemalloc), the C
-heap's bytes in use and free (glibc, ``tools.heap``), and the replay's real-time factor since the previous
-sample; at the end peak RSS (``resource.getrusage``), the growth of RSS over the replay and per keyframe, and
+heap's bytes in use and free (glibc, ``tools.heap``), the RSS of the AUV halves' process (``replay.auv_halves``)
+and the replay's real-time factor since the previous sample; at the end peak RSS (``resource.getrusage``), the growth of RSS over the replay and per keyframe, and
 the real-time factor of each quarter of the mission (a replay whose cost grows with the mission slows from one
 quarter to the next). The simulator renders every
 VLP-32C packet, so it runs well below real time: budget simulation time accordingly, or simulate once and
@@ -18,6 +18,7 @@ replay the file.
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import resource
 import time
 import tracemalloc
@@ -30,12 +31,23 @@ from tools.config import WaterlineConfig
 from tools.heap import malloc_mb
 
 
-def rss_mb() -> float:
-    """Current resident set size (Linux /proc)."""
-    for line in Path("/proc/self/status").read_text().splitlines():
+def rss_mb(pid: int | str = "self") -> float:
+    """Current resident set size of a process, this one by default (Linux /proc)."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
         if line.startswith("VmRSS:"):
             return int(line.split()[1]) / 1024
     return float("nan")
+
+
+def children_rss_mb() -> float:
+    """Resident set size of the replay's child processes (its AUV halves), 0 without any."""
+    total = 0.0
+    for child in multiprocessing.active_children():
+        try:
+            total += rss_mb(child.pid or 0)
+        except OSError:  # ended between the listing and the read
+            continue
+    return total
 
 
 def peak_rss_mb() -> float:
@@ -46,8 +58,9 @@ def replay_with_sampling(mcap: Path, out: Path, every_s: float, traced: bool, fo
     """Replay ``mcap`` and sample memory every ``every_s`` mission seconds; returns the summary numbers."""
     from tools.mission_replay import run_replay
 
-    # (mission s, RSS MB, traced MB, C heap in use MB, C heap free MB); the first is before any keyframe
-    samples: list[tuple[float, float, float, float, float]] = []
+    # (mission s, RSS MB, traced MB, C heap in use MB, C heap free MB, the AUV halves' RSS MB); the first is
+    # before any keyframe
+    samples: list[tuple[float, float, float, float, float, float]] = []
     walls: list[float] = []  # wall seconds of each sample since the replay started
     next_t = [0.0]
 
@@ -55,13 +68,13 @@ def replay_with_sampling(mcap: Path, out: Path, every_s: float, traced: bool, fo
         if t >= next_t[0]:
             next_t[0] += every_s
             tr = tracemalloc.get_traced_memory()[0] / 2**20 if traced else float("nan")
-            samples.append((t, rss_mb(), tr, *malloc_mb()))
+            samples.append((t, rss_mb(), tr, *malloc_mb(), children_rss_mb()))
             walls.append(time.perf_counter() - t0)
             rate = window_rates([x[0] for x in samples[-2:]], walls[-2:], 1)[0] if len(samples) > 1 else float("nan")
-            _, rss, _, used, held = samples[-1]
+            _, rss, _, used, held, child = samples[-1]
             print(
                 f"t={t:8.1f} s  rss={rss:8.1f} MB  traced={tr:8.1f} MB  heap in use={used:8.1f} MB  "
-                f"heap free={held:8.1f} MB  rate={rate:5.2f}x",
+                f"heap free={held:8.1f} MB  AUV halves rss={child:8.1f} MB  rate={rate:5.2f}x",
                 flush=True,
             )
 
@@ -98,6 +111,8 @@ def replay_with_sampling(mcap: Path, out: Path, every_s: float, traced: bool, fo
         "traced_growth_kb_per_keyframe": (last[2] - first[2]) * 1024 / max(kf, 1) if traced else float("nan"),
         "heap_in_use_growth_mb": last[3] - first[3],
         "heap_free_mb": last[4],
+        "auv_halves_rss_mb": last[5],
+        "auv_halves_rss_growth_mb": last[5] - samples[min(1, len(samples) - 1)][5],
         **{f"held_{k}_mb": v for k, v in res.metrics["held_mb"].items()},
         "usv_keyframes": res.metrics["keyframes"][res.usv],
         "graph_factors": float(res.result.factor_count),

@@ -1,4 +1,5 @@
-"""The long-mission benchmark's steady-rate measure: the real-time factor of each span of mission time."""
+"""The long-mission benchmark's measures: the real-time factor of each span of mission time, the memory of the
+replay's child processes."""
 
 from __future__ import annotations
 
@@ -22,3 +23,24 @@ def test_window_rates_read_each_span_of_mission_time() -> None:
 def test_window_rates_without_elapsed_mission_time_are_nan() -> None:
     assert all(math.isnan(r) for r in window_rates([5.0], [1.0], 3))
     assert all(math.isnan(r) for r in window_rates([5.0, 5.0], [1.0, 2.0], 2))
+
+
+def test_the_children_s_memory_is_read_from_each_child_process() -> None:
+    import multiprocessing
+    import time
+
+    from benchmarks.long_mission import children_rss_mb
+
+    assert children_rss_mb() == 0.0
+    ctx = multiprocessing.get_context("spawn")
+    child = ctx.Process(target=time.sleep, args=(30.0,))
+    child.start()
+    try:
+        deadline = time.monotonic() + 20.0
+        while not children_rss_mb() > 1.0 and time.monotonic() < deadline:  # the interpreter starting up
+            time.sleep(0.05)
+        assert children_rss_mb() > 1.0
+    finally:
+        child.terminate()
+        child.join()
+    assert children_rss_mb() == 0.0
