@@ -15,7 +15,7 @@ import logging
 import os
 import struct
 import time
-from collections.abc import Callable, Iterable, Iterator, Mapping
+from collections.abc import Callable, Container, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, BinaryIO, TypeGuard, cast
@@ -114,6 +114,16 @@ class _GrowingFile:
         return buf
 
 
+@dataclass(frozen=True, slots=True)
+class RobotTopics:
+    """Every topic of some robots (``/<robot>/...``), those a growing file defines later included."""
+
+    robots: frozenset[str]
+
+    def __contains__(self, topic: object) -> bool:
+        return isinstance(topic, str) and split_topic(topic)[0] in self.robots
+
+
 class McapFile:
     """One recording: its metadata, and its messages in log-time order (recovering a truncated file)."""
 
@@ -147,7 +157,7 @@ class McapFile:
                 elif isinstance(rec, Message):  # the recorder writes metadata before any chunk
                     break
 
-    def items(self, topics: Iterable[str] | None = None) -> Iterator[_Item]:
+    def items(self, topics: Iterable[str] | RobotTopics | None = None) -> Iterator[_Item]:
         """Messages (optionally of some topics) in log-time order.
 
         Some topics of a complete file whose chunks are in time order (any waterline recording): chunk by chunk
@@ -155,8 +165,12 @@ class McapFile:
         1-hour mission, is held while it is read, once for every selection). All of such a file: streamed, holding
         one chunk at a time. A truncated or growing file: streamed, a chunk's message indexes picking the wanted
         messages (``_streamed``). Otherwise (chunks overlapping in time) the library's index reader orders them."""
-        wanted = set(topics) if topics is not None else None
-        if self.complete and self._ordered and wanted is not None:
+        wanted: Container[str] | None
+        if isinstance(topics, RobotTopics):  # a complete file knows every topic it has; a growing one, not yet
+            wanted = {t for t in self.topics() if t in topics} if self.complete else topics
+        else:
+            wanted = set(topics) if topics is not None else None
+        if self.complete and self._ordered and isinstance(wanted, set):
             yield from self._indexed(wanted)
             return
         if self.complete and not (self._ordered and wanted is None):
@@ -164,7 +178,7 @@ class McapFile:
                 reader = make_reader(f)
                 try:
                     for schema, channel, msg in reader.iter_messages(
-                        topics=list(wanted) if wanted is not None else None, log_time_order=True
+                        topics=list(cast(set[str], wanted)) if wanted is not None else None, log_time_order=True
                     ):
                         self.report.messages += 1
                         yield _Item(
@@ -181,19 +195,23 @@ class McapFile:
 
     def topics(self) -> set[str]:
         """The file's topics: from its summary, or (a truncated file) from the channel records read from the start,
-        which decompresses only the chunks that define channels (once: a file still growing is read to its end)."""
+        which decompresses only the chunks that define channels (once; of a file still growing, those written so
+        far: read what is there, never waiting for more)."""
         if self._topics is None:
             channels: dict[int, Channel] = {}
-            for _ in self._streamed(set(), channels):
+            for _ in self._streamed(set(), channels, follow=False):
                 pass
             self._topics = {c.topic for c in channels.values()}
         return self._topics
 
-    def _streamed(self, wanted: set[str] | None, channels: dict[int, Channel] | None = None) -> Iterator[_Item]:
+    def _streamed(
+        self, wanted: Container[str] | None, channels: dict[int, Channel] | None = None, *, follow: bool = True
+    ) -> Iterator[_Item]:
         """Messages (of ``wanted`` topics, or all) read from the start record by record, chunk by chunk in log-time
         order. A chunk whose message indexes follow it whole and name only known channels gives just the wanted
         messages, and is not even decompressed without one; any other chunk is read through. A damaged chunk ends
-        the file there, as a torn record does. ``channels``: filled with the channels read."""
+        the file there, as a torn record does. ``channels``: filled with the channels read. Without ``follow`` a
+        growing file is read to its present end, and where it ends is not reported as damage."""
         schemas: dict[int, Schema] = {}
         channels = {} if channels is None else channels
         chunk: _ChunkRead | None = None  # the last chunk read, released once its message indexes are complete
@@ -221,7 +239,7 @@ class McapFile:
             return items
 
         try:
-            for rec in self._stream_records(count=True, emit_chunks=True):
+            for rec in self._stream_records(count=follow, emit_chunks=True, follow=follow):
                 if isinstance(rec, MessageIndex):
                     index[rec.channel_id] = rec.records
                     continue
@@ -238,7 +256,8 @@ class McapFile:
                 yield from release(indexed=False)
         except Exception as e:  # noqa: BLE001 - zstd, CRC, struct and memory errors of a damaged chunk alike
             assert chunk is not None
-            self._broken(chunk.start, e)
+            if follow:
+                self._broken(chunk.start, e)
 
     def first_log_times(self) -> dict[str, int]:
         """Each robot's first log time (ns) in this file, over its units (its ground truth left out). A complete file
@@ -283,12 +302,13 @@ class McapFile:
             except Exception as e:  # noqa: BLE001 - zstd, struct and memory errors of a damaged chunk alike
                 raise RecordingError(f"{self.path}: damaged chunk: {type(e).__name__}: {e}") from None
 
-    def _stream_records(self, *, count: bool, emit_chunks: bool = False) -> Iterator[object]:
+    def _stream_records(self, *, count: bool, emit_chunks: bool = False, follow: bool = True) -> Iterator[object]:
         """Every complete record (with ``emit_chunks`` each chunk whole, as a ``_ChunkRead``, else its records);
-        stops at the first broken one, noting what was skipped."""
+        stops at the first broken one, noting what was skipped (with ``count``). A growing file (``follow_s``) is
+        waited for unless ``follow`` is False."""
         with open(self.path, "rb") as f:
             # the reader only calls read; its annotation asks for a full IO
-            stream = cast(IO[bytes], _GrowingFile(f, self.follow_s)) if self.follow_s > 0 else f
+            stream = cast(IO[bytes], _GrowingFile(f, self.follow_s)) if self.follow_s > 0 and follow else f
             reader = StreamReader(
                 stream,
                 emit_chunks=emit_chunks,
@@ -384,7 +404,7 @@ class ReplaySource:
     """A ``Source`` over MCAP recordings: raw units of every file merged by ``log_time``."""
 
     paths: list[Path]
-    topics: list[str] | None = None
+    topics: list[str] | RobotTopics | None = None
     truth: TruthSink | None = None
     files: list[McapFile] = field(init=False)
     info: RobotInfo = field(init=False)
@@ -411,10 +431,11 @@ class ReplaySource:
         for _, _, msg in heapq.merge(*streams):
             yield msg
 
-    def select(self, topics: Iterable[str]) -> ReplaySource:
-        """The same files, their indexes read once for all selections, with only ``topics``."""
+    def select(self, topics: Iterable[str] | RobotTopics) -> ReplaySource:
+        """The same files, their indexes read once for all selections, with only ``topics`` (or every topic of
+        some robots: ``RobotTopics``)."""
         sub = copy.copy(self)
-        sub.topics = list(topics)
+        sub.topics = topics if isinstance(topics, RobotTopics) else list(topics)
         return sub
 
     def _raw(self, index: int, f: McapFile) -> Iterator[tuple[int, int, RawMessage]]:

@@ -266,6 +266,43 @@ def test_follow_reads_a_file_while_it_is_written_and_ends_at_its_footer(tmp_path
     assert time.monotonic() - t0 < 4.0  # it ended at the footer, not on the idle timeout
 
 
+def test_a_followed_file_s_topics_are_read_at_once_and_a_robot_s_later_channels_still_reach_its_stream(
+    tmp_path: Path,
+) -> None:
+    """What a replay of a file still being written needs before its first message (the topics, to group the
+    robots and choose the link) is read from what is written, never waiting for the writer; each robot's stream
+    then selects the robot, so a channel the writer defines later (an AUV's DVL here) still reaches it."""
+    import threading
+
+    from drivers.replay import RobotTopics
+
+    msgs = _messages(3000)
+    first_dvl = next(k for k, m in enumerate(msgs) if m.topic == "/auv1/dvl/raw" and k > len(msgs) // 2)
+    usv_only = [m for m in msgs[:first_dvl] if m.topic.startswith("/usv/")] + msgs[first_dvl:]
+    path = tmp_path / "growing.mcap"
+    rec = Recorder(path, ROBOTS, config=RecordingConfig(chunk_size=64 * 1024))
+    started, finished = threading.Event(), threading.Event()
+
+    def write() -> None:
+        for i in range(0, len(usv_only), 500):
+            for m in usv_only[i : i + 500]:
+                rec.write(m)
+            started.set()
+            time.sleep(0.3)
+        rec.close()
+        finished.set()
+
+    writer = threading.Thread(target=write)
+    writer.start()
+    started.wait(10)
+    src = ReplaySource([path], follow_s=5.0)
+    assert src.recorded_topics() == {"/usv/velodyne/packets"}  # the DVL's channel is not written yet
+    assert not finished.is_set()  # ... and the topics were read without waiting for the writer
+    got = list(src.select(RobotTopics(frozenset({"auv1"}))))
+    writer.join()
+    assert got == [m for m in usv_only if m.topic.startswith("/auv1/")] and got
+
+
 def test_follow_ends_a_file_that_stopped_growing_after_the_idle_time(tmp_path: Path) -> None:
     msgs = _messages(3000)
     path = tmp_path / "killed.mcap"

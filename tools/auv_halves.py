@@ -21,7 +21,7 @@ from pathlib import Path
 from queue import Empty
 from typing import Any
 
-from drivers.replay import GroundTruthPose, ReplaySource
+from drivers.replay import GroundTruthPose, ReplaySource, RobotTopics
 from drivers.source import RawMessage
 from drivers.topics import MODEM_RX, MODEM_TX, split_topic
 from onboard_auv.pipeline import AuvPipeline
@@ -52,24 +52,22 @@ class AuvSpan:
         return RunStats(stats.units - frames + self.units, min(ends) if ends else None, max(ends) if ends else None, stats.wall_s)
 
 
-def robot_streams(src: ReplaySource) -> dict[str, tuple[int, list[str]]]:
-    """Each robot's stream number (its rank among the recordings' robots) and topics: the replay's merge order."""
-    by_robot: dict[str, list[str]] = {}
-    for topic in sorted(src.recorded_topics()):
-        by_robot.setdefault(split_topic(topic)[0], []).append(topic)
-    return {robot: (k, topics) for k, (robot, topics) in enumerate(sorted(by_robot.items()))}
+def robot_streams(src: ReplaySource) -> dict[str, int]:
+    """Each robot's stream number, its rank among the recordings' robots (those of ``waterline.robots`` and those
+    with topics so far): the replay's merge order."""
+    robots = set(src.info.roles) | {split_topic(t)[0] for t in src.recorded_topics()}
+    return {robot: k for k, robot in enumerate(sorted(robots))}
 
 
-def keyed_units(
-    src: ReplaySource, clocks: ClockModel, streams: Mapping[str, tuple[int, list[str]]]
-) -> Iterator[tuple[Key, RawMessage]]:
-    """The robots' units merged on the reference clock, each keyed; each robot's units stay in their own order."""
+def keyed_units(src: ReplaySource, clocks: ClockModel, streams: Mapping[str, int]) -> Iterator[tuple[Key, RawMessage]]:
+    """The robots' units (every topic of each, those a growing file defines later included) merged on the
+    reference clock, each keyed; each robot's units stay in their own order."""
 
-    def stream(robot: str, k: int, topics: list[str]) -> Iterator[tuple[Key, RawMessage]]:
-        for m in src.select(topics):
+    def stream(robot: str, k: int) -> Iterator[tuple[Key, RawMessage]]:
+        for m in src.select(RobotTopics(frozenset([robot]))):
             yield (clocks.to_reference(robot, m.log_time * 1e-9), k), m
 
-    yield from heapq.merge(*(stream(r, k, t) for r, (k, t) in streams.items()), key=lambda e: e[0])
+    yield from heapq.merge(*(stream(r, k) for r, k in streams.items()), key=lambda e: e[0])
 
 
 def _child(paths: list[Path], cfg: WaterlineConfig, ids: dict[str, int], truth: bool, queue: Any) -> None:
@@ -81,15 +79,13 @@ def _child(paths: list[Path], cfg: WaterlineConfig, ids: dict[str, int], truth: 
         pending: dict[str, list[GroundTruthPose]] = {}
         if truth:
             src.truth = lambda robot, pose: pending.setdefault(robot, []).append(pose)
-        streams = {
-            r: (k, [t for t in topics if split_topic(t)[1] not in (MODEM_TX, MODEM_RX)])
-            for r, (k, topics) in robot_streams(src).items()
-            if r in ids
-        }
+        streams = {r: k for r, k in robot_streams(src).items() if r in ids}
         pipes = {r: AuvPipeline(r, ids[r], src.info, cfg.auv, cfg.frames) for r in ids}
         batch: list[Item] = []
         units, first, last = 0, None, None
         for key, m in keyed_units(src, clocks, streams):
+            if m.channel in (MODEM_TX, MODEM_RX):
+                continue  # a replay leaves the AUVs' recorded modem traffic out
             # the truth this robot's stream passed before this unit: what the channel's range for its frames reads
             batch += [("truth", key, (m.robot, pose)) for pose in pending.pop(m.robot, [])]
             batch += [("frame", key, out) for out in pipes[m.robot].process(m)]

@@ -169,7 +169,8 @@ def _beside_auv_halves(
 
 
 def link_source(src: ReplaySource, usv: str, choice: LinkChoice) -> LinkSource:
-    """Which link the USV hears: ``recorded`` needs ``/<usv>/modem/rx`` in the files."""
+    """Which link the USV hears: ``recorded`` needs ``/<usv>/modem/rx`` in the files (of a file still being
+    written, in what is written when the replay starts)."""
     has_rx = robot_topic(usv, MODEM_RX) in src.recorded_topics()
     if choice == "recorded" and not has_rx:
         raise WaterlineError(f"--link recorded: the recordings hold no {robot_topic(usv, MODEM_RX)} frames")
