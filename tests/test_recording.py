@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 from pathlib import Path
 
@@ -239,13 +240,11 @@ def test_damaged_files_found_by_fuzzing_give_recording_errors(name: str) -> None
         pass  # a clear error naming the file; anything else escaping fails the test
 
 
-def test_follow_reads_a_file_while_it_is_written_and_ends_at_its_footer(tmp_path: Path) -> None:
-    import threading
-
-    msgs = _messages(3000)
-    path = tmp_path / "growing.mcap"
+def _slow_writer(path: Path, msgs: list[RawMessage]) -> tuple[threading.Thread, threading.Event]:
+    """A recorder writing ``msgs`` to ``path`` 500 at a time, 0.3 s apart, started once its first 500 are
+    written; the event is set once it has closed the file."""
     rec = Recorder(path, ROBOTS, config=RecordingConfig(chunk_size=64 * 1024))
-    started = threading.Event()
+    started, finished = threading.Event(), threading.Event()
 
     def write() -> None:
         for i in range(0, len(msgs), 500):
@@ -254,10 +253,18 @@ def test_follow_reads_a_file_while_it_is_written_and_ends_at_its_footer(tmp_path
             started.set()
             time.sleep(0.3)
         rec.close()
+        finished.set()
 
     writer = threading.Thread(target=write)
     writer.start()
     started.wait(10)
+    return writer, finished
+
+
+def test_follow_reads_a_file_while_it_is_written_and_ends_at_its_footer(tmp_path: Path) -> None:
+    msgs = _messages(3000)
+    path = tmp_path / "growing.mcap"
+    writer, _ = _slow_writer(path, msgs)
     t0 = time.monotonic()
     src = ReplaySource([path], follow_s=5.0)  # opened while the writer is still at work
     got = list(src)
@@ -272,29 +279,13 @@ def test_a_followed_file_s_topics_are_read_at_once_and_a_robot_s_later_channels_
     """What a replay of a file still being written needs before its first message (the topics, to group the
     robots and choose the link) is read from what is written, never waiting for the writer; each robot's stream
     then selects the robot, so a channel the writer defines later (an AUV's DVL here) still reaches it."""
-    import threading
-
     from drivers.replay import RobotTopics
 
     msgs = _messages(3000)
     first_dvl = next(k for k, m in enumerate(msgs) if m.topic == "/auv1/dvl/raw" and k > len(msgs) // 2)
     usv_only = [m for m in msgs[:first_dvl] if m.topic.startswith("/usv/")] + msgs[first_dvl:]
     path = tmp_path / "growing.mcap"
-    rec = Recorder(path, ROBOTS, config=RecordingConfig(chunk_size=64 * 1024))
-    started, finished = threading.Event(), threading.Event()
-
-    def write() -> None:
-        for i in range(0, len(usv_only), 500):
-            for m in usv_only[i : i + 500]:
-                rec.write(m)
-            started.set()
-            time.sleep(0.3)
-        rec.close()
-        finished.set()
-
-    writer = threading.Thread(target=write)
-    writer.start()
-    started.wait(10)
+    writer, finished = _slow_writer(path, usv_only)
     src = ReplaySource([path], follow_s=5.0)
     assert src.recorded_topics() == {"/usv/velodyne/packets"}  # the DVL's channel is not written yet
     assert not finished.is_set()  # ... and the topics were read without waiting for the writer
