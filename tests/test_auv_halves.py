@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import json
+import logging
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from protocol.errors import WaterlineError
-from tools.auv_halves import AuvHalves
+from tools.auv_halves import PROCESS_NAME, AuvHalves
 from tools.config import WaterlineConfig
 from tools.mission_replay import run_replay
 from tools.sim.cli import sim
@@ -69,3 +70,18 @@ def test_a_run_that_stops_early_stops_the_child(short_mission: Path) -> None:
     finally:
         halves.close()
     assert not halves._proc.is_alive() and halves._proc.exitcode is not None
+
+
+def test_the_child_s_log_reaches_the_parent_s_loggers(short_mission: Path, tmp_path: Path, caplog) -> None:
+    """A truncated recording: the child's reader warns of it, and the warning is the parent's to print."""
+    cut = tmp_path / "cut.mcap"
+    data = short_mission.read_bytes()
+    cut.write_bytes(data[: len(data) // 2])
+    halves = AuvHalves([cut], WaterlineConfig(), {"auv1": 1}, truth=False)
+    try:
+        with caplog.at_level(logging.WARNING):
+            assert any(kind == "frame" for kind, _, _ in halves.items())
+    finally:
+        halves.close()
+    mine = [r for r in caplog.records if r.processName == PROCESS_NAME]
+    assert any("truncated" in r.getMessage() and r.name == "drivers.replay" for r in mine), caplog.text

@@ -7,12 +7,15 @@ truth its stream passed (the simulated channel's ranges). Each item carries the 
 it, (reference time s, robot's stream number), so the parent merges them with the USV's units exactly where the
 single-process run would have produced them: the same frames reach the same channel at the same times, with the
 same truth read, and the results are the same. At the end the child hands back its finished pipelines (their
-keyframes, trajectories and statistics feed the outputs) and the span of the AUV units it ran.
+keyframes, trajectories and statistics feed the outputs) and the span of the AUV units it ran. What the child
+logs (at the parent's level) is handed to the parent's loggers, so it is printed, or captured, as the parent's.
 """
 
 from __future__ import annotations
 
 import heapq
+import logging
+import logging.handlers
 import multiprocessing
 import traceback
 from collections.abc import Iterator, Mapping, Sequence
@@ -33,6 +36,7 @@ from tools.run_loop import RunStats
 Key = tuple[float, int]  # (reference time s, the robot's stream number): the replay's merge order
 # ("frame", key, RawMessage) | ("truth", key, (robot, GroundTruthPose))
 Item = tuple[str, Key, Any]
+PROCESS_NAME = "waterline-auv-halves"
 _BATCH = 256  # items per message from the child
 _QUEUE_BATCHES = 64  # batches the child may run ahead of the parent
 _POLL_S = 1.0  # how often a parent waiting for a batch checks that the child is alive
@@ -70,9 +74,20 @@ def keyed_units(src: ReplaySource, clocks: ClockModel, streams: Mapping[str, int
     yield from heapq.merge(*(stream(r, k) for r, k in streams.items()), key=lambda e: e[0])
 
 
-def _child(paths: list[Path], cfg: WaterlineConfig, ids: dict[str, int], truth: bool, queue: Any) -> None:
+class _LogToParent(logging.handlers.QueueHandler):
+    """Each record, made picklable (its message formatted), onto the child's queue as a ("log", record) item."""
+
+    def enqueue(self, record: logging.LogRecord) -> None:
+        self.queue.put(("log", record))
+
+
+def _child(paths: list[Path], cfg: WaterlineConfig, ids: dict[str, int], truth: bool, log_level: int, queue: Any) -> None:
     """The child's whole run: every AUV's units (its modem topics left out, as a replay leaves them out) through
-    its pipeline, items back in batches (the truth only with ``truth``), then the pipelines."""
+    its pipeline, items back in batches (the truth only with ``truth``), then the pipelines; its log records
+    from ``log_level`` up go to the parent as they come."""
+    root = logging.getLogger()
+    root.handlers[:] = [_LogToParent(queue)]
+    root.setLevel(log_level)
     try:
         src = ReplaySource(paths, follow_s=cfg.replay.follow_s)
         clocks = ClockModel.from_files(src.files)
@@ -109,7 +124,9 @@ class AuvHalves:
         ctx = multiprocessing.get_context("spawn")  # a fresh interpreter: no state of the parent's threads or BLAS
         self._queue = ctx.Queue(maxsize=_QUEUE_BATCHES)
         self._proc = ctx.Process(
-            target=_child, args=([Path(p) for p in paths], cfg, dict(ids), truth, self._queue), name="waterline-auv-halves"
+            target=_child,
+            args=([Path(p) for p in paths], cfg, dict(ids), truth, logging.getLogger().getEffectiveLevel(), self._queue),
+            name=PROCESS_NAME,
         )
         self._proc.start()
         self.robots = frozenset(ids)
@@ -117,9 +134,13 @@ class AuvHalves:
         self.span = AuvSpan(0, None, None)
 
     def _get(self) -> tuple[str, Any]:
+        """The child's next batch or result; its log records meanwhile go to the parent's loggers."""
         while True:
             try:
                 msg: tuple[str, Any] = self._queue.get(timeout=_POLL_S)
+                if msg[0] == "log":
+                    logging.getLogger(msg[1].name).handle(msg[1])
+                    continue
                 return msg
             except Empty as err:
                 if not self._proc.is_alive():
