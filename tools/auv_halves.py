@@ -18,7 +18,7 @@ import logging
 import logging.handlers
 import multiprocessing
 import traceback
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from queue import Empty
@@ -26,7 +26,7 @@ from typing import Any
 
 from drivers.replay import GroundTruthPose, ReplaySource, RobotTopics
 from drivers.source import RawMessage
-from drivers.topics import MODEM_RX, MODEM_TX, split_topic
+from drivers.topics import split_topic
 from onboard_auv.pipeline import AuvPipeline
 from protocol.errors import WaterlineError
 from tools.clocks import ClockModel
@@ -81,10 +81,18 @@ class _LogToParent(logging.handlers.QueueHandler):
         self.queue.put(("log", record))
 
 
-def _child(paths: list[Path], cfg: WaterlineConfig, ids: dict[str, int], truth: bool, log_level: int, queue: Any) -> None:
-    """The child's whole run: every AUV's units (its modem topics left out, as a replay leaves them out) through
-    its pipeline, items back in batches (the truth only with ``truth``), then the pipelines; its log records
-    from ``log_level`` up go to the parent as they come."""
+def _child(
+    paths: list[Path],
+    cfg: WaterlineConfig,
+    ids: dict[str, int],
+    truth: bool,
+    keep: Callable[[RawMessage], bool] | None,
+    log_level: int,
+    queue: Any,
+) -> None:
+    """The child's whole run: every AUV's units that ``keep`` keeps (all without it) through its pipeline, items
+    back in batches (the truth only with ``truth``), then the pipelines; its log records from ``log_level`` up go
+    to the parent as they come."""
     root = logging.getLogger()
     root.handlers[:] = [_LogToParent(queue)]
     root.setLevel(log_level)
@@ -99,8 +107,8 @@ def _child(paths: list[Path], cfg: WaterlineConfig, ids: dict[str, int], truth: 
         batch: list[Item] = []
         units, first, last = 0, None, None
         for key, m in keyed_units(src, clocks, streams):
-            if m.channel in (MODEM_TX, MODEM_RX):
-                continue  # a replay leaves the AUVs' recorded modem traffic out
+            if keep is not None and not keep(m):
+                continue
             # the truth this robot's stream passed before this unit: what the channel's range for its frames reads
             batch += [("truth", key, (m.robot, pose)) for pose in pending.pop(m.robot, [])]
             batch += [("frame", key, out) for out in pipes[m.robot].process(m)]
@@ -120,12 +128,29 @@ def _child(paths: list[Path], cfg: WaterlineConfig, ids: dict[str, int], truth: 
 class AuvHalves:
     """The child process of one replay: ``items()`` in the replay's merge order, then ``pipes`` and ``span``."""
 
-    def __init__(self, paths: Sequence[Path], cfg: WaterlineConfig, ids: Mapping[str, int], *, truth: bool) -> None:
+    def __init__(
+        self,
+        paths: Sequence[Path],
+        cfg: WaterlineConfig,
+        ids: Mapping[str, int],
+        *,
+        truth: bool,
+        keep: Callable[[RawMessage], bool] | None = None,
+    ) -> None:
+        """``keep``: which recorded units the replay runs, the parent's own rule (picklable: the child gets it)."""
         ctx = multiprocessing.get_context("spawn")  # a fresh interpreter: no state of the parent's threads or BLAS
         self._queue = ctx.Queue(maxsize=_QUEUE_BATCHES)
         self._proc = ctx.Process(
             target=_child,
-            args=([Path(p) for p in paths], cfg, dict(ids), truth, logging.getLogger().getEffectiveLevel(), self._queue),
+            args=(
+                [Path(p) for p in paths],
+                cfg,
+                dict(ids),
+                truth,
+                keep,
+                logging.getLogger().getEffectiveLevel(),
+                self._queue,
+            ),
             name=PROCESS_NAME,
         )
         self._proc.start()

@@ -24,6 +24,7 @@ same pass as the units, each frame travels the true AUV-USV range (propagation d
 from __future__ import annotations
 
 import bisect
+import functools
 import heapq
 import logging
 from collections import deque
@@ -145,22 +146,15 @@ def clock_model(files: Sequence[McapFile]) -> ClockModel | None:
     return ClockModel.from_files(files) if any(CLOCK_OFFSETS_METADATA in f.metadata for f in files) else None
 
 
-def _in_reference_order(src: ReplaySource, clocks: ClockModel, keep: Callable[[RawMessage], bool]) -> Iterator[RawMessage]:
-    """The recordings' units merged on the reference clock (those ``keep`` keeps): each robot's units stay in their
-    own order."""
-    for _, m in keyed_units(src, clocks, robot_streams(src)):
-        if keep(m):
-            yield m
-
-
-def _beside_auv_halves(
-    src: ReplaySource, clocks: ClockModel, keep: Callable[[RawMessage], bool], halves: AuvHalves
+def _in_reference_order(
+    src: ReplaySource, clocks: ClockModel, keep: Callable[[RawMessage], bool], halves: AuvHalves | None = None
 ) -> Iterator[RawMessage]:
-    """As ``_in_reference_order`` with the AUVs' units run by ``halves``: the frames they sent join the merge at
-    the key of the unit that sent them, as units, and the truth their streams passed goes to ``src.truth`` there."""
-    streams = {r: s for r, s in robot_streams(src).items() if r not in halves.robots}
+    """The recordings' units merged on the reference clock (those ``keep`` keeps): each robot's units stay in their
+    own order. With ``halves`` the AUVs' units are the child's: the frames they sent join the merge at the key of
+    the unit that sent them, as units, and the truth their streams passed goes to ``src.truth`` there."""
+    streams = {r: k for r, k in robot_streams(src).items() if halves is None or r not in halves.robots}
     mine = ((key, "unit", m) for key, m in keyed_units(src, clocks, streams) if keep(m))
-    theirs = ((key, kind, payload) for kind, key, payload in halves.items())
+    theirs = ((key, kind, payload) for kind, key, payload in halves.items()) if halves is not None else iter(())
     for _, kind, payload in heapq.merge(mine, theirs, key=lambda e: e[0]):
         if kind != "truth":
             yield payload
@@ -210,9 +204,10 @@ def run_replay(
     if source == "recorded" and not team:
         raise WaterlineError("--link recorded: no AUV named in waterline.robots or team.robot_ids to attribute the frames to")
     ids = robot_ids(team, cfg.team.robot_ids)
+    keep = functools.partial(_replayed, usv=usv, source=source)
     clocks = clock_model(src.files)
     halves = (
-        AuvHalves(paths, cfg, {r: ids[r] for r in auvs}, truth=source == "simulated")
+        AuvHalves(paths, cfg, {r: ids[r] for r in auvs}, truth=source == "simulated", keep=keep)
         if auvs and clocks is not None and cfg.replay.auv_halves == "process"
         else None
     )
@@ -236,17 +231,12 @@ def run_replay(
     snaps = Snapshots(usv, usv_pipe.result, publisher, link_stats)
     pipelines: dict[str, Pipeline] = {usv: usv_pipe, **auv_pipes}
 
-    def keep(m: RawMessage) -> bool:
-        return _replayed(m, usv, source)
-
     try:
         units: Iterable[RawMessage]
         if clocks is None:
             units = (m for m in src if keep(m))
-        elif halves is None:
-            units = _in_reference_order(src, clocks, keep)
         else:
-            units = _beside_auv_halves(src, clocks, keep, halves)
+            units = _in_reference_order(src, clocks, keep, halves)
         reference = None if clocks is None else (lambda m: int(round(clocks.to_reference(m.robot, m.log_time * 1e-9) * 1e9)))
         stats = run(units, pipelines, [snaps] if links is None else [links, snaps], progress=progress, reference_ns=reference)
     except BaseException:
