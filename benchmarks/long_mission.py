@@ -7,7 +7,8 @@ Run:
     python -m benchmarks.long_mission --mcap GROWING.mcap --follow 120         # replay while `waterline sim` writes it
 
 Prints, every ``--every`` mission seconds, the process RSS (and Python-traced memory with --tracemalloc), the C
-heap's bytes in use and free (glibc, ``tools.heap``), the RSS of the AUV halves' process (``replay.auv_halves``)
+heap's bytes in use and free (glibc, ``tools.heap``), the RSS of the replay's child processes (``replay.auv_halves``,
+``replay.lidar_front_end``)
 and the replay's real-time factor since the previous sample; at the end peak RSS (``resource.getrusage``), the growth of RSS over the replay and per keyframe, and
 the real-time factor of each quarter of the mission (a replay whose cost grows with the mission slows from one
 quarter to the next). The simulator renders every
@@ -40,7 +41,7 @@ def rss_mb(pid: int | str = "self") -> float:
 
 
 def children_rss_mb() -> float:
-    """Resident set size of the replay's child processes (its AUV halves), 0 without any."""
+    """Resident set size of the replay's child processes (its AUV halves and LiDAR front end), 0 without any."""
     total = 0.0
     for child in multiprocessing.active_children():
         try:
@@ -58,7 +59,7 @@ def replay_with_sampling(mcap: Path, out: Path, every_s: float, traced: bool, fo
     """Replay ``mcap`` and sample memory every ``every_s`` mission seconds; returns the summary numbers."""
     from tools.mission_replay import run_replay
 
-    # (mission s, RSS MB, traced MB, C heap in use MB, C heap free MB, the AUV halves' RSS MB); the first is
+    # (mission s, RSS MB, traced MB, C heap in use MB, C heap free MB, the children's RSS MB); the first is
     # before any keyframe
     samples: list[tuple[float, float, float, float, float, float]] = []
     walls: list[float] = []  # wall seconds of each sample since the replay started
@@ -74,7 +75,7 @@ def replay_with_sampling(mcap: Path, out: Path, every_s: float, traced: bool, fo
             _, rss, _, used, held, child = samples[-1]
             print(
                 f"t={t:8.1f} s  rss={rss:8.1f} MB  traced={tr:8.1f} MB  heap in use={used:8.1f} MB  "
-                f"heap free={held:8.1f} MB  AUV halves rss={child:8.1f} MB  rate={rate:5.2f}x",
+                f"heap free={held:8.1f} MB  children rss={child:8.1f} MB  rate={rate:5.2f}x",
                 flush=True,
             )
 
@@ -111,8 +112,8 @@ def replay_with_sampling(mcap: Path, out: Path, every_s: float, traced: bool, fo
         "traced_growth_kb_per_keyframe": (last[2] - first[2]) * 1024 / max(kf, 1) if traced else float("nan"),
         "heap_in_use_growth_mb": last[3] - first[3],
         "heap_free_mb": last[4],
-        "auv_halves_rss_mb": last[5],
-        "auv_halves_rss_growth_mb": last[5] - samples[min(1, len(samples) - 1)][5],
+        "children_rss_mb": last[5],
+        "children_rss_growth_mb": last[5] - samples[min(1, len(samples) - 1)][5],
         **{f"held_{k}_mb": v for k, v in res.metrics["held_mb"].items()},
         "usv_keyframes": res.metrics["keyframes"][res.usv],
         "graph_factors": float(res.result.factor_count),

@@ -174,12 +174,12 @@ class LidarFrontEnd:
 
     def held_bytes(self) -> dict[str, int]:
         """Bytes of point data held, by store."""
+        return {**keyframe_bytes(self.keyframes), "usv_recent_slices": int(sum(a.nbytes for a in self._recent_slices))}
 
-        def nbytes(arrays: Iterable[FloatArray]) -> int:
-            return int(sum(a.nbytes for a in arrays))
 
-        return {
-            "usv_submaps": nbytes(k.submap for k in self.keyframes),
-            "usv_map_points": nbytes(k.map_points for k in self.keyframes),
-            "usv_recent_slices": nbytes(self._recent_slices),
-        }
+def keyframe_bytes(keyframes: Iterable[UsvKeyframe]) -> dict[str, int]:
+    """Bytes of point data the keyframes hold: their submaps and their slices kept for the map."""
+    submaps = map_points = 0
+    for k in keyframes:
+        submaps, map_points = submaps + k.submap.nbytes, map_points + k.map_points.nbytes
+    return {"usv_submaps": int(submaps), "usv_map_points": int(map_points)}

@@ -12,6 +12,7 @@ import threading
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Protocol
 
 from drivers.source import RawMessage, RobotInfo
 from drivers.topics import MODEM_RX
@@ -70,6 +71,22 @@ class UsvResult:
         return sum(1 for a in self.inter_auv_kept if robot in (a.source.robot, a.target.robot))
 
 
+class FrontEnd(Protocol):
+    """What the USV half needs of its LiDAR front end (``LidarFrontEnd``, or a replay's child running it): the
+    keyframes each unit completes and those left at the end, every keyframe so far, the scans assembled, the
+    timings the USV half keeps (its own stages too) and the bytes held."""
+
+    keyframes: list[UsvKeyframe]
+    scans: int
+    timings: Timings
+
+    def feed(self, msg: RawMessage) -> list[UsvKeyframe]: ...
+
+    def finish(self) -> list[UsvKeyframe]: ...
+
+    def held_bytes(self) -> dict[str, int]: ...
+
+
 class UsvPipeline:
     """``process(RawMessage)`` for the USV's own sensors and ``/<usv>/modem/rx`` frames; ``finish()``, ``result()``.
 
@@ -77,7 +94,8 @@ class UsvPipeline:
     With ``background`` (live), the LiDAR front end runs in the caller's thread and the AUV chains, loop closure
     and graph in a worker (onboard_usv.worker), so a slow registration never holds up the sensor loop; a closure
     found late is added late. Either way the latency from a keyframe's arrival to its inclusion in the graph
-    is measured (``keyframe_latency`` timings).
+    is measured (``keyframe_latency`` timings). ``front_end``: the LiDAR front end when it runs elsewhere (a
+    replay's child process, tools.lidar_process); its timings are the USV half's.
     """
 
     def __init__(
@@ -89,16 +107,17 @@ class UsvPipeline:
         auv_ids: Mapping[int, str],
         *,
         background: bool = False,
+        front_end: FrontEnd | None = None,
     ) -> None:
         self.robot = robot
         self.cfg = cfg
-        self.timings = Timings()
+        self.timings = Timings() if front_end is None else front_end.timings
         self._lock = threading.Lock()  # the worker's graph updates vs result() from another thread
         self._worker: Worker[tuple[float, UsvKeyframe | RawMessage]] | None = (
             Worker(self._handle, cfg.backend_queue, f"{robot}-loop-closure") if background else None
         )
         self.graph = MergedGraph(cfg.graph, anchor=robot)
-        self.lidar = LidarFrontEnd(robot, info, cfg, self.timings)
+        self.lidar: FrontEnd = LidarFrontEnd(robot, info, cfg, self.timings) if front_end is None else front_end
         self.auvs = AuvChains(robot, cfg, frame_cfg, auv_ids)
         self.budget = RegistrationBudget(cfg.registration)  # every closer's registrations together
         self.closer = LoopCloser(robot, cfg, self.graph, self._submap, self.timings, budget=self.budget)

@@ -47,6 +47,12 @@ class ReplayConfig(BaseModel):
         description="Where a replay runs the AUV halves of recordings with robot clocks: in a child process beside "
         "the USV half (one more core, the same results) or inline in one process. Recordings on one clock run inline.",
     )
+    lidar_front_end: Literal["process", "inline"] = Field(
+        "process",
+        description="Where a replay runs the USV's LiDAR front end (packets -> KISS-ICP -> keyframes) for recordings with "
+        "robot clocks: in a child process beside the rest of the USV half (the same keyframes at the same points of the "
+        "run) or inline. Recordings on one clock run inline.",
+    )
 
 
 class OutputsConfig(BaseModel):

@@ -4,8 +4,10 @@ Messages from all files are merged in time and driven through the one run loop (
 when the robots share a clock, else on the reference clock of the recordings' ``waterline.clock_offsets`` (each
 robot stamps with its own clock; the offsets, simulation only, serve the link simulation, never the estimator).
 Each AUV's units go to its ``AuvPipeline``: for recordings with robot clocks in a child process by default
-(``replay.auv_halves``, tools.auv_halves), whose frames join the merge where the AUV's units would have been,
-so the results are those of one process. The USV hears the link one of two ways (``link``):
+(``replay.auv_halves``, tools.auv_halves), whose frames join the merge where the AUV's units would have been;
+the USV's LiDAR front end likewise runs in a child of its own (``replay.lidar_front_end``, tools.lidar_process),
+whose keyframes join the merge where the packet that completed each would have been. The results are those of
+one process (tools.merge_order). The USV hears the link one of two ways (``link``):
 
 - ``recorded``: the ``/<usv>/modem/rx`` frames in the files (a USV's own field or live recording) reach the
   ``UsvPipeline`` at their log times, as they were heard; what the AUV halves send here goes nowhere;
@@ -30,20 +32,23 @@ import logging
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
-from typing import Literal
+from typing import Literal, cast
 
 import numpy as np
 
-from drivers.replay import GroundTruthPose, McapFile, ReplaySource
+from drivers.replay import GroundTruthPose, McapFile, ReplaySource, RobotTopics
 from drivers.source import RawMessage
 from drivers.topics import MODEM_RX, MODEM_TX, robot_topic
 from onboard_auv.pipeline import AuvPipeline
 from onboard_usv.pipeline import UsvPipeline
 from protocol.errors import WaterlineError
-from tools.auv_halves import AuvHalves, keyed_units, robot_streams
+from tools.auv_halves import AuvHalves
 from tools.clocks import CLOCK_OFFSETS_METADATA, ClockModel
 from tools.config import WaterlineConfig
+from tools.lidar_process import CHANNELS as LIDAR_CHANNELS
+from tools.lidar_process import LidarFrontEndProcess
 from tools.link import SharedChannel
+from tools.merge_order import Key, keyed_units, robot_streams
 from tools.results_mcap import MessageOut, ResultsMcap, SnapshotPublisher, Snapshots
 from tools.run_loop import Pipeline, run
 from tools.run_outputs import LinkSource, ReplayResult, write_outputs
@@ -147,19 +152,35 @@ def clock_model(files: Sequence[McapFile]) -> ClockModel | None:
 
 
 def _in_reference_order(
-    src: ReplaySource, clocks: ClockModel, keep: Callable[[RawMessage], bool], halves: AuvHalves | None = None
+    src: ReplaySource,
+    clocks: ClockModel,
+    keep: Callable[[RawMessage], bool],
+    halves: AuvHalves | None = None,
+    lidar: LidarFrontEndProcess | None = None,
 ) -> Iterator[RawMessage]:
     """The recordings' units merged on the reference clock (those ``keep`` keeps): each robot's units stay in their
     own order. With ``halves`` the AUVs' units are the child's: the frames they sent join the merge at the key of
-    the unit that sent them, as units, and the truth their streams passed goes to ``src.truth`` there."""
+    the unit that sent them, as units, and the truth their streams passed goes to ``src.truth`` there. With
+    ``lidar`` the USV's front-end topics are that child's: its keyframe units join the merge at the key of the
+    packet that completed each."""
     streams = {r: k for r, k in robot_streams(src).items() if halves is None or r not in halves.robots}
-    mine = ((key, "unit", m) for key, m in keyed_units(src, clocks, streams) if keep(m))
-    theirs = ((key, kind, payload) for kind, key, payload in halves.items()) if halves is not None else iter(())
-    for _, kind, payload in heapq.merge(mine, theirs, key=lambda e: e[0]):
+    excluded = frozenset() if lidar is None else frozenset(robot_topic(lidar.usv, c) for c in LIDAR_CHANNELS)
+
+    def topics(robot: str) -> RobotTopics:
+        return RobotTopics(frozenset([robot]), excluded if lidar is not None and robot == lidar.usv else frozenset())
+
+    merged: list[Iterator[tuple[Key, str, object]]] = [
+        ((key, "unit", m) for key, m in keyed_units(src, clocks, streams, topics) if keep(m))
+    ]
+    if halves is not None:
+        merged.append((key, kind, payload) for kind, key, payload in halves.items())
+    if lidar is not None:
+        merged.append((key, "unit", m) for key, m in lidar.items())
+    for _, kind, payload in heapq.merge(*merged, key=lambda e: e[0]):
         if kind != "truth":
-            yield payload
+            yield cast(RawMessage, payload)
         elif src.truth is not None:
-            src.truth(*payload)
+            src.truth(*cast(tuple[str, GroundTruthPose], payload))
 
 
 def link_source(src: ReplaySource, usv: str, choice: LinkChoice) -> LinkSource:
@@ -211,8 +232,13 @@ def run_replay(
         if auvs and clocks is not None and cfg.replay.auv_halves == "process"
         else None
     )
+    lidar = (
+        LidarFrontEndProcess(list(paths), usv, cfg, robot_streams(src)[usv])
+        if clocks is not None and cfg.replay.lidar_front_end == "process"
+        else None
+    )
     auv_pipes = {} if halves is not None else {r: AuvPipeline(r, ids[r], src.info, cfg.auv, cfg.frames) for r in auvs}
-    usv_pipe = UsvPipeline(usv, src.info, cfg.usv, cfg.frames, {i: r for r, i in ids.items()})
+    usv_pipe = UsvPipeline(usv, src.info, cfg.usv, cfg.frames, {i: r for r, i in ids.items()}, front_end=lidar)
     rng = np.random.default_rng(cfg.replay.seed)
     ranges = TruthRanges(usv, clocks)
     links = (
@@ -236,17 +262,21 @@ def run_replay(
         if clocks is None:
             units = (m for m in src if keep(m))
         else:
-            units = _in_reference_order(src, clocks, keep, halves)
+            units = _in_reference_order(src, clocks, keep, halves, lidar)
         reference = None if clocks is None else (lambda m: int(round(clocks.to_reference(m.robot, m.log_time * 1e-9) * 1e9)))
         stats = run(units, pipelines, [snaps] if links is None else [links, snaps], progress=progress, reference_ns=reference)
     except BaseException:
         publisher.close()
         raise
     finally:
-        if halves is not None:
-            halves.close()
-    if halves is not None:  # the run loop counted the frames as units, the child the AUVs' units
+        for child in (halves, lidar):
+            if child is not None:
+                child.close()
+    # the run loop counted the children's items as units, the children the recorded units
+    if halves is not None:
         auv_pipes = halves.pipes
-        stats = halves.span.joined(stats, frames=sum(p.stats.frames_sent for p in auv_pipes.values()))
+        stats = halves.span.joined(stats, replacing=sum(p.stats.frames_sent for p in auv_pipes.values()))
+    if lidar is not None:
+        stats = lidar.span.joined(stats, replacing=lidar.sent)
     ran = {r: p for r, p in auv_pipes.items() if p.stats.units}  # AUVs with sensors in the files
     return write_outputs(out_dir, usv_pipe.result(), stats, cfg, ran, link_stats(), snapshots=snaps, link_source=source)
