@@ -3,7 +3,9 @@
 Replays the recordings once with the given config and prints the real-time factor (mission seconds per wall
 second, ``metrics.json`` ``realtime_factor``) and each timed stage's share of the wall time (LiDAR odometry,
 global registration and its refinement, PCM, graph updates, candidates, the AUV halves' stages), with the
-registrations the scheduler released, deferred and dropped. Note the machine and its load beside the numbers.
+registrations the scheduler released, deferred and dropped. The stages of the replay's children (the AUV halves,
+the LiDAR front end) run beside the rest, so the shares may add up to more than 100 %. Note the machine and its
+load beside the numbers.
 """
 
 from __future__ import annotations

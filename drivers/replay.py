@@ -116,13 +116,12 @@ class _GrowingFile:
 
 @dataclass(frozen=True, slots=True)
 class RobotTopics:
-    """Every topic of some robots (``/<robot>/...``) but ``excluded``, those a growing file defines later included."""
+    """Every topic of some robots (``/<robot>/...``), those a growing file defines later included."""
 
     robots: frozenset[str]
-    excluded: frozenset[str] = frozenset()
 
     def __contains__(self, topic: object) -> bool:
-        return isinstance(topic, str) and split_topic(topic)[0] in self.robots and topic not in self.excluded
+        return isinstance(topic, str) and split_topic(topic)[0] in self.robots
 
 
 class McapFile:

@@ -292,9 +292,6 @@ def test_a_followed_file_s_topics_are_read_at_once_and_a_robot_s_later_channels_
     got = list(src.select(RobotTopics(frozenset({"auv1"}))))
     writer.join()
     assert got == [m for m in usv_only if m.topic.startswith("/auv1/")] and got
-    # a robot's stream without some of its topics (those a replay's child reads instead)
-    rest = list(src.select(RobotTopics(frozenset({"usv", "auv1"}), excluded=frozenset({"/usv/velodyne/packets"}))))
-    assert rest == got
 
 
 def test_follow_ends_a_file_that_stopped_growing_after_the_idle_time(tmp_path: Path) -> None:

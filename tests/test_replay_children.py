@@ -100,7 +100,7 @@ def test_a_run_that_stops_early_stops_the_child(short_mission: Path) -> None:
     halves = AuvHalves([short_mission], WaterlineConfig(), {"auv1": 1}, truth=True)
     try:
         kind, key, _ = next(iter(halves.items()))
-        assert kind in ("frame", "truth") and key[1] >= 0
+        assert kind in ("unit", "truth") and key[1] >= -1
     finally:
         halves.close()
     assert not halves.child.process.is_alive() and halves.child.process.exitcode is not None
@@ -114,7 +114,7 @@ def test_the_child_s_log_reaches_the_parent_s_loggers(short_mission: Path, tmp_p
     halves = AuvHalves([cut], WaterlineConfig(), {"auv1": 1}, truth=False)
     try:
         with caplog.at_level(logging.WARNING):
-            assert any(kind == "frame" for kind, _, _ in halves.items())
+            assert any(kind == "unit" for kind, _, _ in halves.items())
     finally:
         halves.close()
     mine = [r for r in caplog.records if r.processName == PROCESS_NAME]
@@ -139,7 +139,7 @@ def test_the_lidar_front_end_s_units_turn_back_into_its_keyframes(tmp_path: Path
     made, last, scans, held = _fresh(_front_end_inline, mission, stream)
     child = LidarFrontEndProcess([mission], "usv", _config("inline", "inline"), stream)
     try:
-        got = [(key, kf) for key, m in child.items() for kf in child.feed(m)]
+        got = [(key, kf) for kind, key, m in child.items() if kind == "unit" for kf in child.feed(m)]
         tail = child.finish()
     finally:
         child.close()

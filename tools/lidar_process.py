@@ -4,7 +4,8 @@ The USV's LiDAR front end (VLP-32C packets and VN-100 attitude -> KISS-ICP -> ke
 onboard_usv.lidar_frontend) depends on the USV's own sensor recordings only. A child process reads those topics
 from the same files, runs the front end on them in the order of the reference clock and streams back each
 keyframe as a unit of the USV (``/<usv>/lidar/keyframes``, the keyframe pickled: a unit between two processes of
-one replay, never recorded), keyed by the packet that completed it. The parent merges those units with the rest
+one replay, never recorded), keyed by the packet that completed it, and for a simulated link the USV's ground
+truth as it reads it (tools.merge_order). The parent merges those units with the rest
 where the packet would have been, and this object, as the USV half's front end, turns them back into keyframes:
 the USV half gets the same keyframes at the same points of the run as with the front end inline. At the end the
 child hands back the keyframes of the packets still buffered, the scans it assembled, its timings (the parent's
@@ -20,16 +21,16 @@ from pathlib import Path
 
 from drivers.replay import ReplaySource
 from drivers.source import RawMessage
-from drivers.topics import IMU_RAW, VELODYNE_PACKETS, robot_topic
+from drivers.topics import GROUND_TRUTH, IMU_RAW, VELODYNE_PACKETS, robot_topic
 from onboard_usv.lidar_frontend import LidarFrontEnd, UsvKeyframe, keyframe_bytes
 from protocol.timings import Timings
 from tools.child_stream import ChildStream, Emit
 from tools.clocks import ClockModel
 from tools.config import WaterlineConfig
-from tools.merge_order import Key, UnitSpan, keyed_units
+from tools.merge_order import Item, UnitSpan, keyed_with_truth
 
 PROCESS_NAME = "waterline-lidar-front-end"
-CHANNELS = (VELODYNE_PACKETS, IMU_RAW)  # what the front end reads; the USV half reads the USV's other topics
+CHANNELS = (VELODYNE_PACKETS, IMU_RAW)  # what the front end reads
 KEYFRAMES = "lidar/keyframes"  # the child's units: one keyframe each
 
 
@@ -44,19 +45,23 @@ class _End:
     span: UnitSpan
 
 
-def _run(emit: Emit, paths: list[Path], usv: str, cfg: WaterlineConfig, stream: int) -> _End:
+def _run(emit: Emit, paths: list[Path], usv: str, cfg: WaterlineConfig, stream: int, truth: bool) -> _End:
     """The child's work: the USV's front-end topics through ``LidarFrontEnd``, each keyframe emitted as a keyed unit
-    stamped with the log time of the packet that completed it."""
+    stamped with the log time of the packet that completed it, and (with ``truth``) the USV's ground truth as
+    truth items."""
     src = ReplaySource(paths, follow_s=cfg.replay.follow_s)
     clocks = ClockModel.from_files(src.files)
     timings = Timings()
     front_end = LidarFrontEnd(usv, src.info, cfg.usv, timings)
-    topics = [robot_topic(usv, c) for c in CHANNELS]
+    topics = [robot_topic(usv, c) for c in (*CHANNELS, *((GROUND_TRUTH,) if truth else ()))]
     out_topic = robot_topic(usv, KEYFRAMES)
     span = UnitSpan()
-    for key, m in keyed_units(src, clocks, {usv: stream}, lambda _robot: topics):
-        for kf in front_end.feed(m):
-            emit((key, RawMessage(out_topic, pickle.dumps(kf, protocol=pickle.HIGHEST_PROTOCOL), m.log_time)))
+    for kind, key, x in keyed_with_truth(src, clocks, {usv: stream}, lambda _robot: topics, truth=truth):
+        if kind == "truth":
+            emit((kind, key, x))
+            continue
+        for kf in front_end.feed(x):
+            emit(("unit", key, RawMessage(out_topic, pickle.dumps(kf, protocol=pickle.HIGHEST_PROTOCOL), x.log_time)))
         span = span.counted(key)
     last = front_end.finish()
     return _End(last, front_end.scans, timings.ms, front_end.held_bytes()["usv_recent_slices"], span)
@@ -67,9 +72,10 @@ class LidarFrontEndProcess:
     ``UsvPipeline`` as its front end, ``feed`` (a keyframe unit -> its keyframe) and ``finish`` (the last keyframes),
     with ``keyframes``, ``scans``, ``timings`` and ``held_bytes()`` as ``LidarFrontEnd`` has them."""
 
-    def __init__(self, paths: list[Path], usv: str, cfg: WaterlineConfig, stream: int) -> None:
-        """``stream``: the USV's stream number in the replay's merge order."""
-        self.child = ChildStream(_run, (list(paths), usv, cfg, stream), name=PROCESS_NAME, what="the LiDAR front end")
+    def __init__(self, paths: list[Path], usv: str, cfg: WaterlineConfig, stream: int, *, truth: bool = False) -> None:
+        """``stream``: the USV's stream number in the replay's merge order; ``truth``: also stream the USV's ground
+        truth (the simulated channel's ranges), which the rest of the USV half then does not read."""
+        self.child = ChildStream(_run, (list(paths), usv, cfg, stream, truth), name=PROCESS_NAME, what="the LiDAR front end")
         self.usv = usv
         self.timings = Timings()
         self.keyframes: list[UsvKeyframe] = []
@@ -78,10 +84,10 @@ class LidarFrontEndProcess:
         self._recent_slices_bytes = 0
         self.span = UnitSpan()
 
-    def items(self) -> Iterator[tuple[Key, RawMessage]]:
-        """The keyframe units in order; raises WaterlineError if the child failed."""
+    def items(self) -> Iterator[Item]:
+        """The keyframe units (and truth) in order; raises WaterlineError if the child failed."""
         for item in self.child.items():
-            self.sent += 1
+            self.sent += item[0] == "unit"
             yield item
 
     def feed(self, msg: RawMessage) -> list[UsvKeyframe]:

@@ -9,16 +9,21 @@ would have produced it.
 from __future__ import annotations
 
 import heapq
+import math
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
+from typing import Any
 
-from drivers.replay import ReplaySource, RobotTopics
+from drivers.replay import GroundTruthPose, ReplaySource, RobotTopics
 from drivers.source import RawMessage
 from drivers.topics import split_topic
 from tools.clocks import ClockModel
 from tools.run_loop import RunStats
 
 Key = tuple[float, int]  # (reference time s, the robot's stream number): the replay's merge order
+START: Key = (-math.inf, -1)  # before every unit
+# ("unit", key, RawMessage) | ("truth", key, (robot, GroundTruthPose)): what a child of the replay streams back
+Item = tuple[str, Key, Any]
 Selection = Callable[[str], "Iterable[str] | RobotTopics"]  # a robot's topics to read
 
 
@@ -45,6 +50,25 @@ def keyed_units(
             yield (clocks.to_reference(robot, m.log_time * 1e-9), k), m
 
     yield from heapq.merge(*(stream(r, k) for r, k in streams.items()), key=lambda e: e[0])
+
+
+def keyed_with_truth(
+    src: ReplaySource, clocks: ClockModel, streams: Mapping[str, int], topics: Selection, *, truth: bool
+) -> Iterator[Item]:
+    """``keyed_units`` as ("unit", key, unit) items and, with ``truth``, each ground-truth pose the streams pass as
+    a ("truth", key, (robot, pose)) item keyed by the unit after which it was read (``START`` before the first): a
+    stream is read on to its next unit right after its last one is taken, so that is where one process reading
+    these streams would have learnt the pose. Keys never decrease."""
+    pending: list[tuple[str, GroundTruthPose]] = []
+    if truth:
+        src.truth = lambda robot, pose: pending.append((robot, pose))
+    last = START
+    for key, m in keyed_units(src, clocks, streams, topics):
+        yield from (("truth", last, p) for p in pending)
+        pending.clear()
+        yield "unit", key, m
+        last = key
+    yield from (("truth", last, p) for p in pending)
 
 
 @dataclass(frozen=True, slots=True)

@@ -45,10 +45,9 @@ from protocol.errors import WaterlineError
 from tools.auv_halves import AuvHalves
 from tools.clocks import CLOCK_OFFSETS_METADATA, ClockModel
 from tools.config import WaterlineConfig
-from tools.lidar_process import CHANNELS as LIDAR_CHANNELS
 from tools.lidar_process import LidarFrontEndProcess
 from tools.link import SharedChannel
-from tools.merge_order import Key, keyed_units, robot_streams
+from tools.merge_order import Key, every_topic, keyed_units, robot_streams
 from tools.results_mcap import MessageOut, ResultsMcap, SnapshotPublisher, Snapshots
 from tools.run_loop import Pipeline, run
 from tools.run_outputs import LinkSource, ReplayResult, write_outputs
@@ -155,27 +154,26 @@ def _in_reference_order(
     src: ReplaySource,
     clocks: ClockModel,
     keep: Callable[[RawMessage], bool],
-    halves: AuvHalves | None = None,
-    lidar: LidarFrontEndProcess | None = None,
+    children: Sequence[AuvHalves | LidarFrontEndProcess] = (),
+    usv_topics: tuple[str, Sequence[str]] | None = None,
 ) -> Iterator[RawMessage]:
     """The recordings' units merged on the reference clock (those ``keep`` keeps): each robot's units stay in their
-    own order. With ``halves`` the AUVs' units are the child's: the frames they sent join the merge at the key of
-    the unit that sent them, as units, and the truth their streams passed goes to ``src.truth`` there. With
-    ``lidar`` the USV's front-end topics are that child's: its keyframe units join the merge at the key of the
-    packet that completed each."""
-    streams = {r: k for r, k in robot_streams(src).items() if halves is None or r not in halves.robots}
-    excluded = frozenset() if lidar is None else frozenset(robot_topic(lidar.usv, c) for c in LIDAR_CHANNELS)
+    own order. The children's items join the merge at their keys (tools.merge_order): the AUV halves' frames and
+    the LiDAR front end's keyframes as units, the truth their streams passed to ``src.truth``. The robots a child
+    runs are not read here; with ``usv_topics`` (the USV, its topics left to read here: none, or its received
+    frames) the USV is read for those only."""
+    halves = {r for c in children if isinstance(c, AuvHalves) for r in c.robots}
+    streams = {r: k for r, k in robot_streams(src).items() if r not in halves}
+    if usv_topics is not None and not usv_topics[1]:
+        del streams[usv_topics[0]]
 
-    def topics(robot: str) -> RobotTopics:
-        return RobotTopics(frozenset([robot]), excluded if lidar is not None and robot == lidar.usv else frozenset())
+    def topics(robot: str) -> Iterable[str] | RobotTopics:
+        return usv_topics[1] if usv_topics is not None and robot == usv_topics[0] else every_topic(robot)
 
     merged: list[Iterator[tuple[Key, str, object]]] = [
         ((key, "unit", m) for key, m in keyed_units(src, clocks, streams, topics) if keep(m))
     ]
-    if halves is not None:
-        merged.append((key, kind, payload) for kind, key, payload in halves.items())
-    if lidar is not None:
-        merged.append((key, "unit", m) for key, m in lidar.items())
+    merged += [((key, kind, payload) for kind, key, payload in c.items()) for c in children]
     for _, kind, payload in heapq.merge(*merged, key=lambda e: e[0]):
         if kind != "truth":
             yield cast(RawMessage, payload)
@@ -233,7 +231,7 @@ def run_replay(
         else None
     )
     lidar = (
-        LidarFrontEndProcess(list(paths), usv, cfg, robot_streams(src)[usv])
+        LidarFrontEndProcess(list(paths), usv, cfg, robot_streams(src)[usv], truth=source == "simulated")
         if clocks is not None and cfg.replay.lidar_front_end == "process"
         else None
     )
@@ -262,7 +260,10 @@ def run_replay(
         if clocks is None:
             units = (m for m in src if keep(m))
         else:
-            units = _in_reference_order(src, clocks, keep, halves, lidar)
+            children = [c for c in (halves, lidar) if c is not None]
+            # with the LiDAR front end elsewhere, the USV half reads the USV's received frames only, when it hears them
+            rest = None if lidar is None else (usv, [robot_topic(usv, MODEM_RX)] if source == "recorded" else [])
+            units = _in_reference_order(src, clocks, keep, children, rest)
         reference = None if clocks is None else (lambda m: int(round(clocks.to_reference(m.robot, m.log_time * 1e-9) * 1e9)))
         stats = run(units, pipelines, [snaps] if links is None else [links, snaps], progress=progress, reference_ns=reference)
     except BaseException:
