@@ -17,6 +17,7 @@ from onboard_usv.outputs import read_tum
 from onboard_usv.pipeline import UsvPipeline
 from protocol.errors import WaterlineError
 from tests.helpers.missions import usv_units
+from tools.clocks import CLOCK_OFFSETS_METADATA
 from tools.config import WaterlineConfig
 from tools.live_run import run_usv
 from tools.mission_replay import run_replay
@@ -55,6 +56,32 @@ def test_recorded_frames_replay_as_if_fed_directly(usv_recording: tuple[Path, li
         np.testing.assert_array_equal(res.result.estimate[robot].stamp, tr.stamp)
         np.testing.assert_allclose(res.result.estimate[robot].se2, tr.se2, atol=1e-9)
     assert metrics["auvs"]["auv1"]["keyframes_received"] == len(expected.auv_keyframes["auv1"])
+
+
+def test_a_recording_with_robot_clocks_replays_its_recorded_link_beside_the_lidar_front_end_s_process(
+    usv_recording: tuple[Path, list[RawMessage]], tmp_path: Path
+) -> None:
+    """With ``waterline.clock_offsets`` the LiDAR front end runs in a child process, and the rest of the USV half
+    reads the USV's received frames only: they reach it at their log times among the keyframes, as inline."""
+    path, units = usv_recording
+    clocked = tmp_path / "clocked.mcap"
+    src = ReplaySource([path])
+    with Recorder(
+        clocked, {"usv": "usv", "auv1": "auv"}, src.info.extrinsics, extra_metadata={CLOCK_OFFSETS_METADATA: {"usv": "0.0 0.0"}}
+    ) as rec:
+        for m in units:
+            rec.write(m)
+    outs = {}
+    for mode in ("inline", "process"):
+        cfg = WaterlineConfig()
+        cfg = cfg.model_copy(update={"replay": cfg.replay.model_copy(update={"lidar_front_end": mode})})
+        outs[mode] = run_replay([clocked], tmp_path / mode, cfg)
+    inline, process = outs["inline"].result, outs["process"].result
+    assert outs["process"].metrics["link_source"] == "recorded" and sum(inline.chains.messages.values()) > 0
+    assert process.chains.messages == inline.chains.messages and process.frames == inline.frames
+    assert [k.stamp for k in process.usv_keyframes] == [k.stamp for k in inline.usv_keyframes] and process.scans == inline.scans
+    for robot, tr in inline.estimate.items():
+        np.testing.assert_allclose(process.estimate[robot].se2, tr.se2, atol=1e-6)
 
 
 def test_simulated_link_ignores_recorded_frames(usv_recording: tuple[Path, list[RawMessage]], tmp_path: Path) -> None:
