@@ -59,7 +59,12 @@ class LidarOdometryConfig(RenamedKeys):
     min_motion_m: float = Field(0.1, ge=0.0, description="KISS-ICP adaptive_threshold.min_motion_th (m).")
     max_num_iterations: int = Field(500, ge=1, description="KISS-ICP registration.max_num_iterations.")
     convergence_criterion: float = Field(1e-4, gt=0.0, description="KISS-ICP registration.convergence_criterion.")
-    max_num_threads: int = Field(0, ge=0, description="KISS-ICP registration.max_num_threads (0 = all cores).")
+    max_num_threads: int = Field(
+        0,
+        ge=0,
+        description="KISS-ICP registration.max_num_threads (0 = all cores; one in a replay's LiDAR front-end process, "
+        "beside the replay's other processes).",
+    )
     static_confirm_s: float = Field(
         10.0,
         ge=0.0,

@@ -162,3 +162,12 @@ def test_a_failing_lidar_front_end_is_a_clear_error(tmp_path: Path) -> None:
     finally:
         child.close()
     assert not child.child.process.is_alive()
+
+
+def test_the_lidar_front_end_s_process_runs_kiss_icp_on_one_thread_unless_told() -> None:
+    from onboard_usv.config import UsvConfig
+    from tools.lidar_process import _one_thread
+
+    assert _one_thread(UsvConfig()).odometry.max_num_threads == 1  # the default, every core
+    told = UsvConfig().model_copy(update={"odometry": UsvConfig().odometry.model_copy(update={"max_num_threads": 2})})
+    assert _one_thread(told) is told

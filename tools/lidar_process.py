@@ -22,6 +22,7 @@ from pathlib import Path
 from drivers.replay import ReplaySource
 from drivers.source import RawMessage
 from drivers.topics import GROUND_TRUTH, IMU_RAW, VELODYNE_PACKETS, robot_topic
+from onboard_usv.config import UsvConfig
 from onboard_usv.lidar_frontend import LidarFrontEnd, UsvKeyframe, keyframe_bytes
 from protocol.timings import Timings
 from tools.child_stream import ChildStream, Emit
@@ -52,7 +53,7 @@ def _run(emit: Emit, paths: list[Path], usv: str, cfg: WaterlineConfig, stream: 
     src = ReplaySource(paths, follow_s=cfg.replay.follow_s)
     clocks = ClockModel.from_files(src.files)
     timings = Timings()
-    front_end = LidarFrontEnd(usv, src.info, cfg.usv, timings)
+    front_end = LidarFrontEnd(usv, src.info, _one_thread(cfg.usv), timings)
     topics = [robot_topic(usv, c) for c in (*CHANNELS, *((GROUND_TRUTH,) if truth else ()))]
     out_topic = robot_topic(usv, KEYFRAMES)
     span = UnitSpan()
@@ -65,6 +66,14 @@ def _run(emit: Emit, paths: list[Path], usv: str, cfg: WaterlineConfig, stream: 
         span = span.counted(key)
     last = front_end.finish()
     return _End(last, front_end.scans, timings.ms, front_end.held_bytes()["usv_recent_slices"], span)
+
+
+def _one_thread(cfg: UsvConfig) -> UsvConfig:
+    """KISS-ICP on one thread where the config leaves it every core: the replay's other processes (the rest of
+    the USV half, the AUV halves) hold the other cores, and threads of its own would only contend with them."""
+    if cfg.odometry.max_num_threads != 0:
+        return cfg
+    return cfg.model_copy(update={"odometry": cfg.odometry.model_copy(update={"max_num_threads": 1})})
 
 
 class LidarFrontEndProcess:
