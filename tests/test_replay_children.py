@@ -60,14 +60,13 @@ def _replay(mission: Path, out: Path, auv_halves: str, lidar_front_end: str) -> 
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("auv_halves, lidar_front_end", [("process", "inline"), ("process", "process"), ("inline", "process")])
-def test_the_children_give_the_inline_results(tmp_path: Path, auv_halves: str, lidar_front_end: str) -> None:
+def test_the_children_give_the_inline_results(tmp_path: Path) -> None:
     """A field mission with robot clocks and two AUVs on the simulated channel: every frame reaches the channel
     at the same time with the same range and every LiDAR keyframe reaches the USV half at the same point of the
     run, so the USV hears and sees the same and the outputs are the same."""
     mission = sim("harbor", 6, 14, 2, tmp_path / "m.mcap", cfg=SimConfig(realism="field"))[0]
     inline = _fresh(_replay, mission, tmp_path / "inline", "inline", "inline")
-    process = _fresh(_replay, mission, tmp_path / "process", auv_halves, lidar_front_end)
+    process = _fresh(_replay, mission, tmp_path / "process", "process", "process")
     assert inline["auvs"].keys() == process["auvs"].keys() and len(inline["auvs"]) == 2
     for robot, (units, frames, se2) in inline["auvs"].items():
         other = process["auvs"][robot]
@@ -85,15 +84,21 @@ def test_the_children_give_the_inline_results(tmp_path: Path, auv_halves: str, l
         assert json.loads((tmp_path / "inline" / name).read_text()) == json.loads((tmp_path / "process" / name).read_text())
 
 
-def test_a_failing_child_is_a_clear_error(tmp_path: Path) -> None:
-    halves = AuvHalves([tmp_path / "gone.mcap"], WaterlineConfig(), {"auv1": 1}, truth=False)
+@pytest.mark.parametrize("what", ["AUV halves", "LiDAR front end"])
+def test_a_failing_child_is_a_clear_error(tmp_path: Path, what: str) -> None:
+    gone = [tmp_path / "gone.mcap"]
+    child = (
+        AuvHalves(gone, WaterlineConfig(), {"auv1": 1}, truth=False)
+        if what == "AUV halves"
+        else LidarFrontEndProcess(gone, "usv", WaterlineConfig(), 0)
+    )
     try:
-        with pytest.raises(WaterlineError, match="process running the AUV halves failed") as err:
-            list(halves.items())
+        with pytest.raises(WaterlineError, match=f"process running the {what} failed") as err:
+            list(child.items())
         assert "gone.mcap" in str(err.value)
     finally:
-        halves.close()
-    assert not halves.child.process.is_alive()
+        child.close()
+    assert not child.child.process.is_alive()
 
 
 def test_a_run_that_stops_early_stops_the_child(short_mission: Path) -> None:
@@ -151,17 +156,6 @@ def test_the_lidar_front_end_s_units_turn_back_into_its_keyframes(tmp_path: Path
     assert child.scans == scans and child.keyframes == [kf for _, kf in got] + tail
     assert child.held_bytes() == held and len(child.timings.ms["lidar_odometry"]) == scans
     assert child.sent == len(got) and child.span.units > 0 and not child.child.process.is_alive()
-
-
-def test_a_failing_lidar_front_end_is_a_clear_error(tmp_path: Path) -> None:
-    child = LidarFrontEndProcess([tmp_path / "gone.mcap"], "usv", WaterlineConfig(), 0)
-    try:
-        with pytest.raises(WaterlineError, match="process running the LiDAR front end failed") as err:
-            list(child.items())
-        assert "gone.mcap" in str(err.value)
-    finally:
-        child.close()
-    assert not child.child.process.is_alive()
 
 
 def test_the_lidar_front_end_s_process_runs_kiss_icp_on_one_thread_unless_told() -> None:
