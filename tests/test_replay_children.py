@@ -144,6 +144,8 @@ def test_the_lidar_front_end_s_units_turn_back_into_its_keyframes(tmp_path: Path
     made, last, scans, held = _fresh(_front_end_inline, mission, stream)
     child = LidarFrontEndProcess([mission], "usv", _config("inline", "inline"), stream)
     try:
+        with pytest.raises(WaterlineError, match="not sent its last keyframe unit"):
+            child.finish()  # the end comes after every unit
         got = [(key, kf) for kind, key, m in child.items() if kind == "unit" for kf in child.feed(m)]
         tail = child.finish()
     finally:

@@ -24,6 +24,7 @@ from drivers.source import RawMessage
 from drivers.topics import GROUND_TRUTH, IMU_RAW, VELODYNE_PACKETS, robot_topic
 from onboard_usv.config import UsvConfig
 from onboard_usv.lidar_frontend import LidarFrontEnd, UsvKeyframe, keyframe_bytes
+from protocol.errors import WaterlineError
 from protocol.timings import Timings
 from tools.child_stream import ChildStream, Emit
 from tools.clocks import ClockModel
@@ -109,8 +110,7 @@ class LidarFrontEndProcess:
     def finish(self) -> list[UsvKeyframe]:
         """The keyframes of the packets the child had buffered at the end (after every keyframe unit)."""
         if not self.child.done:
-            for _ in self.items():  # a run that stopped before the end: nothing more reaches the USV half
-                pass
+            raise WaterlineError("the LiDAR front end's process has not sent its last keyframe unit yet")
         end: _End = self.child.result
         self.scans, self._recent_slices_bytes, self.span = end.scans, end.recent_slices_bytes, end.span
         for stage, ms in end.timings_ms.items():
