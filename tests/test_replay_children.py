@@ -167,3 +167,42 @@ def test_the_lidar_front_end_s_process_runs_kiss_icp_on_one_thread_unless_told()
     assert _one_thread(UsvConfig()).odometry.max_num_threads == 1  # the default, every core
     told = UsvConfig().model_copy(update={"odometry": UsvConfig().odometry.model_copy(update={"max_num_threads": 2})})
     assert _one_thread(told) is told
+
+
+def test_a_child_whose_replay_is_killed_outright_ends(tmp_path: Path) -> None:
+    """A replay killed with SIGKILL runs no clean-up; its child, its queue full, finds it gone and ends."""
+    import os
+    import subprocess
+    import sys
+    import time
+
+    script = (
+        "from tests.helpers.endless_work import endless\n"
+        "from tools.child_stream import ChildStream\n"
+        "if __name__ == '__main__':\n"
+        "    c = ChildStream(endless, (), name='endless', what='endless work')\n"
+        "    print(c.process.pid, flush=True)\n"
+        "    import time; time.sleep(60)\n"
+    )
+    path = tmp_path / "starter.py"
+    path.write_text(script)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path.cwd()), os.environ.get("PYTHONPATH", "")])}
+    starter = subprocess.Popen([sys.executable, str(path)], stdout=subprocess.PIPE, text=True, env=env, cwd=Path.cwd())
+    try:
+        assert starter.stdout is not None
+        child = int(starter.stdout.readline())
+        time.sleep(2.0)  # the child fills its queue and waits
+        assert Path(f"/proc/{child}").exists()
+        starter.kill()
+        starter.wait()
+        deadline = time.monotonic() + 20.0
+        while Path(f"/proc/{child}").exists() and time.monotonic() < deadline:
+            time.sleep(0.2)
+            try:  # reap it if it became ours (it is init's once orphaned)
+                os.waitpid(child, os.WNOHANG)
+            except ChildProcessError:
+                pass
+        state = Path(f"/proc/{child}/status").read_text() if Path(f"/proc/{child}").exists() else ""
+        assert not state or "State:\tZ" in state, state
+    finally:
+        starter.kill()

@@ -13,10 +13,11 @@ from __future__ import annotations
 import logging
 import logging.handlers
 import multiprocessing
+import os
 import time
 import traceback
 from collections.abc import Callable, Iterator
-from queue import Empty
+from queue import Empty, Full
 from typing import Any
 
 from protocol.errors import WaterlineError
@@ -35,8 +36,26 @@ class _LogToParent(logging.handlers.QueueHandler):
         self.queue.put(("log", record))
 
 
+class _Orphaned(Exception):
+    """The process that started this child is gone (killed): nobody reads its queue any more."""
+
+
+def _send(queue: Any, msg: tuple[str, Any], parent: int) -> None:
+    """Put ``msg`` on the queue, waiting while it is full, unless the parent is gone (then ``_Orphaned``)."""
+    while True:
+        if os.getppid() != parent:
+            raise _Orphaned
+        try:
+            queue.put(msg, timeout=_POLL_S)
+            return
+        except Full:
+            continue
+
+
 def _child(work: Callable[..., Any], args: tuple[Any, ...], log_level: int, queue: Any) -> None:
-    """The child's whole run: ``work``'s items in batches, then ("done", its result) or ("error", traceback)."""
+    """The child's whole run: ``work``'s items in batches, then ("done", its result) or ("error", traceback). It
+    ends as soon as it finds its parent gone (a replay killed outright runs no clean-up of its own)."""
+    parent = os.getppid()
     root = logging.getLogger()
     root.handlers[:] = [_LogToParent(queue)]
     root.setLevel(log_level)
@@ -50,15 +69,20 @@ def _child(work: Callable[..., Any], args: tuple[Any, ...], log_level: int, queu
             opened = now
         batch.append(item)
         if len(batch) >= _BATCH or now - opened >= _BATCH_S:
-            queue.put(("items", batch[:]))
+            _send(queue, ("items", batch[:]), parent)
             batch.clear()
 
     try:
         result = work(emit, *args)
-        queue.put(("items", batch))
-        queue.put(("done", result))
+        _send(queue, ("items", batch), parent)
+        _send(queue, ("done", result), parent)
+    except _Orphaned:
+        return
     except BaseException:  # noqa: BLE001 - the parent reports it; the child has no one else to tell
-        queue.put(("error", traceback.format_exc()))
+        try:
+            _send(queue, ("error", traceback.format_exc()), parent)
+        except _Orphaned:
+            return
 
 
 class ChildStream:
