@@ -169,15 +169,17 @@ def test_the_lidar_front_end_s_process_runs_kiss_icp_on_one_thread_unless_told()
     assert _one_thread(told) is told
 
 
-def test_a_child_whose_replay_is_killed_outright_ends(tmp_path: Path) -> None:
-    """A replay killed with SIGKILL runs no clean-up; its child, its queue full, finds it gone and ends."""
+@pytest.mark.parametrize("work", ["endless", "endless_logging"])
+def test_a_child_whose_replay_is_killed_outright_ends(tmp_path: Path, work: str) -> None:
+    """A replay killed with SIGKILL runs no clean-up; its child, its queue full of items or of log records, finds
+    it gone and ends."""
     import os
     import subprocess
     import sys
     import time
 
     script = (
-        "from tests.helpers.endless_work import endless\n"
+        f"from tests.helpers.endless_work import {work} as endless\n"
         "from tools.child_stream import ChildStream\n"
         "if __name__ == '__main__':\n"
         "    c = ChildStream(endless, (), name='endless', what='endless work')\n"

@@ -29,15 +29,9 @@ _QUEUE_BATCHES = 64  # batches the child may run ahead of the parent
 _POLL_S = 1.0  # how often a parent waiting for a batch checks that the child is alive
 
 
-class _LogToParent(logging.handlers.QueueHandler):
-    """Each record, made picklable (its message formatted), onto the child's queue as a ("log", record) item."""
-
-    def enqueue(self, record: logging.LogRecord) -> None:
-        self.queue.put(("log", record))
-
-
-class _Orphaned(Exception):
-    """The process that started this child is gone (killed): nobody reads its queue any more."""
+class _Orphaned(BaseException):
+    """The process that started this child is gone (killed): nobody reads its queue any more. A ``BaseException``,
+    as ``SystemExit`` is, so that it ends the child from wherever it is found (a log handler's errors are caught)."""
 
 
 def _send(queue: Any, msg: tuple[str, Any], parent: int) -> None:
@@ -52,12 +46,24 @@ def _send(queue: Any, msg: tuple[str, Any], parent: int) -> None:
             continue
 
 
+class _LogToParent(logging.handlers.QueueHandler):
+    """Each record, made picklable (its message formatted), onto the child's queue as a ("log", record) item,
+    through ``_send``: a child that logs while its queue is full still finds its parent gone."""
+
+    def __init__(self, queue: Any, parent: int) -> None:
+        super().__init__(queue)
+        self.parent = parent
+
+    def enqueue(self, record: logging.LogRecord) -> None:
+        _send(self.queue, ("log", record), self.parent)
+
+
 def _child(work: Callable[..., Any], args: tuple[Any, ...], log_level: int, queue: Any) -> None:
     """The child's whole run: ``work``'s items in batches, then ("done", its result) or ("error", traceback). It
     ends as soon as it finds its parent gone (a replay killed outright runs no clean-up of its own)."""
     parent = os.getppid()
     root = logging.getLogger()
-    root.handlers[:] = [_LogToParent(queue)]
+    root.handlers[:] = [_LogToParent(queue, parent)]
     root.setLevel(log_level)
     batch: list[Any] = []
     opened = 0.0  # when the batch's first item came
