@@ -8,8 +8,8 @@ the attitude advances by its rates and the world velocity turns about the vertic
 velocity and angular rate. Roll and pitch wobble do not turn the velocity. With bottom lock this differs from
 a constant world velocity only by the turn; without lock it keeps the vehicle on its turn instead of
 sending it straight. The DVL measurement is ``v_dvl = R_dvl^T (R(rpy)^T v_world + omega_body x
-r_dvl)``; its Jacobian and the motion model's (numerical, central differences) couple heading uncertainty
-into the position.
+r_dvl)``; its Jacobian (numerical, central differences) and the motion model's (closed form, as is the
+attitude-and-rates measurement's) couple heading uncertainty into the position.
 
 The AUV's own frame starts at its first pose: x and y at the origin, z at the first depth reading (the depth
 sensor fixes z outright, as the first attitude fixes the attitude).
@@ -38,7 +38,6 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from filterpy.common import Q_continuous_white_noise
 from filterpy.kalman import ExtendedKalmanFilter
 from numpy.typing import ArrayLike
 from scipy.spatial.transform import Rotation
@@ -49,6 +48,7 @@ from protocol.geometry import Extrinsic, FloatArray, wrap_angle
 
 POS, VEL, ATT, RATE = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12)
 _XY_YAW = [0, 1, 8]
+_POS_AXES, _ATT_AXES = np.arange(0, 3), np.arange(6, 9)  # each followed by its rate, three indexes on
 
 
 def body_rates(att: ArrayLike, euler_rates: ArrayLike) -> FloatArray:
@@ -84,6 +84,19 @@ def _jacobian(h: Measurement, x: FloatArray, eps: float = 1e-6) -> FloatArray:
     return (y[: x.size] - y[x.size :]).T / (2 * eps)
 
 
+def body_rates_jacobian(att: FloatArray, euler_rates: FloatArray) -> FloatArray:
+    """(3, 6) derivative of ``body_rates`` by (roll, pitch, yaw, roll rate, pitch rate, yaw rate) at one state."""
+    sr, cr, sp, cp = math.sin(att[0]), math.cos(att[0]), math.sin(att[1]), math.cos(att[1])
+    _, dp, dy = euler_rates
+    return np.array(
+        [
+            [0.0, -cp * dy, 0.0, 1.0, 0.0, -sp],
+            [-sr * dp + cr * cp * dy, -sr * sp * dy, 0.0, 0.0, cr, sr * cp],
+            [-cr * dp - sr * cp * dy, -cr * sp * dy, 0.0, 0.0, -sr, cr * cp],
+        ]
+    )
+
+
 def _propagate(x: FloatArray, dt: float) -> FloatArray:
     """The motion model over dt on (n, 12) states: attitude by its rates, velocity turning with the heading."""
     out = x.copy()
@@ -93,6 +106,33 @@ def _propagate(x: FloatArray, dt: float) -> FloatArray:
     out[:, 3], out[:, 4] = c * x[:, 3] - s * x[:, 4], s * x[:, 3] + c * x[:, 4]
     out[:, POS] = x[:, POS] + 0.5 * (x[:, VEL] + out[:, VEL]) * dt
     return out
+
+
+def _propagate_jacobian(x: FloatArray, dt: float) -> FloatArray:
+    """(12, 12) derivative of ``_propagate`` by the state, at the state ``x`` (12,)."""
+    f = np.eye(12)
+    f[ATT, RATE] = np.eye(3) * dt
+    c, s = math.cos(x[11] * dt), math.sin(x[11] * dt)
+    turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    d_turn = np.array([-s * x[3] - c * x[4], c * x[3] - s * x[4], 0.0]) * dt  # the turned velocity by the yaw rate
+    f[VEL, VEL] = turn
+    f[VEL, 11] = d_turn
+    f[POS, VEL] = 0.5 * dt * (np.eye(3) + turn)
+    f[POS, 11] = 0.5 * dt * d_turn
+    return f
+
+
+def white_noise_q(dt: float, accel_noise: float, angular_accel_noise: float) -> FloatArray:
+    """(12, 12) process noise of white acceleration (position, velocity) and white angular acceleration (attitude,
+    rates) over ``dt`` s, each axis's (value, rate) pair the continuous white-noise model's
+    ``q [[dt^3/3, dt^2/2], [dt^2/2, dt]]``."""
+    q = np.zeros((12, 12))
+    for values, density in ((_POS_AXES, accel_noise**2), (_ATT_AXES, angular_accel_noise**2)):
+        rates = values + 3
+        q[values, values] = density * dt**3 / 3.0
+        q[values, rates] = q[rates, values] = density * dt**2 / 2.0
+        q[rates, rates] = density * dt
+    return q
 
 
 @dataclass(slots=True)
@@ -200,13 +240,10 @@ class AuvEkf:
         dt = float(t) - self._t
         if not dt > 0.0:
             return
-        f, c = self._f, self.cfg
-        q = np.zeros((12, 12))
-        q[:6, :6] = Q_continuous_white_noise(2, dt, c.accel_noise**2, block_size=3, order_by_dim=False)
-        q[6:, 6:] = Q_continuous_white_noise(2, dt, c.angular_accel_noise**2, block_size=3, order_by_dim=False)
-        F = _jacobian(lambda xs: _propagate(xs, dt), f.x)
+        f = self._f
+        F = _propagate_jacobian(f.x.reshape(-1), dt)
         f.x = _propagate(f.x.reshape(1, -1), dt).reshape(-1, 1)
-        f.P = F @ f.P @ F.T + q
+        f.P = F @ f.P @ F.T + white_noise_q(dt, self.cfg.accel_noise, self.cfg.angular_accel_noise)
         self._wrap()
         self._t = float(t)
         self.stats.predictions += 1
@@ -301,14 +338,19 @@ class AuvEkf:
             self._f.P[ATT, ATT] = np.diag([c.roll_pitch_noise_rad**2] * 2 + [c.yaw_noise_rad**2])
             self._attitude_known = True
         att_var = [c.roll_pitch_noise_rad**2] * 2 + [c.yaw_noise_rad**2]
+        hj = np.zeros((3 if w is None else 6, 12))
+        hj[:3, ATT] = np.eye(3)
         if w is None:
-            self._update(att, lambda x: x[:, ATT], np.diag(att_var), angles=slice(0, 3))
+            self._update(att, lambda x: x[:, ATT], np.diag(att_var), angles=slice(0, 3), hj=hj)
         else:
+            x = self._x()
+            hj[3:, 6:] = body_rates_jacobian(x[ATT], x[RATE])
             self._update(
                 np.concatenate([att, w]),
                 lambda x: np.concatenate([x[:, ATT], body_rates(x[:, ATT], x[:, RATE])], axis=1),
                 np.diag(att_var + [c.rate_noise_radps**2] * 3),
                 angles=slice(0, 3),
+                hj=hj,
             )
         self.stats.attitude_updates += 1
         return True

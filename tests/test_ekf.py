@@ -179,3 +179,23 @@ def test_ned_to_enu_attitude() -> None:
     r, p, y, w = attitude_ned_to_enu(0.1, 0.2, 0.0, [0.01, 0.02, 0.03])
     assert (r, p) == (0.1, -0.2) and y == pytest.approx(math.pi / 2) and w.tolist() == [0.01, -0.02, -0.03]
     assert attitude_ned_to_enu(0.0, 0.0, math.pi / 2)[2] == pytest.approx(0.0)  # heading east
+
+
+def test_the_closed_form_jacobians_and_process_noise_match_numerical_ones_and_filterpy_s() -> None:
+    from filterpy.common import Q_continuous_white_noise
+
+    from onboard_auv.ekf import _jacobian, _propagate, _propagate_jacobian, body_rates_jacobian, white_noise_q
+
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        x = rng.normal(size=12) * np.r_[[20.0] * 3, [1.5] * 3, [0.6, 0.6, 3.0], [0.4] * 3]
+        dt = float(rng.uniform(0.001, 0.5))
+        numerical = _jacobian(lambda xs, dt=dt: _propagate(xs, dt), x.reshape(-1, 1))
+        np.testing.assert_allclose(_propagate_jacobian(x, dt), numerical, atol=1e-8)
+        numerical = _jacobian(lambda xs: body_rates(xs[:, 6:9], xs[:, 9:12]), x.reshape(-1, 1))[:, 6:]
+        np.testing.assert_allclose(body_rates_jacobian(x[6:9], x[9:12]), numerical, atol=1e-8)
+        a, w = rng.uniform(0.01, 1.0, size=2)
+        expected = np.zeros((12, 12))
+        expected[:6, :6] = Q_continuous_white_noise(2, dt, a**2, block_size=3, order_by_dim=False)
+        expected[6:, 6:] = Q_continuous_white_noise(2, dt, w**2, block_size=3, order_by_dim=False)
+        np.testing.assert_allclose(white_noise_q(dt, a, w), expected, rtol=1e-12, atol=0)
