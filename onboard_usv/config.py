@@ -108,7 +108,14 @@ class UsvConfig(BaseModel):
         description="Live (usv run): keyframes and modem frames waiting for loop closure and the graph, which run in "
         "their own thread; when full, the LiDAR front end waits (counted in metrics timings backend_queue_waits).",
     )
-    velodyne_batch: int = Field(32, ge=1, description="VLP packets decoded together (vectorised); 32 packets are ~21 ms of data.")
+    velodyne_batch: int = Field(
+        128,
+        ge=1,
+        le=1507,
+        description="VLP packets decoded together (vectorised); 128 packets are ~85 ms of data (a revolution is "
+        "~151): decoding and assembling 40 s of the 300 s bridge mission's packets took 1.41 s in batches of 128, "
+        "1.91 s in batches of 32; a revolution waits at most this long more before its odometry.",
+    )
     lidar_preprocess: LidarPreprocessConfig = Field(default_factory=LidarPreprocessConfig)
     odometry: LidarOdometryConfig = Field(default_factory=LidarOdometryConfig)
     keyframes: KeyframeConfig = Field(default_factory=KeyframeConfig)
