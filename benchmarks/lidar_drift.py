@@ -2,8 +2,10 @@
 
 Each mission's USV topics run through :class:`onboard_usv.lidar_frontend.LidarFrontEnd` exactly as in a replay
 (no loop closure, no graph); the keyframes' odometry poses are compared with ground truth after one SE(2) fit:
-RMSE and final error (m), and the largest per-keyframe step error (m) that a moving boat's drag shows up as.
-Each ``--static-confirm-s`` value is one run (0 = every point in the map, as plain KISS-ICP).
+RMSE and final error (m), and the largest per-keyframe step error (m) that a moving boat's drag shows up as; and
+its cost: the CPU time of the whole front end (reading the file included) and KISS-ICP's share (the
+``lidar_odometry`` stage), KISS-ICP on one thread as in a replay's LiDAR front-end process. Each
+``--static-confirm-s`` value is one run (0 = every point in the map, as plain KISS-ICP).
 
     python -m benchmarks.lidar_drift MISSION.mcap [...] [--static-confirm-s 0 10]
 """
@@ -12,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,6 +28,7 @@ from protocol.geometry import se2_between, transform_points_2d
 from protocol.timings import Timings
 from tools.config import WaterlineConfig
 from tools.evaluate import error_stats, fit_se2, truth_at
+from tools.lidar_process import _one_thread
 
 
 @dataclass(frozen=True)
@@ -35,6 +39,8 @@ class DriftRow:
     rmse_m: float
     final_m: float
     worst_step_m: float
+    cpu_s: float  # the whole front end's process time
+    odometry_s: float  # of which the lidar_odometry stage
 
 
 def front_end_drift(mission: Path, cfg: WaterlineConfig) -> DriftRow:
@@ -42,10 +48,13 @@ def front_end_drift(mission: Path, cfg: WaterlineConfig) -> DriftRow:
     src = ReplaySource([mission])
     usv = src.info.robots("usv")[0]
     src.topics = [robot_topic(usv, VELODYNE_PACKETS), robot_topic(usv, IMU_RAW)]
-    front = LidarFrontEnd(usv, src.info, cfg.usv, Timings())
+    timings = Timings()
+    cpu0 = time.process_time()
+    front = LidarFrontEnd(usv, src.info, _one_thread(cfg.usv), timings)
     for msg in src:
         front.feed(msg)
     keyframes = front.keyframes + front.finish()
+    cpu_s = time.process_time() - cpu0
     est = np.array([k.odom for k in keyframes])
     true = truth_at(src.ground_truth(usv), np.array([k.stamp for k in keyframes]))
     stats = error_stats(transform_points_2d(fit_se2(est[:, :2], true[:, :2]), est[:, :2]), true[:, :2])
@@ -55,7 +64,14 @@ def front_end_drift(mission: Path, cfg: WaterlineConfig) -> DriftRow:
         for (e0, t0), (e1, t1) in zip(poses[:-1], poses[1:], strict=True)
     ]
     return DriftRow(
-        mission.stem, cfg.usv.odometry.static_confirm_s, len(keyframes), stats.rmse, stats.final, float(max(steps, default=0.0))
+        mission.stem,
+        cfg.usv.odometry.static_confirm_s,
+        len(keyframes),
+        stats.rmse,
+        stats.final,
+        float(max(steps, default=0.0)),
+        cpu_s,
+        sum(timings.ms.get("lidar_odometry", [])) / 1e3,
     )
 
 
@@ -64,8 +80,8 @@ def main() -> None:
     ap.add_argument("missions", nargs="+", type=Path)
     ap.add_argument("--static-confirm-s", type=float, nargs="+", default=[0.0, 10.0])
     args = ap.parse_args()
-    print("| mission | static_confirm_s | keyframes | RMSE (m) | final (m) | worst step (m) |")
-    print("| --- | --- | --- | --- | --- | --- |")
+    print("| mission | static_confirm_s | keyframes | RMSE (m) | final (m) | worst step (m) | CPU (s) | KISS-ICP (s) |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for mission in args.missions:
         for confirm in args.static_confirm_s:
             cfg = WaterlineConfig()
@@ -74,7 +90,7 @@ def main() -> None:
             r = front_end_drift(mission, cfg)
             print(
                 f"| {r.mission} | {r.static_confirm_s:g} | {r.keyframes} | {r.rmse_m:.2f} | {r.final_m:.2f} | "
-                f"{r.worst_step_m:.2f} |",
+                f"{r.worst_step_m:.2f} | {r.cpu_s:.1f} | {r.odometry_s:.1f} |",
                 flush=True,
             )
     print(f"\nprinted on: {machine()}")
