@@ -319,6 +319,55 @@ def branch_and_bound(problem: SearchProblem, batch_size: int, separation: Separa
     return SearchResult(_pose(problem, rot, tx, ty), best / problem.max_score, best, scored, second / problem.max_score)
 
 
+class _Frontier:
+    """The open nodes of a best-first search: a few blocks, each sorted by bound (highest first), a new block merged
+    with the last while that is at most twice its size (so there are about log2(nodes) blocks). The best nodes are a
+    prefix of each block: taking them costs a look at each block's first few, not the frontier's size."""
+
+    def __init__(self) -> None:
+        self._blocks: list[tuple[IntArray, NDArray[np.int32]]] = []  # unexpanded nodes, bounds (descending)
+        self._dropped: list[tuple[IntArray, NDArray[np.int32]]] = []  # found at or below the best while merging
+
+    def push(self, nodes: IntArray, bound: NDArray[np.int32], best: int) -> None:
+        """Add nodes; ``best`` is the best leaf so far (what a merge finds not above it is never expanded)."""
+        while self._blocks and len(self._blocks[-1][1]) <= 2 * len(bound):
+            last_nodes, last_bound = self._blocks.pop()
+            nodes, bound = np.concatenate((last_nodes, nodes)), np.concatenate((last_bound, bound))
+            dead = bound <= best
+            if dead.any():
+                self._dropped.append((nodes[dead], bound[dead]))
+                nodes, bound = nodes[~dead], bound[~dead]
+        if len(bound):
+            order = np.argsort(-bound, kind="stable")
+            self._blocks.append((nodes[order], bound[order]))
+
+    def take(self, count: int, above: int) -> IntArray:
+        """The ``count`` nodes of highest bound above ``above`` (fewer if fewer are)."""
+        heads = [b[:count] for _, b in self._blocks]
+        if not heads:
+            return np.zeros((0, 4), np.int64)
+        bound = np.concatenate(heads)
+        chosen = bound > above
+        if np.count_nonzero(chosen) > count:
+            chosen = np.zeros(len(bound), bool)
+            chosen[np.argpartition(-bound, count - 1)[:count]] = True
+        taken: list[IntArray] = []
+        blocks: list[tuple[IntArray, NDArray[np.int32]]] = []
+        at = 0
+        for (nodes, b), head in zip(self._blocks, heads, strict=True):
+            n = int(np.count_nonzero(chosen[at : at + len(head)]))  # a prefix of the block (it is sorted)
+            at += len(head)
+            taken.append(nodes[:n])
+            if n < len(b):
+                blocks.append((nodes[n:], b[n:]))
+        self._blocks = blocks
+        return np.concatenate(taken)
+
+    def unexpanded(self) -> list[tuple[IntArray, NDArray[np.int32]]]:
+        """Every node never taken, with its bound."""
+        return self._dropped + self._blocks
+
+
 def _search(
     problem: SearchProblem,
     flat: NDArray[np.int32],
@@ -332,40 +381,33 @@ def _search(
 ) -> tuple[int, IntArray, int, list[tuple[IntArray, NDArray[np.int32]]]]:
     """Best-first search from `nodes` for the best leaf scoring more than `best` (separated from `away_from`'s
     node when given): (its score, the leaf, nodes scored, the leaves and pruned nodes whose bound reached
-    `keep_ratio` of the final best; nothing is kept when `keep_ratio` is 0)."""
+    `keep_ratio` of the final best; nothing is kept when `keep_ratio` is 0). Each step expands the `batch_size`
+    open nodes of highest bound above the best leaf so far."""
     best_node = np.array([0, 0, problem.t_lo[0], problem.t_lo[1]])
     scored = len(bound)
-    kept: list[tuple[IntArray, NDArray[np.int32]]] = []
-    while True:
-        alive = bound > best
-        if keep_ratio > 0.0 and not alive.all():
-            gone = ~alive & (bound >= keep_ratio * best)
-            kept.append((nodes[gone], bound[gone]))
-        nodes, bound = nodes[alive], bound[alive]
-        if len(bound) == 0:
-            break
-        pick = np.zeros(len(bound), bool)
-        pick[np.argpartition(-bound, batch_size)[:batch_size] if len(bound) > batch_size else slice(None)] = True
-        children = _children(problem, nodes[pick], steps)
+    frontier = _Frontier()
+    frontier.push(nodes, bound, best)
+    leaves: list[tuple[IntArray, NDArray[np.int32]]] = []  # every leaf scored (with keep_ratio)
+    while len(picked := frontier.take(batch_size, best)):
+        children = _children(problem, picked, steps)
         if away_from is not None:
             children = children[~_within(problem, children, *away_from)]
         c_bound = _bounds(problem, flat, children)
         scored += len(c_bound)
         leaf = children[:, 0] == 0
         if keep_ratio > 0.0:
-            kept.append((children[leaf], c_bound[leaf]))
+            leaves.append((children[leaf], c_bound[leaf]))
         if leaf.any():
             i = int(np.argmax(np.where(leaf, c_bound, -1)))
             if c_bound[i] > best:
                 best, best_node = int(c_bound[i]), children[i]
-        inner = ~leaf
-        nodes = np.concatenate((nodes[~pick], children[inner]))
-        bound = np.concatenate((bound[~pick], c_bound[inner]))
-    if keep_ratio > 0.0:
-        low = keep_ratio * best
-        kept = [(n[b >= low], b[b >= low]) for n, b in kept]
-    kept.append((np.zeros((0, 4), np.int64), np.zeros(0, np.int32)))
-    return best, best_node, scored, kept
+        frontier.push(children[~leaf], c_bound[~leaf], best)
+    none = (np.zeros((0, 4), np.int64), np.zeros(0, np.int32))
+    if keep_ratio == 0.0:
+        return best, best_node, scored, [none]
+    nodes, bound = (np.concatenate(k) for k in zip(*leaves, *frontier.unexpanded(), none, strict=True))
+    low = bound >= keep_ratio * best
+    return best, best_node, scored, [(nodes[low], bound[low])]
 
 
 def _within(problem: SearchProblem, nodes: IntArray, centre: IntArray, separation: Separation) -> NDArray[np.bool_]:

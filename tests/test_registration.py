@@ -337,3 +337,25 @@ def test_guided_registrations_have_their_own_overlap_gate():
     guided = register(case.source, case.target, guided_gate, initial_guess=guess)
     assert guided.success and guided.overlap == pytest.approx(free.overlap, abs=0.02)
     assert not register(case.source, case.target, guided_gate).success  # the global search keeps overlap_min
+
+
+def test_the_search_frontier_hands_out_its_best_nodes_above_the_best_leaf_and_keeps_the_rest() -> None:
+    rng = np.random.default_rng(11)
+    frontier = correlative._Frontier()
+    bounds: list[int] = []  # of every node pushed, by node id
+    open_ids: set[int] = set()
+    best = -1
+    for step in range(200):
+        bound = rng.integers(0, 5000, int(rng.integers(0, 300))).astype(np.int32)
+        ids = np.arange(len(bounds), len(bounds) + len(bound))
+        bounds += bound.tolist()
+        open_ids |= set(ids.tolist())
+        frontier.push(np.column_stack([ids, ids, ids, ids]).astype(np.int64), bound, best)
+        if step % 40 == 39:
+            best = max(best, int(rng.integers(0, 3000)))
+        got = frontier.take(64, best).tolist()
+        expected = sorted((bounds[i] for i in open_ids if bounds[i] > best), reverse=True)[:64]
+        assert sorted((bounds[n[0]] for n in got), reverse=True) == expected
+        open_ids -= {n[0] for n in got}
+    rest = [int(i) for n, _ in frontier.unexpanded() for i in n[:, 0]]
+    assert sorted(rest) == sorted(open_ids)  # every node never taken, once
