@@ -1,12 +1,8 @@
 """LiDAR odometry: the KISS-ICP library, one revolution at a time, with a local map of fixed structure only.
 
-``StaticKissICP`` is KISS-ICP's own ``KissICP.register_frame`` with two changes. The points added to the local map
+``StaticKissICP`` is KISS-ICP's own ``KissICP.register_frame`` with one change: the points added to the local map
 are those of voxels confirmed static (:mod:`onboard_usv.static_voxels`), so moving boats neither enter the map nor
-drag the registration along with them. And it deskews only the first point of each voxel of KISS-ICP's own
-downsampling grid (``voxel_size / 2``) of the scan, not every point: KISS-ICP keeps one point per such voxel of the
-deskewed scan and uses nothing else, and a scan's motion moves a point by centimetres, so what it keeps is the same
-up to points at a voxel's edge; deskewing every point of a ~17,500-point VLP-32C revolution took a third of the
-odometry's time. Until the first voxels are confirmed (``static_confirm_s`` after the first
+drag the registration along with them. Until the first voxels are confirmed (``static_confirm_s`` after the first
 scan) the map takes every point, as plain KISS-ICP's; those points stay until KISS-ICP drops them for distance.
 Clearing them then would leave only the confirmed part of the view (10 s behind it): along a straight seawall
 that starves the registration of everything that holds it along the wall.
@@ -54,8 +50,7 @@ class StaticKissICP:
     def register_frame(self, frame: NDArray[np.float64], timestamps: NDArray[np.float64], stamp_s: float) -> None:
         """Register one frame (points, per-point times in [0, 1]) taken at ``stamp_s`` (s)."""
         k = self.kiss
-        kept = first_in_voxel(frame, k.config.mapping.voxel_size * 0.5)  # the grid of KISS-ICP's voxelize
-        deskewed = k.preprocessor.preprocess(frame[kept], timestamps[kept], k.last_delta)
+        deskewed = k.preprocessor.preprocess(frame, timestamps, k.last_delta)
         source, frame_downsample = k.voxelize(deskewed)
         sigma = k.adaptive_threshold.get_threshold()
         initial_guess = k.last_pose @ k.last_delta
@@ -76,15 +71,6 @@ class StaticKissICP:
         k.local_map.update(frame_downsample, new_pose)
         k.last_delta = np.linalg.inv(k.last_pose) @ new_pose
         k.last_pose = new_pose
-
-
-def first_in_voxel(xyz: NDArray[np.float64], voxel_m: float) -> NDArray[np.int64]:
-    """Indexes, in order, of the first of the (N, 3) points in each ``voxel_m`` cube (KISS-ICP's grid: floor of the
-    coordinates over the size) that holds any."""
-    ijk = np.floor(xyz / voxel_m).astype(np.int64) + (1 << 20)  # 21 bits an axis: +-1e6 voxels
-    _, first = np.unique((ijk[:, 0] << 42) | (ijk[:, 1] << 21) | ijk[:, 2], return_index=True)
-    first.sort()
-    return first
 
 
 def transform(xyz: NDArray[np.float64], pose: NDArray[np.float64]) -> NDArray[np.float64]:

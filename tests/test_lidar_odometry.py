@@ -28,20 +28,3 @@ def test_odometry_recovers_a_known_motion() -> None:
     assert np.linalg.norm(pose[:2, 3] - expect_xy) < 0.03
     assert abs(pose[2, 3]) < 0.02
     assert abs(np.arctan2(pose[1, 0], pose[0, 0]) - yaw_rate * dt) < np.deg2rad(0.3)
-
-
-def test_first_in_voxel_keeps_the_first_point_of_every_occupied_voxel_as_kiss_icp_s_downsampling_counts_them() -> None:
-    from kiss_icp.voxelization import voxel_down_sample
-
-    from onboard_usv.lidar_odometry import first_in_voxel
-
-    rng = np.random.default_rng(5)
-    xyz = np.concatenate([rng.uniform(-80, 80, (4000, 3)), rng.normal(0, 2, (4000, 3))])  # sparse far, dense near
-    kept = first_in_voxel(xyz, 0.75)
-    assert np.all(np.diff(kept) > 0)  # in the scan's order
-    voxels = [tuple(v) for v in np.floor(xyz / 0.75).astype(int)]
-    first: dict[tuple[int, ...], int] = {}
-    for i, v in enumerate(voxels):
-        first.setdefault(v, i)
-    assert kept.tolist() == sorted(first.values())
-    assert len(kept) == len(voxel_down_sample(xyz, 0.75))
