@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import signal
 
+from onboard_usv.correlative_kernel import node_bounds
 from protocol.errors import WaterlineError
 from protocol.geometry import FloatArray
 
@@ -276,10 +277,8 @@ def _bounds(problem: SearchProblem, flat: NDArray[np.int32], nodes: IntArray) ->
     lvl, rot, tx, ty = nodes.T
     m = problem.schedule[lvl, 1]
     ref = rot + np.where(m > 0, 1 << np.maximum(m - 1, 0), 0)
-    offset = (lvl * (rings * h * w) + tx * w + ty).astype(np.int32)
-    idx = np.take(flat, ref, axis=0)
-    idx += offset[:, None]
-    bounds: NDArray[np.int32] = np.take(problem.pyramid.reshape(-1), idx, mode="clip").sum(axis=1, dtype=np.int32)
+    offset = (lvl * (rings * h * w) + tx * w + ty).astype(np.int64)
+    bounds: NDArray[np.int32] = node_bounds(problem.pyramid.reshape(-1), flat, ref.astype(np.int64), offset)
     return bounds
 
 
