@@ -218,13 +218,15 @@ class RegistrationConfig(RenamedKeys):
         8.0,
         ge=0.0,
         description="Model cost of a registration apart from its search nodes: search grid block, ICP, overlap (ms). "
-        "Least-squares fit of CPU time against nodes on the large-scene benchmark (compass window, cached targets).",
+        "A least-squares fit of CPU time against nodes on the large-scene benchmark (compass window, cached "
+        "targets) of an earlier, slower search; kept because the field missions' registrations take about what it "
+        "charges (`python -m benchmarks.replay_speed` prints both), where the benchmark's scenes now fit lower.",
     )
     cost_ms_per_node: float = Field(
         0.0016,
         ge=0.0,
         description="Model cost of one branch-and-bound node scored (ms), from the same fit "
-        "(`python -m benchmarks.bench_registration` prints it).",
+        "(`python -m benchmarks.bench_registration` prints the present one).",
     )
     cost_estimate_ms: float = Field(
         25.0,
