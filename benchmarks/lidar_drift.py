@@ -28,7 +28,7 @@ from protocol.geometry import se2_between, transform_points_2d
 from protocol.timings import Timings
 from tools.config import WaterlineConfig
 from tools.evaluate import error_stats, fit_se2, truth_at
-from tools.lidar_process import _one_thread
+from tools.lidar_process import kiss_on_one_thread
 
 
 @dataclass(frozen=True)
@@ -50,7 +50,7 @@ def front_end_drift(mission: Path, cfg: WaterlineConfig) -> DriftRow:
     src.topics = [robot_topic(usv, VELODYNE_PACKETS), robot_topic(usv, IMU_RAW)]
     timings = Timings()
     cpu0 = time.process_time()
-    front = LidarFrontEnd(usv, src.info, _one_thread(cfg.usv), timings)
+    front = LidarFrontEnd(usv, src.info, kiss_on_one_thread(cfg.usv), timings)
     for msg in src:
         front.feed(msg)
     keyframes = front.keyframes + front.finish()

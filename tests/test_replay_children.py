@@ -162,11 +162,11 @@ def test_the_lidar_front_end_s_units_turn_back_into_its_keyframes(tmp_path: Path
 
 def test_the_lidar_front_end_s_process_runs_kiss_icp_on_one_thread_unless_told() -> None:
     from onboard_usv.config import UsvConfig
-    from tools.lidar_process import _one_thread
+    from tools.lidar_process import kiss_on_one_thread
 
-    assert _one_thread(UsvConfig()).odometry.max_num_threads == 1  # the default, every core
+    assert kiss_on_one_thread(UsvConfig()).odometry.max_num_threads == 1  # the default, every core
     told = UsvConfig().model_copy(update={"odometry": UsvConfig().odometry.model_copy(update={"max_num_threads": 2})})
-    assert _one_thread(told) is told
+    assert kiss_on_one_thread(told) is told
 
 
 @pytest.mark.parametrize("work", ["endless", "endless_logging"])

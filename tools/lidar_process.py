@@ -54,7 +54,7 @@ def _run(emit: Emit, paths: list[Path], usv: str, cfg: WaterlineConfig, stream: 
     src = ReplaySource(paths, follow_s=cfg.replay.follow_s)
     clocks = ClockModel.from_files(src.files)
     timings = Timings()
-    front_end = LidarFrontEnd(usv, src.info, _one_thread(cfg.usv), timings)
+    front_end = LidarFrontEnd(usv, src.info, kiss_on_one_thread(cfg.usv), timings)
     topics = [robot_topic(usv, c) for c in (*CHANNELS, *((GROUND_TRUTH,) if truth else ()))]
     out_topic = robot_topic(usv, KEYFRAMES)
     span = UnitSpan()
@@ -69,7 +69,7 @@ def _run(emit: Emit, paths: list[Path], usv: str, cfg: WaterlineConfig, stream: 
     return _End(last, front_end.scans, timings.ms, front_end.held_bytes()["usv_recent_slices"], span)
 
 
-def _one_thread(cfg: UsvConfig) -> UsvConfig:
+def kiss_on_one_thread(cfg: UsvConfig) -> UsvConfig:
     """KISS-ICP on one thread where the config leaves it every core: the replay's other processes (the rest of
     the USV half, the AUV halves) hold the other cores, and threads of its own would only contend with them."""
     if cfg.odometry.max_num_threads != 0:
