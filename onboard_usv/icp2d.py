@@ -1,36 +1,44 @@
-"""Point-to-line ICP in 2-D: Gauss-Newton with Huber weights on a scipy KD-tree of the target."""
+"""Point-to-line ICP in 2-D: Gauss-Newton with Huber weights, pairs from the target's grid of cells
+(onboard_usv.nearest_grid: each source point's nearest target point within the correspondence distance)."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
+from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
+from onboard_usv.nearest_grid import NeighbourGrid, nearest_one
 from protocol.geometry import FloatArray, transform_points_2d
 
 
 @dataclass(frozen=True)
 class TargetModel:
-    """A target cloud ready for ICP: its KD-tree and unit line normals."""
+    """A target cloud ready for ICP: its grid of cells for nearest-neighbour queries and unit line normals."""
 
     points: FloatArray
-    tree: cKDTree
+    grid: NeighbourGrid
     normals: FloatArray
 
     @classmethod
-    def build(cls, points: FloatArray, neighbours: int) -> TargetModel:
-        """Normals are the least-variance direction of each point's `neighbours` nearest points."""
+    def build(cls, points: FloatArray, neighbours: int, cell_m: float) -> TargetModel:
+        """Normals are the least-variance direction of each point's `neighbours` nearest points; the grid's cells
+        are `cell_m` wide (about the radius ICP and the overlap query with)."""
         pts = np.asarray(points, dtype=np.float64)
-        tree = cKDTree(pts)
         k = min(neighbours, len(pts))
-        _, idx = tree.query(pts, k=k)
+        _, idx = cKDTree(pts).query(pts, k=k)
         nb = pts[idx.reshape(len(pts), k)]
         d = nb - nb.mean(axis=1, keepdims=True)
         sxx, syy, sxy = (d[..., 0] ** 2).sum(1), (d[..., 1] ** 2).sum(1), (d[..., 0] * d[..., 1]).sum(1)
         major = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # principal axis of the 2x2 scatter; the normal is across it
-        return cls(pts, tree, np.column_stack((-np.sin(major), np.cos(major))))
+        return cls(pts, NeighbourGrid.build(pts, cell_m), np.column_stack((-np.sin(major), np.cos(major))))
+
+    @property
+    def nbytes(self) -> int:
+        return self.grid.nbytes + self.normals.nbytes
 
 
 @dataclass(frozen=True)
@@ -60,14 +68,16 @@ def refine(
     x = np.array(pose, dtype=np.float64)
     converged = False
     iterations = 0
+    src = np.ascontiguousarray(source, dtype=np.float64)
+    grid = target.grid
     for _ in range(max_iterations):
         iterations += 1
-        r, jac, _ = _linearise(source, x, target, max_distance)
-        if len(r) < 3:
+        h, g, n = _normal_equations(
+            src, x[0], x[1], x[2], grid.sorted_xy, grid.order, grid.starts, *grid.origin, grid.cell_m, *grid.shape,
+            target.normals, max_distance, huber_delta,
+        )  # fmt: skip
+        if n < 3:
             break
-        wgt = np.where(np.abs(r) <= huber_delta, 1.0, huber_delta / np.maximum(np.abs(r), 1e-12))
-        h = jac.T @ (jac * wgt[:, None])
-        g = jac.T @ (wgt * r)
         try:
             step = -np.linalg.solve(h + 1e-9 * np.eye(3), g)
         except np.linalg.LinAlgError:
@@ -84,12 +94,55 @@ def refine(
     return IcpFit((float(x[0]), float(x[1]), float(x[2])), jac.T @ jac, var, rmse, n, iterations, converged)
 
 
+@numba.njit(cache=True)
+def _normal_equations(
+    src: FloatArray,
+    x: float,
+    y: float,
+    theta: float,
+    xy: FloatArray,
+    order: NDArray[np.int64],
+    starts: NDArray[np.int64],
+    x0: float,
+    y0: float,
+    cell: float,
+    nx: int,
+    ny: int,
+    normals: FloatArray,
+    max_distance: float,
+    huber_delta: float,
+) -> tuple[FloatArray, FloatArray, int]:
+    """One Gauss-Newton step's J^T W J and J^T W r over the pairs at pose (x, y, theta) (Huber weights W), and the
+    number of pairs: what `_linearise` gives, summed point by point."""
+    c, s = math.cos(theta), math.sin(theta)
+    reach = int(math.ceil(max_distance / cell))
+    h = np.zeros((3, 3))
+    g = np.zeros(3)
+    n = 0
+    for i in range(len(src)):
+        px = src[i, 0] * c - src[i, 1] * s + x
+        py = src[i, 0] * s + src[i, 1] * c + y
+        k, _ = nearest_one(px, py, xy, order, starts, x0, y0, cell, nx, ny, reach, max_distance * max_distance)
+        if k < 0:
+            continue
+        n += 1
+        a, b = normals[order[k], 0], normals[order[k], 1]
+        r = (px - xy[k, 0]) * a + (py - xy[k, 1]) * b
+        jac = (a, b, b * (px - x) - a * (py - y))
+        w = 1.0 if abs(r) <= huber_delta else huber_delta / max(abs(r), 1e-12)
+        for u in range(3):
+            g[u] += w * jac[u] * r
+            for v in range(3):
+                h[u, v] += w * jac[u] * jac[v]
+    return h, g, n
+
+
 def _linearise(
     source: FloatArray, x: FloatArray, target: TargetModel, max_distance: float
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Point-to-line residuals of the paired points at pose x, their Jacobian in (x, y, theta), pair distances."""
     moved = transform_points_2d((x[0], x[1], x[2]), source)
-    dist, idx = target.tree.query(moved, k=1, distance_upper_bound=max_distance)
+    dist, idx = target.grid.query(moved, max_distance)
     ok = np.isfinite(dist)
     p, q, n = moved[ok], target.points[idx[ok]], target.normals[idx[ok]]
     r = np.einsum("ij,ij->i", p - q, n)

@@ -20,7 +20,6 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from onboard_usv.correlative import (
     ScoreGrids,
@@ -31,6 +30,7 @@ from onboard_usv.correlative import (
     exhaustive_search,
 )
 from onboard_usv.icp2d import TargetModel, refine
+from onboard_usv.nearest_grid import NeighbourGrid
 from onboard_usv.registration_config import RegistrationConfig
 from onboard_usv.submaps import voxel_downsample_2d
 from protocol.errors import WaterlineError
@@ -109,7 +109,7 @@ class PreparedTarget:
 
     points: the submap cropped to `target_radius_m` around its frame's origin (the USV keyframe).
     grids: the global search's likelihood grid and its max-filtered copies (None with too few points).
-    model: the ICP KD-tree and normals (None with too few points).
+    model: the ICP model, the target's grid of cells for nearest neighbours and its normals (None with too few points).
     prepared_for: the configuration values the grids and model depend on (checked by `register`).
     """
 
@@ -122,7 +122,7 @@ class PreparedTarget:
     @property
     def nbytes(self) -> int:
         """Memory held: points, score grids (grows as filtered copies are built) and the ICP model."""
-        model = 0 if self.model is None else self.model.points.nbytes + self.model.normals.nbytes + self.model.tree.size * 40
+        model = 0 if self.model is None else self.model.nbytes
         return self.points.nbytes + (0 if self.grids is None else self.grids.nbytes) + model
 
 
@@ -134,6 +134,7 @@ def _prepared_for(config: RegistrationConfig) -> tuple[object, ...]:
         config.target_radius_m,
         config.min_points,
         config.normal_neighbours,
+        config.max_correspondence_distance_m,
     )
 
 
@@ -161,7 +162,7 @@ def prepare_target(points: FloatArray, config: RegistrationConfig) -> PreparedTa
     grids = model = None
     if len(tgt) >= config.min_points:
         grids = ScoreGrids(tgt, config.cell_m, config.score_radius_m, config.translation_levels)
-        model = TargetModel.build(tgt, config.normal_neighbours)
+        model = TargetModel.build(tgt, config.normal_neighbours, config.max_correspondence_distance_m)
     return PreparedTarget(tgt, grids, model, _prepared_for(config), 1e3 * (time.perf_counter() - t0))
 
 
@@ -311,7 +312,7 @@ def register(
         src, model, found.pose, cfg.icp_max_iterations, cfg.icp_tolerance, cfg.max_correspondence_distance_m, cfg.huber_delta_m
     )
     aligned = transform_points_2d(fit.pose, src)
-    dist, _ = model.tree.query(aligned, k=1, distance_upper_bound=cfg.overlap_radius_m)
+    dist, _ = model.grid.query(aligned, cfg.overlap_radius_m)
     overlap = float(np.mean(np.isfinite(dist)))
     target_overlap = _target_overlap(aligned, prepared.points, cfg)
     information = _tangent_information(fit.pose, fit.hessian, max(fit.residual_var, cfg.min_residual_sigma_m**2))
@@ -363,7 +364,7 @@ def _target_overlap(aligned: FloatArray, target: FloatArray, config: Registratio
     near = target[np.all((target >= lo) & (target <= hi), axis=1)]
     if len(near) == 0:
         return 1.0
-    dist, _ = cKDTree(aligned).query(near, k=1, distance_upper_bound=config.target_footprint_m)
+    dist, _ = NeighbourGrid.build(aligned, config.target_footprint_m).query(near, config.target_footprint_m)
     seen = np.isfinite(dist)
     return float(np.mean(dist[seen] <= config.overlap_radius_m)) if seen.any() else 1.0
 

@@ -1,0 +1,128 @@
+"""Exact nearest neighbours within a fixed radius, on a uniform grid of cells (a compiled loop, numba).
+
+ICP and the overlap measures ask one thing of a 2-D cloud: for each query point, its nearest cloud point closer
+than a radius of about a metre. A KD-tree answers it with a per-query overhead that dominates at the sizes of a
+registration (a thousand queries on a thousand points); bucketing the cloud into cells and looking only at the
+cells within reach answers the same question (the same neighbour and distance, and none beyond the radius:
+strictly closer, as scipy's ``cKDTree.query(..., distance_upper_bound=...)``) in a fraction of the time.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from protocol.geometry import FloatArray
+
+IntArray = NDArray[np.int64]
+MAX_CELLS = 1 << 22  # a sparse cloud over a huge extent gets larger cells rather than a huge index
+
+
+@dataclass(frozen=True)
+class NeighbourGrid:
+    """A 2-D cloud bucketed into square cells: the points sorted by cell, and where each cell's run starts."""
+
+    points: FloatArray  # (M, 2), the cloud in its own order (indices refer to it)
+    sorted_xy: FloatArray  # (M, 2), the points in cell order
+    order: IntArray  # (M,) the index in `points` of each sorted point
+    starts: IntArray  # (nx * ny + 1,) cell c's points are sorted_xy[starts[c]:starts[c + 1]], c = iy * nx + ix
+    origin: tuple[float, float]
+    cell_m: float
+    shape: tuple[int, int]  # (nx, ny)
+
+    @classmethod
+    def build(cls, points: FloatArray, cell_m: float) -> NeighbourGrid:
+        """Bucket ``points`` (M, 2) into cells of ``cell_m`` (enlarged when the extent would need more than
+        ``MAX_CELLS``); the queries' radius is best about one cell."""
+        pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
+        if len(pts) == 0:
+            lo, extent = np.zeros(2), np.zeros(2)
+        else:
+            lo, extent = pts.min(axis=0), np.ptp(pts, axis=0)
+        cell = float(cell_m)
+        while math.prod(int(e // cell) + 1 for e in extent) > MAX_CELLS:
+            cell *= 2.0
+        nx, ny = (int(e // cell) + 1 for e in extent)
+        # the cells as the queries compute them (a division, then its floor)
+        ix = np.minimum(np.floor((pts[:, 0] - lo[0]) / cell).astype(np.int64), nx - 1)
+        iy = np.minimum(np.floor((pts[:, 1] - lo[1]) / cell).astype(np.int64), ny - 1)
+        cells = iy * nx + ix
+        order = np.argsort(cells, kind="stable")
+        starts = np.zeros(nx * ny + 1, np.int64)
+        np.cumsum(np.bincount(cells, minlength=nx * ny), out=starts[1:])
+        return cls(pts, np.ascontiguousarray(pts[order]), order, starts, (float(lo[0]), float(lo[1])), cell, (nx, ny))
+
+    @property
+    def nbytes(self) -> int:
+        return self.points.nbytes + self.sorted_xy.nbytes + self.order.nbytes + self.starts.nbytes
+
+    def query(self, queries: FloatArray, radius_m: float) -> tuple[FloatArray, IntArray]:
+        """For each query point, the distance to its nearest point and that point's index, for points strictly
+        closer than ``radius_m``; ``inf`` and ``len(points)`` where there is none (as ``cKDTree.query``)."""
+        q = np.ascontiguousarray(queries, dtype=np.float64).reshape(-1, 2)
+        return _nearest(
+            q, self.sorted_xy, self.order, self.starts, self.origin[0], self.origin[1], self.cell_m, *self.shape, radius_m
+        )
+
+
+@numba.njit(cache=True)
+def nearest_one(
+    px: float,
+    py: float,
+    xy: FloatArray,
+    order: IntArray,
+    starts: IntArray,
+    x0: float,
+    y0: float,
+    cell: float,
+    nx: int,
+    ny: int,
+    reach: int,
+    r2: float,
+) -> tuple[int, float]:
+    """The position in cell order of the point nearest (px, py) with squared distance below ``r2``, and that
+    squared distance; (-1, r2) when there is none. ``reach``: cells to look at on each side, ceil(radius / cell);
+    of equally near points the first of the cloud's order."""
+    fx, fy = (px - x0) / cell, (py - y0) / cell
+    if fx < -reach - 1 or fy < -reach - 1 or fx > nx + reach or fy > ny + reach:
+        return -1, r2  # no cell within reach (and no integer overflow for far points)
+    cx, cy = int(math.floor(fx)), int(math.floor(fy))
+    best, arg = r2, -1
+    for jy in range(max(cy - reach, 0), min(cy + reach, ny - 1) + 1):
+        for jx in range(max(cx - reach, 0), min(cx + reach, nx - 1) + 1):
+            c = jy * nx + jx
+            for k in range(starts[c], starts[c + 1]):
+                dx, dy = xy[k, 0] - px, xy[k, 1] - py
+                d2 = dx * dx + dy * dy
+                if d2 < best or (d2 == best and arg >= 0 and order[k] < order[arg]):
+                    best, arg = d2, k
+    return arg, best
+
+
+@numba.njit(cache=True)
+def _nearest(
+    q: FloatArray,
+    xy: FloatArray,
+    order: IntArray,
+    starts: IntArray,
+    x0: float,
+    y0: float,
+    cell: float,
+    nx: int,
+    ny: int,
+    radius: float,
+) -> tuple[FloatArray, IntArray]:
+    n = len(q)
+    dist = np.full(n, np.inf)
+    idx = np.full(n, len(xy), np.int64)
+    reach = int(math.ceil(radius / cell))
+    for i in range(n):
+        k, d2 = nearest_one(q[i, 0], q[i, 1], xy, order, starts, x0, y0, cell, nx, ny, reach, radius * radius)
+        if k >= 0:
+            dist[i] = math.sqrt(d2)
+            idx[i] = order[k]
+    return dist, idx
