@@ -7,6 +7,8 @@ import numpy as np
 from protocol.errors import WaterlineError
 from protocol.geometry import FloatArray, se2_between, transform_points_2d
 
+_DENSE_CELLS_PER_POINT = 4  # a voxel filter counts cells in place while they are at most this many per point
+
 
 def voxel_downsample_2d(points: FloatArray, cell: float) -> FloatArray:
     """One point per occupied square cell of side `cell`: the centroid of the points in it."""
@@ -18,9 +20,19 @@ def voxel_downsample_2d(points: FloatArray, cell: float) -> FloatArray:
     cells = np.floor(pts / cell).astype(np.int64)
     cells -= cells.min(axis=0)
     keys = cells[:, 0] * (int(cells[:, 1].max()) + 1) + cells[:, 1]
-    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
-    sx = np.bincount(inverse, weights=pts[:, 0], minlength=len(counts))
-    sy = np.bincount(inverse, weights=pts[:, 1], minlength=len(counts))
+    span = int(keys.max()) + 1
+    if span <= _DENSE_CELLS_PER_POINT * len(keys):
+        # few cells in the points' extent: count them in place instead of sorting the keys (the same cells, in
+        # the same order, with the same sums)
+        counts = np.bincount(keys, minlength=span)
+        occupied = np.flatnonzero(counts)
+        sx = np.bincount(keys, weights=pts[:, 0], minlength=span)[occupied]
+        sy = np.bincount(keys, weights=pts[:, 1], minlength=span)[occupied]
+        counts = counts[occupied]
+    else:
+        _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+        sx = np.bincount(inverse, weights=pts[:, 0], minlength=len(counts))
+        sy = np.bincount(inverse, weights=pts[:, 1], minlength=len(counts))
     centroids: FloatArray = np.column_stack((sx, sy)) / counts[:, None]
     return centroids
 
