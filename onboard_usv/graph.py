@@ -91,6 +91,8 @@ class MergedGraph:
         self._robots: dict[str, _Robot] = {}
         self._closures: dict[tuple[str, str], list[Closure]] = {}
         self._closures_dirty = False
+        self._dirty_pairs: set[tuple[str, str]] = set()  # robot pairs whose closures changed since the last sync
+        self._lc: dict[tuple[str, str], set[tuple[object, ...]]] = {}  # per pair: the identities of its closure factors
         self._merged: set[str] = set()
         self.merges: dict[str, int] = {}  # per robot: times it joined the merged frame (a second join is a re-merge)
         self.unmerges: dict[str, int] = {}  # ... and times it left it (its closures were withdrawn)
@@ -252,6 +254,7 @@ class MergedGraph:
         before = [c.identity() for c in self._closures.get(pair, [])]
         self._closures[pair] = list(closures)
         self._closures_dirty = True
+        self._dirty_pairs.add(pair)
         if pair[0] == pair[1] and before != [c.identity() for c in closures]:
             self._robot(pair[0]).own_version += 1
             self._cached.pop(pair[0], None)
@@ -305,17 +308,19 @@ class MergedGraph:
                 continue
             self._merge(new, c)
             joined = True
-        wanted = {
-            c.identity(): c
-            for closures in self._closures.values()
-            for c in closures
-            if c.robot_a in self._merged and c.robot_b in self._merged
-        }
-        active = {k[1] for k in (*self._active, *self._new) if k[0] == "lc" and k not in self._gone}
-        for ident in active - wanted.keys():
-            self._remove_factor(("lc", ident))
-        for ident in wanted.keys() - active:
-            self._add_factor(("lc", ident), self._closure_factor(wanted[ident]))
+        # closure factors change only for the pairs given new closures, unless a robot joined or left the frame
+        for pair in list(self._closures) if joined or lost else self._dirty_pairs:
+            closures = self._closures.get(pair, [])
+            merged = pair[0] in self._merged and pair[1] in self._merged
+            wanted = {c.identity(): c for c in closures} if merged else {}
+            have = self._lc.get(pair, set())
+            for ident in have - wanted.keys():
+                self._remove_factor(("lc", ident))
+            for ident, c in wanted.items():
+                if ident not in have:
+                    self._add_factor(("lc", ident), self._closure_factor(c))
+            self._lc[pair] = set(wanted)
+        self._dirty_pairs.clear()
         return joined, bool(lost)
 
     def _merge(self, name: str, c: Closure) -> None:
