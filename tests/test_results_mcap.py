@@ -209,3 +209,34 @@ def test_the_view_filters_each_keyframe_s_contacts_once(replayed: ReplayResult) 
     assert sum(len(p) for p in first.sonar_points.values()) < sum(
         len(k.points) for kfs in res.auv_keyframes.values() for k in kfs
     )
+
+
+def test_snapshots_come_less_often_once_the_estimate_outgrows_snapshot_poses() -> None:
+    from types import SimpleNamespace
+
+    from drivers.source import RawMessage
+    from tools.results_mcap import Snapshots
+
+    outputs = WaterlineConfig().outputs.model_copy(update={"snapshot_s": 1.0, "snapshot_poses": 100})
+    taken: list[int] = []
+
+    class Publisher:
+        cfg = outputs
+
+        def snapshot(self, res: Any, t_ns: int, link: Any, stats: Any) -> Any:
+            taken.append(t_ns)
+            poses = 40 * len(taken)  # the estimate grows by 40 poses a snapshot
+            return SimpleNamespace(
+                trajectories={
+                    "usv": SimpleNamespace(stamp=np.zeros(poses // 2)),
+                    "auv1": SimpleNamespace(stamp=np.zeros(poses - poses // 2)),
+                }
+            )
+
+    snaps = Snapshots("usv", lambda: None, Publisher())  # type: ignore[arg-type]
+    for t in range(0, 60_001, 10):  # a USV unit every 10 ms for 60 s
+        snaps.write(RawMessage("/usv/imu/raw", b"", t * 1_000_000))
+    gaps = np.diff(taken) / 1e9
+    poses = 40 * np.arange(1, len(taken))
+    assert gaps == pytest.approx(np.maximum(1.0, poses / 100), abs=0.011)  # the next unit at or after it is due
+    assert gaps[0] == pytest.approx(1.0, abs=0.011) and gaps[-1] > 5.0

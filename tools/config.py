@@ -68,6 +68,15 @@ class OutputsConfig(BaseModel):
         description="Log time between snapshots of the growing estimate (paths, maps, closures, statistics) in "
         "results.mcap and the live view (s); the final state is always written at the end.",
     )
+    snapshot_poses: int = Field(
+        1000,
+        ge=1,
+        le=1_000_000,
+        description="A snapshot redraws every path and map, so its cost grows with the estimate: past this many keyframe "
+        "poses (all robots) the next snapshot comes snapshot_s x poses / snapshot_poses later, and a long mission's "
+        "snapshots cost no more per second of mission than those of one this size (a 300 s mission with 2 AUVs has "
+        "about 250 poses).",
+    )
 
 
 class WaterlineConfig(BaseModel):

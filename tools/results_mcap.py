@@ -442,7 +442,7 @@ class ResultsMcap:
 
 class Snapshots:
     """A run-loop ``Sink`` that publishes ``result()`` every ``outputs.snapshot_s`` of the USV's log time (its
-    own units' clock) and counts the modem frames the USV hears; ``finish(res)`` publishes the final state and
+    own units' clock; longer apart once the estimate outgrows ``outputs.snapshot_poses``) and counts the modem frames the USV hears; ``finish(res)`` publishes the final state and
     closes the outputs."""
 
     def __init__(
@@ -471,8 +471,13 @@ class Snapshots:
         if self._next_ns is None:
             self._next_ns = msg.log_time + self._period_ns
         elif msg.log_time >= self._next_ns:
-            self.publisher.snapshot(self.result(), msg.log_time, self.link, self.link_stats())
-            self._next_ns = msg.log_time + self._period_ns
+            view = self.publisher.snapshot(self.result(), msg.log_time, self.link, self.link_stats())
+            self._next_ns = msg.log_time + self.period_ns(sum(len(t.stamp) for t in view.trajectories.values()))
+
+    def period_ns(self, poses: int) -> int:
+        """Log time to the next snapshot after one of ``poses`` keyframe poses: ``outputs.snapshot_s``, stretched in
+        proportion beyond ``outputs.snapshot_poses``."""
+        return int(round(self._period_ns * max(1.0, poses / self.publisher.cfg.snapshot_poses)))
 
     def finish(self, res: UsvResult, t_ns: int) -> EstimateView:
         try:
