@@ -170,7 +170,8 @@ class MergedGraph:
         r.indices.insert(pos, index)
         r.stamps[index], r.poses[index], r.covariances[index] = float(stamp), pose, cov
         r.own_version += 1
-        self._chains.pop(name, None)
+        if nxt is not None:  # a keyframe between two others changes a step: the odometry chain is built again
+            self._chains.pop(name, None)
         self._cached.pop(name, None)
         if name == self.anchor and not self._merged:
             self._merged.add(name)
@@ -226,12 +227,19 @@ class MergedGraph:
         return factor
 
     def odometry_chain(self, robot: str) -> OdometryChain:
-        """The robot's received keyframes in its own frame with the graph's odometry covariances (for PCM)."""
-        if robot not in self._chains:
-            r = self._robot(robot)
+        """The robot's received keyframes in its own frame with the graph's odometry covariances (for PCM); the
+        chain of the previous call with the keyframes appended since, when it is a prefix of the new one."""
+        r = self._robot(robot)
+        chain = self._chains.get(robot)
+        if chain is None:
             covs = [self._step_covariance(r, a, b) for a, b in zip(r.indices, r.indices[1:])]
-            self._chains[robot] = OdometryChain.from_poses(r.indices, [r.poses[i] for i in r.indices], covs)
-        return self._chains[robot]
+            chain = OdometryChain.from_poses(r.indices, [r.poses[i] for i in r.indices], covs)
+        elif len(chain.keys) < len(r.indices):
+            m = len(chain.keys)
+            covs = [self._step_covariance(r, a, b) for a, b in zip(r.indices[m - 1 :], r.indices[m:])]
+            chain = chain.extended(r.indices[m:], [r.poses[i] for i in r.indices[m:]], covs)
+        self._chains[robot] = chain
+        return chain
 
     # ----------------------------------------------------------------- closures
     def add_closure(

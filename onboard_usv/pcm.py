@@ -69,6 +69,31 @@ class OdometryChain:
         cumulative = np.concatenate([np.zeros((1, group.dim, group.dim)), np.cumsum(world, axis=0)])
         return cls(group, keys_arr, mats, cumulative)
 
+    def extended(
+        self, keys: Sequence[int], poses: Sequence[gtsam.Pose2 | gtsam.Pose3], edge_covariances: Sequence[FloatArray]
+    ) -> OdometryChain:
+        """This chain with keyframes appended: ``keys`` (ascending, after its last), their poses, and the covariance of
+        each new step (the first from its last keyframe). The same arrays as ``from_poses`` of the whole chain."""
+        keys_arr = np.asarray(keys, dtype=np.int64)
+        if len(keys_arr) != len(poses) or len(edge_covariances) != len(poses):
+            raise GraphError("odometry chain: need one key, pose and step covariance per appended keyframe")
+        if not len(keys_arr):
+            return self
+        if np.any(np.diff(np.concatenate((self.keys[-1:], keys_arr))) <= 0):
+            raise GraphError("odometry chain keys must be strictly ascending")
+        g = self.group
+        mats = g.matrices(list(poses))
+        steps = np.asarray(edge_covariances, dtype=float).reshape(-1, g.dim, g.dim)
+        ad = g.adjoint(mats)
+        world = ad @ steps @ np.swapaxes(ad, -1, -2)
+        cumulative = np.cumsum(np.concatenate((self.cumulative[-1:], world)), axis=0)[1:]  # the sums from_poses adds
+        return OdometryChain(
+            g,
+            np.concatenate((self.keys, keys_arr)),
+            np.concatenate((self.poses, mats)),
+            np.concatenate((self.cumulative, cumulative)),
+        )
+
     @classmethod
     def from_betweens(
         cls, keys: Sequence[int], first_pose: _Pose, betweens: Sequence[_Pose], covariances: Sequence[FloatArray]

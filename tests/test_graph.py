@@ -330,3 +330,21 @@ def test_an_estimate_read_between_events_is_the_one_read_at_the_end():
             assert read.pose(robot, last) == pytest.approx(tuple(want[robot].se2[-1]), abs=1e-6)
     assert read.merges == {"auv1": 2} and read.unmerges == {"auv1": 1}
     assert not read.is_merged("auv2")
+
+
+def test_the_odometry_chain_grows_with_appended_keyframes_into_the_chain_built_whole() -> None:
+    rng = np.random.default_rng(3)
+    grown, whole = MergedGraph(), MergedGraph()
+    poses = np.cumsum(rng.normal(0.0, 1.0, (40, 3)), axis=0)
+    covs = [np.diag(rng.uniform(0.01, 0.1, 3)) for _ in poses]
+    order = [*range(0, 30), 35, 31, 30, *range(32, 35), *range(36, 40)]  # 31 and 30 arrive late, between others
+    for n, i in enumerate(order):
+        grown.add_auv_keyframe("auv1", i, float(i), tuple(poses[i]), covs[i])
+        if n % 3 == 0 or n == len(order) - 1:
+            chain = grown.odometry_chain("auv1")  # read between arrivals, as PCM does
+    for i in sorted(order):
+        whole.add_auv_keyframe("auv1", i, float(i), tuple(poses[i]), covs[i])
+    ref = whole.odometry_chain("auv1")
+    assert np.array_equal(chain.keys, np.arange(40))
+    for f in ("keys", "poses", "cumulative"):
+        assert np.array_equal(getattr(chain, f), getattr(ref, f)), f
