@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import copy
 import heapq
-import io
 import logging
 import os
 import struct
@@ -21,6 +20,7 @@ from pathlib import Path
 from typing import IO, BinaryIO, TypeGuard, cast
 
 from mcap.data_stream import ReadDataStream
+from mcap.opcode import Opcode
 from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, ChunkIndex, Message, MessageIndex, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk, get_chunk_data_stream
@@ -355,21 +355,37 @@ def _chunk_records(chunk: Chunk) -> bytes:
     return stream.read(size)
 
 
+_MESSAGE = struct.Struct("<BQHIQQ")  # a Message record: opcode, length, channel id, sequence, log time, publish time
+
+
 def _messages_at(
     records: bytes, entries: list[tuple[int, int]], channels: Mapping[int, Channel], schemas: Mapping[int, Schema]
 ) -> list[_Item]:
-    """The messages at a chunk's message-index ``entries`` ((log time, offset), in order) of its ``records``."""
+    """The messages at a chunk's message-index ``entries`` ((log time, offset), in order) of its ``records``: each
+    record's fixed fields read in place, its data sliced out."""
+    names: dict[int, tuple[str, str, str]] = {}  # per channel id: schema name, schema text, topic
     items = []
     for _, offset in entries:
-        (length,) = struct.unpack_from("<Q", records, offset + 1)  # a record: opcode, length, body
-        msg = Message.read(ReadDataStream(io.BytesIO(records[offset + 9 : offset + 9 + length])), length)
-        items.append(_item(channels[msg.channel_id], schemas, msg))
+        if offset + _MESSAGE.size > len(records):
+            raise RecordingError(f"message index points past the chunk's records (offset {offset})")
+        opcode, length, cid, _, log_time, _ = _MESSAGE.unpack_from(records, offset)
+        end = offset + 9 + length
+        if opcode != Opcode.MESSAGE or end > len(records) or length < _MESSAGE.size - 9:
+            raise RecordingError(f"message index points at no message record (offset {offset})")
+        named = names.get(cid)
+        if named is None:
+            named = names[cid] = _names(channels[cid], schemas)
+        items.append(_Item(*named, log_time, records[offset + _MESSAGE.size : end]))
     return items
 
 
-def _item(channel: Channel, schemas: Mapping[int, Schema], msg: Message) -> _Item:
+def _names(channel: Channel, schemas: Mapping[int, Schema]) -> tuple[str, str, str]:
     schema = schemas.get(channel.schema_id)
-    return _Item(schema.name if schema else "", schema.data.decode() if schema else "", channel.topic, msg.log_time, msg.data)
+    return (schema.name if schema else "", schema.data.decode() if schema else "", channel.topic)
+
+
+def _item(channel: Channel, schemas: Mapping[int, Schema], msg: Message) -> _Item:
+    return _Item(*_names(channel, schemas), msg.log_time, msg.data)
 
 
 def _ground_truth_pose(item: _Item) -> GroundTruthPose:
