@@ -9,7 +9,6 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
 from onboard_usv.nearest_grid import NeighbourGrid, nearest_one
 from protocol.geometry import FloatArray, transform_points_2d
@@ -29,12 +28,12 @@ class TargetModel:
         are `cell_m` wide (about the radius ICP and the overlap query with)."""
         pts = np.asarray(points, dtype=np.float64)
         k = min(neighbours, len(pts))
-        _, idx = cKDTree(pts).query(pts, k=k)
-        nb = pts[idx.reshape(len(pts), k)]
+        grid = NeighbourGrid.build(pts, cell_m)
+        nb = pts[grid.own_neighbours(k)]
         d = nb - nb.mean(axis=1, keepdims=True)
         sxx, syy, sxy = (d[..., 0] ** 2).sum(1), (d[..., 1] ** 2).sum(1), (d[..., 0] * d[..., 1]).sum(1)
         major = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # principal axis of the 2x2 scatter; the normal is across it
-        return cls(pts, NeighbourGrid.build(pts, cell_m), np.column_stack((-np.sin(major), np.cos(major))))
+        return cls(pts, grid, np.column_stack((-np.sin(major), np.cos(major))))
 
     @property
     def nbytes(self) -> int:

@@ -60,6 +60,14 @@ class NeighbourGrid:
     def nbytes(self) -> int:
         return self.points.nbytes + self.sorted_xy.nbytes + self.order.nbytes + self.starts.nbytes
 
+    def own_neighbours(self, k: int) -> IntArray:
+        """(M, k) the indices of each cloud point's ``k`` nearest cloud points (itself first), nearest first (of equally
+        near ones the first in the cloud's order), as ``cKDTree(points).query(points, k)`` finds them; ``k`` at most
+        the number of points."""
+        if not 1 <= k <= len(self.points):
+            raise ValueError(f"k = {k} neighbours of a cloud of {len(self.points)} points")
+        return _own_neighbours(self.sorted_xy, self.order, self.starts, *self.origin, self.cell_m, *self.shape, k)
+
     def query(self, queries: FloatArray, radius_m: float) -> tuple[FloatArray, IntArray]:
         """For each query point, the distance to its nearest point and that point's index, for points strictly
         closer than ``radius_m``; ``inf`` and ``len(points)`` where there is none (as ``cKDTree.query``)."""
@@ -126,3 +134,47 @@ def _nearest(
             dist[i] = math.sqrt(d2)
             idx[i] = order[k]
     return dist, idx
+
+
+@numba.njit(cache=True)
+def _own_neighbours(
+    xy: FloatArray, order: IntArray, starts: IntArray, x0: float, y0: float, cell: float, nx: int, ny: int, k: int
+) -> IntArray:
+    """For each point (in cell order), rings of cells around its own outward until k points are held and the k-th
+    is no farther than the next ring can come (ring r + 1 lies at least r cells away)."""
+    m = len(xy)
+    out = np.empty((m, k), np.int64)
+    best_d = np.empty(k)
+    best_i = np.empty(k, np.int64)
+    for s in range(m):
+        px, py = xy[s, 0], xy[s, 1]
+        cx = min(int(math.floor((px - x0) / cell)), nx - 1)
+        cy = min(int(math.floor((py - y0) / cell)), ny - 1)
+        held = 0
+        last = max(cx, nx - 1 - cx, cy, ny - 1 - cy)  # the ring that reaches the grid's far corner
+        for r in range(last + 1):
+            reach = max(r - 1, 0) * cell  # no point of ring r or beyond is nearer than this
+            if held == k and best_d[k - 1] < reach * reach:
+                break
+            for jy in range(max(cy - r, 0), min(cy + r, ny - 1) + 1):
+                edge = jy == cy - r or jy == cy + r
+                step = 1 if edge else 2 * r
+                jx = cx - r
+                while jx <= cx + r:
+                    if 0 <= jx < nx:
+                        c = jy * nx + jx
+                        for t in range(starts[c], starts[c + 1]):
+                            dx, dy = xy[t, 0] - px, xy[t, 1] - py
+                            d2 = dx * dx + dy * dy
+                            o = order[t]
+                            if held == k and (d2 > best_d[k - 1] or (d2 == best_d[k - 1] and o > best_i[k - 1])):
+                                continue
+                            j = held if held < k else k - 1
+                            while j > 0 and (best_d[j - 1] > d2 or (best_d[j - 1] == d2 and best_i[j - 1] > o)):
+                                best_d[j], best_i[j] = best_d[j - 1], best_i[j - 1]
+                                j -= 1
+                            best_d[j], best_i[j] = d2, o
+                            held = min(held + 1, k)
+                    jx += step
+        out[order[s]] = best_i
+    return out

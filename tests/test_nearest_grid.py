@@ -87,3 +87,14 @@ def test_icp_recovers_a_known_offset_of_the_structure() -> None:
     assert fit.pose[:2] == pytest.approx(truth[:2], abs=0.03)
     assert fit.pose[2] == pytest.approx(truth[2], abs=math.radians(0.2))
     assert fit.n_inliers > 0.9 * len(source)
+
+
+@pytest.mark.parametrize("cell_m", [1.0, 0.25, 6.0])
+def test_each_points_own_neighbours_are_the_kd_trees(cell_m: float) -> None:
+    rng = np.random.default_rng(9)
+    cloud = np.vstack((_structure(rng, 800), [[150.0, -90.0], [151.0, -90.5]]))  # and two far from everything
+    for k in (1, 8, 20):
+        ref = cKDTree(cloud).query(cloud, k=k)[1].reshape(len(cloud), k)
+        assert np.array_equal(NeighbourGrid.build(cloud, cell_m).own_neighbours(k), ref)
+    with pytest.raises(ValueError):
+        NeighbourGrid.build(cloud[:3], 1.0).own_neighbours(4)
