@@ -8,9 +8,8 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
-from numpy.typing import NDArray
 
-from onboard_usv.nearest_grid import NeighbourGrid, nearest_one
+from onboard_usv.nearest_grid import Cells, NeighbourGrid, nearest_one
 from protocol.geometry import FloatArray, transform_points_2d
 
 
@@ -68,13 +67,10 @@ def refine(
     converged = False
     iterations = 0
     src = np.ascontiguousarray(source, dtype=np.float64)
-    grid = target.grid
+    cells = target.grid.cells
     for _ in range(max_iterations):
         iterations += 1
-        h, g, n = _normal_equations(
-            src, x[0], x[1], x[2], grid.sorted_xy, grid.order, grid.starts, *grid.origin, grid.cell_m, *grid.shape,
-            target.normals, max_distance, huber_delta,
-        )  # fmt: skip
+        h, g, n = _normal_equations(src, x[0], x[1], x[2], cells, target.normals, max_distance, huber_delta)
         if n < 3:
             break
         try:
@@ -99,29 +95,23 @@ def _normal_equations(
     x: float,
     y: float,
     theta: float,
-    xy: FloatArray,
-    order: NDArray[np.int64],
-    starts: NDArray[np.int64],
-    x0: float,
-    y0: float,
-    cell: float,
-    nx: int,
-    ny: int,
+    cells: Cells,
     normals: FloatArray,
     max_distance: float,
     huber_delta: float,
 ) -> tuple[FloatArray, FloatArray, int]:
     """One Gauss-Newton step's J^T W J and J^T W r over the pairs at pose (x, y, theta) (Huber weights W), and the
     number of pairs: what `_linearise` gives, summed point by point."""
+    xy, order = cells[0], cells[1]
     c, s = math.cos(theta), math.sin(theta)
-    reach = int(math.ceil(max_distance / cell))
+    reach = int(math.ceil(max_distance / cells[5]))
     h = np.zeros((3, 3))
     g = np.zeros(3)
     n = 0
     for i in range(len(src)):
         px = src[i, 0] * c - src[i, 1] * s + x
         py = src[i, 0] * s + src[i, 1] * c + y
-        k, _ = nearest_one(px, py, xy, order, starts, x0, y0, cell, nx, ny, reach, max_distance * max_distance)
+        k, _ = nearest_one(px, py, cells, reach, max_distance * max_distance)
         if k < 0:
             continue
         n += 1

@@ -19,6 +19,8 @@ from numpy.typing import NDArray
 from protocol.geometry import FloatArray
 
 IntArray = NDArray[np.int64]
+# what the compiled loops read of a grid: sorted points, their cloud indices, cell starts, origin x, y, cell, nx, ny
+Cells = tuple[FloatArray, IntArray, IntArray, float, float, float, int, int]
 MAX_CELLS = 1 << 22  # a sparse cloud over a huge extent gets larger cells rather than a huge index
 
 
@@ -57,6 +59,11 @@ class NeighbourGrid:
         return cls(pts, np.ascontiguousarray(pts[order]), order, starts, (float(lo[0]), float(lo[1])), cell, (nx, ny))
 
     @property
+    def cells(self) -> Cells:
+        """The grid as the compiled loops take it."""
+        return (self.sorted_xy, self.order, self.starts, *self.origin, self.cell_m, *self.shape)
+
+    @property
     def nbytes(self) -> int:
         return self.points.nbytes + self.sorted_xy.nbytes + self.order.nbytes + self.starts.nbytes
 
@@ -66,35 +73,21 @@ class NeighbourGrid:
         the number of points."""
         if not 1 <= k <= len(self.points):
             raise ValueError(f"k = {k} neighbours of a cloud of {len(self.points)} points")
-        return _own_neighbours(self.sorted_xy, self.order, self.starts, *self.origin, self.cell_m, *self.shape, k)
+        return _own_neighbours(self.cells, k)
 
     def query(self, queries: FloatArray, radius_m: float) -> tuple[FloatArray, IntArray]:
         """For each query point, the distance to its nearest point and that point's index, for points strictly
         closer than ``radius_m``; ``inf`` and ``len(points)`` where there is none (as ``cKDTree.query``)."""
         q = np.ascontiguousarray(queries, dtype=np.float64).reshape(-1, 2)
-        return _nearest(
-            q, self.sorted_xy, self.order, self.starts, self.origin[0], self.origin[1], self.cell_m, *self.shape, radius_m
-        )
+        return _nearest(q, self.cells, radius_m)
 
 
 @numba.njit(cache=True)
-def nearest_one(
-    px: float,
-    py: float,
-    xy: FloatArray,
-    order: IntArray,
-    starts: IntArray,
-    x0: float,
-    y0: float,
-    cell: float,
-    nx: int,
-    ny: int,
-    reach: int,
-    r2: float,
-) -> tuple[int, float]:
+def nearest_one(px: float, py: float, cells: Cells, reach: int, r2: float) -> tuple[int, float]:
     """The position in cell order of the point nearest (px, py) with squared distance below ``r2``, and that
     squared distance; (-1, r2) when there is none. ``reach``: cells to look at on each side, ceil(radius / cell);
     of equally near points the first of the cloud's order."""
+    xy, order, starts, x0, y0, cell, nx, ny = cells
     fx, fy = (px - x0) / cell, (py - y0) / cell
     if fx < -reach - 1 or fy < -reach - 1 or fx > nx + reach or fy > ny + reach:
         return -1, r2  # no cell within reach (and no integer overflow for far points)
@@ -112,24 +105,14 @@ def nearest_one(
 
 
 @numba.njit(cache=True)
-def _nearest(
-    q: FloatArray,
-    xy: FloatArray,
-    order: IntArray,
-    starts: IntArray,
-    x0: float,
-    y0: float,
-    cell: float,
-    nx: int,
-    ny: int,
-    radius: float,
-) -> tuple[FloatArray, IntArray]:
+def _nearest(q: FloatArray, cells: Cells, radius: float) -> tuple[FloatArray, IntArray]:
+    xy, order = cells[0], cells[1]
     n = len(q)
     dist = np.full(n, np.inf)
     idx = np.full(n, len(xy), np.int64)
-    reach = int(math.ceil(radius / cell))
+    reach = int(math.ceil(radius / cells[5]))
     for i in range(n):
-        k, d2 = nearest_one(q[i, 0], q[i, 1], xy, order, starts, x0, y0, cell, nx, ny, reach, radius * radius)
+        k, d2 = nearest_one(q[i, 0], q[i, 1], cells, reach, radius * radius)
         if k >= 0:
             dist[i] = math.sqrt(d2)
             idx[i] = order[k]
@@ -137,11 +120,10 @@ def _nearest(
 
 
 @numba.njit(cache=True)
-def _own_neighbours(
-    xy: FloatArray, order: IntArray, starts: IntArray, x0: float, y0: float, cell: float, nx: int, ny: int, k: int
-) -> IntArray:
+def _own_neighbours(cells: Cells, k: int) -> IntArray:
     """For each point (in cell order), rings of cells around its own outward until k points are held and the k-th
     is no farther than the next ring can come (ring r + 1 lies at least r cells away)."""
+    xy, order, starts, x0, y0, cell, nx, ny = cells
     m = len(xy)
     out = np.empty((m, k), np.int64)
     best_d = np.empty(k)

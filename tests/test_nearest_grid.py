@@ -66,10 +66,7 @@ def test_icps_compiled_normal_equations_are_the_numpy_ones() -> None:
     x = np.array([0.3, -0.2, 0.02])
     r, jac, _ = _linearise(source, x, target, 1.0)
     wgt = np.where(np.abs(r) <= 0.1, 1.0, 0.1 / np.abs(r))
-    g = target.grid
-    h, grad, n = _normal_equations(
-        source, *x, g.sorted_xy, g.order, g.starts, *g.origin, g.cell_m, *g.shape, target.normals, 1.0, 0.1
-    )
+    h, grad, n = _normal_equations(source, *x, target.grid.cells, target.normals, 1.0, 0.1)
     assert n == len(r) > 100
     np.testing.assert_allclose(h, jac.T @ (jac * wgt[:, None]), rtol=1e-10, atol=1e-9)
     np.testing.assert_allclose(grad, jac.T @ (wgt * r), rtol=1e-10, atol=1e-9)
