@@ -1,10 +1,13 @@
-"""Exact nearest neighbours within a fixed radius, on a uniform grid of cells (a compiled loop, numba).
+"""Exact nearest neighbours on a uniform grid of cells (compiled loops, numba): within a fixed radius, and each
+cloud point's k nearest.
 
 ICP and the overlap measures ask one thing of a 2-D cloud: for each query point, its nearest cloud point closer
 than a radius of about a metre. A KD-tree answers it with a per-query overhead that dominates at the sizes of a
 registration (a thousand queries on a thousand points); bucketing the cloud into cells and looking only at the
 cells within reach answers the same question (the same neighbour and distance, and none beyond the radius:
-strictly closer, as scipy's ``cKDTree.query(..., distance_upper_bound=...)``) in a fraction of the time.
+strictly closer, as scipy's ``cKDTree.query(..., distance_upper_bound=...)``) in a fraction of the time. The
+target's line normals need each point's k nearest: rings of cells outward from its own, until no farther ring
+can hold a nearer point.
 """
 
 from __future__ import annotations

@@ -442,8 +442,8 @@ class ResultsMcap:
 
 class Snapshots:
     """A run-loop ``Sink`` that publishes ``result()`` every ``outputs.snapshot_s`` of the USV's log time (its
-    own units' clock; longer apart once the estimate outgrows ``outputs.snapshot_poses``) and counts the modem frames the USV hears; ``finish(res)`` publishes the final state and
-    closes the outputs."""
+    own units' clock; longer apart once the estimate outgrows ``outputs.snapshot_poses``) and counts the modem
+    frames the USV hears; ``finish(res)`` publishes the final state and closes the outputs."""
 
     def __init__(
         self,
