@@ -66,6 +66,7 @@ def test_replay_writes_every_output_and_eval_runs(mission: Path, tmp_path: Path)
     assert (out / "config.yaml").is_file() and (out / "truth" / "auv1.tum").is_file() and (out / "eval_auv1_error.png").is_file()
 
 
+@pytest.mark.slow
 def test_split_mission_one_file_per_robot_replays_as_one(tmp_path: Path) -> None:
     out = tmp_path / "m.mcap"
     r = runner.invoke(app, ["sim", "waterfront", "--seed", "4", "--duration", "2", "--auvs", "1", "--out", str(out), "--split"])

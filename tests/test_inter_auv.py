@@ -7,6 +7,7 @@ import math
 
 import gtsam
 import numpy as np
+import pytest
 
 from drivers.replay import GroundTruthPose
 from onboard_usv.candidates import Place
@@ -55,6 +56,7 @@ def _mission(auv1_merged: bool) -> tuple[MergedGraph, LoopCloser, dict[str, list
     return graph, closer, truth
 
 
+@pytest.mark.slow
 def test_an_auv_joins_the_frame_through_another_auv() -> None:
     graph, closer, truth = _mission(auv1_merged=True)
     assert graph.is_merged("auv1") and graph.is_merged("auv2")

@@ -66,6 +66,7 @@ def real_recording(path: Path) -> dict[str, list[bytes]]:
     return units
 
 
+@pytest.mark.slow
 def test_play_record_gives_the_same_units_byte_exact(tmp_path: Path) -> None:
     """play -> UDP, TCP, ptys -> `waterline record` (stopped by SIGTERM) and an in-process recorder: same bytes."""
     src = tmp_path / "real.mcap"

@@ -136,6 +136,7 @@ def _front_end_inline(mission: Path, stream: int) -> tuple[list[tuple[Key, UsvKe
     return made, front_end.finish(), front_end.scans, front_end.held_bytes()
 
 
+@pytest.mark.slow
 def test_the_lidar_front_end_s_units_turn_back_into_its_keyframes(tmp_path: Path) -> None:
     """The child's keyframe units, fed to it as the USV half's front end, are the keyframes the front end makes
     inline from the same units, keyed by the packet that completed each; the last ones come at the end."""

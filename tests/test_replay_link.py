@@ -58,6 +58,7 @@ def test_recorded_frames_replay_as_if_fed_directly(usv_recording: tuple[Path, li
     assert metrics["auvs"]["auv1"]["keyframes_received"] == len(expected.auv_keyframes["auv1"])
 
 
+@pytest.mark.slow
 def test_a_recording_with_robot_clocks_replays_its_recorded_link_beside_the_lidar_front_end_s_process(
     usv_recording: tuple[Path, list[RawMessage]], tmp_path: Path
 ) -> None:
