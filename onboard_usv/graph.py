@@ -356,9 +356,7 @@ class MergedGraph:
         dropped = {self.key(n, i) for n in names for i in self._robot(n).indices}
         for k in [k for k in (*self._active, *self._new) if k[0] == "odo" and k[1] in names]:
             self._remove_factor(k)
-        for k in [k for k in (*self._active, *self._new) if k[0] == "lc" and (k[1][0] in names or k[1][2] in names)]:
-            self._remove_factor(k)
-        keep = gtsam.Values()
+        keep = gtsam.Values()  # their closure factors go with the pairs' diff in _sync_closures
         for key in self._new_values.keys():
             if key not in dropped:
                 keep.insert(key, self._new_values.atPose2(key))
