@@ -31,9 +31,8 @@ MAX_CELLS = 1 << 22  # a sparse cloud over a huge extent gets larger cells rathe
 class NeighbourGrid:
     """A 2-D cloud bucketed into square cells: the points sorted by cell, and where each cell's run starts."""
 
-    points: FloatArray  # (M, 2), the cloud in its own order (indices refer to it)
-    sorted_xy: FloatArray  # (M, 2), the points in cell order
-    order: IntArray  # (M,) the index in `points` of each sorted point
+    sorted_xy: FloatArray  # (M, 2), the cloud's points in cell order
+    order: IntArray  # (M,) the index in the cloud of each sorted point (what the queries return)
     starts: IntArray  # (nx * ny + 1,) cell c's points are sorted_xy[starts[c]:starts[c + 1]], c = iy * nx + ix
     origin: tuple[float, float]
     cell_m: float
@@ -59,7 +58,7 @@ class NeighbourGrid:
         order = np.argsort(cells, kind="stable")
         starts = np.zeros(nx * ny + 1, np.int64)
         np.cumsum(np.bincount(cells, minlength=nx * ny), out=starts[1:])
-        return cls(pts, np.ascontiguousarray(pts[order]), order, starts, (float(lo[0]), float(lo[1])), cell, (nx, ny))
+        return cls(np.ascontiguousarray(pts[order]), order, starts, (float(lo[0]), float(lo[1])), cell, (nx, ny))
 
     @property
     def cells(self) -> Cells:
@@ -68,14 +67,14 @@ class NeighbourGrid:
 
     @property
     def nbytes(self) -> int:
-        return self.points.nbytes + self.sorted_xy.nbytes + self.order.nbytes + self.starts.nbytes
+        return self.sorted_xy.nbytes + self.order.nbytes + self.starts.nbytes
 
     def own_neighbours(self, k: int) -> IntArray:
         """(M, k) the indices of each cloud point's ``k`` nearest cloud points (itself first), nearest first (of equally
         near ones the first in the cloud's order), as ``cKDTree(points).query(points, k)`` finds them; ``k`` at most
         the number of points."""
-        if not 1 <= k <= len(self.points):
-            raise ValueError(f"k = {k} neighbours of a cloud of {len(self.points)} points")
+        if not 1 <= k <= len(self.order):
+            raise ValueError(f"k = {k} neighbours of a cloud of {len(self.order)} points")
         return _own_neighbours(self.cells, k)
 
     def query(self, queries: FloatArray, radius_m: float) -> tuple[FloatArray, IntArray]:
