@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 from drivers.config import VelodyneConfig
 from drivers.nmea import nmea_checksum
 from drivers.stream import ParserStats
+from drivers.velodyne_kernel import plain_points, select_points
 from protocol.errors import ConfigError, DecodeError
 
 log = logging.getLogger(__name__)
@@ -271,26 +272,35 @@ def decode_packets(data: bytes | bytearray | memoryview | NDArray[np.uint8], cal
     rate = np.median(steps, axis=1) * 0.01 / (block_us[:, 2] - block_us[:, 0])  # deg per µs
     a = np.deg2rad(az_cdeg * 0.01)
     b = np.deg2rad(rate[:, None] * firing_us) - calib.rot_correction[laser][None, :]
-    ca, sa = np.cos(a).astype(np.float32)[:, :, None], np.sin(a).astype(np.float32)[:, :, None]
-    cb, sb = np.cos(b).astype(np.float32)[:, None, :], np.sin(b).astype(np.float32)[:, None, :]
-    cos_th = ca * cb - sa * sb
-    sin_th = sa * cb + ca * sb
+    ca, sa = np.cos(a).astype(np.float32), np.sin(a).astype(np.float32)  # (P, 12)
+    cb, sb = np.cos(b).astype(np.float32), np.sin(b).astype(np.float32)  # (P, 32)
 
     ch = blocks["channels"]
     raw_d = ch["distance"]
-    dist = raw_d.astype(np.float32) * np.float32(calib.distance_resolution)
     cos_w = np.cos(calib.vert_correction[laser]).astype(np.float32)
     sin_w = np.sin(calib.vert_correction[laser]).astype(np.float32)
     out = np.empty((n, 12, 32, 6), dtype=np.float32)
+    dist = np.empty((n, 12, 32), dtype=np.float32)
+    plain_points(
+        raw_d,
+        ch["reflectivity"],
+        np.float32(calib.distance_resolution),
+        ca,
+        sa,
+        cb,
+        sb,
+        cos_w,
+        sin_w,
+        calib.ring[laser].astype(np.float32),
+        np.ascontiguousarray(block_us, dtype=np.float64),
+        np.ascontiguousarray(firing_us, dtype=np.float64),
+        out,
+        dist,
+    )
     if calib.has_offsets:
+        cos_th = ca[:, :, None] * cb[:, None, :] - sa[:, :, None] * sb[:, None, :]
+        sin_th = sa[:, :, None] * cb[:, None, :] + ca[:, :, None] * sb[:, None, :]
         dist = _decode_general(dist, cos_th, sin_th, cos_w, sin_w, calib, laser, out)
-    else:
-        dxy = dist * cos_w
-        np.multiply(dxy, cos_th, out=out[..., X])
-        np.multiply(dxy, sin_th, out=out[..., Y])
-        np.negative(out[..., Y], out=out[..., Y])
-        np.multiply(dist, sin_w, out=out[..., Z])
-    out[..., INTENSITY] = ch["reflectivity"]
     if np.any(calib.focal_slope != 0):
         focal_offset = 256.0 * (1.0 - calib.focal_distance[laser] / 13100.0) ** 2
         sqr = (1.0 - raw_d.astype(np.float32) / 65535.0) ** 2
@@ -302,8 +312,6 @@ def decode_packets(data: bytes | bytearray | memoryview | NDArray[np.uint8], cal
             calib.max_intensity[laser].astype(np.float32),
             out=out[..., INTENSITY],
         )
-    out[..., RING] = calib.ring[laser]
-    out[..., TIME] = ((block_us[:, :, None] + firing_us[:, None, :]) * 1e-6).astype(np.float32)
 
     odd = (np.arange(12) % 2).astype(bool)
     return_type = np.where(dual[:, None], np.where(odd, STRONGEST, LAST)[None, :], mode[:, None]).astype(np.uint8)
@@ -540,14 +548,12 @@ class RevolutionAssembler:
         scan_start = start_us[np.maximum(scan_of_block, 0)] if len(starts) else np.zeros(n * 12)
         scan_start = np.where(scan_of_block >= 0, scan_start, pending_start)
         offset_s = ((clock[:, None] - scan_start.reshape(n, 12)) * 1e-6).astype(np.float32)
-        pts = dec.points
-        pts[..., TIME] += offset_s[:, :, None]
-        np.maximum(pts[..., TIME], 0.0, out=pts[..., TIME])  # float rounding at a scan's first firing
-
-        selected = pts[mask]
-        point_scan = np.broadcast_to(scan_of_block.reshape(n, 12, 1), mask.shape)[mask]
-        bounds = np.searchsorted(point_scan, np.arange(len(starts) + 1) - 0.5)
+        per_block = np.count_nonzero(mask.reshape(n * 12, -1), axis=1)
+        first_point = np.concatenate([[0], np.cumsum(per_block)])  # of each block among the selected points
+        selected = np.empty((int(first_point[-1]), 6), np.float32)
+        select_points(dec.points, mask, offset_s, selected)  # times kept >= 0: float rounding at a scan's first firing
         block_bounds = np.concatenate([starts, [n * 12]])
+        bounds = first_point[block_bounds]
         scans: list[Scan] = []
         self._blocks += int(block_bounds[0])
         self._pending.append(selected[: bounds[0]])

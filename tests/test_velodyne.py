@@ -92,6 +92,40 @@ def test_five_revolutions_match_the_nebula_reference(vlp32, nebula_calib) -> Non
     assert all(b.stamp_ns > a.stamp_ns for a, b in zip(scans, scans[1:]))
 
 
+def test_compiled_decode_equals_the_numpy_formula_bit_for_bit(vlp32) -> None:
+    """The decoder's compiled loop against the driver formula written out in numpy (no-offset calibration)."""
+    calib = default_calibration(VLP32C)
+    buf = b"".join(vlp32[0][:100])
+    dec = decode_packets(buf, calib)
+    raw = np.frombuffer(buf, dtype=PACKET_DTYPE)
+    az = raw["blocks"]["azimuth"]
+    steps = (az[:, 2:].astype(np.int64) - az[:, :-2]) % 36000
+    block_us = 55.296 * np.arange(12)  # VLP-32C manual: a 55.296 us sequence per block, lasers fired in pairs
+    firing_us = 2.304 * (np.arange(32) // 2)
+    rate = np.median(steps, axis=1) * 0.01 / (block_us[2] - block_us[0])
+    a = np.deg2rad(az * 0.01)
+    b = np.deg2rad(rate[:, None] * firing_us[None, :]) - calib.rot_correction[None, :]
+    ca, sa = np.cos(a).astype(np.float32)[:, :, None], np.sin(a).astype(np.float32)[:, :, None]
+    cb, sb = np.cos(b).astype(np.float32)[:, None, :], np.sin(b).astype(np.float32)[:, None, :]
+    cos_th, sin_th = ca * cb - sa * sb, sa * cb + ca * sb
+    dist = raw["blocks"]["channels"]["distance"].astype(np.float32) * np.float32(calib.distance_resolution)
+    dxy = dist * np.cos(calib.vert_correction).astype(np.float32)
+    expect = np.stack(
+        [
+            dxy * cos_th,
+            -(dxy * sin_th),
+            dist * np.sin(calib.vert_correction).astype(np.float32),
+            raw["blocks"]["channels"]["reflectivity"].astype(np.float32),
+            np.broadcast_to(calib.ring.astype(np.float32), dist.shape),
+            np.broadcast_to(((block_us[:, None] + firing_us[None, :]) * 1e-6).astype(np.float32), dist.shape),
+        ],
+        axis=-1,
+    )
+    assert dec.points.shape == expect.shape == (100, 12, 32, 6)
+    assert np.array_equal(dec.points.view(np.uint32), expect.view(np.uint32))
+    assert np.array_equal(dec.distance.view(np.uint32), dist.view(np.uint32))
+
+
 def test_ros_convention_forward_is_x(vlp32, nebula_calib) -> None:
     """Blocks at Velodyne azimuth ~0 (forward) land on +x; at ~270 deg (left) on +y."""
     dec = decode_packets(b"".join(vlp32[0]), nebula_calib)
