@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import signal
 
-from onboard_usv.correlative_kernel import node_bounds
+from onboard_usv.correlative_kernel import node_bounds, split_nodes
 from protocol.errors import WaterlineError
 from protocol.geometry import FloatArray
 
@@ -274,11 +274,9 @@ def flat_offsets(problem: SearchProblem) -> NDArray[np.int32]:
 def _bounds(problem: SearchProblem, flat: NDArray[np.int32], nodes: IntArray) -> NDArray[np.int32]:
     """Score (level 0) or upper bound (level > 0) of each node (rows of level, rotation, tx, ty)."""
     _, rings, h, w = problem.pyramid.shape
-    lvl, rot, tx, ty = nodes.T
-    m = problem.schedule[lvl, 1]
-    ref = rot + np.where(m > 0, 1 << np.maximum(m - 1, 0), 0)
-    offset = (lvl * (rings * h * w) + tx * w + ty).astype(np.int64)
-    bounds: NDArray[np.int32] = node_bounds(problem.pyramid.reshape(-1), flat, ref.astype(np.int64), offset)
+    bounds: NDArray[np.int32] = node_bounds(
+        problem.pyramid.reshape(-1), flat, np.ascontiguousarray(nodes), problem.schedule[:, 1].copy(), rings * h * w, w
+    )
     return bounds
 
 
@@ -370,7 +368,7 @@ class _Frontier:
 def _search(
     problem: SearchProblem,
     flat: NDArray[np.int32],
-    steps: list[IntArray],
+    steps: tuple[IntArray, IntArray],
     nodes: IntArray,
     bound: NDArray[np.int32],
     batch_size: int,
@@ -424,33 +422,31 @@ def _within(problem: SearchProblem, nodes: IntArray, centre: IntArray, separatio
     return inside
 
 
-def _child_steps(schedule: IntArray) -> list[IntArray]:
+def _child_steps(schedule: IntArray) -> tuple[IntArray, IntArray]:
     """Per level, the (level, rotation, tx, ty) offsets from a node to its children one level down (rotation halves
-    and/or translation quarters); level 0 (leaves) has none."""
-    steps = [np.zeros((0, 4), np.int64)]
+    and/or translation quarters), as a (levels, 8, 4) table and the count of each level's (level 0, the leaves,
+    has none)."""
+    table = np.zeros((len(schedule), 8, 4), np.int64)
+    counts = np.zeros(len(schedule), np.int64)
     for lvl in range(1, len(schedule)):
         split_trans, split_rot = (schedule[lvl] > schedule[lvl - 1]).tolist()
         t_half, r_half = 1 << int(schedule[lvl - 1, 0]), 1 << int(schedule[lvl - 1, 1])
-        steps.append(
-            np.array(
-                [
-                    (-1, dr * r_half, dx * t_half, dy * t_half)
-                    for dr in ((0, 1) if split_rot else (0,))
-                    for dx, dy in (((0, 0), (0, 1), (1, 0), (1, 1)) if split_trans else ((0, 0),))
-                ],
-                np.int64,
-            )
-        )
-    return steps
+        steps = [
+            (-1, dr * r_half, dx * t_half, dy * t_half)
+            for dr in ((0, 1) if split_rot else (0,))
+            for dx, dy in (((0, 0), (0, 1), (1, 0), (1, 1)) if split_trans else ((0, 0),))
+        ]
+        table[lvl, : len(steps)] = steps
+        counts[lvl] = len(steps)
+    return table, counts
 
 
-def _children(problem: SearchProblem, nodes: IntArray, steps: list[IntArray]) -> IntArray:
+def _children(problem: SearchProblem, nodes: IntArray, steps: tuple[IntArray, IntArray]) -> IntArray:
     """Split every node one level down (`_child_steps`), keeping the children inside the window."""
-    levels = nodes[:, 0]
-    parts = [(nodes[levels == lvl][:, None, :] + steps[lvl][None, :, :]).reshape(-1, 4) for lvl in np.unique(levels).tolist()]
-    out: IntArray = np.concatenate(parts)
-    ok: NDArray[np.bool_] = (out[:, 1] < problem.n_rot) & (out[:, 2] <= problem.t_hi[0]) & (out[:, 3] <= problem.t_hi[1])
-    return out[ok]
+    children: IntArray = split_nodes(
+        np.ascontiguousarray(nodes), *steps, problem.n_rot, int(problem.t_hi[0]), int(problem.t_hi[1])
+    )
+    return children
 
 
 def score_map(problem: SearchProblem, rot: int) -> NDArray[np.float64]:
