@@ -40,7 +40,6 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 from numpy.typing import ArrayLike
-from scipy.spatial.transform import Rotation
 
 from onboard_auv.ekf_config import EkfConfig
 from protocol.errors import ConfigError
@@ -61,8 +60,13 @@ def body_rates(att: ArrayLike, euler_rates: ArrayLike) -> FloatArray:
 
 
 def _rotations(att: FloatArray) -> FloatArray:
-    """(n, 3, 3) body-to-world rotations of (n, 3) roll, pitch, yaw (R = Rz Ry Rx, as ``rotation_rpy``)."""
-    r: FloatArray = Rotation.from_euler("ZYX", att[:, ::-1]).as_matrix()
+    """(n, 3, 3) body-to-world rotations of (n, 3) roll, pitch, yaw (R = Rz Ry Rx, ``rotation_rpy`` of each row)."""
+    c, s = np.cos(att), np.sin(att)
+    cr, cp, cy, sr, sp, sy = c[:, 0], c[:, 1], c[:, 2], s[:, 0], s[:, 1], s[:, 2]
+    r = np.empty((len(att), 3, 3))
+    r[:, 0, 0], r[:, 0, 1], r[:, 0, 2] = cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr
+    r[:, 1, 0], r[:, 1, 1], r[:, 1, 2] = sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr
+    r[:, 2, 0], r[:, 2, 1], r[:, 2, 2] = -sp, cp * sr, cp * cr
     return r
 
 

@@ -6,7 +6,7 @@ import numpy as np
 
 from drivers.velodyne import Scan
 from onboard_usv.config import LidarPreprocessConfig
-from onboard_usv.lidar_preprocess import above_waterline, crop_range, level_points, preprocess_scan, waterline_slice
+from onboard_usv.lidar_preprocess import preprocess_points, preprocess_scan, waterline_slice
 from protocol.geometry import rotation_rpy
 
 
@@ -18,7 +18,7 @@ def _scene(rng: np.random.Generator) -> np.ndarray:
     return np.vstack([wall, water, mirror])
 
 
-def test_level_points_recovers_height_above_water() -> None:
+def test_levelling_recovers_height_above_water() -> None:
     rng = np.random.default_rng(0)
     level = _scene(rng)
     roll, pitch, h = 0.08, -0.05, 1.7
@@ -26,22 +26,27 @@ def test_level_points_recovers_height_above_water() -> None:
     sensor = (level - [0, 0, h]) @ r  # level = R p + h  =>  p = R^T (level - h)
     extra = rng.uniform(size=(len(sensor), 3))
     pts = np.hstack([sensor, extra]).astype(np.float32)
-    out = level_points(pts, roll, pitch, h)
+    cfg = LidarPreprocessConfig(lidar_height_m=h, z_min_m=-1e9, min_range_m=0.0, max_range_m=1e9)
+    out = preprocess_points(pts, roll, pitch, cfg)
+    assert out.dtype == np.float32 and out.shape == pts.shape
     np.testing.assert_allclose(out[:, :3], level, atol=1e-4)
     np.testing.assert_array_equal(out[:, 3:], pts[:, 3:])
 
 
 def test_waterline_cut_and_slice() -> None:
-    level = _scene(np.random.default_rng(1))
-    kept = above_waterline(level, 0.2)
-    assert len(kept) == 400 and kept[:, 0].min() == 12.0  # only the wall: water and mirror gone
+    level = _scene(np.random.default_rng(1)).astype(np.float32)
+    cfg = LidarPreprocessConfig(lidar_height_m=0.0, z_min_m=0.2, min_range_m=0.0, max_range_m=1e9)
+    kept = preprocess_points(level, 0.0, 0.0, cfg)
+    assert len(kept) == 400 and kept[:, 0].min() == 12.0  # only the wall: water and mirror gone, in input order
+    np.testing.assert_array_equal(kept, level[:400])
     sl = waterline_slice(kept, 1.0)
     assert sl.shape[1] == 2 and len(sl) == int((kept[:, 2] <= 1.0).sum()) and 0 < len(sl) < 400
 
 
 def test_crop_range_and_preprocess_scan() -> None:
     pts = np.array([[0.5, 0, 0, 1, 2, 0.0], [5, 0, 0, 1, 2, 0.01], [150, 0, 0, 1, 2, 0.02], [5, 0, -3, 1, 2, 0.03]], np.float32)
-    assert len(crop_range(pts, 1.0, 100.0)) == 2
+    flat = LidarPreprocessConfig(lidar_height_m=0.0, z_min_m=-1e9, min_range_m=1.0, max_range_m=100.0)
+    np.testing.assert_array_equal(preprocess_points(pts, 0.0, 0.0, flat), pts[[1, 3]])  # range crop only
     scan = Scan(pts, 7, 0, 1, 0x28, 0x37)
     out = preprocess_scan(scan, 0.0, 0.0, LidarPreprocessConfig(lidar_height_m=1.5, z_min_m=0.2))
     assert out.stamp_ns == 7 and len(out.points) == 1  # the point 3 m below the sensor is under water
