@@ -17,6 +17,8 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from onboard_usv.static_voxels_kernel import confirmed_hits, observe_hits
+
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
@@ -41,30 +43,32 @@ class StaticVoxels:
         self._last = np.full(size, -np.inf)  # latest hit (s)
         self._key = np.full(size, -1, dtype=np.int64)  # the voxel (i, j) a slot holds, as one int64
 
-    def _slots(self, xyz: FloatArray) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-        """Each point's voxel key (i, j packed in one int64) and flat slot index."""
-        ij = np.floor(xyz[:, :2] / self.voxel_m).astype(np.int64)
-        k = np.clip(np.floor(xyz[:, 2] / self.voxel_m).astype(np.int64), 0, self.layers - 1)
-        key = (ij[:, 0] << 32) ^ (ij[:, 1] & 0xFFFFFFFF)
-        slot = ((ij[:, 0] % self.n) * self.n + ij[:, 1] % self.n) * self.layers + k
-        return key, slot
-
     def observe(self, xyz: FloatArray, t_s: float) -> None:
         """Record that the voxels of points ``xyz`` were hit at time ``t_s`` (times must not go back)."""
-        if not len(xyz):
-            return
-        key, slot = self._slots(xyz)
-        same = (self._key[slot] == key) & (t_s - self._last[slot] <= self.gap_s)
-        # every point of one voxel sees the same old state, so duplicate slots write the same values
-        self._first[slot] = np.where(same, self._first[slot], t_s)
-        self._last[slot] = t_s
-        self._key[slot] = key
+        observe_hits(
+            np.ascontiguousarray(xyz, dtype=np.float64),
+            float(t_s),
+            self.gap_s,
+            self.voxel_m,
+            self.n,
+            self.layers,
+            self._key,
+            self._first,
+            self._last,
+        )
 
     def confirmed(self, xyz: FloatArray, t_s: float) -> BoolArray:
         """(N,) True where the point's voxel has been hit without a gap for ``confirm_s`` up to ``t_s``."""
-        if not len(xyz):
-            return np.zeros(0, dtype=bool)
-        key, slot = self._slots(xyz)
-        held: BoolArray = self._key[slot] == key
-        out: BoolArray = held & (t_s - self._last[slot] <= self.gap_s) & (t_s - self._first[slot] >= self.confirm_s)
+        out: BoolArray = confirmed_hits(
+            np.ascontiguousarray(xyz, dtype=np.float64),
+            float(t_s),
+            self.gap_s,
+            self.confirm_s,
+            self.voxel_m,
+            self.n,
+            self.layers,
+            self._key,
+            self._first,
+            self._last,
+        )
         return out

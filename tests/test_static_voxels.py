@@ -59,6 +59,36 @@ def test_far_voxels_do_not_alias_into_near_ones() -> None:
     assert not grid.confirmed(far, 2.0).any()
 
 
+def test_two_voxels_sharing_a_slot_resolve_as_one_vectorised_update() -> None:
+    """Points beyond the range the slots span collide with near ones; the later point's voxel takes the slot,
+    each point having seen the state from before the scan (the filter's rule written out in numpy)."""
+    grid = StaticVoxels(voxel_m=1.0, confirm_s=0.5, gap_s=1.0, range_m=10.0)
+    span = grid.n * grid.voxel_m
+    rng = np.random.default_rng(3)
+    near = np.column_stack([rng.uniform(-9, 9, (300, 2)), rng.uniform(0, 3, 300)])
+    far = near[:150] + [span, -span, 0.0]  # the same slots, other voxels
+    key, first, last = np.full(grid._key.shape, -1), np.full(grid._key.shape, np.inf), np.full(grid._key.shape, -np.inf)
+
+    def reference(xyz: np.ndarray, t: float) -> None:
+        ij = np.floor(xyz[:, :2] / grid.voxel_m).astype(np.int64)
+        k = np.clip(np.floor(xyz[:, 2] / grid.voxel_m).astype(np.int64), 0, grid.layers - 1)
+        kv = (ij[:, 0] << 32) ^ (ij[:, 1] & 0xFFFFFFFF)
+        slot = ((ij[:, 0] % grid.n) * grid.n + ij[:, 1] % grid.n) * grid.layers + k
+        same = (key[slot] == kv) & (t - last[slot] <= grid.gap_s)
+        first[slot] = np.where(same, first[slot], t)
+        last[slot], key[slot] = t, kv
+
+    for step in range(12):
+        t = 0.1 * step
+        scan = np.vstack([near, far] if step % 3 else [far, near])
+        grid.observe(scan, t)
+        reference(scan, t)
+        np.testing.assert_array_equal(grid._key, key)
+        np.testing.assert_array_equal(grid._first, first)
+        np.testing.assert_array_equal(grid._last, last)
+    assert grid.confirmed(near, 1.1).any() and not grid.confirmed(near, 1.1).all()
+
+
 def test_bad_settings_are_refused() -> None:
     with pytest.raises(ValueError):
         StaticVoxels(voxel_m=0.0, confirm_s=1.0, gap_s=1.0, range_m=10.0)

@@ -1,0 +1,74 @@
+"""Compiled loops of the static-voxel filter (numba): a scan's hits recorded, its points' voxels looked up.
+
+:class:`onboard_usv.static_voxels.StaticVoxels` defines the state (flat toroidal slots holding each voxel's key,
+first and latest hit) and the rules; these loops apply them point by point. ``observe`` reads every point's old
+state before writing any, as one vectorised update would, so two voxels sharing a slot (beyond the range the
+slots are sized for) resolve the same way: the later point's voxel holds the slot.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+
+@numba.njit(cache=True, inline="always")
+def _slot(x: float, y: float, z: float, voxel_m: float, n: int, layers: int) -> tuple[np.int64, np.int64]:
+    """A point's voxel key ((i, j) packed in one int64) and flat slot index."""
+    i = np.int64(math.floor(x / voxel_m))
+    j = np.int64(math.floor(y / voxel_m))
+    k = min(max(np.int64(math.floor(z / voxel_m)), 0), layers - 1)
+    key = (i << 32) ^ (j & 0xFFFFFFFF)
+    return key, ((i % n) * n + j % n) * layers + k
+
+
+@numba.njit(cache=True)
+def observe_hits(
+    xyz: NDArray[np.float64],
+    t_s: float,
+    gap_s: float,
+    voxel_m: float,
+    n: int,
+    layers: int,
+    key: NDArray[np.int64],
+    first: NDArray[np.float64],
+    last: NDArray[np.float64],
+) -> None:
+    """Record a hit at ``t_s`` in the voxel of every point of ``xyz`` (N, 3): a voxel hit again within ``gap_s``
+    keeps the start of its run (``first``), any other starts a run now."""
+    count = xyz.shape[0]
+    slots = np.empty(count, np.int64)
+    keys = np.empty(count, np.int64)
+    run = np.empty(count, np.float64)
+    for p in range(count):
+        kp, s = _slot(xyz[p, 0], xyz[p, 1], xyz[p, 2], voxel_m, n, layers)
+        slots[p], keys[p] = s, kp
+        run[p] = first[s] if key[s] == kp and t_s - last[s] <= gap_s else t_s
+    for p in range(count):
+        s = slots[p]
+        first[s], last[s], key[s] = run[p], t_s, keys[p]
+
+
+@numba.njit(cache=True)
+def confirmed_hits(
+    xyz: NDArray[np.float64],
+    t_s: float,
+    gap_s: float,
+    confirm_s: float,
+    voxel_m: float,
+    n: int,
+    layers: int,
+    key: NDArray[np.int64],
+    first: NDArray[np.float64],
+    last: NDArray[np.float64],
+) -> NDArray[np.bool_]:
+    """(N,) True where the point's voxel holds a run of hits, none more than ``gap_s`` apart, that began at least
+    ``confirm_s`` before ``t_s``."""
+    out = np.empty(xyz.shape[0], np.bool_)
+    for p in range(xyz.shape[0]):
+        kp, s = _slot(xyz[p, 0], xyz[p, 1], xyz[p, 2], voxel_m, n, layers)
+        out[p] = key[s] == kp and t_s - last[s] <= gap_s and t_s - first[s] >= confirm_s
+    return out
