@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import signal
 
-from onboard_usv.correlative_kernel import node_bounds, split_nodes
+from onboard_usv.correlative_kernel import best_first, node_bounds, nodes_within
 from protocol.errors import WaterlineError
 from protocol.geometry import FloatArray
 
@@ -303,7 +303,7 @@ def branch_and_bound(problem: SearchProblem, batch_size: int, separation: Separa
     second = 0
     if separation is not None and best > 0:
         low = math.ceil(separation.floor * best)
-        held_nodes, held_bound = (np.concatenate(k) for k in zip(*kept, strict=True))
+        held_nodes, held_bound = kept[:, 2:], kept[:, 0]
         far = ~_within(problem, held_nodes, best_node, separation)
         held_nodes, held_bound = held_nodes[far], held_bound[far]
         leaf = held_nodes[:, 0] == 0
@@ -316,109 +316,53 @@ def branch_and_bound(problem: SearchProblem, batch_size: int, separation: Separa
     return SearchResult(_pose(problem, rot, tx, ty), best / problem.max_score, best, scored, second / problem.max_score)
 
 
-class _Frontier:
-    """The open nodes of a best-first search: a few blocks, each sorted by bound (highest first), a new block merged
-    with the last while that is at most twice its size (so there are about log2(nodes) blocks). The best nodes are a
-    prefix of each block: taking them costs a look at each block's first few, not the frontier's size."""
-
-    def __init__(self) -> None:
-        self._blocks: list[tuple[IntArray, NDArray[np.int32]]] = []  # unexpanded nodes, bounds (descending)
-        self._dropped: list[tuple[IntArray, NDArray[np.int32]]] = []  # found at or below the best while merging
-
-    def push(self, nodes: IntArray, bound: NDArray[np.int32], best: int) -> None:
-        """Add nodes; ``best`` is the best leaf so far (what a merge finds not above it is never expanded)."""
-        while self._blocks and len(self._blocks[-1][1]) <= 2 * len(bound):
-            last_nodes, last_bound = self._blocks.pop()
-            nodes, bound = np.concatenate((last_nodes, nodes)), np.concatenate((last_bound, bound))
-            dead = bound <= best
-            if dead.any():
-                self._dropped.append((nodes[dead], bound[dead]))
-                nodes, bound = nodes[~dead], bound[~dead]
-        if len(bound):
-            order = np.argsort(-bound, kind="stable")
-            self._blocks.append((nodes[order], bound[order]))
-
-    def take(self, count: int, above: int) -> IntArray:
-        """The ``count`` nodes of highest bound above ``above`` (fewer if fewer are)."""
-        heads = [b[:count] for _, b in self._blocks]
-        if not heads:
-            return np.zeros((0, 4), np.int64)
-        bound = np.concatenate(heads)
-        chosen = bound > above
-        if np.count_nonzero(chosen) > count:
-            chosen = np.zeros(len(bound), bool)
-            chosen[np.argpartition(-bound, count - 1)[:count]] = True
-        taken: list[IntArray] = []
-        blocks: list[tuple[IntArray, NDArray[np.int32]]] = []
-        at = 0
-        for (nodes, b), head in zip(self._blocks, heads, strict=True):
-            n = int(np.count_nonzero(chosen[at : at + len(head)]))  # a prefix of the block (it is sorted)
-            at += len(head)
-            taken.append(nodes[:n])
-            if n < len(b):
-                blocks.append((nodes[n:], b[n:]))
-        self._blocks = blocks
-        return np.concatenate(taken)
-
-    def unexpanded(self) -> list[tuple[IntArray, NDArray[np.int32]]]:
-        """Every node never taken, with its bound."""
-        return self._dropped + self._blocks
-
-
 def _search(
     problem: SearchProblem,
     flat: NDArray[np.int32],
     steps: tuple[IntArray, IntArray],
     nodes: IntArray,
-    bound: NDArray[np.int32],
+    bound: NDArray[np.integer],
     batch_size: int,
     best: int,
     away_from: tuple[IntArray, Separation] | None,
     keep_ratio: float,
-) -> tuple[int, IntArray, int, list[tuple[IntArray, NDArray[np.int32]]]]:
+) -> tuple[int, IntArray, int, IntArray]:
     """Best-first search from `nodes` for the best leaf scoring more than `best` (separated from `away_from`'s
     node when given): (its score, the leaf, nodes scored, the leaves and pruned nodes whose bound reached
-    `keep_ratio` of the final best; nothing is kept when `keep_ratio` is 0). Each step expands the `batch_size`
-    open nodes of highest bound above the best leaf so far."""
-    best_node = np.array([0, 0, problem.t_lo[0], problem.t_lo[1]])
-    scored = len(bound)
-    frontier = _Frontier()
-    frontier.push(nodes, bound, best)
-    leaves: list[tuple[IntArray, NDArray[np.int32]]] = []  # every leaf scored (with keep_ratio)
-    while len(picked := frontier.take(batch_size, best)):
-        children = _children(problem, picked, steps)
-        if away_from is not None:
-            children = children[~_within(problem, children, *away_from)]
-        c_bound = _bounds(problem, flat, children)
-        scored += len(c_bound)
-        leaf = children[:, 0] == 0
-        if keep_ratio > 0.0:
-            leaves.append((children[leaf], c_bound[leaf]))
-        if leaf.any():
-            i = int(np.argmax(np.where(leaf, c_bound, -1)))
-            if c_bound[i] > best:
-                best, best_node = int(c_bound[i]), children[i]
-        frontier.push(children[~leaf], c_bound[~leaf], best)
-    none = (np.zeros((0, 4), np.int64), np.zeros(0, np.int32))
-    if keep_ratio == 0.0:
-        return best, best_node, scored, [none]
-    nodes, bound = (np.concatenate(k) for k in zip(*leaves, *frontier.unexpanded(), none, strict=True))
-    low = bound >= keep_ratio * best
-    return best, best_node, scored, [(nodes[low], bound[low])]
+    `keep_ratio` of the final best as rows of (bound, 0, level, rotation, tx, ty); none when `keep_ratio` is 0).
+    Each step expands the `batch_size` open nodes of highest bound above the best leaf so far
+    (`correlative_kernel.best_first`)."""
+    _, rings, h, w = problem.pyramid.shape
+    away = np.full(6, -1, np.int64)
+    if away_from is not None:
+        away[:] = (away_from[1].cells, away_from[1].rotations, *away_from[0].tolist())
+    found, leaf, scored, kept = best_first(
+        problem.pyramid.reshape(-1),
+        flat,
+        problem.schedule,
+        rings * h * w,
+        w,
+        *steps,
+        problem.n_rot,
+        problem.t_hi,
+        np.ascontiguousarray(nodes, dtype=np.int64),
+        np.asarray(bound, dtype=np.int64),
+        batch_size,
+        best,
+        np.array([0, 0, problem.t_lo[0], problem.t_lo[1]], np.int64),
+        away,
+        problem.full_turn,
+        keep_ratio,
+    )
+    return int(found), leaf, int(scored), kept
 
 
 def _within(problem: SearchProblem, nodes: IntArray, centre: IntArray, separation: Separation) -> NDArray[np.bool_]:
     """Whether every pose of each node (block of rotations x translations) lies within `separation` of `centre`."""
-    blocks = 2 ** problem.schedule[nodes[:, 0]]
-    tb, rb = blocks[:, 0], blocks[:, 1]
-    s, r = separation.cells, separation.rotations
-    inside = np.ones(len(nodes), bool)
-    for axis in (2, 3):
-        inside &= (nodes[:, axis] >= centre[axis] - s) & (nodes[:, axis] + tb - 1 <= centre[axis] + s)
-    d = nodes[:, 1] - (centre[1] - r)
-    if problem.full_turn:
-        d = np.mod(d, problem.n_rot)
-    inside &= (d >= 0) & (d + rb - 1 <= 2 * r)
+    away = np.array([separation.cells, separation.rotations, *centre.tolist()], np.int64)
+    inside: NDArray[np.bool_] = nodes_within(
+        problem.schedule, problem.n_rot, problem.full_turn, away, np.ascontiguousarray(nodes)
+    )
     return inside
 
 
@@ -439,14 +383,6 @@ def _child_steps(schedule: IntArray) -> tuple[IntArray, IntArray]:
         table[lvl, : len(steps)] = steps
         counts[lvl] = len(steps)
     return table, counts
-
-
-def _children(problem: SearchProblem, nodes: IntArray, steps: tuple[IntArray, IntArray]) -> IntArray:
-    """Split every node one level down (`_child_steps`), keeping the children inside the window."""
-    children: IntArray = split_nodes(
-        np.ascontiguousarray(nodes), *steps, problem.n_rot, int(problem.t_hi[0]), int(problem.t_hi[1])
-    )
-    return children
 
 
 def score_map(problem: SearchProblem, rot: int) -> NDArray[np.float64]:

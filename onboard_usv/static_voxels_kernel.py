@@ -16,11 +16,11 @@ from numpy.typing import NDArray
 
 
 @numba.njit(cache=True, inline="always")
-def _slot(x: float, y: float, z: float, voxel_m: float, n: int, layers: int) -> tuple[np.int64, np.int64]:
+def _slot(x: float, y: float, z: float, voxel_m: float, n: int, layers: int) -> tuple[int, int]:
     """A point's voxel key ((i, j) packed in one int64) and flat slot index."""
-    i = np.int64(math.floor(x / voxel_m))
-    j = np.int64(math.floor(y / voxel_m))
-    k = min(max(np.int64(math.floor(z / voxel_m)), 0), layers - 1)
+    i = math.floor(x / voxel_m)
+    j = math.floor(y / voxel_m)
+    k = min(max(math.floor(z / voxel_m), 0), layers - 1)
     key = (i << 32) ^ (j & 0xFFFFFFFF)
     return key, ((i % n) * n + j % n) * layers + k
 

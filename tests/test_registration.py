@@ -339,23 +339,42 @@ def test_guided_registrations_have_their_own_overlap_gate():
     assert not register(case.source, case.target, guided_gate).success  # the global search keeps overlap_min
 
 
-def test_the_search_frontier_hands_out_its_best_nodes_above_the_best_leaf_and_keeps_the_rest() -> None:
-    rng = np.random.default_rng(11)
-    frontier = correlative._Frontier()
-    bounds: list[int] = []  # of every node pushed, by node id
-    open_ids: set[int] = set()
-    best = -1
-    for step in range(200):
-        bound = rng.integers(0, 5000, int(rng.integers(0, 300))).astype(np.int32)
-        ids = np.arange(len(bounds), len(bounds) + len(bound))
-        bounds += bound.tolist()
-        open_ids |= set(ids.tolist())
-        frontier.push(np.column_stack([ids, ids, ids, ids]).astype(np.int64), bound, best)
-        if step % 40 == 39:
-            best = max(best, int(rng.integers(0, 3000)))
-        got = frontier.take(64, best).tolist()
-        expected = sorted((bounds[i] for i in open_ids if bounds[i] > best), reverse=True)[:64]
-        assert sorted((bounds[n[0]] for n in got), reverse=True) == expected
-        open_ids -= {n[0] for n in got}
-    rest = [int(i) for n, _ in frontier.unexpanded() for i in n[:, 0]]
-    assert sorted(rest) == sorted(open_ids)  # every node never taken, once
+def test_the_search_keeps_every_leaf_and_unexpanded_node_that_could_reach_its_share_of_the_best() -> None:
+    """What the second-peak search starts from: every pose scoring at least ``keep_ratio`` of the optimum is a kept
+    leaf or lies under a kept node never expanded, and nothing kept is bounded below that share."""
+    case = make_case(3)
+    pts = search_points(case.source, CFG)
+    window = search_window(pts, case.target, CFG, None, RotationWindow(case.truth[2], math.radians(20.0)))
+    problem = correlative.build_problem(pts, _grids(case.target), window)
+    flat = correlative.flat_offsets(problem)
+    top = len(problem.schedule) - 1
+    tb, rb = (2 ** problem.schedule[top]).tolist()
+    grid = np.meshgrid(
+        [top],
+        np.arange(0, problem.n_rot, rb),
+        np.arange(problem.t_lo[0], problem.t_hi[0] + 1, tb),
+        np.arange(problem.t_lo[1], problem.t_hi[1] + 1, tb),
+        indexing="ij",
+    )
+    nodes = np.column_stack([g.ravel() for g in grid]).astype(np.int64)
+    ratio = 0.6
+    best, leaf, scored, kept = correlative._search(
+        problem,
+        flat,
+        correlative._child_steps(problem.schedule),
+        nodes,
+        correlative._bounds(problem, flat, nodes),
+        CFG.batch_size,
+        -1,
+        None,
+        ratio,
+    )
+    scores = _score_maps(problem)
+    assert best == scores.max() and scores[leaf[1], leaf[2] - problem.t_lo[0], leaf[3] - problem.t_lo[1]] == best
+    assert len(kept) and kept[:, 0].min() >= ratio * best and scored >= len(kept)
+    covered = np.zeros(scores.shape, bool)
+    for _, _, lvl, rot, tx, ty in kept.tolist():
+        k, m = problem.schedule[lvl].tolist()
+        x0, y0 = tx - problem.t_lo[0], ty - problem.t_lo[1]
+        covered[rot : rot + 2**m, max(x0, 0) : x0 + 2**k, max(y0, 0) : y0 + 2**k] = True
+    assert covered[scores >= ratio * best].all()
