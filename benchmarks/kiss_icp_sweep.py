@@ -6,11 +6,14 @@ the wall time per revolution (median, p90) and the drift of the odometry against
 the first revolution: position RMSE over the run, final position error as a share of the distance travelled,
 final heading error.
 
-    python -m benchmarks.kiss_icp_sweep [MISSION.mcap]      # default: simulate harbor, seed 1, 40 s, USV only
+    python -m benchmarks.kiss_icp_sweep [MISSION.mcap ...] [--settings RANGE,VOXEL,POINTS ...]
+
+Without a mission it simulates harbor, seed 1, 40 s, USV only.
 """
 
 from __future__ import annotations
 
+import argparse
 import math
 import sys
 import tempfile
@@ -139,16 +142,31 @@ def _print_table(rows: Iterable[SweepRow]) -> None:
         )
 
 
-def main() -> None:
-    if len(sys.argv) > 1:
-        _print_table(run(Path(sys.argv[1])))
+def _setting(text: str) -> tuple[float, float, int]:
+    """``RANGE,VOXEL,POINTS`` (m, m, points per voxel)."""
+    r, v, p = text.split(",")
+    return float(r), float(v), int(p)
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("missions", nargs="*", type=Path, help="default: simulate harbor, seed 1, 40 s, USV only")
+    ap.add_argument(
+        "--settings", nargs="+", type=_setting, default=SETTINGS, help="RANGE,VOXEL,POINTS triples (default: SETTINGS)"
+    )
+    args = ap.parse_args(argv)
+    settings = tuple(args.settings)
+    if args.missions:
+        for mission in args.missions:
+            print(mission.name, flush=True)
+            _print_table(run(mission, settings))
         return
     from tools.sim.cli import sim
 
     with tempfile.TemporaryDirectory() as tmp:
         mission = Path(tmp) / "harbor_seed1.mcap"
         sim("harbor", 1, 40.0, 0, mission)
-        _print_table(run(mission))
+        _print_table(run(mission, settings))
 
 
 if __name__ == "__main__":

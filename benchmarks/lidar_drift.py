@@ -7,7 +7,7 @@ its cost: the CPU time of the whole front end (reading the file included) and KI
 ``lidar_odometry`` stage), KISS-ICP on one thread as in a replay's LiDAR front-end process. Each
 ``--static-confirm-s`` value is one run (0 = every point in the map, as plain KISS-ICP).
 
-    python -m benchmarks.lidar_drift MISSION.mcap [...] [--static-confirm-s 0 10]
+    python -m benchmarks.lidar_drift MISSION.mcap [...] [--static-confirm-s 0 10] [--config CFG]
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from drivers.topics import IMU_RAW, VELODYNE_PACKETS, robot_topic
 from onboard_usv.lidar_frontend import LidarFrontEnd
 from protocol.geometry import se2_between, transform_points_2d
 from protocol.timings import Timings
-from tools.config import WaterlineConfig
+from tools.config import WaterlineConfig, load_config
 from tools.evaluate import error_stats, fit_se2, truth_at
 from tools.lidar_process import kiss_on_one_thread
 
@@ -79,12 +79,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("missions", nargs="+", type=Path)
     ap.add_argument("--static-confirm-s", type=float, nargs="+", default=[0.0, 10.0])
+    ap.add_argument("--config", type=Path, default=None, help="A waterline config file (default: the defaults).")
     args = ap.parse_args()
     print("| mission | static_confirm_s | keyframes | RMSE (m) | final (m) | worst step (m) | CPU (s) | KISS-ICP (s) |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for mission in args.missions:
         for confirm in args.static_confirm_s:
-            cfg = WaterlineConfig()
+            cfg = load_config(args.config)
             odometry = cfg.usv.odometry.model_copy(update={"static_confirm_s": confirm})
             cfg = cfg.model_copy(update={"usv": cfg.usv.model_copy(update={"odometry": odometry})})
             r = front_end_drift(mission, cfg)
