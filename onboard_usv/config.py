@@ -34,8 +34,10 @@ class LidarPreprocessConfig(BaseModel):
 
 class LidarOdometryConfig(RenamedKeys):
     """KISS-ICP settings (kiss_icp.config.KISSConfig fields). Range, voxel size and points per voxel are chosen for
-    the 10 Hz VLP-32C by ``python -m benchmarks.kiss_icp_sweep`` (simulated harbour, seed 1, 40 s): against KISS-ICP's
-    own 100 m / 1.0 m / 20, a third of the time per revolution and less drift; the rest are KISS-ICP's defaults."""
+    the 10 Hz VLP-32C by ``python -m benchmarks.kiss_icp_sweep``: range and voxel on a 40 s simulated harbour (seed 1;
+    against KISS-ICP's own 100 m / 1.0 m, a third of the time per revolution and less drift), points per voxel on
+    the 600 s field missions of train seed 0 of all three environments (10: drift no worse than with KISS-ICP's 20,
+    less work per revolution); the rest are KISS-ICP's defaults."""
 
     model_config = ConfigDict(extra="forbid")
     RENAMED: ClassVar[dict[str, str]] = {
@@ -54,7 +56,7 @@ class LidarOdometryConfig(RenamedKeys):
     voxel_size_m: float = Field(
         1.5, gt=0.0, description="KISS-ICP mapping.voxel_size (m); KISS-ICP's default is max_range / 100."
     )
-    max_points_per_voxel: int = Field(20, ge=1, description="KISS-ICP mapping.max_points_per_voxel.")
+    max_points_per_voxel: int = Field(10, ge=1, description="KISS-ICP mapping.max_points_per_voxel (KISS-ICP's default: 20).")
     initial_threshold_m: float = Field(2.0, gt=0.0, description="KISS-ICP adaptive_threshold.initial_threshold (m).")
     min_motion_m: float = Field(0.1, ge=0.0, description="KISS-ICP adaptive_threshold.min_motion_th (m).")
     max_num_iterations: int = Field(500, ge=1, description="KISS-ICP registration.max_num_iterations.")
