@@ -336,7 +336,7 @@ def _search(
     away = np.full(6, -1, np.int64)
     if away_from is not None:
         away[:] = (away_from[1].cells, away_from[1].rotations, *away_from[0].tolist())
-    found, leaf, scored, kept = best_first(
+    space = (
         problem.pyramid.reshape(-1),
         flat,
         problem.schedule,
@@ -345,13 +345,16 @@ def _search(
         *steps,
         problem.n_rot,
         problem.t_hi,
+        problem.full_turn,
+    )
+    found, leaf, scored, kept = best_first(
+        space,
         np.ascontiguousarray(nodes, dtype=np.int64),
         np.asarray(bound, dtype=np.int64),
         batch_size,
         best,
         np.array([0, 0, problem.t_lo[0], problem.t_lo[1]], np.int64),
         away,
-        problem.full_turn,
         keep_ratio,
     )
     return int(found), leaf, int(scored), kept

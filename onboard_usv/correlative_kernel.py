@@ -101,13 +101,20 @@ def _swap(h: NDArray[np.int64], i: int, j: int) -> None:
 
 
 @numba.njit(cache=True)
+def _append(rows: NDArray[np.int64], count: int, row: NDArray[np.int64]) -> NDArray[np.int64]:
+    """Put ``row`` after the first ``count`` rows of ``rows`` (grown when full); the array."""
+    if count == rows.shape[0]:
+        grown = np.empty((2 * count, _ROW), np.int64)
+        grown[:count] = rows[:count]
+        rows = grown
+    rows[count] = row
+    return rows
+
+
+@numba.njit(cache=True)
 def _push(h: NDArray[np.int64], size: int, row: NDArray[np.int64]) -> NDArray[np.int64]:
     """Add ``row`` to the heap of ``size`` rows in ``h`` (grown when full); the heap's array."""
-    if size == h.shape[0]:
-        grown = np.empty((2 * size, _ROW), np.int64)
-        grown[:size] = h[:size]
-        h = grown
-    h[size] = row
+    h = _append(h, size, row)
     i = size
     while i > 0 and _ranks_before(h, i, (i - 1) // 2):
         _swap(h, i, (i - 1) // 2)
@@ -132,43 +139,40 @@ def _pop(h: NDArray[np.int64], size: int) -> None:
         i = first
 
 
-@numba.njit(cache=True)
-def _append(held: NDArray[np.int64], count: int, row: NDArray[np.int64]) -> NDArray[np.int64]:
-    if count == held.shape[0]:
-        grown = np.empty((2 * count, _ROW), np.int64)
-        grown[:count] = held[:count]
-        held = grown
-    held[count] = row
-    return held
+Space = tuple[
+    NDArray[np.uint8],
+    NDArray[np.int32],
+    NDArray[np.int64],
+    int,
+    int,
+    NDArray[np.int64],
+    NDArray[np.int64],
+    int,
+    NDArray[np.int64],
+    bool,
+]
+"""A search's poses: the flattened pyramid, the rotated points' offsets into a level, per level log2 of the
+translation and rotation block, the cells of one level, a row's length, per level the offsets to its children
+(levels, 8, 4) and their counts, the rotations, the window's last translation, whether rotations wrap around."""
 
 
 @numba.njit(cache=True)
 def best_first(
-    pyramid: NDArray[np.uint8],
-    flat: NDArray[np.int32],
-    schedule: NDArray[np.int64],
-    level_cells: int,
-    width: int,
-    steps: NDArray[np.int64],
-    counts: NDArray[np.int64],
-    n_rot: int,
-    t_hi: NDArray[np.int64],
+    space: Space,
     nodes: NDArray[np.int64],
     bound: NDArray[np.int64],
     batch_size: int,
     best: int,
     best_node: NDArray[np.int64],
     away: NDArray[np.int64],
-    full_turn: bool,
     keep_ratio: float,
 ) -> tuple[int, NDArray[np.int64], int, NDArray[np.int64]]:
-    """Best-first search from ``nodes`` (with their ``bound``) for the best leaf scoring more than ``best``:
-    (its score, the leaf (``best_node`` when none), nodes scored, and with ``keep_ratio`` > 0 the leaves scored and
-    the nodes never expanded whose bound reached ``keep_ratio`` of the final best, as rows of (bound, 0, level,
-    rotation, tx, ty)). ``schedule`` per level: log2 of the translation and of the rotation block; ``steps`` /
-    ``counts`` per level: the offsets to its children; ``t_hi``: the last translation of the window. With ``away``
-    = (cells, rotations, level, rotation, tx, ty) of a leaf (cells >= 0), children wholly within that many cells and
-    rotations of it are left out (rotations wrapping around with ``full_turn``)."""
+    """Best-first search over ``space`` from ``nodes`` (with their ``bound``) for the best leaf scoring more than
+    ``best``: (its score, the leaf (``best_node`` when none), nodes scored, and with ``keep_ratio`` > 0 the leaves
+    scored and the nodes never expanded whose bound reached ``keep_ratio`` of the final best, as rows of (bound, 0,
+    level, rotation, tx, ty)). With ``away`` = (cells, rotations, level, rotation, tx, ty) of a leaf (cells >= 0),
+    children wholly within that many cells and rotations of it are left out."""
+    pyramid, flat, schedule, level_cells, width, steps, counts, n_rot, t_hi, full_turn = space
     rot_log2 = schedule[:, 1].copy()
     keep = keep_ratio > 0.0
     heap = np.empty((max(16, 2 * nodes.shape[0]), _ROW), np.int64)

@@ -17,7 +17,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from onboard_usv.static_voxels_kernel import confirmed_hits, observe_hits
+from onboard_usv.static_voxels_kernel import Grid, confirmed_hits, observe_hits
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -43,32 +43,16 @@ class StaticVoxels:
         self._last = np.full(size, -np.inf)  # latest hit (s)
         self._key = np.full(size, -1, dtype=np.int64)  # the voxel (i, j) a slot holds, as one int64
 
+    @property
+    def _grid(self) -> Grid:
+        return (self.voxel_m, self.n, self.layers, self._key, self._first, self._last)
+
     def observe(self, xyz: FloatArray, t_s: float) -> None:
         """Record that the voxels of points ``xyz`` were hit at time ``t_s`` (times must not go back)."""
-        observe_hits(
-            np.ascontiguousarray(xyz, dtype=np.float64),
-            float(t_s),
-            self.gap_s,
-            self.voxel_m,
-            self.n,
-            self.layers,
-            self._key,
-            self._first,
-            self._last,
-        )
+        observe_hits(self._grid, np.ascontiguousarray(xyz, dtype=np.float64), float(t_s), self.gap_s)
 
     def confirmed(self, xyz: FloatArray, t_s: float) -> BoolArray:
         """(N,) True where the point's voxel has been hit without a gap for ``confirm_s`` up to ``t_s``."""
-        out: BoolArray = confirmed_hits(
-            np.ascontiguousarray(xyz, dtype=np.float64),
-            float(t_s),
-            self.gap_s,
-            self.confirm_s,
-            self.voxel_m,
-            self.n,
-            self.layers,
-            self._key,
-            self._first,
-            self._last,
-        )
+        grid, points = self._grid, np.ascontiguousarray(xyz, dtype=np.float64)
+        out: BoolArray = confirmed_hits(grid, points, float(t_s), self.gap_s, self.confirm_s)
         return out

@@ -14,10 +14,14 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+Grid = tuple[float, int, int, NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]
+"""The filter's state: voxel edge (m), slots across, height layers, and per slot the voxel key, first and latest hit."""
+
 
 @numba.njit(cache=True, inline="always")
-def _slot(x: float, y: float, z: float, voxel_m: float, n: int, layers: int) -> tuple[int, int]:
+def _slot(grid: Grid, x: float, y: float, z: float) -> tuple[int, int]:
     """A point's voxel key ((i, j) packed in one int64) and flat slot index."""
+    voxel_m, n, layers = grid[0], grid[1], grid[2]
     i = math.floor(x / voxel_m)
     j = math.floor(y / voxel_m)
     k = min(max(math.floor(z / voxel_m), 0), layers - 1)
@@ -26,25 +30,16 @@ def _slot(x: float, y: float, z: float, voxel_m: float, n: int, layers: int) -> 
 
 
 @numba.njit(cache=True)
-def observe_hits(
-    xyz: NDArray[np.float64],
-    t_s: float,
-    gap_s: float,
-    voxel_m: float,
-    n: int,
-    layers: int,
-    key: NDArray[np.int64],
-    first: NDArray[np.float64],
-    last: NDArray[np.float64],
-) -> None:
+def observe_hits(grid: Grid, xyz: NDArray[np.float64], t_s: float, gap_s: float) -> None:
     """Record a hit at ``t_s`` in the voxel of every point of ``xyz`` (N, 3): a voxel hit again within ``gap_s``
     keeps the start of its run (``first``), any other starts a run now."""
+    key, first, last = grid[3], grid[4], grid[5]
     count = xyz.shape[0]
     slots = np.empty(count, np.int64)
     keys = np.empty(count, np.int64)
     run = np.empty(count, np.float64)
     for p in range(count):
-        kp, s = _slot(xyz[p, 0], xyz[p, 1], xyz[p, 2], voxel_m, n, layers)
+        kp, s = _slot(grid, xyz[p, 0], xyz[p, 1], xyz[p, 2])
         slots[p], keys[p] = s, kp
         run[p] = first[s] if key[s] == kp and t_s - last[s] <= gap_s else t_s
     for p in range(count):
@@ -53,22 +48,12 @@ def observe_hits(
 
 
 @numba.njit(cache=True)
-def confirmed_hits(
-    xyz: NDArray[np.float64],
-    t_s: float,
-    gap_s: float,
-    confirm_s: float,
-    voxel_m: float,
-    n: int,
-    layers: int,
-    key: NDArray[np.int64],
-    first: NDArray[np.float64],
-    last: NDArray[np.float64],
-) -> NDArray[np.bool_]:
+def confirmed_hits(grid: Grid, xyz: NDArray[np.float64], t_s: float, gap_s: float, confirm_s: float) -> NDArray[np.bool_]:
     """(N,) True where the point's voxel holds a run of hits, none more than ``gap_s`` apart, that began at least
     ``confirm_s`` before ``t_s``."""
+    key, first, last = grid[3], grid[4], grid[5]
     out = np.empty(xyz.shape[0], np.bool_)
     for p in range(xyz.shape[0]):
-        kp, s = _slot(xyz[p, 0], xyz[p, 1], xyz[p, 2], voxel_m, n, layers)
+        kp, s = _slot(grid, xyz[p, 0], xyz[p, 1], xyz[p, 2])
         out[p] = key[s] == kp and t_s - last[s] <= gap_s and t_s - first[s] >= confirm_s
     return out
