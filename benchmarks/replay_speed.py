@@ -3,7 +3,8 @@
 Replays the recordings once with the given config and prints the real-time factor (mission seconds per wall
 second, ``metrics.json`` ``realtime_factor``) and each timed stage's share of the wall time (LiDAR odometry,
 global registration and its refinement, PCM, graph updates, candidates, the AUV halves' stages), with the
-registrations the scheduler released, deferred and dropped. The stages of the replay's children (the AUV halves,
+registrations the scheduler released, deferred and dropped, and each process's CPU seconds (``metrics.json``
+``process_cpu_s``). The stages of the replay's children (the AUV halves,
 the LiDAR front end) run beside the rest, so the shares may add up to more than 100 %. Note the machine and its
 load beside the numbers.
 """
@@ -45,6 +46,8 @@ def main(argv: list[str] | None = None) -> None:
         f"  registration charged to the budget {m['registration_cost_ms'] / 1e3:.1f} s "
         f"({cfg.usv.registration.cost_mode} cost), measured {measured_ms / 1e3:.1f} s"
     )
+    cpu = ", ".join(f"{name} {s:.1f} s" for name, s in m["process_cpu_s"].items())
+    print(f"  CPU by process (main: the replay loop; children: their whole run): {cpu}")
     lat = m["timings"].get("keyframe_latency")
     if lat:
         print(f"  keyframe to graph latency: median {lat['median_ms']:.1f} ms, p99 {lat['p99_ms']:.1f} ms")

@@ -74,9 +74,12 @@ def test_the_children_give_the_inline_results(tmp_path: Path) -> None:
         np.testing.assert_array_equal(se2, other[2])
     for robot, se2 in inline["trajectories"].items():
         np.testing.assert_array_equal(se2, process["trajectories"][robot])
-    skip = {"wall_s", "realtime_factor", "timings", "keyframe_latency_ms"}
+    skip = {"wall_s", "realtime_factor", "timings", "keyframe_latency_ms", "process_cpu_s"}
     a, b = ({k: v for k, v in r["metrics"].items() if k not in skip} for r in (inline, process))
     assert a == b
+    assert inline["metrics"]["process_cpu_s"].keys() == {"main"}  # each process's CPU seconds, the children's too
+    cpu = process["metrics"]["process_cpu_s"]
+    assert cpu.keys() == {"main", "auv_halves", "lidar_front_end"} and min(cpu.values()) > 0.0
     assert any(auv["link"]["delivered"] for auv in a["auvs"].values()) and a["scans"] > 50
     calls = [r["metrics"]["timings"]["lidar_odometry"]["calls"] for r in (inline, process)]
     assert calls[0] == calls[1] > 0

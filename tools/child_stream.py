@@ -81,7 +81,7 @@ def _child(work: Callable[..., Any], args: tuple[Any, ...], log_level: int, queu
     try:
         result = work(emit, *args)
         _send(queue, ("items", batch), parent)
-        _send(queue, ("done", result), parent)
+        _send(queue, ("done", (result, time.process_time())), parent)
     except _Orphaned:
         return
     except BaseException:  # noqa: BLE001 - the parent reports it; the child has no one else to tell
@@ -92,7 +92,8 @@ def _child(work: Callable[..., Any], args: tuple[Any, ...], log_level: int, queu
 
 
 class ChildStream:
-    """``work(emit, *args)`` in a spawned child named ``name``: ``items()`` in the order emitted, then ``result``.
+    """``work(emit, *args)`` in a spawned child named ``name``: ``items()`` in the order emitted, then ``result``
+    (and ``cpu_s``, the child's CPU seconds).
 
     ``what`` names the work in errors ("the AUV halves"). ``work`` and ``args`` must be picklable (a module-level
     function and plain data)."""
@@ -107,6 +108,7 @@ class ChildStream:
         self._proc.start()
         self._done = False
         self.result: Any = None
+        self.cpu_s = 0.0  # the child's CPU seconds, its whole run (start-up included), once the result is in
 
     def _get(self) -> tuple[str, Any]:
         """The child's next batch or result; its log records meanwhile go to the parent's loggers."""
@@ -132,7 +134,7 @@ class ChildStream:
             if kind == "items":
                 yield from payload
             elif kind == "done":
-                self.result, self._done = payload, True
+                (self.result, self.cpu_s), self._done = payload, True
             else:
                 raise WaterlineError(f"the process running {self.what} failed:\n{payload}")
 

@@ -89,5 +89,9 @@ class UnitSpan:
         as units."""
         ends = [t for t in (stats.first_ns, stats.last_ns, self.first_ns, self.last_ns) if t is not None]
         return RunStats(
-            stats.units - replacing + self.units, min(ends) if ends else None, max(ends) if ends else None, stats.wall_s
+            stats.units - replacing + self.units,
+            min(ends) if ends else None,
+            max(ends) if ends else None,
+            stats.wall_s,
+            dict(stats.cpu_s),
         )

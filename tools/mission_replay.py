@@ -277,7 +277,9 @@ def run_replay(
     if halves is not None:
         auv_pipes = halves.pipes
         stats = halves.span.joined(stats, replacing=sum(p.stats.frames_sent for p in auv_pipes.values()))
+        stats.cpu_s["auv_halves"] = halves.child.cpu_s
     if lidar is not None:
         stats = lidar.span.joined(stats, replacing=lidar.sent)
+        stats.cpu_s["lidar_front_end"] = lidar.child.cpu_s
     ran = {r: p for r, p in auv_pipes.items() if p.stats.units}  # AUVs with sensors in the files
     return write_outputs(out_dir, usv_pipe.result(), stats, cfg, ran, link_stats(), snapshots=snaps, link_source=source)

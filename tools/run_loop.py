@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
 from drivers.source import RawMessage, Sink
@@ -38,12 +38,14 @@ class Delivering(Protocol):
 
 @dataclass(slots=True)
 class RunStats:
-    """Span of the units seen (in the run's clock) and the wall time the run took."""
+    """Span of the units seen (in the run's clock), the wall time the run took and the CPU seconds of each process
+    that ran it (``main``: this process from the first unit on; a replay adds its children's, whole runs)."""
 
     units: int = 0
     first_ns: int | None = None
     last_ns: int | None = None
     wall_s: float = 0.0
+    cpu_s: dict[str, float] = field(default_factory=dict)
 
     @property
     def duration_s(self) -> float:
@@ -76,11 +78,11 @@ def run(
                 for s in sinks:
                     s.write(out)
 
-    wall0 = time.perf_counter()
+    wall0, cpu0 = time.perf_counter(), time.process_time()
     for msg in units:
         t_ns = msg.log_time if reference_ns is None else reference_ns(msg)
         if stats.first_ns is None:
-            stats.first_ns, wall0 = t_ns, time.perf_counter()
+            stats.first_ns, wall0, cpu0 = t_ns, time.perf_counter(), time.process_time()
         stats.last_ns = t_ns
         stats.units += 1
         for d in delivering:
@@ -95,4 +97,5 @@ def run(
     for pipe in pipelines.values():
         pipe.finish()
     stats.wall_s = time.perf_counter() - wall0 if stats.first_ns is not None else 0.0
+    stats.cpu_s = {"main": time.process_time() - cpu0 if stats.first_ns is not None else 0.0}
     return stats

@@ -200,6 +200,7 @@ def _metrics(
         "duration_s": run.duration_s,
         "wall_s": run.wall_s,
         "realtime_factor": run.realtime_factor,
+        "process_cpu_s": dict(run.cpu_s),
         "keyframes": {res.usv: len(res.usv_keyframes), **{r: len(k) for r, k in res.auv_keyframes.items()}},
         "usv_revisit_closures": res.revisits(res.usv),
         "scans": res.scans,
