@@ -43,7 +43,7 @@ from numpy.typing import ArrayLike
 
 from onboard_auv.ekf_config import EkfConfig
 from protocol.errors import ConfigError
-from protocol.geometry import Extrinsic, FloatArray, wrap_angle
+from protocol.geometry import Extrinsic, FloatArray, rpy_rows, wrap_angle
 
 POS, VEL, ATT, RATE = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12)
 _XY_YAW = [0, 1, 8]
@@ -62,11 +62,10 @@ def body_rates(att: ArrayLike, euler_rates: ArrayLike) -> FloatArray:
 def _rotations(att: FloatArray) -> FloatArray:
     """(n, 3, 3) body-to-world rotations of (n, 3) roll, pitch, yaw (R = Rz Ry Rx, ``rotation_rpy`` of each row)."""
     c, s = np.cos(att), np.sin(att)
-    cr, cp, cy, sr, sp, sy = c[:, 0], c[:, 1], c[:, 2], s[:, 0], s[:, 1], s[:, 2]
     r = np.empty((len(att), 3, 3))
-    r[:, 0, 0], r[:, 0, 1], r[:, 0, 2] = cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr
-    r[:, 1, 0], r[:, 1, 1], r[:, 1, 2] = sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr
-    r[:, 2, 0], r[:, 2, 1], r[:, 2, 2] = -sp, cp * sr, cp * cr
+    for i, row in enumerate(rpy_rows(c[:, 0], s[:, 0], c[:, 1], s[:, 1], c[:, 2], s[:, 2])):
+        for j, value in enumerate(row):
+            r[:, i, j] = value
     return r
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -51,19 +52,20 @@ def transform_points_2d(pose: tuple[float, float, float], pts: FloatArray) -> Fl
     return np.asarray(pts, dtype=np.float64) @ r.T + np.array([pose[0], pose[1]], dtype=np.float64)
 
 
+def rpy_rows(cr: Any, sr: Any, cp: Any, sp: Any, cy: Any, sy: Any) -> tuple[tuple[Any, Any, Any], ...]:
+    """The rows of R = Rz(yaw) Ry(pitch) Rx(roll) from the cosines and sines of roll, pitch and yaw (floats, or
+    arrays for many rotations at once)."""
+    return (
+        (cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr),
+        (sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr),
+        (-sp, cp * sr, cp * cr),
+    )
+
+
 def rotation_rpy(roll: float, pitch: float, yaw: float) -> FloatArray:
     """3x3 rotation R = Rz(yaw) Ry(pitch) Rx(roll) (body to parent)."""
-    cr, sr = math.cos(roll), math.sin(roll)
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ],
-        dtype=np.float64,
-    )
+    rows = rpy_rows(math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch), math.cos(yaw), math.sin(yaw))
+    return np.array(rows, dtype=np.float64)
 
 
 def rpy_from_rotation(r: FloatArray) -> tuple[float, float, float]:
