@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from benchmarks.sonar_images import real_ping_image, synthetic_ping
+from benchmarks.sonar_images import ALONG_BEAMS, real_ping_image, synthetic_ping
 from onboard_auv.cfar import cfar_detect, contacts
 from onboard_auv.config import CfarConfig
 from protocol.config import FrameConfig
@@ -35,7 +35,7 @@ def keyframe_encode_ms(
 ) -> tuple[list[float], list[float]]:
     """What the AUV does per keyframe after CFAR, timed ``repeats`` times per image: (ms of ``encode_contacts``,
     ms of that plus building the keyframe message, encoding it and cutting it into modem frames)."""
-    cfg, frame_cfg = cfg or CfarConfig(), frame_cfg or FrameConfig()
+    cfg, frame_cfg = cfg or ALONG_BEAMS, frame_cfg or FrameConfig()
     encode_ms, total_ms = [], []
     for k, image in enumerate(images):
         cells = contacts(cfar_detect(image, cfg))
@@ -106,10 +106,14 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--intensity-threshold", type=float, default=None, help="override the CFAR default")
     args = parser.parse_args()
-    cfg = CfarConfig() if args.intensity_threshold is None else CfarConfig(intensity_threshold=args.intensity_threshold)
+    cfg = (
+        ALONG_BEAMS
+        if args.intensity_threshold is None
+        else ALONG_BEAMS.model_copy(update={"intensity_threshold": args.intensity_threshold})
+    )
     print(
-        f"CFAR: {cfg.method}, train {cfg.train_cells}, guard {cfg.guard_cells}, Pfa {cfg.pfa}, "
-        f"intensity >= {cfg.intensity_threshold:g}\n"
+        f"CFAR along each beam: {cfg.method}, train {cfg.train_cells}, guard {cfg.guard_cells}, Pfa {cfg.pfa}, "
+        f"intensity >= {cfg.intensity_threshold:g} (the background rule off)\n"
     )
     print("Real Oculus ping (tests/data/real/oculus_one_ping_8bit.raw, 703 x 256, 8-bit):\n")
     real = size_rows([("real ping", real_ping_image(REAL_PING))], cfg)

@@ -8,6 +8,12 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from onboard_auv.config import CfarConfig
+
+# The contact sets the encoders are timed and compared on: CFAR along each beam alone. The background rule
+# (the default) leaves the real ping, mostly seabed, a handful of contacts, too few to compare encodings on.
+ALONG_BEAMS = CfarConfig(background_factor=None)
+
 
 def synthetic_ping(rng: np.random.Generator, n_ranges: int = 1000, n_beams: int = 512) -> NDArray[np.uint8]:
     """An 8-bit polar image (nRanges x nBeams): exponential speckle over a range-dependent background,

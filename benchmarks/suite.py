@@ -122,7 +122,13 @@ def cfar(quick: bool) -> list[BenchRow]:
 
     image = synthetic_ping(np.random.default_rng(0), n_ranges=1000, n_beams=512)
     return [
-        timed_row("cfar", "SOCA, 1000 x 512 ping", cfar_ms(image, CfarConfig(), 5 if quick else 30), KEYFRAME_MS, target_ms=5.0)
+        timed_row(
+            "cfar",
+            "SOCA + background, 1000 x 512 ping",
+            cfar_ms(image, CfarConfig(), 5 if quick else 30),
+            KEYFRAME_MS,
+            target_ms=5.0,
+        )
     ]
 
 

@@ -162,9 +162,24 @@ def cfar_detect(image: NDArray[Any], cfg: CfarConfig) -> NDArray[np.bool_]:
     """Boolean contact mask of a polar sonar image (nRanges x nBeams), CFAR run along each beam."""
     img = _as_filterable(image)
     bright = img >= cfg.intensity_threshold
+    if cfg.background_factor is not None:
+        bright &= img > cfg.background_factor * background(img, cfg.background_window_cells)
     if cfg.method == "OS":
         return _os_contacts(img, bright, cfg)
     return (img > _mean_threshold(img, cfg)) & bright
+
+
+def background(img: FilterableImage, window_cells: int) -> NDArray[np.float32]:
+    """Each cell's background: the median of the ``window_cells`` square around it (the image mirrored at its edges),
+    which a thin echo through the window does not raise. Computed on 8 bits (OpenCV's constant-time median): a
+    deeper image is scaled to its maximum first and the median scaled back."""
+    if img.dtype == np.uint8:
+        return cv2.medianBlur(img, window_cells).astype(np.float32)
+    top = float(img.max())
+    if top <= 0.0:
+        return np.zeros(img.shape, dtype=np.float32)
+    scaled = np.rint(img.astype(np.float32) * np.float32(255.0 / top)).astype(np.uint8)
+    return cv2.medianBlur(scaled, window_cells).astype(np.float32) * np.float32(top / 255.0)
 
 
 def contacts(mask: NDArray[np.bool_]) -> NDArray[np.int64]:

@@ -37,10 +37,28 @@ class CfarConfig(BaseModel):
         ),
     )
 
+    background_factor: float | None = Field(
+        8.0,
+        gt=1.0,
+        le=64.0,
+        description=(
+            "A contact must also be this many times the median of the image around it (``background_window_cells`` "
+            "square): an extended return (the seabed, volume scattering) is its own background, a structure's thin "
+            "echo stands above it. Exponential speckle passes 2^-factor of it; None disables. 8 with a 61-cell "
+            "window: chosen on the train harbour mission's pings rendered with a 10x and 30x brighter seabed "
+            "(python -m benchmarks.contact_structure)."
+        ),
+    )
+    background_window_cells: int = Field(
+        31, ge=3, le=255, description="Side of the square (ranges x beams) whose median is a cell's background; odd."
+    )
+
     @model_validator(mode="after")
     def _check_windows(self) -> CfarConfig:
         if self.train_cells % 2 or self.guard_cells % 2:
             raise ValueError("train_cells and guard_cells count both sides together and must be even")
+        if self.background_window_cells % 2 == 0:
+            raise ValueError("background_window_cells must be odd (the window is centred on its cell)")
         if self.rank > self.train_cells:
             raise ValueError(f"rank {self.rank} exceeds train_cells {self.train_cells}")
         return self

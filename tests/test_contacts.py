@@ -10,9 +10,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import protocol.contacts as codec
-from benchmarks.sonar_images import real_ping_image, synthetic_ping
+from benchmarks.sonar_images import ALONG_BEAMS, real_ping_image, synthetic_ping
 from onboard_auv.cfar import cfar_detect, contacts
-from onboard_auv.config import CfarConfig
 from protocol.contacts import FORMAT_VERSION, MAX_SIDE, decode_contacts, encode_contacts
 from protocol.errors import FrameError
 from tools.message_sizes import rectangles, size_table
@@ -106,7 +105,7 @@ def test_encoder_rejects_bad_input(cells: np.ndarray, shape: tuple[int, int]) ->
 
 def _real_blob() -> bytes:
     img = real_ping_image(REAL_PING)
-    return encode_contacts(contacts(cfar_detect(img, CfarConfig())), img.shape)
+    return encode_contacts(contacts(cfar_detect(img, ALONG_BEAMS)), img.shape)
 
 
 def test_every_truncation_and_any_trailing_byte_is_rejected() -> None:
@@ -211,7 +210,7 @@ def test_encoded_size_is_far_below_int32_pairs_and_the_paper_rectangles() -> Non
     rng = np.random.default_rng(2026)
     images = [real_ping_image(REAL_PING)] + [synthetic_ping(rng) for _ in range(3)]
     for img in images:
-        cells = contacts(cfar_detect(img, CfarConfig()))
+        cells = contacts(cfar_detect(img, ALONG_BEAMS))
         sizes = size_table(img, cells)
         assert sizes["contacts"] == len(cells) > 100
         assert sizes["encoded"] < 0.12 * sizes["int32_pairs"]
