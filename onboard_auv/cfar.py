@@ -170,16 +170,18 @@ def cfar_detect(image: NDArray[Any], cfg: CfarConfig) -> NDArray[np.bool_]:
 
 
 def background(img: FilterableImage, window_cells: int) -> NDArray[np.float32]:
-    """Each cell's background: the median of the ``window_cells`` square around it (the image mirrored at its edges),
+    """Each cell's background: the median of the ``window_cells`` square around it (the edge cells repeated outwards),
     which a thin echo through the window does not raise. Computed on 8 bits (OpenCV's constant-time median): a
     deeper image is scaled to its maximum first and the median scaled back."""
     if img.dtype == np.uint8:
-        return cv2.medianBlur(img, window_cells).astype(np.float32)
+        median: NDArray[np.float32] = cv2.medianBlur(img, window_cells).astype(np.float32)
+        return median
     top = float(img.max())
     if top <= 0.0:
         return np.zeros(img.shape, dtype=np.float32)
     scaled = np.rint(img.astype(np.float32) * np.float32(255.0 / top)).astype(np.uint8)
-    return cv2.medianBlur(scaled, window_cells).astype(np.float32) * np.float32(top / 255.0)
+    rescaled: NDArray[np.float32] = cv2.medianBlur(scaled, window_cells).astype(np.float32) * np.float32(top / 255.0)
+    return rescaled
 
 
 def contacts(mask: NDArray[np.bool_]) -> NDArray[np.int64]:
