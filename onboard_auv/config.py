@@ -50,7 +50,7 @@ class CfarConfig(BaseModel):
         ),
     )
     background_window_cells: int = Field(
-        31, ge=3, le=255, description="Side of the square (ranges x beams) whose median is a cell's background; odd."
+        61, ge=3, le=255, description="Side of the square (ranges x beams) whose median is a cell's background; odd."
     )
 
     @model_validator(mode="after")

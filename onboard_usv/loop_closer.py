@@ -163,7 +163,7 @@ class LoopCloser:
         self.places[self.target_robot].append(place)
         for robot, pairs in self.candidates.for_target(len(self.places[self.target_robot]) - 1).items():
             self._offer(robot, pairs, now_s)
-        return self._run_due(now_s)
+        return self.run_due(now_s)
 
     def add_source(self, place: Place, now_s: float) -> bool:
         """A new place of a source robot (a place of the target robot itself is both: self-closures)."""
@@ -172,7 +172,7 @@ class LoopCloser:
         with self.timings.time("candidates"):
             pairs = self.candidates.for_source(place, len(places) - 1)
         self._offer(place.robot, pairs, now_s)
-        return self._run_due(now_s)
+        return self.run_due(now_s)
 
     def _offer(self, robot: str, pairs: list[tuple[int, int, float]], now_s: float) -> None:
         """Candidate pairs (source position, target position, descriptor distance) to the scheduler."""
@@ -181,8 +181,9 @@ class LoopCloser:
             self.stats.candidates += 1
             self.scheduler.offer(Candidate(robot, spos, tpos, 0, 0, dist), self._now_s)
 
-    def _run_due(self, now_s: float) -> bool:
-        """Register what the budget releases now; PCM for each robot that gained a gated closure."""
+    def run_due(self, now_s: float) -> bool:
+        """Register what the budget releases now; PCM for each robot that gained a gated closure. Returns whether
+        the graph's closures changed."""
         self._now_s = max(self._now_s, now_s)
         gained: dict[str, int] = {}
         for c in self.scheduler.due(self._now_s):

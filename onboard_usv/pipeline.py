@@ -191,10 +191,9 @@ class UsvPipeline:
     def _usv_keyframe(self, kf: UsvKeyframe) -> None:
         self.graph.add_usv_keyframe(kf.index, kf.stamp, kf.odom, kf.step_sigmas)
         place = Place(self.robot, kf.index, kf.stamp, kf.heading)
-        # one budget: a robot's revisits (guided, a few ms each) are served first, the search between robots
-        # spends the rest
         if self.usv_revisits is not None:
             self.usv_revisits.add_source(place, kf.stamp)
+        self._serve_revisits(kf.stamp)
         self.closer.add_target(place, kf.stamp)
         self._update()
 
@@ -206,6 +205,7 @@ class UsvPipeline:
         place = Place(segment, kf.index, kf.stamp, kf.own[2])
         if segment in self.revisits:
             self.revisits[segment].add_source(place, now_s)
+        self._serve_revisits(now_s)
         self.closer.add_source(place, now_s)
         if segment in self.between:
             self.between[segment].add_target(place, now_s)
@@ -217,6 +217,14 @@ class UsvPipeline:
     def _update(self) -> None:
         with self.timings.time("graph_update"):
             self.graph.update()
+
+    def _serve_revisits(self, now_s: float) -> None:
+        """One budget for every closer: each robot's revisits (guided, a few ms each, most of them kept) take what it
+        releases first at a keyframe of any robot; the search between robots spends the rest. (Served only at its own
+        keyframes, an AUV's revisits would find the budget spent by the searches run at the USV's keyframes in
+        between, and wait until they are dropped.)"""
+        for closer in self._self_closers():
+            closer.run_due(now_s)
 
     def _self_closers(self) -> list[LoopCloser]:
         return [*self.revisits.values(), *([] if self.usv_revisits is None else [self.usv_revisits])]
