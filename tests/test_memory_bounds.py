@@ -12,6 +12,7 @@ import numpy as np
 from drivers.replay import ReplaySource
 from drivers.source import RawMessage
 from onboard_auv.pipeline import AuvPipeline
+from onboard_usv.loop_closer import LoopCloser
 from onboard_usv.pipeline import UsvPipeline
 from tools.config import WaterlineConfig
 
@@ -85,3 +86,46 @@ def test_auv_keyframes_share_one_bearing_table_while_the_sonar_setup_is_unchange
             auv.process(m)
     with_sonar = [k.message.sonar for k in auv.keyframes if k.message.sonar.n_ranges]
     assert len(with_sonar) >= 4 and len({id(g) for g in with_sonar}) == 1
+
+
+def test_every_robots_revisits_are_served_before_the_search_between_robots(short_mission: Path) -> None:
+    """One budget: at a keyframe of any robot, every self-closer (the USV's and each AUV's) takes what the budget
+    releases before the LiDAR-to-sonar search does."""
+    cfg = WaterlineConfig()
+    dense = {"translation_m": 0.3, "min_interval_s": 0.3}  # many keyframes in the 4 s mission
+    auv_cfg = cfg.auv.model_copy(update={"keyframes": cfg.auv.keyframes.model_copy(update=dense)})
+    usv_cfg = cfg.usv.model_copy(update={"keyframes": cfg.usv.keyframes.model_copy(update=dense)})
+    src = ReplaySource([short_mission])
+    pipe = UsvPipeline("usv", src.info, usv_cfg, cfg.frames, {1: "auv1"})
+    calls: list[str] = []
+
+    def recorded(name: str, closer: LoopCloser) -> None:
+        run_due = closer.run_due
+
+        def run(now_s: float) -> bool:
+            calls.append(name)
+            return run_due(now_s)
+
+        closer.run_due = run  # type: ignore[method-assign]
+
+    auvs = AuvPipeline("auv1", 1, src.info, auv_cfg, cfg.frames)
+    hooked = False
+    for msg in src:
+        if msg.robot == "usv":
+            pipe.process(msg)
+        else:
+            for frame in auvs.process(msg):
+                pipe.process(RawMessage("/usv/modem/rx", frame.data, frame.log_time))
+        if pipe.usv_revisits is not None and pipe.revisits and not hooked:
+            hooked = True
+            recorded("usv", pipe.usv_revisits)
+            for segment, closer in pipe.revisits.items():
+                recorded(segment, closer)
+            recorded("search", pipe.closer)
+    pipe.finish()
+    searches = [i for i, name in enumerate(calls) if name == "search"]
+    assert len(searches) >= 3, calls
+    previous = -1
+    for i in searches:
+        assert {"usv", *pipe.revisits} <= set(calls[previous + 1 : i]), calls[previous + 1 : i + 1]
+        previous = i
