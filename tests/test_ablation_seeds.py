@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import multiprocessing
 from pathlib import Path
 
 import pytest
@@ -33,6 +34,16 @@ def _mission_digest(env: str, seed: int) -> tuple[str, int, float]:
     return env, seed, float(sum(e.data.xyz[0] for e in events))  # type: ignore[union-attr]
 
 
+def _square_in_a_child(n: int) -> int:
+    """A job that starts a process of its own, as a replay does (its AUV halves and LiDAR front end)."""
+    with multiprocessing.get_context("spawn").Pool(1) as pool:
+        return int(pool.apply(_square, (n,)))
+
+
+def _square(n: int) -> int:
+    return n * n
+
+
 @pytest.mark.slow
 def test_fan_out_on_a_two_worker_local_cluster_gives_the_serial_results() -> None:
     from tools.fanout import fan_out
@@ -41,6 +52,7 @@ def test_fan_out_on_a_two_worker_local_cluster_gives_the_serial_results() -> Non
     serial = fan_out(_mission_digest, jobs, 1, None)
     assert [j[:2] for j in serial] == jobs and len({j[2] for j in serial}) == 4
     assert fan_out(_mission_digest, jobs, 2, None) == serial
+    assert fan_out(_square_in_a_child, [(2,), (3,)], 2, None) == [4, 9]  # the workers may have children
     with pytest.raises(ConfigError):
         fan_out(_mission_digest, jobs, 0, None)
 
