@@ -4,7 +4,8 @@ contact count, the encoded contacts' size, and the fraction of contacts that lie
 clutter (rocks, riprap: ``bottom`` prisms) or on neither (seabed and speckle).
 
 Run: python -m benchmarks.contact_structure MISSION.mcap --env harbor --seed 0 [--realism field] [--every-s 3]
-[--config CFG.yaml ...]  (each ``--config`` is one setting of the ``auv.cfar`` section; the default config first)
+[--config CFG.yaml ...] [--seabed-strength S ...]  (each ``--config`` is one setting of the ``auv.cfar`` section,
+after the default one; each ``--seabed-strength`` the same pings rendered again under another seabed)
 """
 
 from __future__ import annotations
@@ -87,8 +88,9 @@ def sample_pings(mission: Path, every_s: float) -> list[SampledPing]:
 
 
 def rerendered(pings: list[SampledPing], world: World, seabed_strength: float, seed: int = 0) -> list[SampledPing]:
-    """The pings rendered again at their true poses by the simulator's sonar model with ``seabed_strength`` (the
-    mission's own sonar settings otherwise): the same places under a brighter or darker seabed."""
+    """The pings rendered again at their true poses by the simulator's sonar model with ``seabed_strength`` and its
+    default sonar settings otherwise (those of a mission simulated with the default config): the same places
+    under a brighter or darker seabed."""
     cfg = SimConfig().sonar.model_copy(update={"seabed_strength": seabed_strength})
     geom = SimSonarGeometry.from_config(cfg)
     rng = np.random.default_rng(seed)
