@@ -173,11 +173,13 @@ def background(img: FilterableImage, window_cells: int) -> NDArray[np.float32]:
     """Each cell's background: the median of the ``window_cells`` square around it (the edge cells repeated outwards),
     which a thin echo through the window does not raise. Computed on 8 bits (OpenCV's constant-time median): a
     deeper image is scaled to its maximum first and the median scaled back."""
+    if img.size == 0:
+        return np.zeros(img.shape, dtype=np.float32)
     if img.dtype == np.uint8:
         median: NDArray[np.float32] = cv2.medianBlur(img, window_cells).astype(np.float32)
         return median
     top = float(img.max())
-    if top <= 0.0:
+    if not top > 0.0:  # all dark, or not a number: no background
         return np.zeros(img.shape, dtype=np.float32)
     scaled = np.rint(img.astype(np.float32) * np.float32(255.0 / top)).astype(np.uint8)
     rescaled: NDArray[np.float32] = cv2.medianBlur(scaled, window_cells).astype(np.float32) * np.float32(top / 255.0)

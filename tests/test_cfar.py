@@ -175,6 +175,9 @@ def test_the_background_of_a_deeper_image_is_its_8_bit_background_scaled() -> No
     img[0, 0] = 255
     np.testing.assert_array_equal(background(img.astype(np.uint16) * 257, 31), background(img, 31) * np.float32(257.0))
     assert not background(np.zeros((50, 40), np.float32), 31).any()
+    for shape in ((0, 64), (1, 1), (3, 700)):  # empty and smaller than the window: no error
+        assert background(np.ones(shape, np.uint8), 61).shape == shape
+        assert cfar_detect(np.ones(shape, np.uint16), CfarConfig()).shape == shape
 
 
 def test_config_rejects_an_even_background_window() -> None:
