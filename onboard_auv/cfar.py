@@ -162,7 +162,7 @@ def cfar_detect(image: NDArray[Any], cfg: CfarConfig) -> NDArray[np.bool_]:
     """Boolean contact mask of a polar sonar image (nRanges x nBeams), CFAR run along each beam."""
     img = _as_filterable(image)
     bright = img >= cfg.intensity_threshold
-    if cfg.background_factor is not None:
+    if cfg.background_factor is not None and bright.any():  # a dark ping has no contact to test against it
         bright &= img > cfg.background_factor * background(img, cfg.background_window_cells)
     if cfg.method == "OS":
         return _os_contacts(img, bright, cfg)
