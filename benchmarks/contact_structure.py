@@ -113,8 +113,7 @@ def makeup(pings: list[SampledPing], world: World, cfg: CfarConfig, near_m: floa
         bits.append(8 * len(encode_contacts(cells, p.image.shape)))
         if len(cells) == 0:
             continue
-        pts = p.geometry.cells_to_points(cells)
-        world_xyz = p.geometry.extrinsic.apply(np.column_stack([pts, np.zeros(len(pts))])) @ p.rotation.T + p.body_xyz
+        world_xyz = p.geometry.body_points(cells) @ p.rotation.T + p.body_xyz
         xy, z_m = world_xyz[:, :2], float(p.body_xyz[2])
         z = (z_m - 3.0, z_m + 3.0)  # what the vertical fan reaches at a few metres' range
         d_struct = world.horizontal_distance(xy, z, p.t_s, exclude_bottom=True)

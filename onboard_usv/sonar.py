@@ -14,6 +14,4 @@ def sonar_points(msg: KeyframeMessage) -> FloatArray:
     cells, _ = decode_contacts(msg.contacts)
     if len(cells) == 0:
         return np.zeros((0, 2))
-    pts = msg.sonar.cells_to_points(cells)
-    xyz = np.column_stack([pts, np.zeros(len(pts))])
-    return msg.sonar.extrinsic.apply(xyz)[:, :2]
+    return msg.sonar.body_points(cells)[:, :2]

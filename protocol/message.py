@@ -140,6 +140,12 @@ class SonarGeometry:
         b = np.asarray(self.bearings_rad)[c[:, 1]]
         return np.column_stack([rho * np.cos(b), -rho * np.sin(b)])
 
+    def body_points(self, cells: ArrayLike) -> NDArray[np.float64]:
+        """(N, 2) cells to (N, 3) points in the robot's body frame: at elevation 0 in the sonar frame, through the
+        sonar's extrinsic."""
+        pts = self.cells_to_points(cells)
+        return self.extrinsic.apply(np.column_stack([pts, np.zeros(len(pts))]))
+
 
 def centidegrees(bearings_rad: ArrayLike) -> NDArray[np.int16]:
     """Radians to the Oculus int16 hundredths of a degree (rounded); raises ``FrameError`` out of int16 range."""
