@@ -72,12 +72,35 @@ class CompressionConfig(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
+class HeadingConfig(BaseModel):
+    """The heading the EKF is given (``onboard_auv.heading``): the gyro's integrated yaw rate held to the compass."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    compass_time_constant_s: float | None = Field(
+        2400.0,
+        gt=0.0,
+        le=86400.0,
+        description=(
+            "Over times shorter than this the heading turns as the gyro does, over longer ones it is the compass's "
+            "mean (a complementary filter learning the gyro's bias), so a magnetic disturbance next to steel does not "
+            "bend the track; a gyro "
+            "bias is learned over about twice this. 2400 s: chosen on the train missions (seed 0) of all three "
+            "environments (python -m benchmarks.heading_sweep). None: the IMU's heading as it is."
+        ),
+    )
+    gyro_max_gap_s: float = Field(
+        0.5, gt=0.0, le=10.0, description="A gap in the IMU's samples longer than this (s) restarts the heading at the compass."
+    )
+
+
 class AuvConfig(BaseModel):
     """Everything the AUV half runs with."""
 
     model_config = ConfigDict(extra="forbid")
 
     ekf: EkfConfig = Field(default_factory=EkfConfig)
+    heading: HeadingConfig = Field(default_factory=HeadingConfig)
     keyframes: KeyframeConfig = Field(default_factory=KeyframeConfig)
     cfar: CfarConfig = Field(default_factory=CfarConfig)
     compression: CompressionConfig = Field(default_factory=CompressionConfig)

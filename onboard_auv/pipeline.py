@@ -1,6 +1,7 @@
 """The AUV half wired together: raw units in, modem frames out.
 
-DVL, IMU and depth units drive the EKF; every state update offers the pose to the keyframe rule; a keyframe
+DVL, IMU and depth units drive the EKF (the IMU's heading through the gyro-compass filter of
+``onboard_auv.heading``); every state update offers the pose to the keyframe rule; a keyframe
 takes the sonar ping nearest in time, runs CFAR, compresses the contacts and sends one keyframe message as
 fixed-size frames. The same object runs on the vehicle (live source) and in replay.
 """
@@ -20,6 +21,7 @@ from drivers.topics import DVL_RAW, IMU_RAW, MAVLINK_RAW, MODEM_TX, OCULUS_RAW, 
 from onboard_auv.cfar import cfar_detect, contacts
 from onboard_auv.config import AuvConfig
 from onboard_auv.ekf import AuvEkf
+from onboard_auv.heading import CompassGyroHeading
 from onboard_auv.nav_inputs import dvl_velocity, imu_attitude
 from protocol.config import FrameConfig
 from protocol.contacts import encode_contacts, warm_up
@@ -88,6 +90,10 @@ class AuvPipeline:
         self.imu_extrinsic = info.extrinsic(robot, "imu")
         self.sonar_extrinsic = info.extrinsic(robot, "oculus")
         self.ekf = AuvEkf(cfg.ekf, dvl_extrinsic=self.dvl_extrinsic, depth_extrinsic=info.extrinsic(robot, "depth"))
+        h = cfg.heading
+        self.heading = (
+            None if h.compass_time_constant_s is None else CompassGyroHeading(h.compass_time_constant_s, h.gyro_max_gap_s)
+        )
         self._last_geometry: SonarGeometry | None = None
         self.selector = KeyframeSelector(cfg.keyframes)
         self.pings: deque[_Ping] = deque(maxlen=cfg.ping_buffer)
@@ -175,7 +181,8 @@ class AuvPipeline:
                 t,
             )
         self._last_yaw = body.yaw
-        self.ekf.update_attitude(t, body.roll, body.pitch, body.yaw, body.angular_rate)
+        yaw = body.yaw if self.heading is None else self.heading.update(t, body.roll, body.pitch, body.yaw, body.angular_rate)
+        self.ekf.update_attitude(t, body.roll, body.pitch, yaw, body.angular_rate)
 
     def _depth(self, t: float, data: bytes) -> None:
         try:

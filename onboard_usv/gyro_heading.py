@@ -14,9 +14,7 @@ import bisect
 import math
 from collections import deque
 
-import numpy as np
-
-from protocol.geometry import FloatArray, Pose2, wrap_angle
+from protocol.geometry import FloatArray, Pose2, euler_yaw_rate, wrap_angle
 
 
 class GyroYaw:
@@ -31,9 +29,7 @@ class GyroYaw:
         self.gaps = 0
 
     def feed(self, t_s: float, roll_rad: float, pitch_rad: float, rate_flu: FloatArray) -> None:
-        p, q, r = (float(v) for v in np.asarray(rate_flu, dtype=np.float64).reshape(3))
-        # Euler yaw rate of R = Rz Ry Rx from body rates
-        yaw_rate = (q * math.sin(roll_rad) + r * math.cos(roll_rad)) / max(math.cos(pitch_rad), 1e-6)
+        yaw_rate = euler_yaw_rate(roll_rad, pitch_rad, rate_flu)
         if not self._samples:
             self._samples.append((t_s, 0.0, yaw_rate, self.gaps))
             return

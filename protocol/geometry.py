@@ -28,6 +28,12 @@ def wrap_angle(a: float | FloatArray) -> float | FloatArray:
     )
 
 
+def euler_yaw_rate(roll_rad: float, pitch_rad: float, rate_flu: FloatArray) -> float:
+    """The yaw rate (rad/s) of R = Rz(yaw) Ry(pitch) Rx(roll) given the body's FLU rates (p, q, r)."""
+    _, q, r = (float(v) for v in np.asarray(rate_flu, dtype=np.float64).reshape(3))
+    return (q * math.sin(roll_rad) + r * math.cos(roll_rad)) / max(math.cos(pitch_rad), 1e-6)
+
+
 def se2_compose(a: tuple[float, float, float], b: tuple[float, float, float]) -> tuple[float, float, float]:
     """a * b for SE(2) poses given as (x, y, theta)."""
     c, s = math.cos(a[2]), math.sin(a[2])

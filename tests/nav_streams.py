@@ -63,6 +63,9 @@ class NavCase:
     yaw_noise_rad: float = 0.0
     rate_noise_radps: float = 0.0
     depth_noise_m: float = 0.0
+    compass_error_rad: float = 0.0  # amplitude of a slow sinusoidal heading error (a magnetic disturbance) ...
+    compass_error_period_s: float = 100.0  # ... of this period
+    gyro_bias_radps: float = 0.0  # on every axis of the sensor's rates
     dropouts_s: tuple[tuple[float, float], ...] = ()  # no bottom lock in these [start, end) windows
     seed: int = 0
 
@@ -137,7 +140,8 @@ class NavCase:
             r = ENU_TO_NED @ self._rotation(t) @ r_s @ FLU_TO_FRD  # sensor FRD w.r.t. NED
             ypr = np.array([math.atan2(r[1, 0], r[0, 0]), math.asin(-r[2, 0]), math.atan2(r[2, 1], r[2, 2])])
             ypr += rng.normal(0.0, [self.yaw_noise_rad, self.attitude_noise_rad, self.attitude_noise_rad])
-            w = FLU_TO_FRD @ (r_s.T @ self._omega_body(t)) + rng.normal(0.0, self.rate_noise_radps, 3)
+            ypr[0] += self.compass_error_rad * math.sin(2.0 * math.pi * t / self.compass_error_period_s)
+            w = FLU_TO_FRD @ (r_s.T @ self._omega_body(t)) + rng.normal(0.0, self.rate_noise_radps, 3) + self.gyro_bias_radps
             data = vectornav.encode_binary(
                 {
                     "common.time_startup": round(self._sensor_clock(t, self.imu_clock_offset_s) * 1e9),

@@ -35,10 +35,15 @@ NOISE = {
 }
 
 
-def ekf_track(case: NavCase, water_sound_speed_mps: float | None = None) -> tuple[np.ndarray, np.ndarray, AuvPipeline]:
-    """The EKF's position after every DVL unit, at that unit's host receive time, and the pipeline."""
+def ekf_track(
+    case: NavCase, water_sound_speed_mps: float | None = None, compass_only: bool = False
+) -> tuple[np.ndarray, np.ndarray, AuvPipeline]:
+    """The EKF's position after every DVL unit, at that unit's host receive time, and the pipeline
+    (``compass_only``: the IMU's heading as it is, without the gyro-compass filter)."""
     cfg = WaterlineConfig()
     cfg.auv.ekf.water_sound_speed_mps = water_sound_speed_mps
+    if compass_only:
+        cfg.auv.heading = cfg.auv.heading.model_copy(update={"compass_time_constant_s": None})
     pipe = AuvPipeline(ROBOT, 1, case.info, cfg.auv, cfg.frames)
     t, xyz = [], []
     for msg in case.messages():
@@ -134,6 +139,29 @@ def test_noisy_ekf_is_at_least_as_good_as_plain_integration(case: NavCase) -> No
     rmse_plain, _ = errors(case, tp, xyzp)
     assert rmse_ekf <= 1.05 * rmse_plain + 0.002, (rmse_ekf, rmse_plain)
     assert rmse_ekf < 0.1
+
+
+@pytest.mark.slow
+def test_a_disturbed_compass_does_not_bend_the_track() -> None:
+    case = NavCase(
+        "disturbed_compass",
+        duration_s=300.0,
+        speed_mps=0.5,
+        yaw_rate_radps=0.02,
+        dvl=DVL_DOWN,
+        imu=IMU_DOWN,
+        compass_error_rad=D(8.0),  # as next to a steel hull, changing over 100 s
+        gyro_bias_radps=5e-5,  # a VN-100's in-run bias stability, ~10 deg/h
+        seed=2,
+        **NOISE,
+    )  # type: ignore[arg-type]
+    rmse_plain = errors(case, *plain_track(case))[0]
+    rmse_compass = errors(case, *ekf_track(case, compass_only=True)[:2])[0]
+    t, xyz, pipe = ekf_track(case)
+    rmse = errors(case, t, xyz)[0]
+    assert rmse_compass > 0.7 * rmse_plain > 0.5  # the compass's error bends the track by metres ...
+    assert rmse < 0.3 * rmse_plain, (rmse, rmse_plain, rmse_compass)  # ... the gyro keeps it out
+    assert pipe.heading is not None and pipe.heading.restarts == 0
 
 
 def test_the_trajectory_is_the_sent_dead_reckoning() -> None:

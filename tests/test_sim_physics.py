@@ -10,7 +10,7 @@ import pytest
 
 from protocol.geometry import Extrinsic, rotation_rpy
 from tests.helpers.sim_beams import VLP32C_TABLE_MODEL, directions
-from tools.sim.config import DepthSimConfig, DvlSimConfig, ImuSimConfig, LidarSimConfig, SimConfig, SonarSimConfig
+from tools.sim.config import DepthSimConfig, DvlSimConfig, FieldNavConfig, ImuSimConfig, LidarSimConfig, SimConfig, SonarSimConfig
 from tools.sim.lidar import lidar_packets, sensor_poses
 from tools.sim.mission import mission_info, simulate
 from tools.sim.nav_sensors import GRAVITY, depth_measurements, dvl_measurements, enu_flu_to_ned_frd, imu_measurements
@@ -199,6 +199,20 @@ def test_imu_bias_and_magnetic_disturbance_near_hulls() -> None:
     assert 0.5 < abs(np.mean(yaw) - (90.0 - math.degrees(1.0))) < 3.0
     rates = np.array([x.angular_rate_frd for x in biased])
     assert np.abs(rates).max() < 0.05
+
+
+def test_a_field_gyro_carries_a_constant_bias_on_every_axis() -> None:
+    world = build_world("harbor", 0, True)
+    cfg = ImuSimConfig(rate_noise_rps=0.0)
+    t = np.arange(0.0, 2.0, 0.025)
+    far = _straight(0.0, -55.0, -1.0, 0.5, 1.0)  # no rotation: the rates are the bias alone
+    ideal = imu_measurements(world, far, Extrinsic(), t, cfg, np.random.default_rng(0), None)
+    assert np.abs([x.angular_rate_frd for x in ideal]).max() < 1e-12
+    bias = 2e-4
+    field = imu_measurements(world, far, Extrinsic(), t, cfg, np.random.default_rng(0), FieldNavConfig(gyro_bias_radps=bias))
+    rates = np.array([x.angular_rate_frd for x in field])
+    np.testing.assert_allclose(np.abs(rates), bias, rtol=1e-9)
+    assert np.ptp(rates, axis=0).max() < 1e-12  # constant over the run
 
 
 def test_depth_pressure() -> None:

@@ -113,6 +113,11 @@ class FieldNavConfig(_Model):
         0.3, ge=0, description="random walk of the VN-100 heading bias (gyro random walk that the magnetometer does not remove)"
     )
     mag_disturbance_deg: float = Field(12.0, ge=0, description="heading error next to steel (hulls, sheet pile)")
+    gyro_bias_radps: float = Field(
+        5e-5,
+        ge=0,
+        description="per-axis magnitude of the gyro's constant rate bias (a VN-100's in-run bias stability, ~10 deg/h; sign from the seed)",
+    )
     mag_disturbance_range_m: float = Field(10.0, gt=0, description="decay length of a steel structure's magnetic disturbance")
     mag_wavelength_m: float = Field(
         25.0, gt=0, description="spatial wavelength of the disturbance's sign pattern along the structure"

@@ -196,7 +196,8 @@ def imu_measurements(
     field: FieldNavConfig | None,
 ) -> list[ImuMeasurement]:
     """VN-100 samples at sorted `times`: true attitude of the sensor + yaw bias + magnetic disturbance near
-    steel + noise; rates in the sensor's FRD frame. `field` errors replace the bias walk and disturbance."""
+    steel + noise; rates in the sensor's FRD frame. `field` errors replace the bias walk and disturbance and add a
+    constant gyro bias."""
     times = np.asarray(times, dtype=np.float64)
     n = len(times)
     poses = traj.pose(times)
@@ -218,6 +219,8 @@ def imu_measurements(
     ypr_deg = np.degrees(ypr)
     ypr_deg[:, 0] = np.mod(ypr_deg[:, 0] + 180.0, 360.0) - 180.0
     rates = (traj.body_rates(times) @ ext.rotation()) @ FLU_TO_FRD + rng.normal(0.0, cfg.rate_noise_rps, (n, 3))
+    if field is not None:
+        rates += rng.choice([-1.0, 1.0], 3) * field.gyro_bias_radps
     return [ImuMeasurement(float(times[i]), ypr_deg[i], rates[i]) for i in range(n)]
 
 
