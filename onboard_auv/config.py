@@ -114,5 +114,6 @@ class AuvConfig(BaseModel):
     yaw_jump_rad: float = Field(
         0.35,
         gt=0,
-        description="An IMU heading change larger than this between consecutive samples is counted and logged as a jump.",
+        description="An IMU heading change larger than this between consecutive samples is counted and logged as a jump; the "
+        "heading (auv.heading) starts again at the new one.",
     )

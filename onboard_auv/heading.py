@@ -7,9 +7,9 @@ proportional-integral loop, critically damped): the heading integrates the gyro'
 estimate and is pulled toward the compass at 1 / ``time_constant_s``; the bias estimate integrates the same
 difference at 1 / (4 ``time_constant_s``^2). Over times shorter than the time constant the heading turns as the
 gyro does, so a sonar submap spanning minutes of track is not bent by the magnetic field it passes; over longer
-ones it is the compass's mean, and a constant gyro bias leaves no lasting error. A sample without rates, or
-one after a gap in the samples longer than ``max_gap_s``, restarts the heading at the compass (the bias
-estimate is kept: a gap does not change the gyro).
+ones it is the compass's mean, and a constant gyro bias leaves no lasting error. A sample without rates, one
+after a gap in the samples longer than ``max_gap_s``, or ``restart`` restarts the heading at the compass (the
+bias estimate is kept: a gap does not change the gyro).
 """
 
 from __future__ import annotations
@@ -32,6 +32,12 @@ class CompassGyroHeading:
         self._yaw = 0.0
         self.bias_radps = 0.0  # the gyro's yaw-rate bias as estimated
         self.restarts = 0
+
+    def restart(self) -> None:
+        """Start again at the next sample's compass (a jump of the IMU's heading, which the pipeline follows)."""
+        if self._t is not None:
+            self._t = None
+            self.restarts += 1
 
     def update(self, t_s: float, roll_rad: float, pitch_rad: float, compass_yaw_rad: float, rate_flu: FloatArray | None) -> float:
         if self._t is not None and t_s <= self._t:

@@ -174,6 +174,8 @@ class AuvPipeline:
             return
         if self._last_yaw is not None and abs(float(wrap_angle(body.yaw - self._last_yaw))) > self.cfg.yaw_jump_rad:
             self.stats.imu_yaw_jumps += 1
+            if self.heading is not None:
+                self.heading.restart()  # followed, as the compass alone would be
             log.warning(
                 "%s: IMU heading jumped by %.1f deg at t=%.3f",
                 self.robot,

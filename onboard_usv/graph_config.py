@@ -93,10 +93,10 @@ class GraphConfig(BaseModel):
         "'config': from dvl_odometry_sigmas.",
     )
     min_odometry_sigmas: Sigmas = Field(
-        (0.038, 0.042, 0.018),
+        (0.0378, 0.0108, 0.0021),
         description="Added in quadrature to the DVL-odometry sigmas derived from keyframe covariances: x, y (m), theta "
-        "(rad) per keyframe step. The EKF treats the compass as white noise, which a magnetic disturbance along a "
-        "structure is not: the dead reckoning's RMS error per keyframe step on the train seeds (`waterline calibrate`).",
+        "(rad) per keyframe step. The EKF treats its heading input as white noise, which the gyro-compass heading's "
+        "slow error is not: the dead reckoning's RMS error per keyframe step on the train seeds (`waterline calibrate`).",
     )
     registration_sigmas: Sigmas = Field(
         (0.1, 0.1, 0.01), description="Inter-robot (registration) factors when closure_noise is 'fixed'."

@@ -190,7 +190,7 @@ class RegistrationConfig(RenamedKeys):
         0.0, ge=0.0, le=1.0, description="Registrations whose target-side overlap O_t is below this fail."
     )
     accuracy_sigmas: tuple[float, float, float] = Field(
-        (0.39, 0.35, 0.035),
+        (0.354, 0.387, 0.0119),
         description="Sigmas x, y (m) and theta (rad), in the source keyframe's frame, added in quadrature to the ICP "
         "covariance of every closure (PCM's consistency test; the graph with closure_noise 'information'): the error a "
         "fit's residuals cannot see (submaps bent by dead reckoning, structures that differ across the waterline). "

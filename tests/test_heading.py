@@ -80,5 +80,7 @@ def test_without_rates_or_after_a_gap_the_heading_is_the_compass() -> None:
     assert f.restarts == 0
     assert f.update(2.0, 0.0, 0.0, -0.7, spin) == pytest.approx(-0.7)  # a 1.7 s gap restarts at the compass
     assert f.restarts == 1
+    f.restart()
+    assert f.update(2.1, 0.0, 0.0, 2.5, spin) == pytest.approx(2.5) and f.restarts == 2
     with pytest.raises(ValueError):
         CompassGyroHeading(0.0, 0.5)

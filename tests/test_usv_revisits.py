@@ -31,7 +31,8 @@ def _lap(revisits: bool) -> tuple[MergedGraph, LoopCloser | None, list[gtsam.Pos
     submaps: dict[int, FloatArray] = {}
     closer = LoopCloser.revisits("usv", cfg, graph, lambda r, pos: submaps[pos], Timings(), sonar=False) if revisits else None
     for k in range(N):
-        graph.add_usv_keyframe(k, 3.0 * k, (odom[k].x(), odom[k].y(), odom[k].theta()), (0.02, 0.02, 0.005))
+        # the heading sigma per step admits the drift over the lap (0.003 rad per step) at PCM's odometry check
+        graph.add_usv_keyframe(k, 3.0 * k, (odom[k].x(), odom[k].y(), odom[k].theta()), (0.02, 0.02, 0.01))
         submaps[k] = submap_at(world, truth[k], radius_m=45.0)
         if closer is not None:
             closer.add_source(Place("usv", k, 3.0 * k, truth[k].theta()), 3.0 * k)
