@@ -22,6 +22,7 @@ from onboard_usv.config import UsvConfig
 from onboard_usv.pipeline import UsvPipeline
 from protocol.config import FrameConfig
 from protocol.frames import initial_sequence
+from tools.run_outputs import _auv_metrics
 
 T0 = 1_750_000_000.0  # UNIX seconds of the synthetic mission's start
 SPEED = 0.5  # m/s east
@@ -121,6 +122,7 @@ def test_imu_yaw_jump_is_counted_logged_and_followed(caplog: pytest.LogCaptureFi
         pipe, _ = run_auv(auv_units(30.0, yaw_ned_deg=lambda t: 90.0 if t < 15.0 else 135.0))
     assert pipe.stats.imu_yaw_jumps == 1
     assert any("IMU heading jumped by -45.0 deg" in r.message for r in caplog.records)
+    assert _auv_metrics(pipe, 30.0)["heading"]["restarts"] == 1  # the gyro-compass heading starts again at the jump
     yaw = pipe.ekf.pose()[5]
     assert yaw == pytest.approx(np.radians(-45.0), abs=np.radians(2.0))  # ENU yaw of NED heading 135 deg
     assert np.all(np.isfinite(pipe.ekf.state)) and np.all(np.isfinite(pipe.ekf.covariance))

@@ -162,6 +162,9 @@ def _auv_metrics(pipe: AuvPipeline, duration_s: float) -> dict[str, Any]:
         "dvl_lock_losses": st.dvl_lock_losses,
         "dvl_longest_outage_s": st.dvl_longest_outage_s,
         "imu_yaw_jumps": st.imu_yaw_jumps,
+        "heading": None
+        if pipe.heading is None
+        else {"restarts": pipe.heading.restarts, "gyro_bias_radps": pipe.heading.bias_radps},
         "blank_pings": st.blank_pings,
         "ekf": pipe.ekf.stats.as_dict(),
         "units": st.units,
