@@ -67,6 +67,7 @@ def scores(track: FloatArray, truth: FloatArray, window_s: float) -> tuple[float
 
 
 def sweep(mission: Path, cfg: WaterlineConfig, time_constants: Sequence[float | None], window_s: float) -> list[HeadingRow]:
+    """One row per AUV of the mission and time constant (each AUV's units read once)."""
     src = ReplaySource([mission])
     out = []
     for robot in src.info.robots("auv"):
