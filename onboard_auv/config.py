@@ -84,9 +84,8 @@ class HeadingConfig(BaseModel):
         description=(
             "Over times shorter than this the heading turns as the gyro does, over longer ones it is the compass's "
             "mean (a complementary filter learning the gyro's bias), so a magnetic disturbance next to steel does not "
-            "bend the track; a gyro "
-            "bias is learned over about twice this. 2400 s: chosen on the train missions (seed 0) of all three "
-            "environments (python -m benchmarks.heading_sweep). None: the IMU's heading as it is."
+            "bend the track; a gyro bias is learned over about twice this. 2400 s: chosen on the train missions "
+            "(seed 0) of all three environments (python -m benchmarks.heading_sweep). None: the IMU's heading as it is."
         ),
     )
     gyro_max_gap_s: float = Field(

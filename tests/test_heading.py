@@ -21,8 +21,8 @@ def run(
     period_s: float = 100.0,
     gyro_bias_radps: float = 0.0,
     seed: int = 0,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(times, filtered heading errors, compass errors) of a level run turning at a constant rate."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, CompassGyroHeading]:
+    """(times, filtered heading errors, compass errors, the filter) of a level run turning at a constant rate."""
     rng = np.random.default_rng(seed)
     f = CompassGyroHeading(time_constant_s, 0.5)
     t = np.arange(0.0, duration_s, 1.0 / RATE_HZ)
@@ -40,30 +40,24 @@ def run(
             for ti, ci in zip(t, compass, strict=True)
         ]
     )
-    return t, np.asarray(wrap_angle(out - true)), compass - true
+    return t, np.asarray(wrap_angle(out - true)), compass - true, f
 
 
 def test_a_slow_magnetic_disturbance_is_left_out_of_the_heading() -> None:
-    _, err, compass_err = run(400.0, 600.0, disturbance_rad=math.radians(8.0))
+    _, err, compass_err, _ = run(400.0, 600.0, disturbance_rad=math.radians(8.0))
     rms, compass_rms = (float(np.sqrt(np.mean(np.square(e)))) for e in (err, compass_err))
     assert compass_rms > math.radians(5.0)
     assert rms < 0.25 * compass_rms, (math.degrees(rms), math.degrees(compass_rms))
 
 
 def test_the_heading_turns_with_the_gyro_through_the_wrap() -> None:
-    t, err, _ = run(120.0, 600.0, yaw_rate_radps=0.2)  # more than three full turns
+    _, err, _, _ = run(120.0, 600.0, yaw_rate_radps=0.2)  # more than three full turns
     assert np.abs(err).max() < math.radians(1.0)  # a jump at +-pi would be an error of a turn
 
 
 def test_a_gyro_bias_is_learned_and_leaves_no_lasting_error() -> None:
     bias, tau = 2e-4, 60.0
-    rng = np.random.default_rng(1)
-    f = CompassGyroHeading(tau, 0.5)
-    err = []
-    for t in np.arange(0.0, 20 * tau, 1.0 / RATE_HZ):
-        compass = 0.4 + rng.normal(0.0, math.radians(0.2))
-        err.append(f.update(float(t), 0.0, 0.0, compass, np.array([0.0, 0.0, bias]) + rng.normal(0.0, 0.002, 3)) - 0.4)
-    e = np.array(err)
+    _, e, _, f = run(20 * tau, tau, gyro_bias_radps=bias, seed=1)
     assert abs(np.mean(e[: int(2 * tau * RATE_HZ)])) > 0.2 * bias * tau  # it takes a while to learn ...
     assert abs(np.mean(e[-int(5 * tau * RATE_HZ) :])) < 0.1 * bias * tau  # ... then it is gone
     assert f.bias_radps == pytest.approx(bias, rel=0.1)
