@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import argparse
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -85,20 +85,26 @@ def choice(rows: Sequence[HeadingRow], within: float) -> float | None:
     """The shortest time constant (None, the compass alone, counts as the shortest) whose mean RMSE over the
     rows is within ``within`` of the best mean."""
     tcs = list(dict.fromkeys(r.time_constant_s for r in rows))
-    mean = {tc: float(np.mean([r.rmse_m for r in rows if r.time_constant_s == tc])) for tc in tcs}
-    best = min(mean.values())
-    ok = [tc for tc in tcs if mean[tc] <= (1.0 + within) * best]
-    return None if None in ok else min(t for t in ok if t is not None)
+    mean = {0.0 if tc is None else tc: float(np.mean([r.rmse_m for r in rows if r.time_constant_s == tc])) for tc in tcs}
+    chosen = shortest_within(mean, within)
+    return None if chosen == 0.0 else chosen
 
 
-def _time_constant(text: str) -> float | None:
-    return None if text == "none" else float(text)
+def shortest_within(mean_rmse_m: Mapping[float, float], within: float) -> float:
+    """The shortest time constant whose mean RMSE is within ``within`` (a fraction) of the best one's."""
+    best = min(mean_rmse_m.values())
+    return min(tc for tc, m in mean_rmse_m.items() if m <= (1.0 + within) * best)
+
+
+def time_constant(text: str) -> float | None:
+    """A time constant (s) from the command line, ``none`` for None."""
+    return None if text.lower() == "none" else float(text)
 
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("missions", nargs="+", type=Path)
-    ap.add_argument("--time-constants", type=_time_constant, nargs="+", default=[None, 300.0, 600.0, 1200.0, 2400.0, 4800.0])
+    ap.add_argument("--time-constants", type=time_constant, nargs="+", default=[None, 300.0, 600.0, 1200.0, 2400.0, 4800.0])
     ap.add_argument("--window-s", type=float, default=175.0, help="span of the heading error's change (s)")
     ap.add_argument("--within", type=float, default=0.1, help="tolerance on the best mean RMSE for the choice")
     ap.add_argument("--config", type=Path, default=None, help="A waterline config file (default: the defaults).")

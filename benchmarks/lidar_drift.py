@@ -4,10 +4,13 @@ Each mission's USV topics run through :class:`onboard_usv.lidar_frontend.LidarFr
 (no loop closure, no graph); the keyframes' odometry poses are compared with ground truth after one SE(2) fit:
 RMSE and final error (m), and the largest per-keyframe step error (m) that a moving boat's drag shows up as; and
 its cost: the CPU time of the whole front end (reading the file included) and KISS-ICP's share (the
-``lidar_odometry`` stage), KISS-ICP on one thread as in a replay's LiDAR front-end process. Each
-``--static-confirm-s`` value is one run (0 = every point in the map, as plain KISS-ICP).
+``lidar_odometry`` stage), KISS-ICP on one thread as in a replay's LiDAR front-end process. Each pair of a
+``--static-confirm-s`` value (0 = every point in the map, as plain KISS-ICP) and a
+``--compass-time-constant-s`` value (``none`` = the gyro's rates alone) is one run; the last line gives each
+time constant's mean RMSE over the missions and the shortest one within 10 % of the best mean.
 
-    python -m benchmarks.lidar_drift MISSION.mcap [...] [--static-confirm-s 0 10] [--config CFG]
+    python -m benchmarks.lidar_drift MISSION.mcap [...] [--static-confirm-s 0 10]
+        [--compass-time-constant-s none 300 600] [--config CFG] [--workers N]
 """
 
 from __future__ import annotations
@@ -15,12 +18,15 @@ from __future__ import annotations
 import argparse
 import math
 import time
+from collections.abc import Mapping
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from benchmarks.field_table import machine
+from benchmarks.heading_sweep import shortest_within, time_constant
 from drivers.replay import ReplaySource
 from drivers.topics import IMU_RAW, VELODYNE_PACKETS, robot_topic
 from onboard_usv.lidar_frontend import LidarFrontEnd
@@ -35,6 +41,7 @@ from tools.lidar_process import kiss_on_one_thread
 class DriftRow:
     mission: str
     static_confirm_s: float
+    compass_time_constant_s: float | None
     keyframes: int
     rmse_m: float
     final_m: float
@@ -66,6 +73,7 @@ def front_end_drift(mission: Path, cfg: WaterlineConfig) -> DriftRow:
     return DriftRow(
         mission.stem,
         cfg.usv.odometry.static_confirm_s,
+        cfg.usv.odometry.compass_time_constant_s,
         len(keyframes),
         stats.rmse,
         stats.final,
@@ -79,22 +87,56 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("missions", nargs="+", type=Path)
     ap.add_argument("--static-confirm-s", type=float, nargs="+", default=[0.0, 10.0])
+    ap.add_argument(
+        "--compass-time-constant-s",
+        type=time_constant,
+        nargs="+",
+        default=None,
+        help="usv.odometry.compass_time_constant_s values, 'none' for the gyro alone (default: the config's).",
+    )
     ap.add_argument("--config", type=Path, default=None, help="A waterline config file (default: the defaults).")
+    ap.add_argument("--workers", type=int, default=1, help="runs at once, one process each")
     args = ap.parse_args()
-    print("| mission | static_confirm_s | keyframes | RMSE (m) | final (m) | worst step (m) | CPU (s) | KISS-ICP (s) |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
-    for mission in args.missions:
-        for confirm in args.static_confirm_s:
-            cfg = load_config(args.config)
-            odometry = cfg.usv.odometry.model_copy(update={"static_confirm_s": confirm})
-            cfg = cfg.model_copy(update={"usv": cfg.usv.model_copy(update={"odometry": odometry})})
-            r = front_end_drift(mission, cfg)
+    base = load_config(args.config)
+    taus = args.compass_time_constant_s or [base.usv.odometry.compass_time_constant_s]
+    print(
+        "| mission | static_confirm_s | compass τ (s) | keyframes | RMSE (m) | final (m) | worst step (m) | CPU (s) | "
+        "KISS-ICP (s) |"
+    )
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    runs = [(m, c, t) for m in args.missions for c in args.static_confirm_s for t in taus]
+    rmse: dict[tuple[float, float | None], list[float]] = {}
+    with ProcessPoolExecutor(max_workers=args.workers) as pool:
+        futures = [pool.submit(front_end_drift, mission, _with(base, confirm, tau)) for mission, confirm, tau in runs]
+        for (_, confirm, tau), future in zip(runs, futures, strict=True):
+            r = future.result()
+            rmse.setdefault((confirm, tau), []).append(r.rmse_m)
             print(
-                f"| {r.mission} | {r.static_confirm_s:g} | {r.keyframes} | {r.rmse_m:.2f} | {r.final_m:.2f} | "
-                f"{r.worst_step_m:.2f} | {r.cpu_s:.1f} | {r.odometry_s:.1f} |",
+                f"| {r.mission} | {r.static_confirm_s:g} | {_tau_text(tau)} | {r.keyframes} | {r.rmse_m:.2f} | "
+                f"{r.final_m:.2f} | {r.worst_step_m:.2f} | {r.cpu_s:.1f} | {r.odometry_s:.1f} |",
                 flush=True,
             )
+    for confirm in args.static_confirm_s:
+        means = {t: float(np.mean(rmse[(confirm, t)])) for t in taus}
+        print(f"\nstatic_confirm_s {confirm:g}, mean RMSE (m): " + ", ".join(f"{_tau_text(t)} {m:.2f}" for t, m in means.items()))
+        print(f"shortest time constant within 10% of the best mean RMSE: {_tau_text(choice(means, 0.10))}")
     print(f"\nprinted on: {machine()}")
+
+
+def choice(mean_rmse_m: Mapping[float | None, float], within: float) -> float | None:
+    """The shortest time constant whose mean RMSE is within ``within`` of the best one's; None (the gyro alone, no
+    pull toward the compass) counts as the longest."""
+    chosen = shortest_within({math.inf if t is None else t: m for t, m in mean_rmse_m.items()}, within)
+    return None if math.isinf(chosen) else chosen
+
+
+def _with(cfg: WaterlineConfig, static_confirm_s: float, compass_time_constant_s: float | None) -> WaterlineConfig:
+    update = {"static_confirm_s": static_confirm_s, "compass_time_constant_s": compass_time_constant_s}
+    return cfg.model_copy(update={"usv": cfg.usv.model_copy(update={"odometry": cfg.usv.odometry.model_copy(update=update)})})
+
+
+def _tau_text(tau: float | None) -> str:
+    return "none" if tau is None else f"{tau:g}"
 
 
 if __name__ == "__main__":

@@ -73,7 +73,7 @@ class CompressionConfig(BaseModel):
 
 
 class HeadingConfig(BaseModel):
-    """The heading the EKF is given (``onboard_auv.heading``): the gyro's integrated yaw rate held to the compass."""
+    """The heading the EKF is given (``protocol.heading``): the gyro's integrated yaw rate held to the compass."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 

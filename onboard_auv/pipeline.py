@@ -1,7 +1,7 @@
 """The AUV half wired together: raw units in, modem frames out.
 
 DVL, IMU and depth units drive the EKF (the IMU's heading through the gyro-compass filter of
-``onboard_auv.heading``); every state update offers the pose to the keyframe rule; a keyframe
+``protocol.heading``); every state update offers the pose to the keyframe rule; a keyframe
 takes the sonar ping nearest in time, runs CFAR, compresses the contacts and sends one keyframe message as
 fixed-size frames. The same object runs on the vehicle (live source) and in replay.
 """
@@ -21,13 +21,13 @@ from drivers.topics import DVL_RAW, IMU_RAW, MAVLINK_RAW, MODEM_TX, OCULUS_RAW, 
 from onboard_auv.cfar import cfar_detect, contacts
 from onboard_auv.config import AuvConfig
 from onboard_auv.ekf import AuvEkf
-from onboard_auv.heading import CompassGyroHeading
 from onboard_auv.nav_inputs import dvl_velocity, imu_attitude
 from protocol.config import FrameConfig
 from protocol.contacts import encode_contacts, warm_up
 from protocol.errors import WaterlineError
 from protocol.frames import fragment, initial_sequence
 from protocol.geometry import wrap_angle
+from protocol.heading import CompassGyroHeading
 from protocol.keyframes import KeyframeSelector
 from protocol.message import KeyframeMessage, SonarGeometry, canonical_covariance, encode_message
 from protocol.trajectory import Trajectory

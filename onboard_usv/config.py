@@ -96,6 +96,17 @@ class LidarOdometryConfig(RenamedKeys):
     gyro_max_gap_s: float = Field(
         0.5, gt=0.0, description="A gap between IMU rate samples longer than this (s) breaks the integrated heading."
     )
+    compass_time_constant_s: float | None = Field(
+        None,
+        gt=0.0,
+        le=86400.0,
+        description=(
+            "The gyro's integrated heading is held to the compass over this time constant (s), the gyro's bias "
+            "learned (protocol.heading): over a keyframe step it turns as the gyro does, so a compass off by degrees "
+            "next to steel does not reach the step, while a bias does not turn every step the same way. None: the "
+            "gyro's rates alone. Chosen with python -m benchmarks.lidar_drift --compass-time-constant-s ..."
+        ),
+    )
 
 
 class UsvConfig(BaseModel):

@@ -3,9 +3,10 @@
 The IMU's angular rates, integrated, give the heading change between two keyframes with an error that grows
 only with the gyro's bias over that interval (a VN-100: ~10 deg/h in run), while a LiDAR odometry's heading
 error accumulates per keyframe and grows fastest where the scene is poor (one straight seawall, open water,
-moving hulls). ``GyroYaw`` integrates the yaw rate of the levelled body; ``fuse_step`` combines a keyframe step
-of LiDAR odometry with the gyro's heading change for that step by their variances. The compass's absolute
-heading is not used (near steel it is off by degrees).
+moving hulls). ``GyroYaw`` integrates the yaw rate of the levelled body, held to the compass over a long time
+constant by the AUV's gyro-compass filter (``protocol.heading``), which learns the gyro's bias; a bias left
+in the integral turns every keyframe step the same way. ``fuse_step`` combines a keyframe step of LiDAR odometry
+with that heading change for the step by their variances.
 """
 
 from __future__ import annotations
@@ -15,31 +16,36 @@ import math
 from collections import deque
 
 from protocol.geometry import FloatArray, Pose2, euler_yaw_rate, wrap_angle
+from protocol.heading import CompassGyroHeading
 
 
 class GyroYaw:
-    """``feed`` body attitude and FLU rates (rad/s) at host times (s); ``angle_at(t)`` is the integrated yaw (rad)
-    of the body about the world vertical at time t and the run it belongs to. A gap longer than ``max_gap_s``
-    between rate samples starts a new run (runs are numbered by the gaps before them, ``gaps``): angles of
-    different runs are not comparable. The last ``history`` samples are held for interpolation."""
+    """``feed`` body attitude, compass yaw and FLU rates (rad/s) at host times (s); ``angle_at(t)`` is the yaw
+    (rad) of the body about the world vertical at time t, integrated from the rates held to the compass over
+    ``compass_time_constant_s`` (None: the rates alone), and the run it belongs to. A gap longer than
+    ``max_gap_s`` between rate samples starts a new run (runs are numbered by the gaps before them, ``gaps``):
+    angles of different runs are not comparable. The last ``history`` samples are held for interpolation."""
 
-    def __init__(self, max_gap_s: float, history: int = 2048) -> None:
+    def __init__(self, max_gap_s: float, compass_time_constant_s: float | None = None, history: int = 2048) -> None:
         self.max_gap_s = max_gap_s
+        self.filter = CompassGyroHeading(compass_time_constant_s or math.inf, max_gap_s)
         self._samples: deque[tuple[float, float, float, int]] = deque(maxlen=history)  # t, angle, yaw rate, run
+        self._yaw = 0.0  # the filter's last (wrapped) yaw
         self.gaps = 0
 
-    def feed(self, t_s: float, roll_rad: float, pitch_rad: float, rate_flu: FloatArray) -> None:
+    def feed(self, t_s: float, roll_rad: float, pitch_rad: float, compass_yaw_rad: float, rate_flu: FloatArray) -> None:
+        if self._samples and t_s <= self._samples[-1][0]:
+            return  # out of order or repeated: the integral only moves forward
         yaw_rate = euler_yaw_rate(roll_rad, pitch_rad, rate_flu)
+        last, self._yaw = self._yaw, self.filter.update(t_s, roll_rad, pitch_rad, compass_yaw_rad, rate_flu)
         if not self._samples:
             self._samples.append((t_s, 0.0, yaw_rate, self.gaps))
             return
-        t0, angle, rate0, _ = self._samples[-1]
-        if t_s <= t0:
-            return  # out of order or repeated: the integral only moves forward
+        t0, angle, _, _ = self._samples[-1]
         if t_s - t0 > self.max_gap_s:
-            self.gaps += 1
+            self.gaps += 1  # the filter starts again at the compass: a new run
         else:
-            angle += 0.5 * (yaw_rate + rate0) * (t_s - t0)
+            angle += float(wrap_angle(self._yaw - last))
         self._samples.append((t_s, angle, yaw_rate, self.gaps))
 
     def angle_at(self, t_s: float) -> tuple[float, int] | None:

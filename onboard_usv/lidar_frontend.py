@@ -99,7 +99,7 @@ class LidarFrontEnd:
         self._recent_slices: deque[FloatArray] = deque(maxlen=cfg.submaps.lidar_window + 1)
         self._roll_pitch = (0.0, 0.0)
         self._heading: float | None = None
-        self.gyro = GyroYaw(cfg.odometry.gyro_max_gap_s)
+        self.gyro = GyroYaw(cfg.odometry.gyro_max_gap_s, cfg.odometry.compass_time_constant_s)
         # at the last keyframe: the LiDAR odometry's pose, the gyro's (angle, run), the time both refer to
         self._last_step: tuple[Pose2, tuple[float, int] | None, float] | None = None
         self._packets: list[bytes] = []
@@ -121,7 +121,7 @@ class LidarFrontEnd:
                 self._roll_pitch = (body.roll, body.pitch)
                 self._heading = body.yaw
                 if body.angular_rate is not None and self.cfg.odometry.gyro_heading:
-                    self.gyro.feed(msg.log_time * 1e-9, body.roll, body.pitch, body.angular_rate)
+                    self.gyro.feed(msg.log_time * 1e-9, body.roll, body.pitch, body.yaw, body.angular_rate)
         return []
 
     def finish(self) -> list[UsvKeyframe]:

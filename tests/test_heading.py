@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from onboard_auv.heading import CompassGyroHeading
 from protocol.geometry import wrap_angle
+from protocol.heading import CompassGyroHeading
 
 RATE_HZ = 40.0
 

@@ -1,4 +1,7 @@
-"""The AUV's heading: the gyro's integrated yaw rate, held to the compass over a long time constant.
+"""A vehicle's heading: the gyro's integrated yaw rate, held to the compass over a long time constant.
+
+The AUV's EKF is given this heading; the USV's LiDAR odometry takes its keyframe steps' heading change from it
+(``onboard_usv.gyro_heading``).
 
 A magnetic heading is off by degrees for tens of metres next to steel (hulls, sheet pile), and an IMU's own
 heading output wanders; the gyro's integrated yaw rate drifts only with its bias (a VN-100: ~10 deg/h in run).
