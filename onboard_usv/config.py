@@ -104,7 +104,9 @@ class LidarOdometryConfig(RenamedKeys):
             "The gyro's integrated heading is held to the compass over this time constant (s), the gyro's bias "
             "learned (protocol.heading): over a keyframe step it turns as the gyro does, so a compass off by degrees "
             "next to steel does not reach the step, while a bias does not turn every step the same way. None: the "
-            "gyro's rates alone. Chosen with python -m benchmarks.lidar_drift --compass-time-constant-s ..."
+            "gyro's rates alone, chosen on the train missions (seeds 0, 3 and 4 of all three environments, python -m "
+            "benchmarks.lidar_drift --compass-time-constant-s ...): the simulated VN-100's heading wanders more than "
+            "its gyro's bias turns it. A USV with a heading reference that does not wander (a GNSS compass) sets one."
         ),
     )
 
