@@ -3,8 +3,9 @@
 Each mission's USV topics run through :class:`onboard_usv.lidar_frontend.LidarFrontEnd` exactly as in a replay
 (no loop closure, no graph); the keyframes' odometry poses are compared with ground truth after one SE(2) fit:
 RMSE and final error (m), and the largest per-keyframe step error (m) that a moving boat's drag shows up as; and
-its cost: the CPU time of the whole front end (reading the file included) and KISS-ICP's share (the
-``lidar_odometry`` stage), KISS-ICP on one thread as in a replay's LiDAR front-end process. Each pair of a
+its cost: the CPU time of the whole front end (reading the file included) and the wall time of its
+``lidar_odometry`` stage (KISS-ICP on one thread as in a replay's LiDAR front-end process; on a shared machine
+it can exceed the CPU time). Each pair of a
 ``--static-confirm-s`` value (0 = every point in the map, as plain KISS-ICP) and a
 ``--compass-time-constant-s`` value (``none`` = the gyro's rates alone) is one run; the last line gives each
 time constant's mean RMSE over the missions and the shortest one within 10 % of the best mean.
@@ -47,7 +48,7 @@ class DriftRow:
     final_m: float
     worst_step_m: float
     cpu_s: float  # the whole front end's process time
-    odometry_s: float  # of which the lidar_odometry stage
+    odometry_s: float  # the lidar_odometry stage's wall time
 
 
 def front_end_drift(mission: Path, cfg: WaterlineConfig) -> DriftRow:
@@ -101,7 +102,7 @@ def main() -> None:
     taus = args.compass_time_constant_s or [base.usv.odometry.compass_time_constant_s]
     print(
         "| mission | static_confirm_s | compass τ (s) | keyframes | RMSE (m) | final (m) | worst step (m) | CPU (s) | "
-        "KISS-ICP (s) |"
+        "KISS-ICP wall (s) |"
     )
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     runs = [(m, c, t) for m in args.missions for c in args.static_confirm_s for t in taus]
