@@ -5,10 +5,9 @@ Each mission's USV topics run through :class:`onboard_usv.lidar_frontend.LidarFr
 RMSE and final error (m), and the largest per-keyframe step error (m) that a moving boat's drag shows up as; and
 its cost: the CPU time of the whole front end (reading the file included) and the wall time of its
 ``lidar_odometry`` stage (KISS-ICP on one thread as in a replay's LiDAR front-end process; on a shared machine
-it can exceed the CPU time). Each pair of a
-``--static-confirm-s`` value (0 = every point in the map, as plain KISS-ICP) and a
-``--compass-time-constant-s`` value (``none`` = the gyro's rates alone) is one run; the last line gives each
-time constant's mean RMSE over the missions and the shortest one within 10 % of the best mean.
+it can exceed the CPU time). Each pair of a ``--static-confirm-s`` value (0 = every point in the map, as plain
+KISS-ICP) and a ``--compass-time-constant-s`` value (``none`` = the gyro's rates alone) is one run; the last
+lines give each time constant's mean RMSE over the missions and the shortest one within 10 % of the best mean.
 
     python -m benchmarks.lidar_drift MISSION.mcap [...] [--static-confirm-s 0 10]
         [--compass-time-constant-s none 300 600] [--config CFG] [--workers N]

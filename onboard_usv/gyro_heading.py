@@ -3,10 +3,11 @@
 The IMU's angular rates, integrated, give the heading change between two keyframes with an error that grows
 only with the gyro's bias over that interval (a VN-100: ~10 deg/h in run), while a LiDAR odometry's heading
 error accumulates per keyframe and grows fastest where the scene is poor (one straight seawall, open water,
-moving hulls). ``GyroYaw`` integrates the yaw rate of the levelled body, held to the compass over a long time
-constant by the AUV's gyro-compass filter (``protocol.heading``), which learns the gyro's bias; a bias left
-in the integral turns every keyframe step the same way. ``fuse_step`` combines a keyframe step of LiDAR odometry
-with that heading change for the step by their variances.
+moving hulls). ``GyroYaw`` integrates the yaw rate of the levelled body through the gyro-compass filter the
+AUVs' heading uses (``protocol.heading``): with a time constant it is held to the compass and the gyro's bias is
+learned (a bias left in the integral turns every keyframe step the same way); without one it is the rates'
+integral alone. ``fuse_step`` combines a keyframe step of LiDAR odometry with that heading change for the step
+by their variances.
 """
 
 from __future__ import annotations
