@@ -16,7 +16,7 @@ import bisect
 import math
 from collections import deque
 
-from protocol.geometry import FloatArray, Pose2, euler_yaw_rate, wrap_angle
+from protocol.geometry import FloatArray, Pose2, wrap_angle
 from protocol.heading import CompassGyroHeading
 
 
@@ -37,8 +37,8 @@ class GyroYaw:
     def feed(self, t_s: float, roll_rad: float, pitch_rad: float, compass_yaw_rad: float, rate_flu: FloatArray) -> None:
         if self._samples and t_s <= self._samples[-1][0]:
             return  # out of order or repeated: the integral only moves forward
-        yaw_rate = euler_yaw_rate(roll_rad, pitch_rad, rate_flu)
         last, self._yaw = self._yaw, self.filter.update(t_s, roll_rad, pitch_rad, compass_yaw_rad, rate_flu)
+        yaw_rate = self.filter.yaw_rate_radps
         if not self._samples:
             self._samples.append((t_s, 0.0, yaw_rate, self.gaps))
             return

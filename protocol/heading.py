@@ -36,6 +36,11 @@ class CompassGyroHeading:
         self.bias_radps = 0.0  # the gyro's yaw-rate bias as estimated
         self.restarts = 0
 
+    @property
+    def yaw_rate_radps(self) -> float:
+        """The yaw rate about the world vertical (rad/s) of the last sample with rates, bias not removed."""
+        return self._rate
+
     def restart(self) -> None:
         """Start again at the next sample's compass (a jump of the IMU's heading, which the pipeline follows)."""
         if self._t is not None:
