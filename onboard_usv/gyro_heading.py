@@ -32,22 +32,22 @@ class GyroYaw:
         self.filter = CompassGyroHeading(compass_time_constant_s or math.inf, max_gap_s)
         self._samples: deque[tuple[float, float, float, int]] = deque(maxlen=history)  # t, angle, yaw rate, run
         self._yaw = 0.0  # the filter's last (wrapped) yaw
-        self.gaps = 0
+
+    @property
+    def gaps(self) -> int:
+        """Gaps longer than ``max_gap_s`` so far: each restarted the filter at the compass."""
+        return self.filter.restarts
 
     def feed(self, t_s: float, roll_rad: float, pitch_rad: float, compass_yaw_rad: float, rate_flu: FloatArray) -> None:
         if self._samples and t_s <= self._samples[-1][0]:
             return  # out of order or repeated: the integral only moves forward
         last, self._yaw = self._yaw, self.filter.update(t_s, roll_rad, pitch_rad, compass_yaw_rad, rate_flu)
-        yaw_rate = self.filter.yaw_rate_radps
-        if not self._samples:
-            self._samples.append((t_s, 0.0, yaw_rate, self.gaps))
-            return
-        t0, angle, _, _ = self._samples[-1]
-        if t_s - t0 > self.max_gap_s:
-            self.gaps += 1  # the filter starts again at the compass: a new run
-        else:
-            angle += float(wrap_angle(self._yaw - last))
-        self._samples.append((t_s, angle, yaw_rate, self.gaps))
+        angle = 0.0
+        if self._samples:
+            _, angle, _, run = self._samples[-1]
+            if run == self.gaps:  # else the filter started again at the compass after a gap: a new run
+                angle += float(wrap_angle(self._yaw - last))
+        self._samples.append((t_s, angle, self.filter.yaw_rate_radps, self.gaps))
 
     def angle_at(self, t_s: float) -> tuple[float, int] | None:
         """(integrated yaw, run) at ``t_s``: interpolated between held samples of one run, or extrapolated by the
