@@ -71,6 +71,7 @@ class UpdateStats:
 class _Robot:
     char: str
     step_sigmas: tuple[float, float, float]
+    scale_sigma: float = 0.0  # the odometry's scale error (an AUV's DVL), fraction of the distance
     indices: list[int] = field(default_factory=list)
     stamps: dict[int, float] = field(default_factory=dict)
     poses: dict[int, gtsam.Pose2] = field(default_factory=dict)
@@ -117,13 +118,13 @@ class MergedGraph:
             raise GraphError(f"unknown robot {robot!r}")
         return self._robots[robot]
 
-    def _ensure_robot(self, robot: str, step_sigmas: tuple[float, float, float]) -> _Robot:
+    def _ensure_robot(self, robot: str, step_sigmas: tuple[float, float, float], scale_sigma: float = 0.0) -> _Robot:
         if robot not in self._robots:
             used = {r.char for r in self._robots.values()}
             char = self._symbols.get(robot) or next((c for c in _SYMBOL_CHARS if c not in used), None)
             if char is None or char in used:
                 raise GraphError(f"no free symbol character for robot {robot!r}")
-            self._robots[robot] = _Robot(char, step_sigmas)
+            self._robots[robot] = _Robot(char, step_sigmas, scale_sigma)
         return self._robots[robot]
 
     def factor_count(self) -> int:
@@ -156,7 +157,7 @@ class MergedGraph:
     def add_auv_keyframe(self, robot: str, index: int, stamp: float, own_pose: PoseLike, cov: np.ndarray | None = None) -> bool:
         """A received AUV keyframe: absolute pose in the AUV's own frame and its 3x3 covariance in that frame's
         (x, y, theta) coordinates, as the EKF reports it. Returns False for a duplicate index."""
-        state = self._ensure_robot(robot, self.cfg.dvl_odometry_sigmas)
+        state = self._ensure_robot(robot, self.cfg.dvl_odometry_sigmas, self.cfg.dvl_scale_sigma)
         c = None if cov is None else np.asarray(cov, dtype=float).reshape(3, 3)
         return self._add_keyframe(robot, state, index, stamp, _pose2(own_pose), c)
 
@@ -221,7 +222,13 @@ class MergedGraph:
         """The between factor a -> b (built once: the received poses and covariances never change)."""
         factor = r.odometry.get((a, b))
         if factor is None:
-            noise = gtsam.noiseModel.Gaussian.Covariance(self._step_covariance(r, a, b))
+            cov = self._step_covariance(r, a, b)
+            if r.scale_sigma > 0.0:  # the scale error of this step alone (PCM's chain holds it over any span)
+                step = r.poses[a].between(r.poses[b])
+                u = step.rotation().matrix().T @ step.translation()  # in b's frame
+                cov = cov.copy()
+                cov[:2, :2] += r.scale_sigma**2 * np.outer(u, u)
+            noise = gtsam.noiseModel.Gaussian.Covariance(cov)
             factor = gtsam.BetweenFactorPose2(self.key(name, a), self.key(name, b), r.poses[a].between(r.poses[b]), noise)
             r.odometry[(a, b)] = factor
         return factor
@@ -233,7 +240,7 @@ class MergedGraph:
         chain = self._chains.get(robot)
         if chain is None:
             covs = [self._step_covariance(r, a, b) for a, b in zip(r.indices, r.indices[1:])]
-            chain = OdometryChain.from_poses(r.indices, [r.poses[i] for i in r.indices], covs)
+            chain = OdometryChain.from_poses(r.indices, [r.poses[i] for i in r.indices], covs, r.scale_sigma)
         elif len(chain.keys) < len(r.indices):
             m = len(chain.keys)
             covs = [self._step_covariance(r, a, b) for a, b in zip(r.indices[m - 1 :], r.indices[m:])]

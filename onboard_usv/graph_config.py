@@ -98,6 +98,15 @@ class GraphConfig(BaseModel):
         "(rad) per keyframe step. The EKF treats its heading input as white noise, which the gyro-compass heading's "
         "slow error is not: the dead reckoning's RMS error per keyframe step on the train seeds (`waterline calibrate`).",
     )
+    dvl_scale_sigma: float = Field(
+        0.02,
+        ge=0.0,
+        le=0.2,
+        description="1-sigma error of an AUV's DVL-odometry scale, one factor per AUV (a DVL computes velocity with "
+        "the sound speed it is set to; seawater's 1,450-1,540 m/s around a 1,500 m/s setting is up to 3 %): the "
+        "odometry between two keyframes is uncertain by this fraction of the displacement between them, exactly so "
+        "in PCM's consistency tests, and per step in the graph's DVL-odometry factors. 0: steps independent only.",
+    )
     registration_sigmas: Sigmas = Field(
         (0.1, 0.1, 0.01), description="Inter-robot (registration) factors when closure_noise is 'fixed'."
     )

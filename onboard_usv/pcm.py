@@ -41,17 +41,25 @@ class OdometryChain:
 
     ``cumulative[k]`` is the covariance of keyframe k's left (world) perturbation accumulated from the first
     keyframe, so the odometry between keyframes i and j has right covariance
-    ``Ad(P_j)^-1 |cumulative[j] - cumulative[i]| Ad(P_j)^-T``.
+    ``Ad(P_j)^-1 |cumulative[j] - cumulative[i]| Ad(P_j)^-T``. ``scale_sigma`` is the 1-sigma error of the
+    odometry's scale, one factor for the whole chain (a DVL's sound speed): it adds ``scale_sigma^2 d d^T`` to the
+    translation of that covariance, ``d`` the displacement from keyframe i to j in the chain's frame, which grows
+    with the distance between them, not with its square root as independent steps do (``difference``).
     """
 
     group: LieGroup
     keys: np.ndarray
     poses: FloatArray
     cumulative: FloatArray
+    scale_sigma: float = 0.0
 
     @classmethod
     def from_poses(
-        cls, keys: Sequence[int], poses: Sequence[gtsam.Pose2 | gtsam.Pose3], edge_covariances: Sequence[FloatArray]
+        cls,
+        keys: Sequence[int],
+        poses: Sequence[gtsam.Pose2 | gtsam.Pose3],
+        edge_covariances: Sequence[FloatArray],
+        scale_sigma: float = 0.0,
     ) -> OdometryChain:
         """Chain from absolute poses (ascending keys) and the covariance of each step ``keys[k] -> keys[k+1]``."""
         if not poses:
@@ -67,7 +75,7 @@ class OdometryChain:
         ad = group.adjoint(mats[1:])
         world = ad @ steps @ np.swapaxes(ad, -1, -2)
         cumulative = np.concatenate([np.zeros((1, group.dim, group.dim)), np.cumsum(world, axis=0)])
-        return cls(group, keys_arr, mats, cumulative)
+        return cls(group, keys_arr, mats, cumulative, scale_sigma)
 
     def extended(
         self, keys: Sequence[int], poses: Sequence[gtsam.Pose2 | gtsam.Pose3], edge_covariances: Sequence[FloatArray]
@@ -92,17 +100,23 @@ class OdometryChain:
             np.concatenate((self.keys, keys_arr)),
             np.concatenate((self.poses, mats)),
             np.concatenate((self.cumulative, cumulative)),
+            self.scale_sigma,
         )
 
     @classmethod
     def from_betweens(
-        cls, keys: Sequence[int], first_pose: _Pose, betweens: Sequence[_Pose], covariances: Sequence[FloatArray]
+        cls,
+        keys: Sequence[int],
+        first_pose: _Pose,
+        betweens: Sequence[_Pose],
+        covariances: Sequence[FloatArray],
+        scale_sigma: float = 0.0,
     ) -> OdometryChain:
         """Chain from a first pose and the odometry measurements between consecutive keys (g2o / factor form)."""
         poses = [first_pose]
         for b in betweens:
             poses.append(poses[-1].compose(b))
-        return cls.from_poses(keys, poses, covariances)
+        return cls.from_poses(keys, poses, covariances, scale_sigma)
 
     def positions(self, keys: Sequence[int] | np.ndarray) -> np.ndarray:
         """Row of each key in the chain; raises GraphError for a key not in it."""
@@ -119,15 +133,26 @@ class OdometryChain:
         i, j = self.positions([key_i, key_j])
         t = self.group.inverse(self.poses[i]) @ self.poses[j]
         ad_inv = self.group.adjoint(self.group.inverse(self.poses[j]))
-        d_c = _ordered_difference(self.cumulative, np.array([i]), np.array([j]))[0]
+        d_c = self.difference(np.array([i]), np.array([j]))[0]
         return self.group.pose(t), ad_inv @ d_c @ ad_inv.T
 
+    def difference(self, i: np.ndarray, j: np.ndarray) -> FloatArray:
+        """Left (world) covariance of the odometry between rows i and j, elementwise: ``cumulative[max] -
+        cumulative[min]`` plus the scale term on the translation (SE(2) tangent (x, y, theta), SE(3) GTSAM's
+        (rotation, translation))."""
+        sign = np.where(j >= i, 1.0, -1.0)[:, None, None]
+        diff: FloatArray = sign * (self.cumulative[j] - self.cumulative[i])
+        if self.scale_sigma > 0.0:
+            t = slice(0, 2) if self.group.dim == 3 else slice(3, 6)
+            diff[:, t, t] += self.scale_term(i, j)
+        return diff
 
-def _ordered_difference(c: FloatArray, i: np.ndarray, j: np.ndarray) -> FloatArray:
-    """``cumulative[max] - cumulative[min]`` elementwise: covariance of the odometry between rows i and j."""
-    sign = np.where(j >= i, 1.0, -1.0)[:, None, None]
-    diff: FloatArray = sign * (c[j] - c[i])
-    return diff
+    def scale_term(self, i: np.ndarray, j: np.ndarray) -> FloatArray:
+        """``scale_sigma^2 d d^T`` between rows i and j, elementwise: (n, 2, 2) for SE(2), (n, 3, 3) for SE(3)."""
+        n = self.poses.shape[-1] - 1  # translation size
+        d = self.poses[j, :n, n] - self.poses[i, :n, n]
+        term: FloatArray = self.scale_sigma**2 * d[:, :, None] * d[:, None, :]
+        return term
 
 
 @dataclass(frozen=True)
@@ -199,7 +224,7 @@ def _mahalanobis_sq(r: FloatArray, cov: FloatArray) -> FloatArray:
 
 def _odometry_distances(group: LieGroup, off: _Offsets, chain: OdometryChain) -> FloatArray:
     ad_w = group.adjoint(off.w)
-    d_c = _ordered_difference(chain.cumulative, off.rows_a, off.rows_b)
+    d_c = chain.difference(off.rows_a, off.rows_b)
     cov = off.s + ad_w @ d_c @ np.swapaxes(ad_w, -1, -2)
     return _mahalanobis_sq(group.log(off.w), cov)
 
@@ -212,8 +237,8 @@ def _pair_distances(
     if group.dim == 3:
         return _pair_distances_se2(off, chain_a, chain_b, p, q)
     r = group.log(off.w_inv[p] @ off.w[q])
-    d_a = _ordered_difference(chain_a.cumulative, off.rows_a[p], off.rows_a[q])
-    d_b = _ordered_difference(chain_b.cumulative, off.rows_b[p], off.rows_b[q])
+    d_a = chain_a.difference(off.rows_a[p], off.rows_a[q])
+    d_b = chain_b.difference(off.rows_b[p], off.rows_b[q])
     ad = off.ad_w_inv[q]
     cov = ad @ (off.s[p] + off.s[q] + d_a) @ np.swapaxes(ad, -1, -2) + d_b
     return _mahalanobis_sq(r, cov)
@@ -258,6 +283,9 @@ def _pair_distances_se2(
     s6 = _sym6(off.s)
     ca6, cb6 = _sym6(chain_a.cumulative[rows_a]), _sym6(chain_b.cumulative[rows_b])
     xx, xy, xt, yy, yt, tt = (sp[p] + sp[q] + sign_a * (ca[q] - ca[p]) for sp, ca in zip(s6, ca6))
+    if chain_a.scale_sigma > 0.0:
+        sa = chain_a.scale_term(rows_a[p], rows_a[q])
+        xx, xy, yy = xx + sa[:, 0, 0], xy + sa[:, 0, 1], yy + sa[:, 1, 1]
     # congruence by Ad(W_q^-1) = [[R_q^T, u], [0, 1]], u = (y', -x') with (x', y') = -R_q^T t_q
     ux = (s * wx - c * wy)[q]
     uy = (c * wx + s * wy)[q]
@@ -269,6 +297,9 @@ def _pair_distances_se2(
     k00 = m00 + 2 * ux * rbx + tt * ux * ux + sign_b * (cb6[0][q] - cb6[0][p])
     k01 = m01 + ux * rby + rbx * uy + tt * ux * uy + sign_b * (cb6[1][q] - cb6[1][p])
     k11 = m11 + 2 * uy * rby + tt * uy * uy + sign_b * (cb6[3][q] - cb6[3][p])
+    if chain_b.scale_sigma > 0.0:
+        sb = chain_b.scale_term(rows_b[p], rows_b[q])
+        k00, k01, k11 = k00 + sb[:, 0, 0], k01 + sb[:, 0, 1], k11 + sb[:, 1, 1]
     k02 = rbx + tt * ux + sign_b * (cb6[2][q] - cb6[2][p])
     k12 = rby + tt * uy + sign_b * (cb6[4][q] - cb6[4][p])
     k22 = tt + sign_b * (cb6[5][q] - cb6[5][p])

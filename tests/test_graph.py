@@ -84,11 +84,37 @@ def test_unknown_offset_merges_within_centimetres():
 
 
 def test_keyframe_covariances_give_the_dead_reckoning_step_covariance():
-    graph, *_ = _mission(GraphConfig(min_odometry_sigmas=(1e-6, 1e-6, 1e-7)), closure_every=1000)
+    graph, *_ = _mission(GraphConfig(min_odometry_sigmas=(1e-6, 1e-6, 1e-7), dvl_scale_sigma=0.0), closure_every=1000)
     _, cov = graph.odometry_chain("auv1").between(20, 21)
     np.testing.assert_allclose(cov, np.diag(DR_SIGMA**2), atol=1e-9)
     _, cov = graph.odometry_chain("usv").between(3, 4)
     np.testing.assert_allclose(cov, np.diag(np.square(GraphConfig().odometry_sigmas)), atol=1e-12)
+
+
+def test_the_dvl_scale_error_grows_with_the_distance_between_keyframes():
+    """An AUV's chain carries one scale error: between keyframes i and j its translation's variance gains
+    sigma^2 d d^T (d the displacement), so it grows with the square of the distance, while the USV's does not."""
+    sigma = 0.03
+    base, *_ = _mission(GraphConfig(dvl_scale_sigma=0.0), closure_every=1000)
+    scaled, *_ = _mission(GraphConfig(dvl_scale_sigma=sigma), closure_every=1000)
+    for i, j in ((20, 21), (5, 40)):
+        pose, cov0 = base.odometry_chain("auv1").between(i, j)
+        _, cov = scaled.odometry_chain("auv1").between(i, j)
+        u = np.array([pose.x(), pose.y()])  # the displacement in j's frame (the covariance's frame)
+        u = pose.rotation().matrix().T @ u
+        np.testing.assert_allclose(cov[:2, :2] - cov0[:2, :2], sigma**2 * np.outer(u, u), atol=1e-9)
+        np.testing.assert_allclose(cov[2, :], cov0[2, :], atol=1e-12)
+    far = scaled.odometry_chain("auv1").between(5, 40)[1][:2, :2]
+    assert np.trace(far) > 30 * np.trace(scaled.odometry_chain("auv1").between(20, 21)[1][:2, :2])
+    np.testing.assert_allclose(
+        scaled.odometry_chain("usv").between(3, 30)[1], base.odometry_chain("usv").between(3, 30)[1], atol=1e-12
+    )
+    # the graph's factors carry each step's share
+    f0 = base._odometry_factor("auv1", base._robot("auv1"), 20, 21).noiseModel().covariance()
+    f1 = scaled._odometry_factor("auv1", scaled._robot("auv1"), 20, 21).noiseModel().covariance()
+    step = base.odometry_chain("auv1").between(20, 21)[0]
+    u = step.rotation().matrix().T @ np.array([step.x(), step.y()])
+    np.testing.assert_allclose(f1[:2, :2] - f0[:2, :2], sigma**2 * np.outer(u, u), atol=1e-9)
 
 
 def test_auv_without_closure_stays_out_in_its_own_frame():

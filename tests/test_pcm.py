@@ -107,8 +107,11 @@ def _inverse_cov(a, cov_a):
     return a.inverse(), ad @ cov_a @ ad.T
 
 
+@pytest.mark.parametrize("scale_sigmas", [(0.0, 0.0), (0.04, 0.05)])
 @pytest.mark.parametrize("pose_type", [gtsam.Pose2, gtsam.Pose3])
-def test_pairwise_distance_matches_sequential_composition(pose_type):
+def test_pairwise_distance_matches_sequential_composition(pose_type, scale_sigmas):
+    """With a scale sigma, each robot's odometry from i to j also carries sigma^2 t t^T on its translation (t
+    the displacement in j's frame): one scale error over the span, not one per step."""
     rng = np.random.default_rng(3)
     group = SE2 if pose_type is gtsam.Pose2 else SE3
 
@@ -120,11 +123,12 @@ def test_pairwise_distance_matches_sequential_composition(pose_type):
         return m @ m.T + np.eye(group.dim) * 0.01
 
     chains, steps = {}, {}
-    for robot in "ab":
+    for robot, sigma in zip("ab", scale_sigmas, strict=True):
         between = [rand_pose(0.5) for _ in range(6)]
         covs = [rand_cov() for _ in range(6)]
         steps[robot] = (between, covs)
-        chains[robot] = OdometryChain.from_betweens(range(7), rand_pose(2.0), between, covs)
+        chains[robot] = OdometryChain.from_betweens(range(7), rand_pose(2.0), between, covs, sigma)
+    translation = slice(0, 2) if pose_type is gtsam.Pose2 else slice(3, 6)
     c1 = Closure("a", 1, "b", 5, rand_pose(1.0), rand_cov())
     c2 = Closure("b", 2, "a", 4, rand_pose(1.0), rand_cov())  # reversed robot order on purpose
     res = pcm_select([c1, c2], chains, PcmConfig())
@@ -134,6 +138,10 @@ def test_pairwise_distance_matches_sequential_composition(pose_type):
         pose, cov = pose_type(), np.zeros((group.dim, group.dim))
         for k in range(min(i, j), max(i, j)):
             pose, cov = _compose_cov(pose, cov, between[k], covs[k])
+        m = pose.matrix()
+        n = m.shape[0] - 1
+        u = m[:n, :n].T @ m[:n, n]
+        cov[translation, translation] += scale_sigmas["ab".index(robot)] ** 2 * np.outer(u, u)
         return (pose, cov) if i <= j else _inverse_cov(pose, cov)
 
     # Loop Z1^-1 * T^a_{1,4} * Z2' * T^b_{2,5} with Z2' = Z2^-1 (from a4 to b2).
@@ -259,3 +267,21 @@ def test_maximum_clique_thousands_deep_does_not_recurse() -> None:
     adj = np.ones((n, n), dtype=bool)
     adj[0, 1:] = adj[1:, 0] = False  # vertex 0 is an outlier
     assert maximum_clique(adj) == list(range(1, n))
+
+
+@pytest.mark.parametrize(("scale_sigma", "consistent"), [(0.0, False), (0.03, True)])
+def test_closures_far_apart_agree_through_a_dvl_scale_error(scale_sigma, consistent):
+    """An AUV runs 60 m straight on a DVL that reads 4 % short; two exact closures to the USV at its first and its
+    last keyframe imply frame offsets 2.4 m apart. Independent 4 cm steps cannot explain that; one scale error of
+    3 % (1.8 m over the 60 m) can."""
+    step_cov = np.diag([0.04, 0.04, 0.001]) ** 2
+    truth = [gtsam.Pose2(3.0 * k, 0.0, 0.0) for k in range(21)]
+    own = [gtsam.Pose2(0.96 * 3.0 * k, 0.0, 0.0) for k in range(21)]
+    chains = {
+        "usv": OdometryChain.from_poses(range(21), truth, [step_cov * 1e-4] * 20),
+        "auv": OdometryChain.from_poses(range(21), own, [step_cov] * 20, scale_sigma),
+    }
+    closures = [Closure("usv", k, "auv", k, gtsam.Pose2(0.0, 5.0, 0.0), np.diag([0.1, 0.1, 0.01]) ** 2) for k in (0, 20)]
+    res = pcm_select(closures, chains, PcmConfig(min_clique_size=2))
+    assert bool(res.consistency[0, 1]) is consistent
+    assert len(res.kept_indices) == (2 if consistent else 0)
