@@ -116,9 +116,14 @@ class GraphConfig(BaseModel):
         "closure carries (the registration's fit plus registration.accuracy_sigmas), as PCM tests it.",
     )
     robust_kernel: Literal["none", "huber", "cauchy"] = Field(
-        "none", description="Robust kernel on loop-closure factors (odometry and prior stay Gaussian)."
+        "huber",
+        description="Robust kernel on loop-closure factors (odometry and prior stay Gaussian). 'huber': closures "
+        "that PCM kept but that sit several sigmas off (a registration of a distorted sonar submap) pull with a "
+        "bounded force instead of bending the USV's trajectory.",
     )
-    robust_kernel_width: float = Field(1.0, gt=0.0, description="Kernel parameter k, in whitened units (sigmas).")
+    robust_kernel_width: float = Field(
+        1.345, gt=0.0, description="Kernel parameter k, in whitened units (sigmas); 1.345: Huber's 95 % efficiency."
+    )
     solver: Literal["isam2", "batch"] = Field(
         "isam2", description="'isam2': incremental smoothing; 'batch': Levenberg-Marquardt over the whole graph."
     )

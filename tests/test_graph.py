@@ -131,8 +131,8 @@ def test_auv_without_closure_stays_out_in_its_own_frame():
 
 
 def test_isam2_and_batch_agree():
-    a, *_ = _mission(GraphConfig(**EXACT_USV, solver="isam2"))
-    b, *_ = _mission(GraphConfig(**EXACT_USV, solver="batch"))
+    a, *_ = _mission(GraphConfig(**EXACT_USV, solver="isam2", robust_kernel="none"))
+    b, *_ = _mission(GraphConfig(**EXACT_USV, solver="batch", robust_kernel="none"))
     ea, eb = a.estimate(), b.estimate()
     for robot in ("usv", "auv1"):
         np.testing.assert_allclose(ea[robot].se2, eb[robot].se2, atol=2e-3)
@@ -140,7 +140,7 @@ def test_isam2_and_batch_agree():
 
 @pytest.mark.parametrize(("kernel", "solver"), [("huber", "isam2"), ("cauchy", "batch")])
 def test_robust_kernel_limits_an_outlier_closure(kernel, solver):
-    plain, _, auv, _ = _mission(GraphConfig(**EXACT_USV, solver=solver), outlier=True)
+    plain, _, auv, _ = _mission(GraphConfig(**EXACT_USV, solver=solver, robust_kernel="none"), outlier=True)
     robust, _, _, _ = _mission(GraphConfig(**EXACT_USV, solver=solver, robust_kernel=kernel), outlier=True)
     assert _err(plain.estimate()["auv1"], auv) > 1.0
     assert _err(robust.estimate()["auv1"], auv) < 0.1
@@ -374,3 +374,26 @@ def test_the_odometry_chain_grows_with_appended_keyframes_into_the_chain_built_w
     assert np.array_equal(chain.keys, np.arange(40))
     for f in ("keys", "poses", "cumulative"):
         assert np.array_equal(getattr(chain, f), getattr(ref, f)), f
+
+
+def test_the_default_huber_kernel_keeps_a_biased_clique_from_bending_the_usv():
+    """An AUV's closures agree with each other but those of an eighth of the mission sit 1.5 m off (registrations
+    of a distorted sonar submap, with correct ones before and after): with Gaussian closures the USV's trajectory
+    bends toward them, with the default Huber kernel it bends far less."""
+    usv = _walk(gtsam.Pose2(0, 0, 0), gtsam.Pose2(2.0, 0.0, 0.08))
+    auv = _walk(gtsam.Pose2(4, 2, 0.3), gtsam.Pose2(1.5, 0.0, 0.07))
+    own = [OFFSET.inverse().compose(p) for p in auv]  # exact dead reckoning
+    bent = {}
+    for kernel in ("none", "huber"):
+        graph = MergedGraph(GraphConfig(robust_kernel=kernel))
+        for k in range(N):
+            graph.add_usv_keyframe(k, 5.5 * k, usv[k], (0.05, 0.05, 0.005))
+            graph.add_auv_keyframe("auv1", k, 5.5 * k + 0.3, own[k], np.diag([1e-4, 1e-4, 1e-6]))
+            if k % 2 == 1:
+                bias = gtsam.Pose2(0.0, 1.5 if N // 2 <= k < 5 * N // 8 else 0.0, 0.0)
+                graph.add_inter_robot("auv1", k, k, usv[k].between(auv[k]).compose(bias))
+            graph.update()
+        assert graph.is_merged("auv1")
+        bent[kernel] = _err(graph.estimate()["usv"], usv)
+    assert bent["none"] > 0.6
+    assert bent["huber"] < 0.4 * bent["none"]
