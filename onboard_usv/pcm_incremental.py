@@ -168,6 +168,7 @@ class IncrementalPcm:
                 ok = (
                     ok
                     and len(chain.keys) >= m
+                    and chain.scale_sigma == prev.scale_sigma
                     and all(np.array_equal(getattr(chain, f)[:m], getattr(prev, f)) for f in ("keys", "poses", "cumulative"))
                 )
             self._chains[robot] = chain

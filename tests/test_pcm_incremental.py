@@ -191,3 +191,26 @@ def test_clique_of_size_finds_one_exactly_when_it_exists(n, density, seed, size)
     assert (found is not None) == (len(maximum_clique(adj)) >= size)
     if found is not None:
         assert len(found) >= size and all(adj[i, j] for i in found for j in found if i != j)
+
+
+def test_a_chain_with_another_scale_sigma_re_solves_the_old_pairs():
+    """Distances between closures already held were computed with the chains' scale sigma; a chain that carries
+    another one is not an extension of the previous chain, so every pair is tested again (as ``pcm_select`` would)."""
+    truth = [gtsam.Pose2(3.0 * k, 0.0, 0.0) for k in range(21)]
+    own = [gtsam.Pose2(0.96 * 3.0 * k, 0.0, 0.0) for k in range(21)]
+    step = np.diag([0.04, 0.04, 0.001]) ** 2
+
+    def chains(scale_sigma: float) -> dict[str, OdometryChain]:
+        return {
+            "usv": OdometryChain.from_poses(range(21), truth, [step * 1e-4] * 20),
+            "auv": OdometryChain.from_poses(range(21), own, [step] * 20, scale_sigma),
+        }
+
+    closures = [Closure("usv", k, "auv", k, gtsam.Pose2(0.0, 5.0, 0.0), np.diag([0.1, 0.1, 0.01]) ** 2) for k in (0, 20, 10)]
+    cfg = PcmConfig(min_clique_size=2)
+    pcm = IncrementalPcm("usv", "auv", cfg)
+    pcm.extend(closures[:2], chains(0.0))
+    assert not pcm.consistency[0, 1]
+    pcm.extend(closures[2:], chains(0.03))
+    assert pcm.kept_indices == (0, 1, 2)
+    assert pcm.kept_indices == pcm_select(closures, chains(0.03), cfg).kept_indices
