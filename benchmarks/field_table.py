@@ -28,6 +28,9 @@ def _rmse(section: dict[str, Any], robot: str, alignment: str) -> str:
 
 def rows(label: str, run: Path) -> list[str]:
     """One row per AUV of one evaluated run."""
+    for name, made_by in (("metrics.json", "waterline replay MISSION --out"), ("eval.json", "waterline eval")):
+        if not (run / name).is_file():
+            raise SystemExit(f"{label}: {run} has no {name} (made by `{made_by} {run} ...`)")
     ev = json.loads((run / "eval.json").read_text())
     metrics = json.loads((run / "metrics.json").read_text())
     multi, closures = ev["multi_robot"], ev["loop_closures"]["per_robot"]

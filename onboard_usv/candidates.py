@@ -14,20 +14,29 @@ import numpy as np
 from onboard_usv.config import UsvConfig
 from onboard_usv.descriptors import CandidateIndex, range_histogram
 from onboard_usv.graph import MergedGraph
-from protocol.geometry import FloatArray
+from protocol.geometry import FloatArray, Pose2
 
 SubmapOf = Callable[[str, int], FloatArray]
 
 
 @dataclass(frozen=True, slots=True)
 class Place:
-    """A keyframe a closure can attach to: robot (or AUV segment), keyframe index, stamp (s), and the compass yaw
-    (rad, ENU) of its submap's frame when known (an AUV's own frame is north-aligned, so its own yaw)."""
+    """A keyframe whose submap a closure can register: robot (or AUV segment), keyframe index, stamp (s), and the
+    compass yaw (rad, ENU) of its submap's frame when known (an AUV's own frame is north-aligned, so its own yaw).
+    Its closures attach to keyframe ``anchor`` of the submap's window (None: this one), where the submap's frame
+    sits at ``anchor_offset`` (``submaps.closure_anchor``)."""
 
     robot: str
     index: int
     stamp: float
     heading: float | None
+    anchor: int | None = None
+    anchor_offset: Pose2 = (0.0, 0.0, 0.0)
+
+    @property
+    def anchor_index(self) -> int:
+        """The keyframe index its closures attach to."""
+        return self.index if self.anchor is None else self.anchor
 
 
 class CandidateProposer:

@@ -229,8 +229,7 @@ class LoopCloser:
             self.gated[robot].append(att)
             # numpy's stubs widen inv's result to floating[Any]; a float64 matrix inverts to float64
             cov = cast(FloatArray, np.linalg.inv(res.information + 1e-9 * np.eye(3)))
-            cov = cov + np.diag(np.square(rc.accuracy_sigmas))
-            self.closures[robot].append(Closure(self.target_robot, tgt.index, robot, src.index, gtsam.Pose2(*res.pose), cov))
+            self.closures[robot].append(anchored(src, tgt, res.pose, cov + np.diag(np.square(rc.accuracy_sigmas))))
         return gate
 
     def _heading_agrees(self, src: Place, tgt: Place, theta: float) -> bool:
@@ -267,13 +266,24 @@ class LoopCloser:
                 res = pcm_select(closures, chains, pc)
                 kept, consistency = list(res.kept_indices), res.consistency if pc.enabled else None
             if robot != self.target_robot:
-                kept = joining(kept, consistency, [c.index_b for c in closures], pc, self.cfg.submaps.sonar_window)
+                sources = [a.source.index for a in self.gated[robot]]
+                kept = joining(kept, consistency, sources, pc, self.cfg.submaps.sonar_window)
         attempts = [self.gated[robot][k] for k in kept]
         if attempts == self.kept[robot]:
             return False
         self.kept[robot] = attempts
         self.graph.set_closures(self.target_robot, robot, [closures[k] for k in kept])
         return True
+
+
+def anchored(source: Place, target: Place, pose: Pose2, covariance: FloatArray) -> Closure:
+    """The closure of a registration (the source place's submap frame in the target place's, with the covariance of
+    that pose) between the keyframes the two places' closures attach to: the pose carried through each place's
+    ``anchor_offset``, the covariance (local, GTSAM's convention) through the source offset's adjoint."""
+    src_offset, tgt_offset = gtsam.Pose2(*source.anchor_offset), gtsam.Pose2(*target.anchor_offset)
+    moved = tgt_offset.compose(gtsam.Pose2(*pose)).compose(src_offset.inverse())
+    ad = src_offset.AdjointMap()
+    return Closure(target.robot, target.anchor_index, source.robot, source.anchor_index, moved, ad @ covariance @ ad.T)
 
 
 def joining(kept: list[int], consistency: np.ndarray | None, sources: Sequence[int], cfg: PcmConfig, window: int) -> list[int]:

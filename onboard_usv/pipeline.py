@@ -23,6 +23,7 @@ from onboard_usv.graph import MergedGraph
 from onboard_usv.lidar_frontend import LidarFrontEnd, UsvKeyframe
 from onboard_usv.loop_closer import Attempt, CloserStats, LoopCloser
 from onboard_usv.scheduler import RegistrationBudget, SchedulerStats
+from onboard_usv.submaps import window_anchor
 from onboard_usv.worker import Worker
 from protocol.config import FrameConfig
 from protocol.frames import FrameStats
@@ -183,26 +184,31 @@ class UsvPipeline:
             self._usv_keyframe(item)
         else:
             for u in self.auvs.feed(item.data, item.log_time * 1e-9):
-                self._auv_keyframe(u.segment, u.keyframe, item.log_time * 1e-9)
+                self._auv_keyframe(u.segment, u.pos, u.keyframe, item.log_time * 1e-9)
                 self.timings.add("keyframe_latency", (time.perf_counter() - t0) * 1e3)
             return
         self.timings.add("keyframe_latency", (time.perf_counter() - t0) * 1e3)
 
     def _usv_keyframe(self, kf: UsvKeyframe) -> None:
         self.graph.add_usv_keyframe(kf.index, kf.stamp, kf.odom, kf.step_sigmas)
-        place = Place(self.robot, kf.index, kf.stamp, kf.heading)
+        window = self.lidar.keyframes[max(0, kf.index - self.cfg.submaps.lidar_window) : kf.index + 1]
+        k, offset = window_anchor([w.odom for w in window], self.cfg.submaps.closure_anchor)
+        place = Place(self.robot, kf.index, kf.stamp, kf.heading, window[k].index, offset)
         if self.usv_revisits is not None:
             self.usv_revisits.add_source(place, kf.stamp)
         self._serve_revisits(kf.stamp)
         self.closer.add_target(place, kf.stamp)
         self._update()
 
-    def _auv_keyframe(self, segment: str, kf: AuvKeyframe, now_s: float) -> None:
-        """An AUV keyframe that arrived at ``now_s`` (the USV's clock; the keyframe's stamp is the AUV's)."""
+    def _auv_keyframe(self, segment: str, pos: int, kf: AuvKeyframe, now_s: float) -> None:
+        """An AUV keyframe (at chain position ``pos`` of its segment) that arrived at ``now_s`` (the USV's clock; the
+        keyframe's stamp is the AUV's)."""
         if segment not in self.closer.places:
             self._add_segment(segment)
         self.graph.add_auv_keyframe(segment, kf.index, kf.stamp, kf.own, kf.covariance)
-        place = Place(segment, kf.index, kf.stamp, kf.own[2])
+        window = self.auvs.chains[segment][max(0, pos - self.cfg.submaps.sonar_window) : pos + 1]
+        k, offset = window_anchor([w.own for w in window], self.cfg.submaps.closure_anchor)
+        place = Place(segment, kf.index, kf.stamp, kf.own[2], window[k].index, offset)
         if segment in self.revisits:
             self.revisits[segment].add_source(place, now_s)
         self._serve_revisits(now_s)

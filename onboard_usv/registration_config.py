@@ -44,6 +44,13 @@ class SubmapConfig(RenamedKeys):
     sonar_window: int = Field(30, ge=0, description="w_s: AUV keyframes i-w_s..i form the sonar submap (paper: 30-50).")
     lidar_window: int = Field(3, ge=0, description="w_L: USV keyframes j-w_L..j form the LiDAR submap (lineage: 3).")
     cell_m: float = Field(0.25, gt=0.0, description="Voxel size in metres shared by both submaps (lineage: 0.25 m).")
+    closure_anchor: Literal["last", "middle"] = Field(
+        "last",
+        description="The keyframe a closure attaches to: the submap's last (the keyframe it is built at, as in the "
+        "paper), or the middle of its window, the registration's pose carried there by the window's own odometry. The "
+        "registration aligns the whole window, so the odometry's drift within it sits on both sides of the middle, "
+        "while the last keyframe takes the whole window's drift.",
+    )
     sonar_cache: int = Field(
         512,
         ge=1,

@@ -12,7 +12,7 @@ from onboard_usv.config import UsvConfig
 from onboard_usv.graph import MergedGraph
 from onboard_usv.loop_closer import LoopCloser
 from onboard_usv.sonar import sonar_points
-from onboard_usv.submaps import build_submap
+from onboard_usv.submaps import build_submap, window_anchor
 from protocol.geometry import FloatArray, Pose2
 from protocol.message import KeyframeMessage
 from protocol.timings import Timings
@@ -28,6 +28,7 @@ class SonarSlam:
         self.graph = MergedGraph(cfg.graph, anchor=robot)
         self.timings = Timings()
         self.closer = LoopCloser.revisits(robot, cfg, self.graph, self._submap, self.timings)
+        self._indices: list[int] = []
         self._poses: list[Pose2] = []
         self._points: list[FloatArray] = []
         self._submaps: list[FloatArray] = []
@@ -37,13 +38,15 @@ class SonarSlam:
 
     def add(self, msg: KeyframeMessage) -> None:
         x, y, _, _, _, yaw = msg.pose
+        self._indices.append(msg.keyframe_index)
         self._poses.append((x, y, yaw))
         self._points.append(sonar_points(msg))
-        w, n = self.cfg.submaps.sonar_window, len(self._poses)
-        lo = max(0, n - 1 - w)
-        self._submaps.append(build_submap(self._poses[lo:], self._points[lo:], n - 1 - lo, w, self.cfg.submaps.cell_m))
+        sm, n = self.cfg.submaps, len(self._poses)
+        lo = max(0, n - 1 - sm.sonar_window)
+        self._submaps.append(build_submap(self._poses[lo:], self._points[lo:], n - 1 - lo, sm.sonar_window, sm.cell_m))
+        k, offset = window_anchor(self._poses[lo:], sm.closure_anchor)
         self.graph.add_auv_keyframe(self.robot, msg.keyframe_index, msg.stamp, (x, y, yaw), msg.covariance_matrix())
-        self.closer.add_source(Place(self.robot, msg.keyframe_index, msg.stamp, yaw), msg.stamp)
+        self.closer.add_source(Place(self.robot, msg.keyframe_index, msg.stamp, yaw, self._indices[lo + k], offset), msg.stamp)
         self.graph.update()
 
     def estimate(self) -> Trajectory | None:

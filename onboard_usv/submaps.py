@@ -1,11 +1,14 @@
-"""Submaps for loop closure: a window of keyframe clouds in the last keyframe's frame, voxel-downsampled."""
+"""Submaps for loop closure: a window of keyframe clouds in the last keyframe's frame, voxel-downsampled, and the
+keyframe of the window its closures attach to."""
 
 from __future__ import annotations
+
+from typing import Literal
 
 import numpy as np
 
 from protocol.errors import WaterlineError
-from protocol.geometry import FloatArray, se2_between, transform_points_2d
+from protocol.geometry import FloatArray, Pose2, se2_between, transform_points_2d
 
 _DENSE_CELLS_PER_POINT = 4  # a voxel filter counts cells in place while they are at most this many per point
 
@@ -51,3 +54,12 @@ def build_submap(
         for k in range(max(0, i - window), i + 1)
     ]
     return voxel_downsample_2d(np.concatenate(parts), cell)
+
+
+def window_anchor(poses: list[tuple[float, float, float]], anchor: Literal["last", "middle"]) -> tuple[int, Pose2]:
+    """Of a submap's window (the poses it was stacked with, oldest first, its own frame's last), the position of the
+    keyframe its closures attach to and the submap's frame in that keyframe's frame."""
+    if not poses:
+        raise WaterlineError("submap anchor: an empty window")
+    k = len(poses) - 1 if anchor == "last" else (len(poses) - 1) // 2
+    return k, se2_between(poses[k], poses[-1])

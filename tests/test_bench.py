@@ -150,6 +150,9 @@ def test_field_table_rows_from_an_evaluated_run(tmp_path, capsys) -> None:
     assert lines[2] == "| harbour s1 | auv1 | yes | 0.75 | 1.50 | 1.40 | 9/10 | 1/2 | 0.50 | 2 / 1 | 0.50 |"
     assert lines[3] == "| harbour s1 | auv2 | no | 1.25 own | 1.25 | - | 0/0 | 1/2 | 0.50 | 0 / 0 | 0.50 |"
     assert lines[-1].startswith("printed on: ")
+    (tmp_path / "eval.json").unlink()
+    with pytest.raises(SystemExit, match="has no eval.json"):
+        field_table.main([f"harbour s1={tmp_path}"])
 
 
 def test_the_graph_benchmark_mission_merges_its_auvs() -> None:

@@ -88,3 +88,37 @@ def test_one_submap_against_several_lidar_keyframes_does_not_merge() -> None:
     assert not alone.graph.is_merged("auv1") and alone.kept["auv1"] == []
     counted_once = _repeated_hypothesis(1)
     assert counted_once.graph.is_merged("auv1") and len(counted_once.kept["auv1"]) == 3
+
+
+def test_a_closure_is_carried_to_the_keyframes_its_places_anchor() -> None:
+    """A registration between two submap frames (keyframes i and j), carried through the places' anchor offsets,
+    is the pose between the anchor keyframes; its covariance moves with the source offset's adjoint (a perturbation
+    of the registered pose is the same perturbation of the carried one seen from the anchor)."""
+    import gtsam
+
+    from onboard_usv.loop_closer import anchored
+
+    rng = np.random.default_rng(7)
+    truth = {name: gtsam.Pose2(*rng.uniform(-20, 20, 2), rng.uniform(-3, 3)) for name in ("tm", "tj", "sm", "si")}
+
+    def between(a: str, b: str) -> tuple[float, float, float]:
+        p = truth[a].between(truth[b])
+        return (p.x(), p.y(), p.theta())
+
+    source = Place("auv1", 40, 0.0, None, 25, between("sm", "si"))
+    target = Place("usv", 9, 0.0, None, 8, between("tm", "tj"))
+    a = rng.normal(size=(3, 3))
+    cov = a @ a.T + np.eye(3)
+    c = anchored(source, target, between("tj", "si"), cov)
+    assert (c.robot_a, c.index_a, c.robot_b, c.index_b) == ("usv", 8, "auv1", 25)
+    assert c.pose.equals(truth["tm"].between(truth["sm"]), 1e-9)
+    # the Jacobian of the carried pose (local coordinates) with respect to the registered one's, by differences
+    registered = gtsam.Pose2(*between("tj", "si"))
+    jac = np.empty((3, 3))
+    for k in range(3):
+        step = registered.retract(1e-6 * np.eye(3)[k])
+        carried = anchored(source, target, (step.x(), step.y(), step.theta()), cov).pose
+        jac[:, k] = c.pose.localCoordinates(carried) / 1e-6
+    assert c.covariance is not None
+    np.testing.assert_allclose(c.covariance, jac @ cov @ jac.T, rtol=1e-4, atol=1e-6)
+    assert not np.allclose(jac, np.eye(3), atol=0.1)  # the offsets rotate and shift the frame: not the identity

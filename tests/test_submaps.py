@@ -5,9 +5,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from onboard_usv.submaps import build_submap, voxel_downsample_2d
+from onboard_usv.submaps import build_submap, voxel_downsample_2d, window_anchor
 from protocol.errors import WaterlineError
-from protocol.geometry import se2_inverse, transform_points_2d
+from protocol.geometry import se2_between, se2_compose, se2_inverse, transform_points_2d
 
 
 def test_voxel_centroids():
@@ -56,3 +56,16 @@ def test_submap_voxelises_and_checks_its_arguments():
         build_submap(poses, clouds, 2, 1, 0.25)
     with pytest.raises(WaterlineError):
         build_submap(poses, clouds[:1], 0, 1, 0.25)
+
+
+def test_a_window_anchors_its_closures_at_its_last_or_middle_keyframe():
+    poses = [(1.5 * k, 0.2 * k * k, 0.1 * k) for k in range(31)]
+    assert window_anchor(poses, "last") == (30, (0.0, 0.0, 0.0))
+    k, offset = window_anchor(poses, "middle")
+    assert k == 15
+    # the offset carries the middle keyframe onto the submap's frame (the last keyframe's)
+    np.testing.assert_allclose(se2_compose(poses[15], offset), poses[30], atol=1e-12)
+    np.testing.assert_allclose(offset, se2_between(poses[15], poses[30]), atol=1e-12)
+    assert window_anchor(poses[:2], "middle")[0] == 0 and window_anchor(poses[:1], "middle") == (0, (0.0, 0.0, 0.0))
+    with pytest.raises(WaterlineError):
+        window_anchor([], "middle")
