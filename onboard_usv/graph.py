@@ -25,19 +25,29 @@ import numpy as np
 from onboard_usv.closure import Closure
 from onboard_usv.graph_config import GraphConfig
 from onboard_usv.pcm import GraphError, OdometryChain
+from onboard_usv.scaled_odometry import scaled_between_factor
 from protocol.geometry import FloatArray
 from protocol.trajectory import Trajectory
 
 PoseLike = gtsam.Pose2 | tuple[float, float, float] | Sequence[float]
 _SYMBOL_CHARS = "uabcdefghijklmnopqrstvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ"
-# a factor's key: ("prior",), ("odo", robot, index_a, index_b) or ("lc", Closure.identity())
+# a factor's key: ("prior",), ("odo", robot, index_a, index_b), ("scale", robot) or ("lc", Closure.identity())
 _FactorKey = tuple[Any, ...]
 _SYMBOL_INDEX_BITS = 56
+_SCALE_INDEX = (1 << _SYMBOL_INDEX_BITS) - 1  # a robot's DVL scale (graph.dvl_scale estimated): the last index
 
 
 def _symbol_key(char: str, index: int | np.ndarray) -> Any:
     """GTSAM's Symbol encoding (the character in the top 8 bits, the index below), for one index or an array."""
     return (ord(char) << _SYMBOL_INDEX_BITS) | index
+
+
+def _copy_value(dst: gtsam.Values, src: gtsam.Values, key: int) -> None:
+    """Insert ``src``'s value at ``key`` into ``dst``: a keyframe's Pose2 or a robot's scale (a 1-vector)."""
+    if key & _SCALE_INDEX == _SCALE_INDEX:
+        dst.insert(key, src.atVector(key))
+    else:
+        dst.insert(key, src.atPose2(key))
 
 
 def _pose2(p: PoseLike) -> gtsam.Pose2:
@@ -78,6 +88,8 @@ class _Robot:
     covariances: dict[int, np.ndarray | None] = field(default_factory=dict)
     steps: dict[int, tuple[float, float, float]] = field(default_factory=dict)  # sigmas of the step into a keyframe
     odometry: dict[tuple[int, int], gtsam.NonlinearFactor] = field(default_factory=dict)  # between factors built
+    scaled: dict[tuple[int, int], gtsam.NonlinearFactor] = field(default_factory=dict)  # ... with the scale variable
+    scale: float = 1.0  # its DVL scale's last estimate (graph.dvl_scale estimated), kept over an un-merge
     step_cov: dict[tuple[int, int], FloatArray] = field(default_factory=dict)  # covariances of the steps a -> b
     own_version: int = 0  # bumped when its keyframes or its closures with itself change: its own-frame solve
 
@@ -190,7 +202,7 @@ class MergedGraph:
             self._remove_factor(("odo", name, prev, nxt))
         for a, b in ((prev, index), (index, nxt)):
             if a is not None and b is not None:
-                self._add_factor(("odo", name, a, b), self._odometry_factor(name, r, a, b))
+                self._add_factor(("odo", name, a, b), self._merged_odometry_factor(name, r, a, b))
         return True
 
     def _step_covariance(self, r: _Robot, a: int, b: int) -> FloatArray:
@@ -232,6 +244,38 @@ class MergedGraph:
             factor = gtsam.BetweenFactorPose2(self.key(name, a), self.key(name, b), r.poses[a].between(r.poses[b]), noise)
             r.odometry[(a, b)] = factor
         return factor
+
+    def _estimates_scale(self, name: str, r: _Robot) -> bool:
+        """Whether the robot's DVL scale is a variable of the merged solve (``graph.dvl_scale`` estimated)."""
+        return self.cfg.dvl_scale == "estimated" and r.scale_sigma > 0.0 and name != self.anchor
+
+    def _scale_key(self, r: _Robot) -> int:
+        return int(_symbol_key(r.char, _SCALE_INDEX))
+
+    def _merged_odometry_factor(self, name: str, r: _Robot, a: int, b: int) -> gtsam.NonlinearFactor:
+        """The odometry factor a -> b of the merged solve: on the robot's scale variable when it has one (the
+        step's covariance alone: the scale's error is the variable's), else the between factor."""
+        if not self._estimates_scale(name, r):
+            return self._odometry_factor(name, r, a, b)
+        factor = r.scaled.get((a, b))
+        if factor is None:
+            noise = gtsam.noiseModel.Gaussian.Covariance(self._step_covariance(r, a, b))
+            step = r.poses[a].between(r.poses[b])
+            factor = r.scaled[(a, b)] = scaled_between_factor(
+                self.key(name, a), self.key(name, b), self._scale_key(r), step, noise
+            )
+        return factor
+
+    def dvl_scale(self, robot: str) -> float | None:
+        """A merged robot's DVL-scale estimate (``graph.dvl_scale`` estimated), else None."""
+        r = self._robots.get(robot)
+        if r is None or robot not in self._merged or not self._estimates_scale(robot, r):
+            return None
+        key = self._scale_key(r)
+        if self._new_values.exists(key):
+            return float(self._new_values.atVector(key)[0])
+        values = self._estimate if self.cfg.solver == "batch" else None
+        return float(values.atVector(key)[0] if values is not None else self._isam.calculateEstimateVector(key)[0])
 
     def odometry_chain(self, robot: str) -> OdometryChain:
         """The robot's received keyframes in its own frame with the graph's odometry covariances (for PCM); the
@@ -353,21 +397,32 @@ class MergedGraph:
         self.merges[name] = self.merges.get(name, 0) + 1
         for i in r.indices:
             self._add_value(self.key(name, i), offset.compose(own[i]))
+        if self._estimates_scale(name, r):
+            key = self._scale_key(r)
+            self._new_values.insert(key, np.array([1.0]))
+            noise = gtsam.noiseModel.Isotropic.Sigma(1, r.scale_sigma)
+            self._add_factor(("scale", name), gtsam.PriorFactorVector(key, np.array([1.0]), noise))
         for a, b in zip(r.indices, r.indices[1:]):
-            self._add_factor(("odo", name, a, b), self._odometry_factor(name, r, a, b))
+            self._add_factor(("odo", name, a, b), self._merged_odometry_factor(name, r, a, b))
 
     def _unmerge(self, names: set[str]) -> None:
         self._merged -= names
         for n in names:
             self.unmerges[n] = self.unmerges.get(n, 0) + 1
-        dropped = {self.key(n, i) for n in names for i in self._robot(n).indices}
-        for k in [k for k in (*self._active, *self._new) if k[0] == "odo" and k[1] in names]:
+        dropped = {k for n in names for k in self._value_keys(n)}
+        for k in [k for k in (*self._active, *self._new) if k[0] in ("odo", "scale") and k[1] in names]:
             self._remove_factor(k)
         keep = gtsam.Values()  # their closure factors go with the pairs' diff in _sync_closures
         for key in self._new_values.keys():
             if key not in dropped:
-                keep.insert(key, self._new_values.atPose2(key))
+                _copy_value(keep, self._new_values, key)
         self._new_values = keep
+
+    def _value_keys(self, name: str) -> list[int]:
+        """The keys of a robot's values in the merged solve: its keyframes' poses and its scale, if it has one."""
+        r = self._robot(name)
+        keys = [self.key(name, i) for i in r.indices]
+        return [*keys, self._scale_key(r)] if self._estimates_scale(name, r) else keys
 
     # ----------------------------------------------------------------- solver
     def _reset_solver(self) -> None:
@@ -418,14 +473,14 @@ class MergedGraph:
     def _rebuild(self) -> None:
         """Restart the solver from the current estimate of the robots still merged (a robot was disconnected)."""
         current = self._isam.calculateEstimate() if self.cfg.solver == "isam2" else self._estimate
-        keep = {self.key(n, i) for n in self._merged for i in self._robot(n).indices}
+        keep = {k for n in self._merged for k in self._value_keys(n)}
         values = gtsam.Values()
         for key in current.keys():
             if key in keep:
-                values.insert(key, current.atPose2(key))
+                _copy_value(values, current, key)
         for key in self._new_values.keys():
             if key in keep and not values.exists(key):
-                values.insert(key, self._new_values.atPose2(key))
+                _copy_value(values, self._new_values, key)
         pending = {k: f for k, f in self._active.items() if k not in self._gone}
         pending.update(self._new)
         self._active, self._new, self._gone = {}, pending, set()
@@ -448,7 +503,7 @@ class MergedGraph:
 
     def _update_batch(self) -> None:
         for key in self._new_values.keys():
-            self._estimate.insert(key, self._new_values.atPose2(key))
+            _copy_value(self._estimate, self._new_values, key)
         self._commit()
         graph = gtsam.NonlinearFactorGraph()
         for f in self._active.values():
@@ -506,7 +561,9 @@ class MergedGraph:
         added since."""
         if self._solved is None:
             values = self._estimate if self.cfg.solver == "batch" else self._isam.calculateEstimate()
-            self._solved = (np.fromiter(values.keys(), dtype=np.uint64), gtsam.utilities.extractPose2(values))
+            keys = np.fromiter(values.keys(), dtype=np.uint64)
+            poses = keys[(keys & np.uint64(_SCALE_INDEX)) != np.uint64(_SCALE_INDEX)]  # extractPose2's rows, in order
+            self._solved = (poses, gtsam.utilities.extractPose2(values))
         keys, rows = self._solved
         wanted = _symbol_key(r.char, np.asarray(r.indices, dtype=np.uint64))
         at = np.minimum(np.searchsorted(keys, wanted), max(len(keys) - 1, 0))

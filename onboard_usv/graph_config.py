@@ -107,6 +107,14 @@ class GraphConfig(BaseModel):
         "odometry between two keyframes is uncertain by this fraction of the displacement between them, exactly so "
         "in PCM's consistency tests, and per step in the graph's DVL-odometry factors. 0: steps independent only.",
     )
+    dvl_scale: Literal["fixed", "estimated"] = Field(
+        "fixed",
+        description="'estimated': a merged AUV's DVL scale is a variable of the merged graph (one per AUV segment, "
+        "prior 1 with sigma dvl_scale_sigma), every DVL-odometry factor's translation times it, so closures far "
+        "apart along the AUV's track stretch its odometry as one; 'fixed': the odometry as measured, each step "
+        "carrying its share of dvl_scale_sigma. Its own-frame solve (revisits, before it merges) keeps the steps as "
+        "measured: revisits cannot tell a scale. With dvl_scale_sigma 0 the scale stays fixed.",
+    )
     registration_sigmas: Sigmas = Field(
         (0.1, 0.1, 0.01), description="Inter-robot (registration) factors when closure_noise is 'fixed'."
     )

@@ -57,6 +57,7 @@ class UsvResult:
     factor_count: int = 0
     merges: dict[str, int] = field(default_factory=dict)  # per robot: times it joined the merged frame
     unmerges: dict[str, int] = field(default_factory=dict)  # ... and left it
+    dvl_scales: dict[str, float] = field(default_factory=dict)  # merged AUV segments' DVL scales (graph.dvl_scale)
     inter_auv_attempts: list[Attempt] = field(default_factory=list)  # sonar-to-sonar registrations tried (usv.inter_auv)
     inter_auv_kept: frozenset[Attempt] = frozenset()
     revisit_attempts: list[Attempt] = field(default_factory=list)  # registrations of each robot with itself
@@ -267,6 +268,7 @@ class UsvPipeline:
             factor_count=self.graph.factor_count(),
             merges=dict(self.graph.merges),
             unmerges=dict(self.graph.unmerges),
+            dvl_scales={s: v for s in segments if (v := self.graph.dvl_scale(s)) is not None},
             inter_auv_attempts=[a for c in self.between.values() for a in c.attempts],
             revisit_attempts=[a for c in self._self_closers() for a in c.attempts],
             revisit_kept=frozenset(a for c in self._self_closers() for kept in c.kept.values() for a in kept),

@@ -397,3 +397,44 @@ def test_the_default_huber_kernel_keeps_a_biased_clique_from_bending_the_usv():
         bent[kernel] = _err(graph.estimate()["usv"], usv)
     assert bent["none"] > 0.6
     assert bent["huber"] < 0.4 * bent["none"]
+
+
+def _short_dvl_mission(cfg: GraphConfig, solver_updates: bool = True) -> tuple[MergedGraph, list[gtsam.Pose2]]:
+    """An AUV on a 100 m leg whose DVL reads 4 % short (its odometry exact otherwise), closures to the USV (held
+    exactly where the truth is) only on its first 40 m; the USV sits at the AUV's truth."""
+    truth = _walk(gtsam.Pose2(3.0, -2.0, 0.4), gtsam.Pose2(1.0, 0.0, 0.0), 101)
+    own = [gtsam.Pose2(0.0, 0.0, 0.0)]
+    for a, b in zip(truth, truth[1:]):
+        step = a.between(b)
+        own.append(own[-1].compose(gtsam.Pose2(0.96 * step.x(), 0.96 * step.y(), step.theta())))
+    graph = MergedGraph(cfg)
+    for k, p in enumerate(truth):
+        graph.add_usv_keyframe(k, float(k), p)
+        graph.add_auv_keyframe("auv1", k, float(k), own[k], None)
+    closures = [(k, k, gtsam.Pose2(), np.diag([0.05, 0.05, 0.002]) ** 2) for k in (2, 6, 10, 30, 34, 38)]
+    graph.set_inter_robot("auv1", closures)
+    graph.update()
+    return graph, truth
+
+
+@pytest.mark.parametrize("solver", ["isam2", "batch"])
+def test_an_estimated_dvl_scale_stretches_the_auvs_odometry_beyond_its_closures(solver):
+    """Closures over the first 40 m of a leg tell the DVL's scale; estimated, it carries the AUV's last 60 m (where
+    no closure is) to within centimetres, where the odometry as measured ends 2.4 m short."""
+    common = dict(EXACT_USV, solver=solver, robust_kernel="none", dvl_odometry_sigmas=(0.01, 0.01, 0.0005))
+    fixed, truth = _short_dvl_mission(GraphConfig(**common, dvl_scale="fixed", dvl_scale_sigma=0.05))
+    estimated, _ = _short_dvl_mission(GraphConfig(**common, dvl_scale="estimated", dvl_scale_sigma=0.05))
+    end = np.array([truth[-1].x(), truth[-1].y()])
+    assert np.linalg.norm(fixed.estimate()["auv1"].xy[-1] - end) > 1.5
+    assert np.linalg.norm(estimated.estimate()["auv1"].xy[-1] - end) < 0.1
+    scale = estimated.dvl_scale("auv1")
+    assert scale is not None and abs(scale - 1 / 0.96) < 2e-3
+    assert fixed.dvl_scale("auv1") is None and estimated.dvl_scale("usv") is None
+    # withdrawn closures take the scale out with the AUV; re-merged, it is estimated again
+    estimated.set_inter_robot("auv1", [])
+    estimated.update()
+    assert not estimated.is_merged("auv1") and estimated.dvl_scale("auv1") is None
+    estimated.set_inter_robot("auv1", [(k, k, gtsam.Pose2(), np.diag([0.05, 0.05, 0.002]) ** 2) for k in (2, 38)])
+    estimated.update()
+    scale = estimated.dvl_scale("auv1")
+    assert scale is not None and abs(scale - 1 / 0.96) < 5e-3

@@ -225,6 +225,7 @@ def _metrics(
         "merges": {r: res.merges.get(r, 0) for r in res.auv_keyframes},
         "unmerges": {r: res.unmerges.get(r, 0) for r in res.auv_keyframes},
         "remerges": {r: max(res.merges.get(r, 0) - 1, 0) for r in res.auv_keyframes},
+        "dvl_scale": dict(res.dvl_scales),
         "frames": {**res.frames.summary(), **res.frames.as_dict()},
         "unmerged_auvs": unmerged,
         "auvs": per_auv,
