@@ -89,7 +89,6 @@ class _Robot:
     steps: dict[int, tuple[float, float, float]] = field(default_factory=dict)  # sigmas of the step into a keyframe
     odometry: dict[tuple[int, int], gtsam.NonlinearFactor] = field(default_factory=dict)  # between factors built
     scaled: dict[tuple[int, int], gtsam.NonlinearFactor] = field(default_factory=dict)  # ... with the scale variable
-    scale: float = 1.0  # its DVL scale's last estimate (graph.dvl_scale estimated), kept over an un-merge
     step_cov: dict[tuple[int, int], FloatArray] = field(default_factory=dict)  # covariances of the steps a -> b
     own_version: int = 0  # bumped when its keyframes or its closures with itself change: its own-frame solve
 
