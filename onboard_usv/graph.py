@@ -8,7 +8,9 @@ closures between any two robots (or one robot and itself) hold the pose of (robo
 into the merged frame through one of them and all its received keyframes enter the graph. Until then it keeps its
 own frame and stays out of the solve, so the system is never indeterminate; its closures with itself (revisits)
 are solved there, in a small graph of its own held at its first keyframe, and it joins the merged frame with that
-shape. If closures are withdrawn and a robot loses its connection, the solver is rebuilt without it.
+shape. If closures are withdrawn and a robot loses its connection, the solver is rebuilt without it. A merged AUV's
+DVL scale is a variable of the solve (``graph.dvl_scale`` estimated, onboard_usv.scaled_odometry): its odometry
+factors there stretch each measured step by it.
 """
 
 from __future__ import annotations
