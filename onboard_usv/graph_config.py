@@ -108,7 +108,7 @@ class GraphConfig(BaseModel):
         "in PCM's consistency tests, and per step in the graph's DVL-odometry factors. 0: steps independent only.",
     )
     dvl_scale: Literal["fixed", "estimated"] = Field(
-        "estimated",
+        "fixed",
         description="'estimated': a merged AUV's DVL scale is a variable of the merged graph (one per AUV segment, "
         "prior 1 with sigma dvl_scale_sigma), every DVL-odometry factor's translation times it, so closures far "
         "apart along the AUV's track stretch its odometry as one; 'fixed': the odometry as measured, each step "

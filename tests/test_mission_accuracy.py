@@ -41,9 +41,8 @@ def test_merged_auv_rmse_and_closure_precision_on_a_fixed_mission(merging_missio
     metrics = json.loads((out / "metrics.json").read_text())
     reg = merging_config().usv.registration
     assert 0.0 < metrics["registration_cost_ms"] <= reg.budget_ms_per_s * (metrics["duration_s"] + reg.budget_burst_s) + 1e3
-    # the merged AUV's DVL scale (graph.dvl_scale estimated), within a few sigmas of its prior
-    sigma = merging_config().usv.graph.dvl_scale_sigma
-    assert set(metrics["dvl_scale"]) == {"auv1"} and abs(metrics["dvl_scale"]["auv1"] - 1.0) < 4 * sigma
+    # the DVL scale is estimated only with graph.dvl_scale estimated: none is reported with the default
+    assert metrics["dvl_scale"] == {}
     closures = ev["loop_closures"]
     assert closures["accepted"] >= 5
     assert closures["precision"] >= MIN_PRECISION
