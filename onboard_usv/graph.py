@@ -275,8 +275,9 @@ class MergedGraph:
         key = self._scale_key(r)
         if self._new_values.exists(key):
             return float(self._new_values.atVector(key)[0])
-        values = self._estimate if self.cfg.solver == "batch" else None
-        return float(values.atVector(key)[0] if values is not None else self._isam.calculateEstimateVector(key)[0])
+        if self.cfg.solver == "batch":
+            return float(self._estimate.atVector(key)[0])
+        return float(self._isam.calculateEstimateVector(key)[0])
 
     def odometry_chain(self, robot: str) -> OdometryChain:
         """The robot's received keyframes in its own frame with the graph's odometry covariances (for PCM); the
