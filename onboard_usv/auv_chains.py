@@ -129,6 +129,10 @@ class AuvChains:
         self._segment[robot] = seg
         return seg
 
+    def window(self, segment: str, pos: int) -> list[AuvKeyframe]:
+        """The keyframes pos-w_s..pos of the segment (``submaps.sonar_window``), oldest first: keyframe pos's submap."""
+        return self.chains[segment][max(0, pos - self.cfg.submaps.sonar_window) : pos + 1]
+
     def submap(self, segment: str, pos: int) -> FloatArray:
         """Keyframes pos-w_s..pos of the segment in keyframe pos's own frame; the ``submaps.sonar_cache`` most
         recently used are kept."""
@@ -137,11 +141,9 @@ class AuvChains:
         if sub is not None:
             self._submaps.move_to_end(key)
             return sub
-        w = self.cfg.submaps.sonar_window
-        lo = max(0, pos - w)
-        kfs = self.chains[segment][lo : pos + 1]
+        kfs = self.window(segment, pos)
         sub = self._submaps[key] = build_submap(
-            [k.own for k in kfs], [k.points for k in kfs], pos - lo, w, self.cfg.submaps.cell_m
+            [k.own for k in kfs], [k.points for k in kfs], len(kfs) - 1, self.cfg.submaps.sonar_window, self.cfg.submaps.cell_m
         )
         if len(self._submaps) > self.cfg.submaps.sonar_cache:
             self._submaps.popitem(last=False)

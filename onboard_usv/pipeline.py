@@ -207,7 +207,7 @@ class UsvPipeline:
         if segment not in self.closer.places:
             self._add_segment(segment)
         self.graph.add_auv_keyframe(segment, kf.index, kf.stamp, kf.own, kf.covariance)
-        window = self.auvs.chains[segment][max(0, pos - self.cfg.submaps.sonar_window) : pos + 1]
+        window = self.auvs.window(segment, pos)
         k, offset = window_anchor([w.own for w in window], self.cfg.submaps.closure_anchor)
         place = Place(segment, kf.index, kf.stamp, kf.own[2], window[k].index, offset)
         if segment in self.revisits:
