@@ -84,6 +84,8 @@ def run_mission(n_auvs: int, duration_s: float, cfg: GraphConfig | None = None, 
         ]
     )
     usv_err = np.linalg.norm(est["usv"].xy - np.array([[p.x(), p.y()] for p in usv_truth]), axis=1)
+    factors, values = graph.factor_graph()
+    optimum = gtsam.LevenbergMarquardtOptimizer(factors, values, gtsam.LevenbergMarquardtParams()).optimize()
     return {
         "update_ms": np.array(update_ms),
         "closures": closures,
@@ -91,12 +93,15 @@ def run_mission(n_auvs: int, duration_s: float, cfg: GraphConfig | None = None, 
         "merged": sum(graph.is_merged(r) for r in robots),
         "auv_rmse_m": float(np.sqrt(np.mean(err**2))),
         "usv_rmse_m": float(np.sqrt(np.mean(usv_err**2))),
+        "error_ratio": float(factors.error(values) / factors.error(optimum)),
     }
 
 
 def bench_graph(quick: bool = False) -> list[dict[str, float | int | str]]:
     """Rows of {module, auvs, mission_s, calls, median_ms, p90_ms, max_ms, last10min_median_ms, closures, merged,
-    auv_rmse_m / usv_rmse_m (merged keyframes against truth; the merged frame is the drifting USV's)}."""
+    auv_rmse_m / usv_rmse_m (merged keyframes against truth; the merged frame is the drifting USV's), error_ratio
+    (the graph's error at the solver's final estimate over its error at the batch optimum, Levenberg-Marquardt from
+    that estimate: 1 when the incremental solution is the optimum)}."""
     duration = 600.0 if quick else 3600.0
     rows = []
     for n_auvs in (2, 4, 8):
@@ -117,6 +122,7 @@ def bench_graph(quick: bool = False) -> list[dict[str, float | int | str]]:
                 "merged": res["merged"],
                 "auv_rmse_m": res["auv_rmse_m"],
                 "usv_rmse_m": res["usv_rmse_m"],
+                "error_ratio": res["error_ratio"],
             }
         )
     return rows
@@ -125,12 +131,12 @@ def bench_graph(quick: bool = False) -> list[dict[str, float | int | str]]:
 def main(quick: bool = False) -> None:
     """Print the graph benchmark table."""
     print(
-        f"{'auvs':>4} {'mission_s':>9} {'calls':>6} {'median':>7} {'p90':>7} {'max':>8} {'tail_med':>8} {'closures':>8} {'auv_rmse':>8} {'usv_rmse':>8}"
+        f"{'auvs':>4} {'mission_s':>9} {'calls':>6} {'median':>7} {'p90':>7} {'max':>8} {'tail_med':>8} {'closures':>8} {'auv_rmse':>8} {'usv_rmse':>8} {'err/opt':>7}"
     )
     for r in bench_graph(quick):
         print(
             f"{r['auvs']:>4} {r['mission_s']:>9.0f} {r['calls']:>6} {r['median_ms']:>7.2f} {r['p90_ms']:>7.2f} "
-            f"{r['max_ms']:>8.2f} {r['last10min_median_ms']:>8.2f} {r['closures']:>8} {r['auv_rmse_m']:>8.3f} {r['usv_rmse_m']:>8.3f}"
+            f"{r['max_ms']:>8.2f} {r['last10min_median_ms']:>8.2f} {r['closures']:>8} {r['auv_rmse_m']:>8.3f} {r['usv_rmse_m']:>8.3f} {r['error_ratio']:>7.3f}"
         )
 
 

@@ -270,6 +270,7 @@ def graph(quick: bool) -> list[BenchRow]:
                 "last10min_median_ms": round(float(r["last10min_median_ms"]), 3),
                 "closures": int(r["closures"]),
                 "auv_rmse_m": round(float(r["auv_rmse_m"]), 3),
+                "error_ratio": round(float(r["error_ratio"]), 4),
             },
         )
         for r in bench_graph(quick)

@@ -474,7 +474,7 @@ class MergedGraph:
 
     def _rebuild(self) -> None:
         """Restart the solver from the current estimate of the robots still merged (a robot was disconnected)."""
-        current = self._isam.calculateEstimate() if self.cfg.solver == "isam2" else self._estimate
+        current = self._values()
         keep = {k for n in self._merged for k in self._value_keys(n)}
         values = gtsam.Values()
         for key in current.keys():
@@ -507,13 +507,25 @@ class MergedGraph:
         for key in self._new_values.keys():
             _copy_value(self._estimate, self._new_values, key)
         self._commit()
-        graph = gtsam.NonlinearFactorGraph()
-        for f in self._active.values():
-            graph.add(f)
+        graph = self._active_graph()
         if graph.size():
             params = gtsam.LevenbergMarquardtParams()
             params.setMaxIterations(self.cfg.batch_max_iterations)
             self._estimate = gtsam.LevenbergMarquardtOptimizer(graph, self._estimate, params).optimize()
+
+    def _active_graph(self) -> gtsam.NonlinearFactorGraph:
+        graph = gtsam.NonlinearFactorGraph()
+        for f in self._active.values():
+            graph.add(f)
+        return graph
+
+    def _values(self) -> gtsam.Values:
+        return self._estimate if self.cfg.solver == "batch" else self._isam.calculateEstimate()
+
+    def factor_graph(self) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
+        """The merged graph's factors as of the last ``update()`` and the solver's estimate of its variables: what
+        ``graph.error(values)`` and a batch optimiser from ``values`` check the incremental solution against."""
+        return self._active_graph(), self._values()
 
     def _commit(self) -> None:
         for k in self._gone:
@@ -562,7 +574,7 @@ class MergedGraph:
         """(n, 3) rows of a merged robot's keyframes: the solve's, or the pending initial value of a keyframe
         added since."""
         if self._solved is None:
-            values = self._estimate if self.cfg.solver == "batch" else self._isam.calculateEstimate()
+            values = self._values()
             keys = np.fromiter(values.keys(), dtype=np.uint64)
             poses = keys[(keys & np.uint64(_SCALE_INDEX)) != np.uint64(_SCALE_INDEX)]  # extractPose2's rows, in order
             self._solved = (poses, gtsam.utilities.extractPose2(values))

@@ -135,7 +135,14 @@ class GraphConfig(BaseModel):
     solver: Literal["isam2", "batch"] = Field(
         "isam2", description="'isam2': incremental smoothing; 'batch': Levenberg-Marquardt over the whole graph."
     )
-    relinearize_threshold: float = Field(0.1, gt=0.0, description="iSAM2 relinearisation threshold.")
+    relinearize_threshold: float = Field(
+        0.01,
+        gt=0.0,
+        description="iSAM2 relinearises a variable whose update exceeds this in any component (m for x, y; rad for "
+        "theta). 0.01: on the graph benchmark's 60-minute missions iSAM2's final error is within 11 % of the batch "
+        "optimum's (at 0.1, GTSAM's default, a heading could move 5.7 degrees on its old linearisation and the error "
+        "ended 1.6-1.9x the optimum's, poses up to 2.1 m from it).",
+    )
     relinearize_skip: int = Field(1, ge=1, description="iSAM2 checks for relinearisation every this many updates.")
     merge_iterations: int = Field(3, ge=0, description="Extra iSAM2 iterations after a robot joins or leaves the merged graph.")
     batch_max_iterations: int = Field(100, ge=1, description="Levenberg-Marquardt iteration limit (batch solver).")

@@ -162,3 +162,10 @@ def test_the_graph_benchmark_mission_merges_its_auvs() -> None:
     assert res["merged"] == 2 and res["closures"] >= 2
     assert len(res["update_ms"]) == res["keyframes"]
     assert 0.0 < res["usv_rmse_m"] < 5.0 and 0.0 < res["auv_rmse_m"] < 5.0  # merged keyframes against the truth
+
+
+def test_the_incremental_graph_ends_at_the_batch_optimum_of_the_benchmark_mission() -> None:
+    from benchmarks.bench_graph import run_mission
+
+    res = run_mission(2, 600.0, seed=1)  # at GTSAM's relinearisation threshold 0.1 its error ends 1.24x the optimum's
+    assert 1.0 <= res["error_ratio"] < 1.02
