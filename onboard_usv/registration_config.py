@@ -43,10 +43,10 @@ class SubmapConfig(RenamedKeys):
 
     sonar_window: int = Field(30, ge=0, description="w_s: AUV keyframes i-w_s..i form the sonar submap (paper: 30-50).")
     lidar_window: int = Field(
-        5,
+        3,
         ge=0,
-        description="w_L: USV keyframes j-w_L..j form the LiDAR submap (lineage: 3). 5: replays of the train missions "
-        "with 2, 3, 5 and 8 (README, 'Which parameters were chosen on what').",
+        description="w_L: USV keyframes j-w_L..j form the LiDAR submap (lineage: 3; kept after replays of the train "
+        "missions with 2, 3, 5 and 8, README 'Which parameters were chosen on what').",
     )
     cell_m: float = Field(0.25, gt=0.0, description="Voxel size in metres shared by both submaps (lineage: 0.25 m).")
     closure_anchor: Literal["last", "middle"] = Field(
