@@ -138,6 +138,7 @@ class GraphConfig(BaseModel):
     relinearize_threshold: float = Field(
         0.01,
         gt=0.0,
+        le=1.0,
         description="iSAM2 relinearises a variable whose update exceeds this in any component (m for x, y; rad for "
         "theta). 0.01: on the graph benchmark's 60-minute missions iSAM2's final error is within 11 % of the batch "
         "optimum's (at 0.1, GTSAM's default, a heading could move 5.7 degrees on its old linearisation and the error "
