@@ -4,9 +4,9 @@ A merged AUV's USV-aligned RMSE (``waterline eval``: the USV's own SE(2) fit to 
 shape error (its own-fit RMSE) plus where the merge put it. Per merged AUV of an evaluated run this prints the
 placement: the SE(2) fit of its USV-aligned trajectory to the truth (the rotation, and the mean position error of
 the trajectory, m, world frame), the same mean at the AUV keyframes its accepted correct closures attach to, and the
-two terms that make up the latter: the mean world-frame error of those closures (the registrations' own bias, rotated by the truth's heading as ``closure_hypotheses`` does) and
-the mean USV-aligned error of the USV keyframes those closures attach to (the USV's local error there, which the
-merge inherits).
+two terms that make up the latter: the mean world-frame error of those closures (the registrations' own bias,
+rotated by the truth's heading as ``closure_hypotheses`` does) and the mean USV-aligned error of the USV keyframes
+they attach to (the USV's local error there, which the merge inherits).
 """
 
 from __future__ import annotations
@@ -41,9 +41,9 @@ class Placement:
     usv_local_m: tuple[float, float]  # mean USV-aligned error of the USV keyframes they attach to
 
 
-def truth_xy(truth: Trajectory, stamps: FloatArray) -> FloatArray:
-    """(N, 2) true positions at the stamps, linearly interpolated."""
-    return np.column_stack([np.interp(stamps, truth.stamp, truth.xy[:, k]) for k in range(2)])
+def positions_at(traj: Trajectory, stamps: FloatArray) -> FloatArray:
+    """(N, 2) positions of a trajectory at the stamps, linearly interpolated."""
+    return np.column_stack([np.interp(stamps, traj.stamp, traj.xy[:, k]) for k in range(2)])
 
 
 def _mean(rows: FloatArray) -> tuple[float, float]:
@@ -57,29 +57,29 @@ def placements(run: Path) -> dict[str, Placement]:
     correct = result["loop_closures"]["correct"]
     errors = result["loop_closures"]["errors"]
     usv, usv_truth = read_tum(run / "trajectories" / "usv.tum"), read_tum(run / "truth" / "usv.tum")
-    align = fit_se2(usv.xy, truth_xy(usv_truth, usv.stamp))
+    align = fit_se2(usv.xy, positions_at(usv_truth, usv.stamp))
     out = {}
     for robot, res in sorted(result["multi_robot"].items()):
         if robot == "usv" or not res["in_usv_frame"]:
             continue
         est, truth = read_tum(run / "trajectories" / f"{robot}.tum"), read_tum(run / "truth" / f"{robot}.tum")
         xy = transform_points_2d(align, est.xy)
-        true = truth_xy(truth, est.stamp)
+        true = positions_at(truth, est.stamp)
         rows = [k for k, c in enumerate(closures) if c["robot"] == robot and c["accepted"] and correct[k]]
         mine = [closures[k] for k in rows]
         usv_stamps = np.array([c["usv_stamp"] for c in mine], dtype=float)
-        usv_at = transform_points_2d(align, truth_xy(usv, usv_stamps)) if mine else np.zeros((0, 2))
+        usv_at = transform_points_2d(align, positions_at(usv, usv_stamps))
         auv_stamps = np.array([c["auv_stamp"] for c in mine], dtype=float)
-        auv_at = transform_points_2d(align, truth_xy(est, auv_stamps)) if mine else np.zeros((0, 2))
+        auv_at = transform_points_2d(align, positions_at(est, auv_stamps))
         out[robot] = Placement(
             res["usv_aligned"]["rmse"],
             res["self_aligned"]["rmse"],
             math.degrees(fit_se2(xy, true)[2]),
             _mean(xy - true),
-            _mean(auv_at - truth_xy(truth, auv_stamps)),
+            _mean(auv_at - positions_at(truth, auv_stamps)),
             len(mine),
             _mean(world_errors(mine, [errors[k] for k in rows], truth)),
-            _mean(usv_at - truth_xy(usv_truth, usv_stamps)),
+            _mean(usv_at - positions_at(usv_truth, usv_stamps)),
         )
     return out
 
