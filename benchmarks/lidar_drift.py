@@ -2,8 +2,10 @@
 
 Each mission's USV topics run through :class:`onboard_usv.lidar_frontend.LidarFrontEnd` exactly as in a replay
 (no loop closure, no graph); the keyframes' odometry poses are compared with ground truth after one SE(2) fit:
-RMSE and final error (m), and the largest per-keyframe step error (m) that a moving boat's drag shows up as; and
-its cost: the CPU time of the whole front end (reading the file included) and the wall time of its
+RMSE and final error (m), the largest per-keyframe step error (m) that a moving boat's drag shows up as, how far
+the keyframes move with the hull's tilt (the least-squares slope of their position error, drift removed, across
+the track against the true roll and along it against the true pitch, m/rad: -h and +h for a pose that follows a
+LiDAR h above a hull turning about its body origin, 0 for the body origin's own); and its cost: the CPU time of the whole front end (reading the file included) and the wall time of its
 ``lidar_odometry`` stage (KISS-ICP on one thread as in a replay's LiDAR front-end process; on a shared machine
 it can exceed the CPU time). Each pair of a ``--static-confirm-s`` value (0 = every point in the map, as plain
 KISS-ICP) and a ``--compass-time-constant-s`` value (``none`` = the gyro's rates alone) is one run; the last
@@ -18,7 +20,7 @@ from __future__ import annotations
 import argparse
 import math
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,10 +29,10 @@ import numpy as np
 
 from benchmarks.field_table import machine
 from benchmarks.heading_sweep import shortest_within, time_constant
-from drivers.replay import ReplaySource
+from drivers.replay import GroundTruthPose, ReplaySource
 from drivers.topics import IMU_RAW, VELODYNE_PACKETS, robot_topic
 from onboard_usv.lidar_frontend import LidarFrontEnd
-from protocol.geometry import se2_between, transform_points_2d
+from protocol.geometry import FloatArray, se2_between, transform_points_2d
 from protocol.timings import Timings
 from tools.config import WaterlineConfig, load_config
 from tools.evaluate import error_stats, fit_se2, truth_at
@@ -46,6 +48,8 @@ class DriftRow:
     rmse_m: float
     final_m: float
     worst_step_m: float
+    sway_per_roll_m: float
+    surge_per_pitch_m: float
     cpu_s: float  # the whole front end's process time
     odometry_s: float  # the lidar_odometry stage's wall time
 
@@ -64,7 +68,11 @@ def front_end_drift(mission: Path, cfg: WaterlineConfig) -> DriftRow:
     cpu_s = time.process_time() - cpu0
     est = np.array([k.odom for k in keyframes])
     true = truth_at(src.ground_truth(usv), np.array([k.stamp for k in keyframes]))
-    stats = error_stats(transform_points_2d(fit_se2(est[:, :2], true[:, :2]), est[:, :2]), true[:, :2])
+    aligned = transform_points_2d(fit_se2(est[:, :2], true[:, :2]), est[:, :2])
+    stats = error_stats(aligned, true[:, :2])
+    sway, surge = tilt_slopes(
+        aligned - true[:, :2], true[:, 2], tilt_at(src.ground_truth(usv), np.array([k.stamp for k in keyframes]))
+    )
     poses = [(tuple(map(float, e)), tuple(map(float, t))) for e, t in zip(est, true, strict=True)]
     steps = [
         math.dist(se2_between(e0, e1)[:2], se2_between(t0, t1)[:2])  # type: ignore[arg-type]
@@ -78,9 +86,42 @@ def front_end_drift(mission: Path, cfg: WaterlineConfig) -> DriftRow:
         stats.rmse,
         stats.final,
         float(max(steps, default=0.0)),
+        sway,
+        surge,
         cpu_s,
         sum(timings.ms.get("lidar_odometry", [])) / 1e3,
     )
+
+
+def tilt_at(gt: Sequence[GroundTruthPose], stamps: FloatArray) -> FloatArray:
+    """(N, 2) roll and pitch (rad, ZYX) of ground truth linearly interpolated at ``stamps`` (seconds)."""
+    t = np.array([g.t_ns * 1e-9 for g in gt])
+    x, y, z, w = np.array([g.quat_xyzw for g in gt]).T
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    return np.column_stack([np.interp(stamps, t, roll), np.interp(stamps, t, pitch)])
+
+
+def tilt_slopes(error_xy: FloatArray, yaw: FloatArray, roll_pitch: FloatArray, half_window: int = 5) -> tuple[float, float]:
+    """Least-squares slopes (m/rad) of the position errors (N, 2, world frame) across the track against roll and
+    along it against pitch, both with their centred mean over ``half_window`` keyframes either side removed (the
+    slow drift), the errors turned into the true heading's axes."""
+    if len(error_xy) < 3:
+        return math.nan, math.nan
+    local, tilt = _detrended(error_xy, half_window), _detrended(roll_pitch, half_window)
+    c, s = np.cos(yaw), np.sin(yaw)
+    along, across = c * local[:, 0] + s * local[:, 1], -s * local[:, 0] + c * local[:, 1]
+    return _slope(tilt[:, 0], across), _slope(tilt[:, 1], along)
+
+
+def _detrended(v: FloatArray, half_window: int) -> FloatArray:
+    n = len(v)
+    return np.asarray(v - np.array([v[max(0, i - half_window) : i + half_window + 1].mean(axis=0) for i in range(n)]))
+
+
+def _slope(x: FloatArray, y: FloatArray) -> float:
+    x = x - x.mean()
+    return float(x @ (y - y.mean()) / (x @ x)) if x @ x > 0 else math.nan
 
 
 def main() -> None:
@@ -100,10 +141,10 @@ def main() -> None:
     base = load_config(args.config)
     taus = args.compass_time_constant_s or [base.usv.odometry.compass_time_constant_s]
     print(
-        "| mission | static_confirm_s | compass τ (s) | keyframes | RMSE (m) | final (m) | worst step (m) | CPU (s) | "
-        "KISS-ICP wall (s) |"
+        "| mission | static_confirm_s | compass τ (s) | keyframes | RMSE (m) | final (m) | worst step (m) | "
+        "sway per roll (m/rad) | surge per pitch (m/rad) | CPU (s) | KISS-ICP wall (s) |"
     )
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     runs = [(m, c, t) for m in args.missions for c in args.static_confirm_s for t in taus]
     rmse: dict[tuple[float, float | None], list[float]] = {}
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
@@ -113,7 +154,8 @@ def main() -> None:
             rmse.setdefault((confirm, tau), []).append(r.rmse_m)
             print(
                 f"| {r.mission} | {r.static_confirm_s:g} | {_tau_text(tau)} | {r.keyframes} | {r.rmse_m:.2f} | "
-                f"{r.final_m:.2f} | {r.worst_step_m:.2f} | {r.cpu_s:.1f} | {r.odometry_s:.1f} |",
+                f"{r.final_m:.2f} | {r.worst_step_m:.2f} | {r.sway_per_roll_m:.2f} | {r.surge_per_pitch_m:.2f} | "
+                f"{r.cpu_s:.1f} | {r.odometry_s:.1f} |",
                 flush=True,
             )
     for confirm in args.static_confirm_s:

@@ -71,13 +71,13 @@ def lidar_preprocess_config(robot: str, info: RobotInfo, cfg: LidarPreprocessCon
     return cfg.model_copy(update={"lidar_height_m": z})
 
 
-def to_body(scan: Scan, e: Extrinsic) -> Scan:
-    """Sensor-frame points into the body frame (mounting rotation and horizontal offset; the height is applied
-    by levelling)."""
-    if (e.x, e.y, e.roll, e.pitch, e.yaw) == (0.0, 0.0, 0.0, 0.0, 0.0):
+def to_body_axes(scan: Scan, e: Extrinsic) -> Scan:
+    """Sensor-frame points turned into the body's axes by the mounting rotation, still about the sensor (its
+    offset from the body origin is applied by levelling, after the hull's roll and pitch)."""
+    if (e.roll, e.pitch, e.yaw) == (0.0, 0.0, 0.0):
         return scan
     pts = scan.points.copy()
-    pts[:, :3] = (pts[:, :3].astype(np.float64) @ e.rotation().T + np.array([e.x, e.y, 0.0])).astype(pts.dtype)
+    pts[:, :3] = (pts[:, :3].astype(np.float64) @ e.rotation().T).astype(pts.dtype)
     return dataclasses.replace(scan, points=pts)
 
 
@@ -135,17 +135,18 @@ class LidarFrontEnd:
 
     def _scan(self, scan: Scan) -> UsvKeyframe | None:
         t0 = time.perf_counter()
-        times = scan.points[:, 5] if len(scan.points) else np.zeros(1, np.float32)
-        mid_scan_s = 0.5 * float(times.min() + times.max())  # the deskewed scan's pose refers to its middle
-        scan = preprocess_scan(to_body(scan, self.lidar_extrinsic), *self._roll_pitch, self.preprocess_cfg)
+        mount_xy_m = (self.lidar_extrinsic.x, self.lidar_extrinsic.y)
+        scan = preprocess_scan(to_body_axes(scan, self.lidar_extrinsic), *self._roll_pitch, self.preprocess_cfg, mount_xy_m)
         pose4 = self.odometry.register(scan)
+        # the time the pose, and so a keyframe made of it, refers to: the scan's last point (LidarOdometry.register)
+        pose_after_s = float(scan.points[:, 5].max()) if len(scan.points) else 0.0
         self.timings.add("lidar_odometry", (time.perf_counter() - t0) * 1e3)
         self.scans += 1
         lidar = (float(pose4[0, 3]), float(pose4[1, 3]), math.atan2(pose4[1, 0], pose4[0, 0]))
-        stamp = scan.stamp_ns * 1e-9
+        stamp = scan.stamp_ns * 1e-9 + pose_after_s
         if not self.selector.offer(stamp, lidar):
             return None
-        odom, step_sigmas = self._gyro_aided(lidar, stamp + mid_scan_s)
+        odom, step_sigmas = self._gyro_aided(lidar, stamp)
         static = scan.points[self.odometry.static_mask(scan.points, pose4, scan.stamp_ns)]
         cut = waterline_slice(static, self.preprocess_cfg.h_max_m).astype(np.float64)
         self._recent_slices.append(cut)

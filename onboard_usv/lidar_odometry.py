@@ -104,7 +104,8 @@ class LidarOdometry:
         return np.asarray(self._kiss.kiss.local_map.point_cloud(), dtype=np.float64)
 
     def register(self, scan: Scan) -> NDArray[np.float64]:
-        """Register one scan (per-point times used for deskewing); return its 4x4 pose."""
+        """Register one scan (per-point times used for deskewing); return its 4x4 pose at the time of its last
+        point (KISS-ICP deskews a scan to the end of the span its times cover)."""
         t0 = time.perf_counter()
         xyz = np.ascontiguousarray(scan.points[:, :3], dtype=np.float64)
         times = scan.points[:, 5].astype(np.float64) if scan.points.shape[1] > 5 else np.zeros(len(xyz))

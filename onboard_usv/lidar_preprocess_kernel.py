@@ -15,14 +15,14 @@ from numpy.typing import NDArray
 def crop_level_cut(
     points: NDArray[np.float32],
     rotation: NDArray[np.float64],
-    height_m: float,
+    offset_m: NDArray[np.float64],
     min_range_m: float,
     max_range_m: float,
     z_min_m: float,
 ) -> NDArray[np.float32]:
     """The points (N, C >= 3; x y z first, the rest carried along) whose distance from the sensor lies in
-    [``min_range_m``, ``max_range_m``], turned by ``rotation`` and lifted by ``height_m``, that end up higher
-    than ``z_min_m``; in input order. The arithmetic is float64, each coordinate rounded once to float32."""
+    [``min_range_m``, ``max_range_m``], turned by ``rotation`` and moved by ``offset_m`` (x y z), that end up
+    higher than ``z_min_m``; in input order. The arithmetic is float64, each coordinate rounded once to float32."""
     n, cols = points.shape
     lo, hi = min_range_m * min_range_m, max_range_m * max_range_m
     keep = np.zeros(n, np.bool_)
@@ -33,11 +33,11 @@ def crop_level_cut(
         r2 = x * x + y * y + z * z
         if r2 < lo or r2 > hi:
             continue
-        lz = np.float32(rotation[2, 0] * x + rotation[2, 1] * y + rotation[2, 2] * z + height_m)
+        lz = np.float32(rotation[2, 0] * x + rotation[2, 1] * y + rotation[2, 2] * z + offset_m[2])
         if not lz > z_min_m:
             continue
-        level[i, 0] = np.float32(rotation[0, 0] * x + rotation[0, 1] * y + rotation[0, 2] * z)
-        level[i, 1] = np.float32(rotation[1, 0] * x + rotation[1, 1] * y + rotation[1, 2] * z)
+        level[i, 0] = np.float32(rotation[0, 0] * x + rotation[0, 1] * y + rotation[0, 2] * z + offset_m[0])
+        level[i, 1] = np.float32(rotation[1, 0] * x + rotation[1, 1] * y + rotation[1, 2] * z + offset_m[1])
         level[i, 2] = lz
         keep[i] = True
         count += 1

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import numpy as np
+from kiss_icp.preprocess import get_preprocessor
 
 from benchmarks.lidar_scene import simulate_packets
 from drivers.config import VelodyneConfig
 from drivers.velodyne import RevolutionAssembler, default_calibration
 from onboard_usv.config import LidarOdometryConfig, LidarPreprocessConfig
-from onboard_usv.lidar_odometry import LidarOdometry
+from onboard_usv.lidar_odometry import LidarOdometry, kiss_config
 from onboard_usv.lidar_preprocess import preprocess_scan
 
 
@@ -28,3 +29,15 @@ def test_odometry_recovers_a_known_motion() -> None:
     assert np.linalg.norm(pose[:2, 3] - expect_xy) < 0.03
     assert abs(pose[2, 3]) < 0.02
     assert abs(np.arctan2(pose[1, 0], pose[0, 0]) - yaw_rate * dt) < np.deg2rad(0.3)
+
+
+def test_a_scan_pose_refers_to_the_time_of_its_last_point() -> None:
+    """KISS-ICP deskews every point to the end of the span the scan's times cover: the front end stamps each
+    LiDAR keyframe with that time. The same point seen at the start, middle and end of a scan during a 1 m motion
+    lands 1 m, 0.5 m and 0 m short of where it is at the end."""
+    pre = get_preprocessor(kiss_config(LidarOdometryConfig(max_range_m=100.0, min_range_m=0.0, deskew=True)))
+    delta = np.eye(4)
+    delta[0, 3] = 1.0  # the motion over one scan
+    pts = np.tile([10.0, 0.0, 0.0], (3, 1))
+    out = pre.preprocess(pts, np.array([0.0, 0.5, 1.0]), delta)
+    np.testing.assert_allclose(out[:, 0], [9.0, 9.5, 10.0], atol=1e-9)

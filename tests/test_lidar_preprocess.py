@@ -23,7 +23,7 @@ def test_levelling_recovers_height_above_water() -> None:
     level = _scene(rng)
     roll, pitch, h = 0.08, -0.05, 1.7
     r = rotation_rpy(roll, pitch, 0.0)
-    sensor = (level - [0, 0, h]) @ r  # level = R p + h  =>  p = R^T (level - h)
+    sensor = level @ r - [0, 0, h]  # the hull turns about its origin on the water: level = R (p + h)
     extra = rng.uniform(size=(len(sensor), 3))
     pts = np.hstack([sensor, extra]).astype(np.float32)
     cfg = LidarPreprocessConfig(lidar_height_m=h, z_min_m=-1e9, min_range_m=0.0, max_range_m=1e9)
@@ -31,6 +31,22 @@ def test_levelling_recovers_height_above_water() -> None:
     assert out.dtype == np.float32 and out.shape == pts.shape
     np.testing.assert_allclose(out[:, :3], level, atol=1e-4)
     np.testing.assert_array_equal(out[:, 3:], pts[:, 3:])
+
+
+def test_a_rolling_hull_leaves_the_scene_where_it_is_relative_to_the_body_origin() -> None:
+    """A LiDAR high on a mast swings with the hull's roll and pitch (h sin(tilt) sideways); the levelled points
+    are relative to the body origin on the water, so a quay wall stays at its distance from the hull whatever
+    the tilt, and a LiDAR mounted off the origin sees it from where it is mounted."""
+    wall = np.column_stack([np.full(200, 12.0), np.linspace(-10, 10, 200), np.linspace(0.5, 3.0, 200)])
+    mount = np.array([0.8, -0.4, 2.5])
+    cfg = LidarPreprocessConfig(lidar_height_m=mount[2], z_min_m=-1e9, min_range_m=0.0, max_range_m=1e9)
+    for roll, pitch in [(0.0, 0.0), (0.1, 0.0), (0.0, -0.1), (-0.07, 0.06)]:
+        sensor = (wall @ rotation_rpy(roll, pitch, 0.0) - mount).astype(np.float32)
+        out = preprocess_points(sensor, roll, pitch, cfg, (float(mount[0]), float(mount[1])))
+        np.testing.assert_allclose(out[:, :3], wall, atol=1e-4)
+        if (roll, pitch) != (0.0, 0.0):  # turned about the sensor instead, the wall moves by the mast's swing
+            wrong = sensor @ rotation_rpy(roll, pitch, 0.0).T + mount
+            assert np.abs(wrong - wall).max() > 0.1
 
 
 def test_waterline_cut_and_slice() -> None:
