@@ -5,14 +5,16 @@ Each mission's USV topics run through :class:`onboard_usv.lidar_frontend.LidarFr
 RMSE and final error (m), the largest per-keyframe step error (m) that a moving boat's drag shows up as, how far
 the keyframes move with the hull's tilt (the least-squares slope of their position error, drift removed, across
 the track against the true roll and along it against the true pitch, m/rad: -h and +h for a pose that follows a
-LiDAR h above a hull turning about its body origin, 0 for the body origin's own); and its cost: the CPU time of the whole front end (reading the file included) and the wall time of its
+LiDAR h above a hull turning about its body origin, 0 for the body origin's own); and its cost: the CPU time of
+the whole front end (reading the file included) and the wall time of its
 ``lidar_odometry`` stage (KISS-ICP on one thread as in a replay's LiDAR front-end process; on a shared machine
 it can exceed the CPU time). Each pair of a ``--static-confirm-s`` value (0 = every point in the map, as plain
-KISS-ICP) and a ``--compass-time-constant-s`` value (``none`` = the gyro's rates alone) is one run; the last
-lines give each time constant's mean RMSE over the missions and the shortest one within 10 % of the best mean.
+KISS-ICP), a ``--compass-time-constant-s`` value (``none`` = the gyro's rates alone) and a
+``--motion-time-constant-s`` value (0 = KISS-ICP's last-scan motion) is one run; the last lines give each compass
+time constant's mean RMSE over the missions and the shortest one within 10 % of the best mean.
 
     python -m benchmarks.lidar_drift MISSION.mcap [...] [--static-confirm-s 0 10]
-        [--compass-time-constant-s none 300 600] [--config CFG] [--workers N]
+        [--compass-time-constant-s none 300 600] [--motion-time-constant-s 0 1] [--config CFG] [--workers N]
 """
 
 from __future__ import annotations
@@ -135,33 +137,45 @@ def main() -> None:
         default=None,
         help="usv.odometry.compass_time_constant_s values, 'none' for the gyro alone (default: the config's).",
     )
+    ap.add_argument(
+        "--motion-time-constant-s",
+        type=float,
+        nargs="+",
+        default=None,
+        help="usv.odometry.motion_time_constant_s values, 0 for KISS-ICP's last-scan motion (default: the config's).",
+    )
     ap.add_argument("--config", type=Path, default=None, help="A waterline config file (default: the defaults).")
     ap.add_argument("--workers", type=int, default=1, help="runs at once, one process each")
     args = ap.parse_args()
     base = load_config(args.config)
     taus = args.compass_time_constant_s or [base.usv.odometry.compass_time_constant_s]
+    motions = args.motion_time_constant_s or [base.usv.odometry.motion_time_constant_s]
     print(
-        "| mission | static_confirm_s | compass τ (s) | keyframes | RMSE (m) | final (m) | worst step (m) | "
+        "| mission | static_confirm_s | compass τ (s) | motion τ (s) | keyframes | RMSE (m) | final (m) | worst step (m) | "
         "sway per roll (m/rad) | surge per pitch (m/rad) | CPU (s) | KISS-ICP wall (s) |"
     )
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
-    runs = [(m, c, t) for m in args.missions for c in args.static_confirm_s for t in taus]
-    rmse: dict[tuple[float, float | None], list[float]] = {}
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    runs = [(m, c, t, v) for m in args.missions for c in args.static_confirm_s for t in taus for v in motions]
+    rmse: dict[tuple[float, float | None, float], list[float]] = {}
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        futures = [pool.submit(front_end_drift, mission, _with(base, confirm, tau)) for mission, confirm, tau in runs]
-        for (_, confirm, tau), future in zip(runs, futures, strict=True):
+        futures = [pool.submit(front_end_drift, mission, _with(base, c, t, v)) for mission, c, t, v in runs]
+        for (_, confirm, tau, motion), future in zip(runs, futures, strict=True):
             r = future.result()
-            rmse.setdefault((confirm, tau), []).append(r.rmse_m)
+            rmse.setdefault((confirm, tau, motion), []).append(r.rmse_m)
             print(
-                f"| {r.mission} | {r.static_confirm_s:g} | {_tau_text(tau)} | {r.keyframes} | {r.rmse_m:.2f} | "
+                f"| {r.mission} | {r.static_confirm_s:g} | {_tau_text(tau)} | {motion:g} | {r.keyframes} | {r.rmse_m:.2f} | "
                 f"{r.final_m:.2f} | {r.worst_step_m:.2f} | {r.sway_per_roll_m:.2f} | {r.surge_per_pitch_m:.2f} | "
                 f"{r.cpu_s:.1f} | {r.odometry_s:.1f} |",
                 flush=True,
             )
     for confirm in args.static_confirm_s:
-        means = {t: float(np.mean(rmse[(confirm, t)])) for t in taus}
-        print(f"\nstatic_confirm_s {confirm:g}, mean RMSE (m): " + ", ".join(f"{_tau_text(t)} {m:.2f}" for t, m in means.items()))
-        print(f"shortest time constant within 10% of the best mean RMSE: {_tau_text(choice(means, 0.10))}")
+        for motion in motions:
+            means = {t: float(np.mean(rmse[(confirm, t, motion)])) for t in taus}
+            print(
+                f"\nstatic_confirm_s {confirm:g}, motion τ {motion:g} s, mean RMSE (m): "
+                + ", ".join(f"{_tau_text(t)} {m:.2f}" for t, m in means.items())
+            )
+            print(f"shortest compass time constant within 10% of the best mean RMSE: {_tau_text(choice(means, 0.10))}")
     print(f"\nprinted on: {machine()}")
 
 
@@ -172,8 +186,14 @@ def choice(mean_rmse_m: Mapping[float | None, float], within: float) -> float | 
     return None if math.isinf(chosen) else chosen
 
 
-def _with(cfg: WaterlineConfig, static_confirm_s: float, compass_time_constant_s: float | None) -> WaterlineConfig:
-    update = {"static_confirm_s": static_confirm_s, "compass_time_constant_s": compass_time_constant_s}
+def _with(
+    cfg: WaterlineConfig, static_confirm_s: float, compass_time_constant_s: float | None, motion_time_constant_s: float
+) -> WaterlineConfig:
+    update = {
+        "static_confirm_s": static_confirm_s,
+        "compass_time_constant_s": compass_time_constant_s,
+        "motion_time_constant_s": motion_time_constant_s,
+    }
     return cfg.model_copy(update={"usv": cfg.usv.model_copy(update={"odometry": cfg.usv.odometry.model_copy(update=update)})})
 
 

@@ -82,6 +82,15 @@ class LidarOdometryConfig(RenamedKeys):
         le=30.0,
         description="A voxel not hit for longer than this (s) starts its static confirmation again.",
     )
+    motion_time_constant_s: float = Field(
+        0.0,
+        ge=0.0,
+        le=10.0,
+        description="Time constant (s) of the motion that predicts and deskews each scan: the scan-to-scan motions "
+        "averaged exponentially (a hull's velocity changes over seconds, one registration's error does not persist). "
+        "0: the last scan's motion alone, KISS-ICP's own model, which carries each registration's error into the next "
+        "prediction, so along a structure that holds the registration only weakly the error builds into the velocity.",
+    )
     gyro_heading: bool = Field(
         True,
         description="Fuse the IMU's integrated yaw rate into each keyframe step's heading (onboard_usv.gyro_heading), "

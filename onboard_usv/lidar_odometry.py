@@ -1,8 +1,9 @@
 """LiDAR odometry: the KISS-ICP library, one revolution at a time, with a local map of fixed structure only.
 
-``StaticKissICP`` is KISS-ICP's own ``KissICP.register_frame`` with one change: the points added to the local map
+``StaticKissICP`` is KISS-ICP's own ``KissICP.register_frame`` with two changes: the points added to the local map
 are those of voxels confirmed static (:mod:`onboard_usv.static_voxels`), so moving boats neither enter the map nor
-drag the registration along with them. Until the first voxels are confirmed (``static_confirm_s`` after the first
+drag the registration along with them; and the motion that predicts and deskews each scan can be the scan-to-scan
+motions averaged over ``motion_time_constant_s`` instead of the last one (``smoothed_motion``). Until the first voxels are confirmed (``static_confirm_s`` after the first
 scan) the map takes every point, as plain KISS-ICP's; those points stay until KISS-ICP drops them for distance.
 Clearing them then would leave only the confirmed part of the view (10 s behind it): along a straight seawall
 that starves the registration of everything that holds it along the wall.
@@ -10,6 +11,7 @@ that starves the registration of everything that holds it along the wall.
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any
 
@@ -18,6 +20,7 @@ from kiss_icp.config import KISSConfig
 from kiss_icp.config.config import AdaptiveThresholdConfig, DataConfig, MappingConfig, RegistrationConfig
 from kiss_icp.kiss_icp import KissICP
 from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
 
 from drivers.velodyne import Scan
 from onboard_usv.config import LidarOdometryConfig
@@ -40,20 +43,25 @@ def kiss_config(cfg: LidarOdometryConfig) -> KISSConfig:
 
 class StaticKissICP:
     """KISS-ICP's ``KissICP.register_frame`` with the local map's update limited to the points of voxels ``static``
-    has confirmed (every point when ``static`` is None); ``kiss`` is the library's object whose parts it runs."""
+    has confirmed (every point when ``static`` is None) and the scans predicted and deskewed by the scan-to-scan
+    motion averaged over ``motion_time_constant_s`` (0: the last one, as KISS-ICP); ``kiss`` is the library's object
+    whose parts it runs."""
 
-    def __init__(self, config: KISSConfig, static: StaticVoxels | None) -> None:
+    def __init__(self, config: KISSConfig, static: StaticVoxels | None, motion_time_constant_s: float = 0.0) -> None:
         self.kiss: Any = KissICP(config)
         self.static = static
         self.bootstrap = True  # nothing confirmed yet: the map takes every point, as plain KISS-ICP's
+        self.motion_time_constant_s = motion_time_constant_s
+        self.motion: NDArray[np.float64] = np.eye(4)  # the 4x4 motion per scan that predicts the next one
+        self._last_stamp_s: float | None = None
 
     def register_frame(self, frame: NDArray[np.float64], timestamps: NDArray[np.float64], stamp_s: float) -> None:
         """Register one frame (points, per-point times in [0, 1]) taken at ``stamp_s`` (s)."""
         k = self.kiss
-        deskewed = k.preprocessor.preprocess(frame, timestamps, k.last_delta)
+        deskewed = k.preprocessor.preprocess(frame, timestamps, self.motion)
         source, frame_downsample = k.voxelize(deskewed)
         sigma = k.adaptive_threshold.get_threshold()
-        initial_guess = k.last_pose @ k.last_delta
+        initial_guess = k.last_pose @ self.motion
         new_pose = k.registration.align_points_to_map(
             points=source,
             voxel_map=k.local_map,
@@ -71,6 +79,23 @@ class StaticKissICP:
         k.local_map.update(frame_downsample, new_pose)
         k.last_delta = np.linalg.inv(k.last_pose) @ new_pose
         k.last_pose = new_pose
+        self.motion = self._next_motion(k.last_delta, stamp_s)
+
+    def _next_motion(self, latest: NDArray[np.float64], stamp_s: float) -> NDArray[np.float64]:
+        last, self._last_stamp_s = self._last_stamp_s, stamp_s
+        if self.motion_time_constant_s <= 0.0 or last is None:
+            return latest
+        return smoothed_motion(self.motion, latest, 1.0 - math.exp(-max(stamp_s - last, 0.0) / self.motion_time_constant_s))
+
+
+def smoothed_motion(previous: NDArray[np.float64], latest: NDArray[np.float64], weight: float) -> NDArray[np.float64]:
+    """The 4x4 motion ``weight`` (in [0, 1]) of the way from ``previous`` to ``latest``: translation linearly,
+    rotation along the geodesic between the two."""
+    out = np.eye(4)
+    r0 = Rotation.from_matrix(previous[:3, :3])
+    out[:3, :3] = (r0 * Rotation.from_rotvec(weight * (r0.inv() * Rotation.from_matrix(latest[:3, :3])).as_rotvec())).as_matrix()
+    out[:3, 3] = (1.0 - weight) * previous[:3, 3] + weight * latest[:3, 3]
+    return out
 
 
 def transform(xyz: NDArray[np.float64], pose: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -90,7 +115,7 @@ class LidarOdometry:
         static = (
             StaticVoxels(c.voxel_size_m, c.static_confirm_s, c.static_gap_s, c.max_range_m) if c.static_confirm_s > 0 else None
         )
-        self._kiss = StaticKissICP(kiss_config(c), static)
+        self._kiss = StaticKissICP(kiss_config(c), static, c.motion_time_constant_s)
         self.timings_s: list[float] = []
 
     @property

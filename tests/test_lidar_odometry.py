@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from kiss_icp.preprocess import get_preprocessor
 
 from benchmarks.lidar_scene import simulate_packets
 from drivers.config import VelodyneConfig
 from drivers.velodyne import RevolutionAssembler, default_calibration
 from onboard_usv.config import LidarOdometryConfig, LidarPreprocessConfig
-from onboard_usv.lidar_odometry import LidarOdometry, kiss_config
+from onboard_usv.lidar_odometry import LidarOdometry, StaticKissICP, kiss_config, smoothed_motion
 from onboard_usv.lidar_preprocess import preprocess_scan
+from protocol.geometry import rotation_rpy
 
 
 def test_odometry_recovers_a_known_motion() -> None:
@@ -41,3 +43,31 @@ def test_a_scan_pose_refers_to_the_time_of_its_last_point() -> None:
     pts = np.tile([10.0, 0.0, 0.0], (3, 1))
     out = pre.preprocess(pts, np.array([0.0, 0.5, 1.0]), delta)
     np.testing.assert_allclose(out[:, 0], [9.0, 9.5, 10.0], atol=1e-9)
+
+
+def test_the_smoothed_motion_moves_part_of_the_way_along_translation_and_rotation() -> None:
+    previous = np.eye(4)
+    previous[:3, 3] = [0.1, 0.0, 0.0]
+    latest = np.eye(4)
+    latest[:3, :3] = rotation_rpy(0.0, 0.0, 0.04)
+    latest[:3, 3] = [0.1, 0.3, 0.0]  # one registration 0.3 m off sideways
+    for weight in (0.0, 0.25, 1.0):
+        out = smoothed_motion(previous, latest, weight)
+        np.testing.assert_allclose(out[:3, 3], [0.1, 0.3 * weight, 0.0], atol=1e-12)
+        np.testing.assert_allclose(out[:3, :3], rotation_rpy(0.0, 0.0, 0.04 * weight), atol=1e-12)
+        np.testing.assert_allclose(out[3], [0.0, 0.0, 0.0, 1.0])
+
+
+def test_a_registration_error_does_not_become_the_next_prediction_with_a_motion_time_constant() -> None:
+    """KISS-ICP predicts each scan with the last scan's motion, so one registration 0.3 m off sideways predicts
+    the next scan 0.3 m off too; averaged over a 1 s time constant at 10 scans/s it predicts under 0.03 m off."""
+    for tau_s, worst_m in ((0.0, 0.3), (1.0, 0.03)):
+        icp = StaticKissICP(kiss_config(LidarOdometryConfig()), None, tau_s)
+        forward = np.eye(4)
+        forward[0, 3] = 0.1
+        for i in range(20):
+            icp.motion = icp._next_motion(forward, 0.1 * i)
+        off = forward.copy()
+        off[1, 3] = 0.3
+        icp.motion = icp._next_motion(off, 2.0)
+        assert icp.motion[1, 3] == pytest.approx(worst_m, rel=0.1) and icp.motion[0, 3] == pytest.approx(0.1)
