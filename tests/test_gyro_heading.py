@@ -119,10 +119,11 @@ def _step_errors(mission, **odometry: object) -> np.ndarray:
 @pytest.mark.slow
 def test_the_front_end_steps_follow_the_gyro(field_mission) -> None:
     aided, lidar = _step_errors(field_mission, gyro_heading=True), _step_errors(field_mission, gyro_heading=False)
-    # the keyframe's stamp is its revolution's first firing, its pose the deskewed middle: 50 ms apart in a turn
     assert np.abs(aided).max() < math.radians(0.5)
-    # the heading accumulated over the run drifts less than the LiDAR odometry's alone
-    assert abs(aided.sum()) <= abs(lidar.sum())
+    # the heading accumulated over the 30 s drifts no more than a gyro of the configured bias class turns
+    bias_radps = math.radians(load_config(None).usv.odometry.gyro_bias_deg_per_h / 3600.0)
+    assert abs(aided.sum()) <= bias_radps * 30.0
+    # and each step follows the gyro's rates rather than the registration's heading noise
     assert np.abs(aided).mean() < np.abs(lidar).mean()
 
 
