@@ -3,10 +3,11 @@
 ``StaticKissICP`` is KISS-ICP's own ``KissICP.register_frame`` with two changes: the points added to the local map
 are those of voxels confirmed static (:mod:`onboard_usv.static_voxels`), so moving boats neither enter the map nor
 drag the registration along with them; and the motion that predicts and deskews each scan can be the scan-to-scan
-motions averaged over ``motion_time_constant_s`` instead of the last one (``smoothed_motion``). Until the first voxels are confirmed (``static_confirm_s`` after the first
-scan) the map takes every point, as plain KISS-ICP's; those points stay until KISS-ICP drops them for distance.
-Clearing them then would leave only the confirmed part of the view (10 s behind it): along a straight seawall
-that starves the registration of everything that holds it along the wall.
+motions averaged over ``motion_time_constant_s`` instead of the last one (``smoothed_motion``). Until the first
+voxels are confirmed (``static_confirm_s`` after the first scan) the map takes every point, as plain KISS-ICP's;
+those points stay until KISS-ICP drops them for distance. Clearing them then would leave only the confirmed part of
+the view (10 s behind it): along a straight seawall that starves the registration of everything that holds it
+along the wall.
 """
 
 from __future__ import annotations
