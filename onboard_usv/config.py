@@ -83,13 +83,15 @@ class LidarOdometryConfig(RenamedKeys):
         description="A voxel not hit for longer than this (s) starts its static confirmation again.",
     )
     motion_time_constant_s: float = Field(
-        0.0,
+        2.0,
         ge=0.0,
         le=10.0,
         description="Time constant (s) of the motion that predicts and deskews each scan: the scan-to-scan motions "
         "averaged exponentially (a hull's velocity changes over seconds, one registration's error does not persist). "
         "0: the last scan's motion alone, KISS-ICP's own model, which carries each registration's error into the next "
-        "prediction, so along a structure that holds the registration only weakly the error builds into the velocity.",
+        "prediction, so along a structure that holds the registration only weakly the error builds into the velocity. "
+        "2: the best mean front-end RMSE over 0, 0.5, 1, 2 and 4 s on the train missions, seeds 0, 3 and 4 of all "
+        "three environments (`python -m benchmarks.lidar_drift --motion-time-constant-s ...`).",
     )
     gyro_heading: bool = Field(
         True,

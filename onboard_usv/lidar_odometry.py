@@ -48,7 +48,7 @@ class StaticKissICP:
     motion averaged over ``motion_time_constant_s`` (0: the last one, as KISS-ICP); ``kiss`` is the library's object
     whose parts it runs."""
 
-    def __init__(self, config: KISSConfig, static: StaticVoxels | None, motion_time_constant_s: float = 0.0) -> None:
+    def __init__(self, config: KISSConfig, static: StaticVoxels | None, motion_time_constant_s: float) -> None:
         self.kiss: Any = KissICP(config)
         self.static = static
         self.bootstrap = True  # nothing confirmed yet: the map takes every point, as plain KISS-ICP's
