@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from benchmarks.field_table import machine
 from benchmarks.heading_sweep import shortest_within, time_constant
@@ -98,9 +99,7 @@ def front_end_drift(mission: Path, cfg: WaterlineConfig) -> DriftRow:
 def tilt_at(gt: Sequence[GroundTruthPose], stamps: FloatArray) -> FloatArray:
     """(N, 2) roll and pitch (rad, ZYX) of ground truth linearly interpolated at ``stamps`` (seconds)."""
     t = np.array([g.t_ns * 1e-9 for g in gt])
-    x, y, z, w = np.array([g.quat_xyzw for g in gt]).T
-    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    _, pitch, roll = Rotation.from_quat([g.quat_xyzw for g in gt]).as_euler("ZYX").T
     return np.column_stack([np.interp(stamps, t, roll), np.interp(stamps, t, pitch)])
 
 
