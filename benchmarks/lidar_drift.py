@@ -70,12 +70,11 @@ def front_end_drift(mission: Path, cfg: WaterlineConfig) -> DriftRow:
     keyframes = front.keyframes + front.finish()
     cpu_s = time.process_time() - cpu0
     est = np.array([k.odom for k in keyframes])
-    true = truth_at(src.ground_truth(usv), np.array([k.stamp for k in keyframes]))
+    gt, stamps = src.ground_truth(usv), np.array([k.stamp for k in keyframes])
+    true = truth_at(gt, stamps)
     aligned = transform_points_2d(fit_se2(est[:, :2], true[:, :2]), est[:, :2])
     stats = error_stats(aligned, true[:, :2])
-    sway, surge = tilt_slopes(
-        aligned - true[:, :2], true[:, 2], tilt_at(src.ground_truth(usv), np.array([k.stamp for k in keyframes]))
-    )
+    sway, surge = tilt_slopes(aligned - true[:, :2], true[:, 2], tilt_at(gt, stamps))
     poses = [(tuple(map(float, e)), tuple(map(float, t))) for e, t in zip(est, true, strict=True)]
     steps = [
         math.dist(se2_between(e0, e1)[:2], se2_between(t0, t1)[:2])  # type: ignore[arg-type]
