@@ -5,16 +5,20 @@ Each mission's USV topics run through :class:`onboard_usv.lidar_frontend.LidarFr
 RMSE and final error (m), the largest per-keyframe step error (m) that a moving boat's drag shows up as, how far
 the keyframes move with the hull's tilt (the least-squares slope of their position error, drift removed, across
 the track against the true roll and along it against the true pitch, m/rad: -h and +h for a pose that follows a
-LiDAR h above a hull turning about its body origin, 0 for the body origin's own); and its cost: the CPU time of
+LiDAR h above a hull turning about its body origin, 0 for the body origin's own), how much longer or shorter the
+keyframes' path is than the true one (%, the odometry's scale: a registration that holds a structure only weakly
+along it measures too little of the motion); and its cost: the CPU time of
 the whole front end (reading the file included) and the wall time of its
 ``lidar_odometry`` stage (KISS-ICP on one thread as in a replay's LiDAR front-end process; on a shared machine
 it can exceed the CPU time). Each pair of a ``--static-confirm-s`` value (0 = every point in the map, as plain
 KISS-ICP), a ``--compass-time-constant-s`` value (``none`` = the gyro's rates alone) and a
-``--motion-time-constant-s`` value (0 = KISS-ICP's last-scan motion) is one run; the last lines give each compass
-time constant's mean RMSE over the missions and the shortest one within 10 % of the best mean.
+``--motion-time-constant-s`` value (0 = KISS-ICP's last-scan motion) and a ``--voxel-size-m`` value (KISS-ICP's
+map voxel) is one run; the last lines give each compass time constant's mean RMSE over the missions and the
+shortest one within 10 % of the best mean.
 
     python -m benchmarks.lidar_drift MISSION.mcap [...] [--static-confirm-s 0 10]
-        [--compass-time-constant-s none 300 600] [--motion-time-constant-s 0 1] [--config CFG] [--workers N]
+        [--compass-time-constant-s none 300 600] [--motion-time-constant-s 0 1] [--voxel-size-m 1 1.5]
+        [--config CFG] [--workers N]
 """
 
 from __future__ import annotations
@@ -47,12 +51,15 @@ class DriftRow:
     mission: str
     static_confirm_s: float
     compass_time_constant_s: float | None
+    motion_time_constant_s: float
+    voxel_size_m: float
     keyframes: int
     rmse_m: float
     final_m: float
     worst_step_m: float
     sway_per_roll_m: float
     surge_per_pitch_m: float
+    path_scale_pct: float
     cpu_s: float  # the whole front end's process time
     odometry_s: float  # the lidar_odometry stage's wall time
 
@@ -84,15 +91,26 @@ def front_end_drift(mission: Path, cfg: WaterlineConfig) -> DriftRow:
         mission.stem,
         cfg.usv.odometry.static_confirm_s,
         cfg.usv.odometry.compass_time_constant_s,
+        cfg.usv.odometry.motion_time_constant_s,
+        cfg.usv.odometry.voxel_size_m,
         len(keyframes),
         stats.rmse,
         stats.final,
         float(max(steps, default=0.0)),
         sway,
         surge,
+        path_scale_pct(est[:, :2], true[:, :2]),
         cpu_s,
         sum(timings.ms.get("lidar_odometry", [])) / 1e3,
     )
+
+
+def path_scale_pct(est_xy: FloatArray, true_xy: FloatArray) -> float:
+    """How much longer (+) or shorter (-) the estimated path through (N, 2) positions is than the true one (%)."""
+    true_length = float(np.linalg.norm(np.diff(true_xy, axis=0), axis=1).sum())
+    if true_length <= 0.0:
+        return math.nan
+    return 100.0 * (float(np.linalg.norm(np.diff(est_xy, axis=0), axis=1).sum()) / true_length - 1.0)
 
 
 def tilt_at(gt: Sequence[GroundTruthPose], stamps: FloatArray) -> FloatArray:
@@ -142,38 +160,48 @@ def main() -> None:
         default=None,
         help="usv.odometry.motion_time_constant_s values, 0 for KISS-ICP's last-scan motion (default: the config's).",
     )
+    ap.add_argument(
+        "--voxel-size-m",
+        type=float,
+        nargs="+",
+        default=None,
+        help="usv.odometry.voxel_size_m values, KISS-ICP's map voxel (default: the config's).",
+    )
     ap.add_argument("--config", type=Path, default=None, help="A waterline config file (default: the defaults).")
     ap.add_argument("--workers", type=int, default=1, help="runs at once, one process each")
     args = ap.parse_args()
     base = load_config(args.config)
     taus = args.compass_time_constant_s or [base.usv.odometry.compass_time_constant_s]
     motions = args.motion_time_constant_s or [base.usv.odometry.motion_time_constant_s]
+    voxels = args.voxel_size_m or [base.usv.odometry.voxel_size_m]
     print(
-        "| mission | static_confirm_s | compass τ (s) | motion τ (s) | keyframes | RMSE (m) | final (m) | worst step (m) | "
-        "sway per roll (m/rad) | surge per pitch (m/rad) | CPU (s) | KISS-ICP wall (s) |"
+        "| mission | static_confirm_s | compass τ (s) | motion τ (s) | voxel (m) | keyframes | RMSE (m) | final (m) | "
+        "worst step (m) | sway per roll (m/rad) | surge per pitch (m/rad) | path length (%) | CPU (s) | KISS-ICP wall (s) |"
     )
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
-    runs = [(m, c, t, v) for m in args.missions for c in args.static_confirm_s for t in taus for v in motions]
-    rmse: dict[tuple[float, float | None, float], list[float]] = {}
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    settings = [(c, t, v, x) for c in args.static_confirm_s for t in taus for v in motions for x in voxels]
+    rmse: dict[tuple[float, float | None, float, float], list[float]] = {}
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        futures = [pool.submit(front_end_drift, mission, _with(base, c, t, v)) for mission, c, t, v in runs]
-        for (_, confirm, tau, motion), future in zip(runs, futures, strict=True):
+        runs = [
+            (mission, s, pool.submit(front_end_drift, mission, _with(base, *s))) for mission in args.missions for s in settings
+        ]
+        for _, setting, future in runs:
             r = future.result()
-            rmse.setdefault((confirm, tau, motion), []).append(r.rmse_m)
+            rmse.setdefault(setting, []).append(r.rmse_m)
             print(
-                f"| {r.mission} | {r.static_confirm_s:g} | {_tau_text(tau)} | {motion:g} | {r.keyframes} | {r.rmse_m:.2f} | "
-                f"{r.final_m:.2f} | {r.worst_step_m:.2f} | {r.sway_per_roll_m:.2f} | {r.surge_per_pitch_m:.2f} | "
+                f"| {r.mission} | {r.static_confirm_s:g} | {_tau_text(r.compass_time_constant_s)} | "
+                f"{r.motion_time_constant_s:g} | {r.voxel_size_m:g} | {r.keyframes} | {r.rmse_m:.2f} | {r.final_m:.2f} | "
+                f"{r.worst_step_m:.2f} | {r.sway_per_roll_m:.2f} | {r.surge_per_pitch_m:.2f} | {r.path_scale_pct:+.1f} | "
                 f"{r.cpu_s:.1f} | {r.odometry_s:.1f} |",
                 flush=True,
             )
-    for confirm in args.static_confirm_s:
-        for motion in motions:
-            means = {t: float(np.mean(rmse[(confirm, t, motion)])) for t in taus}
-            print(
-                f"\nstatic_confirm_s {confirm:g}, motion τ {motion:g} s, mean RMSE (m): "
-                + ", ".join(f"{_tau_text(t)} {m:.2f}" for t, m in means.items())
-            )
-            print(f"shortest compass time constant within 10% of the best mean RMSE: {_tau_text(choice(means, 0.10))}")
+    for confirm, motion, voxel in [(c, v, x) for c in args.static_confirm_s for v in motions for x in voxels]:
+        means = {t: float(np.mean(rmse[(confirm, t, motion, voxel)])) for t in taus}
+        print(
+            f"\nstatic_confirm_s {confirm:g}, motion τ {motion:g} s, voxel {voxel:g} m, mean RMSE (m): "
+            + ", ".join(f"{_tau_text(t)} {m:.2f}" for t, m in means.items())
+        )
+        print(f"shortest compass time constant within 10% of the best mean RMSE: {_tau_text(choice(means, 0.10))}")
     print(f"\nprinted on: {machine()}")
 
 
@@ -185,12 +213,17 @@ def choice(mean_rmse_m: Mapping[float | None, float], within: float) -> float | 
 
 
 def _with(
-    cfg: WaterlineConfig, static_confirm_s: float, compass_time_constant_s: float | None, motion_time_constant_s: float
+    cfg: WaterlineConfig,
+    static_confirm_s: float,
+    compass_time_constant_s: float | None,
+    motion_time_constant_s: float,
+    voxel_size_m: float,
 ) -> WaterlineConfig:
     update = {
         "static_confirm_s": static_confirm_s,
         "compass_time_constant_s": compass_time_constant_s,
         "motion_time_constant_s": motion_time_constant_s,
+        "voxel_size_m": voxel_size_m,
     }
     return cfg.model_copy(update={"usv": cfg.usv.model_copy(update={"odometry": cfg.usv.odometry.model_copy(update=update)})})
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from benchmarks.lidar_drift import choice, front_end_drift, tilt_slopes
+from benchmarks.lidar_drift import choice, front_end_drift, path_scale_pct, tilt_slopes
 from tools.config import WaterlineConfig
 
 
@@ -32,6 +32,16 @@ def test_a_pose_that_follows_a_mast_moves_with_the_hulls_tilt_and_the_drift_does
     assert abs(sway) < 0.15 and abs(surge) < 0.15
 
 
+def test_a_path_measured_short_reads_negative_whatever_its_offset_and_heading() -> None:
+    t = np.linspace(0.0, 2.0 * np.pi, 200)
+    true = np.column_stack([60.0 * np.cos(t), 25.0 * np.sin(t)])  # a loop
+    c, s = np.cos(0.7), np.sin(0.7)
+    est = 0.96 * true @ np.array([[c, s], [-s, c]]) + [30.0, -4.0]
+    assert path_scale_pct(est, true) == pytest.approx(-4.0, abs=1e-9)
+    assert path_scale_pct(true, true) == 0.0
+    assert np.isnan(path_scale_pct(true[:1], true[:1]))
+
+
 @pytest.mark.slow
 def test_the_front_end_drift_is_measured_against_the_truth(tmp_path) -> None:
     from tools.sim.cli import sim
@@ -43,8 +53,10 @@ def test_the_front_end_drift_is_measured_against_the_truth(tmp_path) -> None:
     assert (
         row.mission == "harbor_field_20s"
         and row.compass_time_constant_s == WaterlineConfig().usv.odometry.compass_time_constant_s
+        and row.voxel_size_m == WaterlineConfig().usv.odometry.voxel_size_m
     )
     assert row.keyframes >= 5
     assert 0.0 < row.rmse_m < 1.0 and 0.0 < row.worst_step_m < 1.0  # 20 s of KISS-ICP: decimetres at most
     assert np.isfinite(row.sway_per_roll_m) and np.isfinite(row.surge_per_pitch_m)  # the field hull rolls and pitches
+    assert abs(row.path_scale_pct) < 10.0
     assert row.cpu_s > 0.0 and row.odometry_s > 0.0  # process time and the odometry stage's wall time
