@@ -33,11 +33,12 @@ class LidarPreprocessConfig(BaseModel):
 
 
 class LidarOdometryConfig(RenamedKeys):
-    """KISS-ICP settings (kiss_icp.config.KISSConfig fields). Range, voxel size and points per voxel are chosen for
-    the 10 Hz VLP-32C by ``python -m benchmarks.kiss_icp_sweep``: range and voxel on a 40 s simulated harbour (seed 1;
-    against KISS-ICP's own 100 m / 1.0 m, a third of the time per revolution and less drift), points per voxel on
-    the 600 s field missions of train seed 0 of all three environments (10: drift no worse than with KISS-ICP's 20,
-    less work per revolution); the rest are KISS-ICP's defaults."""
+    """KISS-ICP settings (kiss_icp.config.KISSConfig fields) for the 10 Hz VLP-32C: the range on a 40 s simulated
+    harbour (seed 1; ``python -m benchmarks.kiss_icp_sweep``, against KISS-ICP's own 100 m, a third of the time per
+    revolution and less drift), points per voxel on the 600 s field missions of train seed 0 of all three
+    environments (10: drift no worse than with KISS-ICP's 20, less work per revolution), the voxel on the train
+    missions of seeds 0, 3 and 4 (``python -m benchmarks.lidar_drift --voxel-size-m ...``); the rest are KISS-ICP's
+    defaults."""
 
     model_config = ConfigDict(extra="forbid")
     RENAMED: ClassVar[dict[str, str]] = {
@@ -54,7 +55,12 @@ class LidarOdometryConfig(RenamedKeys):
     min_range_m: float = Field(0.0, ge=0.0, description="KISS-ICP data.min_range (m).")
     deskew: bool = Field(True, description="KISS-ICP data.deskew: motion-compensate each scan with its per-point times.")
     voxel_size_m: float = Field(
-        1.5, gt=0.0, description="KISS-ICP mapping.voxel_size (m); KISS-ICP's default is max_range / 100."
+        1.25,
+        gt=0.0,
+        description="KISS-ICP mapping.voxel_size (m); KISS-ICP's default is max_range / 100. 1.25: the best mean "
+        "front-end RMSE of 0.75, 1.0, 1.25 and 1.5 m on the train missions (seeds 0, 3 and 4 of all three "
+        "environments; `python -m benchmarks.lidar_drift --voxel-size-m ...`), and cheaper than the smaller two. With "
+        "1.5 m the keyframe steps along the bridge channel came out 3-6 % short.",
     )
     max_points_per_voxel: int = Field(10, ge=1, description="KISS-ICP mapping.max_points_per_voxel (KISS-ICP's default: 20).")
     initial_threshold_m: float = Field(2.0, gt=0.0, description="KISS-ICP adaptive_threshold.initial_threshold (m).")
@@ -81,6 +87,15 @@ class LidarOdometryConfig(RenamedKeys):
         gt=0.0,
         le=30.0,
         description="A voxel not hit for longer than this (s) starts its static confirmation again.",
+    )
+    static_face_margin_voxels: float = Field(
+        0.2,
+        ge=0.0,
+        lt=0.5,
+        description="A return closer than this fraction of voxel_size_m to a static voxel's face also counts as a hit "
+        "for the voxel across it, so a wall lying along a face stays confirmed while the registration's error moves it "
+        "from side to side (0.2: 0.25 m at 1.25 m voxels, about twice the LiDAR keyframes' position jitter on the "
+        "field missions, 0.13-0.15 m).",
     )
     motion_time_constant_s: float = Field(
         2.0,

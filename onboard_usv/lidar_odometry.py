@@ -114,7 +114,15 @@ class LidarOdometry:
         self.config = cfg or LidarOdometryConfig()
         c = self.config
         static = (
-            StaticVoxels(c.voxel_size_m, c.static_confirm_s, c.static_gap_s, c.max_range_m) if c.static_confirm_s > 0 else None
+            StaticVoxels(
+                c.voxel_size_m,
+                c.static_confirm_s,
+                c.static_gap_s,
+                c.max_range_m,
+                margin_m=c.static_face_margin_voxels * c.voxel_size_m,
+            )
+            if c.static_confirm_s > 0
+            else None
         )
         self._kiss = StaticKissICP(kiss_config(c), static, c.motion_time_constant_s)
         self.timings_s: list[float] = []

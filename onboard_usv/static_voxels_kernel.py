@@ -19,32 +19,53 @@ Grid = tuple[float, int, int, NDArray[np.int64], NDArray[np.float64], NDArray[np
 
 
 @numba.njit(cache=True, inline="always")
+def _cell(grid: Grid, coordinate: float) -> int:
+    """The voxel index of a coordinate (m)."""
+    return math.floor(coordinate / grid[0])
+
+
+@numba.njit(cache=True, inline="always")
+def _layer(grid: Grid, z: float) -> int:
+    """The height layer of a z (m): below the water the bottom one, above ``height_m`` the top one."""
+    return min(max(_cell(grid, z), 0), grid[2] - 1)
+
+
+@numba.njit(cache=True, inline="always")
+def _voxel(grid: Grid, i: int, j: int, k: int) -> tuple[int, int]:
+    """Voxel (i, j, k)'s key ((i, j) packed in one int64) and flat slot index."""
+    n, layers = grid[1], grid[2]
+    return (i << 32) ^ (j & 0xFFFFFFFF), ((i % n) * n + j % n) * layers + k
+
+
+@numba.njit(cache=True, inline="always")
 def _slot(grid: Grid, x: float, y: float, z: float) -> tuple[int, int]:
-    """A point's voxel key ((i, j) packed in one int64) and flat slot index."""
-    voxel_m, n, layers = grid[0], grid[1], grid[2]
-    i = math.floor(x / voxel_m)
-    j = math.floor(y / voxel_m)
-    k = min(max(math.floor(z / voxel_m), 0), layers - 1)
-    key = (i << 32) ^ (j & 0xFFFFFFFF)
-    return key, ((i % n) * n + j % n) * layers + k
+    """A point's voxel key and flat slot index."""
+    return _voxel(grid, _cell(grid, x), _cell(grid, y), _layer(grid, z))
 
 
 @numba.njit(cache=True)
-def observe_hits(grid: Grid, xyz: NDArray[np.float64], t_s: float, gap_s: float) -> None:
-    """Record a hit at ``t_s`` in the voxel of every point of ``xyz`` (N, 3): a voxel hit again within ``gap_s``
-    keeps the start of its run (``first``), any other starts a run now."""
+def observe_hits(grid: Grid, xyz: NDArray[np.float64], t_s: float, gap_s: float, margin_m: float) -> None:
+    """Record a hit at ``t_s`` in every voxel that a point of ``xyz`` (N, 3) lies in or within ``margin_m`` of (at
+    most eight where a point sits near a corner, ``margin_m`` below half a voxel): a voxel hit again within
+    ``gap_s`` keeps the start of its run (``first``), any other starts a run now."""
     key, first, last = grid[3], grid[4], grid[5]
-    count = xyz.shape[0]
-    slots = np.empty(count, np.int64)
-    keys = np.empty(count, np.int64)
-    run = np.empty(count, np.float64)
-    for p in range(count):
-        kp, s = _slot(grid, xyz[p, 0], xyz[p, 1], xyz[p, 2])
-        slots[p], keys[p] = s, kp
-        run[p] = first[s] if key[s] == kp and t_s - last[s] <= gap_s else t_s
-    for p in range(count):
-        s = slots[p]
-        first[s], last[s], key[s] = run[p], t_s, keys[p]
+    capacity = xyz.shape[0] * (8 if margin_m > 0.0 else 1)
+    slots = np.empty(capacity, np.int64)
+    keys = np.empty(capacity, np.int64)
+    run = np.empty(capacity, np.float64)
+    count = 0
+    for p in range(xyz.shape[0]):
+        x, y, z = xyz[p, 0], xyz[p, 1], xyz[p, 2]
+        for i in range(_cell(grid, x - margin_m), _cell(grid, x + margin_m) + 1):
+            for j in range(_cell(grid, y - margin_m), _cell(grid, y + margin_m) + 1):
+                for k in range(_layer(grid, z - margin_m), _layer(grid, z + margin_m) + 1):
+                    kp, s = _voxel(grid, i, j, k)
+                    slots[count], keys[count] = s, kp
+                    run[count] = first[s] if key[s] == kp and t_s - last[s] <= gap_s else t_s
+                    count += 1
+    for h in range(count):
+        s = slots[h]
+        first[s], last[s], key[s] = run[h], t_s, keys[h]
 
 
 @numba.njit(cache=True)

@@ -46,6 +46,34 @@ def test_a_hull_passing_by_is_never_confirmed_but_the_pier_beside_it_is() -> Non
     assert grid.confirmed(pier, 29.9).mean() > 0.99
 
 
+@pytest.mark.parametrize("margin_m", [0.0, 0.25])
+def test_a_wall_on_a_voxel_face_stays_confirmed_while_the_pose_error_moves_it_across(margin_m: float) -> None:
+    """A wall at x = 5 m (a voxel face) seen with a pose error of +-3 cm that changes sign every 2 s: each side's
+    voxels go unhit for longer than the gap, so without a margin their runs keep starting again."""
+    rng = np.random.default_rng(4)
+    grid = StaticVoxels(voxel_m=1.0, confirm_s=5.0, gap_s=1.0, range_m=60.0, margin_m=margin_m)
+    shares = []
+    for k in range(300):  # 30 s at 10 Hz
+        t = 0.1 * k
+        wall = np.column_stack([np.full(500, 5.0), rng.uniform(-10.0, 10.0, 500), rng.uniform(0.3, 1.5, 500)])
+        wall[:, 0] += 0.03 if (k // 20) % 2 else -0.03
+        grid.observe(wall, t)
+        if t >= 10.0:
+            shares.append(grid.confirmed(wall, t).mean())
+    if margin_m > 0.0:
+        assert min(shares) == 1.0
+    else:
+        assert min(shares) == 0.0
+
+
+def test_a_margin_hits_the_neighbours_of_points_near_a_face_only() -> None:
+    grid = StaticVoxels(voxel_m=1.0, confirm_s=0.0, gap_s=1.0, range_m=10.0, margin_m=0.25)
+    grid.observe(np.array([[0.5, 0.5, 0.5], [3.9, 3.9, 1.5]]), 0.0)
+    voxels = np.array([(x, y, z) for x in range(-1, 6) for y in range(-1, 6) for z in range(3)])
+    hit = grid.confirmed(voxels + 0.5, 0.0)  # the voxels' centres
+    assert {tuple(v) for v in voxels[hit]} == {(0, 0, 0), (3, 3, 1), (3, 4, 1), (4, 3, 1), (4, 4, 1)}
+
+
 def test_far_voxels_do_not_alias_into_near_ones() -> None:
     grid = StaticVoxels(voxel_m=1.0, confirm_s=1.0, gap_s=5.0, range_m=10.0)
     near = np.array([[0.5, 0.5, 1.0]])
@@ -92,15 +120,19 @@ def test_two_voxels_sharing_a_slot_resolve_as_one_vectorised_update() -> None:
 def test_bad_settings_are_refused() -> None:
     with pytest.raises(ValueError):
         StaticVoxels(voxel_m=0.0, confirm_s=1.0, gap_s=1.0, range_m=10.0)
+    with pytest.raises(ValueError, match="margin_m"):
+        StaticVoxels(voxel_m=1.0, confirm_s=1.0, gap_s=1.0, range_m=10.0, margin_m=0.5)
+    with pytest.raises(ValueError, match="static_face_margin_voxels"):
+        LidarOdometryConfig(static_face_margin_voxels=0.5)
 
 
 BUILDINGS = ((-30, 25, 12, 8), (0, 28, 10, 14), (25, 24, 8, 6), (55, 30, 14, 10), (-10, -25, 12, 6), (40, -28, 10, 8))
 
 
 def _scene_scan(t: float, rng: np.random.Generator) -> Scan:
-    """The sensor moves along +x at 1 m/s among buildings on both banks; from 12 s (after the map's first
-    ``static_confirm_s``, when it takes every point) a hull overtakes at 2.5 m/s 6 m to starboard, as the
-    simulator's boats do in their lanes."""
+    """The sensor moves along +x at 1 m/s among buildings on both banks (their walls on voxel faces); from 12 s
+    (after the map's first ``static_confirm_s``, when it takes every point) a hull overtakes at 2.5 m/s 6 m to
+    starboard, as the simulator's boats do in their lanes."""
     x0 = 1.0 * t
     static = [_box((cx, cy), length, beam, rng, 300) for cx, cy, length, beam in BUILDINGS if abs(cx - x0) < 55]
     hull = _box((-20.0 + 2.5 * t, -6.0), 8.0, 3.0, rng, 1500 if t >= 12.0 else 0)
@@ -113,15 +145,12 @@ def _scene_scan(t: float, rng: np.random.Generator) -> Scan:
 @pytest.mark.parametrize("confirm_s", [0.0, 10.0])
 def test_a_passing_hull_stays_out_of_the_static_map(confirm_s: float) -> None:
     rng = np.random.default_rng(2)
-    # KISS-ICP's own motion model (motion_time_constant_s 0): with the 2 s average the buildings' share of voxels
-    # confirmed at the last scan falls to about half here, with the poses as good; not understood yet
     cfg = LidarOdometryConfig(
         max_range_m=60.0,
         voxel_size_m=1.0,
         deskew=False,
         max_num_threads=1,
         static_confirm_s=confirm_s,
-        motion_time_constant_s=0.0,
     )
     odo = LidarOdometry(cfg)
     first = _scene_scan(0.0, rng)
@@ -142,4 +171,4 @@ def test_a_passing_hull_stays_out_of_the_static_map(confirm_s: float) -> None:
     if confirm_s == 0.0:
         assert mask.all()
     else:  # the scan's last 1,500 points are the hull's
-        assert not mask[-1500:].any() and mask[:-1500].mean() > 0.95
+        assert not mask[-1500:].any() and mask[:-1500].mean() > 0.99
