@@ -182,10 +182,8 @@ def main() -> None:
     settings = [(c, t, v, x) for c in args.static_confirm_s for t in taus for v in motions for x in voxels]
     rmse: dict[tuple[float, float | None, float, float], list[float]] = {}
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        runs = [
-            (mission, s, pool.submit(front_end_drift, mission, _with(base, *s))) for mission in args.missions for s in settings
-        ]
-        for _, setting, future in runs:
+        runs = [(s, pool.submit(front_end_drift, mission, _with(base, *s))) for mission in args.missions for s in settings]
+        for setting, future in runs:
             r = future.result()
             rmse.setdefault(setting, []).append(r.rmse_m)
             print(
