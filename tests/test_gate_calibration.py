@@ -15,7 +15,7 @@ from onboard_usv.registration_config import RegistrationConfig
 from protocol.errors import WaterlineError
 from protocol.trajectory import Trajectory
 from tools.cli import EXIT_DATA_ERROR, app
-from tools.gate_calibration import calibrate, dead_reckoning_step_sigmas, guided_overlap_min, load_attempts, sweep
+from tools.gate_calibration import Gates, calibrate, dead_reckoning_step_sigmas, guided_overlap_min, load_attempts, sweep
 
 
 def _run(folder: Path, rows: list[tuple[float, float, float, float, bool, bool]]) -> Path:
@@ -92,6 +92,20 @@ def test_the_guided_gate_is_the_loosest_at_the_wanted_precision(tmp_path: Path) 
     assert gate is not None and max(o for o, *_ in near_misses) < gate <= min(o for o, *_ in right)
     assert guided_overlap_min(load_attempts([_run(tmp_path / "w", near_misses)], guided=True), 0.99) is None
     assert dead_reckoning_step_sigmas([tmp_path / "g"])[2] == pytest.approx(0.02, abs=1e-9)
+
+
+def test_the_guided_overlap_gate_counts_only_what_the_other_gates_pass(tmp_path: Path) -> None:
+    """Around a guess the ambiguity gate applies too: wrong fits that it refuses do not push the overlap gate up."""
+    rng = np.random.default_rng(3)
+    right = [(float(rng.uniform(0.5, 0.95)), 0.8, 0.7, 0.5, True, True) for _ in range(30)]
+    ambiguous = [(float(rng.uniform(0.5, 0.8)), 0.8, 0.99, 0.5, False, True) for _ in range(30)]
+    guided = load_attempts([_run(tmp_path / "g", right + ambiguous)], guided=True)
+    alone = guided_overlap_min(guided, 0.99)
+    gates = Gates(0.9, 0.92, 0.0, 0.0, 0, 0, 0)
+    with_others = guided_overlap_min(guided, 0.99, gates)
+    assert alone is not None and alone > max(o for o, *_ in ambiguous)
+    assert with_others is not None and with_others <= min(o for o, *_ in right) < alone
+    assert guided_overlap_min(guided, 0.99, Gates(0.9, 0.6, 0.0, 0.0, 0, 0, 0)) is None  # nothing correct passes
 
 
 def test_runs_without_labels_or_features_are_refused(tmp_path: Path) -> None:

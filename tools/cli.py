@@ -433,7 +433,8 @@ def calibrate(
 
     Prints the loosest gates whose passed registrations are correct at --precision or better (PCM then keeps the
     consistent ones), the correct registrations' error spread (accuracy_sigmas), the overlap gate of registrations
-    around the estimate by the same rule (guided_overlap_min, when some AUV joined a frame) and the AUVs'
+    around the estimate by the same rule under the chosen other gates (guided_overlap_min, when some AUV joined a
+    frame) and the AUVs'
     dead-reckoning error per keyframe step (graph.min_odometry_sigmas). Use train seeds only and report test seeds.
     """
     import yaml
@@ -445,7 +446,7 @@ def calibrate(
     chosen = choose(attempts, precision)
     sigmas = [round(s, 4) for s in accuracy_sigmas(attempts)]
     guided = load_attempts(runs, guided=True)
-    guided_gate = guided_overlap_min(guided, precision)
+    guided_gate = guided_overlap_min(guided, precision, chosen)
     typer.echo(
         f"{len(attempts.correct)} global registrations, {int(attempts.correct.sum())} correct; chosen gates pass "
         f"{chosen.passed_correct} correct and {chosen.passed_wrong} wrong (precision {chosen.precision:.3f}, "

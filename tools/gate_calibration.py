@@ -8,7 +8,7 @@ the gates then goes to PCM, which keeps only mutually consistent closures. Run i
 chosen values are then reported on test seeds. ``accuracy_sigmas`` is the spread of the correct registrations'
 errors, the closures' accuracy beyond what the fit's residuals show (``registration.accuracy_sigmas``).
 ``guided_overlap_min`` is the same precision rule on the registrations made around the estimate once an AUV
-joined the frame (``registration.guided_overlap_min``), and ``dead_reckoning_step_sigmas`` the RMS error of the
+joined the frame that pass the other gates (``registration.guided_overlap_min``), and ``dead_reckoning_step_sigmas`` the RMS error of the
 AUVs' dead reckoning over one keyframe step against the truth (``graph.min_odometry_sigmas``): the EKF's own
 covariance treats the compass as white noise, which a magnetic disturbance along a structure is not.
 """
@@ -128,13 +128,21 @@ def calibrate(attempts: Attempts, precision: float) -> Gates:
     return max(fit, key=lambda g: (g.passed_correct, -g.passed_wrong, -g.overlap_min))
 
 
-def guided_overlap_min(guided: Attempts, precision: float) -> float | None:
+def guided_overlap_min(guided: Attempts, precision: float, gates: Gates | None = None) -> float | None:
     """The loosest overlap gate (of the ``OVERLAP`` grid) whose guided registrations are correct at ``precision`` or
-    better; None when the runs hold no correct guided registration (no AUV joined a frame)."""
-    if not guided.correct.any():
+    better, among those that pass ``gates``' other gates (ambiguity, conditioning, target overlap: they apply around a
+    guess too); None when the runs hold no correct guided registration (no AUV joined a frame)."""
+    others = np.ones(len(guided.correct), dtype=bool)
+    if gates is not None:
+        others = (
+            (guided.ambiguity <= gates.ambiguity_max)
+            & (guided.conditioning >= gates.conditioning_min)
+            & (guided.target_overlap >= gates.target_overlap_min)
+        )
+    if not guided.correct[others].any():
         return None
     for o in OVERLAP:
-        passed = guided.overlap >= o
+        passed = others & (guided.overlap >= o)
         if passed.any() and float(guided.correct[passed].mean()) >= precision:
             return float(o)
     return None
