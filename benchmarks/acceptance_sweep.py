@@ -59,7 +59,8 @@ def _chain(traj: Trajectory, sigmas: Sequence[float]) -> OdometryChain:
     return OdometryChain.from_poses(list(range(len(poses))), poses, [np.diag(np.square(sigmas))] * (len(poses) - 1))
 
 
-def _row(traj: Trajectory, stamp: float) -> int:
+def keyframe_row(traj: Trajectory, stamp: float) -> int:
+    """The row of ``traj`` whose stamp is ``stamp`` (a closure's keyframe in the run's own trajectory)."""
     k = int(np.argmin(np.abs(traj.stamp - stamp)))
     if abs(traj.stamp[k] - stamp) > 1e-3:
         raise WaterlineError(f"no keyframe at t={stamp:.3f} in the trajectory (is it the run's own output?)")
@@ -93,7 +94,9 @@ def outcomes(
             continue
         chains = {usv: _chain(usv_traj, cfg.graph.odometry_sigmas), robot: _chain(dr, cfg.graph.min_odometry_sigmas)}
         made = [
-            Closure(usv, _row(usv_traj, c["usv_stamp"]), robot, _row(dr, c["auv_stamp"]), gtsam.Pose2(*c["pose"]), acc)
+            Closure(
+                usv, keyframe_row(usv_traj, c["usv_stamp"]), robot, keyframe_row(dr, c["auv_stamp"]), gtsam.Pose2(*c["pose"]), acc
+            )
             for c, _ in rows
         ]
         consistency = pcm_select(made, chains, pcm_cfg).consistency

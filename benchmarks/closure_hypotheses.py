@@ -8,6 +8,14 @@ to), whatever the AUV's heading; correct registrations gather at the origin. Per
 supported by the most distinct source keyframes (greedy clusters of ``--radius`` m), with their registrations,
 the registrations that passed the run's gates, and their median overlap and ambiguity: how much of the evidence
 a run's registrations found was for the truth, and what the aliases were.
+
+With the run's ``results.mcap`` it also tests each hypothesis at the scale of the AUV's whole track: the frame
+offset its registrations imply (the AUV's estimated frame in the USV's, their median, refined by ICP of the AUV's
+final sonar map on the USV's final LiDAR map) carries the one onto the other, and two shares are printed: the
+sonar points within ``--near-m`` of a LiDAR point, and the LiDAR points inside the sonar's fan (``--fan-deg``
+wide, ``--range-m`` deep) at some AUV keyframe that have a sonar point that near (the structure the AUV should
+have seen under that offset), with their harmonic mean F. A frame offset that every place of the track agrees
+with scores high on both; an alias of one stretch, low on the rest.
 """
 
 from __future__ import annotations
@@ -20,13 +28,32 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from rosbags.highlevel import AnyReader
+from scipy.spatial import cKDTree
 
+from benchmarks.acceptance_sweep import keyframe_row
 from benchmarks.field_table import machine
+from onboard_usv.icp2d import TargetModel, refine
 from onboard_usv.outputs import read_tum
-from protocol.geometry import FloatArray
+from protocol.geometry import FloatArray, se2_compose, se2_inverse, transform_points_2d
 from protocol.trajectory import Trajectory
 
 RADIUS_M = 3.0  # cluster radius of the world-frame errors, and how near the origin the truth's cluster lies
+CLOUD = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("rgba", "<u4")])  # results.mcap's PointCloud2 points
+
+
+@dataclass(frozen=True, slots=True)
+class TrackAgreement:
+    """How well one frame offset carries an AUV's whole sonar map onto the USV's LiDAR map, both ways."""
+
+    sonar_on_lidar: float  # share of the sonar points with a LiDAR point near
+    lidar_seen: float  # share of the LiDAR points inside the sonar's fans with a sonar point near
+    lidar_in_fans: int
+
+    @property
+    def f_score(self) -> float:
+        total = self.sonar_on_lidar + self.lidar_seen
+        return 2.0 * self.sonar_on_lidar * self.lidar_seen / total if total > 0 else 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -39,6 +66,7 @@ class Hypothesis:
     gated: int
     overlap_median: float
     ambiguity_median: float
+    track: TrackAgreement | None = None
 
     @property
     def truth(self) -> bool:
@@ -71,18 +99,97 @@ def clusters(offsets: FloatArray, radius_m: float) -> list[np.ndarray]:
     return out
 
 
-def hypotheses(run: Path, radius_m: float = RADIUS_M) -> dict[str, list[Hypothesis]]:
-    """Per AUV of an evaluated run, its global registrations' hypotheses, most distinct source keyframes first."""
+def final_maps(results: Path) -> dict[str, FloatArray]:
+    """The last ``/map/lidar`` and ``/map/sonar/<auv>`` clouds of a run's ``results.mcap`` (x, y), by topic."""
+    last: dict[str, tuple[Any, bytes]] = {}
+    with AnyReader([results]) as reader:
+        conns = [c for c in reader.connections if c.topic.startswith("/map/")]
+        for conn, _, raw in reader.messages(connections=conns):
+            last[conn.topic] = (conn, raw)
+        out = {}
+        for topic, (conn, raw) in last.items():
+            rec = np.frombuffer(bytes(reader.deserialize(raw, conn.msgtype).data), dtype=CLOUD)
+            out[topic] = np.column_stack([rec["x"], rec["y"]]).astype(np.float64)
+    return out
+
+
+def _pose_at(traj: Trajectory, stamp: float) -> tuple[float, float, float]:
+    x, y, yaw = traj.se2[keyframe_row(traj, stamp)]
+    return float(x), float(y), float(yaw)
+
+
+def frame_offset(closures: Sequence[Mapping[str, Any]], usv: Trajectory, auv: Trajectory) -> tuple[float, float, float]:
+    """The AUV's estimated frame in the USV's that registrations imply: each one's USV keyframe pose, times the
+    registered pose, times its AUV keyframe pose inverted; the median of x and y and the mean direction of yaw."""
+    each = np.array(
+        [
+            se2_compose(se2_compose(_pose_at(usv, c["usv_stamp"]), tuple(c["pose"])), se2_inverse(_pose_at(auv, c["auv_stamp"])))
+            for c in closures
+        ]
+    )
+    yaw = float(np.angle(np.exp(1j * each[:, 2]).mean()))
+    return float(np.median(each[:, 0])), float(np.median(each[:, 1])), yaw
+
+
+def track_agreement(
+    sonar_xy: FloatArray,
+    lidar_xy: FloatArray,
+    track: FloatArray,
+    offset: tuple[float, float, float],
+    near_m: float,
+    range_m: float,
+    half_fan_rad: float,
+) -> TrackAgreement:
+    """``sonar_xy`` and ``track`` ((N, 3) x, y, yaw of the AUV's keyframes) in the AUV's frame, ``lidar_xy`` in the
+    USV's; ``offset`` the AUV's frame in the USV's, first refined by ICP of the whole sonar map on the LiDAR map
+    (pairs closer than twice ``near_m``): the registrations of one hypothesis scatter by a metre or more."""
+    if len(sonar_xy) < 3 or len(lidar_xy) < 3:
+        return TrackAgreement(0.0, 0.0, 0)
+    fit = refine(sonar_xy, TargetModel.build(lidar_xy, 8, 2.0 * near_m), offset, 30, 1e-4, 2.0 * near_m, 0.3)
+    offset = fit.pose
+    dist, _ = cKDTree(lidar_xy).query(transform_points_2d(offset, sonar_xy), distance_upper_bound=near_m)
+    lidar_own = transform_points_2d(se2_inverse(offset), lidar_xy)
+    inside = np.zeros(len(lidar_own), dtype=bool)
+    for x, y, yaw in track:
+        d = lidar_own - (x, y)
+        bearing = np.angle(np.exp(1j * (np.arctan2(d[:, 1], d[:, 0]) - yaw)))
+        inside |= (np.hypot(d[:, 0], d[:, 1]) <= range_m) & (np.abs(bearing) <= half_fan_rad)
+    seen = 0.0
+    if inside.any():
+        back, _ = cKDTree(sonar_xy).query(lidar_own[inside], distance_upper_bound=near_m)
+        seen = float(np.mean(np.isfinite(back)))
+    return TrackAgreement(float(np.mean(np.isfinite(dist))), seen, int(inside.sum()))
+
+
+def hypotheses(
+    run: Path, radius_m: float = RADIUS_M, near_m: float = 1.0, range_m: float = 30.0, fan_deg: float = 130.0
+) -> dict[str, list[Hypothesis]]:
+    """Per AUV of an evaluated run, its global registrations' hypotheses, most distinct source keyframes first (each
+    with its whole-track agreement when the run has its ``results.mcap``)."""
     closures = json.loads((run / "closures.json").read_text())
     errors = json.loads((run / "eval.json").read_text())["loop_closures"]["errors"]
+    maps = final_maps(run / "results.mcap") if (run / "results.mcap").is_file() else None
+    usv = read_tum(run / "trajectories" / f"{json.loads((run / 'metrics.json').read_text())['usv']}.tum") if maps else None
     out = {}
     for robot in sorted({c["robot"] for c in closures}):
         rows = [k for k, c in enumerate(closures) if c["robot"] == robot and not c["guided"]]
         mine = [closures[k] for k in rows]
         off = world_errors(mine, [errors[k] for k in rows], read_tum(run / "truth" / f"{robot}.tum"))
+        auv = read_tum(run / "trajectories" / f"{robot}.tum") if maps else None
         found = []
         for members in clusters(off, radius_m):
             cs = [mine[k] for k in members]
+            track = None
+            if maps is not None and usv is not None and auv is not None:
+                track = track_agreement(
+                    maps.get(f"/map/sonar/{robot}", np.zeros((0, 2))),
+                    maps.get("/map/lidar", np.zeros((0, 2))),
+                    auv.se2,
+                    frame_offset(cs, usv, auv),
+                    near_m,
+                    range_m,
+                    np.radians(fan_deg) / 2.0,
+                )
             found.append(
                 Hypothesis(
                     (float(off[members, 0].mean()), float(off[members, 1].mean())),
@@ -91,6 +198,7 @@ def hypotheses(run: Path, radius_m: float = RADIUS_M) -> dict[str, list[Hypothes
                     sum(bool(c["gate"]) for c in cs),
                     float(np.median([c["overlap"] for c in cs])),
                     float(np.median([c["ambiguity"] or 0.0 for c in cs])),
+                    track,
                 )
             )
         out[robot] = sorted(found, key=lambda h: (-h.sources, -h.registrations))
@@ -102,16 +210,24 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("runs", nargs="+", type=Path, help="evaluated replay folders (closures.json, eval.json, truth/)")
     ap.add_argument("--radius", type=float, default=RADIUS_M, help="cluster radius of the world-frame errors (m)")
     ap.add_argument("--most", type=int, default=4, help="hypotheses printed per AUV")
+    ap.add_argument("--near-m", type=float, default=1.0, help="whole-track agreement: a point this near agrees (m)")
+    ap.add_argument("--range-m", type=float, default=30.0, help="whole-track agreement: the sonar's range (m)")
+    ap.add_argument("--fan-deg", type=float, default=130.0, help="whole-track agreement: the sonar's fan (degrees)")
     args = ap.parse_args(argv)
-    print("| run | AUV | world offset (m) | registrations | source keyframes | gated | overlap median | ambiguity median |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    print(
+        "| run | AUV | world offset (m) | registrations | source keyframes | gated | overlap median | ambiguity median "
+        "| sonar on LiDAR | LiDAR seen | F |"
+    )
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for run in args.runs:
-        for robot, hs in hypotheses(run, args.radius).items():
+        for robot, hs in hypotheses(run, args.radius, args.near_m, args.range_m, args.fan_deg).items():
             for h in hs[: args.most]:
                 where = "truth" if h.truth else f"({h.offset_m[0]:.1f}, {h.offset_m[1]:.1f})"
+                t = h.track
+                track = "- | - | -" if t is None else f"{t.sonar_on_lidar:.2f} | {t.lidar_seen:.2f} | {t.f_score:.2f}"
                 print(
                     f"| {run.name} | {robot} | {where} | {h.registrations} | {h.sources} | {h.gated} | "
-                    f"{h.overlap_median:.2f} | {h.ambiguity_median:.2f} |"
+                    f"{h.overlap_median:.2f} | {h.ambiguity_median:.2f} | {track} |"
                 )
     print(f"\nprinted on: {machine()}")
 
