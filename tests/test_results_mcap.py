@@ -14,6 +14,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 
+from benchmarks.closure_hypotheses import final_maps
 from drivers.replay import ReplaySource
 from onboard_usv.outputs import read_tum
 from tools.config import WaterlineConfig
@@ -107,6 +108,17 @@ def test_sonar_points_sit_at_the_auv_s_depth_in_the_robot_s_colour(replayed: Rep
     assert len(lidar) > 0 and np.all(lidar["z"] == 0.0)
     assert len(set(pts["rgba"])) == 1 and len(set(lidar["rgba"])) == 1 and pts["rgba"][0] != lidar["rgba"][0]
     assert all(p & 0xFF == 0xFF for p in (int(pts["rgba"][0]), int(lidar["rgba"][0])))  # opaque
+
+
+def test_the_final_maps_read_back_for_the_hypothesis_diagnostic(replayed: ReplayResult) -> None:
+    """benchmarks.closure_hypotheses reads the last map clouds of a run's results.mcap (x, y) as they were written."""
+    msgs = _decoded(replayed.out_dir / "results.mcap")
+    maps = final_maps(replayed.out_dir / "results.mcap")
+    assert set(maps) == {t for t in msgs if t.startswith("/map/")}
+    for topic, xy in maps.items():
+        last = _cloud_points(msgs[topic][-1][1])
+        np.testing.assert_array_equal(xy, np.column_stack([last["x"], last["y"]]).astype(np.float64))
+    assert len(maps["/map/lidar"]) > 0 and len(maps["/map/sonar/auv1"]) > 0
 
 
 def test_odometry_per_robot_holds_the_final_trajectory(replayed: ReplayResult) -> None:
