@@ -133,22 +133,22 @@ def frame_offset(closures: Sequence[Mapping[str, Any]], usv: Trajectory, auv: Tr
 
 def track_agreement(
     sonar_xy: FloatArray,
-    lidar_xy: FloatArray,
+    lidar: TargetModel,
     track: FloatArray,
     offset: tuple[float, float, float],
     near_m: float,
     range_m: float,
     half_fan_rad: float,
 ) -> TrackAgreement:
-    """``sonar_xy`` and ``track`` ((N, 3) x, y, yaw of the AUV's keyframes) in the AUV's frame, ``lidar_xy`` in the
-    USV's; ``offset`` the AUV's frame in the USV's, first refined by ICP of the whole sonar map on the LiDAR map
-    (pairs closer than twice ``near_m``): the registrations of one hypothesis scatter by a metre or more."""
-    if len(sonar_xy) < 3 or len(lidar_xy) < 3:
+    """``sonar_xy`` and ``track`` ((N, 3) x, y, yaw of the AUV's keyframes) in the AUV's frame, the LiDAR map
+    (``lidar``, its grid at least ``near_m`` wide) in the USV's; ``offset`` the AUV's frame in the USV's, first
+    refined by ICP of the whole sonar map on the LiDAR map (pairs closer than twice ``near_m``): the registrations
+    of one hypothesis scatter by a metre or more."""
+    if len(sonar_xy) < 3 or len(lidar.points) < 3:
         return TrackAgreement(0.0, 0.0, 0)
-    fit = refine(sonar_xy, TargetModel.build(lidar_xy, 8, 2.0 * near_m), offset, 30, 1e-4, 2.0 * near_m, 0.3)
-    offset = fit.pose
-    dist, _ = cKDTree(lidar_xy).query(transform_points_2d(offset, sonar_xy), distance_upper_bound=near_m)
-    lidar_own = transform_points_2d(se2_inverse(offset), lidar_xy)
+    offset = refine(sonar_xy, lidar, offset, 30, 1e-4, 2.0 * near_m, 0.3).pose
+    dist, _ = lidar.grid.query(transform_points_2d(offset, sonar_xy), near_m)
+    lidar_own = transform_points_2d(se2_inverse(offset), lidar.points)
     inside = np.zeros(len(lidar_own), dtype=bool)
     for x, y, yaw in track:
         d = lidar_own - (x, y)
@@ -169,27 +169,24 @@ def hypotheses(
     closures = json.loads((run / "closures.json").read_text())
     errors = json.loads((run / "eval.json").read_text())["loop_closures"]["errors"]
     maps = final_maps(run / "results.mcap") if (run / "results.mcap").is_file() else None
-    usv = read_tum(run / "trajectories" / f"{json.loads((run / 'metrics.json').read_text())['usv']}.tum") if maps else None
+    if maps is not None:
+        lidar = TargetModel.build(maps.get("/map/lidar", np.zeros((0, 2))), 8, 2.0 * near_m)
+        usv = read_tum(run / "trajectories" / f"{json.loads((run / 'metrics.json').read_text())['usv']}.tum")
     out = {}
     for robot in sorted({c["robot"] for c in closures}):
         rows = [k for k, c in enumerate(closures) if c["robot"] == robot and not c["guided"]]
         mine = [closures[k] for k in rows]
         off = world_errors(mine, [errors[k] for k in rows], read_tum(run / "truth" / f"{robot}.tum"))
-        auv = read_tum(run / "trajectories" / f"{robot}.tum") if maps else None
+        if maps is not None:
+            auv = read_tum(run / "trajectories" / f"{robot}.tum")
+            sonar = maps.get(f"/map/sonar/{robot}", np.zeros((0, 2)))
         found = []
         for members in clusters(off, radius_m):
             cs = [mine[k] for k in members]
             track = None
-            if maps is not None and usv is not None and auv is not None:
-                track = track_agreement(
-                    maps.get(f"/map/sonar/{robot}", np.zeros((0, 2))),
-                    maps.get("/map/lidar", np.zeros((0, 2))),
-                    auv.se2,
-                    frame_offset(cs, usv, auv),
-                    near_m,
-                    range_m,
-                    np.radians(fan_deg) / 2.0,
-                )
+            if maps is not None:
+                offset = frame_offset(cs, usv, auv)
+                track = track_agreement(sonar, lidar, auv.se2, offset, near_m, range_m, np.radians(fan_deg) / 2.0)
             found.append(
                 Hypothesis(
                     (float(off[members, 0].mean()), float(off[members, 1].mean())),

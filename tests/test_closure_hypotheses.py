@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from benchmarks.closure_hypotheses import TrackAgreement, clusters, frame_offset, hypotheses, track_agreement, world_errors
+from onboard_usv.icp2d import TargetModel
 from onboard_usv.outputs import write_tum
 from protocol.errors import WaterlineError
 from protocol.geometry import se2_compose, se2_inverse
@@ -104,8 +105,9 @@ def test_the_whole_track_tells_the_truth_from_an_alias_of_the_stretch_it_saw() -
     sonar = _wall(0, 20, 0, 0)  # the AUV's frame is the USV's
     track = np.column_stack([np.arange(0.0, 21.0, 2.0), np.full(11, -8.0), np.zeros(11)])
     half_fan = math.radians(65.0)
-    true = track_agreement(sonar, lidar, track, (0.0, -0.4, 0.01), 0.3, 30.0, half_fan)
-    alias = track_agreement(sonar, lidar, track, (100.0, 0.0, 0.0), 0.3, 30.0, half_fan)
+    model = TargetModel.build(lidar, 8, 0.6)
+    true = track_agreement(sonar, model, track, (0.0, -0.4, 0.01), 0.3, 30.0, half_fan)
+    alias = track_agreement(sonar, model, track, (100.0, 0.0, 0.0), 0.3, 30.0, half_fan)
     assert true.sonar_on_lidar == pytest.approx(1.0) and alias.sonar_on_lidar == pytest.approx(1.0)
     assert true.lidar_seen == pytest.approx(1.0) and 150 < true.lidar_in_fans < 201  # wall A's start is abeam of it
     stub = 41
@@ -113,4 +115,4 @@ def test_the_whole_track_tells_the_truth_from_an_alias_of_the_stretch_it_saw() -
     unseen = stub - 4  # the stub's last 4 points lie within 30 cm of the wall's sonar points
     assert alias.lidar_seen == pytest.approx(1.0 - unseen / alias.lidar_in_fans)
     assert true.f_score > alias.f_score
-    assert track_agreement(sonar[:2], lidar, track, (0.0, 0.0, 0.0), 0.3, 30.0, half_fan) == TrackAgreement(0.0, 0.0, 0)
+    assert track_agreement(sonar[:2], model, track, (0.0, 0.0, 0.0), 0.3, 30.0, half_fan) == TrackAgreement(0.0, 0.0, 0)

@@ -434,8 +434,8 @@ def calibrate(
     Prints the loosest gates whose passed registrations are correct at --precision or better (PCM then keeps the
     consistent ones), the correct registrations' error spread (accuracy_sigmas), the overlap gate of registrations
     around the estimate by the same rule under the chosen other gates (guided_overlap_min, when some AUV joined a
-    frame) and the AUVs'
-    dead-reckoning error per keyframe step (graph.min_odometry_sigmas). Use train seeds only and report test seeds.
+    frame) and the AUVs' dead-reckoning error per keyframe step (graph.min_odometry_sigmas). Use train seeds only
+    and report test seeds.
     """
     import yaml
 
