@@ -8,9 +8,10 @@ the gates then goes to PCM, which keeps only mutually consistent closures. Run i
 chosen values are then reported on test seeds. ``accuracy_sigmas`` is the spread of the correct registrations'
 errors, the closures' accuracy beyond what the fit's residuals show (``registration.accuracy_sigmas``).
 ``guided_overlap_min`` is the same precision rule on the registrations made around the estimate once an AUV
-joined the frame that pass the other gates (``registration.guided_overlap_min``), and ``dead_reckoning_step_sigmas`` the RMS error of the
-AUVs' dead reckoning over one keyframe step against the truth (``graph.min_odometry_sigmas``): the EKF's own
-covariance treats the compass as white noise, which a magnetic disturbance along a structure is not.
+joined the frame that pass the other gates (``registration.guided_overlap_min``), and
+``dead_reckoning_step_sigmas`` the RMS error of the AUVs' dead reckoning over one keyframe step against the truth
+(``graph.min_odometry_sigmas``): the EKF's own covariance treats the compass as white noise, which a magnetic
+disturbance along a structure is not.
 """
 
 from __future__ import annotations
@@ -97,12 +98,24 @@ def load_attempts(run_dirs: Sequence[Path], guided: bool = False) -> Attempts:
     return Attempts(a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4].astype(bool), a[:, 5:8])
 
 
+def passing(
+    attempts: Attempts, overlap_min: float, ambiguity_max: float, conditioning_min: float, target_overlap_min: float
+) -> np.ndarray:
+    """(N,) True for the registrations these gates pass."""
+    return (
+        (attempts.overlap >= overlap_min)
+        & (attempts.ambiguity <= ambiguity_max)
+        & (attempts.conditioning >= conditioning_min)
+        & (attempts.target_overlap >= target_overlap_min)
+    )
+
+
 def sweep(attempts: Attempts) -> list[Gates]:
     """Every combination of the grid with what it passes."""
     out = []
     n_correct = int(attempts.correct.sum())
     for o, a, c, t in itertools.product(OVERLAP, AMBIGUITY, CONDITIONING, TARGET_OVERLAP):
-        ok = (attempts.overlap >= o) & (attempts.ambiguity <= a) & (attempts.conditioning >= c) & (attempts.target_overlap >= t)
+        ok = passing(attempts, o, a, c, t)
         good = int((ok & attempts.correct).sum())
         out.append(Gates(o, a, c, t, good, int(ok.sum()) - good, n_correct))
     return out
@@ -134,11 +147,7 @@ def guided_overlap_min(guided: Attempts, precision: float, gates: Gates | None =
     guess too); None when the runs hold no correct guided registration (no AUV joined a frame)."""
     others = np.ones(len(guided.correct), dtype=bool)
     if gates is not None:
-        others = (
-            (guided.ambiguity <= gates.ambiguity_max)
-            & (guided.conditioning >= gates.conditioning_min)
-            & (guided.target_overlap >= gates.target_overlap_min)
-        )
+        others = passing(guided, -np.inf, gates.ambiguity_max, gates.conditioning_min, gates.target_overlap_min)
     if not guided.correct[others].any():
         return None
     for o in OVERLAP:
