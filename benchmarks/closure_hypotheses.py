@@ -37,9 +37,9 @@ from onboard_usv.icp2d import TargetModel, refine
 from onboard_usv.outputs import read_tum
 from protocol.geometry import FloatArray, se2_compose, se2_inverse, transform_points_2d
 from protocol.trajectory import Trajectory
+from tools.foxglove.render import cloud_points
 
 RADIUS_M = 3.0  # cluster radius of the world-frame errors, and how near the origin the truth's cluster lies
-CLOUD = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("rgba", "<u4")])  # results.mcap's PointCloud2 points
 
 
 @dataclass(frozen=True, slots=True)
@@ -108,7 +108,7 @@ def final_maps(results: Path) -> dict[str, FloatArray]:
             last[conn.topic] = (conn, raw)
         out = {}
         for topic, (conn, raw) in last.items():
-            rec = np.frombuffer(bytes(reader.deserialize(raw, conn.msgtype).data), dtype=CLOUD)
+            rec = cloud_points(reader.deserialize(raw, conn.msgtype))
             out[topic] = np.column_stack([rec["x"], rec["y"]]).astype(np.float64)
     return out
 

@@ -42,6 +42,7 @@ from protocol.geometry import FloatArray
 from protocol.trajectory import Trajectory
 from tools.config import OutputsConfig
 from tools.estimate_view import EstimateView, estimate_view
+from tools.foxglove.render import CLOUD_POINT
 
 log = logging.getLogger(__name__)
 
@@ -183,7 +184,7 @@ def frame_of(view: EstimateView, robot: str) -> str:
 def _cloud(t_ns: int, frame: str, pts: NDArray[np.float64], rgb: tuple[float, float, float]) -> Any:
     """x y z (float32) and rgba (uint32 packed, as Foxglove and RViz read it) per point."""
     n = len(pts)
-    rec = np.zeros(n, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("rgba", "<u4")])
+    rec = np.zeros(n, dtype=CLOUD_POINT)
     if n:
         rec["x"], rec["y"] = pts[:, 0], pts[:, 1]
         rec["z"] = pts[:, 2] if pts.shape[1] > 2 else 0.0

@@ -32,9 +32,17 @@ class View:
     t_ns: int = 0
 
 
+CLOUD_POINT = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("rgba", "<u4")])
+"""One point of results.mcap's PointCloud2 clouds: x y z (float32) and rgba (uint32 packed, as Foxglove reads it)."""
+
+
+def cloud_points(msg: Any) -> np.ndarray:
+    """A results.mcap PointCloud2's points (``CLOUD_POINT`` records)."""
+    return np.frombuffer(bytes(msg.data), dtype=CLOUD_POINT)
+
+
 def _cloud(msg: Any) -> tuple[FloatArray, FloatArray]:
-    dtype = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("rgba", "<u4")])
-    pts = np.frombuffer(bytes(msg.data), dtype=dtype)
+    pts = cloud_points(msg)
     rgba = pts["rgba"]
     colours = np.column_stack([(rgba >> s) & 0xFF for s in (16, 8, 0, 24)]).astype(np.float64) / 255.0
     return np.column_stack([pts["x"], pts["y"]]).astype(np.float64), colours
