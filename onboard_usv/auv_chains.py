@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from onboard_usv.config import UsvConfig
 from onboard_usv.segments import base_robot, segment_name
 from onboard_usv.sonar import sonar_points
-from onboard_usv.submaps import build_submap
+from onboard_usv.submaps import Submap, build_submap
 from protocol.config import FrameConfig
 from protocol.contacts import warm_up
 from protocol.errors import WaterlineError
@@ -74,7 +74,7 @@ class AuvChains:
         self.chains: dict[str, list[AuvKeyframe]] = {}
         self.stats = ChainStats()
         self._segment: dict[str, str] = {}  # AUV -> its current segment
-        self._submaps: OrderedDict[tuple[str, int], FloatArray] = OrderedDict()
+        self._submaps: OrderedDict[tuple[str, int], Submap] = OrderedDict()
         for r in self.auv_ids.values():
             self._start_segment(r)
         warm_up()  # the contact decoder compiled before the first message
@@ -133,7 +133,7 @@ class AuvChains:
         """The keyframes pos-w_s..pos of the segment (``submaps.sonar_window``), oldest first: keyframe pos's submap."""
         return self.chains[segment][max(0, pos - self.cfg.submaps.sonar_window) : pos + 1]
 
-    def submap(self, segment: str, pos: int) -> FloatArray:
+    def submap(self, segment: str, pos: int) -> Submap:
         """Keyframes pos-w_s..pos of the segment in keyframe pos's own frame; the ``submaps.sonar_cache`` most
         recently used are kept."""
         key = (segment, pos)

@@ -14,9 +14,10 @@ import numpy as np
 from onboard_usv.config import UsvConfig
 from onboard_usv.descriptors import CandidateIndex, range_histogram
 from onboard_usv.graph import MergedGraph
+from onboard_usv.submaps import Submap
 from protocol.geometry import FloatArray, Pose2
 
-SubmapOf = Callable[[str, int], FloatArray]
+SubmapOf = Callable[[str, int], Submap]
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,7 +81,7 @@ class CandidateProposer:
         """The new target place ``pos`` against every source robot's places, by descriptor."""
         if not self.use_descriptors:
             return {}
-        submap = self.submap_of(self.target_robot, pos)
+        submap = self.submap_of(self.target_robot, pos).points
         if self.sonar_target and len(submap) < self.cfg.candidates.min_sonar_points:
             return {}
         desc = self._descriptor(submap)
@@ -89,7 +90,7 @@ class CandidateProposer:
 
     def for_source(self, place: Place, pos: int) -> list[tuple[int, int, float]]:
         """The new place ``pos`` of a source robot against the target's places."""
-        submap = self.submap_of(place.robot, pos)
+        submap = self.submap_of(place.robot, pos).points
         if len(submap) < self.cfg.candidates.min_sonar_points:
             return []  # too little structure to tell places apart
         hits: list[tuple[int, float]] = []
@@ -119,6 +120,6 @@ class CandidateProposer:
             if len(near) == self.cfg.candidates.k or d[o] > self.cfg.candidates.merged_radius_m:
                 break
             t = cands[int(o)]
-            if not self.sonar_target or len(self.submap_of(self.target_robot, t)) >= self.cfg.candidates.min_sonar_points:
+            if not self.sonar_target or len(self.submap_of(self.target_robot, t).points) >= self.cfg.candidates.min_sonar_points:
                 near.append(t)
         return near

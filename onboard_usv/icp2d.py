@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
+from numpy.typing import NDArray
 
 from onboard_usv.nearest_grid import Cells, NeighbourGrid, nearest_one
 from protocol.geometry import FloatArray, transform_points_2d
@@ -15,16 +16,29 @@ from protocol.geometry import FloatArray, transform_points_2d
 
 @dataclass(frozen=True)
 class TargetModel:
-    """A target cloud ready for ICP: its grid of cells for nearest-neighbour queries and unit line normals."""
+    """A target cloud ready for ICP: its grid of cells for nearest-neighbour queries, unit line normals, and
+    ``sides``: the unit normal turned toward the side its sensor saw the surface from where the point lies on a
+    surface whose side is known, (0, 0) elsewhere (a corner, a piling, no views)."""
 
     points: FloatArray
     grid: NeighbourGrid
     normals: FloatArray
+    sides: FloatArray
 
     @classmethod
-    def build(cls, points: FloatArray, neighbours: int, cell_m: float) -> TargetModel:
+    def build(
+        cls,
+        points: FloatArray,
+        neighbours: int,
+        cell_m: float,
+        views: FloatArray | None = None,
+        line_ratio_max: float | None = None,
+    ) -> TargetModel:
         """Normals are the least-variance direction of each point's `neighbours` nearest points; the grid's cells
-        are `cell_m` wide (about the radius ICP and the overlap query with)."""
+        are `cell_m` wide (about the radius ICP and the overlap query with). With the points' `views` (N, 2; unit
+        vectors toward their sensor, `Submap.views`) and `line_ratio_max`, a point whose neighbours lie within two
+        cells and scatter at most that fraction as much across as along (a straight stretch of surface, not a row
+        of pilings) gets its side."""
         pts = np.asarray(points, dtype=np.float64)
         k = min(neighbours, len(pts))
         grid = NeighbourGrid.build(pts, cell_m)
@@ -32,11 +46,31 @@ class TargetModel:
         d = nb - nb.mean(axis=1, keepdims=True)
         sxx, syy, sxy = (d[..., 0] ** 2).sum(1), (d[..., 1] ** 2).sum(1), (d[..., 0] * d[..., 1]).sum(1)
         major = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # principal axis of the 2x2 scatter; the normal is across it
-        return cls(pts, grid, np.column_stack((-np.sin(major), np.cos(major))))
+        normals = np.column_stack((-np.sin(major), np.cos(major)))
+        sides = np.zeros_like(normals)
+        if views is not None and line_ratio_max is not None:
+            half, spread = 0.5 * (sxx + syy), np.hypot(0.5 * (sxx - syy), sxy)
+            compact = np.hypot(*(nb - pts[:, None, :]).transpose(2, 0, 1)).max(axis=1) <= 2.0 * cell_m
+            surface = compact & ((half - spread) <= line_ratio_max * (half + spread))
+            toward = np.einsum("ij,ij->i", normals, np.asarray(views, dtype=np.float64).reshape(-1, 2))
+            sides = normals * (np.sign(toward) * surface)[:, None]
+        return cls(pts, grid, normals, sides)
 
     @property
     def nbytes(self) -> int:
-        return self.grid.nbytes + self.normals.nbytes
+        return self.grid.nbytes + self.normals.nbytes + self.sides.nbytes
+
+    def facing(self, idx: NDArray[np.intp], views: FloatArray) -> NDArray[np.bool_]:
+        """Whether target points `idx` could be the surfaces source points seen along `views` (unit vectors toward
+        their sensor, in the target frame) are: the two sensors saw them from the same side, or a side is not
+        known."""
+        out: NDArray[np.bool_] = np.einsum("ij,ij->i", self.sides[idx], views) >= 0.0
+        return out
+
+
+def rotate_vectors(views: FloatArray, theta: float) -> FloatArray:
+    c, s = math.cos(theta), math.sin(theta)
+    return np.column_stack((c * views[:, 0] - s * views[:, 1], s * views[:, 0] + c * views[:, 1]))
 
 
 @dataclass(frozen=True)
@@ -61,16 +95,20 @@ def refine(
     tolerance: float,
     max_distance: float,
     huber_delta: float,
+    views: FloatArray | None = None,
 ) -> IcpFit:
-    """Minimise sum huber(n_j . (R p_i + t - q_j)) over nearest-neighbour pairs closer than max_distance."""
+    """Minimise sum huber(n_j . (R p_i + t - q_j)) over nearest-neighbour pairs closer than max_distance; with
+    `views` (each source point's unit vector toward its sensor, `Submap.views`), only over pairs the target's
+    sides allow (`TargetModel.facing`)."""
     x = np.array(pose, dtype=np.float64)
     converged = False
     iterations = 0
     src = np.ascontiguousarray(source, dtype=np.float64)
+    vw = np.zeros_like(src) if views is None else np.ascontiguousarray(views, dtype=np.float64)
     cells = target.grid.cells
     for _ in range(max_iterations):
         iterations += 1
-        h, g, n = _normal_equations(src, x[0], x[1], x[2], cells, target.normals, max_distance, huber_delta)
+        h, g, n = _normal_equations(src, vw, x[0], x[1], x[2], cells, target.normals, target.sides, max_distance, huber_delta)
         if n < 3:
             break
         try:
@@ -82,7 +120,7 @@ def refine(
             converged = True
             break
     x[2] = math.atan2(math.sin(x[2]), math.cos(x[2]))
-    r, jac, dist = _linearise(source, x, target, max_distance)
+    r, jac, dist = _linearise(src, vw, x, target, max_distance)
     n = len(r)
     var = float(r @ r / (n - 3)) if n > 3 else math.inf
     rmse = float(np.sqrt(np.mean(dist**2))) if n else math.inf
@@ -92,11 +130,13 @@ def refine(
 @numba.njit(cache=True)
 def _normal_equations(
     src: FloatArray,
+    views: FloatArray,
     x: float,
     y: float,
     theta: float,
     cells: Cells,
     normals: FloatArray,
+    sides: FloatArray,
     max_distance: float,
     huber_delta: float,
 ) -> tuple[FloatArray, FloatArray, int]:
@@ -114,8 +154,12 @@ def _normal_equations(
         k, _ = nearest_one(px, py, cells, reach, max_distance * max_distance)
         if k < 0:
             continue
+        j = order[k]
+        vx, vy = views[i, 0] * c - views[i, 1] * s, views[i, 0] * s + views[i, 1] * c
+        if sides[j, 0] * vx + sides[j, 1] * vy < 0.0:
+            continue  # the sensors saw this surface from opposite sides: not the same one
         n += 1
-        a, b = normals[order[k], 0], normals[order[k], 1]
+        a, b = normals[j, 0], normals[j, 1]
         r = (px - xy[k, 0]) * a + (py - xy[k, 1]) * b
         jac = (a, b, b * (px - x) - a * (py - y))
         w = 1.0 if abs(r) <= huber_delta else huber_delta / max(abs(r), 1e-12)
@@ -127,12 +171,13 @@ def _normal_equations(
 
 
 def _linearise(
-    source: FloatArray, x: FloatArray, target: TargetModel, max_distance: float
+    source: FloatArray, views: FloatArray, x: FloatArray, target: TargetModel, max_distance: float
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Point-to-line residuals of the paired points at pose x, their Jacobian in (x, y, theta), pair distances."""
     moved = transform_points_2d((x[0], x[1], x[2]), source)
     dist, idx = target.grid.query(moved, max_distance)
     ok = np.isfinite(dist)
+    ok[ok] = target.facing(idx[ok], rotate_vectors(views[ok], float(x[2])))
     p, q, n = moved[ok], target.points[idx[ok]], target.normals[idx[ok]]
     r = np.einsum("ij,ij->i", p - q, n)
     rx, ry = p[:, 0] - x[0], p[:, 1] - x[1]  # d(R p + t)/d theta = perp(R p)

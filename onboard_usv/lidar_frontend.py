@@ -26,7 +26,7 @@ from onboard_usv.config import LidarPreprocessConfig, UsvConfig
 from onboard_usv.gyro_heading import GyroYaw, fuse_step
 from onboard_usv.lidar_odometry import LidarOdometry
 from onboard_usv.lidar_preprocess import preprocess_scan, waterline_slice
-from onboard_usv.submaps import build_submap, voxel_downsample_2d
+from onboard_usv.submaps import Submap, build_submap, voxel_downsample_2d
 from protocol.geometry import Extrinsic, FloatArray, Pose2, se2_between, se2_compose
 from protocol.keyframes import KeyframeSelector
 from protocol.timings import Timings
@@ -45,7 +45,7 @@ class UsvKeyframe:
     odom: Pose2
     map_points: FloatArray
     heading: float | None
-    submap: FloatArray
+    submap: Submap
     step_sigmas: tuple[float, float, float]
 
 

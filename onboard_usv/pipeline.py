@@ -23,11 +23,10 @@ from onboard_usv.graph import MergedGraph
 from onboard_usv.lidar_frontend import LidarFrontEnd, UsvKeyframe
 from onboard_usv.loop_closer import Attempt, CloserStats, LoopCloser
 from onboard_usv.scheduler import RegistrationBudget, SchedulerStats
-from onboard_usv.submaps import window_anchor
+from onboard_usv.submaps import Submap, window_anchor
 from onboard_usv.worker import Worker
 from protocol.config import FrameConfig
 from protocol.frames import FrameStats
-from protocol.geometry import FloatArray
 from protocol.timings import Timings
 from protocol.trajectory import Trajectory
 
@@ -146,7 +145,7 @@ class UsvPipeline:
                 segment, self.cfg, self.graph, self._submap, self.timings, budget=self.budget
             )
 
-    def _submap(self, robot: str, pos: int) -> FloatArray:
+    def _submap(self, robot: str, pos: int) -> Submap:
         return self.lidar.keyframes[pos].submap if robot == self.robot else self.auvs.submap(robot, pos)
 
     def process(self, msg: RawMessage) -> list[RawMessage]:

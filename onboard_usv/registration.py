@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
+from numpy.typing import NDArray
 
 from onboard_usv.correlative import (
     ScoreGrids,
@@ -29,10 +30,10 @@ from onboard_usv.correlative import (
     build_problem,
     exhaustive_search,
 )
-from onboard_usv.icp2d import TargetModel, refine
+from onboard_usv.icp2d import TargetModel, refine, rotate_vectors
 from onboard_usv.nearest_grid import NeighbourGrid
 from onboard_usv.registration_config import RegistrationConfig
-from onboard_usv.submaps import voxel_downsample_2d
+from onboard_usv.submaps import Submap, voxel_downsample_2d
 from protocol.errors import WaterlineError
 from protocol.geometry import FloatArray, Pose2, transform_points_2d, wrap_angle
 
@@ -44,7 +45,8 @@ class RegistrationResult:
     pose: (x, y, theta) mapping source points into the target frame (T_target_source).
     information: 3x3 inverse covariance of `pose` in GTSAM Pose2 tangent order and convention (local
         vx, vy, omega; T * Exp(xi)): the ICP Hessian J^T J over the inliers divided by the residual variance.
-    overlap: O_s, the fraction of source points with a target point within `overlap_radius` after alignment.
+    overlap: O_s, the fraction of source points with a target point within `overlap_radius` after alignment (with
+        both submaps' views, a target surface seen from the other side does not count: `TargetModel.facing`).
     rmse: RMS distance of the ICP pairs (m). n_points: ICP pairs in the final fit.
     score: global-search score in [0, 1] (mean likelihood of the search points at the grid optimum).
     ambiguity: the best score of a pose separated from the optimum (`ambiguity_separation_m` / `_deg`) over
@@ -135,6 +137,7 @@ def _prepared_for(config: RegistrationConfig) -> tuple[object, ...]:
         config.min_points,
         config.normal_neighbours,
         config.max_correspondence_distance_m,
+        config.facing_line_ratio_max,
     )
 
 
@@ -147,22 +150,32 @@ def crop_target(points: FloatArray, config: RegistrationConfig) -> FloatArray:
     it, and keeping them would make every search grow with the LiDAR's range and the size of the scene.
     None keeps every point.
     """
+    return points[crop_mask(points, config)]
+
+
+def crop_mask(points: FloatArray, config: RegistrationConfig) -> NDArray[np.bool_]:
+    """Which of the points `crop_target` keeps."""
     if config.target_radius_m is None:
-        return points
-    return points[np.hypot(points[:, 0], points[:, 1]) <= config.target_radius_m]
+        return np.ones(len(points), dtype=bool)
+    out: NDArray[np.bool_] = np.hypot(points[:, 0], points[:, 1]) <= config.target_radius_m
+    return out
 
 
-def prepare_target(points: FloatArray, config: RegistrationConfig) -> PreparedTarget:
-    """Crop a LiDAR submap (`crop_target`) and build its score grids and ICP model."""
+def prepare_target(points: FloatArray | Submap, config: RegistrationConfig) -> PreparedTarget:
+    """Crop a LiDAR submap (`crop_target`) and build its score grids and ICP model (with a `Submap`'s views, its
+    surfaces' sides)."""
     t0 = time.perf_counter()
-    tgt = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    tgt = np.asarray(points.points if isinstance(points, Submap) else points, dtype=np.float64).reshape(-1, 2)
     if not np.all(np.isfinite(tgt)):
         raise WaterlineError("registration: target points must be finite")
+    views = points.views[crop_mask(tgt, config)] if isinstance(points, Submap) else None
     tgt = crop_target(tgt, config)
     grids = model = None
     if len(tgt) >= config.min_points:
         grids = ScoreGrids(tgt, config.cell_m, config.score_radius_m, config.translation_levels)
-        model = TargetModel.build(tgt, config.normal_neighbours, config.max_correspondence_distance_m)
+        model = TargetModel.build(
+            tgt, config.normal_neighbours, config.max_correspondence_distance_m, views, config.facing_line_ratio_max
+        )
     return PreparedTarget(tgt, grids, model, _prepared_for(config), 1e3 * (time.perf_counter() - t0))
 
 
@@ -189,7 +202,7 @@ class TargetCache:
     def nbytes(self) -> int:
         return sum(t.nbytes for t in self._items.values())
 
-    def get(self, key: Hashable, points: FloatArray) -> PreparedTarget:
+    def get(self, key: Hashable, points: FloatArray | Submap) -> PreparedTarget:
         """The prepared target of `key`, built from `points` if it is not held (evicting the least recently used)."""
         item = self._items.get(key)
         if item is not None:
@@ -262,8 +275,8 @@ def search_window(
 
 
 def register(
-    source: FloatArray,
-    target: FloatArray | PreparedTarget,
+    source: FloatArray | Submap,
+    target: FloatArray | Submap | PreparedTarget,
     config: RegistrationConfig | None = None,
     initial_guess: Pose2 | None = None,
     rotation_window: RotationWindow | None = None,
@@ -276,10 +289,12 @@ def register(
     Without, `rotation_window` (`compass_window`) limits the rotations searched, and a refined pose whose
     rotation leaves it is not a success. A `PreparedTarget` (`prepare_target`, `TargetCache`) gives exactly the
     result its points would, without rebuilding the grids. `method="exhaustive"` scores every pose of the same
-    discrete set (a slow reference for benchmarks).
+    discrete set (a slow reference for benchmarks). When both are `Submap`s, ICP pairs, O_s and O_t leave out
+    the target surfaces the two sensors saw from opposite sides (`TargetModel.facing`): the far face of a pylon
+    is not the near face another sensor saw.
     """
     cfg = config or RegistrationConfig()
-    src = np.asarray(source, dtype=np.float64).reshape(-1, 2)
+    src = np.asarray(source.points if isinstance(source, Submap) else source, dtype=np.float64).reshape(-1, 2)
     if not np.all(np.isfinite(src)):
         raise WaterlineError("registration: source points must be finite")
     timings: dict[str, float] = {}
@@ -308,13 +323,24 @@ def register(
     t1 = time.perf_counter()
 
     model = prepared.model
+    views = np.asarray(source.views, dtype=np.float64).reshape(-1, 2) if isinstance(source, Submap) else np.zeros_like(src)
     fit = refine(
-        src, model, found.pose, cfg.icp_max_iterations, cfg.icp_tolerance, cfg.max_correspondence_distance_m, cfg.huber_delta_m
+        src,
+        model,
+        found.pose,
+        cfg.icp_max_iterations,
+        cfg.icp_tolerance,
+        cfg.max_correspondence_distance_m,
+        cfg.huber_delta_m,
+        views,
     )
     aligned = transform_points_2d(fit.pose, src)
-    dist, _ = model.grid.query(aligned, cfg.overlap_radius_m)
-    overlap = float(np.mean(np.isfinite(dist)))
-    target_overlap = _target_overlap(aligned, prepared.points, cfg)
+    turned = rotate_vectors(views, fit.pose[2])
+    dist, idx = model.grid.query(aligned, cfg.overlap_radius_m)
+    near = np.isfinite(dist)
+    near[near] = model.facing(idx[near], turned[near])
+    overlap = float(np.mean(near))
+    target_overlap = _target_overlap(aligned, turned, model, cfg)
     information = _tangent_information(fit.pose, fit.hessian, max(fit.residual_var, cfg.min_residual_sigma_m**2))
     conditioning = _conditioning(information)
     ambiguity = found.second_score / found.score if found.score > 0.0 else 1.0
@@ -357,16 +383,21 @@ def _separation(config: RegistrationConfig, step_rad: float) -> Separation | Non
     )
 
 
-def _target_overlap(aligned: FloatArray, target: FloatArray, config: RegistrationConfig) -> float:
+def _target_overlap(aligned: FloatArray, views: FloatArray, target: TargetModel, config: RegistrationConfig) -> float:
     """O_t: of the target points within `target_footprint_m` of an aligned source point, those within
-    `overlap_radius_m` of one (1.0 when none is near)."""
+    `overlap_radius_m` of one that faces them (`TargetModel.facing`; `views` the aligned source points' unit vectors
+    toward their sensor), 1.0 when none is near."""
     lo, hi = aligned.min(axis=0) - config.target_footprint_m, aligned.max(axis=0) + config.target_footprint_m
-    near = target[np.all((target >= lo) & (target <= hi), axis=1)]
-    if len(near) == 0:
+    rows = np.flatnonzero(np.all((target.points >= lo) & (target.points <= hi), axis=1))
+    if len(rows) == 0:
         return 1.0
-    dist, _ = NeighbourGrid.build(aligned, config.target_footprint_m).query(near, config.target_footprint_m)
+    dist, idx = NeighbourGrid.build(aligned, config.target_footprint_m).query(target.points[rows], config.target_footprint_m)
     seen = np.isfinite(dist)
-    return float(np.mean(dist[seen] <= config.overlap_radius_m)) if seen.any() else 1.0
+    if not seen.any():
+        return 1.0
+    close = dist[seen] <= config.overlap_radius_m
+    close[close] = target.facing(rows[seen][close], views[idx[seen][close]])
+    return float(np.mean(close))
 
 
 def _conditioning(information: FloatArray) -> float:

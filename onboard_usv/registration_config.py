@@ -145,6 +145,15 @@ class RegistrationConfig(RenamedKeys):
     max_correspondence_distance_m: float = Field(1.0, gt=0.0, description="ICP ignores pairs farther apart than this (m).")
     huber_delta_m: float = Field(0.1, gt=0.0, description="Huber threshold on point-to-line residuals (m).")
     normal_neighbours: int = Field(8, ge=3, description="Target neighbours used to estimate line normals.")
+    facing_line_ratio_max: float | None = Field(
+        0.1,
+        ge=0.0,
+        le=1.0,
+        description="A target point whose neighbours' smaller scatter is at most this fraction of the larger lies on "
+        "a straight stretch of surface, seen from the side its sensor stood on; ICP pairs and the overlaps leave it "
+        "out for a source point seen from the other side (the far face of a pylon or a hull). A geometric definition "
+        "of a surface, not chosen on any mission. None: no side test.",
+    )
     min_residual_sigma_m: float = Field(
         0.05, gt=0.0, description="Floor on the residual standard deviation that scales the information matrix (m)."
     )

@@ -12,7 +12,7 @@ from onboard_usv.config import UsvConfig
 from onboard_usv.graph import MergedGraph
 from onboard_usv.loop_closer import LoopCloser
 from onboard_usv.sonar import sonar_points
-from onboard_usv.submaps import build_submap, window_anchor
+from onboard_usv.submaps import Submap, build_submap, window_anchor
 from protocol.geometry import FloatArray, Pose2
 from protocol.message import KeyframeMessage
 from protocol.timings import Timings
@@ -31,9 +31,9 @@ class SonarSlam:
         self._indices: list[int] = []
         self._poses: list[Pose2] = []
         self._points: list[FloatArray] = []
-        self._submaps: list[FloatArray] = []
+        self._submaps: list[Submap] = []
 
-    def _submap(self, robot: str, pos: int) -> FloatArray:
+    def _submap(self, robot: str, pos: int) -> Submap:
         return self._submaps[pos]
 
     def add(self, msg: KeyframeMessage) -> None:

@@ -14,7 +14,7 @@ from onboard_usv.candidates import Place
 from onboard_usv.config import UsvConfig
 from onboard_usv.graph import MergedGraph
 from onboard_usv.loop_closer import LoopCloser
-from protocol.geometry import FloatArray
+from onboard_usv.submaps import Submap
 from protocol.timings import Timings
 from tests.helpers.scenes import scene_points, submap_at
 from tools.evaluate import closure_scores, closure_verdicts, pair_closure_errors
@@ -37,7 +37,7 @@ def _mission(auv1_merged: bool) -> tuple[MergedGraph, LoopCloser, dict[str, list
     graph = MergedGraph(cfg.graph, anchor="usv")
     for k in range(3):
         graph.add_usv_keyframe(k, float(k), (0.0, 2.0 * k, 0.0))
-    submaps: dict[tuple[str, int], FloatArray] = {}
+    submaps: dict[tuple[str, int], Submap] = {}
     closer = LoopCloser.between_auvs("auv1", cfg, graph, lambda r, pos: submaps[(r, pos)], Timings())
     closer.add_robot("auv2")
     for k in range(N):

@@ -11,6 +11,7 @@ from onboard_usv.config import UsvConfig
 from onboard_usv.graph import MergedGraph
 from onboard_usv.loop_closer import LoopCloser
 from protocol.timings import Timings
+from tests.helpers.scenes import seen_from_keyframe
 
 
 def _closure_covariance(accuracy_sigmas: tuple[float, float, float]) -> np.ndarray:
@@ -27,7 +28,7 @@ def _closure_covariance(accuracy_sigmas: tuple[float, float, float]) -> np.ndarr
     graph = MergedGraph(cfg.graph, anchor="usv")
     graph.add_usv_keyframe(0, 0.0, (0.0, 0.0, 0.0))
     graph.add_auv_keyframe("auv1", 0, 0.0, (0.0, 0.0, 0.0))
-    submaps = {("usv", 0): case.target, ("auv1", 0): case.source}
+    submaps = {("usv", 0): seen_from_keyframe(case.target), ("auv1", 0): seen_from_keyframe(case.source)}
     closer = LoopCloser("usv", cfg, graph, lambda robot, pos: submaps[(robot, pos)], Timings())
     closer.add_robot("auv1")
     closer.add_target(Place("usv", 0, 0.0, None), 0.0)
@@ -71,7 +72,9 @@ def _repeated_hypothesis(min_independent: int) -> LoopCloser:
         }
     )
     graph = MergedGraph(cfg.graph, anchor="usv")
-    closer = LoopCloser("usv", cfg, graph, lambda robot, pos: case.target if robot == "usv" else case.source, Timings())
+    closer = LoopCloser(
+        "usv", cfg, graph, lambda robot, pos: seen_from_keyframe(case.target if robot == "usv" else case.source), Timings()
+    )
     closer.add_robot("auv1")
     for i in range(3):
         graph.add_usv_keyframe(i, float(i), (0.0, 0.0, 0.0))

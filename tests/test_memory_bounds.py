@@ -38,9 +38,9 @@ def test_usv_keeps_voxelised_slices_and_only_a_window_of_full_ones(short_mission
     assert n >= window + 4, n
     assert len(pipe.lidar._recent_slices) == window + 1  # the window, not every keyframe
     assert all(
-        kf.submap.ndim == 2 and kf.submap.shape[1] == 2 for kf in pipe.lidar.keyframes
+        kf.submap.points.ndim == 2 and kf.submap.points.shape[1] == 2 for kf in pipe.lidar.keyframes
     )  # each keyframe has its submap (a match target)
-    assert sum(len(kf.submap) for kf in pipe.lidar.keyframes) > 0
+    assert sum(len(kf.submap.points) for kf in pipe.lidar.keyframes) > 0
     assert pipe.usv_revisits is not None and len(pipe.usv_revisits.places["usv"]) == n  # each offered for the USV's revisits
     closers = [pipe.closer, pipe.usv_revisits, *pipe.revisits.values()]
     assert len(closers) == 3 and all(c.scheduler.budget is pipe.budget for c in closers)  # one budget for all
@@ -69,7 +69,9 @@ def test_auv_submaps_beyond_the_cache_are_rebuilt_identically(short_mission: Pat
     n = len(pipes["small"].auvs.chains["auv1"])
     assert n >= 6 and len(pipes["small"].auvs._submaps) == 2 and len(pipes["large"].auvs._submaps) == n
     for pos in range(n):  # evicted ones come back the same
-        np.testing.assert_array_equal(pipes["small"].auvs.submap("auv1", pos), pipes["large"].auvs.submap("auv1", pos))
+        small, large = pipes["small"].auvs.submap("auv1", pos), pipes["large"].auvs.submap("auv1", pos)
+        np.testing.assert_array_equal(small.points, large.points)
+        np.testing.assert_array_equal(small.views, large.views)
     held = pipes["small"].held_bytes()
     assert held["auv_submap_cache"] < pipes["large"].held_bytes()["auv_submap_cache"] and held["auv_points"] > 0
 

@@ -11,6 +11,7 @@ from scipy.spatial import cKDTree
 
 from onboard_usv.icp2d import TargetModel, _linearise, _normal_equations, refine
 from onboard_usv.nearest_grid import MAX_CELLS, NeighbourGrid
+from onboard_usv.submaps import unit_rows
 from protocol.geometry import transform_points_2d
 
 
@@ -59,15 +60,22 @@ def test_a_sparse_cloud_over_a_huge_extent_gets_larger_cells_and_the_same_answer
     assert dist == pytest.approx([math.hypot(0.1, 0.1), 0.3])
 
 
-def test_icps_compiled_normal_equations_are_the_numpy_ones() -> None:
+@pytest.mark.parametrize("sided", [False, True])
+def test_icps_compiled_normal_equations_are_the_numpy_ones(sided: bool) -> None:
     rng = np.random.default_rng(7)
-    target = TargetModel.build(_structure(rng, 1200), 8, 1.0)
+    cloud = _structure(rng, 1200)
+    target_views = unit_rows(rng.normal(0.0, 1.0, cloud.shape)) if sided else None
+    target = TargetModel.build(cloud, 8, 1.0, target_views, 0.1)
     source = target.points[rng.choice(len(target.points), 400, replace=False)] + rng.normal(0.0, 0.3, (400, 2))
+    angle = rng.uniform(0.0, 2.0 * math.pi, len(source))
+    views = np.column_stack((np.cos(angle), np.sin(angle))) if sided else np.zeros_like(source)
     x = np.array([0.3, -0.2, 0.02])
-    r, jac, _ = _linearise(source, x, target, 1.0)
+    r, jac, _ = _linearise(source, views, x, target, 1.0)
     wgt = np.where(np.abs(r) <= 0.1, 1.0, 0.1 / np.abs(r))
-    h, grad, n = _normal_equations(source, *x, target.grid.cells, target.normals, 1.0, 0.1)
-    assert n == len(r) > 100
+    h, grad, n = _normal_equations(source, views, *x, target.grid.cells, target.normals, target.sides, 1.0, 0.1)
+    unsided = _linearise(source, np.zeros_like(source), x, target, 1.0)[0]
+    # with sides, the pairs whose sensors stood on opposite sides of a surface are left out, by both
+    assert n == len(r) > 100 and (len(r) < 0.8 * len(unsided) if sided else len(r) == len(unsided))
     np.testing.assert_allclose(h, jac.T @ (jac * wgt[:, None]), rtol=1e-10, atol=1e-9)
     np.testing.assert_allclose(grad, jac.T @ (wgt * r), rtol=1e-10, atol=1e-9)
 

@@ -11,7 +11,9 @@ from onboard_usv.config import UsvConfig
 from onboard_usv.graph import MergedGraph
 from onboard_usv.loop_closer import LoopCloser
 from onboard_usv.pcm import rival_clique
+from onboard_usv.submaps import Submap
 from protocol.timings import Timings
+from tests.helpers.scenes import seen_from_keyframe
 
 
 def _blocks(sizes: list[int]) -> np.ndarray:
@@ -56,10 +58,10 @@ def _aliased(rival_ratio: float | None, pcm: bool = True) -> LoopCloser:
     shifted = case.target + np.array([20.0, 0.0])
     graph = MergedGraph(cfg.graph, anchor="usv")
 
-    def submap(robot: str, pos: int) -> np.ndarray:
+    def submap(robot: str, pos: int) -> Submap:
         if robot != "usv":
-            return case.source
-        return case.target if pos < 3 else shifted
+            return seen_from_keyframe(case.source)
+        return seen_from_keyframe(case.target if pos < 3 else shifted)
 
     closer = LoopCloser("usv", cfg, graph, submap, Timings())
     closer.add_robot("auv1")

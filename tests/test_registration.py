@@ -15,6 +15,7 @@ from onboard_usv.registration import (
     search_window,
 )
 from onboard_usv.registration_config import RegistrationConfig
+from onboard_usv.submaps import Submap, unit_rows
 from protocol.errors import WaterlineError
 from protocol.geometry import se2_compose, se2_inverse, transform_points_2d, wrap_angle
 
@@ -378,3 +379,36 @@ def test_the_search_keeps_every_leaf_and_unexpanded_node_that_could_reach_its_sh
         x0, y0 = tx - problem.t_lo[0], ty - problem.t_lo[1]
         covered[rot : rot + 2**m, max(x0, 0) : x0 + 2**k, max(y0, 0) : y0 + 2**k] = True
     assert covered[scores >= ratio * best].all()
+
+
+def _pylon_by_a_wall(rng, faces, wall_x, origin):
+    """A seawall along y = 15 m (x in `wall_x`) and the `faces` ("west", "east") of a 2.5 m x 4 m pylon at the
+    origin, as a submap seen from `origin` (the world frame is the submap's)."""
+    parts = [np.column_stack((np.arange(*wall_x, 0.1), np.full(int(round((wall_x[1] - wall_x[0]) / 0.1)), 15.0)))]
+    y = np.arange(3.0, 7.0, 0.1)
+    for face in faces:
+        parts.append(np.column_stack((np.full(len(y), -1.25 if face == "west" else 1.25), y)))
+    pts = np.concatenate(parts)
+    pts = pts + rng.normal(0.0, 0.02, pts.shape)
+    return Submap(pts, unit_rows(np.asarray(origin) - pts))
+
+
+def test_the_far_face_of_a_pylon_is_not_the_near_face_another_sensor_saw():
+    """Along a straight wall only the pylon fixes the position. The LiDAR saw its east face, the sonar its west
+    face: without the sides the registration slides the west face onto the east one (2.5 m off, well conditioned
+    and full overlap); with them the two faces are not one surface, the overlap drops to the wall's share and the
+    fit says it does not know the position along the wall. Where both saw the same face it finds the truth."""
+    rng = np.random.default_rng(2)
+    cfg = RegistrationConfig(overlap_min=0.55, ambiguity_max=None)
+    lidar = _pylon_by_a_wall(rng, ["east"], (-40.0, 40.0), (8.0, 5.0))
+    sonar = _pylon_by_a_wall(rng, ["west"], (-15.0, 10.0), (-8.0, 5.0))
+    blind = register(sonar.points, lidar.points, cfg)
+    assert blind.pose[0] == pytest.approx(2.5, abs=0.2) and abs(blind.pose[1]) < 0.1
+    assert blind.overlap > 0.95 and blind.conditioning > 0.01
+    sided = register(sonar, lidar, cfg)
+    wall_share = 250 / (250 + 40)
+    assert sided.overlap == pytest.approx(wall_share, abs=0.03) and sided.conditioning < 0.1 * blind.conditioning
+    assert register(sonar, lidar, cfg.model_copy(update={"facing_line_ratio_max": None})).overlap > 0.95
+    same_side = _pylon_by_a_wall(rng, ["east"], (-10.0, 15.0), (8.0, 5.0))
+    seen = register(same_side, lidar, cfg)
+    assert math.hypot(*seen.pose[:2]) < 0.1 and seen.overlap > 0.95 and seen.conditioning > 0.01

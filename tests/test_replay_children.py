@@ -157,7 +157,8 @@ def test_the_lidar_front_end_s_units_turn_back_into_its_keyframes(tmp_path: Path
     assert [k for k, _ in got] == [k for k, _ in made] and len(made) >= 3
     for a, b in zip([kf for _, kf in made] + last, [kf for _, kf in got] + tail, strict=True):
         assert (a.index, a.stamp, a.odom, a.heading, a.step_sigmas) == (b.index, b.stamp, b.odom, b.heading, b.step_sigmas)
-        np.testing.assert_array_equal(a.submap, b.submap)
+        np.testing.assert_array_equal(a.submap.points, b.submap.points)
+        np.testing.assert_array_equal(a.submap.views, b.submap.views)
         np.testing.assert_array_equal(a.map_points, b.map_points)
     assert child.scans == scans and child.keyframes == [kf for _, kf in got] + tail
     assert child.held_bytes() == held and len(child.timings.ms["lidar_odometry"]) == scans

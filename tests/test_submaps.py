@@ -43,15 +43,22 @@ def test_submap_expresses_the_window_in_the_last_keyframe_frame():
     clouds = [transform_points_2d(se2_inverse(p), world[100 * k : 100 * (k + 1)]) for k, p in enumerate(poses)]
     sub = build_submap(poses, clouds, i=4, window=2, cell=1e-3)
     want = transform_points_2d(se2_inverse(poses[4]), world[200:500])
-    np.testing.assert_allclose(np.sort(sub, axis=0), np.sort(want, axis=0), atol=1e-9)
+    np.testing.assert_allclose(np.sort(sub.points, axis=0), np.sort(want, axis=0), atol=1e-9)
+    # each point's view: toward the keyframe (2, 3 or 4) that saw it, in keyframe 4's frame
+    for k in (2, 3, 4):
+        mine = transform_points_2d(se2_inverse(poses[4]), world[100 * k : 100 * (k + 1)])
+        origin = transform_points_2d(se2_inverse(poses[4]), np.array([poses[k][:2]]))[0]
+        rows = [int(np.argmin(np.hypot(*(sub.points - p).T))) for p in mine]
+        want_views = (origin - mine) / np.hypot(*(origin - mine).T)[:, None]
+        np.testing.assert_allclose(sub.views[rows], want_views, atol=1e-9)
     # the window is clipped at the first keyframe
-    assert len(build_submap(poses, clouds, i=1, window=5, cell=1e-3)) == 200
+    assert len(build_submap(poses, clouds, i=1, window=5, cell=1e-3).points) == 200
 
 
 def test_submap_voxelises_and_checks_its_arguments():
     poses = [(0.0, 0.0, 0.0), (1.0, 0.0, math.pi / 2)]
     clouds = [np.zeros((5, 2)), np.zeros((5, 2))]
-    assert len(build_submap(poses, clouds, 1, 1, 0.25)) == 2
+    assert len(build_submap(poses, clouds, 1, 1, 0.25).points) == 2
     with pytest.raises(WaterlineError):
         build_submap(poses, clouds, 2, 1, 0.25)
     with pytest.raises(WaterlineError):

@@ -12,6 +12,7 @@ from onboard_usv.candidates import Place
 from onboard_usv.config import UsvConfig
 from onboard_usv.graph import MergedGraph
 from onboard_usv.loop_closer import LoopCloser
+from onboard_usv.submaps import Submap
 from protocol.geometry import FloatArray
 from protocol.timings import Timings
 from tests.helpers.scenes import scene_points, submap_at
@@ -28,7 +29,7 @@ def _lap(revisits: bool) -> tuple[MergedGraph, LoopCloser | None, list[gtsam.Pos
     for a, b in zip(truth, truth[1:]):
         odom.append(odom[-1].compose(a.between(b)).compose(gtsam.Pose2(0.0, 0.0, 0.003)))  # 7 degrees over the lap
     graph = MergedGraph(cfg.graph, anchor="usv")
-    submaps: dict[int, FloatArray] = {}
+    submaps: dict[int, Submap] = {}
     closer = LoopCloser.revisits("usv", cfg, graph, lambda r, pos: submaps[pos], Timings(), sonar=False) if revisits else None
     for k in range(N):
         # the heading sigma per step admits the drift over the lap (0.003 rad per step) at PCM's odometry check
