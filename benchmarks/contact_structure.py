@@ -23,8 +23,10 @@ from drivers.replay import ReplaySource
 from drivers.topics import OCULUS_RAW, robot_topic
 from onboard_auv.cfar import cfar_detect, contacts
 from onboard_auv.config import CfarConfig
+from onboard_usv.registration_config import SubmapConfig
+from onboard_usv.sonar import level_points
 from protocol.contacts import encode_contacts
-from protocol.geometry import FloatArray
+from protocol.geometry import FloatArray, rpy_from_rotation
 from protocol.message import SonarGeometry
 from tools.config import load_config
 from tools.sim.config import SimConfig
@@ -135,6 +137,33 @@ def makeup(pings: list[SampledPing], world: World, cfg: CfarConfig, near_m: floa
     )
 
 
+def placement_errors(
+    pings: list[SampledPing], world: World, cfar: CfarConfig, submaps: SubmapConfig, within_m: float
+) -> FloatArray:
+    """How far behind the structure it lies on each contact lands on the level plane (m; negative: in front of
+    it), placed by `onboard_usv.sonar.level_points` at the ping's true roll and pitch: its horizontal distance from
+    the sonar, less that of the first structure a level ray along the same bearing meets at the sonar's depth.
+    Contacts more than `within_m` from that structure (another one, the seabed, speckle) are left out."""
+    out = []
+    for p in pings:
+        cells = contacts(cfar_detect(p.image, cfar))
+        if len(cells) == 0:
+            continue
+        roll, pitch, yaw = rpy_from_rotation(p.rotation)
+        ext = p.geometry.extrinsic
+        sensor = p.body_xyz + p.rotation @ np.array([ext.x, ext.y, ext.z])
+        c, s = np.cos(yaw), np.sin(yaw)
+        pts = level_points(cells, p.geometry, roll, pitch, submaps) @ np.array([[c, s], [-s, c]]) + p.body_xyz[:2]
+        rel = pts - sensor[:2]
+        dist = np.hypot(rel[:, 0], rel[:, 1])
+        ok = dist > 0.1
+        dirs = np.column_stack((rel[ok] / dist[ok, None], np.zeros(ok.sum())))
+        hits = world.cast(np.broadcast_to(sensor, dirs.shape), dirs, p.t_s, 2.0 * float(dist.max()) + within_m)
+        err = dist[ok] - hits.s
+        out.append(err[np.abs(err) <= within_m])
+    return np.concatenate(out) if out else np.zeros(0)
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("mission", type=Path)
@@ -169,6 +198,17 @@ def main(argv: list[str] | None = None) -> None:
                 f"| {label} | {name} | {m.contacts_mean:.0f} / {m.contacts_p90:.0f} | {m.kbit_mean:.2f} | {m.structure_mean:.0f} | "
                 f"{m.on_structure:.0%} | {m.on_clutter:.0%} | {m.elsewhere:.0%} |"
             )
+
+    print()
+    print(f"where contacts land (m behind the structure a level ray meets; those within {args.near_m} m of it):")
+    print("| placement | contacts | median | mean | p10 | p90 |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    for placement in ("leading_edge", "centre"):
+        e = placement_errors(pings, world, CfarConfig(), SubmapConfig(sonar_elevation=placement), args.near_m)
+        print(
+            f"| {placement} | {len(e)} | {np.median(e):+.3f} | {e.mean():+.3f} | {np.percentile(e, 10):+.3f} | "
+            f"{np.percentile(e, 90):+.3f} |"
+        )
 
 
 if __name__ == "__main__":

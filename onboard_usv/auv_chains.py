@@ -90,7 +90,7 @@ class AuvChains:
         robot = self.auv_ids.get(robot_id)
         try:
             msg = decode_message(payload)
-            pts = sonar_points(msg)
+            pts = sonar_points(msg, self.cfg.submaps)
         except WaterlineError as e:
             self.stats.messages_rejected += 1
             log.warning("%s: rejected a keyframe message from robot id %d: %s", self.usv, robot_id, e)

@@ -49,6 +49,27 @@ class SubmapConfig(RenamedKeys):
         "missions with 2, 3, 5 and 8, README 'Which parameters were chosen on what').",
     )
     cell_m: float = Field(0.25, gt=0.0, description="Voxel size in metres shared by both submaps (lineage: 0.25 m).")
+    sonar_elevation: Literal["centre", "leading_edge"] = Field(
+        "centre",
+        description="Where an AUV's contacts land in its body frame (the sonar loses their elevation, "
+        "onboard_usv.sonar): 'centre', each at its own range on the fan's axis, or 'leading_edge', every contact of a "
+        "run along a beam at the run's first range on the ray nearest the horizontal, in the level frame (where a "
+        "vertical surface stands; tried and not adopted, README 'Where the sonar's contacts land').",
+    )
+    sonar_vertical_aperture_deg: float = Field(
+        20.0,
+        gt=0.0,
+        le=180.0,
+        description="The sonar's vertical fan (deg) 'leading_edge' finds the ray nearest the horizontal in: the Oculus "
+        "M750d's 20 deg at 750 kHz (12 deg at 1.2 MHz).",
+    )
+    sonar_echo_gap_m: float = Field(
+        0.12,
+        ge=0.0,
+        le=5.0,
+        description="'leading_edge': contacts of one beam at most this far apart in range (m) belong to one run "
+        "(speckle breaks an echo into pieces).",
+    )
     closure_anchor: Literal["last", "middle"] = Field(
         "last",
         description="The keyframe a closure attaches to: the submap's last (the keyframe it is built at, as in the "

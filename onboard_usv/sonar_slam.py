@@ -40,7 +40,7 @@ class SonarSlam:
         x, y, _, _, _, yaw = msg.pose
         self._indices.append(msg.keyframe_index)
         self._poses.append((x, y, yaw))
-        self._points.append(sonar_points(msg))
+        self._points.append(sonar_points(msg, self.cfg.submaps))
         sm, n = self.cfg.submaps, len(self._poses)
         lo = max(0, n - 1 - sm.sonar_window)
         self._submaps.append(build_submap(self._poses[lo:], self._points[lo:], n - 1 - lo, sm.sonar_window, sm.cell_m))

@@ -140,11 +140,31 @@ class SonarGeometry:
         b = np.asarray(self.bearings_rad)[c[:, 1]]
         return np.column_stack([rho * np.cos(b), -rho * np.sin(b)])
 
-    def body_points(self, cells: ArrayLike) -> NDArray[np.float64]:
-        """(N, 2) cells to (N, 3) points in the robot's body frame: at elevation 0 in the sonar frame, through the
-        sonar's extrinsic."""
-        pts = self.cells_to_points(cells)
-        return self.extrinsic.apply(np.column_stack([pts, np.zeros(len(pts))]))
+    def body_points(self, cells: ArrayLike, elevation_rad: ArrayLike = 0.0) -> NDArray[np.float64]:
+        """(N, 2) cells to (N, 3) points in the robot's body frame: at `elevation_rad` in the sonar frame (one
+        value or one per cell; up positive, 0 the fan's centre), through the sonar's extrinsic."""
+        c = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
+        rho = c[:, 0] * self.range_resolution
+        b = np.asarray(self.bearings_rad)[c[:, 1]]
+        e = np.broadcast_to(np.asarray(elevation_rad, dtype=np.float64), rho.shape)
+        ray = np.column_stack([np.cos(e) * np.cos(b), -np.cos(e) * np.sin(b), np.sin(e)])
+        return self.extrinsic.apply(rho[:, None] * ray)
+
+    def horizontal_elevations(
+        self, cells: ArrayLike, level_from_body: NDArray[np.float64], half_aperture_rad: float
+    ) -> NDArray[np.float64]:
+        """Per cell, the elevation (sonar frame) of the ray of its beam nearest the horizontal of a level frame
+        (`level_from_body`: the body's roll and pitch), within +-`half_aperture_rad` of the fan's centre: the
+        horizontal ray when the vertical fan spans it, else the fan's edge nearest it."""
+        c = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
+        b = np.asarray(self.bearings_rad)[c[:, 1]]
+        a = (np.asarray(level_from_body, dtype=np.float64) @ self.extrinsic.rotation())[2]  # level z of the sonar axes
+        # level z of the ray (cos e cos b, -cos e sin b, sin e) is cos e (a0 cos b - a1 sin b) + a2 sin e: zero at
+        # tan e = -(a0 cos b - a1 sin b) / a2, the one elevation within +-90 deg where it crosses the horizontal
+        sign = 1.0 if a[2] >= 0.0 else -1.0
+        e = np.arctan2(-sign * (a[0] * np.cos(b) - a[1] * np.sin(b)), abs(a[2]))
+        out: NDArray[np.float64] = np.clip(e, -half_aperture_rad, half_aperture_rad)
+        return out
 
 
 def centidegrees(bearings_rad: ArrayLike) -> NDArray[np.int16]:

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from benchmarks.contact_structure import SampledPing, makeup
+from benchmarks.contact_structure import SampledPing, makeup, placement_errors
 from onboard_auv.config import CfarConfig
+from onboard_usv.registration_config import SubmapConfig
 from protocol.geometry import Extrinsic
 from protocol.message import SonarGeometry
 from tools.sim.world import Circle, Prism, World
+from tools.sim.worlds import rect
 
 BEARINGS = np.linspace(-1.0, 1.0, 64)
 RES_M = 0.05
@@ -48,3 +50,21 @@ def test_contacts_on_a_piling_on_clutter_and_on_open_seabed_are_told_apart() -> 
     assert m.pings == 1 and m.contacts_mean == 6
     assert m.on_structure == m.on_clutter == m.elsewhere == 1 / 3
     assert m.structure_mean == 2 and m.kbit_mean > 0
+
+
+def test_where_contacts_land_is_measured_against_the_surface_a_level_ray_meets() -> None:
+    """A two-cell echo starting 10 m out along the bow, from a wall whose face is 10 m ahead: its leading edge lies on
+    the face, and placed at its own range the echo's second cell lies one cell behind it."""
+    rng = np.random.default_rng(0)
+    image = rng.integers(1, 4, (400, 64)).astype(np.uint8)
+    r, b = _cell(10.0, 0.0)
+    image[r : r + 2, b] = 250
+    world = World("test", 0, 10.0, (Prism("wall", rect(10.0, -20.0, 12.0, 20.0), -10.0, 3.0),), (-50.0, -50.0, 50.0, 50.0))
+    geometry = SonarGeometry(tuple(BEARINGS.tolist()), RES_M, 400, Extrinsic())
+    ping = SampledPing(image, geometry, 0.0, np.array([0.0, 0.0, -2.0]), np.eye(3))
+    bow = BEARINGS[b]
+    face = 10.0 / np.cos(bow)  # along the beam
+    lead = placement_errors([ping], world, CfarConfig(), SubmapConfig(sonar_elevation="leading_edge"), 1.0)
+    centre = placement_errors([ping], world, CfarConfig(), SubmapConfig(sonar_elevation="centre"), 1.0)
+    np.testing.assert_allclose(lead, [r * RES_M - face] * 2, atol=1e-5)  # bearings on the wire: 0.01 deg
+    np.testing.assert_allclose(np.sort(centre), [r * RES_M - face, (r + 1) * RES_M - face], atol=1e-5)

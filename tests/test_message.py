@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from protocol.errors import FrameError
-from protocol.geometry import Extrinsic
+from protocol.geometry import Extrinsic, rotation_rpy
 from protocol.message import (
     KeyframeMessage,
     SonarGeometry,
@@ -185,3 +185,30 @@ def test_json_alternatives_and_errors() -> None:
         mutate(d)
         with pytest.raises(FrameError):
             message_from_json(d)
+
+
+def test_the_horizontal_ray_of_a_tilted_fan_is_found_and_clipped_to_the_fan() -> None:
+    """A fan tilted 10 deg down on a level body has its horizontal ray 10 deg above its axis; a contact there lies
+    at its full range on the level plane (elevation 0 puts it cos 10 deg as far). Tilted 30 deg down, the fan's
+    top edge (20 deg below the horizontal) is the nearest it has; a body pitched 5 deg up brings the horizontal
+    5 deg nearer the axis."""
+    bearings = tuple(math.radians(d) for d in (-40.0, 0.0, 40.0))
+    level = np.eye(3)
+    tilt10 = SonarGeometry(bearings, 0.1, 200, Extrinsic(0.6, 0.0, 0.1, 0.0, math.radians(10.0), 0.0))
+    cells = np.array([[100, 0], [100, 1], [100, 2]])
+    e = tilt10.horizontal_elevations(cells, level, math.radians(10.0))
+    pts = tilt10.body_points(cells, e)
+    np.testing.assert_allclose(pts[:, 2], 0.1, atol=1e-6)  # every ray level: at the sonar's own height
+    np.testing.assert_allclose(np.hypot(pts[:, 0] - 0.6, pts[:, 1]), 10.0, atol=1e-6)
+    assert e[1] == pytest.approx(math.radians(10.0), abs=1e-7)
+    assert e[0] == pytest.approx(e[2]) and 0.0 < e[0] < e[1]  # off the axis the horizontal ray is nearer it
+    centre = tilt10.body_points(cells[1:2])
+    assert centre[0, 0] - 0.6 == pytest.approx(10.0 * math.cos(math.radians(10.0)), abs=1e-6)
+
+    tilt30 = SonarGeometry(bearings, 0.1, 200, Extrinsic(pitch=math.radians(30.0)))
+    assert tilt30.horizontal_elevations(cells[1:2], level, math.radians(10.0))[0] == pytest.approx(math.radians(10.0))
+    nose_up = rotation_rpy(0.0, math.radians(-5.0), 0.0)
+    e_up = tilt10.horizontal_elevations(cells[1:2], nose_up, math.radians(10.0))[0]
+    assert e_up == pytest.approx(math.radians(5.0), abs=1e-7)
+    ray = nose_up @ (tilt10.body_points(cells[1:2], e_up)[0] - np.array([0.6, 0.0, 0.1]))
+    assert ray[2] == pytest.approx(0.0, abs=1e-6)  # the extrinsic is float32 on the wire

@@ -68,7 +68,7 @@ def test_lossy_link_with_a_key_completes_and_accepts_only_what_was_sent(faulty: 
         m = sent[kf.index]
         assert kf.stamp == m.stamp and kf.own == (m.pose[0], m.pose[1], m.pose[5]) and kf.z == m.pose[2]
         np.testing.assert_array_equal(kf.covariance, m.covariance_matrix())
-        np.testing.assert_array_equal(kf.points, sonar_points(m))
+        np.testing.assert_array_equal(kf.points, sonar_points(m, WaterlineConfig().usv.submaps))
     assert [k.index for k in got] == sorted({k.index for k in got})
     # metrics count what the link did and what the frame layer dropped
     link, frames = faulty.metrics["auvs"][robot]["link"], faulty.metrics["frames"]
