@@ -3,8 +3,9 @@
 ``eval.json`` holds each LiDAR-to-sonar closure's error against the truth in the true AUV keyframe's frame (x
 forward, y left, theta). Scattered errors average out in the graph; a mean that stands out from their spread is a
 bias that every closure of the AUV carries into the merged estimate (a sensor placed wrong on the AUV, its points
-placed wrong along their beams, a time offset). Per AUV this prints the accepted correct closures' mean error and
-its spread.
+placed wrong along their beams, a time offset, a submap stacked on a dead reckoning whose scale is off). Per AUV
+this prints the accepted correct closures' mean error and its spread, and how much longer or shorter than the true
+path the AUV's dead reckoning is (``baselines/<auv>.dead_reckoning.tum`` against ``truth/<auv>.tum``).
 """
 
 from __future__ import annotations
@@ -18,6 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.field_table import machine
+from benchmarks.lidar_drift import path_scale_pct
+from onboard_usv.outputs import read_tum
 
 
 @dataclass(frozen=True)
@@ -30,6 +33,7 @@ class ClosureBias:
     left_m: float
     heading_deg: float
     spread_m: tuple[float, float]
+    dead_reckoning_scale_pct: float
 
 
 def closure_bias(run: Path) -> list[ClosureBias]:
@@ -45,12 +49,21 @@ def closure_bias(run: Path) -> list[ClosureBias]:
         e = errors[accepted & correct & (robots == robot)]
         if len(e):
             mean, spread = e.mean(axis=0), e[:, :2].std(axis=0)
-            out.append(
-                ClosureBias(
-                    robot, len(e), float(mean[0]), float(mean[1]), math.degrees(mean[2]), (float(spread[0]), float(spread[1]))
-                )
-            )
+            spread_m = (float(spread[0]), float(spread[1]))
+            scale = _dead_reckoning_scale_pct(run, robot)
+            out.append(ClosureBias(robot, len(e), float(mean[0]), float(mean[1]), math.degrees(mean[2]), spread_m, scale))
     return out
+
+
+def _dead_reckoning_scale_pct(run: Path, robot: str) -> float:
+    """How much longer (+) or shorter (-) than its true path the AUV's dead reckoning is (%; NaN without the files)."""
+    dr, truth = run / "baselines" / f"{robot}.dead_reckoning.tum", run / "truth" / f"{robot}.tum"
+    if not (dr.is_file() and truth.is_file()):
+        return math.nan
+    est, true = read_tum(dr), read_tum(truth)
+    t = est.stamp
+    true_xy = np.column_stack([np.interp(t, true.stamp, true.xy[:, 0]), np.interp(t, true.stamp, true.xy[:, 1])])
+    return path_scale_pct(est.xy, true_xy)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -58,15 +71,16 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("runs", nargs="+", metavar="LABEL=RUN_DIR")
     args = ap.parse_args(argv)
     print(
-        "| run | AUV | accepted correct closures | mean forward (m) | mean left (m) | mean heading (deg) | spread forward / left (m) |"
+        "| run | AUV | accepted correct closures | mean forward (m) | mean left (m) | mean heading (deg) | "
+        "spread forward / left (m) | dead reckoning's path (%) |"
     )
-    print("| --- | --- | --- | --- | --- | --- | --- |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for item in args.runs:
         label, _, path = item.rpartition("=")
         for b in closure_bias(Path(path)):
             print(
                 f"| {label or path} | {b.robot} | {b.closures} | {b.forward_m:+.2f} | {b.left_m:+.2f} | {b.heading_deg:+.2f} | "
-                f"{b.spread_m[0]:.2f} / {b.spread_m[1]:.2f} |"
+                f"{b.spread_m[0]:.2f} / {b.spread_m[1]:.2f} | {b.dead_reckoning_scale_pct:+.2f} |"
             )
     print(f"\nprinted on: {machine()}")
 
