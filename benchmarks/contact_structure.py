@@ -26,7 +26,7 @@ from onboard_auv.config import CfarConfig
 from onboard_usv.registration_config import SubmapConfig
 from onboard_usv.sonar import level_points
 from protocol.contacts import encode_contacts
-from protocol.geometry import FloatArray, rpy_from_rotation
+from protocol.geometry import FloatArray, rpy_from_rotation, transform_points_2d
 from protocol.message import SonarGeometry
 from tools.config import load_config
 from tools.sim.config import SimConfig
@@ -152,8 +152,8 @@ def placement_errors(
         roll, pitch, yaw = rpy_from_rotation(p.rotation)
         ext = p.geometry.extrinsic
         sensor = p.body_xyz + p.rotation @ np.array([ext.x, ext.y, ext.z])
-        c, s = np.cos(yaw), np.sin(yaw)
-        pts = level_points(cells, p.geometry, roll, pitch, submaps) @ np.array([[c, s], [-s, c]]) + p.body_xyz[:2]
+        body = (float(p.body_xyz[0]), float(p.body_xyz[1]), yaw)
+        pts = transform_points_2d(body, level_points(cells, p.geometry, roll, pitch, submaps))
         rel = pts - sensor[:2]
         dist = np.hypot(rel[:, 0], rel[:, 1])
         ok = dist > 0.1

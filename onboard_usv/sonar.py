@@ -1,4 +1,4 @@
-"""AUV keyframe messages to sonar points: polar cells -> Cartesian 2-D points on the level plane of the body frame.
+"""AUV keyframe messages to sonar points: polar cells -> Cartesian 2-D points in the AUV's body frame.
 
 An imaging sonar loses each echo's elevation. A vertical surface (a piling, a pylon, a wall) is met first by the ray
 of the vertical fan nearest the horizontal, at its horizontal distance; the fan's lower rays meet the same surface

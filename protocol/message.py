@@ -133,19 +133,22 @@ class SonarGeometry:
     def bearings_centideg(self) -> NDArray[np.int16]:
         return centidegrees(self.bearings_rad)
 
+    def polar(self, cells: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(N, 2) integer cells [range index, beam index] to their ranges (m) and bearings (rad, to starboard)."""
+        c = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
+        rho = c[:, 0].astype(np.float64) * np.float64(self.range_resolution)
+        bearings: NDArray[np.float64] = np.asarray(self.bearings_rad, dtype=np.float64)[c[:, 1]]
+        return rho, bearings
+
     def cells_to_points(self, cells: ArrayLike) -> NDArray[np.float64]:
         """(N, 2) integer cells [range index, beam index] to (N, 2) points (x, y) in metres in the sonar frame."""
-        c = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
-        rho = c[:, 0] * self.range_resolution
-        b = np.asarray(self.bearings_rad)[c[:, 1]]
+        rho, b = self.polar(cells)
         return np.column_stack([rho * np.cos(b), -rho * np.sin(b)])
 
     def body_points(self, cells: ArrayLike, elevation_rad: ArrayLike = 0.0) -> NDArray[np.float64]:
         """(N, 2) cells to (N, 3) points in the robot's body frame: at `elevation_rad` in the sonar frame (one
         value or one per cell; up positive, 0 the fan's centre), through the sonar's extrinsic."""
-        c = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
-        rho = c[:, 0] * self.range_resolution
-        b = np.asarray(self.bearings_rad)[c[:, 1]]
+        rho, b = self.polar(cells)
         e = np.broadcast_to(np.asarray(elevation_rad, dtype=np.float64), rho.shape)
         ray = np.column_stack([np.cos(e) * np.cos(b), -np.cos(e) * np.sin(b), np.sin(e)])
         return self.extrinsic.apply(rho[:, None] * ray)
@@ -156,8 +159,7 @@ class SonarGeometry:
         """Per cell, the elevation (sonar frame) of the ray of its beam nearest the horizontal of a level frame
         (`level_from_body`: the body's roll and pitch), within +-`half_aperture_rad` of the fan's centre: the
         horizontal ray when the vertical fan spans it, else the fan's edge nearest it."""
-        c = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
-        b = np.asarray(self.bearings_rad)[c[:, 1]]
+        _, b = self.polar(cells)
         a = (np.asarray(level_from_body, dtype=np.float64) @ self.extrinsic.rotation())[2]  # level z of the sonar axes
         # level z of the ray (cos e cos b, -cos e sin b, sin e) is cos e (a0 cos b - a1 sin b) + a2 sin e: zero at
         # tan e = -(a0 cos b - a1 sin b) / a2, the one elevation within +-90 deg where it crosses the horizontal
