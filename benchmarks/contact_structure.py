@@ -11,6 +11,7 @@ after the default one; each ``--seabed-strength`` the same pings rendered again 
 from __future__ import annotations
 
 import argparse
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -138,13 +139,14 @@ def makeup(pings: list[SampledPing], world: World, cfg: CfarConfig, near_m: floa
 
 
 def placement_errors(
-    pings: list[SampledPing], world: World, cfar: CfarConfig, submaps: SubmapConfig, within_m: float
-) -> FloatArray:
-    """How far behind the structure it lies on each contact lands on the level plane (m; negative: in front of
-    it), placed by `onboard_usv.sonar.level_points` at the ping's true roll and pitch: its horizontal distance from
-    the sonar, less that of the first structure a level ray along the same bearing meets at the sonar's depth.
-    Contacts more than `within_m` from that structure (another one, the seabed, speckle) are left out."""
-    out = []
+    pings: list[SampledPing], world: World, cfar: CfarConfig, placements: Mapping[str, SubmapConfig], within_m: float
+) -> dict[str, FloatArray]:
+    """Per placement (a name and the `SubmapConfig` whose `sonar_elevation` places the contacts), how far behind the
+    structure it lies on each contact lands (m; negative: in front of it), placed by `onboard_usv.sonar.level_points`
+    at the ping's true roll and pitch: its horizontal distance from the sonar, less that of the first structure a
+    level ray along the same bearing meets at the sonar's depth. Contacts more than `within_m` from that structure
+    (another one, the seabed, speckle) are left out."""
+    out: dict[str, list[FloatArray]] = {name: [] for name in placements}
     for p in pings:
         cells = contacts(cfar_detect(p.image, cfar))
         if len(cells) == 0:
@@ -153,15 +155,16 @@ def placement_errors(
         ext = p.geometry.extrinsic
         sensor = p.body_xyz + p.rotation @ np.array([ext.x, ext.y, ext.z])
         body = (float(p.body_xyz[0]), float(p.body_xyz[1]), yaw)
-        pts = transform_points_2d(body, level_points(cells, p.geometry, roll, pitch, submaps))
-        rel = pts - sensor[:2]
-        dist = np.hypot(rel[:, 0], rel[:, 1])
-        ok = dist > 0.1
-        dirs = np.column_stack((rel[ok] / dist[ok, None], np.zeros(ok.sum())))
-        hits = world.cast(np.broadcast_to(sensor, dirs.shape), dirs, p.t_s, 2.0 * float(dist.max()) + within_m)
-        err = dist[ok] - hits.s
-        out.append(err[np.abs(err) <= within_m])
-    return np.concatenate(out) if out else np.zeros(0)
+        for name, submaps in placements.items():
+            pts = transform_points_2d(body, level_points(cells, p.geometry, roll, pitch, submaps))
+            rel = pts - sensor[:2]
+            dist = np.hypot(rel[:, 0], rel[:, 1])
+            ok = dist > 0.1
+            dirs = np.column_stack((rel[ok] / dist[ok, None], np.zeros(ok.sum())))
+            hits = world.cast(np.broadcast_to(sensor, dirs.shape), dirs, p.t_s, 2.0 * float(dist.max()) + within_m)
+            err = dist[ok] - hits.s
+            out[name].append(err[np.abs(err) <= within_m])
+    return {name: np.concatenate(e) if e else np.zeros(0) for name, e in out.items()}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -203,8 +206,8 @@ def main(argv: list[str] | None = None) -> None:
     print(f"where contacts land (m behind the structure a level ray meets; those within {args.near_m} m of it):")
     print("| placement | contacts | median | mean | p10 | p90 |")
     print("| --- | --- | --- | --- | --- | --- |")
-    for placement in ("leading_edge", "centre"):
-        e = placement_errors(pings, world, CfarConfig(), SubmapConfig(sonar_elevation=placement), args.near_m)
+    placements = {name: SubmapConfig(sonar_elevation=name) for name in ("leading_edge", "centre")}
+    for placement, e in placement_errors(pings, world, CfarConfig(), placements, args.near_m).items():
         print(
             f"| {placement} | {len(e)} | {np.median(e):+.3f} | {e.mean():+.3f} | {np.percentile(e, 10):+.3f} | "
             f"{np.percentile(e, 90):+.3f} |"

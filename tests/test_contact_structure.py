@@ -64,7 +64,8 @@ def test_where_contacts_land_is_measured_against_the_surface_a_level_ray_meets()
     ping = SampledPing(image, geometry, 0.0, np.array([0.0, 0.0, -2.0]), np.eye(3))
     bow = BEARINGS[b]
     face = 10.0 / np.cos(bow)  # along the beam
-    lead = placement_errors([ping], world, CfarConfig(), SubmapConfig(sonar_elevation="leading_edge"), 1.0)
-    centre = placement_errors([ping], world, CfarConfig(), SubmapConfig(sonar_elevation="centre"), 1.0)
+    placements = {name: SubmapConfig(sonar_elevation=name) for name in ("leading_edge", "centre")}
+    errors = placement_errors([ping], world, CfarConfig(), placements, 1.0)
+    lead, centre = errors["leading_edge"], errors["centre"]
     np.testing.assert_allclose(lead, [r * RES_M - face] * 2, atol=1e-5)  # bearings on the wire: 0.01 deg
     np.testing.assert_allclose(np.sort(centre), [r * RES_M - face, (r + 1) * RES_M - face], atol=1e-5)
