@@ -6,7 +6,7 @@ gates the closure.
 
 What is known bounds the search: a compass window (`compass_window`) limits its rotations, the distance a
 candidate pair's keyframes can be apart (`keyframe_distance_m`) its translations, and the LiDAR target is cropped
-to what a sonar submap can reach (`crop_target`). A target is prepared once (`prepare_target`: crop, score grids,
+to what a sonar submap can reach (`crop_mask`). A target is prepared once (`prepare_target`: crop, score grids,
 ICP model) and shared by every candidate against it (`TargetCache`).
 """
 
@@ -141,8 +141,8 @@ def _prepared_for(config: RegistrationConfig) -> tuple[object, ...]:
     )
 
 
-def crop_target(points: FloatArray, config: RegistrationConfig) -> FloatArray:
-    """The target points a sonar submap can overlap: those within `target_radius_m` of the target frame's origin.
+def crop_mask(points: FloatArray, config: RegistrationConfig) -> NDArray[np.bool_]:
+    """Which target points a sonar submap can overlap: those within `target_radius_m` of the target frame's origin.
 
     A candidate pair comes from range-histogram descriptors that see ranges up to `candidates.r_max_m`, so its two
     keyframes are close (within `keyframe_distance_m`); a sonar submap reaches a bounded distance from its own
@@ -150,11 +150,6 @@ def crop_target(points: FloatArray, config: RegistrationConfig) -> FloatArray:
     it, and keeping them would make every search grow with the LiDAR's range and the size of the scene.
     None keeps every point.
     """
-    return points[crop_mask(points, config)]
-
-
-def crop_mask(points: FloatArray, config: RegistrationConfig) -> NDArray[np.bool_]:
-    """Which of the points `crop_target` keeps."""
     if config.target_radius_m is None:
         return np.ones(len(points), dtype=bool)
     out: NDArray[np.bool_] = np.hypot(points[:, 0], points[:, 1]) <= config.target_radius_m
@@ -162,14 +157,15 @@ def crop_mask(points: FloatArray, config: RegistrationConfig) -> NDArray[np.bool
 
 
 def prepare_target(points: FloatArray | Submap, config: RegistrationConfig) -> PreparedTarget:
-    """Crop a LiDAR submap (`crop_target`) and build its score grids and ICP model (with a `Submap`'s views, its
+    """Crop a LiDAR submap (`crop_mask`) and build its score grids and ICP model (with a `Submap`'s views, its
     surfaces' sides)."""
     t0 = time.perf_counter()
     tgt = np.asarray(points.points if isinstance(points, Submap) else points, dtype=np.float64).reshape(-1, 2)
     if not np.all(np.isfinite(tgt)):
         raise WaterlineError("registration: target points must be finite")
-    views = points.views[crop_mask(tgt, config)] if isinstance(points, Submap) else None
-    tgt = crop_target(tgt, config)
+    keep = crop_mask(tgt, config)
+    views = points.views[keep] if isinstance(points, Submap) else None
+    tgt = tgt[keep]
     grids = model = None
     if len(tgt) >= config.min_points:
         grids = ScoreGrids(tgt, config.cell_m, config.score_radius_m, config.translation_levels)
